@@ -1,0 +1,25 @@
+"""swimbench: trajectory optimisation against reinforcement learning on articulated swimmers.
+
+The core: swimmer models (:mod:`swimbench.model`), compiled kernels (:mod:`swimbench.kernels`),
+geometry (:mod:`swimbench.geometry`), gaits (:mod:`swimbench.gaits`), the protocol step
+(:mod:`swimbench.dynamics`), the environments (:mod:`swimbench.env`, :mod:`swimbench.vec_env`) and the
+CLI (:mod:`swimbench.cli`). Importing it registers ``swimbench/Swimmer-v0`` with Gymnasium.
+"""
+
+from importlib import metadata
+
+import gymnasium as gym
+
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.model import Swimmer, make_swimmer
+
+try:
+    __version__ = metadata.version("swimbench")
+except metadata.PackageNotFoundError:  # running from a source tree without installing
+    __version__ = "0+unknown"
+
+if "swimbench/Swimmer-v0" not in gym.registry:
+    gym.register(id="swimbench/Swimmer-v0", entry_point="swimbench.env:SwimmerEnv",
+                 max_episode_steps=None)
+
+__all__ = ["FourierGait", "GaitPolicy", "Swimmer", "bfg", "make_swimmer"]

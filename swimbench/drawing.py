@@ -1,0 +1,60 @@
+"""Drawing the swimmer in the plane: link end points in world coordinates and an RGB frame."""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from swimbench.model import link_frames
+
+
+@functools.lru_cache(maxsize=None)
+def _frames_function(n_joints: int) -> ca.Function:
+    alpha = ca.SX.sym("alpha", n_joints)
+    length = ca.SX.sym("l")
+    frames = link_frames(alpha, length)
+    out = ca.horzcat(*[ca.vertcat(p, h) for p, h in frames])  # 3 x n_links: x, y, heading
+    return ca.Function("link_frames", [alpha, length], [out])
+
+
+def link_segments(swimmer, state) -> np.ndarray:
+    """End points of every link in the world frame, shape (n_links, 2, 2): [link, end, xy] in m.
+
+    :param state: (x, y, theta, alpha_1, ..., alpha_{n-1}).
+    """
+    state = np.asarray(state, dtype=float)
+    x, y, theta = state[:3]
+    local = np.array(_frames_function(swimmer.n_joints)(state[3:], swimmer.link_length))
+    c, s = np.cos(theta), np.sin(theta)
+    centres = np.stack([x + c * local[0] - s * local[1], y + s * local[0] + c * local[1]], axis=1)
+    heading = theta + local[2]
+    half = swimmer.link_length / 2 * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    return np.stack([centres - half, centres + half], axis=1)
+
+
+def draw_swimmer(swimmer, state, path, size: int = 400) -> np.ndarray:
+    """An RGB frame (size, size, 3) of the links and the path of link 1's centre."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4, 4), dpi=size / 4)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes([0.08, 0.08, 0.88, 0.88])
+    segments = link_segments(swimmer, state)
+    if len(path) > 1:
+        ax.plot(path[:, 0], path[:, 1], color="0.6", lw=1)
+    for k, seg in enumerate(segments):
+        ax.plot(seg[:, 0], seg[:, 1], lw=3, color="C0" if k else "C3", solid_capstyle="round")
+    span = 2.2 * swimmer.link_length * swimmer.n_links / 2
+    cx, cy = state[0], state[1]
+    ax.set_xlim(cx - span, cx + span)
+    ax.set_ylim(cy - span, cy + span)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()

@@ -1,0 +1,170 @@
+"""The paper protocol's discrete step, for N swimmers at once.
+
+Both environments (:mod:`swimbench.env`, :mod:`swimbench.vec_env`) and every evaluation use this
+one step, so the single and batched environments agree exactly. Order of operations each step:
+
+1. the action alpha_dot (rad/s) is clipped to [-v_max, v_max];
+2. it is cut so that no joint crosses its limit: a_i is clipped to
+   [(-alpha_max - alpha_i) / dt, (alpha_max - alpha_i) / dt], so a joint driven into a limit stops
+   exactly at it, and a joint held against it does not move;
+3. the swimmer is advanced with that action held (alpha moves linearly, g by RK4,
+   :func:`swimbench.geometry.step_expr`);
+4. the reward is s (x_{t+1} - x_t), minus beta ||a||^2 with the *applied* action for the energy task.
+
+Steps 1-3 are one CasADi expression (:func:`protocol_step_expr`), compiled with the model into the
+kernel that advances all N swimmers in one call. The optimiser uses :func:`swimbench.geometry.step_expr`
+directly, with the limits as constraints instead of clips, so that its objective is smooth.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import casadi as ca
+import numpy as np
+
+from swimbench import kernels
+from swimbench.geometry import step_expr
+
+DT = 0.04  #: environment step, s
+EPISODE_STEPS = 1000  #: steps per episode (40 s)
+V_MAX = 1.2  #: joint speed limit, rad/s
+ALPHA_MAX = 1.0  #: joint angle limit, rad
+BETA = 0.1  #: energy-penalty weight
+ALPHA0 = (0.6, 0.6 * math.cos(1.0))  #: initial shape: the BFG gait at t = 0, rad
+TASKS = ("distance", "energy")
+
+#: Table 1 of Hu & Dear: the BFG returns the distance scale is calibrated to (distance), and the
+#: energy returns it must then reproduce to about 1 %.
+PAPER_BFG = {"low": {"distance": 111.05, "energy": 75.08},
+             "high": {"distance": 94.71, "energy": 58.75}}
+
+
+def check_task(task: str) -> str:
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    return task
+
+
+def protocol_step_expr(connection, state, action, dt, alpha_max, v_max):
+    """Steps 1-3 above, symbolically: returns (next state, applied action).
+
+    The final clip of alpha only removes rounding: after the cut a joint lands on its limit up to
+    one unit in the last place.
+    """
+    alpha = state[3:]
+    applied = ca.fmin(ca.fmax(action, -v_max), v_max)
+    applied = ca.fmin(ca.fmax(applied, (-alpha_max - alpha) / dt), (alpha_max - alpha) / dt)
+    nxt = step_expr(connection, state, applied, dt)
+    nxt = ca.vertcat(nxt[:3], ca.fmin(ca.fmax(nxt[3:], -alpha_max), alpha_max))
+    return nxt, applied
+
+
+class Dynamics:
+    """State and step of ``n`` swimmers under the paper protocol.
+
+    :param swimmer: a :class:`swimbench.model.Swimmer` (two joints).
+    :param n: number of swimmers stepped together.
+    :param dt: step length, s.
+    :param alpha_max: joint angle limit, rad.
+    :param v_max: joint speed limit, rad/s.
+
+    ``state`` is (n, 5): x (m), y (m), theta (rad), alpha_1, alpha_2 (rad).
+    """
+
+    def __init__(self, swimmer, n: int = 1, *, dt: float = DT, alpha_max: float = ALPHA_MAX,
+                 v_max: float = V_MAX):
+        for name, value in (("dt", dt), ("alpha_max", alpha_max), ("v_max", v_max)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        self.swimmer = swimmer
+        self.n = int(n)
+        self.dt, self.alpha_max, self.v_max = float(dt), float(alpha_max), float(v_max)
+        nj = swimmer.n_joints
+        self.state = np.zeros((self.n, 3 + nj))
+        self._action = np.zeros((self.n, nj))
+        self._out = np.zeros((self.n, 3 + 2 * nj))  # next state, then the applied action
+        self._params = np.ascontiguousarray(swimmer.params)
+        self._limits = np.array([self.dt, self.alpha_max, self.v_max])
+        k = kernels.kernels(nj).step_kernel
+        self._advance = k.bind(self.state, self._action, self._limits, self._params, n=self.n,
+                               out=self._out)
+
+    def reset(self, alpha0=ALPHA0) -> None:
+        """g = 0 and alpha = alpha0 for every swimmer."""
+        alpha0 = np.asarray(alpha0, dtype=float)
+        if np.any(np.abs(alpha0) > self.alpha_max):
+            raise ValueError(f"initial shape {alpha0.tolist()} lies outside the joint limit "
+                             f"|alpha| <= {self.alpha_max}")
+        self.state[:, :3] = 0.0
+        self.state[:, 3:] = alpha0
+
+    def step(self, action) -> tuple[np.ndarray, np.ndarray]:
+        """Advance every swimmer by one step under ``action`` (n, n_joints), rad/s.
+
+        :return: (applied action after both clips, world-x displacement in m), arrays of shape
+            (n, n_joints) and (n,). Both are fresh arrays.
+        :raises ValueError: for a NaN or infinite action; nothing is advanced.
+        """
+        self._action[...] = np.reshape(action, self._action.shape)
+        if not np.isfinite(self._action).all():
+            raise ValueError("action must be finite (got NaN or infinity)")
+        nx = self.state.shape[1]
+        x_before = self.state[:, 0].copy()
+        self._advance()
+        self.state[...] = self._out[:, :nx]
+        return self._out[:, nx:].copy(), self.state[:, 0] - x_before
+
+
+def rollout(swimmer, actions, *, alpha0=ALPHA0, **limits) -> dict[str, np.ndarray]:
+    """Run one open-loop action sequence (steps, n_joints) from g = 0, alpha = alpha0.
+
+    :return: dict with ``states`` (steps + 1, 5), ``applied`` (steps, n_joints) and
+        ``dx`` (steps,) world-x displacement per step in m.
+    """
+    actions = np.asarray(actions, dtype=float)
+    dyn = Dynamics(swimmer, 1, **limits)
+    dyn.reset(alpha0)
+    states = [dyn.state[0].copy()]
+    applied, dx = [], []
+    for a in actions:
+        ap, d = dyn.step(a[None])
+        applied.append(ap[0])
+        dx.append(d[0])
+        states.append(dyn.state[0].copy())
+    return {"states": np.array(states), "applied": np.array(applied), "dx": np.array(dx)}
+
+
+@functools.lru_cache(maxsize=None)
+def distance_scale(fluid: str) -> float:
+    """The reward scale s of the distance term, per fluid.
+
+    The paper does not state its distance units. s is calibrated once, with the default swimmer of
+    each fluid, so that the BFG gait's distance return over the episode equals the paper's (111.05
+    low Re, 94.71 high Re); nothing else is fitted. The same s is used for swimmers with other
+    parameters, so their returns stay comparable in metres.
+    """
+    from swimbench.gaits import GaitPolicy, bfg
+    from swimbench.model import make_swimmer
+
+    if fluid not in PAPER_BFG:
+        raise ValueError(f"unknown swimmer {fluid!r}; choose one of {', '.join(PAPER_BFG)}")
+    actions = GaitPolicy(bfg(), DT).actions(EPISODE_STEPS)
+    metres = rollout(make_swimmer(fluid), actions)["dx"].sum()
+    return PAPER_BFG[fluid]["distance"] / metres
+
+
+def episode_return(dx, applied, *, fluid: str, task: str, beta: float = BETA) -> dict[str, float]:
+    """Return, world distance (m) and energy penalty of a recorded episode.
+
+    :param dx: world-x displacement per step, m.
+    :param applied: applied action per step, rad/s.
+
+    The penalty beta sum ||a||^2 is reported for both tasks; only the energy task subtracts it.
+    """
+    check_task(task)
+    distance = float(np.sum(dx))
+    penalty = float(beta * np.sum(np.square(applied)))
+    value = distance_scale(fluid) * distance - (penalty if task == "energy" else 0.0)
+    return {"return": value, "distance_m": distance, "penalty": penalty}

@@ -1,0 +1,166 @@
+"""The three-link swimmer as a Gymnasium environment, under Hu & Dear's protocol."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from swimbench.dynamics import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, Dynamics,
+                                check_task, distance_scale)
+from swimbench.model import Swimmer, make_swimmer
+
+
+def observation_space(alpha_max: float, horizon: float) -> spaces.Box:
+    return spaces.Box(low=np.array([-alpha_max, -alpha_max, -np.inf, 0.0]),
+                      high=np.array([alpha_max, alpha_max, np.inf, horizon]), dtype=np.float64)
+
+
+class SwimmerEnv(gym.Env):
+    """
+    ## Description
+
+    A planar three-link swimmer (link 1 -- joint 1 -- link 2 -- joint 2 -- link 3) in a low-Reynolds
+    (viscous, resistive force theory) or high-Reynolds (ideal fluid, added mass) fluid, after Hu &
+    Dear, "Guided Deep Reinforcement Learning for Articulated Swimming Robots". The joints are
+    velocity-controlled; the fluid makes the swimmer kinematic, xi = -A(alpha) alpha_dot, so the
+    body frame at the centre of link 1 moves only while the shape changes. The goal is to swim
+    along the world +x axis. The protocol is ``shared/DESIGN.md``'s "paper protocol".
+
+    ## Action Space
+
+    ``Box(-v_max, v_max, (2,), float64)``: joint velocities in rad/s, counter-clockwise positive,
+    held over the step.
+
+    | Num | Action              | Min    | Max    |
+    |-----|---------------------|--------|--------|
+    | 0   | alpha_1 dot (rad/s) | -v_max | v_max  |
+    | 1   | alpha_2 dot (rad/s) | -v_max | v_max  |
+
+    v_max = 1.2 rad/s, the BFG amplitude 0.6 plus the largest BGPS action range 0.6. An action
+    outside the box is clipped; an action that would carry a joint past |alpha_i| <= alpha_max is
+    cut so the joint stops exactly at the limit (a joint held against its limit does not move).
+
+    ## Observation Space
+
+    ``Box((4,), float64)``, as in the paper:
+
+    | Num | Observation                      | Min        | Max       |
+    |-----|----------------------------------|------------|-----------|
+    | 0   | alpha_1, joint 1 angle (rad)     | -alpha_max | alpha_max |
+    | 1   | alpha_2, joint 2 angle (rad)     | -alpha_max | alpha_max |
+    | 2   | theta, heading of link 1 (rad)   | -Inf       | Inf       |
+    | 3   | t, time since reset (s)          | 0          | 40        |
+
+    ## Rewards
+
+    With x the world-frame x (m) of link 1's centre and a_t the applied action:
+
+    * ``task="distance"``: R_t = s (x_{t+1} - x_t)
+    * ``task="energy"``:   R_t = s (x_{t+1} - x_t) - beta ||a_t||^2, beta = 0.1
+
+    The paper does not state its distance units. The scale s is calibrated per fluid so that the BFG
+    gait's distance return equals the paper's Table 1 (111.05 low Re, 94.71 high Re): s = 937.47
+    per metre at low Re, 3.1208 per metre at high Re. Nothing else is fitted; with it the BFG energy
+    return lands within 1 % of the paper's 75.08 and 58.75. Rewards are unbounded in principle;
+    |R_t| <= s |xi|max dt in practice.
+
+    ## Starting State
+
+    g = (0, 0, 0), t = 0 and alpha = (0.6, 0.6 cos 1), the BFG gait's shape at t = 0, so every
+    method starts from the same state. The environment is deterministic; ``seed`` only seeds the
+    action space.
+
+    ## Episode Truncation
+
+    Truncated after 1000 steps (40 s); the episode never terminates.
+
+    ## Arguments
+
+    * ``swimmer``: ``"low"`` or ``"high"``, or a :class:`swimbench.model.Swimmer`.
+    * ``task``: ``"distance"`` or ``"energy"``.
+    * ``dt`` (0.04 s), ``max_steps`` (1000), ``alpha_max`` (1.0 rad), ``v_max`` (1.2 rad/s),
+      ``beta`` (0.1), ``alpha0`` ((0.6, 0.6 cos 1) rad).
+    * ``render_mode``: ``None`` or ``"rgb_array"`` (the links and the path of link 1's centre).
+
+    ``info`` holds ``displacement_m`` (world x displacement of this step, m), ``distance_m`` (since
+    reset, m), ``energy_penalty`` (beta ||a_t||^2, reported for both tasks) and ``applied_action``
+    (after both clips, rad/s).
+
+    ```python
+    >>> import gymnasium as gym, swimbench
+    >>> env = gym.make("swimbench/Swimmer-v0", swimmer="low", task="distance")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.round(3)
+    array([0.6  , 0.324, 0.   , 0.   ])
+    ```
+
+    ## Version History
+
+    * v0: first version, the paper protocol.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, swimmer: str | Swimmer = "low", task: str = "distance", *, dt: float = DT,
+                 max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
+                 v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0,
+                 render_mode: str | None = None):
+        self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
+        self.task = check_task(task)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unknown render_mode {render_mode!r}; use None or 'rgb_array'")
+        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        if not (math.isfinite(beta) and beta >= 0):
+            raise ValueError(f"beta must be a non-negative finite number, got {beta!r}")
+        self.dynamics = Dynamics(self.swimmer, 1, dt=dt, alpha_max=alpha_max, v_max=v_max)
+        self.alpha0 = np.asarray(alpha0, dtype=float)
+        self.dynamics.reset(self.alpha0)  # validates alpha0 against the limit
+        self.dt, self.max_steps, self.beta = float(dt), max_steps, float(beta)
+        self.scale = distance_scale(self.swimmer.fluid)
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-v_max, v_max, shape=(2,), dtype=np.float64)
+        self.observation_space = observation_space(alpha_max, max_steps * self.dt)
+        self._steps = 0
+        self._distance = 0.0
+        self._path: list[tuple[float, float]] = []
+
+    @property
+    def elapsed_steps(self) -> int:
+        """Steps since the last reset."""
+        return self._steps
+
+    def _obs(self) -> np.ndarray:
+        state = self.dynamics.state[0]
+        return np.array([state[3], state[4], state[2], self._steps * self.dt])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.dynamics.reset(self.alpha0)
+        self._steps = 0
+        self._distance = 0.0
+        self._path = [(0.0, 0.0)]
+        return self._obs(), {}
+
+    def step(self, action):
+        applied, dx = self.dynamics.step(action)
+        applied, dx = applied[0], float(dx[0])
+        penalty = self.beta * (applied[0] ** 2 + applied[1] ** 2)
+        reward = self.scale * dx - (penalty if self.task == "energy" else 0.0)
+        self._steps += 1
+        self._distance += dx
+        if self.render_mode is not None:
+            self._path.append((float(self.dynamics.state[0, 0]), float(self.dynamics.state[0, 1])))
+        info = {"displacement_m": dx, "distance_m": self._distance, "energy_penalty": penalty,
+                "applied_action": applied}
+        return self._obs(), reward, False, self._steps >= self.max_steps, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from swimbench.drawing import draw_swimmer
+
+        return draw_swimmer(self.swimmer, self.dynamics.state[0], np.array(self._path))

@@ -1,0 +1,50 @@
+"""Deterministic evaluation: one episode of a policy in the Gymnasium environment.
+
+The environment is deterministic from a fixed initial state, so one episode is the exact score of
+a deterministic policy; there is nothing to average.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+import swimbench  # noqa: F401  (registers the environment)
+
+
+def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool = False,
+                **env_kwargs) -> dict:
+    """Play ``policy`` for one episode of ``gym.make("swimbench/Swimmer-v0", ...)``.
+
+    :param policy: callable observation (4,) -> action (2,) in rad/s, or an object with an SB3-style
+        ``predict(obs, deterministic=True)``.
+    :param swimmer: ``"low"``, ``"high"`` or a :class:`swimbench.model.Swimmer`.
+    :param task: ``"distance"`` or ``"energy"``.
+    :param record: also return the observations (steps + 1, 4), the applied actions (steps, 2) and
+        the world poses g = (x, y, theta) (steps + 1, 3).
+    :return: dict with ``return``, ``distance_m`` (world x travelled, m), ``penalty``
+        (beta sum ||a||^2, both tasks), ``steps`` and, with ``record``, the arrays.
+    """
+    env = gym.make("swimbench/Swimmer-v0", swimmer=swimmer, task=task, **env_kwargs)
+    act = policy if not hasattr(policy, "predict") else (
+        lambda o: policy.predict(o, deterministic=True)[0])
+    obs, _ = env.reset(seed=0)
+    core = env.unwrapped
+    total = penalty = 0.0
+    observations, applied, poses = [obs], [], [core.dynamics.state[0, :3].copy()]
+    truncated = terminated = False
+    while not (truncated or terminated):
+        obs, reward, terminated, truncated, info = env.step(np.asarray(act(obs), dtype=float))
+        total += reward
+        penalty += info["energy_penalty"]
+        if record:
+            observations.append(obs)
+            applied.append(info["applied_action"])
+            poses.append(core.dynamics.state[0, :3].copy())
+    result = {"return": float(total), "distance_m": float(info["distance_m"]),
+              "penalty": float(penalty), "steps": core.elapsed_steps}
+    if record:
+        result.update(observations=np.array(observations), actions=np.array(applied),
+                      poses=np.array(poses))
+    env.close()
+    return result

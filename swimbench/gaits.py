@@ -1,0 +1,151 @@
+"""Periodic gaits: Fourier series in the joint angles, the BFG gait, and the gait policy.
+
+A Fourier gait with N harmonics is
+
+    alpha_i(t) = c_i0 + sum_{k=1..N} (a_ik cos(k omega t) + b_ik sin(k omega t)),
+
+angles in rad, t in s, omega in rad/s. A gait *policy* plays it in the environment by outputting the
+secant velocity a_k = (alpha(t_{k+1}) - alpha(t_k)) / dt at step k, so the environment tracks the
+gait exactly at every step (DESIGN.md, "Gaits").
+
+JSON form (what ``swimbench optimise`` writes, what ``swimbench evaluate`` and BGPS read)::
+
+    {"type": "fourier", "omega": 1.0, "c0": [0, 0], "a": [[0.6], [0.32]], "b": [[0], [-0.5]],
+     "name": "bfg"}
+
+Extra keys (results, provenance) are allowed and ignored; a file may also hold the gait under a
+``"gait"`` key, as the optimiser's result files do.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FourierGait:
+    """A periodic joint trajectory as a truncated Fourier series.
+
+    :param c0: offsets c_i0, shape (n_joints,), rad.
+    :param a: cosine coefficients a_ik, shape (n_joints, N), rad.
+    :param b: sine coefficients b_ik, shape (n_joints, N), rad.
+    :param omega: fundamental frequency, rad/s (period 2 pi / omega).
+    :param name: a label for tables and plots.
+    """
+
+    c0: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    omega: float
+    name: str = "gait"
+
+    def __post_init__(self):
+        c0 = np.atleast_1d(np.asarray(self.c0, dtype=float))
+        a = np.asarray(self.a, dtype=float).reshape(len(c0), -1)
+        b = np.asarray(self.b, dtype=float).reshape(len(c0), -1)
+        if a.shape != b.shape:
+            raise ValueError(f"gait coefficients a {a.shape} and b {b.shape} differ in shape")
+        if not (np.all(np.isfinite(c0)) and np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            raise ValueError("gait coefficients must be finite")
+        omega = float(self.omega)
+        if not math.isfinite(omega) or omega <= 0:
+            raise ValueError(f"gait frequency omega must be positive and finite, got {self.omega!r}")
+        object.__setattr__(self, "c0", c0)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "omega", omega)
+
+    @property
+    def harmonics(self) -> int:
+        return self.a.shape[1]
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.c0)
+
+    @property
+    def period(self) -> float:
+        return 2 * math.pi / self.omega
+
+    def __call__(self, t) -> np.ndarray:
+        """alpha(t): scalar t -> (n_joints,); array t of shape S -> S + (n_joints,)."""
+        t = np.asarray(t, dtype=float)
+        k = np.arange(1, self.harmonics + 1)
+        phase = self.omega * t[..., None] * k  # S + (N,)
+        return self.c0 + np.cos(phase) @ self.a.T + np.sin(phase) @ self.b.T
+
+    def to_dict(self) -> dict:
+        return {"type": "fourier", "name": self.name, "omega": self.omega, "c0": self.c0.tolist(),
+                "a": self.a.tolist(), "b": self.b.tolist()}
+
+    @classmethod
+    def from_dict(cls, data) -> "FourierGait":
+        """Inverse of :meth:`to_dict`; also accepts ``{"gait": {...}, ...}``. Raises ValueError."""
+        if isinstance(data, dict) and "gait" in data and isinstance(data["gait"], dict):
+            data = data["gait"]
+        if not isinstance(data, dict) or data.get("type") != "fourier":
+            raise ValueError('not a gait: expected a JSON object with "type": "fourier"')
+        try:
+            return cls(c0=data["c0"], a=data["a"], b=data["b"], omega=data["omega"],
+                       name=str(data.get("name", "gait")))
+        except KeyError as err:
+            raise ValueError(f"not a gait: missing key {err.args[0]!r}") from None
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"not a gait: {err}") from None
+
+    def save(self, path) -> None:
+        from swimbench.io import write_json
+
+        write_json(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path) -> "FourierGait":
+        """Read a gait JSON file; a missing file or a file that is not a gait raises ValueError."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"gait file not found: {path}") from None
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"cannot read gait file {path}: {err}") from None
+        return cls.from_dict(data)
+
+
+def bfg() -> FourierGait:
+    """The paper's baseline from geometry: alpha_1 = 0.6 cos t, alpha_2 = 0.6 cos(t + 1)."""
+    return FourierGait(c0=[0.0, 0.0], a=[[0.6], [0.6 * math.cos(1.0)]],
+                       b=[[0.0], [-0.6 * math.sin(1.0)]], omega=1.0, name="bfg")
+
+
+class GaitPolicy:
+    """Plays a gait in the environment: the action at step k is the secant velocity
+    (alpha(t_{k+1}) - alpha(t_k)) / dt, with t_k = k dt read from the observation's time.
+
+    ``predict`` follows Stable-Baselines3's signature, so a gait can be evaluated like a policy.
+    Observations are (alpha_1, alpha_2, theta, t), single (4,) or batched (N, 4).
+
+    :param gait: the gait to play.
+    :param dt: the environment step, s.
+    """
+
+    def __init__(self, gait: FourierGait, dt: float = 0.04):
+        self.gait = gait
+        self.dt = float(dt)
+
+    def actions(self, steps: int) -> np.ndarray:
+        """The whole open-loop action sequence of ``steps`` steps, shape (steps, n_joints)."""
+        alpha = self.gait(np.arange(steps + 1) * self.dt)
+        return np.diff(alpha, axis=0) / self.dt
+
+    def __call__(self, obs) -> np.ndarray:
+        obs = np.asarray(obs, dtype=float)
+        k = np.rint(obs[..., -1] / self.dt)
+        return (self.gait((k + 1) * self.dt) - self.gait(k * self.dt)) / self.dt
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self(obs), state

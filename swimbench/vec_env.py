@@ -1,0 +1,114 @@
+"""N swimmers stepped together with array operations, behind Stable-Baselines3's ``VecEnv``.
+
+Same protocol and the same :class:`swimbench.dynamics.Dynamics` as :class:`swimbench.env.SwimmerEnv`,
+so the two agree exactly; here one compiled kernel call advances all N swimmers. Every episode has
+the same fixed length and starts from the same state, so all N swimmers truncate together; on
+truncation each ``info`` holds ``terminal_observation`` and ``TimeLimit.truncated`` (SB3's
+convention) and the swimmers are reset.
+
+To keep the per-step cost at array speed, the per-swimmer diagnostics are arrays on the object
+rather than N dicts: after ``step_wait``, ``last_displacement_m`` (N,), ``last_penalty`` (N,) and
+``last_applied_action`` (N, 2) hold the same values the single environment puts in ``info``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from swimbench.dynamics import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, Dynamics,
+                                check_task, distance_scale)
+from swimbench.env import observation_space
+from swimbench.model import Swimmer, make_swimmer
+
+
+class SwimmerVecEnv(VecEnv):
+    """A batch of ``num_envs`` identical swimmers (see :class:`swimbench.env.SwimmerEnv`).
+
+    :param num_envs: number of swimmers N.
+    :param swimmer: ``"low"``, ``"high"`` or a :class:`swimbench.model.Swimmer`.
+    :param task: ``"distance"`` or ``"energy"``.
+    :param dt: step, s. :param max_steps: episode length. :param alpha_max: joint limit, rad.
+    :param v_max: joint speed limit, rad/s. :param beta: energy weight. :param alpha0: start shape.
+    """
+
+    def __init__(self, num_envs: int, swimmer: str | Swimmer = "low", task: str = "distance", *,
+                 dt: float = DT, max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
+                 v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
+        self.task = check_task(task)
+        self.dynamics = Dynamics(self.swimmer, num_envs, dt=dt, alpha_max=alpha_max, v_max=v_max)
+        self.alpha0 = np.asarray(alpha0, dtype=float)
+        self.dynamics.reset(self.alpha0)
+        self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
+        self.scale = distance_scale(self.swimmer.fluid)
+        self.render_mode = None
+        super().__init__(num_envs, observation_space(alpha_max, self.max_steps * self.dt),
+                         spaces.Box(-v_max, v_max, shape=(2,), dtype=np.float64))
+        self._steps = 0
+        self._actions = np.zeros((num_envs, 2))
+        self.last_displacement_m = np.zeros(num_envs)
+        self.last_penalty = np.zeros(num_envs)
+        self.last_applied_action = np.zeros((num_envs, 2))
+
+    def _obs(self) -> np.ndarray:
+        obs = np.empty((self.num_envs, 4))
+        obs[:, 0:2] = self.dynamics.state[:, 3:5]
+        obs[:, 2] = self.dynamics.state[:, 2]
+        obs[:, 3] = self._steps * self.dt
+        return obs
+
+    def reset(self) -> np.ndarray:
+        self.dynamics.reset(self.alpha0)
+        self._steps = 0
+        self._reset_seeds()
+        self._reset_options()
+        return self._obs()
+
+    def step_async(self, actions) -> None:
+        self._actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
+
+    def step_wait(self):
+        applied, dx = self.dynamics.step(self._actions)
+        penalty = self.beta * np.einsum("ij,ij->i", applied, applied)
+        rewards = self.scale * dx
+        if self.task == "energy":
+            rewards -= penalty
+        self._steps += 1
+        self.last_displacement_m, self.last_penalty, self.last_applied_action = dx, penalty, applied
+        obs = self._obs()
+        if self._steps >= self.max_steps:
+            infos = [{"terminal_observation": o, "TimeLimit.truncated": True} for o in obs]
+            obs = self.reset()
+            dones = np.ones(self.num_envs, dtype=bool)
+        else:
+            infos = [{} for _ in range(self.num_envs)]
+            dones = np.zeros(self.num_envs, dtype=bool)
+        return obs, rewards, dones, infos
+
+    def close(self) -> None:
+        pass
+
+    # The swimmers are identical and deterministic: attributes are the batch's own.
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        return [getattr(self, method_name)(*method_args, **method_kwargs)
+                for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * len(self._get_indices(indices))
+
+    def _get_indices(self, indices):
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return indices

@@ -92,6 +92,15 @@ class SwimmerVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
+    def get_state(self) -> dict:
+        """The batch's full mid-episode state, for checkpoints: arrays and plain numbers only."""
+        return {"state": self.dynamics.state.copy(), "steps": self._steps}
+
+    def set_state(self, saved: dict) -> None:
+        """Restore :meth:`get_state`'s result (same ``num_envs``)."""
+        self.dynamics.state[...] = saved["state"]
+        self._steps = int(saved["steps"])
+
     # The swimmers are identical and deterministic: attributes are the batch's own.
     def get_attr(self, attr_name, indices=None):
         return [getattr(self, attr_name)] * len(self._get_indices(indices))

@@ -15,7 +15,7 @@ def _frames_function(n_joints: int) -> ca.Function:
     alpha = ca.SX.sym("alpha", n_joints)
     length = ca.SX.sym("l")
     frames = link_frames(alpha, length)
-    out = ca.horzcat(*[ca.vertcat(p, h) for p, h in frames])  # 3 x n_links: x, y, heading
+    out = ca.horzcat(*[ca.vertcat(p, h) for p, h, _ in frames])  # 3 x n_links: x, y, heading
     return ca.Function("link_frames", [alpha, length], [out])
 
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-#: RK4 sub-steps per environment step. One classical RK4 step per dt = 0.04 s already agrees with
-#: a 64-sub-step reference to ~1e-9 m over the BFG episode (0.04 % of the least significant digit
-#: of any reported return); two sub-steps bring it to ~3e-11 at a cost of one more connection
-#: evaluation per sub-step. Measured by ``benchmarks/integrator_accuracy.py``.
-RK4_SUBSTEPS = 2
+#: RK4 sub-steps per environment step. One classical RK4 step per dt = 0.04 s agrees with a
+#: 64-sub-step reference to 2e-11 m (low Re, of 0.12 m travelled) and 2.5e-8 m (high Re, of 30 m)
+#: over the whole BFG episode: about 1e-9 of the distance, a thousand times below the 1e-6 to which
+#: scores are compared. A second sub-step would cost 60 % more per step for accuracy nothing sees.
+RK4_SUBSTEPS = 1
 
 
 def step_expr(connection, state, action, dt, substeps: int = RK4_SUBSTEPS):

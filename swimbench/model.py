@@ -39,15 +39,15 @@ def link_frames(alpha, length):
 
     :param alpha: shape, a CasADi column of n-1 joint angles (rad).
     :param length: link length l (m), the same for every link.
-    :return: list of (position (2,), heading) per link, link 1 first.
+    :return: list of (position (2,), heading, unit direction (2,)) per link, link 1 first.
     """
-    frames = [(ca.vertcat(0, 0), ca.SX(0))]
+    frames = [(ca.vertcat(0, 0), ca.SX(0), ca.vertcat(1, 0))]
     joint = ca.vertcat(length / 2, 0)
     heading = ca.SX(0)
     for j in range(alpha.shape[0]):
         heading = heading + alpha[j]
         direction = ca.vertcat(ca.cos(heading), ca.sin(heading))
-        frames.append((joint + length / 2 * direction, heading))
+        frames.append((joint + length / 2 * direction, heading, direction))
         joint = joint + length * direction
     return frames
 
@@ -59,8 +59,7 @@ def link_jacobians(alpha, length):
     centre frame, expressed in that frame.
     """
     jacobians = []
-    for position, heading in link_frames(alpha, length):
-        c, s = ca.cos(heading), ca.sin(heading)
+    for position, heading, (c, s) in ((p, h, (d[0], d[1])) for p, h, d in link_frames(alpha, length)):
         to_link = ca.vertcat(ca.horzcat(c, s), ca.horzcat(-s, c))  # R(heading)^T
         px, py = position[0], position[1]
         rigid = ca.vertcat(ca.horzcat(1, 0, -py), ca.horzcat(0, 1, px))  # v + w x p

@@ -89,13 +89,13 @@ class SwimmerEnv(gym.Env):
     reset, m), ``energy_penalty`` (beta ||a_t||^2, reported for both tasks) and ``applied_action``
     (after both clips, rad/s).
 
-    ```python
+    Example::
+
     >>> import gymnasium as gym, swimbench
     >>> env = gym.make("swimbench/Swimmer-v0", swimmer="low", task="distance")
     >>> obs, info = env.reset(seed=0)
     >>> obs.round(3)
     array([0.6  , 0.324, 0.   , 0.   ])
-    ```
 
     ## Version History
 

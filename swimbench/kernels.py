@@ -139,9 +139,11 @@ class _Kernel:
         """A zero-argument callable that evaluates on fixed buffers: the fast path for a loop that
         refills ``inputs`` in place (the environments). The buffers must outlive the callable."""
         strides = [0 if x.size == size else size for x, size in zip(inputs, self.sizes)]
-        for x, stride in zip(inputs, strides):
-            if x.dtype != np.float64 or not x.flags.c_contiguous or x.size != max(stride * n, x.size):
+        for x, stride in zip(inputs + (out,), strides + [self.out_size]):
+            if x.dtype != np.float64 or not x.flags.c_contiguous:
                 raise ValueError("kernel buffers must be C-contiguous float64 arrays")
+            if stride and x.size < stride * n:
+                raise ValueError(f"kernel buffer of {x.size} values is too small for {n} elements")
         if self._batch is None:
             def run():
                 args = [x.reshape(-1, size).T if x.size != size else x.reshape(size, 1)

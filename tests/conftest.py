@@ -11,11 +11,11 @@ settings.register_profile("ci", max_examples=40, deadline=None)
 settings.register_profile("dev", max_examples=25, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+DATA = Path(__file__).parent / "data"
 
 
 @pytest.fixture(scope="session")
-def shared_dir() -> Path:
-    if not (SHARED / "reference").is_dir():
-        pytest.fail(f"shared/ reference data not found at {SHARED}")
-    return SHARED
+def data_dir() -> Path:
+    """Test data. ``connection_values.json`` is a copy of ``shared/reference/`` (values from an
+    implementation written independently of swimbench), kept here so a clone is self-contained."""
+    return DATA

@@ -161,3 +161,12 @@ def test_gait_policy_tracks_the_gait_exactly():
     result = run_episode(GaitPolicy(gait), "low", "distance", record=True)
     t = result["observations"][:, 3]
     np.testing.assert_allclose(result["observations"][:, :2], gait(t), atol=1e-12)
+
+
+def test_docstring_example_runs():
+    import doctest
+
+    import swimbench.env
+
+    failures, tried = doctest.testmod(swimbench.env, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert tried > 0 and failures == 0

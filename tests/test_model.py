@@ -17,8 +17,8 @@ fluids = st.sampled_from(["low", "high"])
 
 
 @pytest.mark.parametrize("fluid", ["low", "high"])
-def test_connection_matches_the_independent_reference_values(shared_dir, fluid):
-    reference = json.loads((shared_dir / "reference" / "connection_values.json").read_text())
+def test_connection_matches_the_independent_reference_values(data_dir, fluid):
+    reference = json.loads((data_dir / "connection_values.json").read_text())
     swimmer = make_swimmer(fluid)
     for entry in reference[fluid]:
         np.testing.assert_allclose(swimmer.connection(entry["alpha"]), entry["A"], atol=1e-10)

@@ -14,7 +14,7 @@ Schema (``configs/paper.toml`` is the paper's grid)::
 
     [optimise]
     harmonics = 3                         # N of the Optimal-N gait (a method and a BGPS baseline)
-    sweep = [1, 2, 3, 4, 5]               # harmonics solved for the report's optimisation page
+    sweep = [1, 2, 3, 4, 5]               # harmonics for the report's optimisation page ([] none)
     starts = 8                            # random starts per Fourier solve
     ceiling = true                        # solve the free-form optimal-control ceiling
     ceiling_from_policies = true          # after learning, warm-start the ceiling from the best policy
@@ -141,7 +141,8 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
     methods = check.choices(data, "methods", METHODS, default=METHODS)
     optimise = OptimiseSettings(
         harmonics=check.integer(opt, "optimise.harmonics", d_opt.harmonics, 1, MAX_HARMONICS),
-        sweep=tuple(sorted(check.integers(opt, "optimise.sweep", d_opt.sweep, 1, MAX_HARMONICS))),
+        sweep=tuple(sorted(check.integers(opt, "optimise.sweep", d_opt.sweep, 1, MAX_HARMONICS,
+                                             empty=True))),
         starts=check.integer(opt, "optimise.starts", d_opt.starts, 1, 1000),
         ceiling=check.boolean(opt, "optimise.ceiling", d_opt.ceiling),
         ceiling_from_policies=check.boolean(opt, "optimise.ceiling_from_policies",
@@ -211,16 +212,17 @@ class _Checker:
             self.fail(key, f"must be an integer from {low} to {high}, got {value!r}")
         return value
 
-    def _list(self, data: dict, key: str, default):
+    def _list(self, data: dict, key: str, default, empty: bool = False):
         value = data.get(key.rsplit(".", 1)[-1], default)
-        if not isinstance(value, (list, tuple)) or not value:
+        if not isinstance(value, (list, tuple)) or not (value or empty):
             self.fail(key, f"must be a non-empty list, got {value!r}")
         if len(set(value)) != len(value):
             self.fail(key, f"has repeated entries: {list(value)!r}")
         return list(value)
 
-    def integers(self, data: dict, key: str, default, low: int, high: int) -> list[int]:
-        values = self._list(data, key, default)
+    def integers(self, data: dict, key: str, default, low: int, high: int,
+                 empty: bool = False) -> list[int]:
+        values = self._list(data, key, default, empty)
         for v in values:
             if not isinstance(v, int) or isinstance(v, bool) or not low <= v <= high:
                 self.fail(key, f"entries must be integers from {low} to {high}, got {v!r}")

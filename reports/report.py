@@ -1,0 +1,729 @@
+"""``swimbench report``: the PDF built from a ``swimbench bench`` results directory.
+
+Pages (A4 landscape), in order:
+
+1. title and set-up: the protocol (DESIGN.md) as used, the grid, versions, machine, compute time;
+2. the paper's figure 2: dA_x maps of both swimmers with the BFG and Optimal-N loops;
+3. the paper's Table 1 from our runs (:mod:`swimbench.reports.table`);
+4. the paper's figure 3: training curves per action range, IQM over seeds with a bootstrap band;
+5. the paper's figure 4: joint angles and the path in the plane, best BGPS policy against BFG and
+   Optimal-N, replayed in the environment;
+6. optimisation: return against the number of harmonics, and the ceiling;
+7. aggregate statistics with rliable, on returns as fractions of the ceiling;
+8. verdicts on the paper's claims (:mod:`swimbench.reports.verdicts`).
+
+The PDF is written to a temporary file and renamed into place; the table goes beside it as
+``{stem}-table1.json`` and ``{stem}-table1.csv``. Nothing is invented for a missing trial: it is
+printed "not run".
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swimbench.reports import stats
+from swimbench.reports.results import Results, action_range, is_learned, load_results
+from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, write_table
+from swimbench.reports.verdicts import judge
+
+PAGE = (11.69, 8.27)  #: A4 landscape, inches
+#: action range -> colour; the paper's figure 3: red 0.1, orange 0.2, cyan 0.3, blue 0.6
+RANGE_COLOURS = {0.1: "tab:red", 0.15: "tab:purple", 0.2: "tab:orange", 0.3: "tab:cyan",
+                 0.6: "tab:blue"}
+REF_STYLE = {"bfg": dict(color="tab:green", ls="--", lw=1.2),
+             "optimal": dict(color="tab:brown", ls="-.", lw=1.2),
+             "ceiling": dict(color="k", ls=":", lw=1.4)}
+TASK_NAMES = {"distance": "Distance", "energy": "Energy"}
+
+
+def _figure():
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=PAGE)
+
+
+def _colour(r: float, k: int) -> str:
+    return RANGE_COLOURS.get(round(r, 6), f"C{k}")
+
+
+def _problem_title(swimmer: str, task: str) -> str:
+    return f"{swimmer} Re, {task}"
+
+
+def _gait(res: Results, swimmer: str, task: str):
+    """The Optimal-N gait of a problem, or None if it was not solved."""
+    from swimbench.gaits import FourierGait
+
+    record = res.fourier.get((swimmer, task, res.config.optimise.harmonics))
+    return None if record is None else FourierGait.from_dict(record)
+
+
+# ---------------------------------------------------------------------------------- page 1
+
+def _compute_time(res: Results) -> dict:
+    learn = [t.metrics.get("wall_time_s") or 0.0 for ts in res.trials.values() for t in ts
+             if t.finished]
+    optim = [(r.get("ipopt") or {}).get("wall_time_s") or 0.0
+             for r in [*res.fourier.values(), *res.ceiling.values()] if r]
+    sessions = [s.get("wall_time_s") or 0.0 for s in res.bench.get("sessions", [])]
+    return {"learn_s": sum(learn), "learn_n": len(learn), "optim_s": sum(optim),
+            "optim_n": len(optim), "wall_s": sum(sessions), "sessions": len(sessions)}
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds / 60:.1f} min"
+
+
+def page_title(res: Results, cells: list[Cell]):
+    from swimbench import dynamics
+    from swimbench.model import make_swimmer
+
+    cfg = res.config
+    fig = _figure()
+    fig.text(0.05, 0.94, f"swimbench report: {cfg.name}", fontsize=20, weight="bold")
+    fig.text(0.05, 0.905, "Hu & Dear, \"Guided Deep Reinforcement Learning for Articulated "
+                          "Swimming Robots\": Table 1 and figures 2-4 regenerated from runs "
+                          "made by swimbench bench, with seeds, intervals and the optimum.",
+             fontsize=10)
+    fig.text(0.05, 0.88, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
+                         f"    built {time.strftime('%Y-%m-%d %H:%M')}", fontsize=8, color="0.3")
+    low, high = make_swimmer("low"), make_swimmer("high")
+    protocol = [
+        "PROTOCOL (DESIGN.md, paper protocol)",
+        f"step dt = {dynamics.DT} s, action held over the step, RK4",
+        f"episode {dynamics.EPISODE_STEPS} steps ({dynamics.EPISODE_STEPS * dynamics.DT:g} s), "
+        "truncation only",
+        f"initial g = 0, t = 0, alpha0 = ({dynamics.ALPHA0[0]:.3f}, {dynamics.ALPHA0[1]:.3f}) rad",
+        "observation (alpha1, alpha2, theta, t); action alpha_dot, rad/s",
+        f"|alpha_dot| <= v_max = {dynamics.V_MAX} rad/s, |alpha| <= alpha_max = "
+        f"{dynamics.ALPHA_MAX} rad (cut at the limit)",
+        "distance task  R = s (x[t+1] - x[t])",
+        f"energy task    R = s (x[t+1] - x[t]) - beta |a|^2, beta = {dynamics.BETA}",
+        f"scale s = {dynamics.distance_scale('low'):.2f} /m (low), "
+        f"{dynamics.distance_scale('high'):.3f} /m (high): BFG distance = paper's",
+        "",
+        "SWIMMERS (three links, body frame at the centre of link 1)",
+        f"low Re: slender rods, l = {low.link_length} m, k = {low.settings['drag_coefficient']}, "
+        f"drag ratio r = {low.settings['drag_ratio']}",
+        f"   K = diag({', '.join(f'{v:.4g}' for v in low.tensor)})",
+        f"high Re: ellipses a = {high.settings['semi_major']} m, b = "
+        f"{high.settings['semi_minor']} m, rho = {high.settings['fluid_density']} kg/m^3, "
+        "added mass only",
+        f"   K = diag({', '.join(f'{v:.4g}' for v in high.tensor)}), l = 2a = "
+        f"{high.link_length} m",
+        "BFG gait: alpha1 = 0.6 cos t, alpha2 = 0.6 cos(t + 1)",
+    ]
+    learn, opt = cfg.learn, cfg.optimise
+    grid = [
+        "EXPERIMENT (as run)",
+        f"swimmers {', '.join(cfg.swimmers)}; tasks {', '.join(cfg.tasks)}; seeds "
+        f"{', '.join(map(str, cfg.seeds))}",
+        f"methods: {', '.join(res.label(m) for m in res.methods)}",
+        f"learning: {learn.steps:,} steps per trial, evaluation every {learn.eval_every:,}, "
+        f"checkpoint every {learn.checkpoint_every or 'learner default'}",
+        f"BGPS action ranges r = {', '.join(f'{r:g}' for r in learn.action_ranges)} rad/s",
+        f"optimisation: Optimal-{opt.harmonics}; sweep N = "
+        f"{', '.join(map(str, opt.sweep)) or 'none'}; {opt.starts} random starts per solve; "
+        f"ceiling {'yes' if opt.ceiling else 'no'}",
+    ]
+    sample = next((t.metrics for ts in res.trials.values() for t in ts if t.finished), None)
+    if sample and isinstance(sample.get("config"), dict):
+        shown = {k: v for k, v in sample["config"].items()
+                 if k not in ("swimmer", "task", "seed", "method", "action_range", "baseline",
+                              "optimum_dir")}
+        grid.append("learner settings (first finished run): " + ", ".join(
+            f"{k}={v}" for k, v in shown.items()))
+    ct = _compute_time(res)
+    planned = sum(c.planned for c in cells)
+    finished = sum(len(c.values) for c in cells)
+    machine = res.bench.get("machine", {})
+    vers = dict(res.bench.get("versions", {}))
+    if sample:
+        vers.update({k: v for k, v in (sample.get("versions") or {}).items() if k not in vers})
+    provenance = [
+        "PROVENANCE",
+        f"machine: {machine.get('cpu', '?')}, {machine.get('cpus', '?')} CPUs, "
+        f"{machine.get('memory_gib', '?')} GiB; {machine.get('os', '?')}",
+        f"compute: learning {_hours(ct['learn_s'])} ({ct['learn_n']} runs), optimisation "
+        f"{_hours(ct['optim_s'])} ({ct['optim_n']} solves); bench wall time "
+        f"{_hours(ct['wall_s'])} over {ct['sessions']} session(s)",
+        f"table cells: {finished} of {planned} trials finished"
+        + ("" if finished == planned else f" ({planned - finished} not run)"),
+        "versions: " + ", ".join(f"{k} {v}" for k, v in vers.items() if k != "platform"),
+    ]
+    y = 0.83
+    for block in (protocol, grid, provenance):
+        for k, line in enumerate(block):
+            fig.text(0.05, y, line, fontsize=8.5 if k else 9.5, family="monospace",
+                     weight="bold" if k == 0 else "normal", wrap=True)
+            y -= 0.024
+        y -= 0.012
+    return fig
+
+
+# ---------------------------------------------------------------------------------- page 2
+
+def page_curvature(res: Results, cells: list[Cell]):
+    from swimbench.dynamics import ALPHA_MAX, rollout
+    from swimbench.gaits import bfg
+    from swimbench.model import make_swimmer
+    from swimbench.reports.maps import plot_curvature
+
+    fig = _figure()
+    axes = fig.subplots(1, 2)
+    n = res.config.optimise.harmonics
+    for ax, swimmer in zip(axes, ("low", "high")):
+        model = make_swimmer(swimmer)
+        loops = [(bfg(), "BFG", "tab:green")]
+        absent = []
+        for task, colour in (("distance", "tab:orange"), ("energy", "tab:purple")):
+            gait = _gait(res, swimmer, task) if task in res.config.tasks else None
+            if gait is not None:
+                loops.append((gait, f"Optimal-{n} ({task})", colour))
+            elif task in res.config.tasks and swimmer in res.config.swimmers:
+                absent.append(f"Optimal-{n} ({task}): not run")
+        image = plot_curvature(ax, model, loops=loops, alpha_max=ALPHA_MAX)
+        ceiling = res.ceiling.get((swimmer, "distance"))
+        if ceiling is not None:
+            shape = rollout(model, np.asarray(ceiling["actions"]))["states"][:, 3:]
+            ax.plot(shape[:, 0], shape[:, 1], color="k", lw=0.6, alpha=0.7,
+                    label="ceiling (distance), whole episode")
+            ax.legend(loc="lower left", fontsize=7)
+        if absent:
+            ax.text(0.02, 0.98, "\n".join(absent), transform=ax.transAxes, va="top", fontsize=8,
+                    color="0.2", bbox=dict(fc="w", alpha=0.8))
+        fig.colorbar(image, ax=ax, shrink=0.7, label="dA$_x$")
+    fig.suptitle("Figure 2: body-x curvature dA$_x$ of both swimmers, zero contour in black, "
+                 "joint limits dashed. Arrows give each loop's direction; its body-x displacement "
+                 "per cycle is the integral of -dA$_x$ over the area it encloses "
+                 "(counter-clockwise positive).", fontsize=9, wrap=True)
+    return fig
+
+
+# ---------------------------------------------------------------------------------- page 3
+
+def _cell_lines(c: Cell | None, bold: bool) -> list[tuple[str, dict]]:
+    """The four lines of a table cell: our mean, its interval, the paper's value, % of ceiling."""
+    grey = dict(size=6.2, color="0.35")
+    small = dict(size=6.2)
+    if c is None or c.mean is None:
+        paper = "paper n/a" if c is None or c.paper is None else f"paper {c.paper:g}"
+        return [(NOT_RUN, dict(size=7.5, style="italic", color="0.3")), ("", small),
+                (paper, grey), ("", small)]
+    if not is_learned(c.method):
+        spread = "exact (gait)"
+    elif c.ci95 is None:
+        spread = f"n={len(c.values)}, no CI"
+    else:
+        spread = f"± {fmt(c.ci95)}"
+    if c.status == "partial":
+        spread += f" ({len(c.values)}/{c.planned})"
+    ceiling = "ceiling not run" if c.pct_ceiling is None else f"ceiling {c.pct_ceiling:.1f}%"
+    return [(fmt(c.mean), dict(size=7.5, weight="bold" if bold else "normal")), (spread, small),
+            ("paper n/a" if c.paper is None else f"paper {c.paper:g}", grey), (ceiling, small)]
+
+
+def page_table(res: Results, cells: list[Cell]):
+    fig = _figure()
+    ax = fig.add_axes([0, 0, 1, 1])
+    ax.set_axis_off()
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    columns = [*res.methods, "ceiling"]
+    x0, x1, label_w = 0.015, 0.985, 0.07
+    width = (x1 - x0 - label_w) / len(columns)
+    header_h, row_h, line_h = 0.05, 0.105, 0.022
+    best = best_in_row(cells)
+    by = {(c.swimmer, c.task, c.method): c for c in cells}
+    ax.text(x0, 0.965, "Table 1: return of the learned policy after training, mean over seeds "
+                       "± 95% Student-t interval", size=11, weight="bold")
+    ax.text(x0, 0.94, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
+                      f"{res.config.learn.steps:,} steps per trial. Bold: best mean in the row. "
+                      "'paper': Hu & Dear's Table 1 (one trial per cell). 'ceiling': the mean as a "
+                      "percentage of the free-form optimal-control return (last column).",
+            size=7.5, color="0.2")
+    y = 0.91
+    for swimmer in res.config.swimmers:
+        ax.text(x0, y - 0.012, f"{swimmer} Reynolds number swimmer", size=9.5, weight="bold",
+                va="center")
+        top = y - 0.025
+        y = top
+        for k, m in enumerate(columns):
+            label = "Ceiling" if m == "ceiling" else res.label(m)
+            ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2,
+                    label.replace(" (", "\n("), ha="center", va="center", size=7, weight="bold")
+        y -= header_h
+        rows = [top, y]
+        for task in res.config.tasks:
+            ax.text(x0 + 0.006, y - row_h / 2, TASK_NAMES[task], va="center", size=8.5,
+                    weight="bold")
+            for k, m in enumerate(columns):
+                cx = x0 + label_w + (k + 0.5) * width
+                if m == "ceiling":
+                    value = res.ceiling_return(swimmer, task)
+                    lines = [(fmt(value), dict(size=7.5)) if value is not None else
+                             (NOT_RUN, dict(size=7.5, style="italic", color="0.3")),
+                             ("open-loop", dict(size=6.2, color="0.35")),
+                             ("optimum", dict(size=6.2, color="0.35")), ("", {})]
+                else:
+                    lines = _cell_lines(by.get((swimmer, task, m)),
+                                        best.get((swimmer, task)) == m)
+                for j, (text, style) in enumerate(lines):
+                    ax.text(cx, y - 0.016 - j * line_h, text, ha="center", va="center", **style)
+            y -= row_h
+            rows.append(y)
+        ax.hlines(rows, x0, x1, color="k", lw=0.6)
+        xs = [x0, x0 + label_w] + [x0 + label_w + (k + 1) * width for k in range(len(columns))]
+        ax.vlines(xs, y, top, color="k", lw=0.6)
+        ax.vlines(x0 + label_w + len(res.methods) * width, y, top, color="k", lw=1.6)
+        y -= 0.035
+    ax.text(x0, max(y, 0.03), "Gaits (BFG, Optimal-N) are deterministic: one exact value. "
+                              "BGPS-opt: BGPS with the Optimal-N gait as its baseline (this "
+                              "project's extension; not in the paper). 'not run': no finished "
+                              "trial in the results directory. Also written as JSON and CSV "
+                              "beside this PDF.", size=7, color="0.2")
+    return fig
+
+
+# ---------------------------------------------------------------------------------- page 4
+
+def _aligned_curves(trials):
+    """(steps, returns (seeds, points)) on the evaluation steps every finished seed has."""
+    curves = [c for c in (t.curve() for t in trials if t.finished) if c is not None]
+    if not curves:
+        return None
+    common = curves[0]["steps"]
+    for c in curves[1:]:
+        common = np.intersect1d(common, c["steps"])
+    if common.size == 0:
+        return None
+    rows = [c["return"][np.searchsorted(c["steps"], common)] for c in curves]
+    return common, np.stack(rows)
+
+
+def _reference_lines(ax, res: Results, swimmer: str, task: str) -> None:
+    n = res.config.optimise.harmonics
+    refs = (("bfg", "BFG", res.bfg_return(swimmer, task)),
+            ("optimal", f"Optimal-{n}", None if res.evaluations.get(("optimal", swimmer, task))
+             is None else res.evaluations[("optimal", swimmer, task)]["return"]),
+            ("ceiling", "ceiling", res.ceiling_return(swimmer, task)))
+    for key, label, value in refs:
+        if value is not None:
+            ax.axhline(value, label=label, **REF_STYLE[key])
+
+
+def page_curves(res: Results, cells: list[Cell]):
+    cfg = res.config
+    rows = [(m, name) for m, name in (
+        ("bgps", "BGPS on BFG"), ("bgps-optimal", f"BGPS on Optimal-{cfg.optimise.harmonics}"),
+        ("scratch", "from scratch")) if m in cfg.methods or (
+        m == "scratch" and {"ppo", "phase-ddpg"} & set(cfg.methods))]
+    fig = _figure()
+    if not rows:
+        fig.text(0.5, 0.5, "Figure 3: no learning method in this config", ha="center")
+        return fig
+    axes = np.atleast_2d(fig.subplots(len(rows), len(cfg.problems), squeeze=False))
+    for i, (row, name) in enumerate(rows):
+        if row == "scratch":
+            series = [(m, res.label(m), c) for m, c in (("ppo", "tab:gray"),
+                                                        ("phase-ddpg", "tab:olive"))
+                      if m in cfg.methods]
+        else:
+            series = [(f"{row}:{r:g}", f"r = {r:g}", _colour(r, k))
+                      for k, r in enumerate(cfg.learn.action_ranges)]
+        for j, (swimmer, task) in enumerate(cfg.problems):
+            ax = axes[i, j]
+            missing = []
+            for method, label, colour in series:
+                data = _aligned_curves(res.trials.get((swimmer, task, method), []))
+                if data is None:
+                    missing.append(label)
+                    continue
+                steps, returns = data
+                centre, low, high = stats.iqm_band(returns)
+                ax.plot(steps, centre, color=colour, lw=1.3, label=f"{label} (n={len(returns)})")
+                ax.fill_between(steps, low, high, color=colour, alpha=0.2, lw=0)
+            _reference_lines(ax, res, swimmer, task)
+            if missing:
+                ax.text(0.02, 0.02, "not run: " + ", ".join(missing), transform=ax.transAxes,
+                        fontsize=6, color="0.3")
+            ax.set_title(f"{name}: {_problem_title(swimmer, task)}", fontsize=8)
+            ax.tick_params(labelsize=6)
+            ax.xaxis.get_offset_text().set_fontsize(6)
+            if i == len(rows) - 1:
+                ax.set_xlabel("environment steps", fontsize=7)
+            if j == 0:
+                ax.set_ylabel("return (IQM over seeds)", fontsize=7)
+            if j == len(cfg.problems) - 1:
+                ax.legend(fontsize=5.5, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig.suptitle("Figure 3: training curves, IQM over seeds of the deterministic evaluation "
+                 "return, with a 95% bootstrap band (seeds resampled)", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.89, top=0.91, bottom=0.08, hspace=0.45, wspace=0.3)
+    return fig
+
+
+# ---------------------------------------------------------------------------------- page 5
+
+class ActionReplay:
+    """Plays a recorded action sequence open loop: at time t it returns action round(t / dt).
+    The environment is deterministic, so this replays the recorded episode exactly."""
+
+    def __init__(self, actions, dt: float):
+        self.actions = np.asarray(actions, dtype=float)
+        self.dt = dt
+
+    def __call__(self, obs):
+        k = int(round(float(obs[-1]) / self.dt))
+        return self.actions[min(k, len(self.actions) - 1)]
+
+
+def best_policy(res: Results, swimmer: str, task: str):
+    """The finished BGPS trial (either baseline) with the highest final return, or None."""
+    best = None
+    for method in res.methods:
+        if method.startswith("bgps"):
+            for t in res.trials.get((swimmer, task, method), []):
+                if t.finished and (best is None or t.metrics["final_return"] >
+                                   best[1].metrics["final_return"]):
+                    best = (method, t)
+    return best
+
+
+def page_trajectories(res: Results, cells: list[Cell]):
+    from swimbench.drawing import link_segments
+    from swimbench.dynamics import DT
+    from swimbench.evaluation import run_episode
+    from swimbench.gaits import GaitPolicy, bfg
+    from swimbench.model import make_swimmer
+
+    cfg = res.config
+    task = "distance" if "distance" in cfg.tasks else cfg.tasks[0]
+    fig = _figure()
+    axes = fig.subplots(len(cfg.swimmers), 3, squeeze=False,
+                        gridspec_kw={"width_ratios": [1, 1, 1.3]})
+    for i, swimmer in enumerate(cfg.swimmers):
+        model = make_swimmer(swimmer)
+        policies = [("BFG", GaitPolicy(bfg(), DT), dict(color="tab:green", ls="--"))]
+        gait = _gait(res, swimmer, task)
+        if gait is not None:
+            policies.append((f"Optimal-{cfg.optimise.harmonics}", GaitPolicy(gait, DT),
+                             dict(color="tab:brown", ls="-.")))
+        best = best_policy(res, swimmer, task)
+        notes = []
+        if best is not None:
+            method, trial = best
+            record = trial.actions()
+            if record is None:
+                notes.append(f"best BGPS ({res.label(method)}, seed {trial.seed}): no actions.json")
+            else:
+                policies.append((f"best BGPS: {res.label(method)} seed {trial.seed}",
+                                 ActionReplay(record["actions"], DT),
+                                 dict(color="tab:red", ls="-")))
+        else:
+            notes.append("BGPS: not run")
+        runs = []
+        for label, policy, style in policies:
+            ep = run_episode(policy, swimmer, task, record=True)
+            runs.append((label, ep, style))
+            if label.startswith("best BGPS") and not np.isclose(ep["return"], record["return"],
+                                                                rtol=1e-6, atol=1e-6):
+                notes.append(f"replayed return {ep['return']:.2f} differs from the recorded "
+                             f"{record['return']:.2f}")
+        for j in range(2):
+            ax = axes[i, j]
+            for label, ep, style in runs:
+                obs = ep["observations"]
+                ax.plot(obs[:, 3], obs[:, j], lw=1.0, label=f"{label}: {ep['return']:.2f}",
+                        **style)
+            ax.set_title(f"{swimmer} Re, {task}: joint angle $\\alpha_{j + 1}$", fontsize=8)
+            ax.set_xlabel("t (s)", fontsize=7)
+            ax.set_ylabel("rad", fontsize=7)
+            ax.tick_params(labelsize=6)
+        axes[i, 0].legend(fontsize=6, loc="lower left", title="return", title_fontsize=6)
+        ax = axes[i, 2]
+        for label, ep, style in runs:
+            ax.plot(ep["poses"][:, 0], ep["poses"][:, 1], lw=1.0, label=label, **style)
+        label, ep, style = runs[-1]
+        states = np.hstack([ep["poses"], ep["observations"][:, :2]])
+        for k, idx in enumerate(np.linspace(0, len(states) - 1, 6).astype(int)):
+            for seg in link_segments(model, states[idx]):
+                ax.plot(seg[:, 0], seg[:, 1], color=style["color"], lw=1.8,
+                        alpha=0.25 + 0.15 * k, solid_capstyle="round")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{swimmer} Re: path of link 1's centre; swimmer drawn along {label}",
+                     fontsize=8)
+        ax.set_xlabel("x (m)", fontsize=7)
+        ax.set_ylabel("y (m)", fontsize=7)
+        ax.tick_params(labelsize=6)
+        if notes:
+            ax.text(0.02, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize=6.5,
+                    color="0.2")
+    fig.suptitle(f"Figure 4: joint angles and path in the plane ({task} task), best BGPS policy "
+                 "against BFG and the Optimal gait, replayed in the environment", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.08, hspace=0.4, wspace=0.28)
+    return fig
+
+
+# ---------------------------------------------------------------------------------- page 6
+
+def page_optimisation(res: Results, cells: list[Cell]):
+    from swimbench.dynamics import ALPHA_MAX, rollout
+    from swimbench.gaits import FourierGait
+    from swimbench.model import make_swimmer
+    from swimbench.reports.maps import draw_limit_box
+
+    cfg = res.config
+    fig = _figure()
+    axes = fig.subplots(2, len(cfg.problems), squeeze=False)
+    harmonics = cfg.harmonics_needed
+    for j, (swimmer, task) in enumerate(cfg.problems):
+        ax = axes[0, j]
+        found = [(n, res.fourier.get((swimmer, task, n))) for n in harmonics]
+        solved = [(n, r) for n, r in found if r is not None]
+        ceiling = res.ceiling_return(swimmer, task)
+        if solved:
+            ns = [n for n, _ in solved]
+            ax.plot(ns, [r["return"] for _, r in solved], "o-", color="tab:brown",
+                    label="Fourier-N optimum", zorder=3)
+            for n, r in solved:
+                starts = (r.get("starts") or {}).get("returns") or []
+                ax.scatter([n] * len(starts), starts, s=8, color="0.6", zorder=2,
+                           label="random starts" if n == ns[0] else None)
+                if ceiling:
+                    ax.annotate(f"{100 * r['return'] / ceiling:.0f}%", (n, r["return"]),
+                                textcoords="offset points", xytext=(0, 6), ha="center",
+                                fontsize=6)
+        absent = [n for n, r in found if r is None]
+        if absent:
+            ax.text(0.02, 0.02, f"N = {', '.join(map(str, absent))}: not run",
+                    transform=ax.transAxes, fontsize=6.5, color="0.3")
+        if ceiling is None and cfg.optimise.ceiling:
+            ax.text(0.02, 0.1, "ceiling: not run", transform=ax.transAxes, fontsize=6.5,
+                    color="0.3")
+        _reference_lines(ax, res, swimmer, task)
+        ax.set_xticks(list(harmonics) or [1])
+        ax.set_title(_problem_title(swimmer, task), fontsize=8)
+        ax.set_xlabel("harmonics N", fontsize=7)
+        ax.tick_params(labelsize=6)
+        if j == 0:
+            ax.set_ylabel("episode return", fontsize=7)
+        ax.legend(fontsize=5.5, loc="lower right")
+        ax = axes[1, j]
+        model = make_swimmer(swimmer)
+        cmap = __import__("matplotlib").colormaps["copper"]
+        for k, (n, r) in enumerate(solved):
+            gait = FourierGait.from_dict(r)
+            t = np.linspace(0, gait.period, 300)
+            loop = gait(t)
+            ax.plot(loop[:, 0], loop[:, 1], color=cmap(k / max(1, len(solved) - 1)), lw=1,
+                    label=f"N = {n}")
+        record = res.ceiling.get((swimmer, task))
+        if record is not None:
+            shape = rollout(model, np.asarray(record["actions"]))["states"][:, 3:]
+            ax.plot(shape[:, 0], shape[:, 1], color="k", lw=0.6, alpha=0.6, label="ceiling")
+        draw_limit_box(ax, ALPHA_MAX)
+        ax.set_aspect("equal")
+        ax.set_xlim(-1.15, 1.15)
+        ax.set_ylim(-1.15, 1.15)
+        ax.set_title(f"shape-space paths, {_problem_title(swimmer, task)}", fontsize=8)
+        ax.set_xlabel(r"$\alpha_1$ (rad)", fontsize=7)
+        ax.tick_params(labelsize=6)
+        if j == 0:
+            ax.set_ylabel(r"$\alpha_2$ (rad)", fontsize=7)
+        ax.legend(fontsize=5, loc="upper left", ncol=2)
+    fig.suptitle("Optimisation: the best Fourier-N gait against N (each N warm-started from "
+                 "N-1; grey dots are the random starts), set against the free-form ceiling; "
+                 "labels give % of the ceiling", fontsize=9.5)
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.07, hspace=0.35, wspace=0.3)
+    return fig
+
+
+# ---------------------------------------------------------------------------------- page 7
+
+def normalised_scores(res: Results) -> tuple[dict[str, np.ndarray], list[str]]:
+    """method -> returns / ceiling, shape (runs, problems), using the seeds finished in every
+    problem; and notes on what was left out. Gaits have one run."""
+    problems = res.config.problems
+    ceilings = [res.ceiling_return(s, t) for s, t in problems]
+    notes = []
+    if any(c is None for c in ceilings):
+        missing = [f"{s}-{t}" for (s, t), c in zip(problems, ceilings) if c is None]
+        return {}, [f"ceiling not run for {', '.join(missing)}: nothing to normalise by"]
+    scores = {}
+    for method in res.methods:
+        if not is_learned(method):
+            values = [res.scores(s, t, method) for s, t in problems]
+            if all(v.size for v in values):
+                scores[method] = np.array([[v[0] / c for v, c in zip(values, ceilings)]])
+            else:
+                notes.append(f"{res.label(method)}: not run in every problem, left out")
+            continue
+        by_seed = {(s, t): {tr.seed: tr.metrics["final_return"]
+                            for tr in res.trials.get((s, t, method), []) if tr.finished}
+                   for s, t in problems}
+        seeds = [k for k in res.config.seeds if all(k in by_seed[p] for p in problems)]
+        if not seeds:
+            notes.append(f"{res.label(method)}: no seed finished in every problem, left out")
+            continue
+        if len(seeds) < len(res.config.seeds):
+            notes.append(f"{res.label(method)}: {len(seeds)} of {len(res.config.seeds)} seeds "
+                         "finished in every problem")
+        scores[method] = np.array([[by_seed[p][k] / c for p, c in zip(problems, ceilings)]
+                                   for k in seeds])
+    return scores, notes
+
+
+def page_aggregate(res: Results, cells: list[Cell]):
+    fig = _figure()
+    scores, notes = normalised_scores(res)
+    fig.suptitle("Aggregate statistics (rliable): returns as fractions of each problem's "
+                 "ceiling, pooled over the problems; 95% stratified-bootstrap intervals",
+                 fontsize=10)
+    if not scores:
+        fig.text(0.5, 0.5, "\n".join(notes or ["no finished trial"]) + "\n(not run)",
+                 ha="center", va="center", fontsize=11)
+        return fig
+    ax_iqm, ax_poi, ax_prof = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1.1, 1.2]})
+    point, interval = stats.aggregate_iqm(scores)
+    names = list(scores)
+    ys = np.arange(len(names))[::-1]
+    for y, m in zip(ys, names):
+        low, high = interval[m]
+        colour = _colour(action_range(m), 0) if action_range(m) else "0.3"
+        ax_iqm.plot([low, high], [y, y], color=colour, lw=5, alpha=0.5, solid_capstyle="butt")
+        ax_iqm.plot([point[m]], [y], "|", color="k", ms=10)
+        ax_iqm.text(1.02, y, f"{point[m]:.3f}", transform=ax_iqm.get_yaxis_transform(),
+                    va="center", fontsize=6)
+    ax_iqm.set_yticks(ys, [f"{res.label(m)} (n={scores[m].shape[0]})" for m in names],
+                      fontsize=6.5)
+    ax_iqm.axvline(1.0, **REF_STYLE["ceiling"])
+    ax_iqm.set_xlabel("IQM of return / ceiling", fontsize=7)
+    ax_iqm.set_title("interquartile mean", fontsize=9)
+    ax_iqm.tick_params(axis="x", labelsize=6)
+
+    pairs = {}
+    for r in res.config.learn.action_ranges:
+        a, b = f"bgps:{r:g}", f"bgps-optimal:{r:g}"
+        if a in scores and "ppo" in scores:
+            pairs[f"{res.label(a)} > PPO"] = (scores[a], scores["ppo"])
+    for r in res.config.learn.action_ranges:
+        a, b = f"bgps:{r:g}", f"bgps-optimal:{r:g}"
+        if a in scores and b in scores:
+            pairs[f"{res.label(b)} > {res.label(a)}"] = (scores[b], scores[a])
+    if pairs:
+        p_point, p_interval = stats.probability_of_improvement(pairs)
+        ys = np.arange(len(pairs))[::-1]
+        for y, name in zip(ys, pairs):
+            low, high = p_interval[name]
+            ax_poi.plot([low, high], [y, y], color="tab:blue", lw=5, alpha=0.5,
+                        solid_capstyle="butt")
+            ax_poi.plot([p_point[name]], [y], "|", color="k", ms=10)
+            ax_poi.text(1.02, y, f"{p_point[name]:.2f}", transform=ax_poi.get_yaxis_transform(),
+                        va="center", fontsize=6)
+        ax_poi.set_yticks(ys, list(pairs), fontsize=6.5)
+        ax_poi.axvline(0.5, color="0.5", ls="--", lw=0.8)
+        ax_poi.set_xlim(0, 1)
+    else:
+        ax_poi.text(0.5, 0.5, "needs BGPS with PPO, or BGPS on both baselines\n(not run)",
+                    ha="center", va="center", fontsize=8, transform=ax_poi.transAxes)
+    ax_poi.set_title("probability of improvement P(X > Y)", fontsize=9)
+    ax_poi.set_xlabel("P(X > Y)", fontsize=7)
+    ax_poi.tick_params(axis="x", labelsize=6)
+
+    shown = [m for m in names if not m.startswith("bgps")]
+    for family in ("bgps", "bgps-optimal"):
+        members = [m for m in names if m.split(":")[0] == family]
+        if members:
+            shown.append(max(members, key=lambda m: point[m]))
+    taus = np.linspace(0.0, 1.1, 56)
+    profiles, bands = stats.performance_profiles({m: scores[m] for m in shown}, taus)
+    for k, m in enumerate(shown):
+        ax_prof.plot(taus, profiles[m], color=f"C{k}", lw=1.3, label=res.label(m))
+        ax_prof.fill_between(taus, bands[m][0], bands[m][1], color=f"C{k}", alpha=0.15, lw=0)
+    ax_prof.set_xlabel(r"normalised score $\tau$ (return / ceiling)", fontsize=7)
+    ax_prof.set_ylabel(r"fraction of runs with score > $\tau$", fontsize=7)
+    ax_prof.set_title("performance profiles (BGPS: best range by IQM)", fontsize=9)
+    ax_prof.legend(fontsize=6)
+    ax_prof.tick_params(labelsize=6)
+    if notes:
+        fig.text(0.02, 0.02, "; ".join(notes), fontsize=6.5, color="0.3", wrap=True)
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.88, bottom=0.12, wspace=0.75)
+    return fig
+
+
+# ---------------------------------------------------------------------------------- page 8
+
+def page_verdicts(res: Results, cells: list[Cell]):
+    fig = _figure()
+    verdicts = judge(cells, res.config.problems, res.config.learn.action_ranges)
+    fig.text(0.05, 0.93, "Verdicts: the paper's claims on our runs", fontsize=14, weight="bold")
+    fig.text(0.05, 0.9, f"{res.config.name}: {len(res.config.seeds)} seed(s) per cell, "
+                        f"{res.config.learn.steps:,} steps per trial (the paper: one trial, "
+                        "2,500,000 steps). A claim is reproduced when it holds in every "
+                        "problem.", fontsize=8.5, color="0.25")
+    y = 0.84
+    colours = {"reproduced": "tab:green", "not reproduced": "tab:red",
+               "cannot be judged": "0.4"}
+    for k, v in enumerate(verdicts, 1):
+        fig.text(0.05, y, f"{k}. {v.claim}", fontsize=11, weight="bold")
+        fig.text(0.95, y, v.status.upper(), fontsize=11, weight="bold", ha="right",
+                 color=colours[v.status])
+        y -= 0.033
+        for line in v.lines:
+            fig.text(0.08, y, line, fontsize=8, family="monospace")
+            y -= 0.024
+        y -= 0.02
+    beaten = [(c, c.mean) for c in cells if c.mean is not None and c.ceiling is not None
+              and is_learned(c.method) and max(c.values) > c.ceiling]
+    if beaten:
+        fig.text(0.05, y, "Warning: a policy beat the ceiling, so that ceiling is a local "
+                          "optimum: " + ", ".join(f"{c.swimmer}-{c.task} {c.label}"
+                                                   for c, _ in beaten), fontsize=8.5,
+                 color="tab:red")
+        y -= 0.03
+    fig.text(0.05, max(y, 0.05), "How each claim is judged: see swimbench/reports/verdicts.py "
+                                 "(small range: r <= 0.2; intervals are 95% Student-t over "
+                                 "seeds, or bootstrap for differences).", fontsize=7.5,
+             color="0.3")
+    return fig
+
+
+PAGES = (page_title, page_curvature, page_table, page_curves, page_trajectories,
+         page_optimisation, page_aggregate, page_verdicts)
+
+
+def table_paths(output: Path) -> tuple[Path, Path]:
+    return (output.with_name(f"{output.stem}-table1.json"),
+            output.with_name(f"{output.stem}-table1.csv"))
+
+
+def write_report(results_dir, output) -> list[Path]:
+    """Build the PDF (and the table as JSON and CSV beside it). Returns the paths written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    res = load_results(results_dir)
+    cells = build_table(res)
+    output = Path(output)
+    if output.suffix.lower() != ".pdf":
+        raise ValueError(f"{output}: the report is a PDF; give a file name ending in .pdf")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.with_name(f".{output.name}.part")
+    try:
+        with matplotlib.rc_context({"pdf.fonttype": 42, "font.size": 8}):
+            with PdfPages(tmp, metadata={"Title": f"swimbench report: {res.config.name}",
+                                         "Creator": "swimbench report"}) as pdf:
+                for page in PAGES:
+                    pdf.savefig(page(res, cells))
+        os.replace(tmp, output)
+    finally:
+        tmp.unlink(missing_ok=True)
+    json_path, csv_path = table_paths(output)
+    write_table(cells, json_path, csv_path)
+    return [output, json_path, csv_path]

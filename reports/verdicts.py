@@ -1,0 +1,120 @@
+"""The paper's claims, each judged on our runs.
+
+1. BGPS with a small action range beats BFG. Small means r <= 0.2, the ranges of the paper's best
+   cells. In a problem it holds when the best small-range BGPS-on-BFG cell has its whole 95 %
+   interval above the BFG return.
+2. PPO and phase-DDPG, learning from scratch, stay below BFG: both cells' whole 95 % intervals
+   lie below the BFG return.
+3. A smaller action range helps: the BGPS-on-BFG returns at r <= 0.2 exceed those at r >= 0.3, with
+   a 95 % bootstrap interval of the difference of means above 0.
+
+A claim is *reproduced* when it holds in every problem (swimmer x task) of the grid, and *not
+reproduced* otherwise, with the problems where it holds counted. A cell with one seed has no
+interval; its mean is used and the verdict says so. A claim that needs a cell nobody ran cannot be
+judged and says which cell is missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swimbench.reports.table import Cell, fmt
+
+SMALL = 0.2  #: rad/s: action ranges at or below this count as small
+
+
+@dataclass
+class Verdict:
+    claim: str
+    status: str                        # "reproduced", "not reproduced", "cannot be judged"
+    lines: list[str] = field(default_factory=list)  # the evidence, one line per problem
+
+
+def _interval(c: Cell) -> tuple[float, float]:
+    half = c.ci95 or 0.0
+    return c.mean - half, c.mean + half
+
+
+def _seeds_note(*cells: Cell) -> str:
+    return " (one seed: no interval)" if any(c.ci95 is None and c.planned > 1 for c in cells) \
+        else ""
+
+
+def _conclude(claim: str, lines: list[str], held: list[bool], missing: list[str]) -> Verdict:
+    if missing:
+        return Verdict(claim, "cannot be judged",
+                       lines + [f"not run: {', '.join(sorted(set(missing)))}"])
+    status = "reproduced" if held and all(held) else "not reproduced"
+    lines.append(f"holds in {sum(held)} of {len(held)} problems")
+    return Verdict(claim, status, lines)
+
+
+def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Verdict]:
+    by = {(c.swimmer, c.task, c.method): c for c in cells}
+    small = [r for r in action_ranges if r <= SMALL + 1e-12]
+    large = [r for r in action_ranges if r > SMALL + 1e-12]
+    verdicts = []
+
+    # 1. small-range BGPS beats BFG
+    lines, held, missing = [], [], []
+    for s, t in problems:
+        bfg = by.get((s, t, "bfg"))
+        cands = [by.get((s, t, f"bgps:{r:g}")) for r in small]
+        run = [c for c in cands if c is not None and c.mean is not None]
+        if bfg is None or bfg.mean is None or not run:
+            missing += [f"{s}-{t} " + ("BFG" if bfg is None or bfg.mean is None
+                                       else "BGPS r<=0.2")]
+            continue
+        best = max(run, key=lambda c: c.mean)
+        ok = _interval(best)[0] > bfg.mean
+        held.append(ok)
+        lines.append(f"{s} Re {t}: best small range {best.label} {fmt(best.mean)}"
+                     f" ± {fmt(best.ci95) if best.ci95 is not None else '-'} vs BFG "
+                     f"{fmt(bfg.mean)}: {'above' if ok else 'not above'}{_seeds_note(best)}")
+    claim = "BGPS with a small action range (r <= 0.2) beats BFG"
+    verdicts.append(_conclude(claim, lines, held, missing) if small else
+                    Verdict(claim, "cannot be judged", ["no action range <= 0.2 in the config"]))
+
+    # 2. PPO and phase-DDPG from scratch stay below BFG
+    lines, held, missing = [], [], []
+    for s, t in problems:
+        bfg = by.get((s, t, "bfg"))
+        scratch = [by.get((s, t, m)) for m in ("ppo", "phase-ddpg")]
+        absent = [m for m, c in zip(("PPO", "phase-DDPG"), scratch) if c is None or c.mean is None]
+        if bfg is None or bfg.mean is None or absent:
+            missing += [f"{s}-{t} {m}" for m in (absent or ["BFG"])]
+            continue
+        ok = all(_interval(c)[1] < bfg.mean for c in scratch)
+        held.append(ok)
+        parts = ", ".join(f"{c.label} {fmt(c.mean)}" for c in scratch)
+        lines.append(f"{s} Re {t}: {parts} vs BFG {fmt(bfg.mean)}: "
+                     f"{'both below' if ok else 'not both below'}{_seeds_note(*scratch)}")
+    verdicts.append(_conclude("PPO and phase-DDPG from scratch stay below BFG", lines, held,
+                              missing))
+
+    # 3. a smaller action range helps
+    lines, held, missing = [], [], []
+    rng = np.random.default_rng(seed)
+    for s, t in problems if small and large else ():
+        groups = []
+        for rs in (small, large):
+            keys = [(s, t, f"bgps:{r:g}") for r in rs]
+            groups.append(np.array([v for k in keys if k in by for v in by[k].values]))
+        if any(g.size == 0 for g in groups):
+            missing.append(f"{s}-{t} BGPS " + ("r<=0.2" if groups[0].size == 0 else "r>=0.3"))
+            continue
+        a, b = groups
+        boot = (rng.choice(a, (2000, a.size)).mean(1) - rng.choice(b, (2000, b.size)).mean(1))
+        low = np.percentile(boot, 2.5)
+        ok = low > 0
+        held.append(ok)
+        lines.append(f"{s} Re {t}: mean at r<=0.2 {fmt(a.mean())} vs r>=0.3 {fmt(b.mean())}; "
+                     f"difference {fmt(a.mean() - b.mean())}, 95% CI lower end {fmt(low)}: "
+                     f"{'helps' if ok else 'not shown'}")
+    claim = "A smaller action range helps (BGPS on BFG, r <= 0.2 against r >= 0.3)"
+    verdicts.append(_conclude(claim, lines, held, missing) if small and large else
+                    Verdict(claim, "cannot be judged",
+                            ["needs action ranges both <= 0.2 and >= 0.3 in the config"]))
+    return verdicts

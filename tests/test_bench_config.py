@@ -1,0 +1,92 @@
+"""Experiment configs: the shipped grids, and one-line errors for bad files (exit code 2)."""
+
+from pathlib import Path
+
+import pytest
+
+from swimbench.cli import main
+from swimbench.reports.bench import plan
+from swimbench.reports.config import ConfigError, load_config
+from swimbench.reports.paper import TABLE1
+from swimbench.reports.results import method_ids
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+PAPER_RANGES = (0.6, 0.3, 0.2, 0.15, 0.1)
+
+
+def test_paper_config_is_the_papers_grid():
+    cfg = load_config(CONFIGS / "paper.toml")
+    assert cfg.swimmers == ("low", "high") and cfg.tasks == ("distance", "energy")
+    assert cfg.seeds == (0, 1, 2, 3, 4)
+    assert cfg.learn.steps == 2_500_000 and cfg.learn.eval_every == 25_000
+    assert cfg.learn.action_ranges == PAPER_RANGES
+    assert cfg.optimise.harmonics == 3 and cfg.optimise.sweep == (1, 2, 3, 4, 5)
+    ids = method_ids(cfg)
+    assert ids[:4] == ["bfg", "optimal", "ppo", "phase-ddpg"]
+    assert ids[4:9] == [f"bgps:{r:g}" for r in PAPER_RANGES]
+    assert ids[9:] == [f"bgps-optimal:{r:g}" for r in PAPER_RANGES]
+    # every column of the paper's table is a column of ours
+    assert set(TABLE1["low"]["distance"]) <= set(ids)
+
+
+def test_quick_config_has_the_same_shape_with_smaller_budgets():
+    paper, quick = load_config(CONFIGS / "paper.toml"), load_config(CONFIGS / "quick.toml")
+    for attr in ("swimmers", "tasks", "methods"):
+        assert getattr(quick, attr) == getattr(paper, attr)
+    assert quick.learn.action_ranges == paper.learn.action_ranges
+    assert quick.optimise.harmonics == paper.optimise.harmonics
+    assert quick.optimise.sweep == paper.optimise.sweep
+    assert quick.learn.steps < paper.learn.steps / 100 and len(quick.seeds) < len(paper.seeds)
+    assert {j.kind for j in plan(quick)} == {j.kind for j in plan(paper)}
+
+
+def test_plan_puts_optimisations_first_and_bgps_optimal_after_its_gait():
+    jobs = plan(load_config(CONFIGS / "quick.toml"))
+    kinds = [j.kind for j in jobs]
+    assert kinds.index("learn") > max(i for i, k in enumerate(kinds) if k == "fourier")
+    keys = {j.key for j in jobs}
+    assert len(keys) == len(jobs)
+    for job in jobs:
+        assert set(job.deps) <= keys
+        if job.kind == "learn" and job.params["method"] == "bgps-optimal":
+            assert job.deps == (f"fourier {job.swimmer}-{job.task} h3",)
+    # 4 problems x (2 scratch methods + 2 baselines x 5 ranges) x 2 seeds
+    assert kinds.count("learn") == 4 * 12 * 2
+
+
+@pytest.mark.parametrize("text, key", [
+    ("nmae = 'x'\n", "'nmae'"),
+    ("[learn]\nstep = 10\n", "'learn.step'"),
+    ("[optimise]\nceiling = 'yes'\n", "optimise.ceiling"),
+    ("methods = ['bfg', 'ddpg']\n", "'ddpg'"),
+    ("[learn]\nsteps = -5\n", "learn.steps"),
+    ("[learn]\naction_ranges = [0.1, 0.9]\n", "learn.action_ranges"),
+    ("seeds = 'five'\n", "seeds"),
+    ("seeds = 0\n", "seeds"),
+    ("swimmers = ['low', 'medium']\n", "'medium'"),
+    ("[learn]\neval_every = 1_000_000\nsteps = 1000\n", "learn.eval_every"),
+    ("learn = 3\n", "learn"),
+    ("name = \n", "not valid TOML"),
+])
+def test_bad_config_is_one_line_naming_file_and_key(tmp_path, capsys, text, key):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="bad.toml"):
+        load_config(path)
+    assert main(["bench", str(path), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("swimbench: error: ") and str(path) in err and key in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_config_file(tmp_path, capsys):
+    assert main(["bench", str(tmp_path / "nope.toml"), "--dry-run"]) == 2
+    assert "no such config file" in capsys.readouterr().err
+
+
+def test_bad_workers_is_an_argument_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", str(CONFIGS / "quick.toml"), "--workers", "0"])
+    assert exc.value.code == 2
+    assert "--workers" in capsys.readouterr().err

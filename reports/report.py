@@ -20,6 +20,7 @@ printed "not run".
 from __future__ import annotations
 
 import os
+import textwrap
 import time
 from pathlib import Path
 
@@ -87,9 +88,10 @@ def page_title(res: Results, cells: list[Cell]):
     fig.text(0.05, 0.94, f"swimbench report: {cfg.name}", fontsize=20, weight="bold")
     fig.text(0.05, 0.905, "Hu & Dear, \"Guided Deep Reinforcement Learning for Articulated "
                           "Swimming Robots\": Table 1 and figures 2-4 regenerated from runs "
-                          "made by swimbench bench, with seeds, intervals and the optimum.",
-             fontsize=10)
-    fig.text(0.05, 0.88, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
+                          "made by swimbench bench,\nwith several seeds per cell, confidence "
+                          "intervals, and every score set against the optimum.", fontsize=10,
+             va="top")
+    fig.text(0.05, 0.855, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
                          f"    built {time.strftime('%Y-%m-%d %H:%M')}", fontsize=8, color="0.3")
     low, high = make_swimmer("low"), make_swimmer("high")
     protocol = [
@@ -105,7 +107,8 @@ def page_title(res: Results, cells: list[Cell]):
         f"energy task    R = s (x[t+1] - x[t]) - beta |a|^2, beta = {dynamics.BETA}",
         f"scale s = {dynamics.distance_scale('low'):.2f} /m (low), "
         f"{dynamics.distance_scale('high'):.3f} /m (high): BFG distance = paper's",
-        "",
+    ]
+    swimmers = [
         "SWIMMERS (three links, body frame at the centre of link 1)",
         f"low Re: slender rods, l = {low.link_length} m, k = {low.settings['drag_coefficient']}, "
         f"drag ratio r = {low.settings['drag_ratio']}",
@@ -155,13 +158,15 @@ def page_title(res: Results, cells: list[Cell]):
         + ("" if finished == planned else f" ({planned - finished} not run)"),
         "versions: " + ", ".join(f"{k} {v}" for k, v in vers.items() if k != "platform"),
     ]
-    y = 0.83
-    for block in (protocol, grid, provenance):
-        for k, line in enumerate(block):
-            fig.text(0.05, y, line, fontsize=8.5 if k else 9.5, family="monospace",
-                     weight="bold" if k == 0 else "normal", wrap=True)
-            y -= 0.024
-        y -= 0.012
+    for x, blocks in ((0.04, (protocol, swimmers)), (0.52, (grid, provenance))):
+        y = 0.83
+        for block in blocks:
+            for k, line in enumerate(block):
+                for part in textwrap.wrap(line, 78, subsequent_indent="   ") or [""]:
+                    fig.text(x, y, part, fontsize=8 if k else 9, family="monospace",
+                             weight="bold" if k == 0 else "normal")
+                    y -= 0.026
+            y -= 0.02
     return fig
 
 
@@ -174,6 +179,7 @@ def page_curvature(res: Results, cells: list[Cell]):
     from swimbench.reports.maps import plot_curvature
 
     fig = _figure()
+    fig.set_layout_engine("constrained")
     axes = fig.subplots(1, 2)
     n = res.config.optimise.harmonics
     for ax, swimmer in zip(axes, ("low", "high")):
@@ -187,16 +193,17 @@ def page_curvature(res: Results, cells: list[Cell]):
             elif task in res.config.tasks and swimmer in res.config.swimmers:
                 absent.append(f"Optimal-{n} ({task}): not run")
         image = plot_curvature(ax, model, loops=loops, alpha_max=ALPHA_MAX)
+        image.set_rasterized(True)  # a vector mesh shows seams between its cells in viewers
         ceiling = res.ceiling.get((swimmer, "distance"))
         if ceiling is not None:
             shape = rollout(model, np.asarray(ceiling["actions"]))["states"][:, 3:]
-            ax.plot(shape[:, 0], shape[:, 1], color="k", lw=0.6, alpha=0.7,
+            ax.plot(shape[:, 0], shape[:, 1], color="magenta", lw=0.7, alpha=0.8,
                     label="ceiling (distance), whole episode")
             ax.legend(loc="lower left", fontsize=7)
         if absent:
             ax.text(0.02, 0.98, "\n".join(absent), transform=ax.transAxes, va="top", fontsize=8,
                     color="0.2", bbox=dict(fc="w", alpha=0.8))
-        fig.colorbar(image, ax=ax, shrink=0.7, label="dA$_x$")
+        fig.colorbar(image, ax=ax, shrink=0.6, label="dA$_x$")
     fig.suptitle("Figure 2: body-x curvature dA$_x$ of both swimmers, zero contour in black, "
                  "joint limits dashed. Arrows give each loop's direction; its body-x displacement "
                  "per cycle is the integral of -dA$_x$ over the area it encloses "
@@ -208,22 +215,21 @@ def page_curvature(res: Results, cells: list[Cell]):
 
 def _cell_lines(c: Cell | None, bold: bool) -> list[tuple[str, dict]]:
     """The four lines of a table cell: our mean, its interval, the paper's value, % of ceiling."""
-    grey = dict(size=6.2, color="0.35")
-    small = dict(size=6.2)
+    grey = dict(size=6.8, color="0.35")
+    small = dict(size=6.8)
     if c is None or c.mean is None:
         paper = "paper n/a" if c is None or c.paper is None else f"paper {c.paper:g}"
-        return [(NOT_RUN, dict(size=7.5, style="italic", color="0.3")), ("", small),
+        return [(NOT_RUN, dict(size=8.5, style="italic", color="0.3")), ("", small),
                 (paper, grey), ("", small)]
     if not is_learned(c.method):
         spread = "exact (gait)"
     elif c.ci95 is None:
-        spread = f"n={len(c.values)}, no CI"
+        spread = f"{len(c.values)} of {c.planned} seeds"
     else:
-        spread = f"± {fmt(c.ci95)}"
-    if c.status == "partial":
-        spread += f" ({len(c.values)}/{c.planned})"
+        spread = f"± {fmt(c.ci95)}" + (f" ({len(c.values)}/{c.planned})"
+                                       if c.status == "partial" else "")
     ceiling = "ceiling not run" if c.pct_ceiling is None else f"ceiling {c.pct_ceiling:.1f}%"
-    return [(fmt(c.mean), dict(size=7.5, weight="bold" if bold else "normal")), (spread, small),
+    return [(fmt(c.mean), dict(size=8.5, weight="bold" if bold else "normal")), (spread, small),
             ("paper n/a" if c.paper is None else f"paper {c.paper:g}", grey), (ceiling, small)]
 
 
@@ -236,7 +242,7 @@ def page_table(res: Results, cells: list[Cell]):
     columns = [*res.methods, "ceiling"]
     x0, x1, label_w = 0.015, 0.985, 0.07
     width = (x1 - x0 - label_w) / len(columns)
-    header_h, row_h, line_h = 0.05, 0.105, 0.022
+    header_h, row_h, line_h = 0.055, 0.135, 0.028
     best = best_in_row(cells)
     by = {(c.swimmer, c.task, c.method): c for c in cells}
     ax.text(x0, 0.965, "Table 1: return of the learned policy after training, mean over seeds "
@@ -255,7 +261,7 @@ def page_table(res: Results, cells: list[Cell]):
         for k, m in enumerate(columns):
             label = "Ceiling" if m == "ceiling" else res.label(m)
             ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2,
-                    label.replace(" (", "\n("), ha="center", va="center", size=7, weight="bold")
+                    label.replace(" (", "\n("), ha="center", va="center", size=7.5, weight="bold")
         y -= header_h
         rows = [top, y]
         for task in res.config.tasks:
@@ -265,15 +271,15 @@ def page_table(res: Results, cells: list[Cell]):
                 cx = x0 + label_w + (k + 0.5) * width
                 if m == "ceiling":
                     value = res.ceiling_return(swimmer, task)
-                    lines = [(fmt(value), dict(size=7.5)) if value is not None else
-                             (NOT_RUN, dict(size=7.5, style="italic", color="0.3")),
-                             ("open-loop", dict(size=6.2, color="0.35")),
-                             ("optimum", dict(size=6.2, color="0.35")), ("", {})]
+                    lines = [(fmt(value), dict(size=8.5)) if value is not None else
+                             (NOT_RUN, dict(size=8.5, style="italic", color="0.3")),
+                             ("open-loop", dict(size=6.8, color="0.35")),
+                             ("optimum", dict(size=6.8, color="0.35")), ("", {})]
                 else:
                     lines = _cell_lines(by.get((swimmer, task, m)),
                                         best.get((swimmer, task)) == m)
                 for j, (text, style) in enumerate(lines):
-                    ax.text(cx, y - 0.016 - j * line_h, text, ha="center", va="center", **style)
+                    ax.text(cx, y - 0.025 - j * line_h, text, ha="center", va="center", **style)
             y -= row_h
             rows.append(y)
         ax.hlines(rows, x0, x1, color="k", lw=0.6)
@@ -283,9 +289,9 @@ def page_table(res: Results, cells: list[Cell]):
         y -= 0.035
     ax.text(x0, max(y, 0.03), "Gaits (BFG, Optimal-N) are deterministic: one exact value. "
                               "BGPS-opt: BGPS with the Optimal-N gait as its baseline (this "
-                              "project's extension; not in the paper). 'not run': no finished "
-                              "trial in the results directory. Also written as JSON and CSV "
-                              "beside this PDF.", size=7, color="0.2")
+                              "project's extension; not in the paper).\n'not run': no finished "
+                              "trial in the results directory. The table is also written as "
+                              "JSON and CSV beside this PDF.", size=7.5, color="0.2", va="top")
     return fig
 
 
@@ -449,13 +455,13 @@ def page_trajectories(res: Results, cells: list[Cell]):
             ax.plot(ep["poses"][:, 0], ep["poses"][:, 1], lw=1.0, label=label, **style)
         label, ep, style = runs[-1]
         states = np.hstack([ep["poses"], ep["observations"][:, :2]])
-        for k, idx in enumerate(np.linspace(0, len(states) - 1, 6).astype(int)):
+        for k, idx in enumerate(np.linspace(0, len(states) - 1, 4).astype(int)):
             for seg in link_segments(model, states[idx]):
-                ax.plot(seg[:, 0], seg[:, 1], color=style["color"], lw=1.8,
-                        alpha=0.25 + 0.15 * k, solid_capstyle="round")
+                ax.plot(seg[:, 0], seg[:, 1], color=style["color"], lw=1.0,
+                        alpha=0.3 + 0.2 * k, solid_capstyle="round")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(f"{swimmer} Re: path of link 1's centre; swimmer drawn along {label}",
-                     fontsize=8)
+        ax.set_title(f"{swimmer} Re: path of link 1's centre (links: last policy, t = 0, "
+                     "13, 27, 40 s)", fontsize=8)
         ax.set_xlabel("x (m)", fontsize=7)
         ax.set_ylabel("y (m)", fontsize=7)
         ax.tick_params(labelsize=6)
@@ -535,9 +541,9 @@ def page_optimisation(res: Results, cells: list[Cell]):
         if j == 0:
             ax.set_ylabel(r"$\alpha_2$ (rad)", fontsize=7)
         ax.legend(fontsize=5, loc="upper left", ncol=2)
-    fig.suptitle("Optimisation: the best Fourier-N gait against N (each N warm-started from "
-                 "N-1; grey dots are the random starts), set against the free-form ceiling; "
-                 "labels give % of the ceiling", fontsize=9.5)
+    fig.suptitle("Optimisation: return of the Fourier-N optimum against N (each N warm-started "
+                 "from N-1; grey: the random starts; labels: % of the free-form ceiling)",
+                 fontsize=9.5)
     fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.07, hspace=0.35, wspace=0.3)
     return fig
 
@@ -601,6 +607,7 @@ def page_aggregate(res: Results, cells: list[Cell]):
     ax_iqm.set_yticks(ys, [f"{res.label(m)} (n={scores[m].shape[0]})" for m in names],
                       fontsize=6.5)
     ax_iqm.axvline(1.0, **REF_STYLE["ceiling"])
+    ax_iqm.set_xlim(min(0.0, min(lo for lo, _ in interval.values()) - 0.05), 1.05)
     ax_iqm.set_xlabel("IQM of return / ceiling", fontsize=7)
     ax_iqm.set_title("interquartile mean", fontsize=9)
     ax_iqm.tick_params(axis="x", labelsize=6)
@@ -646,7 +653,7 @@ def page_aggregate(res: Results, cells: list[Cell]):
         ax_prof.fill_between(taus, bands[m][0], bands[m][1], color=f"C{k}", alpha=0.15, lw=0)
     ax_prof.set_xlabel(r"normalised score $\tau$ (return / ceiling)", fontsize=7)
     ax_prof.set_ylabel(r"fraction of runs with score > $\tau$", fontsize=7)
-    ax_prof.set_title("performance profiles (BGPS: best range by IQM)", fontsize=9)
+    ax_prof.set_title("performance profiles\n(BGPS: the best range by IQM)", fontsize=9)
     ax_prof.legend(fontsize=6)
     ax_prof.tick_params(labelsize=6)
     if notes:
@@ -685,7 +692,7 @@ def page_verdicts(res: Results, cells: list[Cell]):
                                                    for c, _ in beaten), fontsize=8.5,
                  color="tab:red")
         y -= 0.03
-    fig.text(0.05, max(y, 0.05), "How each claim is judged: see swimbench/reports/verdicts.py "
+    fig.text(0.05, max(y, 0.05), "How each claim is judged: see swimbench.reports.verdicts "
                                  "(small range: r <= 0.2; intervals are 95% Student-t over "
                                  "seeds, or bootstrap for differences).", fontsize=7.5,
              color="0.3")

@@ -1,6 +1,6 @@
 """Statistics over seeds: Student-t intervals for the table, bootstrap bands for the curves, and
 rliable's aggregate metrics (Agarwal et al., "Deep RL at the Edge of the Statistical Precipice",
-NeurIPS 2021) for the aggregate page.
+NeurIPS 2021) with stratified-bootstrap intervals for the aggregate page.
 
 Scores are episode returns; across problems (swimmer x task) they are compared as fractions of the
 problem's ceiling, the best open-loop return (DESIGN.md, "Reference optima"), so 1.0 is optimal.
@@ -51,47 +51,87 @@ def iqm_band(curves, confidence: float = CONFIDENCE, reps: int = REPS, seed: int
     return centre, low, high
 
 
-def _rliable():
-    import warnings
-
-    # arch (rliable's bootstrap) warns that RandomState is deprecated; the results do not change
-    warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
-    from rliable import library as rly
+def _rliable_metrics():
     from rliable import metrics
 
-    return rly, metrics
+    return metrics
+
+
+def stratified_indices(runs: int, tasks: int, reps: int, rng) -> np.ndarray:
+    """Stratified bootstrap (rliable's ``StratifiedBootstrap``): in every task (problem) the runs
+    are resampled with replacement, independently. Returns run indices (reps, runs, tasks)."""
+    return rng.integers(0, runs, size=(reps, runs, tasks))
+
+
+def _resample(scores: np.ndarray, picks: np.ndarray) -> np.ndarray:
+    return scores[picks, np.arange(scores.shape[1])]  # (reps, runs, tasks)
+
+
+def _percentiles(boot: np.ndarray, confidence: float) -> tuple[np.ndarray, np.ndarray]:
+    tail = (1 - confidence) / 2 * 100
+    low, high = np.percentile(boot, [tail, 100 - tail], axis=0)
+    return low, high
 
 
 def aggregate_iqm(scores: dict[str, np.ndarray], reps: int = REPS, seed: int = 0):
-    """rliable IQM over runs and problems, with stratified-bootstrap CIs.
+    """IQM over all runs and problems (rliable's ``aggregate_iqm``) with 95 % stratified-bootstrap
+    percentile intervals, as rliable's ``get_interval_estimates`` computes them. The bootstrap is
+    vectorised here: rliable's own loop (through arch) took minutes for this grid.
 
     :param scores: method -> normalised scores (runs, problems).
     :return: (point, interval): method -> float, method -> (low, high).
     """
-    rly, metrics = _rliable()
-    point, interval = rly.get_interval_estimates(
-        scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps,
-        confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed))
-    return ({k: float(v[0]) for k, v in point.items()},
-            {k: (float(v[0, 0]), float(v[1, 0])) for k, v in interval.items()})
+    metrics = _rliable_metrics()
+    rng = np.random.default_rng(seed)
+    point, interval = {}, {}
+    for name, x in scores.items():
+        x = np.asarray(x, dtype=float)
+        point[name] = float(metrics.aggregate_iqm(x))
+        boot = _resample(x, stratified_indices(*x.shape, reps, rng))
+        values = iqm(boot.reshape(reps, -1), axis=1)
+        low, high = _percentiles(values, CONFIDENCE)
+        interval[name] = (float(low), float(high))
+    return point, interval
+
+
+def _p_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) averaged over problems, for stacks (..., runs, problems): per problem the
+    Mann-Whitney statistic over all run pairs, ties counted one half (rliable's definition)."""
+    gt = (x[..., :, None, :] > y[..., None, :, :]).mean(axis=(-3, -2))
+    eq = (x[..., :, None, :] == y[..., None, :, :]).mean(axis=(-3, -2))
+    return (gt + 0.5 * eq).mean(axis=-1)
 
 
 def probability_of_improvement(pairs: dict[str, tuple[np.ndarray, np.ndarray]],
                                reps: int = REPS, seed: int = 0):
     """P(X > Y) for each pair "X,Y" -> (scores X, scores Y), each (runs, problems), with
-    stratified-bootstrap CIs. Returns (point, interval) as in :func:`aggregate_iqm`."""
-    rly, metrics = _rliable()
-    point, interval = rly.get_interval_estimates(
-        pairs, metrics.probability_of_improvement, reps=reps,
-        confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed))
-    return ({k: float(np.squeeze(v)) for k, v in point.items()},
-            {k: (float(np.ravel(v)[0]), float(np.ravel(v)[1])) for k, v in interval.items()})
+    stratified-bootstrap intervals (X and Y resampled independently). The point estimate is
+    rliable's ``probability_of_improvement``. Returns (point, interval) as
+    :func:`aggregate_iqm`."""
+    metrics = _rliable_metrics()
+    rng = np.random.default_rng(seed)
+    point, interval = {}, {}
+    for name, (x, y) in pairs.items():
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        point[name] = float(metrics.probability_of_improvement(x, y))
+        bx = _resample(x, stratified_indices(*x.shape, reps, rng))
+        by = _resample(y, stratified_indices(*y.shape, reps, rng))
+        low, high = _percentiles(_p_improvement(bx, by), CONFIDENCE)
+        interval[name] = (float(low), float(high))
+    return point, interval
 
 
 def performance_profiles(scores: dict[str, np.ndarray], taus, reps: int = REPS, seed: int = 0):
-    """Fraction of runs with normalised score > tau, for each tau, with bootstrap CIs.
-    Returns (profiles, intervals): method -> (len(taus),), method -> (2, len(taus))."""
-    rly, _ = _rliable()
-    np.random.seed(seed)  # rliable's profile bootstrap draws from the global generator
-    return rly.create_performance_profile(scores, np.asarray(taus, dtype=float), reps=reps,
-                                          confidence_interval_size=CONFIDENCE)
+    """Score distributions (rliable's performance profiles): the fraction of runs, over all runs
+    and problems, with normalised score > tau, with stratified-bootstrap bands.
+    Returns (profiles, bands): method -> (len(taus),), method -> (2, len(taus))."""
+    taus = np.asarray(taus, dtype=float)
+    rng = np.random.default_rng(seed)
+    profiles, bands = {}, {}
+    for name, x in scores.items():
+        x = np.asarray(x, dtype=float)
+        profiles[name] = (x.reshape(-1, 1) > taus).mean(axis=0)
+        boot = _resample(x, stratified_indices(*x.shape, reps, rng)).reshape(reps, -1)
+        fractions = (boot[:, :, None] > taus).mean(axis=1)  # (reps, taus)
+        bands[name] = np.stack(_percentiles(fractions, CONFIDENCE))
+    return profiles, bands

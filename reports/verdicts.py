@@ -9,9 +9,9 @@
    a 95 % bootstrap interval of the difference of means above 0.
 
 A claim is *reproduced* when it holds in every problem (swimmer x task) of the grid, and *not
-reproduced* otherwise, with the problems where it holds counted. A cell with one seed has no
-interval; its mean is used and the verdict says so. A claim that needs a cell nobody ran cannot be
-judged and says which cell is missing.
+reproduced* as soon as it fails in one, with the problems where it holds counted. A cell with one
+seed has no interval; its mean is used and the verdict says so. A claim that holds wherever it
+could be judged, but needs cells nobody ran, *cannot be judged* and names the missing cells.
 """
 
 from __future__ import annotations
@@ -43,12 +43,14 @@ def _seeds_note(*cells: Cell) -> str:
 
 
 def _conclude(claim: str, lines: list[str], held: list[bool], missing: list[str]) -> Verdict:
+    """Reproduced if it holds in every problem; not reproduced as soon as one judged problem
+    fails; otherwise (it holds wherever it could be judged, but cells are missing) undecided."""
     if missing:
-        return Verdict(claim, "cannot be judged",
-                       lines + [f"not run: {', '.join(sorted(set(missing)))}"])
-    status = "reproduced" if held and all(held) else "not reproduced"
-    lines.append(f"holds in {sum(held)} of {len(held)} problems")
-    return Verdict(claim, status, lines)
+        lines.append(f"not run: {', '.join(sorted(set(missing)))}")
+    lines.append(f"holds in {sum(held)} of {len(held)} problems judged")
+    if not all(held):
+        return Verdict(claim, "not reproduced", lines)
+    return Verdict(claim, "cannot be judged" if missing or not held else "reproduced", lines)
 
 
 def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Verdict]:

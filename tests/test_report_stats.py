@@ -1,0 +1,113 @@
+"""Statistics, table cells and verdicts of the report, on small constructed inputs."""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from swimbench.reports import stats
+from swimbench.reports.config import from_dict
+from swimbench.reports.results import Results, Trial
+from swimbench.reports.table import NOT_RUN, best_in_row, build_table, write_table
+from swimbench.reports.verdicts import judge
+
+
+def test_mean_ci_is_the_student_t_interval():
+    values = np.random.default_rng(1).normal(10, 2, size=5)
+    mean, half = stats.mean_ci(values)
+    low, high = sps.t.interval(0.95, 4, loc=values.mean(), scale=sps.sem(values))
+    assert mean == pytest.approx(values.mean())
+    assert (mean - half, mean + half) == pytest.approx((low, high))
+    assert np.isnan(stats.mean_ci([3.0])[1])
+    with pytest.raises(ValueError):
+        stats.mean_ci([])
+
+
+def test_iqm_band_brackets_the_iqm_and_collapses_without_spread():
+    rng = np.random.default_rng(2)
+    curves = rng.normal(size=(5, 7))
+    centre, low, high = stats.iqm_band(curves)
+    assert np.allclose(centre, sps.trim_mean(curves, 0.25, axis=0))
+    assert np.all(low <= centre + 1e-12) and np.all(centre <= high + 1e-12)
+    same = np.tile(np.arange(7.0), (4, 1))
+    c, lo, hi = stats.iqm_band(same)
+    assert np.allclose(c, np.arange(7)) and np.allclose(lo, c) and np.allclose(hi, c)
+
+
+def test_vectorised_probability_of_improvement_is_rliables():
+    from rliable import metrics
+
+    rng = np.random.default_rng(3)
+    for shape_x, shape_y in (((3, 4), (3, 4)), ((5, 2), (2, 2)), ((1, 4), (4, 4))):
+        x = rng.integers(0, 4, size=shape_x).astype(float)  # integers: ties happen
+        y = rng.integers(0, 4, size=shape_y).astype(float)
+        assert stats._p_improvement(x, y) == pytest.approx(
+            metrics.probability_of_improvement(x, y))
+
+
+def test_stratified_bootstrap_resamples_runs_within_each_problem():
+    x = np.array([[0.0, 10.0], [1.0, 11.0], [2.0, 12.0]])  # column j holds only its own values
+    picks = stats.stratified_indices(3, 2, 500, np.random.default_rng(0))
+    boot = stats._resample(x, picks)
+    assert boot.shape == (500, 3, 2)
+    assert set(np.unique(boot[..., 0])) <= {0.0, 1.0, 2.0}
+    assert set(np.unique(boot[..., 1])) <= {10.0, 11.0, 12.0}
+    point, interval = stats.aggregate_iqm({"a": x})
+    assert interval["a"][0] <= point["a"] <= interval["a"][1]
+    p, i = stats.probability_of_improvement({"a,b": (x + 100, x)})
+    assert p["a,b"] == 1.0 and i["a,b"] == (1.0, 1.0)
+    prof, band = stats.performance_profiles({"a": x}, [-1.0, 5.0, 100.0])
+    assert np.allclose(prof["a"], [1.0, 0.5, 0.0]) and band["a"].shape == (2, 3)
+
+
+def _results(tmp_path: Path, trials: dict, ceiling: float = 200.0) -> Results:
+    """A Results object for low-Re distance only, with BFG at 100 and the given final returns."""
+    config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 2,
+                        "methods": ["bfg", "ppo", "phase-ddpg", "bgps"],
+                        "learn": {"action_ranges": [0.3, 0.1]}})
+    res = Results(out=tmp_path, config=config, bench={})
+    res.evaluations[("bfg", "low", "distance")] = {"return": 100.0}
+    res.ceiling[("low", "distance")] = {"return": ceiling}
+    for method in ("ppo", "phase-ddpg", "bgps:0.3", "bgps:0.1"):
+        values = trials.get(method, [])
+        res.trials[("low", "distance", method)] = [
+            Trial(seed, tmp_path, {"final_return": v} if v is not None else None)
+            for seed, v in zip((0, 1), values + [None] * (2 - len(values)))]
+    return res
+
+
+def test_table_cells_not_run_partial_and_percentages(tmp_path):
+    res = _results(tmp_path, {"ppo": [30.0, 40.0], "bgps:0.3": [90.0], "bgps:0.1": [150, 130]})
+    cells = {c.method: c for c in build_table(res)}
+    assert cells["phase-ddpg"].status == NOT_RUN and cells["phase-ddpg"].mean is None
+    assert cells["bgps:0.3"].status == "partial" and cells["bgps:0.3"].ci95 is None
+    assert cells["ppo"].mean == 35.0 and cells["ppo"].pct_ceiling == pytest.approx(17.5)
+    assert cells["bgps:0.1"].pct_bfg == pytest.approx(140.0)
+    assert cells["ppo"].paper == 31.79 and cells["bgps:0.1"].paper == 130.8
+    assert best_in_row(list(cells.values())) == {("low", "distance"): "bgps:0.1"}
+    write_table(list(cells.values()), tmp_path / "t.json", tmp_path / "t.csv")
+    rows = {r["method"]: r for r in csv.DictReader(open(tmp_path / "t.csv"))}
+    assert rows["phase-ddpg"]["mean"] == NOT_RUN and rows["phase-ddpg"]["status"] == NOT_RUN
+    assert float(rows["ppo"]["mean"]) == 35.0
+    data = json.loads((tmp_path / "t.json").read_text())
+    assert [c["values"] for c in data["cells"] if c["method"] == "bgps:0.1"] == [[150, 130]]
+
+
+def test_verdicts(tmp_path):
+    good = _results(tmp_path, {"ppo": [30.0, 40.0], "phase-ddpg": [5.0, 6.0],
+                               "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
+    v = judge(build_table(good), good.config.problems, good.config.learn.action_ranges)
+    assert [x.status for x in v] == ["reproduced"] * 3
+    assert "152" not in v[0].lines[0] and "151.00" in v[0].lines[0]  # the mean, printed
+    # BGPS at r = 0.1 no better than BFG; PPO above BFG; larger range better
+    bad = _results(tmp_path, {"ppo": [130.0, 140.0], "phase-ddpg": [5.0, 6.0],
+                              "bgps:0.3": [160.0, 170.0], "bgps:0.1": [90.0, 95.0]})
+    v = judge(build_table(bad), bad.config.problems, bad.config.learn.action_ranges)
+    assert [x.status for x in v] == ["not reproduced"] * 3
+    missing = _results(tmp_path, {"ppo": [30.0, 40.0], "bgps:0.3": [60.0, 70.0]})
+    v = judge(build_table(missing), missing.config.problems, missing.config.learn.action_ranges)
+    assert [x.status for x in v] == ["cannot be judged"] * 3
+    assert any("phase-DDPG" in line for line in v[1].lines)

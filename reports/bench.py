@@ -226,10 +226,18 @@ def _evaluate(job: Job, out: Path) -> dict:
 
 
 def _learn(job: Job, out: Path) -> dict:
+    """A learning run: resumed from its checkpoint if it has one; a folder cut off before its
+    first checkpoint holds nothing to resume and is started afresh."""
+    import shutil
+
+    from swimbench.rl.runs import run_state
     from swimbench.rl.train import train
 
     path = job.output(out).parent
-    metrics = train(learn_config(job, out), path, resume=path.exists(), progress=False)
+    state = run_state(path)
+    if state == "new" and path.exists():
+        shutil.rmtree(path)
+    metrics = train(learn_config(job, out), path, resume=state == "partial", progress=False)
     return {"return": metrics["final_return"]}
 
 
@@ -268,19 +276,25 @@ def dataclass_replace(job: Job, **changes) -> Job:
 
 
 def _calibrate(job: Job, out: Path) -> dict:
-    """A short learning run in a scratch folder: the learner's own steps/s measurement."""
+    """A short learning run in a scratch folder, timed from its own curve: seconds per step over
+    its last evaluation interval (past any warm-up, e.g. phase-DDPG's random-action phase, when
+    the run is long enough) and seconds per evaluation episode."""
     import shutil
 
+    from swimbench.reports.results import read_curve
     from swimbench.rl.train import train
 
-    path = out / ".calibration" / job.key.replace(" ", "-")
+    path = out / ".calibration" / job.params["learner"]
     shutil.rmtree(path, ignore_errors=True)
-    start = time.perf_counter()
     metrics = train(learn_config(job, out), path, progress=False)
-    wall = time.perf_counter() - start
+    curve = read_curve(path / "curve.csv")
     shutil.rmtree(path, ignore_errors=True)
-    return {"steps": job.params["steps"], "wall_time_s": wall,
-            "steps_per_second": metrics.get("steps_per_second") or job.params["steps"] / wall}
+    per_eval = metrics["eval_time_s"] / metrics["n_evaluations"]
+    steps = curve["steps"][-1] - curve["steps"][-2]
+    seconds = curve["wall_time_s"][-1] - curve["wall_time_s"][-2] - per_eval
+    return {"steps": int(metrics["steps"]), "interval_steps": int(steps),
+            "seconds_per_step": max(seconds, 0.0) / steps, "seconds_per_evaluation": per_eval,
+            "wall_time_s": metrics["wall_time_s"]}
 
 
 RUNNERS = {"fourier": _fourier, "ceiling": _ceiling, "evaluate": _evaluate, "learn": _learn,
@@ -378,8 +392,8 @@ def default_workers() -> int:
 #: Used only when nothing has been measured yet (no finished optimisation, no benchmark file);
 #: the printed estimate says so. Set from this machine's first runs (see the report of issue 5).
 ASSUMED_SECONDS = {"fourier-start": 10.0, "ceiling": 60.0, "evaluate": 1.0}
-#: steps of the calibration run per learning method (capped at the config's own steps)
-CALIBRATION_STEPS = {"ppo": 20_000, "bgps": 20_000, "phase-ddpg": 3_000}
+#: steps timed by the calibration run of each learner (after its warm-up; capped by the config)
+CALIBRATION_STEPS = 8192
 
 
 @dataclass
@@ -403,16 +417,52 @@ def _learner_kind(method: str) -> str:
     return "bgps" if method.startswith("bgps") else method
 
 
-def _finished_learn_speeds(jobs: list[Job], out: Path) -> dict[str, list[float]]:
-    """Seconds per step of the finished learning runs in ``out``, per learner kind."""
-    found: dict[str, list[float]] = {}
+@dataclass
+class LearnSpeed:
+    """Seconds per environment step while learning, and per evaluation episode."""
+
+    per_step: float
+    per_eval: float
+    source: str
+
+    def trial_seconds(self, steps: int, eval_every: int) -> float:
+        return steps * self.per_step + (math.ceil(steps / eval_every) + 1) * self.per_eval
+
+
+def _speed_of(metrics: dict, source: str) -> LearnSpeed:
+    """Speed of a finished run from its metrics: learning time excludes evaluations and
+    checkpoints."""
+    learning = metrics["wall_time_s"] - metrics["eval_time_s"] - metrics["checkpoint_time_s"]
+    return LearnSpeed(learning / metrics["steps"], metrics["eval_time_s"] /
+                      metrics["n_evaluations"], source)
+
+
+def _finished_speeds(jobs: list[Job], out: Path) -> dict[str, LearnSpeed]:
+    """Median speed of the finished learning runs in ``out``, per learner kind."""
+    found: dict[str, list[LearnSpeed]] = {}
     for job in jobs:
         if job.kind == "learn" and job.done(out):
-            metrics = read_json(job.output(out))
-            if metrics.get("wall_time_s"):
-                found.setdefault(_learner_kind(job.params["method"]), []).append(
-                    metrics["wall_time_s"] / job.params["steps"])
-    return found
+            found.setdefault(_learner_kind(job.params["method"]), []).append(
+                _speed_of(read_json(job.output(out)), ""))
+    return {kind: LearnSpeed(statistics.median(s.per_step for s in speeds),
+                             statistics.median(s.per_eval for s in speeds),
+                             f"median of {len(speeds)} finished run(s) here")
+            for kind, speeds in found.items()}
+
+
+def _calibration_job(kind: str, base: Job) -> Job:
+    """Time ``CALIBRATION_STEPS`` steps after the learner's warm-up (phase-DDPG acts at random
+    for its first ``learning_starts`` steps), or the whole trial if that is shorter."""
+    warm_up = 0
+    if kind == "phase-ddpg":
+        from swimbench.rl.phase_ddpg import PhaseDDPGArgs
+
+        warm_up = PhaseDDPGArgs().learning_starts
+    steps = min(base.params["steps"], warm_up + CALIBRATION_STEPS)
+    first = warm_up if warm_up and warm_up < steps else max(1, steps // 2)
+    return Job(f"calibrate {kind}", "calibrate", base.swimmer, base.task,
+               {**base.params, "learner": kind, "steps": steps, "eval_every": first,
+                "checkpoint_every": None, "seed": 0})
 
 
 def _optimum_seconds(record: dict) -> float | None:
@@ -425,46 +475,36 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True,
     """Estimate every pending job's time from measured speeds (see the module docstring)."""
     pending = [j for j in jobs if not j.done(out)]
     notes = []
-    # learning: seconds per step and set-up seconds per run, per learner kind
-    per_step: dict[str, tuple[float, float, str]] = {}
-    for kind, values in _finished_learn_speeds(jobs, out).items():
-        per_step[kind] = (statistics.median(values), 0.0,
-                          f"median of {len(values)} finished run(s) here")
+    # learning: seconds per step and per evaluation, per learner kind
+    learning = [j for j in pending if j.kind == "learn"]
+    kinds = sorted({_learner_kind(j.params["method"]) for j in learning})
+    speeds = {k: v for k, v in _finished_speeds(jobs, out).items() if k in kinds}
     cal_path = out / CALIBRATION_FILE
     stored = read_json(cal_path) if cal_path.exists() else {}
-    wanted = sorted({_learner_kind(j.params["method"]) for j in pending if j.kind == "learn"}
-                    - set(per_step))
-    missing = [k for k in wanted if k not in stored]
+    missing = [k for k in kinds if k not in speeds and k not in stored]
     if missing and calibrate:
-        template = {_learner_kind(j.params["method"]): j for j in pending if j.kind == "learn"
-                    and j.params["method"] != "bgps-optimal"}
-        cal_jobs = []
-        for kind in missing:
-            if kind in template:
-                base = template[kind]
-                steps = min(base.params["steps"], CALIBRATION_STEPS.get(kind, 10_000))
-                cal_jobs.append(Job(f"calibrate {kind}", "calibrate", base.swimmer, base.task,
-                                    {**base.params, "learner": kind, "steps": steps,
-                                     "eval_every": steps, "checkpoint_every": None, "seed": 0}))
-        if cal_jobs:
-            what = ", ".join(f"{j.params['learner']} {j.params['steps']} steps" for j in cal_jobs)
-            log(f"calibrating the learners' speed: {what} ({backend.workers} worker(s)) ...")
-            for job, result in zip(cal_jobs, run_simple(cal_jobs, out, backend)):
-                stored[job.params["learner"]] = {**result, "workers": backend.workers,
-                                                 "when": time.strftime("%Y-%m-%d %H:%M:%S")}
-            write_json(cal_path, stored)
-    for kind in wanted:
-        if kind in stored:
+        template = {}
+        for job in learning:  # any learn job of the kind will do; BGPS on BFG needs no gait
+            template.setdefault(_learner_kind(job.params["method"]), job)
+            if job.params["method"] == "bgps":
+                template["bgps"] = job
+        cal_jobs = [_calibration_job(kind, template[kind]) for kind in missing]
+        what = ", ".join(f"{j.params['learner']} {j.params['steps']:,} steps" for j in cal_jobs)
+        log(f"calibrating the learners' speed: {what} ({backend.workers} worker(s)) ...",
+            flush=True)
+        for job, result in zip(cal_jobs, run_simple(cal_jobs, out, backend)):
+            stored[job.params["learner"]] = {**result, "workers": backend.workers,
+                                             "when": time.strftime("%Y-%m-%d %H:%M:%S")}
+        write_json(cal_path, stored)
+    for kind in kinds:
+        if kind not in speeds and kind in stored:
             rec = stored[kind]
-            sps = rec["steps_per_second"]
-            setup = max(0.0, rec["wall_time_s"] - rec["steps"] / sps)
-            per_step[kind] = (1.0 / sps, setup, f"calibration run of {rec['steps']} steps "
-                                                f"({rec['when']})")
-    for kind, (sec, setup, source) in sorted(per_step.items()):
-        if kind in wanted or any(_learner_kind(j.params.get("method", "")) == kind
-                                 for j in pending if j.kind == "learn"):
-            notes.append(f"{kind}: {1 / sec:,.0f} steps/s, {setup:.0f} s set-up per run "
-                         f"[{source}]")
+            speeds[kind] = LearnSpeed(rec["seconds_per_step"], rec["seconds_per_evaluation"],
+                                      f"calibration run, {rec['interval_steps']:,} steps timed "
+                                      f"on {rec['workers']} worker(s), {rec['when']}")
+    for kind, speed in sorted(speeds.items()):
+        notes.append(f"{kind}: {1 / speed.per_step:,.0f} steps/s learning, "
+                     f"{speed.per_eval:.2f} s per evaluation [{speed.source}]")
     # optimisation: seconds per Fourier start and per ceiling, from finished files
     fourier_starts, ceilings = [], []
     for job in jobs:
@@ -484,9 +524,9 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True,
     seconds = {}
     for job in pending:
         if job.kind == "learn":
-            sec, setup, _ = per_step.get(_learner_kind(job.params["method"]),
-                                         (math.nan, 0.0, ""))
-            seconds[job.key] = job.params["steps"] * sec + setup
+            speed = speeds.get(_learner_kind(job.params["method"]))
+            seconds[job.key] = math.nan if speed is None else speed.trial_seconds(
+                job.params["steps"], job.params["eval_every"])
         elif job.kind == "fourier":
             seconds[job.key] = opt["fourier-start"] * job.params["starts"]
         elif job.kind in ("ceiling", "ceiling-check"):

@@ -2,6 +2,8 @@
 real environment, fast. Resuming, the results lock and the config guard."""
 
 import json
+import subprocess
+import sys
 
 from benchutil import run_bench, write_config
 
@@ -47,3 +49,14 @@ def test_results_of_another_config_are_refused(tmp_path):
     assert result.returncode == 2
     assert "different config" in result.stderr and "swimmers" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_local_backend_does_not_import_ray(tmp_path):
+    config = write_config(tmp_path / "a.toml", name="a", methods=["bfg"], seeds=1,
+                          swimmers=["low"], tasks=["distance"],
+                          optimise={"sweep": [], "ceiling": False})
+    code = (f"import sys; from swimbench.cli import main; "
+            f"code = main(['bench', {str(config)!r}, '--out', {str(tmp_path / 'out')!r}]); "
+            f"assert code == 0; assert 'ray' not in sys.modules, 'ray was imported'")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr

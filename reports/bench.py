@@ -313,6 +313,10 @@ class LocalBackend:
         import multiprocessing
 
         self.workers = workers
+        # Ending workers on Ctrl-C leaves the pool's queue semaphores to multiprocessing's
+        # resource tracker, which frees them and warns; the warning is noise here.
+        if "ignore::UserWarning:multiprocessing.resource_tracker" not in sys.warnoptions:
+            sys.warnoptions.append("ignore::UserWarning:multiprocessing.resource_tracker")
         self.pool = ProcessPoolExecutor(max_workers=workers,
                                         mp_context=multiprocessing.get_context("spawn"),
                                         initializer=init_worker, initargs=(os.getpid(),))
@@ -328,7 +332,7 @@ class LocalBackend:
         return handle.result()
 
     def close(self, cancel: bool = False) -> None:
-        self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        self.pool.shutdown(wait=True, cancel_futures=cancel)
 
 
 class RayBackend:
@@ -403,6 +407,7 @@ class Estimate:
     seconds: dict[str, float]
     notes: list[str]
     workers: int
+    ran: list[dict] = field(default_factory=list)  # trials run to time their learner
 
     @property
     def compute_s(self) -> float:
@@ -450,19 +455,29 @@ def _finished_speeds(jobs: list[Job], out: Path) -> dict[str, LearnSpeed]:
             for kind, speeds in found.items()}
 
 
-def _calibration_job(kind: str, base: Job) -> Job:
-    """Time ``CALIBRATION_STEPS`` steps after the learner's warm-up (phase-DDPG acts at random
-    for its first ``learning_starts`` steps), or the whole trial if that is shorter."""
-    warm_up = 0
-    if kind == "phase-ddpg":
-        from swimbench.rl.phase_ddpg import PhaseDDPGArgs
+def _warm_up(kind: str) -> int:
+    """Steps before a learner's speed is representative: phase-DDPG acts at random (no gradient
+    steps) for its first ``learning_starts`` steps."""
+    if kind != "phase-ddpg":
+        return 0
+    from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 
-        warm_up = PhaseDDPGArgs().learning_starts
-    steps = min(base.params["steps"], warm_up + CALIBRATION_STEPS)
-    first = warm_up if warm_up and warm_up < steps else max(1, steps // 2)
-    return Job(f"calibrate {kind}", "calibrate", base.swimmer, base.task,
-               {**base.params, "learner": kind, "steps": steps, "eval_every": first,
-                "checkpoint_every": None, "seed": 0})
+    return PhaseDDPGArgs().learning_starts
+
+
+def _is_short(kind: str, job: Job) -> bool:
+    return job.params["steps"] <= _warm_up(kind) + CALIBRATION_STEPS
+
+
+def _calibration_job(kind: str, base: Job) -> Job:
+    """Time ``CALIBRATION_STEPS`` steps after the learner's warm-up, in a scratch folder (or the
+    whole of a short trial, as configured)."""
+    params = {**base.params, "learner": kind, "checkpoint_every": None, "seed": 0}
+    if not _is_short(kind, base):
+        warm_up = _warm_up(kind)
+        params.update(steps=warm_up + CALIBRATION_STEPS,
+                      eval_every=warm_up or CALIBRATION_STEPS // 2)
+    return Job(f"calibrate {kind}", "calibrate", base.swimmer, base.task, params)
 
 
 def _optimum_seconds(record: dict) -> float | None:
@@ -470,31 +485,45 @@ def _optimum_seconds(record: dict) -> float | None:
     return ipopt.get("wall_time_s")
 
 
-def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True,
+def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, keep: bool = True,
              log=print) -> Estimate:
-    """Estimate every pending job's time from measured speeds (see the module docstring)."""
-    pending = [j for j in jobs if not j.done(out)]
+    """Estimate every pending job's time from measured speeds (see the module docstring).
+
+    :param calibrate: time the learners that nothing has measured yet.
+    :param keep: a trial short enough to be its own calibration is run for real and kept;
+        without ``keep`` (a dry run) only scratch calibrations run.
+    """
     notes = []
     # learning: seconds per step and per evaluation, per learner kind
-    learning = [j for j in pending if j.kind == "learn"]
+    learning = [j for j in jobs if j.kind == "learn" and not j.done(out)]
     kinds = sorted({_learner_kind(j.params["method"]) for j in learning})
     speeds = {k: v for k, v in _finished_speeds(jobs, out).items() if k in kinds}
     cal_path = out / CALIBRATION_FILE
     stored = read_json(cal_path) if cal_path.exists() else {}
     missing = [k for k in kinds if k not in speeds and k not in stored]
+    ran = []
     if missing and calibrate:
         template = {}
-        for job in learning:  # any learn job of the kind will do; BGPS on BFG needs no gait
-            template.setdefault(_learner_kind(job.params["method"]), job)
-            if job.params["method"] == "bgps":
-                template["bgps"] = job
-        cal_jobs = [_calibration_job(kind, template[kind]) for kind in missing]
-        what = ", ".join(f"{j.params['learner']} {j.params['steps']:,} steps" for j in cal_jobs)
-        log(f"calibrating the learners' speed: {what} ({backend.workers} worker(s)) ...",
-            flush=True)
+        for job in learning:  # the first job of each kind; for BGPS one on BFG (no gait needed)
+            kind = _learner_kind(job.params["method"])
+            if kind not in template or (template[kind].params["method"] == "bgps-optimal"
+                                        and job.params["method"] == "bgps"):
+                template[kind] = job
+        # a trial no longer than a calibration run is timed by running it (its result is kept),
+        # except in a dry run, which only ever runs scratch calibrations
+        cal_jobs = [template[k] if _is_short(k, template[k]) and keep else
+                    _calibration_job(k, template[k]) for k in missing]
+        what = ", ".join(f"{j.key}" if j.kind == "learn" else
+                         f"{j.params['learner']} ({j.params['steps']:,} steps)" for j in cal_jobs)
+        log(f"timing the learners: {what} on {backend.workers} worker(s) ...", flush=True)
         for job, result in zip(cal_jobs, run_simple(cal_jobs, out, backend)):
-            stored[job.params["learner"]] = {**result, "workers": backend.workers,
-                                             "when": time.strftime("%Y-%m-%d %H:%M:%S")}
+            if job.kind == "learn":
+                speeds[_learner_kind(job.params["method"])] = _speed_of(
+                    read_json(job.output(out)), f"timed on {job.key}")
+                ran.append(result)
+            else:
+                stored[job.params["learner"]] = {**result, "workers": backend.workers,
+                                                 "when": time.strftime("%Y-%m-%d %H:%M:%S")}
         write_json(cal_path, stored)
     for kind in kinds:
         if kind not in speeds and kind in stored:
@@ -503,8 +532,10 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True,
                                       f"calibration run, {rec['interval_steps']:,} steps timed "
                                       f"on {rec['workers']} worker(s), {rec['when']}")
     for kind, speed in sorted(speeds.items()):
-        notes.append(f"{kind}: {1 / speed.per_step:,.0f} steps/s learning, "
-                     f"{speed.per_eval:.2f} s per evaluation [{speed.source}]")
+        rate = f"{1 / speed.per_step:,.0f}" if speed.per_step > 0 else "too many to time"
+        notes.append(f"{kind}: {rate} steps/s learning, {speed.per_eval:.2f} s per evaluation "
+                     f"[{speed.source}]")
+    pending = [j for j in jobs if not j.done(out)]
     # optimisation: seconds per Fourier start and per ceiling, from finished files
     fourier_starts, ceilings = [], []
     for job in jobs:
@@ -533,7 +564,7 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True,
             seconds[job.key] = opt["ceiling"] * (0.5 if job.kind == "ceiling-check" else 1.0)
         else:
             seconds[job.key] = opt["evaluate"]
-    return Estimate(seconds, notes, backend.workers)
+    return Estimate(seconds, notes, backend.workers, ran)
 
 
 def format_duration(seconds: float) -> str:
@@ -680,8 +711,11 @@ def stop_children(backend, running: dict) -> None:
         return
     import multiprocessing
 
-    for child in multiprocessing.active_children():
+    children = multiprocessing.active_children()
+    for child in children:
         child.terminate()
+    for child in children:
+        child.join(timeout=10)
     backend.close(cancel=True)
 
 
@@ -776,7 +810,8 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
         print(f"jobs: {describe(jobs, out)}")
         runner = make_backend(backend, workers, address)
         try:
-            est = estimate(jobs, out, runner)
+            started = time.time()
+            est = estimate(jobs, out, runner, keep=not dry_run)
             for note in est.notes:
                 print(f"  speed {note}")
             print(f"estimated time: {format_duration(est.wall_s)} on {runner.workers} "
@@ -784,11 +819,11 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
                   f"{len(est.seconds)} unfinished jobs)", flush=True)
             if dry_run:
                 return 0
-            started = time.time()
             session = {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "backend": runner.name,
                        "workers": runner.workers, "estimated_s": est.wall_s
                        if math.isfinite(est.wall_s) else None}
             outcome = run_jobs(jobs, out, runner, est, progress=progress)
+            outcome.finished[:0] = est.ran
             session.update(wall_time_s=time.time() - started, jobs_run=len(outcome.finished),
                            jobs_failed=len(outcome.failed), interrupted=outcome.interrupted)
             bench["sessions"].append(session)

@@ -23,7 +23,7 @@ from swimbench.reports.report import write_report
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
 
-LEARN = dict(steps=2048, eval_every=1024, checkpoint_every=1024, action_ranges=[0.3, 0.1])
+LEARN = dict(steps=2048, eval_every=2048, checkpoint_every=1024, action_ranges=[0.3, 0.1])
 OPTIMISE = dict(sweep=[1, 2, 3], starts=1)
 
 

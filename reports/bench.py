@@ -125,13 +125,11 @@ def plan(config: BenchConfig) -> list[Job]:
 # Running one job (in a worker process)
 
 def init_worker(parent_pid: int) -> None:
-    """Worker set-up: one torch thread (the workers are the parallelism), ignore nothing else,
-    and exit if the parent dies (a killed bench must not leave trials running unseen)."""
+    """Worker set-up: one thread for OpenMP/MKL (the workers are the parallelism; torch gets
+    ``set_num_threads(1)`` before the first learning job, see :func:`execute`), and exit if the
+    parent dies (a killed bench must not leave trials running unseen)."""
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"
-    import torch
-
-    torch.set_num_threads(1)
 
     def watch():
         while True:
@@ -166,6 +164,10 @@ def learn_config(job: Job, out):
 def execute(job: Job, out: str) -> dict:
     """Run one job to completion and write its output. Returns a short summary for the log."""
     start = time.perf_counter()
+    if job.kind in ("learn", "calibrate"):
+        import torch
+
+        torch.set_num_threads(1)
     summary = RUNNERS[job.kind](job, Path(out))
     return {"key": job.key, "seconds": time.perf_counter() - start, **summary}
 
@@ -635,7 +637,7 @@ def run_jobs(jobs: list[Job], out: Path, backend, est: Estimate, *,
     spent = estimated = 0.0  # this session's actual and estimated seconds, to correct the ETA
     overall = tqdm(total=len(jobs), initial=len(done), desc="bench", position=0, disable=not show,
                    dynamic_ncols=True, bar_format="{desc}: {n}/{total} jobs |{bar}| "
-                                                  "{elapsed} elapsed, {postfix}")
+                                                  "{elapsed} elapsed{postfix}")
 
     def report(line: str) -> None:
         tqdm.write(line, file=sys.stdout)

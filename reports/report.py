@@ -91,7 +91,7 @@ def page_title(res: Results, cells: list[Cell]):
                           "made by swimbench bench,\nwith several seeds per cell, confidence "
                           "intervals, and every score set against the optimum.", fontsize=10,
              va="top")
-    fig.text(0.05, 0.855, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
+    fig.text(0.05, 0.835, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
                          f"    built {time.strftime('%Y-%m-%d %H:%M')}", fontsize=8, color="0.3")
     low, high = make_swimmer("low"), make_swimmer("high")
     protocol = [
@@ -159,7 +159,7 @@ def page_title(res: Results, cells: list[Cell]):
         "versions: " + ", ".join(f"{k} {v}" for k, v in vers.items() if k != "platform"),
     ]
     for x, blocks in ((0.04, (protocol, swimmers)), (0.52, (grid, provenance))):
-        y = 0.83
+        y = 0.79
         for block in blocks:
             for k, line in enumerate(block):
                 for part in textwrap.wrap(line, 78, subsequent_indent="   ") or [""]:
@@ -453,13 +453,18 @@ def page_trajectories(res: Results, cells: list[Cell]):
         ax = axes[i, 2]
         for label, ep, style in runs:
             ax.plot(ep["poses"][:, 0], ep["poses"][:, 1], lw=1.0, label=label, **style)
+        paths = np.vstack([ep["poses"][:, :2] for _, ep, _ in runs])
+        pad = 0.6 * model.link_length  # frame the paths; the links may run past the frame
+        (x_lo, y_lo), (x_hi, y_hi) = paths.min(axis=0) - pad, paths.max(axis=0) + pad
         label, ep, style = runs[-1]
         states = np.hstack([ep["poses"], ep["observations"][:, :2]])
         for k, idx in enumerate(np.linspace(0, len(states) - 1, 4).astype(int)):
             for seg in link_segments(model, states[idx]):
                 ax.plot(seg[:, 0], seg[:, 1], color=style["color"], lw=1.0,
                         alpha=0.3 + 0.2 * k, solid_capstyle="round")
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlim(x_lo, x_hi)
+        ax.set_ylim(y_lo, y_hi)
+        ax.set_aspect("equal", adjustable="box")
         ax.set_title(f"{swimmer} Re: path of link 1's centre (links: last policy, t = 0, "
                      "13, 27, 40 s)", fontsize=8)
         ax.set_xlabel("x (m)", fontsize=7)
@@ -477,6 +482,8 @@ def page_trajectories(res: Results, cells: list[Cell]):
 # ---------------------------------------------------------------------------------- page 6
 
 def page_optimisation(res: Results, cells: list[Cell]):
+    import matplotlib
+
     from swimbench.dynamics import ALPHA_MAX, rollout
     from swimbench.gaits import FourierGait
     from swimbench.model import make_swimmer
@@ -504,6 +511,9 @@ def page_optimisation(res: Results, cells: list[Cell]):
                                 textcoords="offset points", xytext=(0, 6), ha="center",
                                 fontsize=6)
         absent = [n for n, r in found if r is None]
+        if not harmonics:
+            ax.text(0.5, 0.5, "no Fourier optimum in this config", transform=ax.transAxes,
+                    ha="center", fontsize=8, color="0.3")
         if absent:
             ax.text(0.02, 0.02, f"N = {', '.join(map(str, absent))}: not run",
                     transform=ax.transAxes, fontsize=6.5, color="0.3")
@@ -517,10 +527,11 @@ def page_optimisation(res: Results, cells: list[Cell]):
         ax.tick_params(labelsize=6)
         if j == 0:
             ax.set_ylabel("episode return", fontsize=7)
-        ax.legend(fontsize=5.5, loc="lower right")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=5.5, loc="lower right")
         ax = axes[1, j]
         model = make_swimmer(swimmer)
-        cmap = __import__("matplotlib").colormaps["copper"]
+        cmap = matplotlib.colormaps["copper"]
         for k, (n, r) in enumerate(solved):
             gait = FourierGait.from_dict(r)
             t = np.linspace(0, gait.period, 300)

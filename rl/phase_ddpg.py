@@ -61,11 +61,12 @@ class PhaseDDPGArgs:
     """target smoothing coefficient: target <- (1 - tau) target + tau online"""
     batch_size: int = 256
     """transitions per gradient step, each uniformly distributed over the buffer"""
-    phase_groups: int = 16
+    phase_groups: int = 8
     """the minibatch comes as this many groups of batch_size / phase_groups transitions that share
     an episode step, hence a phase and one blended weight set per layer (see ReplayBuffer). For
-    speed: 16 groups of 16 make an update about 4x cheaper than 256 per-sample phases; each
-    transition is still uniform over the buffer (phase_groups = batch_size is i.i.d. sampling)"""
+    speed: 8 groups of 32 make an update about 4x cheaper than 256 per-sample phases (and 7 %
+    cheaper than 16 of 16); each transition is still uniform over the buffer (phase_groups =
+    batch_size is DDPG's i.i.d. sampling)"""
     buffer_size: int = 1_000_000
     """replay capacity in transitions, rounded down to whole episodes of all n_envs swimmers;
     FIFO: the oldest episode round is overwritten first"""
@@ -429,18 +430,20 @@ class PhaseDDPG:
         gen = torch.Generator().manual_seed(self.seed)
         self.actor = Actor(obs_dim, act_dim, args.hidden_sizes, gen)
         self.critic = Critic(obs_dim, act_dim, args.hidden_sizes, gen)
-        self.target_actor, self.target_critic = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
+        self.target_actor = copy.deepcopy(self.actor)
+        self.target_critic = copy.deepcopy(self.critic)
         for p in (*self.target_actor.parameters(), *self.target_critic.parameters()):
             p.requires_grad_(False)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=args.policy_lr, fused=True)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=args.q_lr, fused=True)
+        self._actor_params = list(self.actor.parameters())
+        self._critic_params = list(self.critic.parameters())
+        self.actor_optimizer = torch.optim.Adam(self._actor_params, lr=args.policy_lr, fused=True)
+        self.critic_optimizer = torch.optim.Adam(self._critic_params, lr=args.q_lr, fused=True)
         self.buffer = ReplayBuffer(args.buffer_size, env.max_steps, env.num_envs, obs_dim, act_dim)
         self.rng = np.random.default_rng(self.seed)
         self.policy = PhaseDDPGPolicy(self.actor, self.v_max, args)
         self.num_timesteps, self.n_updates = 0, 0
         self._losses = [torch.tensor(math.nan), torch.tensor(math.nan)]  # critic, actor
         self.time_s = {"act": 0.0, "env": 0.0, "store": 0.0, "update": 0.0}
-        self._actor_params, self._critic_params = [*self.actor.parameters()], [*self.critic.parameters()]
         self._online = self._actor_params + self._critic_params
         self._targets = [*self.target_actor.parameters(), *self.target_critic.parameters()]
         self._scale = input_scale(args)

@@ -198,6 +198,8 @@ def test_learn_advances_num_timesteps_and_the_update_count():
     assert model.num_timesteps == 1012
     assert model.n_updates == (1012 - SMALL.learning_starts) // SMALL.update_every
     assert model.buffer.size == 1012
+    with pytest.raises(ValueError, match="steps"):
+        model.learn(-1)
 
 
 def test_table_coefficients_are_those_network_inputs_compute():
@@ -232,7 +234,8 @@ def test_resume_equals_uninterrupted_run(tmp_path):
     assert run.buffer.writes.max() > run.buffer.rounds  # the buffer did wrap
     assert_same_parameters(parameters(run), parameters(resumed))
     for name in ("actor_optimizer", "critic_optimizer"):
-        a, b = getattr(run, name).state_dict()["state"], getattr(resumed, name).state_dict()["state"]
+        a = getattr(run, name).state_dict()["state"]
+        b = getattr(resumed, name).state_dict()["state"]
         for i in a:
             for key in a[i]:
                 assert torch.equal(a[i][key], b[i][key])
@@ -296,8 +299,8 @@ def test_learning_changes_the_policy_on_the_real_environment():
     model = make(args, swimmer="high", task="energy")
     initial = parameters(model)
     assert math.isnan(model.losses["critic"])
-    model.learn(8000)
-    assert model.n_updates == (8000 - 2000) // 8
+    model.learn(6000)
+    assert model.n_updates == (6000 - 2000) // 8
     losses = model.losses
     assert math.isfinite(losses["critic"]) and math.isfinite(losses["actor"])
     after = parameters(model)

@@ -1,5 +1,95 @@
-"""Command-line subcommands of this subpackage (see swimbench.cli)."""
+"""``swimbench learn``: train PPO, BGPS or phase-DDPG on one swimmer and task (see swimbench.cli)."""
+
+from __future__ import annotations
+
+import argparse
+
+DESCRIPTION = """\
+Train one method on one problem and write a run folder: curve.csv (one deterministic evaluation
+episode every --eval-every steps, and one of the untrained policy at step 0), checkpoints, and at
+the end the policy, actions.json (the final policy's 1000 applied actions, rad/s) and
+metrics.json (final and best return, ratios to BFG and to the 3-harmonic Fourier optimum when
+one exists, steps/s, configuration, versions). Defaults follow Hu & Dear: 2.5 M steps; PPO at the
+PPO paper's MuJoCo settings (SB3's defaults), two hidden layers of 64 with ReLU, separate policy
+and value networks."""
+
+
+def step_count(text: str) -> int:
+    """A whole number of steps, also written as a float such as 2.5e6."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value.is_integer():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of steps")
+    return int(value)
 
 
 def add_parser(subparsers) -> None:
-    """Register this subpackage's subcommands (none yet)."""
+    """Register ``learn``."""
+    from swimbench.cli import add_problem_arguments
+
+    p = subparsers.add_parser("learn", help="train PPO, BGPS or phase-DDPG on a swimmer and task",
+                              description=DESCRIPTION)
+    p.add_argument("--method", required=True, metavar="{ppo,bgps,phase-ddpg}",
+                   help="PPO from scratch, BGPS (a residual on a baseline gait) or phase-DDPG")
+    add_problem_arguments(p)
+    p.add_argument("--steps", type=step_count, default=2_500_000,
+                   help="swimmer-steps of training (default: 2.5e6, the paper's)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--action-range", type=float, default=None, metavar="R",
+                   help="BGPS only: the residual's bound r in rad/s, |pi_RL| <= r; the paper ran "
+                        "0.6, 0.3, 0.2, 0.15 and 0.1, one per run (default: 0.15, its best "
+                        "low-Re distance setting)")
+    p.add_argument("--baseline", default=None, metavar="bfg|GAIT.json",
+                   help="BGPS only: the baseline gait, 'bfg' or a gait JSON file from swimbench "
+                        "optimise, e.g. fourier-low-distance-h3.json (default: bfg)")
+    p.add_argument("--eval-every", type=step_count, default=25_000, metavar="STEPS",
+                   help="steps between evaluation episodes (default: 25000)")
+    p.add_argument("--checkpoint-every", type=step_count, default=None, metavar="STEPS",
+                   help="steps between checkpoints, taken at evaluations (default: every "
+                        "evaluation)")
+    p.add_argument("--n-envs", type=int, default=None, metavar="N",
+                   help="swimmers stepped together (default: 16; PPO/BGPS need N dividing 2048)")
+    p.add_argument("--optimum-dir", default=None, metavar="DIR",
+                   help="where to look for fourier-{swimmer}-{task}-h3.json, the Fourier optimum "
+                        "the metrics compare to (default: results/optimise)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="run folder (default: results/learn/{method}-{swimmer}-{task}"
+                        "[-r{range}-{baseline}]-s{seed})")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the partial run in --out from its last checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_learn)
+
+
+def cmd_learn(args) -> int:
+    from pathlib import Path
+
+    from swimbench.cli import UsageError
+    from swimbench.rl.runs import run_state
+    from swimbench.rl.train import DEFAULT_OUT_DIR, LearnConfig, train
+
+    bgps_only = [flag for flag, value in (("--action-range", args.action_range),
+                                          ("--baseline", args.baseline)) if value is not None]
+    if args.method in ("ppo", "phase-ddpg") and bgps_only:
+        raise UsageError(f"{' and '.join(bgps_only)} applies to --method bgps only")
+    extra = {key: value for key, value in (("action_range", args.action_range),
+                                           ("baseline", args.baseline)) if value is not None}
+    try:
+        config = LearnConfig(args.method, args.swimmer, args.task, steps=args.steps,
+                             seed=args.seed, eval_every=args.eval_every,
+                             checkpoint_every=args.checkpoint_every, n_envs=args.n_envs,
+                             optimum_dir=args.optimum_dir, **extra)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    out = Path(args.out) if args.out else DEFAULT_OUT_DIR / config.run_name()
+    was = run_state(out)
+    m = train(config, out, resume=args.resume, progress=not args.no_progress)
+    optimum = ("" if m["ratio_to_optimal"] is None else
+               f", {m['ratio_to_optimal']:.3f} x the Fourier optimum {m['optimal_return']:.2f}")
+    print(f"{'already finished: ' if was == 'finished' else ''}{args.method} on {args.swimmer} Re, "
+          f"{args.task}: final return {m['final_return']:.2f} (best {m['best_return']:.2f}), "
+          f"{m['ratio_to_bfg']:.3f} x BFG {m['bfg_return']:.2f}{optimum}; "
+          f"{m['steps']} steps at {m['steps_per_second']:.0f} steps/s; {out}")
+    return 0

@@ -1,0 +1,83 @@
+"""Baseline-Guided Policy Search (Hu & Dear): PPO learns a bounded residual on a baseline gait.
+
+    a = clip(pi_base(s) + pi_RL(s), -v_max, v_max),   pi_RL(s) = r u,  u in [-1, 1]^2,
+
+so |pi_RL| <= r, the *action range*. pi_base is a gait played by its secant velocity
+(:class:`swimbench.gaits.GaitPolicy`): BFG, as in the paper, or a Fourier gait from
+``swimbench optimise``. Everything else is PPO with the same networks and settings
+(:mod:`swimbench.rl.ppo`); the residual is added in :meth:`ResidualActions.__call__` and nowhere
+else. SB3's initial policy mean is ~0 (orthogonal initialisation with gain 0.01 on the action
+layer), so training starts from the baseline: the first evaluation is the baseline's return up to
+that small residual.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from swimbench.dynamics import DT, EPISODE_STEPS, V_MAX
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+
+#: The paper's five action ranges r, rad/s (Table 1). 0.15 was its best low-Re distance setting.
+ACTION_RANGES = (0.6, 0.3, 0.2, 0.15, 0.1)
+DEFAULT_ACTION_RANGE = 0.15
+
+
+class ResidualActions:
+    """BGPS's action map: joint velocities a = clip(pi_base(obs) + r u, -v_max, v_max), rad/s.
+
+    :param baseline: the baseline policy pi_base, observations (N, 4) -> rad/s (N, 2).
+    :param action_range: r > 0, rad/s; u is clipped to [-1, 1]^2 first, so |r u| <= r.
+    :param v_max: joint speed limit, rad/s.
+    """
+
+    def __init__(self, baseline, action_range: float, v_max: float = V_MAX):
+        if not action_range > 0:
+            raise ValueError(f"action range must be positive, got {action_range!r}")
+        self.baseline = baseline
+        self.action_range = float(action_range)
+        self.v_max = float(v_max)
+
+    def __call__(self, obs: np.ndarray, u: np.ndarray) -> np.ndarray:
+        residual = self.action_range * np.clip(u, -1.0, 1.0)
+        return np.clip(self.baseline(obs) + residual, -self.v_max, self.v_max)
+
+
+def load_baseline(spec: str) -> tuple[FourierGait, str]:
+    """The baseline gait named by ``spec``: ``"bfg"`` or a gait JSON file (``swimbench optimise``
+    output such as ``fourier-low-distance-h3.json``, or any file :meth:`FourierGait.load` reads).
+
+    :return: (gait, name), the name being ``"bfg"`` or the file's stem, for run folder names.
+    :raises ValueError: for a missing file or a file that is not a gait.
+    """
+    if spec == "bfg":
+        return bfg(), "bfg"
+    return FourierGait.load(spec), Path(spec).stem
+
+
+class TabulatedGait:
+    """A gait policy with its actions looked up instead of recomputed: the secant velocity at
+    observation time t = k dt depends only on k, so the ``steps`` actions of an episode are
+    computed once (:meth:`GaitPolicy.actions`) and indexed; other times fall back to
+    :class:`GaitPolicy`. Same values, a fraction of the cost per rollout step.
+
+    :param gait: the gait. :param dt: the environment step, s. :param steps: episode length.
+    """
+
+    def __init__(self, gait: FourierGait, dt: float = DT, steps: int = EPISODE_STEPS):
+        self.policy = GaitPolicy(gait, dt)
+        self.table = self.policy.actions(steps)
+
+    def __call__(self, obs) -> np.ndarray:
+        obs = np.asarray(obs, dtype=float)
+        k = np.rint(obs[..., -1] / self.policy.dt).astype(np.int64)
+        if k.size and k.min() >= 0 and k.max() < len(self.table):
+            return self.table[k]
+        return self.policy(obs)
+
+
+def residual_actions(gait: FourierGait, action_range: float) -> ResidualActions:
+    """BGPS's action map around ``gait`` played at the environment step."""
+    return ResidualActions(TabulatedGait(gait, DT), action_range)

@@ -1,0 +1,99 @@
+"""Training-run folders: their files, their state, and replaying the policy a finished run saved.
+
+A run folder (``swimbench learn --out``, default ``results/learn/{run_name}``) holds:
+
+=================  ===============================  ============================================
+file               written                          content
+=================  ===============================  ============================================
+``config.json``    at the start                     the resolved :class:`LearnConfig` as a dict
+``baseline.json``  at the start (BGPS)              the baseline gait, so the folder stands alone
+``curve.csv``      after every evaluation           steps, wall_time_s, return, distance_m,
+                                                    penalty: one deterministic episode per row
+``checkpoint/``    every ``checkpoint_every`` steps ``latest.json`` (the commit point: counters,
+                                                    the curve so far) and the agent and RNG
+                                                    files it names
+``policy.zip``     at the end (PPO, BGPS)           the SB3 model (``FastPPO.load``)
+``policy.pt``      at the end (phase-DDPG)          the actor (``PhaseDDPG.load_policy``)
+``actions.json``   at the end                       the final policy's episode: ``actions``
+                                                    (1000 x 2 applied joint velocities, rad/s)
+                                                    and its ``return`` (ceiling warm start)
+``metrics.json``   last, only when finished         see :func:`swimbench.rl.train.train`
+=================  ===============================  ============================================
+
+Every file is written atomically, so a folder with ``metrics.json`` is a finished run and a folder
+with ``checkpoint/latest.json`` but no ``metrics.json`` is a partial run that ``--resume``
+continues.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from swimbench.io import read_json
+
+METRICS = "metrics.json"
+CONFIG = "config.json"
+CURVE = "curve.csv"
+BASELINE = "baseline.json"
+ACTIONS = "actions.json"
+CHECKPOINT_DIR = "checkpoint"
+LATEST = "latest.json"
+CURVE_COLUMNS = ("steps", "wall_time_s", "return", "distance_m", "penalty")
+#: The final policy's file name per method.
+POLICY_FILE = {"ppo": "policy.zip", "bgps": "policy.zip", "phase-ddpg": "policy.pt"}
+
+
+def run_state(run_dir) -> str:
+    """``"finished"`` (metrics.json exists), ``"partial"`` (a checkpoint, no metrics) or ``"new"``."""
+    run_dir = Path(run_dir)
+    if (run_dir / METRICS).is_file():
+        return "finished"
+    if (run_dir / CHECKPOINT_DIR / LATEST).is_file():
+        return "partial"
+    return "new"
+
+
+def action_map(config: dict, run_dir):
+    """The map from the SB3 box action to rad/s that a PPO or BGPS run used (``None`` for
+    phase-DDPG, whose actor outputs the action itself). BGPS reads the run's own copy of its
+    baseline gait."""
+    from swimbench.gaits import FourierGait
+
+    if config["method"] == "ppo":
+        from swimbench.rl.ppo import UnitActions
+
+        return UnitActions()
+    if config["method"] == "bgps":
+        from swimbench.rl.bgps import residual_actions
+
+        return residual_actions(FourierGait.load(Path(run_dir) / BASELINE), config["action_range"])
+    return None
+
+
+def load_run_policy(run_dir):
+    """The final policy of a finished training run, for ``swimbench evaluate RUN_DIR``.
+
+    :return: (policy, swimmer, task): the policy has an SB3-style ``predict(obs)`` returning joint
+        velocities in rad/s (and is callable obs -> action).
+    :raises ValueError: if the folder is not a finished run.
+    """
+    run_dir = Path(run_dir)
+    state = run_state(run_dir)
+    if state != "finished":
+        detail = ("it is a partial run; finish it with swimbench learn --resume --out "
+                  f"{run_dir}" if state == "partial" else "no metrics.json")
+        raise ValueError(f"{run_dir} is not a finished training run ({detail})")
+    config = read_json(run_dir / CONFIG)
+    method = config["method"]
+    policy_path = run_dir / POLICY_FILE[method]
+    if not policy_path.is_file():
+        raise ValueError(f"{run_dir} is not a finished training run (no {policy_path.name})")
+    if method == "phase-ddpg":
+        from swimbench.rl.phase_ddpg import PhaseDDPG
+
+        policy = PhaseDDPG.load_policy(policy_path)
+    else:
+        from swimbench.rl.ppo import PPOAgent
+
+        policy = PPOAgent.load_policy(policy_path, action_map(config, run_dir))
+    return policy, config["swimmer"], config["task"]

@@ -1,0 +1,393 @@
+"""The training loop behind ``swimbench learn``: PPO, BGPS or phase-DDPG on one swimmer and task.
+
+Python API (the benchmark runner calls it from worker processes)::
+
+    from swimbench.rl.train import LearnConfig, train
+    metrics = train(LearnConfig("bgps", "low", "distance", steps=200_000), "results/learn/demo")
+
+The loop is the same for every method. It evaluates the untrained policy (step 0), then, until
+``steps``: learn up to the next evaluation point, play one deterministic evaluation episode
+(:func:`swimbench.evaluation.run_episode`, the function ``swimbench evaluate`` uses; the
+environment is deterministic, so one episode is the exact score), append it to the curve, and
+checkpoint when due. At the end it saves the policy, the final policy's action sequence and the
+metrics (the folder layout is in :mod:`swimbench.rl.runs`).
+
+Steps are swimmer-steps. PPO learns in whole updates of 2048 steps and phase-DDPG in vector steps
+of ``n_envs`` swimmers, so every evaluation point (each multiple of ``eval_every``, and ``steps``)
+is rounded up to a whole number of them; the curve's ``steps`` column is the exact count. A
+checkpoint holds the agent (networks, optimiser state, phase-DDPG's replay buffer, the swimmers'
+mid-episode state), the global Python, NumPy and torch RNG states and the curve so far; it is
+committed by an atomic rename of ``checkpoint/latest.json``, so a kill at any moment leaves the
+previous checkpoint whole. A resumed run repeats the work since its last checkpoint and, on the
+same machine, produces the same curve as an uninterrupted one. ``torch.set_num_threads(1)`` is
+set for the process: the networks are far too small to gain from threads.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+import random
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swimbench.dynamics import TASKS
+from swimbench.io import atomic_write_bytes, atomic_write_text, read_json, versions, write_json
+from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
+from swimbench.rl.runs import (BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS, LATEST,
+                               METRICS, POLICY_FILE, ACTIONS, action_map, run_state)
+
+METHODS = ("ppo", "bgps", "phase-ddpg")
+SWIMMERS = ("low", "high")
+DEFAULT_OUT_DIR = Path("results/learn")
+#: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
+#: ``fourier-{swimmer}-{task}-h3.json`` there.
+DEFAULT_OPTIMUM_DIR = Path("results/optimise")
+OPTIMUM_HARMONICS = 3
+
+
+def _positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class LearnConfig:
+    """One training run; the defaults are the paper's. Invalid values raise ``ValueError``.
+
+    BGPS-only fields (``action_range``, ``baseline``) are ignored by the other methods and
+    recorded as ``None``; ``None`` for the optional fields means the default shown.
+    """
+
+    method: str
+    """``ppo``, ``bgps`` or ``phase-ddpg``"""
+    swimmer: str
+    """``low`` or ``high`` Reynolds number"""
+    task: str
+    """``distance`` or ``energy``"""
+    steps: int = 2_500_000
+    """swimmer-steps of training (the paper's 2.5 M)"""
+    seed: int = 0
+    """seeds the networks, the exploration and the minibatch order"""
+    action_range: float = DEFAULT_ACTION_RANGE
+    """BGPS residual bound r, rad/s (the paper's five: 0.6, 0.3, 0.2, 0.15, 0.1)"""
+    baseline: str = "bfg"
+    """BGPS baseline: ``bfg`` or a gait JSON file from ``swimbench optimise``"""
+    eval_every: int = 25_000
+    """swimmer-steps between evaluations"""
+    checkpoint_every: int | None = None
+    """swimmer-steps between checkpoints (taken at evaluation points); default ``eval_every``"""
+    n_envs: int | None = None
+    """swimmers stepped together; default 2 for PPO/BGPS (at most 2 advised, must divide 2048),
+    16 for phase-DDPG"""
+    optimum_dir: str | None = None
+    """folder searched for the Fourier optimum ``fourier-{swimmer}-{task}-h3.json``; default
+    ``results/optimise``"""
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if self.swimmer not in SWIMMERS:
+            raise ValueError(f"unknown swimmer {self.swimmer!r}; choose one of low, high")
+        if self.task not in TASKS:
+            raise ValueError(f"unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
+        steps = _positive_int("steps", self.steps)
+        every = _positive_int("eval_every", self.eval_every)
+        if steps < every:
+            raise ValueError(f"steps ({steps}) is below one evaluation interval "
+                             f"(eval_every = {every})")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
+                or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.checkpoint_every is not None:
+            _positive_int("checkpoint_every", self.checkpoint_every)
+        if self.n_envs is not None:
+            _positive_int("n_envs", self.n_envs)
+            if self.method != "phase-ddpg" and 2048 % self.n_envs:
+                raise ValueError(f"n_envs must divide 2048 (the steps per PPO update), "
+                                 f"got {self.n_envs}")
+        if self.method == "bgps":
+            r = self.action_range
+            if isinstance(r, bool) or not isinstance(r, (int, float)) or not (
+                    math.isfinite(r) and r > 0):
+                raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
+            load_baseline(self.baseline)  # raises ValueError for a missing or bad gait file
+
+    def resolved(self) -> dict:
+        """The configuration as recorded in ``config.json`` and ``metrics.json``: defaults filled
+        in, BGPS-only fields ``None`` for the other methods."""
+        bgps = self.method == "bgps"
+        if self.n_envs is not None:
+            n_envs = int(self.n_envs)
+        elif self.method == "phase-ddpg":
+            from swimbench.rl.phase_ddpg import PhaseDDPGArgs
+
+            n_envs = PhaseDDPGArgs().n_envs
+        else:
+            from swimbench.rl.ppo import N_ENVS
+
+            n_envs = N_ENVS
+        return {
+            "method": self.method, "swimmer": self.swimmer, "task": self.task,
+            "steps": int(self.steps), "seed": int(self.seed),
+            "action_range": float(self.action_range) if bgps else None,
+            "baseline": str(self.baseline) if bgps else None,
+            "baseline_name": load_baseline(self.baseline)[1] if bgps else None,
+            "eval_every": int(self.eval_every),
+            "checkpoint_every": int(self.checkpoint_every or self.eval_every),
+            "n_envs": n_envs,
+            "optimum_dir": str(self.optimum_dir or DEFAULT_OPTIMUM_DIR),
+        }
+
+    def run_name(self) -> str:
+        """``{method}-{swimmer}-{task}[-r{range}-{baseline name}]-s{seed}``."""
+        name = f"{self.method}-{self.swimmer}-{self.task}"
+        if self.method == "bgps":
+            name += f"-r{self.action_range:g}-{load_baseline(self.baseline)[1]}"
+        return f"{name}-s{self.seed}"
+
+
+def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = True) -> dict:
+    """Run (or continue, or just read) one training run in ``out_dir``.
+
+    :param config: the run.
+    :param out_dir: its folder (created if needed); see :mod:`swimbench.rl.runs` for the files.
+    :param resume: continue the partial run in ``out_dir`` from its last checkpoint.
+    :param progress: show a progress bar (only on a terminal).
+    :return: the metrics (the contents of ``metrics.json``): ``final_return``,
+        ``final_distance_m``, ``final_penalty``, ``best_return`` (and ``best_return_steps``),
+        ``bfg_return`` and ``ratio_to_bfg`` (final / BFG's return on the same problem),
+        ``optimal_return`` and ``ratio_to_optimal`` (the 3-harmonic Fourier optimum of the same
+        problem, when its file exists, else ``None``) and ``optimum_file``, ``steps``,
+        ``steps_per_second`` (over the whole wall time, evaluations and checkpoints included),
+        ``wall_time_s``, ``eval_time_s``, ``checkpoint_time_s``, ``n_evaluations``,
+        ``policy_file``, ``config`` (:meth:`LearnConfig.resolved`), ``seed``, ``versions``.
+
+    A finished run folder with the same configuration returns its metrics without training.
+    :raises ValueError: ``resume`` without a checkpoint; a partial run without ``resume``; a
+        folder holding a run of another configuration.
+    """
+    out = Path(out_dir)
+    settings = config.resolved()
+    state = run_state(out)
+    if state != "new":
+        _check_same_config(out, settings)
+    if state == "finished":
+        return read_json(out / METRICS)
+    if resume and state != "partial":
+        raise ValueError(f"{out}: no checkpoint to resume from")
+    if not resume and state == "partial":
+        raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or choose "
+                         f"another --out")
+    import torch
+
+    torch.set_num_threads(1)
+    if not resume:
+        out.mkdir(parents=True, exist_ok=True)
+        if config.method == "bgps":
+            load_baseline(config.baseline)[0].save(out / BASELINE)
+        write_json(out / CONFIG, settings)
+    return _Session(settings, out, progress).run(resume)
+
+
+def _check_same_config(out: Path, settings: dict) -> None:
+    if not (out / CONFIG).is_file():
+        raise ValueError(f"{out} has a checkpoint or metrics but no {CONFIG}; not a run folder")
+    saved = read_json(out / CONFIG)
+    for key, value in settings.items():
+        if saved.get(key) != value:
+            raise ValueError(f"{out} holds a run with {key} = {saved.get(key)!r}, not {value!r}; "
+                             f"choose another --out")
+
+
+def evaluation_points(steps: int, eval_every: int, granularity: int) -> list[int]:
+    """The step counts after which the loop evaluates: every multiple of ``eval_every`` up to
+    ``steps`` and ``steps`` itself, each rounded up to a multiple of ``granularity``."""
+    targets = [k * eval_every for k in range(1, steps // eval_every + 1)] + [steps]
+    return sorted({-(-t // granularity) * granularity for t in targets})
+
+
+def _rng_bytes() -> bytes:
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save({"python": random.getstate(), "numpy": np.random.get_state(),
+                "torch": torch.get_rng_state()}, buffer)
+    return buffer.getvalue()
+
+
+def _restore_rng(path: Path) -> None:
+    import torch
+
+    saved = torch.load(path, weights_only=False)
+    random.setstate(saved["python"])
+    np.random.set_state(saved["numpy"])
+    torch.set_rng_state(saved["torch"])
+
+
+class _Session:
+    """One process's part of a run: from scratch or from the last checkpoint to the end."""
+
+    def __init__(self, settings: dict, out: Path, progress: bool):
+        self.settings, self.out, self.progress = settings, out, progress
+        self.checkpoints = out / CHECKPOINT_DIR
+
+    # -- the agent ---------------------------------------------------------------------------
+
+    def _env(self):
+        from swimbench.vec_env import SwimmerVecEnv
+
+        s = self.settings
+        return SwimmerVecEnv(s["n_envs"], s["swimmer"], s["task"])
+
+    def _new_agent(self):
+        s = self.settings
+        if s["method"] == "phase-ddpg":
+            from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
+
+            args = dataclasses.replace(PhaseDDPGArgs(), n_envs=s["n_envs"])
+            return PhaseDDPG(self._env(), args, seed=s["seed"])
+        from swimbench.rl.ppo import PPOAgent
+
+        return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"])
+
+    def _load_agent(self, path: Path):
+        if self.settings["method"] == "phase-ddpg":
+            from swimbench.rl.phase_ddpg import PhaseDDPG
+
+            return PhaseDDPG.load_checkpoint(path, self._env())
+        from swimbench.rl.ppo import PPOAgent
+
+        return PPOAgent.load_checkpoint(path, self._env(), action_map(self.settings, self.out))
+
+    # -- the loop ----------------------------------------------------------------------------
+
+    def run(self, resume: bool) -> dict:
+        s = self.settings
+        if resume:
+            latest = read_json(self.checkpoints / LATEST)
+            agent = self._load_agent(self.checkpoints / latest["agent"])
+            _restore_rng(self.checkpoints / latest["rng"])  # after the load, which draws weights
+            if agent.num_timesteps != latest["steps"]:
+                raise ValueError(f"{self.checkpoints}: the agent file does not match latest.json")
+            self.record = {k: latest[k] for k in ("curve", "wall_time_s", "eval_time_s",
+                                                  "checkpoint_time_s", "checkpoint_steps")}
+        else:
+            agent = self._new_agent()
+            self.record = {"curve": [], "wall_time_s": 0.0, "eval_time_s": 0.0,
+                           "checkpoint_time_s": 0.0, "checkpoint_steps": 0}
+        granularity = getattr(agent, "step_granularity", s["n_envs"])
+        points = evaluation_points(s["steps"], s["eval_every"], granularity)
+        self._clock = time.perf_counter() - self.record["wall_time_s"]
+        if not self.record["curve"]:
+            self._evaluate(agent)  # the untrained policy: for BGPS, the baseline
+        from tqdm import tqdm
+
+        bar = tqdm(total=points[-1], initial=agent.num_timesteps, unit="step", unit_scale=True,
+                   dynamic_ncols=True, disable=None if self.progress else True,
+                   desc=f"{s['method']} {s['swimmer']} {s['task']}")
+        bar.set_postfix(eval_return=f"{self.record['curve'][-1]['return']:.2f}")
+        final = None
+        with bar:
+            for target in points:
+                if target <= agent.num_timesteps:
+                    continue
+                before = agent.num_timesteps
+                agent.learn(target - before)
+                last = target == points[-1]
+                final = self._evaluate(agent, record=last)
+                bar.update(agent.num_timesteps - before)
+                bar.set_postfix(eval_return=f"{final['return']:.2f}")
+                due = agent.num_timesteps - self.record["checkpoint_steps"] >= s["checkpoint_every"]
+                if due and not last:
+                    self._checkpoint(agent)
+        if final is None:
+            final = self._evaluate(agent, record=True)
+        return self._finish(agent, final)
+
+    def _elapsed(self) -> float:
+        return time.perf_counter() - self._clock
+
+    def _evaluate(self, agent, record: bool = False) -> dict:
+        """One deterministic episode; appended to the curve, which is rewritten atomically."""
+        from swimbench.evaluation import run_episode
+
+        start = time.perf_counter()
+        result = run_episode(agent, self.settings["swimmer"], self.settings["task"], record=record)
+        self.record["eval_time_s"] += time.perf_counter() - start
+        self.record["curve"].append({
+            "steps": int(agent.num_timesteps), "wall_time_s": round(self._elapsed(), 3),
+            "return": result["return"], "distance_m": result["distance_m"],
+            "penalty": result["penalty"]})
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=CURVE_COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(self.record["curve"])
+        atomic_write_text(self.out / CURVE, text.getvalue())
+        return result
+
+    def _checkpoint(self, agent) -> None:
+        """Agent and RNG files first, then ``latest.json`` naming them (the commit), then the
+        older files are removed."""
+        start = time.perf_counter()
+        self.checkpoints.mkdir(exist_ok=True)
+        steps = int(agent.num_timesteps)
+        names = {"agent": f"agent-{steps:010d}.ckpt", "rng": f"rng-{steps:010d}.pt"}
+        agent.save_checkpoint(self.checkpoints / names["agent"])
+        atomic_write_bytes(self.checkpoints / names["rng"], _rng_bytes())
+        self.record["checkpoint_steps"] = steps
+        self.record["checkpoint_time_s"] += time.perf_counter() - start
+        self.record["wall_time_s"] = self._elapsed()
+        write_json(self.checkpoints / LATEST, {"steps": steps, **names, **self.record})
+        for path in self.checkpoints.iterdir():
+            if path.name not in (LATEST, *names.values()):
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+    def _finish(self, agent, final: dict) -> dict:
+        """Policy, action sequence, then metrics.json (last), then the checkpoints go."""
+        from swimbench.dynamics import DT
+        from swimbench.evaluation import run_episode
+        from swimbench.gaits import FourierGait, GaitPolicy, bfg
+
+        s, curve = self.settings, self.record["curve"]
+        policy_file = POLICY_FILE[s["method"]]
+        agent.save_policy(self.out / policy_file)
+        write_json(self.out / ACTIONS, {
+            "actions": final["actions"].tolist(), "return": final["return"],
+            "distance_m": final["distance_m"], "penalty": final["penalty"],
+            "swimmer": s["swimmer"], "task": s["task"], "dt": DT, "steps": int(agent.num_timesteps),
+            "units": "joint velocities (rad/s) as applied by the environment, one row per step"})
+        bfg_return = run_episode(GaitPolicy(bfg()), s["swimmer"], s["task"])["return"]
+        optimum = Path(s["optimum_dir"]) / f"fourier-{s['swimmer']}-{s['task']}-h{OPTIMUM_HARMONICS}.json"
+        optimal_return = None
+        if optimum.is_file():
+            optimal_return = run_episode(GaitPolicy(FourierGait.load(optimum)), s["swimmer"],
+                                         s["task"])["return"]
+        best = max(curve, key=lambda row: row["return"])
+        wall = self._elapsed()
+        metrics = {
+            "method": s["method"], "swimmer": s["swimmer"], "task": s["task"], "seed": s["seed"],
+            "steps": int(agent.num_timesteps),
+            "final_return": final["return"], "final_distance_m": final["distance_m"],
+            "final_penalty": final["penalty"],
+            "best_return": best["return"], "best_return_steps": best["steps"],
+            "bfg_return": bfg_return, "ratio_to_bfg": final["return"] / bfg_return,
+            "optimal_return": optimal_return,
+            "ratio_to_optimal": None if optimal_return is None else final["return"] / optimal_return,
+            "optimum_file": str(optimum) if optimal_return is not None else None,
+            "steps_per_second": agent.num_timesteps / wall, "wall_time_s": wall,
+            "eval_time_s": self.record["eval_time_s"],
+            "checkpoint_time_s": self.record["checkpoint_time_s"],
+            "n_evaluations": len(curve), "policy_file": policy_file,
+            "config": s, "versions": versions(),
+        }
+        write_json(self.out / METRICS, metrics)
+        shutil.rmtree(self.checkpoints, ignore_errors=True)
+        return metrics

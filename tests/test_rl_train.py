@@ -1,0 +1,237 @@
+"""The training loop and ``swimbench learn``: the run folder's files, replay, determinism, resume
+after a real kill, BGPS starting at its baseline, and bad input."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swimbench.cli import main
+from swimbench.dynamics import episode_return, rollout
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.model import make_swimmer
+from swimbench.rl.runs import load_run_policy, run_state
+from swimbench.rl.train import LearnConfig, evaluation_points, train
+
+#: The short PPO run shared by several tests: 4 updates, an evaluation after each.
+SHORT = dict(method="ppo", swimmer="low", task="distance", steps=8192, eval_every=2048)
+
+
+def read_curve(run: Path) -> list[dict]:
+    with open(run / "curve.csv") as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory) -> tuple[Path, dict]:
+    run = tmp_path_factory.mktemp("learn") / "ppo"
+    return run, train(LearnConfig(**SHORT), run, progress=False)
+
+
+def test_run_folder_files(ppo_run):
+    run, metrics = ppo_run
+    assert run_state(run) == "finished"
+    assert sorted(p.name for p in run.iterdir()) == [
+        "actions.json", "config.json", "curve.csv", "metrics.json", "policy.zip"]
+    curve = read_curve(run)
+    assert list(curve[0]) == ["steps", "wall_time_s", "return", "distance_m", "penalty"]
+    assert [row["steps"] for row in curve] == [0, 2048, 4096, 6144, 8192]
+    assert all(a["wall_time_s"] <= b["wall_time_s"] for a, b in zip(curve, curve[1:]))
+    assert metrics["final_return"] == curve[-1]["return"]
+    assert metrics["final_distance_m"] == curve[-1]["distance_m"]
+    assert metrics["best_return"] == max(row["return"] for row in curve)
+    bfg_return = run_episode(GaitPolicy(bfg()), "low", "distance")["return"]
+    assert metrics["bfg_return"] == bfg_return
+    assert metrics["ratio_to_bfg"] == pytest.approx(metrics["final_return"] / bfg_return)
+    assert metrics["optimal_return"] is None and metrics["ratio_to_optimal"] is None
+    assert metrics["steps"] == 8192 and metrics["n_evaluations"] == 5
+    assert metrics["steps_per_second"] == pytest.approx(8192 / metrics["wall_time_s"])
+    assert metrics["config"]["n_envs"] == 2 and metrics["config"]["action_range"] is None
+    assert metrics["versions"]["stable-baselines3"] != "not installed"
+    assert json.loads((run / "metrics.json").read_text()) == metrics
+
+
+def test_actions_replay_to_their_return(ppo_run):
+    """actions.json (the ceiling's warm start) replays open loop to its recorded return."""
+    run, metrics = ppo_run
+    saved = json.loads((run / "actions.json").read_text())
+    actions = np.array(saved["actions"])
+    assert actions.shape == (1000, 2)
+    replay = rollout(make_swimmer("low"), actions)
+    score = episode_return(replay["dx"], replay["applied"], fluid="low", task="distance")
+    assert score["return"] == pytest.approx(saved["return"], rel=1e-12)
+    assert saved["return"] == metrics["final_return"]
+
+
+def test_evaluate_replays_the_saved_policy(ppo_run, tmp_path):
+    run, metrics = ppo_run
+    policy, swimmer, task = load_run_policy(run)
+    assert (swimmer, task) == ("low", "distance")
+    assert run_episode(policy, swimmer, task)["return"] == metrics["final_return"]
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", str(run), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["return"] == metrics["final_return"]
+
+
+def test_finished_run_is_not_retrained(ppo_run):
+    run, metrics = ppo_run
+    stamp = (run / "metrics.json").stat().st_mtime_ns
+    start = time.perf_counter()
+    assert train(LearnConfig(**SHORT), run, progress=False) == metrics
+    assert time.perf_counter() - start < 1.0
+    assert (run / "metrics.json").stat().st_mtime_ns == stamp
+    with pytest.raises(ValueError, match="seed"):
+        train(LearnConfig(**{**SHORT, "seed": 1}), run)
+
+
+def test_same_seed_same_curve(ppo_run, tmp_path):
+    run, _ = ppo_run
+    train(LearnConfig(**SHORT), tmp_path / "again", progress=False)
+    first, second = read_curve(run), read_curve(tmp_path / "again")
+    for a, b in zip(first, second, strict=True):
+        assert (a["steps"], a["return"], a["distance_m"], a["penalty"]) == \
+               (b["steps"], b["return"], b["distance_m"], b["penalty"])
+
+
+def test_resume_after_kill(ppo_run, tmp_path):
+    """Kill a real ``swimbench learn`` process after its first checkpoint, resume it, and get the
+    complete curve of the uninterrupted run: same rows, none missing, none repeated."""
+    reference, _ = ppo_run
+    run = tmp_path / "killed"
+    command = [sys.executable, "-m", "swimbench.cli", "learn", "--method", "ppo", "--steps",
+               "8192", "--eval-every", "2048", "--out", str(run), "--no-progress"]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    latest = run / "checkpoint" / "latest.json"
+    deadline = time.monotonic() + 120
+    while not latest.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+    assert run_state(run) == "partial" and not (run / "metrics.json").exists()
+    assert main(["learn", "--method", "ppo", "--steps", "8192", "--eval-every", "2048",
+                 "--out", str(run), "--no-progress"]) == 2  # no silent restart over it
+    metrics = train(LearnConfig(**SHORT), run, resume=True, progress=False)
+    resumed, expected = read_curve(run), read_curve(reference)
+    assert [row["steps"] for row in resumed] == [0, 2048, 4096, 6144, 8192]
+    assert [row["return"] for row in resumed] == [row["return"] for row in expected]
+    assert metrics["final_return"] == expected[-1]["return"]
+    assert run_state(run) == "finished" and not (run / "checkpoint").exists()
+
+
+def test_bgps_starts_at_its_baseline(tmp_path):
+    """The untrained residual is ~0, so the step-0 evaluation is the baseline gait's return
+    (within 2 %, far inside the 20 % BGPS gains the paper reports), for BFG and for a gait file."""
+    gait = FourierGait(c0=[0.0, 0.0], a=[[0.5], [0.5 * np.cos(1.2)]],
+                       b=[[0.0], [-0.5 * np.sin(1.2)]], omega=1.0, name="test-gait")
+    gait_file = tmp_path / "fourier-low-distance-h1.json"
+    gait.save(gait_file)
+    for baseline, policy in (("bfg", GaitPolicy(bfg())), (str(gait_file), GaitPolicy(gait))):
+        config = LearnConfig("bgps", "low", "distance", steps=2048, eval_every=2048,
+                             action_range=0.15, baseline=baseline)
+        run = tmp_path / config.run_name()
+        metrics = train(config, run, progress=False)
+        start = read_curve(run)[0]
+        expected = run_episode(policy, "low", "distance")["return"]
+        assert start["steps"] == 0
+        assert start["return"] == pytest.approx(expected, rel=0.02)
+        assert metrics["config"]["baseline_name"] == Path(baseline).stem
+        policy_back, _, _ = load_run_policy(run)
+        assert run_episode(policy_back, "low", "distance")["return"] == metrics["final_return"]
+    assert config.run_name() == "bgps-low-distance-r0.15-fourier-low-distance-h1-s0"
+    assert json.loads((run / "baseline.json").read_text())["name"] == "test-gait"
+
+
+def test_optimum_ratio(tmp_path):
+    """With a Fourier optimum file for the problem, the metrics compare to it."""
+    optimum = tmp_path / "optimise"
+    optimum.mkdir()
+    bfg().save(optimum / "fourier-high-energy-h3.json")
+    config = LearnConfig("ppo", "high", "energy", steps=2048, eval_every=2048,
+                         optimum_dir=str(optimum))
+    metrics = train(config, tmp_path / "run", progress=False)
+    assert metrics["optimal_return"] == metrics["bfg_return"]
+    assert metrics["ratio_to_optimal"] == pytest.approx(metrics["final_return"]
+                                                        / metrics["bfg_return"])
+
+
+def test_phase_ddpg_run(tmp_path, monkeypatch):
+    """phase-DDPG through the same loop: files, replay, and an interrupted run resumed in
+    process lands on the uninterrupted run's curve."""
+    from swimbench.rl.phase_ddpg import PhaseDDPG
+
+    config = LearnConfig("phase-ddpg", "low", "distance", steps=2048, eval_every=1024)
+    whole = train(config, tmp_path / "whole", progress=False)
+    assert (tmp_path / "whole" / "policy.pt").is_file()
+    policy, _, _ = load_run_policy(tmp_path / "whole")
+    assert run_episode(policy, "low", "distance")["return"] == whole["final_return"]
+
+    original, calls = PhaseDDPG.learn, []
+
+    def learn_then_die(self, steps):
+        if len(calls) == 1:  # the second learn call, after the checkpoint at 1024 steps
+            raise KeyboardInterrupt
+        calls.append(steps)
+        original(self, steps)
+
+    monkeypatch.setattr(PhaseDDPG, "learn", learn_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, tmp_path / "cut", progress=False)
+    monkeypatch.setattr(PhaseDDPG, "learn", original)
+    assert run_state(tmp_path / "cut") == "partial"
+    train(config, tmp_path / "cut", resume=True, progress=False)
+
+    def without_times(run):
+        return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in read_curve(run)]
+
+    assert without_times(tmp_path / "cut") == without_times(tmp_path / "whole")
+
+
+def test_evaluation_points():
+    points = evaluation_points(2_500_000, 25_000, 2048)
+    assert len(points) == 100 and points[0] == 26_624 and points[-1] == 2_500_608
+    assert all(p % 2048 == 0 for p in points)
+    assert evaluation_points(4096, 2048, 16) == [2048, 4096]
+    assert evaluation_points(5000, 2048, 1000) == [3000, 5000]
+
+
+def one_line_error(capsys, argv) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("swimbench: error: "), err
+    return err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--method", "sac"], "unknown method 'sac'"),
+    (["--method", "bgps", "--action-range", "0"], "action range must be a positive"),
+    (["--method", "bgps", "--action-range", "-0.15"], "action range must be a positive"),
+    (["--method", "ppo", "--steps", "1000"], "below one evaluation interval"),
+    (["--method", "ppo", "--steps", "4096", "--eval-every", "5000"], "below one evaluation"),
+    (["--method", "bgps", "--baseline", "no-such-gait.json"], "gait file not found"),
+    (["--method", "ppo", "--action-range", "0.1"], "applies to --method bgps only"),
+    (["--method", "ppo", "--n-envs", "3"], "must divide 2048"),
+])
+def test_bad_input(capsys, tmp_path, argv, message):
+    assert message in one_line_error(capsys, ["learn", *argv, "--out", str(tmp_path / "run")])
+    assert not (tmp_path / "run").exists()
+
+
+def test_bad_baseline_file_and_resume(capsys, tmp_path):
+    not_a_gait = tmp_path / "notes.json"
+    not_a_gait.write_text('{"gait": "bfg"}')
+    assert "not a gait" in one_line_error(
+        capsys, ["learn", "--method", "bgps", "--baseline", str(not_a_gait)])
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert "no checkpoint to resume from" in one_line_error(
+        capsys, ["learn", "--method", "ppo", "--resume", "--out", str(empty)])
+    assert "not a finished training run" in one_line_error(capsys, ["evaluate", str(empty)])

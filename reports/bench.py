@@ -18,10 +18,13 @@ file exists; every output is written atomically, so a rerun after a crash or Ctr
 the finished jobs, and a learning run that was cut off resumes from its last checkpoint.
 The results directory's layout is in :mod:`swimbench.reports.results`.
 
-The time estimate printed before the start comes from measured speeds, in this order: finished
-jobs already in the results directory; a calibration stored there by an earlier run; a short
-calibration run of each learning method (``calibration.json``; the optimisations are timed from a
-single-start solve). The estimate assumes the jobs keep ``min(workers, cpus)`` cores busy.
+The time estimate printed before the start comes from measured speeds. Learning: finished runs
+already in the results directory; else a calibration stored there by an earlier run
+(``calibration.json``); else a short calibration run of each learner, timed after its warm-up (a
+trial no longer than that is simply run, and kept). Optimisation: finished solves in the results
+directory, else typical times (:data:`ASSUMED_SECONDS`, labelled as such); they are a small part of
+any grid with real learning budgets. The estimate assumes the jobs keep ``min(workers, cpus)``
+cores busy.
 """
 
 from __future__ import annotations
@@ -395,9 +398,10 @@ def default_workers() -> int:
 # --------------------------------------------------------------------------------------------
 # The time estimate
 
-#: Used only when nothing has been measured yet (no finished optimisation, no benchmark file);
-#: the printed estimate says so. Set from this machine's first runs (see the report of issue 5).
-ASSUMED_SECONDS = {"fourier-start": 10.0, "ceiling": 60.0, "evaluate": 1.0}
+#: Used only until this results directory has finished optimisations to time; the printed
+#: estimate says so. Typical values on the 2-core development machine: a Fourier start took
+#: 1.5-4 s, a ceiling solve 1-45 s (swimbench.optim.ceiling), a gait evaluation under 1 s.
+ASSUMED_SECONDS = {"fourier-start": 4.0, "ceiling": 45.0, "evaluate": 1.0}
 #: steps timed by the calibration run of each learner (after its warm-up; capped by the config)
 CALIBRATION_STEPS = 8192
 
@@ -553,7 +557,8 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
             opt[name] = statistics.median(values)
             notes.append(f"{name}: {opt[name]:.1f} s [median of {len(values)} finished here]")
         elif any(j.kind == name.split("-")[0] for j in pending):
-            notes.append(f"{name}: {opt[name]:.0f} s [assumed: nothing measured yet]")
+            notes.append(f"{name}: {opt[name]:.0f} s [assumed, typical of a 2-core machine: "
+                         f"nothing timed here yet]")
     seconds = {}
     for job in pending:
         if job.kind == "learn":

@@ -87,7 +87,8 @@ def test_report_from_the_run(quick, tmp_path):
     reader = PdfReader(pdf_path)
     assert len(reader.pages) == 8
     table_text = reader.pages[2].extract_text()
-    assert "Table 1" in table_text and "not run" not in table_text
+    # every cell ran: "not run" appears only in the footnote that explains it
+    assert "Table 1" in table_text and table_text.count("not run") == 1
     # every mean in the table, recomputed from the result files themselves
     expected = {}
     for run in quick.out.glob("runs/low-distance/*"):
@@ -120,7 +121,7 @@ def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):
         metrics.unlink()  # as if PPO had never finished
     write_report(copy, tmp_path / "r.pdf")
     text = PdfReader(tmp_path / "r.pdf").pages[2].extract_text()
-    assert "not run" in text
+    assert text.count("not run") == 2  # the PPO cell and the footnote
     cells = json.loads((tmp_path / "r-table1.json").read_text())["cells"]
     ppo = next(c for c in cells if c["method"] == "ppo")
     assert ppo["status"] == "not run" and ppo["mean"] is None and ppo["values"] == []

@@ -18,6 +18,7 @@ CPU figure is this process's own cost. Results: ``benchmarks/results/ppo.json``.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -95,7 +96,7 @@ def main(argv=None) -> None:
         rows += [("FastPPO ppo", 1, UnitActions(), make_ppo),
                  ("FastPPO ppo", 16, UnitActions(), make_ppo),
                  ("stock SB3 PPO", N_ENVS, UnitActions(), stock_sb3)]
-    results = []
+    results, load_before = [], os.getloadavg()[0]
     for label, n_envs, action_map, build in rows:
         model = build(SwimmerVecEnv(n_envs, "low", "distance"), action_map, 0)
         steps = opts.steps if build is make_ppo else max(STEPS_PER_UPDATE, opts.steps // 4)
@@ -120,6 +121,9 @@ def main(argv=None) -> None:
         print(f"{r['label']:<22}{r['n_envs']:>7}{r['steps_per_s_wall']:>14.0f}"
               f"{r['steps_per_s_cpu']:>13.0f}{r['rollout_cpu_s_per_update']:>15.3f}"
               f"{r['update_cpu_s_per_update']:>14.3f}")
+    load = (load_before, os.getloadavg()[0])
+    print(f"machine load average (1 min) {load[0]:.1f} before, {load[1]:.1f} after, on "
+          f"{os.cpu_count()} CPUs")
     print(f"evaluation episode: {eval_s * 1e3:.0f} ms; projected 2.5 M-step run (100 evaluations): "
           f"{projected / 60:.1f} min; target {TARGET} steps/s: "
           f"{'met' if chosen['steps_per_s_wall'] >= TARGET else 'NOT met'} (wall)")
@@ -127,6 +131,7 @@ def main(argv=None) -> None:
                                                                       else argv),
                   {"rows": results, "eval_episode_s": eval_s, "projected_run_min": projected / 60,
                    "target_steps_per_s": TARGET, "steps_per_repeat": opts.steps,
+                   "load_average_before_after": load,
                    "repeats": opts.repeats})
     print(f"wrote {path}")
 

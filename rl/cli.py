@@ -50,7 +50,9 @@ def add_parser(subparsers) -> None:
                    help="steps between checkpoints, taken at evaluations (default: every "
                         "evaluation)")
     p.add_argument("--n-envs", type=int, default=None, metavar="N",
-                   help="swimmers stepped together (default: 16; PPO/BGPS need N dividing 2048)")
+                   help="swimmers stepped together (default: 2 for PPO/BGPS, where N must divide "
+                        "2048 and N > 2 gives each update only part of an episode; phase-DDPG's own "
+                        "default otherwise)")
     p.add_argument("--optimum-dir", default=None, metavar="DIR",
                    help="where to look for fourier-{swimmer}-{task}-h3.json, the Fourier optimum "
                         "the metrics compare to (default: results/optimise)")

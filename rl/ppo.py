@@ -16,12 +16,14 @@ map*: ``a = v_max u`` for PPO (:class:`UnitActions`), the BGPS residual for BGPS
 
 Swimmers per rollout: ``N_ENVS = 2``, 1024 steps each (2048 per update, as the paper's one actor
 with horizon 2048). The swimmers of a :class:`~swimbench.vec_env.SwimmerVecEnv` all start from the
-same state and truncate together, so they always share the same time t. With N swimmers an update
-sees only 2048 / N consecutive steps of the episode: at N = 16 that is a 5 s window of the 40 s
-episode, each update fits the policy to a different window (t is an input), and BGPS at r = 0.15
-falls from the baseline's 110 to ~60 within 25 000 steps and stays there (stock SB3 PPO does the
-same). With N <= 2 every update covers a whole episode, as in the paper's setting, and the same
-run climbs above the baseline. N = 2 halves the sequential policy steps of N = 1.
+same state and truncate together, so they always share the same time t, and an update sees only
+2048 / N consecutive steps of the 1000-step episode. At N = 16 that is a 5 s window of the 40 s
+episode; each update fits the policy (t is an input) to a different window, and BGPS at r = 0.15
+on the low-Re distance task falls from the baseline's 109.5 to ~60 within 27 000 steps and stays
+near there for the 275 000 steps we ran (stock SB3 PPO at N = 16 does the same). With N <= 2 every
+update spans a whole episode, as in the paper's setting: the same run rises to 118, dips (as stock
+SB3 at N = 1 does too) and ends at 125.8 after 2.5 M steps (``docs/examples/``). N = 2 halves the
+sequential policy steps of N = 1.
 
 Speed. On this 2-core machine the update, not the physics, bounds the rate: per 2048 environment
 steps, 320 minibatch steps on two 64-unit networks, each about a hundred tiny tensor operations

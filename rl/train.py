@@ -85,8 +85,8 @@ class LearnConfig:
     checkpoint_every: int | None = None
     """swimmer-steps between checkpoints (taken at evaluation points); default ``eval_every``"""
     n_envs: int | None = None
-    """swimmers stepped together; default 2 for PPO/BGPS (at most 2 advised, must divide 2048),
-    16 for phase-DDPG"""
+    """swimmers stepped together; default 2 for PPO/BGPS (must divide 2048; see
+    ``swimbench.rl.ppo.N_ENVS``) and ``PhaseDDPGArgs().n_envs`` for phase-DDPG"""
     optimum_dir: str | None = None
     """folder searched for the Fourier optimum ``fourier-{swimmer}-{task}-h3.json``; default
     ``results/optimise``"""

@@ -1,1 +1,173 @@
-"""swimbench.optim"""
+"""swimbench.optim: the reference optima (DESIGN.md, "Reference optima").
+
+* :func:`optimise_fourier`: the Fourier-N optimal gait of one problem (swimmer x task), the best
+  of several IPOPT starts; its objective is the environment's own episode return.
+* :func:`sweep_harmonics`: Fourier optima for N = 1, 2, ..., each warm-started from the previous
+  one, so the return never decreases with N.
+* :func:`optimise_ceiling`: the free-form optimal-control ceiling (all 2 x 1000 actions free),
+  warm-started from Fourier optima and any action sequence; never below its warm start.
+* :func:`write_result`: the JSON and the figure of a result, atomically.
+* :func:`load_warm_start`: an action sequence or gait from a file.
+
+Result files (``swimbench optimise`` writes them to ``results/optimise/`` by default):
+
+``fourier-{swimmer}-{task}-h{N}.json``
+    ``kind`` ("fourier"), ``swimmer``, ``task``, ``harmonics``, ``gait`` (a
+    :class:`swimbench.gaits.FourierGait` dict: the file itself loads with ``FourierGait.load``
+    and runs with ``swimbench evaluate FILE``), ``return`` (the gait replayed in the protocol),
+    ``distance_m``, ``penalty`` (beta sum ||a||^2, both tasks), ``objective`` (the optimiser's
+    value; ``replay_error`` is the relative difference, ~1e-12), ``bfg_return``,
+    ``ratio_to_bfg``, ``active_constraints`` (samples at the joint limit, steps at the speed
+    limit), ``ipopt`` (``status`` and ``iterations`` of the start that won, ``wall_time_s`` of
+    all starts together, ``build_time_s``, ``formulation``), ``starts`` (``count``,
+    ``reached_best``: solved starts within 1e-5 relative of the best, ``spread``: (best - worst) /
+    best over solved starts, ``returns`` per start, ``details`` per start), ``settings`` (alpha_max,
+    v_max, dt, steps, beta, alpha0, margin) and ``versions``.
+``ceiling-{swimmer}-{task}.json``
+    ``kind`` ("ceiling"), ``swimmer``, ``task``, ``actions`` (1000 x 2, rad/s: what the
+    environment applies; replaying them gives ``return``), ``return``, ``distance_m``,
+    ``penalty``, ``objective``, ``warm_start`` (the start that won: label and return),
+    ``warm_starts`` (all given), ``fourier_return`` (best Fourier warm start),
+    ``ratio_fourier_to_ceiling``, ``bfg_return``, ``ratio_to_bfg``, ``active_constraints``,
+    ``ipopt`` (with each solve), ``settings``, ``versions``.
+
+Each has a figure beside it with the same stem (``.png``): the loop over the dA_x curvature map
+with the BFG loop, the joint angles against time, and the path in the plane.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from swimbench.dynamics import ALPHA_MAX, EPISODE_STEPS, V_MAX
+from swimbench.gaits import FourierGait
+from swimbench.io import write_json
+from swimbench.optim.problem import OptimisationError, Problem, Settings
+
+__all__ = ["OptimisationError", "load_warm_start", "optimise_ceiling", "optimise_fourier",
+           "result_path", "sweep_harmonics", "write_result"]
+
+
+def _problem(swimmer: str, task: str, alpha_max: float, v_max: float) -> Problem:
+    return Problem(swimmer, task, Settings(alpha_max=alpha_max, v_max=v_max))
+
+
+def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: int = 3,
+                     starts: int = 8, seed: int = 0, warm_start=None, *,
+                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
+                     jobs: int = 1, log=None) -> dict:
+    """The Fourier-N optimal gait of one problem.
+
+    :param swimmer: ``"low"`` or ``"high"``.
+    :param task: ``"distance"`` or ``"energy"``.
+    :param harmonics: N >= 1.
+    :param starts: generated starts (half structured, half random from ``seed``).
+    :param seed: seed of the random starts; the result is deterministic in it.
+    :param warm_start: a :class:`FourierGait` (or a list) with at most N harmonics, solved from in
+        addition; the result is never below it.
+    :param alpha_max: joint limit, rad (must exceed |alpha0| = 0.6).
+    :param v_max: speed limit, rad/s.
+    :param ipopt: extra IPOPT options.
+    :param jobs: processes to solve the starts in (forked; the result does not depend on it).
+    :param log: optional callable for one line of progress per start.
+    :return: the record written to ``fourier-{swimmer}-{task}-h{N}.json`` (see the module
+        docstring).
+    :raises OptimisationError: if IPOPT fails on every start.
+    """
+    from swimbench.optim.fourier import optimise
+
+    return optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
+                    seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+
+
+def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 2, 3, 4, 5),
+                    starts: int = 8, seed: int = 0, warm_start=None, *,
+                    alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
+                    jobs: int = 1, log=None) -> list[dict]:
+    """Fourier optima for every N in ``harmonics`` (ascending), N seeded by the N - 1 optimum
+    (zero-padded): the return never decreases with N. Arguments as :func:`optimise_fourier`."""
+    from swimbench.optim.fourier import sweep
+
+    return sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts, seed=seed,
+                 warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+
+
+def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(), *,
+                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, harmonics: int = 3,
+                     starts: int = 8, ipopt: dict | None = None, log=None) -> dict:
+    """The free-form ceiling of one problem.
+
+    :param warm_starts: :class:`FourierGait` objects, Fourier result records, and (1000, 2)
+        action arrays (rad/s). Without any, the Fourier-``harmonics`` optimum (``starts`` starts)
+        is computed first and used.
+    :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
+    :raises OptimisationError: if IPOPT fails from every warm start.
+    """
+    from swimbench.optim.ceiling import optimise
+
+    problem = _problem(swimmer, task, alpha_max, v_max)
+    warm = [FourierGait.from_dict(w) if isinstance(w, dict) else w for w in warm_starts]
+    if not warm:
+        warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
+                                                       alpha_max=alpha_max, v_max=v_max,
+                                                       ipopt=ipopt, log=log)["gait"])]
+    return optimise(problem, warm, ipopt=ipopt, log=log)
+
+
+def result_path(out_dir, result: dict) -> Path:
+    """Where :func:`write_result` puts the JSON of ``result``."""
+    stem = (f"fourier-{result['swimmer']}-{result['task']}-h{result['harmonics']}"
+            if result["kind"] == "fourier" else f"ceiling-{result['swimmer']}-{result['task']}")
+    return Path(out_dir) / f"{stem}.json"
+
+
+def write_result(result: dict, out_dir) -> Path:
+    """Write the JSON and the figure (same stem, ``.png``) of a result, each atomically.
+
+    :return: the JSON's path.
+    """
+    from swimbench.reports.optimum_figure import save_optimum_figure
+
+    path = result_path(out_dir, result)
+    write_json(path, result)
+    save_optimum_figure(result, path.with_suffix(".png"))
+    return path
+
+
+def load_warm_start(path, steps: int = EPISODE_STEPS):
+    """An action sequence or a gait from a file, for ``--warm-start``.
+
+    Accepted: a JSON object with ``"actions"`` (a list of [a1, a2] rows, as the learners'
+    ``actions.json`` and the ceiling files hold), a gait JSON (``FourierGait``, or a result file
+    with a ``"gait"``), a CSV of two columns (a header line is allowed), or a ``.npy`` array.
+
+    :return: a :class:`FourierGait` or an array of shape (steps, 2), rad/s.
+    :raises ValueError: for a missing, unreadable or malformed file (one-line message).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"warm start {path}: no such file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            actions = np.load(path, allow_pickle=False)
+        elif suffix == ".csv":
+            lines = path.read_text().strip().splitlines()
+            skip = 1 if lines and any(c.isalpha() for c in lines[0]) else 0
+            actions = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
+        else:
+            data = json.loads(path.read_text())
+            if isinstance(data, dict) and "actions" in data:
+                actions = np.asarray(data["actions"], dtype=float)
+            else:
+                return FourierGait.from_dict(data)
+    except (OSError, json.JSONDecodeError, ValueError, TypeError) as err:
+        raise ValueError(f"warm start {path}: cannot read it ({err})") from None
+    actions = np.asarray(actions, dtype=float)
+    if actions.shape != (steps, 2) or not np.all(np.isfinite(actions)):
+        raise ValueError(f"warm start {path}: expected {steps} rows of 2 finite actions, got "
+                         f"shape {actions.shape}")
+    return actions

@@ -1,5 +1,168 @@
-"""Command-line subcommands of this subpackage (see swimbench.cli)."""
+"""``swimbench optimise``: the Fourier optima and the ceiling (see :mod:`swimbench.optim`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+from swimbench.cli import UsageError, add_problem_arguments, positive_float
+from swimbench.dynamics import ALPHA_MAX, V_MAX
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 1")
+    return value
 
 
 def add_parser(subparsers) -> None:
-    """Register this subpackage's subcommands (none yet)."""
+    """Register ``optimise``."""
+    p = subparsers.add_parser(
+        "optimise", help="Fourier-N optimal gaits and the optimal-control ceiling (IPOPT)",
+        description="Solve for the Fourier-N optimal gait of each problem (swimmer x task; all "
+                    "four by default) with the environment's own episode return as objective, "
+                    "or with --ceiling the free-form optimal-control ceiling. Writes one JSON "
+                    "and one figure per result and prints a table.")
+    p.add_argument("--harmonics", type=positive_int, nargs="+", default=[3], metavar="N",
+                   help="harmonics; several make a sweep in which N seeds the next (default: 3)")
+    p.add_argument("--starts", type=positive_int, default=8, metavar="K",
+                   help="generated starts per problem, half structured, half random (default: 8)")
+    add_problem_arguments(p, many=True)
+    p.add_argument("--alpha-max", type=positive_float, default=ALPHA_MAX, metavar="RAD",
+                   help=f"joint limit, rad; must exceed |alpha0| = 0.6 (default: {ALPHA_MAX:g})")
+    p.add_argument("--v-max", type=positive_float, default=V_MAX, metavar="RAD_S",
+                   help=f"joint speed limit, rad/s (default: {V_MAX:g})")
+    p.add_argument("--ceiling", action="store_true",
+                   help="solve the free-form ceiling, warm-started from the Fourier results in "
+                        "--out (computed first with --harmonics if there are none)")
+    p.add_argument("--warm-start", metavar="FILE",
+                   help="extra warm start: with --ceiling an action sequence (JSON with "
+                        "'actions', CSV, NPY) or a gait JSON; otherwise a gait JSON")
+    p.add_argument("--out", default="results/optimise", metavar="DIR",
+                   help="output folder (default: results/optimise)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default: 0)")
+    p.add_argument("--max-iter", type=positive_int, metavar="N",
+                   help="IPOPT's iteration limit per solve (default: 3000, ceiling 6000)")
+    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="J",
+                   help="processes to solve the starts of a problem in (default: one per CPU, "
+                        f"{os.cpu_count() or 1} here; the results do not depend on it)")
+    p.add_argument("-v", "--verbose", action="store_true", help="one line per start")
+    p.set_defaults(func=cmd_optimise)
+
+
+def _fourier_on_disk(out: Path, swimmer: str, task: str, settings) -> list:
+    """The Fourier gaits already in ``out`` for this problem under the same settings."""
+    from swimbench.gaits import FourierGait
+    from swimbench.io import read_json
+
+    gaits = []
+    for path in sorted(out.glob(f"fourier-{swimmer}-{task}-h*.json")):
+        try:
+            record = read_json(path)
+            if record.get("settings") == settings.to_dict():
+                gaits.append((record, FourierGait.from_dict(record["gait"])))
+        except (OSError, ValueError, KeyError):
+            continue
+    return gaits
+
+
+def _row(result: dict, seconds: float) -> list[str]:
+    if result["kind"] == "fourier":
+        st = result["starts"]
+        starts = f"{st['reached_best']}/{st['solved']}"
+        spread, label = f"{100 * st['spread']:.1f}%", str(result["harmonics"])
+        extra = ""
+    else:
+        starts, spread, label = "-", "-", "ceiling"
+        ratio = result["ratio_fourier_to_ceiling"]
+        extra = "-" if ratio is None else f"{ratio:.3f}"
+    row = [result["swimmer"], result["task"], label, f"{result['return']:.2f}",
+           f"{result['distance_m']:.4f}", f"{result['penalty']:.2f}",
+           f"{result['bfg_return']:.2f}", f"{result['ratio_to_bfg']:.3f}", starts, spread,
+           f"{seconds:.1f}"]
+    return row + ([extra] if result["kind"] == "ceiling" else [])
+
+
+def print_table(rows: list[list[str]], ceiling: bool) -> None:
+    head = ["swimmer", "task", "N", "return", "distance m", "penalty", "BFG", "x BFG",
+            "reached", "spread", "time s"] + (["Fourier/ceiling"] if ceiling else [])
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+    print("  ".join(h.rjust(w) for h, w in zip(head, widths)))
+    for r in rows:
+        print("  ".join(c.rjust(w) for c, w in zip(r, widths)))
+
+
+def cmd_optimise(args) -> int:
+    from swimbench.gaits import FourierGait
+    from swimbench.optim import load_warm_start, write_result
+    from swimbench.optim.ceiling import optimise as optimise_ceiling
+    from swimbench.optim.fourier import optimise as optimise_fourier
+    from swimbench.optim.problem import OptimisationError, Problem, Settings
+
+    settings = Settings(alpha_max=args.alpha_max, v_max=args.v_max)  # ValueError -> exit 2
+    extra = None
+    if args.warm_start is not None:
+        extra = load_warm_start(args.warm_start, settings.steps)
+        if not args.ceiling and not isinstance(extra, FourierGait):
+            raise UsageError("--warm-start without --ceiling must be a gait file (an action "
+                             "sequence can only warm-start the ceiling)")
+        if isinstance(extra, FourierGait) and not args.ceiling and \
+                extra.harmonics > min(args.harmonics):
+            raise UsageError(f"--warm-start has {extra.harmonics} harmonics, more than "
+                             f"--harmonics {min(args.harmonics)}")
+    ipopt = None if args.max_iter is None else {"max_iter": args.max_iter}
+    out = Path(args.out)
+    log = print if args.verbose else None
+    rows, written, failures = [], [], []
+
+    def fourier_sweep(problem, warm):
+        results = []
+        for n in sorted(set(args.harmonics)):
+            start = time.perf_counter()
+            print(f"{problem.swimmer_name} Re, {problem.task}: Fourier-{n}, "
+                  f"{args.starts} starts ...", flush=True)
+            result = optimise_fourier(problem, n, starts=args.starts, seed=args.seed,
+                                      warm_start=warm, ipopt=ipopt, jobs=args.jobs, log=log)
+            written.append(write_result(result, out))
+            if not args.ceiling:
+                rows.append(_row(result, time.perf_counter() - start))
+            results.append(result)
+            warm = FourierGait.from_dict(result["gait"])
+        return results
+
+    for swimmer in args.swimmer:
+        for task in args.task:
+            problem = Problem(swimmer, task, settings)
+            try:
+                if not args.ceiling:
+                    fourier_sweep(problem, extra)
+                    continue
+                found = _fourier_on_disk(out, swimmer, task, settings)
+                gaits = [g for _, g in found] or [FourierGait.from_dict(r["gait"])
+                                                  for r in fourier_sweep(problem, None)]
+                start = time.perf_counter()
+                print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier gait(s)"
+                      + (" and --warm-start" if extra is not None else "") + " ...", flush=True)
+                result = optimise_ceiling(problem, gaits + ([extra] if extra is not None else []),
+                                          ipopt=ipopt, log=log)
+                written.append(write_result(result, out))
+                rows.append(_row(result, time.perf_counter() - start))
+            except OptimisationError as err:
+                print(f"swimbench optimise: {err}; nothing written for it", flush=True)
+                failures.append(f"{swimmer} {task}")
+    if rows:
+        print()
+        print_table(rows, args.ceiling)
+    if written:
+        print(f"\nwrote {len(written)} result(s) with figures to {out}/: "
+              + ", ".join(p.name for p in written))
+    if failures:
+        print(f"swimbench optimise: IPOPT failed for {', '.join(failures)}")
+        return 1
+    return 0

@@ -1,0 +1,132 @@
+"""Optimiser speed: one Fourier-3 problem (8 starts), all four problems, and the ceiling.
+
+Run: ``.venv/bin/python benchmarks/bench_optim.py [--repeats R] [--jobs J] [--no-ceiling]
+[--study]``. Targets (issue 3), with the CLI's defaults (8 starts, one process per CPU):
+
+* one problem, ``--harmonics 3``, 8 starts: <= 10 s median;
+* all four problems: <= 40 s;
+* the ceiling: <= 2 min per problem (warm-started from that problem's Fourier-3 optimum).
+
+Times are wall-clock seconds of the public API calls, including building the NLP (the compiled
+per-step library is cached, and built once before timing). The machine's load average is
+recorded beside each: the machine is shared, so compare medians and read them against the load.
+``--study`` adds the measurement behind the choice of formulation (swimbench.optim.fourier):
+the reduced form with L-BFGS against the lifted form with the exact Hessian, on the same starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+from common import record
+from swimbench.optim import optimise_ceiling, optimise_fourier
+from swimbench.optim.problem import Problem
+
+PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
+
+
+def timed(fn):
+    load = os.getloadavg()[0]
+    start = time.perf_counter()
+    value = fn()
+    return time.perf_counter() - start, value, load
+
+
+def summary(samples: list[float], loads: list[float], target: str) -> dict:
+    return {"median_s": statistics.median(samples), "min_s": min(samples), "max_s": max(samples),
+            "repeats": len(samples), "samples_s": samples, "load_average": loads,
+            "target": target}
+
+
+def study(jobs: int) -> dict:
+    """Reduced + L-BFGS against lifted + exact Hessian: iterations, time and return per start."""
+    from swimbench.optim import fourier
+
+    problem = Problem("low", "distance")
+    params = fourier.FourierParameters(problem, 3)
+    guesses = fourier.initial_guesses(params, 8, 0)
+    rows = {}
+    for form, cls in fourier.FORMULATIONS.items():
+        nlp = cls(params)
+        starts = []
+        for label, w0 in guesses:
+            w, stats = nlp.solve(w0)
+            ret = fourier._score(problem, params.to_gait(w))["return"] if stats["success"] else None
+            starts.append({"label": label, **stats, "return": ret})
+        rows[form] = {"formulation": cls.name, "starts": starts,
+                      "total_s": sum(s["wall_time_s"] for s in starts),
+                      "best": max(s["return"] or float("-inf") for s in starts),
+                      "ms_per_iteration": 1000 * sum(s["wall_time_s"] for s in starts)
+                      / max(1, sum(s["iterations"] for s in starts))}
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="repeats of the one-problem run")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--no-ceiling", action="store_true")
+    parser.add_argument("--study", action="store_true")
+    args = parser.parse_args()
+
+    for swimmer in ("low", "high"):  # compile (or load) the per-step libraries first
+        Problem(swimmer, "distance")
+    rows, results = {}, {}
+    one, loads = [], []
+    for _ in range(args.repeats):
+        seconds, result, load = timed(lambda: optimise_fourier("low", "distance", 3, 8,
+                                                               jobs=args.jobs))
+        one.append(seconds)
+        loads.append(load)
+    rows["one problem (low, distance), h=3, 8 starts"] = summary(one, loads, "<= 10 s")
+
+    total, loads = [], []
+    for _ in range(max(1, args.repeats // 2)):
+        start, load = time.perf_counter(), os.getloadavg()[0]
+        for swimmer, task in PROBLEMS:
+            results[swimmer, task] = optimise_fourier(swimmer, task, 3, 8, jobs=args.jobs)
+        total.append(time.perf_counter() - start)
+        loads.append(load)
+    rows["all four problems, h=3, 8 starts"] = summary(total, loads, "<= 40 s")
+
+    if not args.no_ceiling:
+        for swimmer, task in PROBLEMS:
+            seconds, ceiling, load = timed(lambda: optimise_ceiling(
+                swimmer, task, [results[swimmer, task]]))
+            rows[f"ceiling ({swimmer}, {task})"] = {
+                **summary([seconds], [load], "<= 120 s"), "return": ceiling["return"],
+                "fourier_return": ceiling["fourier_return"],
+                "iterations": ceiling["ipopt"]["iterations"], "status": ceiling["ipopt"]["status"]}
+    for (swimmer, task), r in results.items():
+        rows[f"fourier-3 ({swimmer}, {task})"] = {
+            "return": r["return"], "ratio_to_bfg": r["ratio_to_bfg"],
+            "reached_best": r["starts"]["reached_best"], "spread": r["starts"]["spread"],
+            "elapsed_s": r["ipopt"]["elapsed_s"]}
+    if args.study:
+        rows["study: formulation and Hessian"] = study(args.jobs)
+
+    path = record("optim", f"python benchmarks/bench_optim.py --repeats {args.repeats} "
+                           f"--jobs {args.jobs}", {"jobs": args.jobs, **rows})
+    print(f"{'benchmark':48s} {'median s':>9s} {'min':>7s} {'max':>7s}  load   target")
+    for name, row in rows.items():
+        if "median_s" in row:
+            print(f"{name:48s} {row['median_s']:9.2f} {row['min_s']:7.2f} {row['max_s']:7.2f}  "
+                  f"{statistics.median(row['load_average']):4.1f}   {row['target']}"
+                  + (f"   return {row['return']:.2f} (Fourier {row['fourier_return']:.2f})"
+                     if "fourier_return" in row else ""))
+        elif "ratio_to_bfg" in row:
+            print(f"{name:48s} return {row['return']:.2f} ({row['ratio_to_bfg']:.3f} x BFG), "
+                  f"{row['reached_best']}/8+ reached best, spread {100 * row['spread']:.1f}%")
+    if args.study:
+        for form, row in rows["study: formulation and Hessian"].items():
+            print(f"study {row['formulation']:24s} total {row['total_s']:6.1f} s, "
+                  f"{row['ms_per_iteration']:.1f} ms/iteration, best {row['best']:.2f}, "
+                  f"iterations {[s['iterations'] for s in row['starts']]}")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

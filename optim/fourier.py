@@ -1,0 +1,386 @@
+"""Fourier-N optimal gaits: one IPOPT NLP over the coefficients and the frequency, many starts.
+
+The gait (:class:`swimbench.gaits.FourierGait`) is
+
+    alpha_i(t) = c_i0 + sum_{k=1..N} (a_ik cos(k omega t) + b_ik sin(k omega t)),
+
+and the decision variables are w = (a, b, omega), 4N + 1 numbers; the offsets follow from
+alpha(0) = alpha0, c_i0 = alpha0_i - sum_k a_ik, so that equality holds exactly rather than to
+IPOPT's tolerance. The objective is the environment's episode return of the gait played by
+:class:`swimbench.gaits.GaitPolicy` (secant velocities a_k = (alpha(t_{k+1}) - alpha(t_k)) / dt),
+through the reduced form of :mod:`swimbench.optim.problem`. Constraints at every step k:
+|alpha(t_k)| <= alpha_max (k = 1 .. T) and |a_k| <= v_max (k = 0 .. T-1), ``MARGIN`` inside.
+omega is bounded to [OMEGA_MIN, pi / (2 N dt)]: at least a quarter of a period per episode, and
+at least four samples per period of the highest harmonic.
+
+**Formulation and Hessian, chosen by measurement** (``benchmarks/bench_optim.py --study``;
+low Re, distance, N = 3, the same six starts, this 2-core machine):
+
+* reduced form + L-BFGS: 63-366 iterations, 1.2-6 s per start, about 17 ms per iteration of
+  which 11 ms are IPOPT's own linear algebra on the 4000 dense constraint rows;
+* reduced form + exact Hessian: 52-92 iterations, but the 13 x 13 Hessian needs 13
+  forward-over-reverse sweeps of the 1000 steps, 100-140 ms each: 5-13 s per start;
+* lifted form (:class:`swimbench.optim.problem.Transcription` with the Fourier rows A = F(w)) +
+  exact sparse Hessian: see ``FORMULATION`` below for what was kept and the numbers.
+
+Multi-start: the problem has many local optima (the end of the episode cuts the last period at
+a phase that depends on omega, so the return ripples in omega with period about 2 pi / 40 s).
+``starts`` initial guesses are made from a seed: half are structured (BFG-like loops at several
+amplitudes, phase lags and offsets through alpha0, run near the speed limit, and squarer loops
+once N >= 3), half random (decaying random coefficients scaled into the joint box); any warm
+start (e.g. the N - 1 optimum, zero-padded) is added to them. The best is kept.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+
+import casadi as ca
+import numpy as np
+
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.io import versions
+from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
+                                     solve_ipopt)
+
+#: Slowest frequency: a quarter of a period per episode of 40 s.
+OMEGA_MIN = 2 * math.pi / 160.0
+#: Starts whose return is within this relative distance of the best count as reaching it.
+REACHED_TOL = 1e-5
+
+
+def omega_max(harmonics: int, dt: float) -> float:
+    """Fastest frequency: four samples per period of the highest harmonic, rad/s."""
+    return math.pi / (2 * harmonics * dt)
+
+
+class FourierParameters:
+    """The map w = (a, b, omega) -> gait and shape samples, for N harmonics (w as documented in the
+    module docstring; a and b are stored row by row, joint 1 first)."""
+
+    def __init__(self, problem: Problem, harmonics: int):
+        self.problem = problem
+        self.harmonics = harmonics
+        self.n = 4 * harmonics + 1
+        w = ca.MX.sym("w", self.n)
+        self.samples_fn = ca.Function("samples", [w], [self.samples(w)])
+
+    def samples(self, w):
+        """alpha(t_0) .. alpha(t_T), 2 x (T + 1), as a CasADi expression of w (SX or MX; MX
+        keeps it to a few matrix operations, which its AD differentiates cheaply)."""
+        s, N = self.problem.settings, self.harmonics
+        a = ca.reshape(w[:2 * N], N, 2).T
+        b = ca.reshape(w[2 * N:4 * N], N, 2).T
+        c0 = ca.DM(s.alpha0) - ca.sum2(a)
+        phase = w[-1] * ca.DM(np.outer(np.arange(1, N + 1), np.arange(s.steps + 1) * s.dt))
+        return ca.repmat(c0, 1, s.steps + 1) + a @ ca.cos(phase) + b @ ca.sin(phase)
+
+    def bounds(self):
+        s = self.problem.settings
+        lb = np.r_[np.full(4 * self.harmonics, -np.inf), OMEGA_MIN]
+        ub = np.r_[np.full(4 * self.harmonics, np.inf), omega_max(self.harmonics, s.dt)]
+        return lb, ub
+
+    def to_gait(self, w, name: str = "gait") -> FourierGait:
+        w = np.asarray(w, dtype=float).ravel()
+        N = self.harmonics
+        a = w[:2 * N].reshape(2, N)
+        b = w[2 * N:4 * N].reshape(2, N)
+        return FourierGait(c0=np.asarray(self.problem.settings.alpha0) - a.sum(axis=1), a=a, b=b,
+                           omega=w[-1], name=name)
+
+    def from_gait(self, gait: FourierGait) -> np.ndarray:
+        """w of a gait with at most N harmonics (zero-padded). Its offsets are recomputed from
+        alpha(0) = alpha0, so a gait that does not start at alpha0 is shifted to do so."""
+        N = self.harmonics
+        if gait.harmonics > N:
+            raise ValueError(f"a gait with {gait.harmonics} harmonics cannot seed N = {N}")
+        a, b = np.zeros((2, N)), np.zeros((2, N))
+        a[:, :gait.harmonics], b[:, :gait.harmonics] = gait.a, gait.b
+        return np.r_[a.ravel(), b.ravel(), gait.omega]
+
+    def shapes(self, w) -> np.ndarray:
+        """alpha(t_k), (T + 1, 2)."""
+        return np.asarray(self.samples_fn(w)).T
+
+
+class ReducedNLP:
+    """Variables w only; every shape sample and secant velocity is a constraint row; L-BFGS."""
+
+    name = "reduced, L-BFGS"
+
+    def __init__(self, params: FourierParameters, ipopt: dict | None = None):
+        self.params = params
+        problem, s = params.problem, params.problem.settings
+        w = ca.MX.sym("w", params.n)
+        alpha = params.samples_fn(w)
+        ret, _, _ = problem.episode_return_expr(alpha)
+        velocity = (alpha[:, 1:] - alpha[:, :-1]) / s.dt
+        g = ca.vertcat(ca.vec(alpha[:, 1:]), ca.vec(velocity))
+        opts = {"print_time": False, "ipopt": {**IPOPT_OPTIONS,
+                                               "hessian_approximation": "limited-memory",
+                                               **(ipopt or {})}}
+        self.solver = ca.nlpsol("fourier", "ipopt", {"x": w, "f": -ret, "g": g}, opts)
+        T = s.steps
+        self.lbg = np.r_[np.full(2 * T, -s.alpha_bound), np.full(2 * T, -s.v_bound)]
+        self.lbx, self.ubx = params.bounds()
+
+    def solve(self, w0):
+        """(w, stats) from the start w0 (see :func:`swimbench.optim.problem.solve_ipopt`)."""
+        return solve_ipopt(self.solver, x0=w0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
+                           ubg=-self.lbg)
+
+
+class LiftedNLP:
+    """The multiple-shooting transcription plus the rows A = F(w); exact sparse Hessian."""
+
+    name = "lifted, exact Hessian"
+
+    def __init__(self, params: FourierParameters, ipopt: dict | None = None):
+        self.params = params
+        w = ca.MX.sym("w", params.n)
+        shapes = ca.vec(params.samples(w)[:, 1:])                         # alpha_1 .. alpha_T
+        self.transcription = tr = Transcription(params.problem, shapes=(w, shapes))
+        opts = {"print_time": False, **tr.derivatives,
+                "ipopt": {**IPOPT_OPTIONS, **(ipopt or {})}}
+        self.solver = ca.nlpsol("fourier", "ipopt", tr.nlp, opts)
+        wl, wu = params.bounds()
+        self.lbx, self.ubx = tr.bounds(wl, wu)
+
+    def solve(self, w0):
+        tr, params = self.transcription, self.params
+        s = params.problem.settings
+        alpha = params.shapes(w0)
+        actions = np.diff(alpha, axis=0) / s.dt
+        x, stats = solve_ipopt(self.solver, x0=np.r_[tr.initial(actions), w0], lbx=self.lbx,
+                               ubx=self.ubx, lbg=0, ubg=0)
+        return x[tr.n_core:], stats
+
+
+FORMULATIONS = {"reduced": ReducedNLP, "lifted": LiftedNLP}
+
+
+# -- initial guesses -----------------------------------------------------------------------------
+
+def _fit(params: FourierParameters, a, b, speed: float) -> np.ndarray:
+    """w of a loop given by unit-frequency coefficients (a, b) (2 x N) centred on 0: shifted in
+    phase to start at its point nearest alpha0 (the offsets c0 then take up the small
+    difference), shrunk about alpha0 until it stays within 90 % of the joint limit, and timed so
+    that its fastest joint moves at ``speed`` times the speed limit."""
+    s = params.problem.settings
+    k = np.arange(1, params.harmonics + 1)
+    alpha0 = np.asarray(s.alpha0)
+    phase = np.linspace(0, 2 * np.pi, 1440, endpoint=False)
+    cos, sin = np.cos(np.outer(phase, k)), np.sin(np.outer(phase, k))
+    x0 = phase[np.argmin(np.sum((cos @ a.T + sin @ b.T - alpha0) ** 2, axis=1))]
+    # loop(x + x0): a_k cos k(x + x0) + b_k sin k(x + x0)
+    a, b = a * np.cos(k * x0) + b * np.sin(k * x0), b * np.cos(k * x0) - a * np.sin(k * x0)
+    move = cos @ a.T + sin @ b.T - a.sum(axis=1)            # alpha(phase) - alpha0, (phases, 2)
+    # the largest r <= 1 with |alpha0 + r move| <= 0.9 alpha_max everywhere (linear in r)
+    limit = 0.9 * s.alpha_max
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(move > 0, (limit - alpha0) / move, (limit + alpha0) / -move)
+    room[move == 0] = np.inf
+    shrink = min(1.0, float(np.min(room)))
+    a, b = shrink * a, shrink * b
+    rate = np.max(np.abs(sin @ (-k * a).T + cos @ (k * b).T))             # max |d alpha / d phase|
+    lo, hi = params.bounds()
+    omega = float(np.clip(speed * s.v_max / max(rate, 1e-12), lo[-1], hi[-1]))
+    return np.r_[a.ravel(), b.ravel(), omega]
+
+
+def _spread(options: list[tuple]) -> list[tuple]:
+    """Reorder so that each next option differs from the ones before it in as many attributes as
+    possible (greedy; ties keep the original order): the first few starts already vary in all."""
+    chosen, rest = [options[0]], list(options[1:])
+    while rest:
+        best = max(rest, key=lambda o: min(sum(x != y for x, y in zip(o, c)) for c in chosen))
+        chosen.append(best)
+        rest.remove(best)
+    return chosen
+
+
+def initial_guesses(params: FourierParameters, count: int, seed: int) -> list[tuple[str, np.ndarray]]:
+    """``count`` labelled starting points w, deterministic in ``seed``.
+
+    The first ceil(count / 2) are structured: BFG-like loops centred on 0, alpha_1 = A cos(x),
+    alpha_2 = A cos(x + lag) with joint 2 leading by a lag in (pi/2, pi/3, 2 pi/3), amplitudes
+    0.9 and 0.6 of the limit, the second joint's amplitude equal or 0.7 of the first and, for
+    N >= 3, squarer loops (a third harmonic of -1/6). The rest are random: coefficients with
+    standard deviation 0.5 / k for harmonic k. Each is started at its point nearest alpha0,
+    fitted into the box and timed (:func:`_fit`): near the speed limit (90 %, or 60 % in
+    alternate structured ones, which the energy task may prefer; a random 70-95 % for the random
+    ones).
+    """
+    N = params.harmonics
+    amax = params.problem.settings.alpha_max
+    structured = []
+    for amp in (0.9, 0.6):
+        for lag in (math.pi / 2, math.pi / 3, 2 * math.pi / 3):
+            for ratio in (1.0, 0.7):
+                for square in ((False, True) if N >= 3 else (False,)):
+                    structured.append((amp, lag, ratio, square))
+    structured = _spread(structured)
+    guesses = []
+    n_struct = (count + 1) // 2
+    for j, (amp, lag, ratio, square) in enumerate(structured[:n_struct]):
+        a, b = np.zeros((2, N)), np.zeros((2, N))
+        for i, (A, phi) in enumerate(((amp * amax, 0.0), (ratio * amp * amax, lag))):
+            # A cos(x + phi) = A cos(phi) cos(x) - A sin(phi) sin(x), and -A/6 cos 3(x + phi)
+            a[i, 0], b[i, 0] = A * math.cos(phi), -A * math.sin(phi)
+            if square:
+                a[i, 2], b[i, 2] = -A / 6 * math.cos(3 * phi), A / 6 * math.sin(3 * phi)
+        label = f"loop A={amp:g} lag={lag:.2f} ratio={ratio:g}" + (" square" if square else "")
+        guesses.append((label, _fit(params, a, b, 0.9 if j % 2 == 0 else 0.6)))
+    rng = np.random.default_rng(seed)
+    scale = 0.5 * amax / np.arange(1, N + 1)
+    for j in range(count - len(guesses)):
+        a, b = rng.normal(size=(2, N)) * scale, rng.normal(size=(2, N)) * scale
+        guesses.append((f"random {j}", _fit(params, a, b, rng.uniform(0.7, 0.95))))
+    return guesses
+
+
+# -- the multi-start optimisation ----------------------------------------------------------------
+
+def _score(problem: Problem, gait: FourierGait) -> dict:
+    """The gait replayed in the protocol: return, distance, penalty, clip, shapes and actions."""
+    s = problem.settings
+    actions = GaitPolicy(gait, s.dt).actions(s.steps)
+    run = problem.evaluate(actions)
+    return {**run, "actions": actions, "alpha": gait(np.arange(s.steps + 1) * s.dt)}
+
+
+_WORKER_NLP = None  # the NLP a forked worker inherits from its parent (see _solve_all)
+
+
+def _solve_in_worker(w0):
+    return _WORKER_NLP.solve(w0)
+
+
+def _solve_all(nlp, starts: list, jobs: int):
+    """Solve from every start, in order; with ``jobs`` > 1 in that many forked processes, which
+    inherit the built NLP (each start is independent and deterministic, so the results are the
+    same as in one process)."""
+    global _WORKER_NLP
+    if jobs <= 1 or len(starts) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        yield from (nlp.solve(w0) for w0 in starts)
+        return
+    _WORKER_NLP = nlp
+    try:
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(starts))) as pool:
+            yield from pool.imap(_solve_in_worker, starts, chunksize=1)
+    finally:
+        _WORKER_NLP = None
+
+
+def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0,
+             warm_start=None, formulation: str = "lifted", ipopt: dict | None = None,
+             jobs: int = 1, log=None) -> dict:
+    """The Fourier-N optimum of one problem: the best of ``starts`` seeded starts plus warm starts.
+
+    :param problem: the :class:`swimbench.optim.problem.Problem`.
+    :param harmonics: N >= 1.
+    :param starts: number of generated starts (>= 1); see :func:`initial_guesses`.
+    :param seed: seed of the random starts.
+    :param warm_start: a :class:`FourierGait` or a list of them with at most N harmonics (e.g. the
+        N - 1 optimum), each solved from as an extra start. The result is never worse than the
+        best warm start: if every solve ends below it, that gait (zero-padded) is kept.
+    :param formulation: ``"lifted"`` (exact Hessian, the default) or ``"reduced"`` (L-BFGS).
+    :param ipopt: extra IPOPT options (e.g. ``{"max_iter": 5}``).
+    :param jobs: processes to solve the starts in (forked; 1: in this process).
+    :param log: optional callable taking one line of progress per start.
+    :return: the result record (the keys of ``fourier-*.json``, see :mod:`swimbench.optim`).
+    :raises OptimisationError: if IPOPT fails on every start.
+    """
+    if isinstance(harmonics, bool) or not isinstance(harmonics, (int, np.integer)) or harmonics < 1:
+        raise ValueError(f"harmonics must be an integer >= 1, got {harmonics!r}")
+    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+        raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
+    harmonics, starts = int(harmonics), int(starts)
+    began = time.perf_counter()
+    params = FourierParameters(problem, harmonics)
+    build = time.perf_counter()
+    nlp = FORMULATIONS[formulation](params, ipopt)
+    build = time.perf_counter() - build
+    warm = [] if warm_start is None else (
+        [warm_start] if isinstance(warm_start, FourierGait) else list(warm_start))
+    guesses = [(f"warm start {g.name} (h{g.harmonics})", params.from_gait(g)) for g in warm]
+    n_warm = len(guesses)
+    guesses += initial_guesses(params, starts, seed)
+
+    records, candidates = [], []
+    solutions = _solve_all(nlp, [w0 for _, w0 in guesses], jobs)
+    for (label, _), (w, stats) in zip(guesses, solutions):
+        record = {"label": label, **stats, "return": None}
+        if stats["success"]:
+            gait = params.to_gait(w)
+            score = _score(problem, gait)
+            record.update(**{k: score[k] for k in ("return", "distance_m", "penalty", "clipped")})
+            if score["clipped"] == 0.0:
+                candidates.append((score["return"], gait, score, record))
+            else:  # cannot happen within MARGIN; never report a gait the clips would change
+                record.update(success=False, status="limits violated in replay")
+        records.append(record)
+        if log is not None:
+            log(f"  {label:44s} {record['status']:26s} {record['iterations']:4d} it "
+                f"{record['wall_time_s']:6.2f} s  return "
+                + ("-" if record["return"] is None else f"{record['return']:.4f}"))
+    if not candidates:
+        statuses = sorted({r["status"] for r in records})
+        raise OptimisationError(f"IPOPT failed on every start of {problem.swimmer_name} "
+                                f"{problem.task} h{harmonics} ({', '.join(statuses)})")
+    kept = None
+    for g in warm:  # the guarantee: never below a warm start
+        padded = params.to_gait(params.from_gait(g))
+        score = _score(problem, padded)
+        if score["clipped"] == 0.0 and score["return"] > max(c[0] for c in candidates):
+            kept = (score["return"], padded, score, {"label": f"warm start {g.name} kept",
+                                                     "status": "warm start kept",
+                                                     "iterations": 0})
+            candidates.append(kept)
+    best_return, gait, score, best = max(candidates, key=lambda c: c[0])
+    solved = [r["return"] for r in records if r["success"]]
+    gait = FourierGait(gait.c0, gait.a, gait.b, gait.omega,
+                       name=f"optimal-{harmonics}-{problem.swimmer_name}-{problem.task}")
+    objective = float(-nlp_objective(problem, params, params.from_gait(gait)))
+    return {
+        "kind": "fourier", "swimmer": problem.swimmer_name, "task": problem.task,
+        "harmonics": harmonics, "gait": gait.to_dict(),
+        "return": best_return, "distance_m": score["distance_m"], "penalty": score["penalty"],
+        "objective": objective, "replay_error": abs(objective - best_return) / abs(best_return),
+        "bfg_return": problem.bfg_return, "ratio_to_bfg": best_return / problem.bfg_return,
+        "active_constraints": problem.active_constraints(score["alpha"], score["actions"]),
+        "ipopt": {"status": best["status"], "iterations": best["iterations"],
+                  "wall_time_s": sum(r["wall_time_s"] for r in records), "build_time_s": build,
+                  "elapsed_s": time.perf_counter() - began, "jobs": jobs,
+                  "formulation": nlp.name},
+        "starts": {"count": len(records), "generated": starts, "warm": n_warm,
+                   "solved": len(solved),
+                   "reached_best": int(sum(r >= best_return - REACHED_TOL * abs(best_return)
+                                           for r in solved)),
+                   "spread": (max(solved) - min(solved)) / abs(best_return),
+                   "returns": [r["return"] for r in records], "details": records,
+                   "seed": seed},
+        "settings": problem.settings.to_dict(), "versions": versions(),
+    }
+
+
+def nlp_objective(problem: Problem, params: FourierParameters, w) -> float:
+    """The optimiser's objective (minus the return, reduced form) at w, evaluated numerically."""
+    w_mx = ca.MX.sym("w", params.n)
+    ret, _, _ = problem.episode_return_expr(params.samples_fn(w_mx))
+    return -float(ca.Function("objective", [w_mx], [ret])(w))
+
+
+def sweep(problem: Problem, harmonics, **kwargs) -> list[dict]:
+    """Fourier optima for each N in ``harmonics`` (increasing), each warm-started from the one
+    before (zero-padded), so the return never decreases with N. Keyword arguments as
+    :func:`optimise`; a ``warm_start`` seeds the first N only."""
+    results, warm = [], kwargs.pop("warm_start", None)
+    for n in sorted(set(int(h) for h in harmonics)):
+        result = optimise(problem, n, warm_start=warm, **kwargs)
+        results.append(result)
+        warm = FourierGait.from_dict(result["gait"])
+    return results

@@ -1,0 +1,460 @@
+"""The optimal-control problem behind the reference optima: the environment's episode, as CasADi.
+
+One problem is a swimmer ("low" or "high"), a task ("distance" or "energy") and the protocol's
+:class:`Settings`. Its objective is **the environment's own episode return**: for an action sequence
+a_0 .. a_{T-1} (rad/s) applied from g = 0, alpha = alpha0,
+
+    R = s (x_T - x_0) - [energy task] beta sum_k ||a_k||^2,
+
+with x_k the world x (m) after k steps of :func:`swimbench.geometry.step_expr` (the same RK4 step the
+environment takes) and s = :func:`swimbench.dynamics.distance_scale`. The limits |a_k| <= v_max
+and |alpha_k| <= alpha_max are constraints here, not the environment's clips, so R is smooth; a
+solution that satisfies them replays in the environment with both clips inactive, and its return
+there is the optimiser's objective.
+
+**How the 1000 steps are evaluated.** The swimmer's body velocity depends on the shape alone
+(xi = -A(alpha) alpha_dot), so the step is left-invariant: the step from pose g equals g composed
+with the step from the identity,
+
+    step(g, alpha, a) = g * delta(alpha, a),   delta(alpha, a) = step_expr((0, 0, 0, alpha), a)[:3],
+
+exactly (the RK4 stages rotate with g; :func:`swimbench.geometry.step_expr` is applied unchanged to
+the identity pose). With theta_k = delta_theta_0 + ... + delta_theta_{k-1}, the world increment
+of step k is R(theta_k) (delta_x, delta_y). The episode is therefore one ``map`` of the small SX
+function ``delta`` over the 1000 steps plus a cumulative sum, not a 1000-deep chain of steps;
+``tests/test_optim.py`` checks it against ``mapaccum`` of the full step and against the
+environment. Two forms are built on it:
+
+* the **reduced form** (:meth:`Problem.episode_return_expr`): the return as a function of the shape
+  samples alpha_0 .. alpha_T; used by the Fourier optimiser, whose few variables (the Fourier
+  coefficients and omega) fix every sample;
+* the **lifted form** (:class:`Transcription`): multiple shooting in which the actions, the shapes
+  and the headings theta_k are all variables, tied by alpha_{k+1} = alpha_k + dt a_k and
+  theta_{k+1} = theta_k + delta_theta(alpha_k, a_k). Every term then involves one step's five
+  numbers z_k = (theta_k, alpha_k, a_k), so the Jacobian and the Hessian of the Lagrangian are
+  block-sparse with 5 x 5 blocks; they are assembled here from per-step derivative functions
+  (:func:`step_functions`) and handed to IPOPT, whose exact sparse Hessian solves the free-form
+  ceiling.
+
+The per-step functions are SX, turned into C once per swimmer and cached (the same cache and
+compiler as :mod:`swimbench.kernels`); without a C compiler CasADi's virtual machine evaluates
+them instead, about ten times slower.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+
+from swimbench import kernels
+from swimbench.dynamics import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_task,
+                                distance_scale, episode_return, rollout)
+from swimbench.gaits import GaitPolicy, bfg
+from swimbench.geometry import step_expr
+from swimbench.model import make_swimmer
+
+#: Relative margin by which the optimiser's bounds sit inside the environment's limits, so that
+#: IPOPT's final constraint tolerance can never make a saved solution touch a clip: a limit of
+#: 1.0 rad is imposed as 1 - 1e-9 rad. It moves an optimum by about 1e-9 relative.
+MARGIN = 1e-9
+
+#: A limit counts as active where the trajectory is within this relative distance of it.
+ACTIVE_TOL = 1e-6
+
+#: IPOPT statuses that count as a solved start.
+SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+#: IPOPT options shared by every solve here.
+IPOPT_OPTIONS = {
+    "print_level": 0, "sb": "yes",
+    # the limits are the environment's clips: never relax them (MARGIN keeps IPOPT inside)
+    "bound_relax_factor": 0.0,
+    # AMD ordering: about half of MUMPS' default time per iteration on the reduced Fourier form
+    "mumps_pivot_order": 0,
+}
+
+
+class OptimisationError(RuntimeError):
+    """IPOPT failed on every start: there is no optimum to report."""
+
+
+def solve_ipopt(solver: ca.Function, **args) -> tuple[np.ndarray, dict]:
+    """Call an IPOPT ``nlpsol`` and return (x, {status, success, iterations, wall_time_s})."""
+    start = time.perf_counter()
+    sol = solver(**args)
+    seconds = time.perf_counter() - start
+    stats = solver.stats()
+    status = stats.get("return_status", "unknown")
+    return np.asarray(sol["x"]).ravel(), {"status": status, "success": status in SOLVED,
+                                          "iterations": int(stats.get("iter_count", 0)),
+                                          "wall_time_s": seconds}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The protocol's limits and episode (DESIGN.md defaults).
+
+    :param alpha_max: joint limit, rad (must exceed |alpha0|, or the start is infeasible).
+    :param v_max: joint speed limit, rad/s.
+    :param dt: step, s.
+    :param steps: steps per episode.
+    :param beta: energy-penalty weight (energy task only).
+    :param alpha0: initial shape, rad.
+    """
+
+    alpha_max: float = ALPHA_MAX
+    v_max: float = V_MAX
+    dt: float = DT
+    steps: int = EPISODE_STEPS
+    beta: float = BETA
+    alpha0: tuple[float, float] = ALPHA0
+
+    def __post_init__(self):
+        for name in ("alpha_max", "v_max", "dt"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.beta) and self.beta >= 0):
+            raise ValueError(f"beta must be a non-negative finite number, got {self.beta!r}")
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 2:
+            raise ValueError(f"steps must be an integer >= 2, got {self.steps!r}")
+        object.__setattr__(self, "alpha0", tuple(float(a) for a in self.alpha0))
+        reach = max(abs(a) for a in self.alpha0)
+        if self.alpha_max * (1 - MARGIN) <= reach:
+            raise ValueError(f"joint limit {self.alpha_max:g} rad does not exceed |alpha0| = "
+                             f"{reach:g} rad: the initial shape is infeasible")
+
+    @property
+    def alpha_bound(self) -> float:
+        """The joint limit as imposed by the optimiser (``MARGIN`` inside), rad."""
+        return self.alpha_max * (1 - MARGIN)
+
+    @property
+    def v_bound(self) -> float:
+        """The speed limit as imposed by the optimiser (``MARGIN`` inside), rad/s."""
+        return self.v_max * (1 - MARGIN)
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "alpha0": list(self.alpha0), "margin": MARGIN}
+
+
+# -- per-step functions, compiled once per swimmer -----------------------------------------------
+
+def _tag(swimmer, dt: float) -> str:
+    key = repr((tuple(swimmer.params.tolist()), swimmer.n_joints, float(dt)))
+    return hashlib.sha256(key.encode()).hexdigest()[:10]
+
+
+@functools.lru_cache(maxsize=None)
+def _step_functions(params: tuple, n_links: int, fluid: str, dt: float,
+                    compiled: bool) -> dict[str, ca.Function]:
+    swimmer = make_swimmer(fluid)  # only for its connection; the parameters are checked below
+    if tuple(swimmer.params.tolist()) != params or swimmer.n_links != n_links:
+        raise ValueError("the optimiser supports the default swimmers of make_swimmer only")
+    tag = _tag(swimmer, dt)
+    alpha, action = ca.SX.sym("alpha", 2), ca.SX.sym("action", 2)
+    delta = step_expr(swimmer.connection_sx, ca.vertcat(0, 0, 0, alpha), action, dt)[:3]
+    increment = ca.Function(f"sb{tag}_increment", [alpha, action], [delta])
+    # one step of the lifted form: z = (theta, alpha_1, alpha_2, a_1, a_2) -> (world dx, dtheta)
+    z = ca.SX.sym("z", 5)
+    d = step_expr(swimmer.connection_sx, ca.vertcat(0, 0, 0, z[1:3]), z[3:5], dt)
+    phi = ca.vertcat(ca.cos(z[0]) * d[0] - ca.sin(z[0]) * d[1], d[2])
+    weights = ca.SX.sym("weights", 2)
+    stage = ca.Function(f"sb{tag}_stage", [z], [phi])
+    stage_jac = ca.Function(f"sb{tag}_stage_jac", [z], [ca.densify(ca.jacobian(phi, z))])
+    stage_hess = ca.Function(f"sb{tag}_stage_hess", [z, weights],
+                             [ca.densify(ca.hessian(ca.dot(weights, phi), z)[0])])
+    # the reverse derivatives are there for CasADi's own AD: the reduced form's gradient, and the
+    # gradient of the Lagrangian that IPOPT's interface evaluates once at the solution
+    funcs = [increment, increment.reverse(1), stage, stage.reverse(1), stage_jac, stage_hess]
+    gen = ca.CodeGenerator(f"sb{tag}_optim.c", {"with_header": False})
+    for f in funcs:
+        gen.add(f)
+    short = {"increment": increment, "stage": stage, "stage_jac": stage_jac,
+             "stage_hess": stage_hess}
+    if not compiled:
+        return short
+    path = kernels._compile(gen.dump())  # cached by a hash of the source, like the kernels
+    if path is None:
+        return short
+    return {key: ca.external(f.name(), str(path)) for key, f in short.items()}
+
+
+def step_functions(swimmer, dt: float = DT, compiled: bool = True) -> dict[str, ca.Function]:
+    """The per-step CasADi functions of ``swimmer`` (compiled C when a compiler is available).
+
+    With ``compiled=False`` they are the SX functions themselves, which CasADi can differentiate
+    further (the tests check the hand-assembled derivatives against them).
+
+    * ``increment(alpha, a) -> (dx, dy, dtheta)``: one step from the identity pose, in the body
+      frame at the start of the step (m, m, rad); with its reverse derivative, so that the reduced
+      form has an exact gradient;
+    * ``stage(z) -> (world dx, dtheta)`` for z = (theta, alpha, a), and its Jacobian ``stage_jac``
+      (2 x 5) and weighted Hessian ``stage_hess(z, w)`` = Hessian of w . stage(z) (5 x 5).
+    """
+    return _step_functions(tuple(swimmer.params.tolist()), swimmer.n_links, swimmer.fluid,
+                           float(dt), bool(compiled))
+
+
+# -- the problem ---------------------------------------------------------------------------------
+
+class Problem:
+    """One swimmer and task under :class:`Settings`; the pieces every optimiser shares.
+
+    :param swimmer: ``"low"`` or ``"high"``.
+    :param task: ``"distance"`` or ``"energy"``.
+    :param settings: limits and episode.
+    :param compiled: use the compiled per-step functions (``False``: the SX ones, for tests).
+    """
+
+    def __init__(self, swimmer: str, task: str, settings: Settings | None = None, *,
+                 compiled: bool = True):
+        self.swimmer_name = swimmer
+        self.task = check_task(task)
+        self.settings = settings or Settings()
+        self.swimmer = make_swimmer(swimmer)
+        self.scale = distance_scale(swimmer)
+        #: the penalty weight inside the objective: beta for the energy task, 0 for distance
+        self.beta = self.settings.beta if task == "energy" else 0.0
+        self.functions = step_functions(self.swimmer, self.settings.dt, compiled)
+
+    @property
+    def steps(self) -> int:
+        return self.settings.steps
+
+    def episode_return_expr(self, alpha):
+        """The return as a CasADi expression of the shape samples (reduced form).
+
+        :param alpha: 2 x (T + 1) expression, alpha_k at t_k = k dt (column 0 must be alpha0).
+        :return: (return, distance in m, sum of ||a_k||^2), with a_k the secant velocities.
+        """
+        s = self.settings
+        velocity = (alpha[:, 1:] - alpha[:, :-1]) / s.dt
+        delta = self.functions["increment"].map(s.steps)(alpha[:, :-1], velocity)
+        heading = ca.horzcat(0, ca.cumsum(delta[2, :-1], 1))  # theta_k before step k
+        distance = ca.sum2(ca.cos(heading) * delta[0, :] - ca.sin(heading) * delta[1, :])
+        effort = ca.sumsqr(velocity)
+        return self.scale * distance - self.beta * effort, distance, effort
+
+    @functools.cached_property
+    def bfg_return(self) -> float:
+        """The BFG gait's return on this problem (the paper's baseline)."""
+        return self.evaluate(GaitPolicy(bfg(), self.settings.dt).actions(self.steps))["return"]
+
+    def evaluate(self, actions) -> dict:
+        """Replay an action sequence (T, 2) in the protocol, clips and all (the environment's
+        :class:`swimbench.dynamics.Dynamics`).
+
+        :return: ``return``, ``distance_m``, ``penalty`` (beta sum ||a||^2 of the applied actions,
+            reported for both tasks), ``states`` (T + 1, 5), ``applied`` (T, 2) and ``clipped``
+            (largest |applied - requested| action, rad/s: 0 when no clip acted).
+        """
+        s = self.settings
+        actions = np.asarray(actions, dtype=float)
+        run = rollout(self.swimmer, actions, alpha0=s.alpha0, dt=s.dt, alpha_max=s.alpha_max,
+                      v_max=s.v_max)
+        score = episode_return(run["dx"], run["applied"], fluid=self.swimmer_name, task=self.task,
+                               beta=s.beta)
+        clipped = float(np.max(np.abs(run["applied"] - actions))) if len(actions) else 0.0
+        return {**score, "states": run["states"], "applied": run["applied"], "clipped": clipped}
+
+    def active_constraints(self, alpha, actions) -> dict:
+        """Which limits a trajectory touches: samples within ``ACTIVE_TOL`` (relative) of a limit.
+
+        :param alpha: (T + 1, 2) shapes, rad; :param actions: (T, 2) rad/s.
+        """
+        s = self.settings
+        joint = np.abs(alpha) >= s.alpha_max * (1 - ACTIVE_TOL)
+        speed = np.abs(actions) >= s.v_max * (1 - ACTIVE_TOL)
+        return {"tolerance": ACTIVE_TOL,
+                "joint_limit": {"samples": int(joint.sum()), "of": int(joint.size),
+                                "per_joint": joint.sum(axis=0).tolist(),
+                                "max_abs_alpha": float(np.max(np.abs(alpha)))},
+                "speed_limit": {"steps": int(speed.sum()), "of": int(speed.size),
+                                "per_joint": speed.sum(axis=0).tolist(),
+                                "max_abs_action": float(np.max(np.abs(actions)))}}
+
+
+# -- the lifted form -----------------------------------------------------------------------------
+
+def _sparse(rows, cols, values, shape):
+    """A sparse MX from unique (row, col) triplets; ``values`` is an MX column, one per triplet."""
+    rows, cols = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+    order = np.lexsort((rows, cols))  # CasADi stores nonzeros column by column
+    pattern = ca.Sparsity.triplet(shape[0], shape[1], rows[order].tolist(), cols[order].tolist())
+    if pattern.nnz() != len(rows):
+        raise AssertionError("duplicate entries in a sparse pattern")
+    return ca.MX(pattern, values[order.tolist()])
+
+
+class Transcription:
+    """Multiple shooting of the episode with exact sparse derivatives (the lifted form).
+
+    Variables, in this order: the actions V = a_0 .. a_{T-1} (2T, rad/s), the shapes
+    A = alpha_1 .. alpha_T (2T, rad) and the headings Theta = theta_1 .. theta_{T-1} (T - 1, rad);
+    alpha_0 = alpha0 and theta_0 = 0 are constants. Then the variables w of ``shapes``, if given.
+
+    Constraints (all equalities): alpha_{k+1} - alpha_k - dt a_k = 0 (2T rows, linear),
+    theta_{k+1} - theta_k - delta_theta(z_k) = 0 (T - 1 rows), then the 2T rows of ``shapes``.
+    The limits are simple bounds on V and A.
+
+    Objective (minimised): -(s sum_k world_dx(z_k) - beta sum_k ||a_k||^2), i.e. minus the return.
+
+    :param problem: the :class:`Problem`.
+    :param shapes: optional ``(w, F)``: a symbolic column w of extra variables and an
+        expression F(w) of the 2T shapes (alpha_1 .. alpha_T, in the order of A); adds the rows
+        A - F(w) = 0 (the Fourier gait). Their derivatives come from CasADi's AD on this small
+        graph; those of the steps from :func:`step_functions`.
+    """
+
+    def __init__(self, problem: Problem, shapes=None):
+        self.problem = problem
+        s = problem.settings
+        T = s.steps
+        self.steps = T
+        self.n_core = 4 * T + (T - 1)
+        f = problem.functions
+        # index of each variable of step k's z_k in X (-1: a constant)
+        k = np.arange(T)
+        idx = np.empty((5, T), dtype=np.int64)
+        idx[0] = np.where(k > 0, 4 * T + k - 1, -1)                     # theta_k
+        for i in range(2):
+            idx[1 + i] = np.where(k > 0, 2 * T + 2 * (k - 1) + i, -1)    # alpha_k
+            idx[3 + i] = 2 * k + i                                       # a_k
+        self.index = idx
+
+        n_extra = 0 if shapes is None else shapes[0].numel()
+        self.n = self.n_core + n_extra
+        X = ca.MX.sym("X", self.n)
+        V = ca.reshape(X[:2 * T], 2, T)
+        A = ca.reshape(X[2 * T:4 * T], 2, T)
+        Th = X[4 * T:self.n_core].T
+        Z = ca.vertcat(ca.horzcat(0, Th), ca.horzcat(ca.DM(s.alpha0), A[:, :-1]), V)
+        scale, beta = problem.scale, problem.beta
+
+        phi = f["stage"].map(T)(Z)                                      # 2 x T
+        objective = -scale * ca.sum2(phi[0, :]) + beta * ca.sumsqr(V)
+        alpha_all = ca.horzcat(ca.DM(s.alpha0), A)
+        theta_all = ca.horzcat(0, Th)
+        g_shape = ca.vec(alpha_all[:, 1:] - alpha_all[:, :-1] - s.dt * V)
+        g_heading = (Th - theta_all[:, :-1] - phi[1, :-1]).T
+        constraints = [g_shape, g_heading]
+        self.n_rows_core = 2 * T + (T - 1)
+
+        # gradient of the objective: each variable belongs to at most one step
+        jac = f["stage_jac"].map(T)(Z)                                  # 2 x 5T, [k-th 2x5 block]
+        jac_obj = ca.reshape(jac[0, :], 5, T)                           # d world_dx / d z_k
+        jac_con = ca.reshape(jac[1, :], 5, T)                           # d dtheta / d z_k
+        valid = idx >= 0
+        flat = np.flatnonzero(valid.ravel(order="F"))                   # entries of vec(5 x T)
+        target = idx.ravel(order="F")[flat]
+        grad = ca.MX(self.n, 1)
+        grad[target.tolist()] = -scale * ca.vec(jac_obj)[flat.tolist()]
+        grad[:2 * T] += 2 * beta * ca.vec(V)
+        grad = ca.densify(grad)
+
+        # Jacobian of the constraints: constant part (shape rows, +-1 of the heading rows) plus
+        # the per-step derivative of dtheta
+        rows, cols, vals = [], [], []
+        r = np.arange(2 * T)
+        kk, ii = r // 2, r % 2
+        rows += [r, r]
+        cols += [2 * T + 2 * kk + ii, 2 * kk + ii]                          # alpha_{k+1}, a_k
+        vals += [np.ones(2 * T), -s.dt * np.ones(2 * T)]
+        later = kk > 0
+        rows.append(r[later])
+        cols.append(2 * T + 2 * (kk[later] - 1) + ii[later])                # alpha_k
+        vals.append(-np.ones(later.sum()))
+        h = np.arange(T - 1)                                                # heading row of step h
+        rows.append(2 * T + h)
+        cols.append(4 * T + h)                                              # theta_{h+1}
+        vals.append(np.ones(T - 1))
+        jac_const = ca.DM.triplet(np.concatenate(rows).tolist(), np.concatenate(cols).tolist(),
+                                  np.concatenate(vals), self.n_rows_core, self.n)
+        # varying part: row 2T + k, columns idx[:, k] (theta_k's -1 is folded in below)
+        step_of = np.repeat(np.arange(T - 1), 5).reshape(T - 1, 5).T       # 5 x (T-1)
+        var_valid = valid[:, :T - 1]
+        entry = np.flatnonzero(var_valid.ravel(order="F"))
+        var_rows = 2 * T + step_of.ravel(order="F")[entry]
+        var_cols = idx[:, :T - 1].ravel(order="F")[entry]
+        var_vals = -ca.vec(jac_con[:, :T - 1])[entry.tolist()]
+        theta_entry = (np.arange(5 * (T - 1)) % 5 == 0)[entry]              # d/d theta_k: -1 - 0
+        var_vals = var_vals - ca.DM(theta_entry.astype(float))
+        jac_var = _sparse(var_rows, var_cols, var_vals, (self.n_rows_core, self.n))
+        jac_g = jac_const + jac_var
+
+        # Hessian of the Lagrangian (upper triangle): sigma f + lambda^T g
+        sigma = ca.MX.sym("sigma")
+        lam = ca.MX.sym("lam", self.n_rows_core + (0 if shapes is None else 2 * T))
+        lam_heading = ca.horzcat(lam[2 * T:self.n_rows_core].T, 0)          # step T-1: no row
+        weights = ca.vertcat(-scale * sigma * ca.DM.ones(1, T), -lam_heading)
+        blocks = f["stage_hess"].map(T)(Z, weights)                         # 5 x 5T
+        pairs = [(a, b) for a in range(5) for b in range(5)]
+        hr, hc, hsrc = [], [], []
+        for a, b in pairs:
+            ia, ib = idx[a], idx[b]
+            keep = (ia >= 0) & (ib >= 0) & (ia <= ib)
+            hr.append(ia[keep])
+            hc.append(ib[keep])
+            hsrc.append(5 * (5 * np.arange(T)[keep] + b) + a)              # vec(5 x 5T) entry
+        hsrc = np.concatenate(hsrc)
+        hess = _sparse(np.concatenate(hr), np.concatenate(hc), ca.vec(blocks)[hsrc.tolist()],
+                       (self.n, self.n))
+        v_diag = np.arange(2 * T)
+        hess = hess + ca.DM.triplet(v_diag.tolist(), v_diag.tolist(), 2 * beta * np.ones(2 * T),
+                                    self.n, self.n) * sigma
+
+        if shapes is not None:
+            w_sym, f_sym = shapes                   # rows A - F(w) = 0, vec order of A
+            jac_w = ca.Function("shapes_jac", [w_sym], [f_sym, ca.jacobian(f_sym, w_sym)])
+            lam_w = type(w_sym).sym("lam_w", 2 * T)
+            hess_w = ca.Function("shapes_hess", [w_sym, lam_w],
+                                 [ca.triu(ca.hessian(-ca.dot(lam_w, f_sym), w_sym)[0])])
+            W = X[self.n_core:]
+            f_val, f_jac = jac_w(W)
+            constraints.append(X[2 * T:4 * T] - f_val)
+            eye = ca.DM.eye(2 * T)
+            jac_g = ca.vertcat(jac_g, ca.horzcat(ca.MX(2 * T, 2 * T), eye, ca.MX(2 * T, T - 1),
+                                                 -f_jac))
+            hess = hess + ca.diagcat(ca.MX(self.n_core, self.n_core),
+                                     hess_w(W, lam[self.n_rows_core:]))
+        g = ca.vertcat(*constraints)
+        self.n_rows = g.numel()
+        p = ca.MX.sym("p", 0)
+        self.nlp = {"x": X, "f": objective, "g": g}
+        self.derivatives = {
+            "grad_f": ca.Function("grad_f", [X, p], [objective, grad]),
+            "jac_g": ca.Function("jac_g", [X, p], [g, jac_g]),
+            "hess_lag": ca.Function("hess_lag", [X, p, sigma, lam], [ca.triu(hess)]),
+        }
+        self.trajectory = ca.Function("trajectory", [X], [objective, g])
+        self._X = X
+
+    def bounds(self, extra_lb=(), extra_ub=()):
+        """(lbx, ubx) with the limits as simple bounds (``MARGIN`` inside) and free headings."""
+        s, T = self.problem.settings, self.steps
+        ub = np.concatenate([np.full(2 * T, s.v_bound), np.full(2 * T, s.alpha_bound),
+                             np.full(T - 1, np.inf), np.asarray(extra_ub, dtype=float)])
+        lb = np.concatenate([-ub[:self.n_core], np.asarray(extra_lb, dtype=float)])
+        return lb, ub
+
+    def initial(self, actions) -> np.ndarray:
+        """The core variables of an action sequence (T, 2), from the exact rollout of its shapes
+        and headings (no clipping: the caller passes feasible actions)."""
+        actions = np.asarray(actions, dtype=float)
+        s = self.problem.settings
+        alpha = np.asarray(s.alpha0) + s.dt * np.cumsum(actions, axis=0)   # alpha_1 .. alpha_T
+        shapes = np.vstack([s.alpha0, alpha[:-1]])
+        d = np.asarray(self.problem.functions["increment"].map(self.steps)(shapes.T, actions.T))
+        theta = np.cumsum(d[2])[:-1]                                       # theta_1 .. theta_{T-1}
+        return np.concatenate([actions.ravel(), alpha.ravel(), theta])
+
+    def actions(self, x) -> np.ndarray:
+        """The action sequence (T, 2) of a variable vector."""
+        return np.asarray(x, dtype=float).ravel()[:2 * self.steps].reshape(self.steps, 2)

@@ -1,0 +1,87 @@
+"""The figure of one reference optimum (a Fourier gait or the ceiling), beside its JSON.
+
+Three panels: the shape-space loop over the dA_x curvature map with the BFG loop and the joint
+limits; the joint angles against time over the episode; the path of link 1's centre in the plane,
+with the swimmer drawn at a few instants.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from swimbench.drawing import link_segments
+from swimbench.dynamics import rollout
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.model import make_swimmer
+from swimbench.reports.maps import plot_curvature
+
+
+def _trajectory(result: dict):
+    """(label, gait or None, states (T + 1, 5)) of a result, replayed in the protocol."""
+    s = result["settings"]
+    swimmer = make_swimmer(result["swimmer"])
+    if result["kind"] == "fourier":
+        gait = FourierGait.from_dict(result["gait"])
+        actions = GaitPolicy(gait, s["dt"]).actions(s["steps"])
+        label = f"Fourier-{result['harmonics']} optimum"
+    else:
+        gait, actions, label = None, np.asarray(result["actions"]), "ceiling"
+    run = rollout(swimmer, actions, alpha0=s["alpha0"], dt=s["dt"], alpha_max=s["alpha_max"],
+                  v_max=s["v_max"])
+    return swimmer, label, gait, run["states"]
+
+
+def plot_optimum(fig, result: dict) -> None:
+    """Draw the three panels of ``result`` (a ``fourier-*`` or ``ceiling-*`` record) on ``fig``."""
+    swimmer, label, gait, states = _trajectory(result)
+    s = result["settings"]
+    amax = s["alpha_max"]
+    ax_map, ax_t, ax_xy = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.1, 1.3, 1.3]})
+    loops = [(bfg(), "BFG", "C2")] + ([(gait, label, "C1")] if gait is not None else [])
+    plot_curvature(ax_map, swimmer, loops=loops, alpha_max=amax, extent=1.3 * amax,
+                   resolution=121)
+    if gait is None:
+        ax_map.plot(states[:, 3], states[:, 4], color="C1", lw=1.2, label=label)
+        ax_map.legend(loc="lower left", fontsize=8)
+
+    t = np.arange(len(states)) * s["dt"]
+    ax_t.plot(t, states[:, 3], label=r"$\alpha_1$")
+    ax_t.plot(t, states[:, 4], label=r"$\alpha_2$")
+    for sign in (1, -1):
+        ax_t.axhline(sign * amax, color="k", ls="--", lw=0.8)
+    ax_t.set_xlabel("t (s)")
+    ax_t.set_ylabel("joint angle (rad)")
+    ax_t.set_title(f"{label}: return {result['return']:.2f} "
+                   f"({result['ratio_to_bfg']:.2f} x BFG)")
+    ax_t.legend(loc="upper right", fontsize=8)
+
+    ax_xy.plot(states[:, 0], states[:, 1], color="0.5", lw=1)
+    for k in np.linspace(0, len(states) - 1, 5).astype(int):
+        for j, seg in enumerate(link_segments(swimmer, states[k])):
+            ax_xy.plot(seg[:, 0], seg[:, 1], color="C3" if j == 0 else "C0", lw=2,
+                       solid_capstyle="round")
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.set_xlabel("x (m)")
+    ax_xy.set_ylabel("y (m)")
+    ax_xy.set_title(f"path: {result['distance_m']:.4g} m along x in {t[-1]:g} s")
+    fig.suptitle(f"{result['swimmer']} Re, {result['task']} task")
+
+
+def save_optimum_figure(result: dict, path) -> Path:
+    """Render :func:`plot_optimum` to ``path`` atomically (temporary name, then rename)."""
+    from matplotlib.figure import Figure
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(16, 5), layout="constrained")
+    plot_optimum(fig, result)
+    tmp = path.with_name(f".{path.name}.part{path.suffix}")
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

@@ -204,7 +204,7 @@ class ReluMlp:
         g = grad_y
         for k in reversed(range(len(self.w))):
             np.matmul(g.T, acts[k], out=self.grad_w[k])
-            np.sum(g, axis=0, out=self.grad_b[k])
+            np.add.reduce(g, axis=0, out=self.grad_b[k])
             if k:
                 g = (g @ self.w[k]) * (acts[k] > 0)
 
@@ -242,6 +242,7 @@ class FastPolicy(ActorCriticPolicy):
         self.actor = ReluMlp.of_linears(linears(self.mlp_extractor.policy_net, self.action_net))
         self.critic = ReluMlp.of_linears(linears(self.mlp_extractor.value_net, self.value_net))
         self.log_std_view = self.log_std.data.numpy()
+        self.log_std_grad_view = self.log_std.grad.numpy()
 
     def act(self, obs: np.ndarray, both: ReluMlp | None = None):
         """The rollout step in NumPy: (actions, values, log-probabilities), float32, for
@@ -283,7 +284,7 @@ class FastPolicy(ActorCriticPolicy):
 
 
 def ppo_gradient(policy: FastPolicy, obs, actions, old_log_prob, advantages, returns, *,
-                 clip: float, vf_coef: float, ent_coef: float) -> tuple[float, float]:
+                 clip: float, vf_coef: float, ent_coef: float, losses: bool = True):
     """Write the gradient of SB3's PPO minibatch loss into ``policy.flat.grad``, by hand.
 
     With r = exp(log pi(a|s) - log pi_old(a|s)), A the (already normalised) advantages, R the
@@ -298,21 +299,24 @@ def ppo_gradient(policy: FastPolicy, obs, actions, old_log_prob, advantages, ret
     dlog pi/dmu = z / sigma; dlog pi/dlog sigma = z^2 - 1; dL/dV = 2 c_v (V - R) / B; then back
     through the two networks (:class:`ReluMlp`).
 
-    :return: the policy-gradient loss and the value loss (mean squared error), for logging.
+    :return: with ``losses``, the policy-gradient loss and the value loss (mean squared error),
+        for logging; else ``None``.
     """
     batch = len(obs)
-    log_std = policy.log_std.data.numpy()
+    log_std = policy.log_std_view
     actor, critic = policy.actor.forward(obs), policy.critic.forward(obs)
     log_prob, z = gaussian_log_prob(actions, actor[-1], log_std)
     ratio = np.exp(log_prob - old_log_prob)
     unclipped = advantages * ratio
-    clipped = advantages * np.clip(ratio, 1 - clip, 1 + clip)
+    clipped = advantages * np.minimum(np.maximum(ratio, 1 - clip), 1 + clip)
     error = critic[-1][:, 0] - returns
     grad_log_prob = -(advantages / batch) * (unclipped <= clipped) * ratio
-    policy.log_std.grad.numpy()[:] = grad_log_prob @ (z * z - 1) - ent_coef
+    policy.log_std_grad_view[:] = grad_log_prob @ (z * z - 1) - ent_coef
     policy.actor.backward(actor, grad_log_prob[:, None] * z * np.exp(-log_std))
     policy.critic.backward(critic, (2 * vf_coef / batch) * error[:, None])
-    return float(-np.minimum(unclipped, clipped).mean()), float(np.dot(error, error) / batch)
+    if losses:
+        return float(-np.minimum(unclipped, clipped).mean()), float(np.dot(error, error) / batch)
+    return None
 
 
 def adam_step(optimizer: torch.optim.Adam) -> None:
@@ -405,7 +409,9 @@ class FastPPO(PPO):
     def train(self) -> None:
         """One PPO update on the rollout buffer: ``n_epochs`` passes over it in shuffled
         minibatches; per minibatch the advantages are normalised, the gradient computed
-        (:func:`ppo_gradient`), its norm clipped to ``max_grad_norm``, and Adam steps."""
+        (:func:`ppo_gradient`), its norm clipped to ``max_grad_norm``, and Adam steps. The
+        logged ``train/policy_gradient_loss`` and ``train/value_loss`` are means over the last
+        epoch (SB3 averages all epochs; computing them costs a tenth of a minibatch step)."""
         policy = self.policy
         policy.set_training_mode(True)
         self._update_learning_rate(policy.optimizer)
@@ -421,7 +427,8 @@ class FastPPO(PPO):
                                              rows(buffer.returns))
         grad = policy.flat.grad
         losses = []
-        for _ in range(self.n_epochs):
+        for epoch in range(self.n_epochs):
+            last = epoch == self.n_epochs - 1  # the logged losses are the last epoch's means
             order = np.random.permutation(n)  # as SB3's RolloutBuffer.get draws it
             for start in range(0, n, self.batch_size):
                 idx = order[start:start + self.batch_size]
@@ -429,9 +436,11 @@ class FastPPO(PPO):
                 if self.normalize_advantage and len(adv) > 1:  # (A - mean) / (sample std + 1e-8)
                     adv = adv - adv.mean()
                     adv /= math.sqrt(float(np.dot(adv, adv)) / (len(adv) - 1)) + 1e-8
-                losses.append(ppo_gradient(policy, obs[idx], actions[idx], old_log_prob[idx], adv,
-                                           returns[idx], clip=clip, vf_coef=self.vf_coef,
-                                           ent_coef=self.ent_coef))
+                loss = ppo_gradient(policy, obs[idx], actions[idx], old_log_prob[idx], adv,
+                                    returns[idx], clip=clip, vf_coef=self.vf_coef,
+                                    ent_coef=self.ent_coef, losses=last)
+                if last:
+                    losses.append(loss)
                 norm = math.sqrt(float(np.dot(grad, grad)))  # clip_grad_norm_(parameters, max)
                 grad *= min(self.max_grad_norm / (norm + 1e-6), 1.0)
                 adam_step(policy.optimizer)
@@ -439,7 +448,7 @@ class FastPPO(PPO):
         pg_loss, value_loss = np.mean(losses, axis=0)
         self.logger.record("train/policy_gradient_loss", float(pg_loss))
         self.logger.record("train/value_loss", float(value_loss))
-        self.logger.record("train/std", float(np.exp(policy.log_std.data.numpy()).mean()))
+        self.logger.record("train/std", float(np.exp(policy.log_std_view).mean()))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/clip_range", clip)
 

@@ -308,8 +308,10 @@ class _Session:
                 due = agent.num_timesteps - self.record["checkpoint_steps"] >= s["checkpoint_every"]
                 if due and not last:
                     self._checkpoint(agent)
-        if final is None:
-            final = self._evaluate(agent, record=True)
+        if final is None:  # nothing left to learn (cannot happen from a checkpoint): replay only
+            from swimbench.evaluation import run_episode
+
+            final = run_episode(agent, s["swimmer"], s["task"], record=True)
         return self._finish(agent, final)
 
     def _elapsed(self) -> float:

@@ -9,14 +9,15 @@ wall clock and process CPU time), the projected wall time of a 2.5 M-step run, a
 the wall time between acting (actor forward + noise), the environment step, storing, and the
 gradient updates. Target (issue 4): 2.5 M steps in <= 20 minutes, i.e. >= 2084 steps/s.
 
-The machine is shared: the wall-clock figure includes whatever else is running, the CPU-time
-figure is this process's own cost. Results: ``benchmarks/results/phase_ddpg.json``.
+The machine is shared: the wall-clock figure includes whatever else is running (the 1-minute
+load average before and after is recorded), the CPU-time figure is this process's own cost. Results: ``benchmarks/results/phase_ddpg.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import statistics
 import sys
 import time
@@ -44,6 +45,7 @@ def main(argv=None) -> None:
     warmup = args.learning_starts + env.max_steps * env.num_envs
     model.learn(warmup)
     walls, cpus, splits = [], [], []
+    load_before = os.getloadavg()[0]
     for _ in range(opts.repeats):
         before = dict(model.time_s)
         wall, cpu = time.perf_counter(), time.process_time()
@@ -60,6 +62,7 @@ def main(argv=None) -> None:
         "projected_2.5M_min": {"value": RUN_STEPS / steps_s / 60, "unit": "min", "target": "<= 20"},
         **{f"us_per_step_{k}": {"value": statistics.median(s[k] for s in splits), "unit": "us"}
            for k in splits[0]},
+        "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
         "config": {"args": dataclasses.asdict(args), "steps": opts.steps,
                    "repeats": opts.repeats, "warmup_steps": warmup, "torch_threads": 1},
     }
@@ -69,7 +72,7 @@ def main(argv=None) -> None:
     print(f"phase-DDPG n_envs={args.n_envs}: {steps_s:.0f} steps/s wall (median of "
           f"{opts.repeats}), {rows['steps_per_s_cpu']['value']:.0f} steps/s CPU; 2.5 M steps in "
           f"{rows['projected_2.5M_min']['value']:.1f} min (target <= {TARGET_S // 60}); "
-          f"us/step: {split}")
+          f"us/step: {split}; load {load_before:.1f} -> {os.getloadavg()[0]:.1f}")
     print(f"wrote {path}")
 
 

@@ -32,6 +32,7 @@ from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt
 from swimbench.reports.verdicts import judge
 
 PAGE = (11.69, 8.27)  #: A4 landscape, inches
+PAPER_STEPS = 2_500_000  #: the paper's learning budget per trial
 #: action range -> colour; the paper's figure 3: red 0.1, orange 0.2, cyan 0.3, blue 0.6
 RANGE_COLOURS = {0.1: "tab:red", 0.15: "tab:purple", 0.2: "tab:orange", 0.3: "tab:cyan",
                  0.6: "tab:blue"}
@@ -79,6 +80,37 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds / 60:.1f} min"
 
 
+def _learner_settings(res: Results) -> list[str]:
+    """The learners' hyperparameters as installed, and the per-run settings the runs recorded."""
+    lines = []
+    learned = {m.split(":")[0] for m in res.methods if is_learned(m)}
+    if learned & {"ppo", "bgps", "bgps-optimal"}:
+        from swimbench.rl.ppo import PAPER_SETTINGS, POLICY_KWARGS
+
+        net = POLICY_KWARGS.get("net_arch")
+        lines.append("PPO and BGPS (SB3 PPO): " + ", ".join(
+            f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+            for k, v in PAPER_SETTINGS.items()) + f", networks {net}, ReLU")
+    if "phase-ddpg" in learned:
+        from dataclasses import asdict
+
+        from swimbench.rl.phase_ddpg import PhaseDDPGArgs
+
+        lines.append("phase-DDPG: " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else
+                                                f"{k}={v}" for k, v in
+                                                asdict(PhaseDDPGArgs()).items()))
+    per_run = {}
+    for (_, _, method), trials in res.trials.items():
+        for t in trials:
+            if t.finished and isinstance(t.metrics.get("config"), dict):
+                c = t.metrics["config"]
+                per_run.setdefault(c.get("method"), {
+                    k: c[k] for k in ("n_envs", "eval_every", "checkpoint_every") if k in c})
+    for method, settings in sorted(per_run.items()):
+        lines.append(f"{method} runs: " + ", ".join(f"{k}={v}" for k, v in settings.items()))
+    return lines
+
+
 def page_title(res: Results, cells: list[Cell]):
     from swimbench import dynamics
     from swimbench.model import make_swimmer
@@ -87,8 +119,8 @@ def page_title(res: Results, cells: list[Cell]):
     fig = _figure()
     fig.text(0.05, 0.94, f"swimbench report: {cfg.name}", fontsize=20, weight="bold")
     fig.text(0.05, 0.905, "Hu & Dear, \"Guided Deep Reinforcement Learning for Articulated "
-                          "Swimming Robots\": Table 1 and figures 2-4 regenerated from runs "
-                          "made by swimbench bench,\nwith several seeds per cell, confidence "
+                          "Swimming Robots\": Table 1 and figures 2-4 regenerated\nfrom runs "
+                          "made by swimbench bench, with several seeds per cell, confidence "
                           "intervals, and every score set against the optimum.", fontsize=10,
              va="top")
     fig.text(0.05, 0.835, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
@@ -133,13 +165,8 @@ def page_title(res: Results, cells: list[Cell]):
         f"{', '.join(map(str, opt.sweep)) or 'none'}; {opt.starts} random starts per solve; "
         f"ceiling {'yes' if opt.ceiling else 'no'}",
     ]
+    grid += _learner_settings(res)
     sample = next((t.metrics for ts in res.trials.values() for t in ts if t.finished), None)
-    if sample and isinstance(sample.get("config"), dict):
-        shown = {k: v for k, v in sample["config"].items()
-                 if k not in ("swimmer", "task", "seed", "method", "action_range", "baseline",
-                              "optimum_dir")}
-        grid.append("learner settings (first finished run): " + ", ".join(
-            f"{k}={v}" for k, v in shown.items()))
     ct = _compute_time(res)
     planned = sum(c.planned for c in cells)
     finished = sum(len(c.values) for c in cells)
@@ -260,8 +287,9 @@ def page_table(res: Results, cells: list[Cell]):
         y = top
         for k, m in enumerate(columns):
             label = "Ceiling" if m == "ceiling" else res.label(m)
-            ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2,
-                    label.replace(" (", "\n("), ha="center", va="center", size=7.5, weight="bold")
+            label = label.replace(" (", "\n(") if "(" in label else label.replace("-", "-\n")
+            ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2, label, ha="center",
+                    va="center", size=7.5, weight="bold")
         y -= header_h
         rows = [top, y]
         for task in res.config.tasks:
@@ -387,11 +415,12 @@ class ActionReplay:
         return self.actions[min(k, len(self.actions) - 1)]
 
 
-def best_policy(res: Results, swimmer: str, task: str):
-    """The finished BGPS trial (either baseline) with the highest final return, or None."""
+def best_policy(res: Results, swimmer: str, task: str, family: str = "bgps"):
+    """The finished trial of a method family (``bgps``: BGPS on BFG, any range; ``bgps-optimal``)
+    with the highest final return, as (method id, trial), or None."""
     best = None
     for method in res.methods:
-        if method.startswith("bgps"):
+        if method.split(":")[0] == family:
             for t in res.trials.get((swimmer, task, method), []):
                 if t.finished and (best is None or t.metrics["final_return"] >
                                    best[1].metrics["final_return"]):
@@ -418,27 +447,31 @@ def page_trajectories(res: Results, cells: list[Cell]):
         if gait is not None:
             policies.append((f"Optimal-{cfg.optimise.harmonics}", GaitPolicy(gait, DT),
                              dict(color="tab:brown", ls="-.")))
-        best = best_policy(res, swimmer, task)
-        notes = []
-        if best is not None:
+        notes, recorded = [], {}
+        for family, colour in (("bgps", "tab:red"), ("bgps-optimal", "tab:purple")):
+            if family not in cfg.methods:
+                continue
+            best = best_policy(res, swimmer, task, family)
+            if best is None:
+                notes.append(f"{res.label(family)}: not run")
+                continue
             method, trial = best
             record = trial.actions()
             if record is None:
-                notes.append(f"best BGPS ({res.label(method)}, seed {trial.seed}): no actions.json")
-            else:
-                policies.append((f"best BGPS: {res.label(method)} seed {trial.seed}",
-                                 ActionReplay(record["actions"], DT),
-                                 dict(color="tab:red", ls="-")))
-        else:
-            notes.append("BGPS: not run")
+                notes.append(f"{res.label(method)} seed {trial.seed}: no actions.json")
+                continue
+            label = f"best {res.label(method)} seed {trial.seed}"
+            recorded[label] = record["return"]
+            policies.append((label, ActionReplay(record["actions"], DT),
+                             dict(color=colour, ls="-")))
         runs = []
         for label, policy, style in policies:
             ep = run_episode(policy, swimmer, task, record=True)
             runs.append((label, ep, style))
-            if label.startswith("best BGPS") and not np.isclose(ep["return"], record["return"],
-                                                                rtol=1e-6, atol=1e-6):
-                notes.append(f"replayed return {ep['return']:.2f} differs from the recorded "
-                             f"{record['return']:.2f}")
+            if label in recorded and not np.isclose(ep["return"], recorded[label], rtol=1e-6,
+                                                    atol=1e-6):
+                notes.append(f"{label}: replayed return {ep['return']:.2f} differs from the "
+                             f"recorded {recorded[label]:.2f}")
         for j in range(2):
             ax = axes[i, j]
             for label, ep, style in runs:
@@ -456,7 +489,7 @@ def page_trajectories(res: Results, cells: list[Cell]):
         paths = np.vstack([ep["poses"][:, :2] for _, ep, _ in runs])
         pad = 0.6 * model.link_length  # frame the paths; the links may run past the frame
         (x_lo, y_lo), (x_hi, y_hi) = paths.min(axis=0) - pad, paths.max(axis=0) + pad
-        label, ep, style = runs[-1]
+        label, ep, style = next((r for r in runs if r[0].startswith("best BGPS")), runs[-1])
         states = np.hstack([ep["poses"], ep["observations"][:, :2]])
         for k, idx in enumerate(np.linspace(0, len(states) - 1, 4).astype(int)):
             for seg in link_segments(model, states[idx]):
@@ -465,16 +498,18 @@ def page_trajectories(res: Results, cells: list[Cell]):
         ax.set_xlim(x_lo, x_hi)
         ax.set_ylim(y_lo, y_hi)
         ax.set_aspect("equal", adjustable="box")
-        ax.set_title(f"{swimmer} Re: path of link 1's centre (links: last policy, t = 0, "
-                     "13, 27, 40 s)", fontsize=8)
+        ax.set_title(f"{swimmer} Re: path of link 1's centre\n(links: {label}, t = 0, 13, 27, "
+                     "40 s)", fontsize=8)
         ax.set_xlabel("x (m)", fontsize=7)
         ax.set_ylabel("y (m)", fontsize=7)
         ax.tick_params(labelsize=6)
         if notes:
             ax.text(0.02, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize=6.5,
                     color="0.2")
-    fig.suptitle(f"Figure 4: joint angles and path in the plane ({task} task), best BGPS policy "
-                 "against BFG and the Optimal gait, replayed in the environment", fontsize=10)
+    fig.suptitle(f"Figure 4: joint angles and path in the plane, {task} task. The best BGPS "
+                 f"policy (on BFG, as in the paper) and the best BGPS-opt (on Optimal-"
+                 f"{cfg.optimise.harmonics})\nagainst BFG and Optimal-{cfg.optimise.harmonics}; "
+                 "each policy's recorded actions replayed in the environment", fontsize=10)
     fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.08, hspace=0.4, wspace=0.28)
     return fig
 
@@ -612,7 +647,7 @@ def page_aggregate(res: Results, cells: list[Cell]):
         low, high = interval[m]
         colour = _colour(action_range(m), 0) if action_range(m) else "0.3"
         ax_iqm.plot([low, high], [y, y], color=colour, lw=5, alpha=0.5, solid_capstyle="butt")
-        ax_iqm.plot([point[m]], [y], "|", color="k", ms=10)
+        ax_iqm.plot([point[m]], [y], "|", color="k", ms=10, clip_on=False)
         ax_iqm.text(1.02, y, f"{point[m]:.3f}", transform=ax_iqm.get_yaxis_transform(),
                     va="center", fontsize=6)
     ax_iqm.set_yticks(ys, [f"{res.label(m)} (n={scores[m].shape[0]})" for m in names],
@@ -639,12 +674,12 @@ def page_aggregate(res: Results, cells: list[Cell]):
             low, high = p_interval[name]
             ax_poi.plot([low, high], [y, y], color="tab:blue", lw=5, alpha=0.5,
                         solid_capstyle="butt")
-            ax_poi.plot([p_point[name]], [y], "|", color="k", ms=10)
+            ax_poi.plot([p_point[name]], [y], "|", color="k", ms=10, clip_on=False)
             ax_poi.text(1.02, y, f"{p_point[name]:.2f}", transform=ax_poi.get_yaxis_transform(),
                         va="center", fontsize=6)
         ax_poi.set_yticks(ys, list(pairs), fontsize=6.5)
         ax_poi.axvline(0.5, color="0.5", ls="--", lw=0.8)
-        ax_poi.set_xlim(0, 1)
+        ax_poi.set_xlim(-0.02, 1.02)
     else:
         ax_poi.text(0.5, 0.5, "needs BGPS with PPO, or BGPS on both baselines\n(not run)",
                     ha="center", va="center", fontsize=8, transform=ax_poi.transAxes)
@@ -702,6 +737,11 @@ def page_verdicts(res: Results, cells: list[Cell]):
                           "optimum: " + ", ".join(f"{c.swimmer}-{c.task} {c.label}"
                                                    for c, _ in beaten), fontsize=8.5,
                  color="tab:red")
+        y -= 0.03
+    if res.config.learn.steps < PAPER_STEPS:
+        fig.text(0.05, y, f"With {res.config.learn.steps:,} steps per trial (the paper: "
+                          f"{PAPER_STEPS:,}) these verdicts exercise the pipeline; they do not "
+                          "test the paper's claims.", fontsize=9, color="tab:red")
         y -= 0.03
     fig.text(0.05, max(y, 0.05), "How each claim is judged: see swimbench.reports.verdicts "
                                  "(small range: r <= 0.2; intervals are 95% Student-t over "

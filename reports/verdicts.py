@@ -90,7 +90,8 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
             continue
         ok = all(_interval(c)[1] < bfg.mean for c in scratch)
         held.append(ok)
-        parts = ", ".join(f"{c.label} {fmt(c.mean)}" for c in scratch)
+        parts = ", ".join(f"{c.label} {fmt(c.mean)}" + (f" ± {fmt(c.ci95)}" if c.ci95 else "")
+                          for c in scratch)
         lines.append(f"{s} Re {t}: {parts} vs BFG {fmt(bfg.mean)}: "
                      f"{'both below' if ok else 'not both below'}{_seeds_note(*scratch)}")
     verdicts.append(_conclude("PPO and phase-DDPG from scratch stay below BFG", lines, held,

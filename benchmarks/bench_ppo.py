@@ -75,7 +75,8 @@ def measure(label: str, model, steps: int, repeats: int) -> dict:
         cpus.append(steps / (time.process_time() - cpu))
     updates = repeats * steps / STEPS_PER_UPDATE
     return {"label": label, "n_envs": model.env.num_envs,
-            "steps_per_s_wall": statistics.median(walls), "steps_per_s_cpu": statistics.median(cpus),
+            "steps_per_s_wall": statistics.median(walls),
+            "steps_per_s_cpu": statistics.median(cpus),
             "min_wall": min(walls), "max_wall": max(walls),
             "rollout_cpu_s_per_update": split["rollout"] / updates,
             "update_cpu_s_per_update": split["update"] / updates}

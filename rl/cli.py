@@ -1,4 +1,5 @@
-"""``swimbench learn``: train PPO, BGPS or phase-DDPG on one swimmer and task (see swimbench.cli)."""
+"""``swimbench learn``: train PPO, BGPS or phase-DDPG on one swimmer and task (see
+swimbench.cli)."""
 
 from __future__ import annotations
 
@@ -51,8 +52,8 @@ def add_parser(subparsers) -> None:
                         "evaluation)")
     p.add_argument("--n-envs", type=int, default=None, metavar="N",
                    help="swimmers stepped together (default: 2 for PPO/BGPS, where N must divide "
-                        "2048 and N > 2 gives each update only part of an episode; phase-DDPG's own "
-                        "default otherwise)")
+                        "2048 and N > 2 gives each update only part of an episode; "
+                        "phase-DDPG's own default otherwise)")
     p.add_argument("--optimum-dir", default=None, metavar="DIR",
                    help="where to look for fourier-{swimmer}-{task}-h3.json, the Fourier optimum "
                         "the metrics compare to (default: results/optimise)")

@@ -1,4 +1,5 @@
-"""PPO on Stable-Baselines3 at the PPO paper's MuJoCo settings, and the agent the training loop drives.
+"""PPO on Stable-Baselines3 at the PPO paper's MuJoCo settings, and the agent the training loop
+drives.
 
 Settings (Schulman et al. 2017, "Proximal Policy Optimization Algorithms", Table 3, MuJoCo; they are
 also SB3's PPO defaults): 2048 steps per update, 10 epochs of minibatches of 64, Adam with step
@@ -106,7 +107,8 @@ class PhysicalActions(VecEnvWrapper):
 
 
 class PhysicalPolicy:
-    """A trained PPO/BGPS policy played deterministically: obs -> action_map(obs, mean action), rad/s.
+    """A trained PPO/BGPS policy played deterministically: obs -> action_map(obs, mean action),
+    in rad/s.
 
     The mean action comes from the policy's NumPy view of its actor (:class:`FastPolicy`), clipped
     to [-1, 1] as SB3's ``predict(obs, deterministic=True)`` clips it; it agrees with SB3's torch
@@ -213,7 +215,8 @@ def gaussian_log_prob(actions: np.ndarray, mean: np.ndarray, log_std: np.ndarray
     """log N(a; mean, diag(exp(log_std))^2), summed over the action dimensions; also returns
     z = (a - mean) / std, from which its gradient follows."""
     z = (actions - mean) * np.exp(-log_std)
-    log_prob = -0.5 * (z * z).sum(axis=1) - (log_std.sum() + 0.5 * math.log(2 * math.pi) * len(log_std))
+    log_prob = -0.5 * (z * z).sum(axis=1) - (log_std.sum()
+                                            + 0.5 * math.log(2 * math.pi) * len(log_std))
     return log_prob, z
 
 
@@ -276,7 +279,8 @@ class FastPolicy(ActorCriticPolicy):
             log_prob, _ = gaussian_log_prob(actions, actions, self.log_std_view)
         else:
             actions, values, log_prob = self.act(x)
-        return torch.from_numpy(actions), torch.from_numpy(values)[:, None], torch.from_numpy(log_prob)
+        return (torch.from_numpy(actions), torch.from_numpy(values)[:, None],
+                torch.from_numpy(log_prob))
 
     def predict_values(self, obs: torch.Tensor) -> torch.Tensor:
         """SB3's interface to :meth:`value`: shape (N, 1)."""
@@ -353,7 +357,8 @@ def adam_step(optimizer: torch.optim.Adam) -> None:
 
 
 class FastPPO(PPO):
-    """SB3's :class:`~stable_baselines3.PPO` with its update computed in NumPy, gradients written out.
+    """SB3's :class:`~stable_baselines3.PPO` with its update computed in NumPy, gradients written
+    out.
 
     Everything but :meth:`train` is SB3's: rollouts, GAE, the buffer, Adam, saving; the policy is a
     :class:`FastPolicy`. :meth:`train` is SB3 2.x ``PPO.train`` for the settings used here (no
@@ -382,7 +387,8 @@ class FastPPO(PPO):
         callback.on_rollout_start()
         low, high = self.action_space.low, self.action_space.high
         obs, starts = self._last_obs, self._last_episode_starts
-        buf, both = rollout_buffer, policy.actor.beside(policy.critic)  # weights fixed until train()
+        buf = rollout_buffer
+        both = policy.actor.beside(policy.critic)  # the weights are fixed until train()
         for step in range(n_rollout_steps):
             actions, values, log_probs = policy.act(obs, both)
             new_obs, rewards, dones, infos = env.step(np.clip(actions, low, high))
@@ -394,9 +400,11 @@ class FastPPO(PPO):
             for i in np.flatnonzero(dones) if dones.any() else ():
                 if infos[i].get("terminal_observation") is not None \
                         and infos[i].get("TimeLimit.truncated", False):
-                    rewards[i] += self.gamma * policy.value(infos[i]["terminal_observation"][None])[0]
+                    terminal = infos[i]["terminal_observation"][None]
+                    rewards[i] += self.gamma * policy.value(terminal)[0]
             buf.observations[step], buf.actions[step], buf.rewards[step] = obs, actions, rewards
-            buf.episode_starts[step], buf.values[step], buf.log_probs[step] = starts, values, log_probs
+            buf.episode_starts[step], buf.values[step] = starts, values
+            buf.log_probs[step] = log_probs
             obs, starts = new_obs, dones
             self._last_obs, self._last_episode_starts = obs, starts
         buf.pos, buf.full = n_rollout_steps, True

@@ -44,7 +44,8 @@ POLICY_FILE = {"ppo": "policy.zip", "bgps": "policy.zip", "phase-ddpg": "policy.
 
 
 def run_state(run_dir) -> str:
-    """``"finished"`` (metrics.json exists), ``"partial"`` (a checkpoint, no metrics) or ``"new"``."""
+    """``"finished"`` (metrics.json exists), ``"partial"`` (a checkpoint, no metrics) or
+    ``"new"``."""
     run_dir = Path(run_dir)
     if (run_dir / METRICS).is_file():
         return "finished"

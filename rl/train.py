@@ -367,7 +367,8 @@ class _Session:
             "swimmer": s["swimmer"], "task": s["task"], "dt": DT, "steps": int(agent.num_timesteps),
             "units": "joint velocities (rad/s) as applied by the environment, one row per step"})
         bfg_return = run_episode(GaitPolicy(bfg()), s["swimmer"], s["task"])["return"]
-        optimum = Path(s["optimum_dir"]) / f"fourier-{s['swimmer']}-{s['task']}-h{OPTIMUM_HARMONICS}.json"
+        name = f"fourier-{s['swimmer']}-{s['task']}-h{OPTIMUM_HARMONICS}.json"
+        optimum = Path(s["optimum_dir"]) / name
         optimal_return = None
         if optimum.is_file():
             optimal_return = run_episode(GaitPolicy(FourierGait.load(optimum)), s["swimmer"],
@@ -382,7 +383,8 @@ class _Session:
             "best_return": best["return"], "best_return_steps": best["steps"],
             "bfg_return": bfg_return, "ratio_to_bfg": final["return"] / bfg_return,
             "optimal_return": optimal_return,
-            "ratio_to_optimal": None if optimal_return is None else final["return"] / optimal_return,
+            "ratio_to_optimal": (None if optimal_return is None
+                                 else final["return"] / optimal_return),
             "optimum_file": str(optimum) if optimal_return is not None else None,
             "steps_per_second": agent.num_timesteps / wall, "wall_time_s": wall,
             "eval_time_s": self.record["eval_time_s"],

@@ -190,7 +190,8 @@ def test_save_load_keeps_flat_views(model):
         assert torch.equal(loaded.policy.state_dict()[name], value)
     obs = bfg_like_observations()
     before = PhysicalPolicy(loaded.policy, UnitActions()).unit_action(obs)
-    np.testing.assert_array_equal(before, PhysicalPolicy(model.policy, UnitActions()).unit_action(obs))
+    original = PhysicalPolicy(model.policy, UnitActions()).unit_action(obs)
+    np.testing.assert_array_equal(before, original)
     loaded.policy.flat.data[:] = 0.0  # the layers are views of the flat tensor
     assert float(loaded.policy.action_net.weight.detach().abs().sum()) == 0.0
     assert np.all(PhysicalPolicy(loaded.policy, UnitActions()).unit_action(obs) == 0.0)

@@ -21,13 +21,19 @@ from swimbench.model import make_swimmer
 from swimbench.rl.runs import load_run_policy, run_state
 from swimbench.rl.train import LearnConfig, evaluation_points, train
 
-#: The short PPO run shared by several tests: 4 updates, an evaluation after each.
+#: The short PPO run shared by several tests: 4 updates, an evaluation after each. Its Fourier
+#: optimum folder is set per session to an empty one, whatever results/ holds.
 SHORT = dict(method="ppo", swimmer="low", task="distance", steps=8192, eval_every=2048)
 
 
 def read_curve(run: Path) -> list[dict]:
     with open(run / "curve.csv") as fh:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def no_optimum(tmp_path_factory):
+    SHORT["optimum_dir"] = str(tmp_path_factory.mktemp("no-optimum"))
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +112,9 @@ def test_resume_after_kill(ppo_run, tmp_path):
     complete curve of the uninterrupted run: same rows, none missing, none repeated."""
     reference, _ = ppo_run
     run = tmp_path / "killed"
-    command = [sys.executable, "-m", "swimbench.cli", "learn", "--method", "ppo", "--steps",
-               "8192", "--eval-every", "2048", "--out", str(run), "--no-progress"]
+    args = ["learn", "--method", "ppo", "--steps", "8192", "--eval-every", "2048",
+            "--optimum-dir", SHORT["optimum_dir"], "--out", str(run), "--no-progress"]
+    command = [sys.executable, "-m", "swimbench.cli", *args]
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     latest = run / "checkpoint" / "latest.json"
     deadline = time.monotonic() + 120
@@ -117,8 +124,7 @@ def test_resume_after_kill(ppo_run, tmp_path):
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
     assert run_state(run) == "partial" and not (run / "metrics.json").exists()
-    assert main(["learn", "--method", "ppo", "--steps", "8192", "--eval-every", "2048",
-                 "--out", str(run), "--no-progress"]) == 2  # no silent restart over it
+    assert main(args) == 2  # no silent restart over a partial run
     metrics = train(LearnConfig(**SHORT), run, resume=True, progress=False)
     resumed, expected = read_curve(run), read_curve(reference)
     assert [row["steps"] for row in resumed] == [0, 2048, 4096, 6144, 8192]

@@ -816,9 +816,13 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
         print(f"{config.name} ({config.source}) -> {out}")
         print(f"jobs: {describe(jobs, out)}")
         runner = make_backend(backend, workers, address)
+        started = time.time()
+        session = {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "backend": runner.name,
+                   "workers": runner.workers}
+        outcome = Outcome()
         try:
-            started = time.time()
             est = estimate(jobs, out, runner, keep=not dry_run)
+            outcome.finished += est.ran  # trials run to time their learner
             for note in est.notes:
                 print(f"  speed {note}")
             print(f"estimated time: {format_duration(est.wall_s)} on {runner.workers} "
@@ -826,17 +830,21 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
                   f"{len(est.seconds)} unfinished jobs)", flush=True)
             if dry_run:
                 return 0
-            session = {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "backend": runner.name,
-                       "workers": runner.workers, "estimated_s": est.wall_s
-                       if math.isfinite(est.wall_s) else None}
-            outcome = run_jobs(jobs, out, runner, est, progress=progress)
-            outcome.finished[:0] = est.ran
-            session.update(wall_time_s=time.time() - started, jobs_run=len(outcome.finished),
-                           jobs_failed=len(outcome.failed), interrupted=outcome.interrupted)
-            bench["sessions"].append(session)
-            write_json(out / layout.BENCH_FILE, bench)
+            session["estimated_s"] = est.wall_s if math.isfinite(est.wall_s) else None
+            ran = run_jobs(jobs, out, runner, est, progress=progress)
+            outcome.finished += ran.finished
+            outcome.failed, outcome.interrupted = ran.failed, ran.interrupted
+        except KeyboardInterrupt:  # during the timing runs, before the bars
+            outcome.interrupted = True
+            stop_children(runner, {})
+            if dry_run:
+                raise
         finally:
             runner.close()
+        session.update(wall_time_s=time.time() - started, jobs_run=len(outcome.finished),
+                       jobs_failed=len(outcome.failed), interrupted=outcome.interrupted)
+        bench["sessions"].append(session)
+        write_json(out / layout.BENCH_FILE, bench)
     left = sum(not j.done(out) for j in jobs)
     if outcome.interrupted:
         print(f"interrupted: {len(outcome.finished)} job(s) finished this session, {left} left; "

@@ -287,7 +287,8 @@ def page_table(res: Results, cells: list[Cell]):
         y = top
         for k, m in enumerate(columns):
             label = "Ceiling" if m == "ceiling" else res.label(m)
-            label = label.replace(" (", "\n(") if "(" in label else label.replace("-", "-\n")
+            if "(" in label or len(label) > 9:  # two lines: "BGPS-opt\n(0.15)", "phase-\nDDPG"
+                label = label.replace(" (", "\n(") if "(" in label else label.replace("-", "-\n")
             ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2, label, ha="center",
                     va="center", size=7.5, weight="bold")
         y -= header_h

@@ -86,6 +86,8 @@ def _read(path: Path):
         return json.loads(path.read_text())
     except FileNotFoundError:
         return None
+    except json.JSONDecodeError as err:  # never written by swimbench (its writes are atomic)
+        raise ValueError(f"{path}: not a valid JSON result file ({err})") from None
 
 
 def read_curve(path: Path) -> dict[str, np.ndarray] | None:

@@ -90,3 +90,18 @@ def test_bad_workers_is_an_argument_error(capsys):
         main(["bench", str(CONFIGS / "quick.toml"), "--workers", "0"])
     assert exc.value.code == 2
     assert "--workers" in capsys.readouterr().err
+
+
+def test_report_of_a_folder_that_is_not_results(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "no such results directory" in capsys.readouterr().err
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "not a results directory" in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())
+
+
+def test_report_output_must_be_a_pdf(tmp_path, capsys):
+    (tmp_path / "bench.json").write_text('{"config": {"methods": ["bfg"]}}')
+    assert main(["report", str(tmp_path), "-o", str(tmp_path / "report.png")]) == 2
+    assert "ending in .pdf" in capsys.readouterr().err

@@ -39,7 +39,7 @@ import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as wait_futures
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from swimbench.io import read_json, versions, write_json
@@ -177,7 +177,7 @@ def execute(job: Job, out: str) -> dict:
 
 def _fourier(job: Job, out: Path) -> dict:
     from swimbench.gaits import FourierGait
-    from swimbench.optim import optimise_fourier, write_result
+    from swimbench.optim import optimise_fourier
 
     p = job.params
     warm = None
@@ -268,16 +268,11 @@ def _ceiling_check(job: Job, out: Path) -> dict:
                 np.asarray(best["actions"])]
         result = optimise_ceiling(job.swimmer, job.task, warm_starts=warm)
         if result["return"] > ceiling["return"]:
-            _write_optimum(result, dataclass_replace(job, kind="ceiling"), out)
+            _write_optimum(result, replace(job, kind="ceiling"), out)
         check.update(refined=True, refined_return=result["return"])
+    check["ceiling_return_after"] = max(check.get("refined_return", -math.inf), ceiling["return"])
     write_json(job.output(out), check)
-    return {"return": check.get("refined_return", ceiling["return"])}
-
-
-def dataclass_replace(job: Job, **changes) -> Job:
-    from dataclasses import replace
-
-    return replace(job, **changes)
+    return {"return": check["ceiling_return_after"]}
 
 
 def _calibrate(job: Job, out: Path) -> dict:
@@ -654,7 +649,8 @@ def run_jobs(jobs: list[Job], out: Path, backend, est: Estimate, *,
         now = time.monotonic()
         left += sum(max(0.0, est.seconds.get(j.key, 0.0) - (now - t0) / factor)
                     for j, t0, _, _ in running.values())
-        return f"about {format_duration(factor * left / max(1, min(backend.workers, default_workers())))} left"
+        cores = max(1, min(backend.workers, default_workers()))
+        return f"about {format_duration(factor * left / cores)} left"
 
     try:
         while pending or running:

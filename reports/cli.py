@@ -46,7 +46,7 @@ def add_parser(subparsers) -> None:
                     "resumes interrupted ones from their checkpoints. An estimate of the total "
                     "time is printed before the start.")
     bench.add_argument("config", help="experiment config, e.g. configs/quick.toml")
-    bench.add_argument("--workers", type=positive_int, default=None,
+    bench.add_argument("--workers", type=positive_int, default=None, metavar="N",
                        help="parallel trials (default: the CPUs available; with ray: the "
                             "cluster's CPUs)")
     bench.add_argument("--out", metavar="DIR", default=None,
@@ -65,7 +65,8 @@ def add_parser(subparsers) -> None:
         description="Write a multi-page PDF (the paper's Table 1 and figures 2-4 from our runs, "
                     "the optimisation page, rliable statistics and verdicts on the paper's "
                     "claims), and the table as JSON and CSV beside it.")
-    report.add_argument("results", metavar="RESULTS_DIR", help="a directory made by swimbench bench")
+    report.add_argument("results", metavar="RESULTS_DIR",
+                        help="a directory made by swimbench bench")
     report.add_argument("-o", "--output", metavar="PDF", default=None,
                         help="output file (default: RESULTS_DIR/report.pdf)")
     report.set_defaults(func=cmd_report)

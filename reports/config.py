@@ -1,4 +1,5 @@
-"""Experiment configs: the TOML files in ``configs/`` that say which trials ``swimbench bench`` runs.
+"""Experiment configs: the TOML files in ``configs/`` that say which trials ``swimbench bench``
+runs.
 
 A config names the grid (swimmers x tasks x methods x seeds) and the budgets. Every key is
 checked: an unknown key, an unknown method or a bad value raises :class:`ConfigError` with one line
@@ -17,14 +18,14 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     sweep = [1, 2, 3, 4, 5]               # harmonics for the report's optimisation page ([] none)
     starts = 8                            # random starts per Fourier solve
     ceiling = true                        # solve the free-form optimal-control ceiling
-    ceiling_from_policies = true          # after learning, warm-start the ceiling from the best policy
+    ceiling_from_policies = true          # re-solve the ceiling from a policy that beats it
 
     [learn]
     steps = 2_500_000                     # environment steps per learning trial
     eval_every = 25_000                   # steps between deterministic evaluations (curve.csv)
     checkpoint_every = 250_000            # steps between checkpoints (resume points)
     action_ranges = [0.6, 0.3, 0.2, 0.15, 0.1]   # BGPS residual bound |pi_RL| <= r, rad/s
-    n_envs = 8                            # optional: parallel environments per trial (learner default)
+    n_envs = 16                           # optional: swimmers per trial (the learner's default)
 
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
@@ -43,7 +44,8 @@ TASKS = ("distance", "energy")
 METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
 #: methods that learn (one trial per seed, and per action range for BGPS)
 LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
-MAX_ACTION_RANGE = 0.6  #: rad/s; V_MAX = 1.2 = BFG amplitude 0.6 + 0.6, so no paper setting is clipped
+#: rad/s; V_MAX = 1.2 is the BFG amplitude 0.6 plus 0.6, so no paper setting is clipped
+MAX_ACTION_RANGE = 0.6
 MAX_HARMONICS = 10
 
 

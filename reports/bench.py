@@ -525,7 +525,8 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
             else:
                 stored[job.params["learner"]] = {**result, "workers": backend.workers,
                                                  "when": time.strftime("%Y-%m-%d %H:%M:%S")}
-        write_json(cal_path, stored)
+        if stored:
+            write_json(cal_path, stored)
     for kind in kinds:
         if kind not in speeds and kind in stored:
             rec = stored[kind]

@@ -29,12 +29,13 @@ sequential policy steps of N = 1.
 Speed. On this 2-core machine the update, not the physics, bounds the rate: per 2048 environment
 steps, 320 minibatch steps on two 64-unit networks, each about a hundred tiny tensor operations
 whose fixed cost (~5-10 us in torch, ~1-3 us in NumPy) dwarfs the arithmetic; then 1024 sequential
-policy steps. :class:`FastPPO` keeps SB3's algorithm, buffer, GAE, Adam, saving and policy class,
-and does the per-step and per-minibatch work in NumPy on views of the same weights
-(:class:`FastPolicy`): the rollout step (:meth:`FastPolicy.act`), and the minibatch gradient
-written out by hand (:func:`ppo_gradient`) instead of autograd. ``tests/test_rl_ppo.py`` holds
-both to SB3's own ``PPO.train`` and torch policy. Measured in ``benchmarks/bench_ppo.py``, with
-``torch.set_num_threads(1)`` (threads only add overhead at this size).
+policy steps. :class:`FastPPO` keeps SB3's algorithm, learn loop, buffer, GAE, optimiser state,
+saving and policy class, and does the per-step and per-minibatch work in NumPy on views of the
+same weights (:class:`FastPolicy`): the rollout step (:meth:`FastPolicy.act`), the minibatch
+gradient written out by hand (:func:`ppo_gradient`) instead of autograd, and Adam's step
+(:func:`adam_step`). ``tests/test_rl_ppo.py`` holds each to SB3's or torch's own code. About 5x
+SB3's speed here (``benchmarks/bench_ppo.py``), with ``torch.set_num_threads(1)`` (threads only
+add overhead at this size).
 """
 
 from __future__ import annotations
@@ -357,15 +358,17 @@ def adam_step(optimizer: torch.optim.Adam) -> None:
 
 
 class FastPPO(PPO):
-    """SB3's :class:`~stable_baselines3.PPO` with its update computed in NumPy, gradients written
-    out.
+    """SB3's :class:`~stable_baselines3.PPO` with its rollout step and its update computed in NumPy.
 
-    Everything but :meth:`train` is SB3's: rollouts, GAE, the buffer, Adam, saving; the policy is a
-    :class:`FastPolicy`. :meth:`train` is SB3 2.x ``PPO.train`` for the settings used here (no
-    value clipping, no target KL; others raise ``ValueError``), with the loss's gradient derived by
-    hand (:func:`ppo_gradient`) instead of by autograd: for networks this small each torch
-    operation costs ~10x its NumPy equivalent in fixed overhead, and a minibatch step is about a
-    hundred of them. Load saved models with ``FastPPO.load``.
+    SB3's own: the ``learn`` loop, the rollout buffer and GAE, the policy class it extends
+    (:class:`FastPolicy`), the optimiser and its state, saving and loading (load saved models with
+    ``FastPPO.load``). Rewritten, each against SB3's version in ``tests/test_rl_ppo.py``:
+    :meth:`collect_rollouts` (SB3's loop, with the policy step in NumPy) and :meth:`train` (SB3
+    2.x ``PPO.train`` for the settings used here, with the loss's gradient derived by hand,
+    :func:`ppo_gradient`, and Adam's step in NumPy, :func:`adam_step`). Value clipping and a
+    target KL are not supported (``ValueError``). For networks this small each torch operation
+    costs several times its NumPy equivalent in fixed overhead, and a minibatch step is about a
+    hundred of them.
     """
 
     def _setup_model(self) -> None:

@@ -8,8 +8,10 @@ Run: ``.venv/bin/python benchmarks/bench_optim.py [--repeats R] [--jobs J] [--no
 * the ceiling: <= 2 min per problem (warm-started from that problem's Fourier-3 optimum).
 
 Times are wall-clock seconds of the public API calls, including building the NLP (the compiled
-per-step library is cached, and built once before timing). The machine's load average is
-recorded beside each: the machine is shared, so compare medians and read them against the load.
+per-step library is cached, and built once before timing), with the CPU seconds they used (this
+process and the forked start solvers) and the machine's load average beside them: the machine is
+shared, so read the medians against the load; CPU seconds / jobs is what an idle machine would
+take.
 ``--study`` adds the measurement behind the choice of formulation (swimbench.optim.fourier):
 the reduced form with L-BFGS against the lifted form with the exact Hessian, on the same starts.
 """
@@ -28,17 +30,23 @@ from swimbench.optim.problem import Problem
 PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and its finished children (the forked start solvers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def timed(fn):
-    load = os.getloadavg()[0]
+    load, cpu = os.getloadavg()[0], cpu_seconds()
     start = time.perf_counter()
     value = fn()
-    return time.perf_counter() - start, value, load
+    return time.perf_counter() - start, value, load, cpu_seconds() - cpu
 
 
-def summary(samples: list[float], loads: list[float], target: str) -> dict:
+def summary(samples: list[float], loads: list[float], cpu: list[float], target: str) -> dict:
     return {"median_s": statistics.median(samples), "min_s": min(samples), "max_s": max(samples),
             "repeats": len(samples), "samples_s": samples, "load_average": loads,
-            "target": target}
+            "cpu_s": cpu, "target": target}
 
 
 def study(jobs: int) -> dict:
@@ -54,7 +62,7 @@ def study(jobs: int) -> dict:
         starts = []
         for label, w0 in guesses:
             w, stats = nlp.solve(w0)
-            ret = fourier._score(problem, params.to_gait(w))["return"] if stats["success"] else None
+            ret = fourier.replay(problem, params.to_gait(w))["return"] if stats["success"] else None
             starts.append({"label": label, **stats, "return": ret})
         rows[form] = {"formulation": cls.name, "starts": starts,
                       "total_s": sum(s["wall_time_s"] for s in starts),
@@ -75,29 +83,31 @@ def main() -> None:
     for swimmer in ("low", "high"):  # compile (or load) the per-step libraries first
         Problem(swimmer, "distance")
     rows, results = {}, {}
-    one, loads = [], []
+    one, loads, cpu = [], [], []
     for _ in range(args.repeats):
-        seconds, result, load = timed(lambda: optimise_fourier("low", "distance", 3, 8,
-                                                               jobs=args.jobs))
+        seconds, _, load, used = timed(lambda: optimise_fourier("low", "distance", 3, 8,
+                                                                jobs=args.jobs))
         one.append(seconds)
         loads.append(load)
-    rows["one problem (low, distance), h=3, 8 starts"] = summary(one, loads, "<= 10 s")
+        cpu.append(used)
+    rows["one problem (low, distance), h=3, 8 starts"] = summary(one, loads, cpu, "<= 10 s")
 
-    total, loads = [], []
+    total, loads, cpu = [], [], []
     for _ in range(max(1, args.repeats // 2)):
-        start, load = time.perf_counter(), os.getloadavg()[0]
-        for swimmer, task in PROBLEMS:
-            results[swimmer, task] = optimise_fourier(swimmer, task, 3, 8, jobs=args.jobs)
-        total.append(time.perf_counter() - start)
+        seconds, four, load, used = timed(lambda: {
+            (s, t): optimise_fourier(s, t, 3, 8, jobs=args.jobs) for s, t in PROBLEMS})
+        results.update(four)
+        total.append(seconds)
         loads.append(load)
-    rows["all four problems, h=3, 8 starts"] = summary(total, loads, "<= 40 s")
+        cpu.append(used)
+    rows["all four problems, h=3, 8 starts"] = summary(total, loads, cpu, "<= 40 s")
 
     if not args.no_ceiling:
         for swimmer, task in PROBLEMS:
-            seconds, ceiling, load = timed(lambda: optimise_ceiling(
+            seconds, ceiling, load, used = timed(lambda: optimise_ceiling(
                 swimmer, task, [results[swimmer, task]]))
             rows[f"ceiling ({swimmer}, {task})"] = {
-                **summary([seconds], [load], "<= 120 s"), "return": ceiling["return"],
+                **summary([seconds], [load], [used], "<= 120 s"), "return": ceiling["return"],
                 "fourier_return": ceiling["fourier_return"],
                 "iterations": ceiling["ipopt"]["iterations"], "status": ceiling["ipopt"]["status"]}
     for (swimmer, task), r in results.items():
@@ -110,10 +120,12 @@ def main() -> None:
 
     path = record("optim", f"python benchmarks/bench_optim.py --repeats {args.repeats} "
                            f"--jobs {args.jobs}", {"jobs": args.jobs, **rows})
-    print(f"{'benchmark':48s} {'median s':>9s} {'min':>7s} {'max':>7s}  load   target")
+    print(f"{'benchmark':48s} {'median s':>9s} {'min':>7s} {'max':>7s} {'cpu s':>7s}  load   "
+          f"target")
     for name, row in rows.items():
         if "median_s" in row:
-            print(f"{name:48s} {row['median_s']:9.2f} {row['min_s']:7.2f} {row['max_s']:7.2f}  "
+            print(f"{name:48s} {row['median_s']:9.2f} {row['min_s']:7.2f} {row['max_s']:7.2f} "
+                  f"{statistics.median(row['cpu_s']):7.2f}  "
                   f"{statistics.median(row['load_average']):4.1f}   {row['target']}"
                   + (f"   return {row['return']:.2f} (Fourier {row['fourier_return']:.2f})"
                      if "fourier_return" in row else ""))

@@ -8,23 +8,24 @@ sequence, such as a trained policy's recorded rollout.
 **Formulation, chosen by measurement.** Multiple shooting in the lifted form of
 :class:`swimbench.optim.problem.Transcription`: the actions, the shapes and the headings are
 variables, so the Jacobian and the Hessian of the Lagrangian are block-sparse (5 x 5 blocks per
-step) and IPOPT's exact sparse Hessian is cheap: about 25 ms per iteration on this machine, of
-which the per-step Hessians (compiled C) take about 7 ms and IPOPT's sparse linear algebra on the
-5000 variables about 10 ms. From the Fourier-3 optimum of the low-Re distance problem it takes
-about 1900 iterations (45 s); the optimum is nearly bang-bang, so the path there is long. The
-alternative, single shooting in the 2000 actions, has a dense 2000 x 2000 Hessian (the heading
-couples every step to every later one): with L-BFGS it had not converged after 15 minutes in
-the reference solve (DESIGN.md), and the exact dense Hessian would need 2000 directional
-second derivatives of the whole episode per iteration.
+step) and IPOPT's exact sparse Hessian is cheap: about 20 ms per iteration on this machine, of
+which the per-step Hessians (compiled C) take about 6 ms and IPOPT's sparse linear algebra on the
+5000 variables about 10 ms. From a good Fourier optimum it converges in 40-110 iterations (1-3 s),
+to a nearly bang-bang loop that hugs the joint-limit box; from a poor one (the 271 Fourier-3
+local optimum of the low-Re distance problem) it took 1900 iterations (45 s) to a lower local
+optimum (396 against 422-430). The alternative, single shooting in the 2000 actions, has a dense
+2000 x 2000 Hessian (the heading couples every step to every later one): with L-BFGS it had not
+converged after 15 minutes in the reference solve (DESIGN.md), and the exact dense Hessian would
+need 2000 directional second derivatives of the whole episode per iteration.
 
 **Never below the warm start.** The result is replayed in the protocol (the environment's clips
 and all) and its return compared with its warm start's; if IPOPT ends lower, or fails, the warm
 start's own action sequence is kept. So the ceiling is at least the best warm start, in
 particular at least the Fourier optimum it started from.
 
-Which warm starts are solved from: the best of the Fourier gaits given (their returns are
-compared first; solving from each would cost a minute apiece and they lie in one basin), and
-every other action sequence given.
+Every warm start given is solved from, best first: the local optimum reached depends on it (from
+the Fourier-1 to -5 optima of the low-Re distance problem: 429.5, 422.2, 422.2, 422.2, 422.2), and
+from good starts each solve takes seconds.
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
                                      solve_ipopt)
 
-#: IPOPT's iteration limit for the ceiling (about 2000 are needed from a Fourier optimum).
-MAX_ITER = 6000
+#: IPOPT's iteration limit per ceiling solve (the slowest seen needed 1900).
+MAX_ITER = 3000
 
 
 def _warm_starts(problem: Problem, warm_starts) -> list[dict]:
@@ -76,7 +77,6 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
         raise ValueError("the ceiling needs at least one warm start")
     fourier = [w for w in starts if w["kind"] == "fourier"]
     best_fourier = max(fourier, key=lambda w: w["return"]) if fourier else None
-    chosen = ([best_fourier] if best_fourier else []) + [w for w in starts if w["kind"] != "fourier"]
 
     tr = Transcription(problem)
     opts = {"print_time": False, **tr.derivatives,
@@ -84,7 +84,7 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     solver = ca.nlpsol("ceiling", "ipopt", tr.nlp, opts)
     lbx, ubx = tr.bounds()
     candidates, solves = [], []
-    for warm in chosen:
+    for warm in sorted(starts, key=lambda w: -w["return"]):
         x, stats = solve_ipopt(solver, x0=tr.initial(warm["actions"]), lbx=lbx, ubx=ubx,
                                lbg=0, ubg=0)
         record = {"warm_start": warm["label"], "warm_return": warm["return"], **stats,

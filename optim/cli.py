@@ -48,7 +48,8 @@ def add_parser(subparsers) -> None:
                    help="output folder (default: results/optimise)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default: 0)")
     p.add_argument("--max-iter", type=positive_int, metavar="N",
-                   help="IPOPT's iteration limit per solve (default: 3000, ceiling 6000)")
+                   help="IPOPT's iteration limit per solve (default: 200 per Fourier start, 3000 "
+                        "for the ceiling)")
     p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="J",
                    help="processes to solve the starts of a problem in (default: one per CPU, "
                         f"{os.cpu_count() or 1} here; the results do not depend on it)")

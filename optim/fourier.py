@@ -8,20 +8,30 @@ and the decision variables are w = (a, b, omega), 4N + 1 numbers; the offsets fo
 alpha(0) = alpha0, c_i0 = alpha0_i - sum_k a_ik, so that equality holds exactly rather than to
 IPOPT's tolerance. The objective is the environment's episode return of the gait played by
 :class:`swimbench.gaits.GaitPolicy` (secant velocities a_k = (alpha(t_{k+1}) - alpha(t_k)) / dt),
-through the reduced form of :mod:`swimbench.optim.problem`. Constraints at every step k:
+computed as in :mod:`swimbench.optim.problem`. Constraints at every step k:
 |alpha(t_k)| <= alpha_max (k = 1 .. T) and |a_k| <= v_max (k = 0 .. T-1), ``MARGIN`` inside.
 omega is bounded to [OMEGA_MIN, pi / (2 N dt)]: at least a quarter of a period per episode, and
-at least four samples per period of the highest harmonic.
+at least four samples per period of the highest harmonic. (The NLP actually solved is the lifted
+form below, whose variables include the 2000 shapes and actions; the Fourier rows tie them to w,
+and the limits become simple bounds on them.)
 
-**Formulation and Hessian, chosen by measurement** (``benchmarks/bench_optim.py --study``;
-low Re, distance, N = 3, the same six starts, this 2-core machine):
+**Formulation and Hessian, chosen by measurement** (``benchmarks/bench_optim.py --study``: low
+Re, distance, N = 3, the same 8 starts, one process, on this shared 2-core machine at a load
+average of about 2.5):
 
-* reduced form + L-BFGS: 63-366 iterations, 1.2-6 s per start, about 17 ms per iteration of
-  which 11 ms are IPOPT's own linear algebra on the 4000 dense constraint rows;
-* reduced form + exact Hessian: 52-92 iterations, but the 13 x 13 Hessian needs 13
-  forward-over-reverse sweeps of the 1000 steps, 100-140 ms each: 5-13 s per start;
-* lifted form (:class:`swimbench.optim.problem.Transcription` with the Fourier rows A = F(w)) +
-  exact sparse Hessian: see ``FORMULATION`` below for what was kept and the numbers.
+* reduced form (:class:`ReducedNLP`: variables w only, every shape sample and secant velocity a
+  constraint row) with L-BFGS: 54-227 iterations per start, 17 ms per iteration (11 of them
+  IPOPT's own linear algebra on the 4000 dense constraint rows), 15.1 s in all, best 304.1;
+* reduced form with the exact Hessian: 52-92 iterations, but its 13 x 13 Hessian needs 13
+  forward-over-reverse sweeps through the 1000 steps, 100-140 ms per iteration: 5-13 s a start;
+* lifted form (:class:`LiftedNLP`: the multiple-shooting transcription of
+  :class:`swimbench.optim.problem.Transcription` plus the rows alpha_k = F_k(w)) with the exact
+  sparse Hessian: 37-107 iterations (one start stopped at ``MAX_ITER``), 26 ms per iteration
+  (13 of them IPOPT's, 6 the compiled per-step Hessians), 17.9 s in all, best 322.1.
+
+The lifted exact form is used: for about the same time it reaches better optima. On 7 of the 8
+starts it ended at least as high as L-BFGS (on 4 of them 10-25 % higher); the eighth stopped at
+``MAX_ITER``. Its Newton steps see the negative curvature that L-BFGS cannot.
 
 Multi-start: the problem has many local optima (the end of the episode cuts the last period at
 a phase that depends on omega, so the return ripples in omega with period about 2 pi / 40 s).
@@ -49,6 +59,10 @@ from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, 
 OMEGA_MIN = 2 * math.pi / 160.0
 #: Starts whose return is within this relative distance of the best count as reaching it.
 REACHED_TOL = 1e-5
+#: IPOPT's iteration limit per start. A start still crawling after this many iterations is
+#: abandoned (reported unsolved): measured here, winning starts needed 40-130 iterations, and the
+#: few that ran past 200 (up to 320) all ended in poor local optima, at a third of the run time.
+MAX_ITER = 200
 
 
 def omega_max(harmonics: int, dt: float) -> float:
@@ -119,7 +133,7 @@ class ReducedNLP:
         ret, _, _ = problem.episode_return_expr(alpha)
         velocity = (alpha[:, 1:] - alpha[:, :-1]) / s.dt
         g = ca.vertcat(ca.vec(alpha[:, 1:]), ca.vec(velocity))
-        opts = {"print_time": False, "ipopt": {**IPOPT_OPTIONS,
+        opts = {"print_time": False, "ipopt": {**IPOPT_OPTIONS, "max_iter": 5 * MAX_ITER,
                                                "hessian_approximation": "limited-memory",
                                                **(ipopt or {})}}
         self.solver = ca.nlpsol("fourier", "ipopt", {"x": w, "f": -ret, "g": g}, opts)
@@ -144,7 +158,7 @@ class LiftedNLP:
         shapes = ca.vec(params.samples(w)[:, 1:])                         # alpha_1 .. alpha_T
         self.transcription = tr = Transcription(params.problem, shapes=(w, shapes))
         opts = {"print_time": False, **tr.derivatives,
-                "ipopt": {**IPOPT_OPTIONS, **(ipopt or {})}}
+                "ipopt": {**IPOPT_OPTIONS, "max_iter": MAX_ITER, **(ipopt or {})}}
         self.solver = ca.nlpsol("fourier", "ipopt", tr.nlp, opts)
         wl, wu = params.bounds()
         self.lbx, self.ubx = tr.bounds(wl, wu)
@@ -244,7 +258,7 @@ def initial_guesses(params: FourierParameters, count: int, seed: int) -> list[tu
 
 # -- the multi-start optimisation ----------------------------------------------------------------
 
-def _score(problem: Problem, gait: FourierGait) -> dict:
+def replay(problem: Problem, gait: FourierGait) -> dict:
     """The gait replayed in the protocol: return, distance, penalty, clip, shapes and actions."""
     s = problem.settings
     actions = GaitPolicy(gait, s.dt).actions(s.steps)
@@ -316,7 +330,7 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0
         record = {"label": label, **stats, "return": None}
         if stats["success"]:
             gait = params.to_gait(w)
-            score = _score(problem, gait)
+            score = replay(problem, gait)
             record.update(**{k: score[k] for k in ("return", "distance_m", "penalty", "clipped")})
             if score["clipped"] == 0.0:
                 candidates.append((score["return"], gait, score, record))
@@ -331,20 +345,18 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0
         statuses = sorted({r["status"] for r in records})
         raise OptimisationError(f"IPOPT failed on every start of {problem.swimmer_name} "
                                 f"{problem.task} h{harmonics} ({', '.join(statuses)})")
-    kept = None
     for g in warm:  # the guarantee: never below a warm start
         padded = params.to_gait(params.from_gait(g))
-        score = _score(problem, padded)
+        score = replay(problem, padded)
         if score["clipped"] == 0.0 and score["return"] > max(c[0] for c in candidates):
-            kept = (score["return"], padded, score, {"label": f"warm start {g.name} kept",
-                                                     "status": "warm start kept",
-                                                     "iterations": 0})
-            candidates.append(kept)
+            candidates.append((score["return"], padded, score,
+                               {"label": f"warm start {g.name} kept", "status": "warm start kept",
+                                "iterations": 0}))
     best_return, gait, score, best = max(candidates, key=lambda c: c[0])
     solved = [r["return"] for r in records if r["success"]]
     gait = FourierGait(gait.c0, gait.a, gait.b, gait.omega,
                        name=f"optimal-{harmonics}-{problem.swimmer_name}-{problem.task}")
-    objective = float(-nlp_objective(problem, params, params.from_gait(gait)))
+    objective = reduced_return(problem, params, params.from_gait(gait))
     return {
         "kind": "fourier", "swimmer": problem.swimmer_name, "task": problem.task,
         "harmonics": harmonics, "gait": gait.to_dict(),
@@ -367,11 +379,12 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0
     }
 
 
-def nlp_objective(problem: Problem, params: FourierParameters, w) -> float:
-    """The optimiser's objective (minus the return, reduced form) at w, evaluated numerically."""
+def reduced_return(problem: Problem, params: FourierParameters, w) -> float:
+    """The optimiser's objective function (as a return; the reduced form) at w. It equals IPOPT's
+    lifted objective wherever the Fourier rows hold, and the replayed return within rounding."""
     w_mx = ca.MX.sym("w", params.n)
     ret, _, _ = problem.episode_return_expr(params.samples_fn(w_mx))
-    return -float(ca.Function("objective", [w_mx], [ret])(w))
+    return float(ca.Function("objective", [w_mx], [ret])(w))
 
 
 def sweep(problem: Problem, harmonics, **kwargs) -> list[dict]:
@@ -379,7 +392,7 @@ def sweep(problem: Problem, harmonics, **kwargs) -> list[dict]:
     before (zero-padded), so the return never decreases with N. Keyword arguments as
     :func:`optimise`; a ``warm_start`` seeds the first N only."""
     results, warm = [], kwargs.pop("warm_start", None)
-    for n in sorted(set(int(h) for h in harmonics)):
+    for n in sorted(set(harmonics)):
         result = optimise(problem, n, warm_start=warm, **kwargs)
         results.append(result)
         warm = FourierGait.from_dict(result["gait"])

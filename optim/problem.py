@@ -25,16 +25,17 @@ function ``delta`` over the 1000 steps plus a cumulative sum, not a 1000-deep ch
 ``tests/test_optim.py`` checks it against ``mapaccum`` of the full step and against the
 environment. Two forms are built on it:
 
-* the **reduced form** (:meth:`Problem.episode_return_expr`): the return as a function of the shape
-  samples alpha_0 .. alpha_T; used by the Fourier optimiser, whose few variables (the Fourier
-  coefficients and omega) fix every sample;
+* the **reduced form** (:meth:`Problem.episode_return_expr`): the return as a function of the
+  shape samples alpha_0 .. alpha_T. It evaluates a Fourier gait's objective exactly, and is the
+  NLP of the L-BFGS variant of the Fourier optimiser (kept for the measurement that decided
+  against it, :mod:`swimbench.optim.fourier`);
 * the **lifted form** (:class:`Transcription`): multiple shooting in which the actions, the shapes
   and the headings theta_k are all variables, tied by alpha_{k+1} = alpha_k + dt a_k and
   theta_{k+1} = theta_k + delta_theta(alpha_k, a_k). Every term then involves one step's five
   numbers z_k = (theta_k, alpha_k, a_k), so the Jacobian and the Hessian of the Lagrangian are
   block-sparse with 5 x 5 blocks; they are assembled here from per-step derivative functions
-  (:func:`step_functions`) and handed to IPOPT, whose exact sparse Hessian solves the free-form
-  ceiling.
+  (:func:`step_functions`) and handed to IPOPT. With the rows alpha_k = F_k(w) added it is the
+  Fourier optimiser's NLP; without them, the free-form ceiling's.
 
 The per-step functions are SX, turned into C once per swimmer and cached (the same cache and
 compiler as :mod:`swimbench.kernels`); without a C compiler CasADi's virtual machine evaluates

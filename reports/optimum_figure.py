@@ -58,11 +58,13 @@ def plot_optimum(fig, result: dict) -> None:
                    f"({result['ratio_to_bfg']:.2f} x BFG)")
     ax_t.legend(loc="upper right", fontsize=8)
 
-    ax_xy.plot(states[:, 0], states[:, 1], color="0.5", lw=1)
-    for k in np.linspace(0, len(states) - 1, 5).astype(int):
-        for j, seg in enumerate(link_segments(swimmer, states[k])):
-            ax_xy.plot(seg[:, 0], seg[:, 1], color="C3" if j == 0 else "C0", lw=2,
-                       solid_capstyle="round")
+    ax_xy.plot(states[:, 0], states[:, 1], color="0.3", lw=1, label="centre of link 1")
+    for k, (shade, when) in enumerate(((0.35, "start"), (1.0, "end"))):
+        for j, seg in enumerate(link_segments(swimmer, states[-k])):
+            ax_xy.plot(seg[:, 0], seg[:, 1], color="C3" if j == 0 else "C0", lw=1.5,
+                       alpha=shade, solid_capstyle="round",
+                       label=f"swimmer at the {when} (link 1 red)" if j == 0 else None)
+    ax_xy.legend(loc="best", fontsize=8)
     ax_xy.set_aspect("equal", adjustable="datalim")
     ax_xy.set_xlabel("x (m)")
     ax_xy.set_ylabel("y (m)")

@@ -168,6 +168,20 @@ def test_parallel_starts_give_the_same_result():
     assert one["gait"] == two["gait"] and one["starts"]["returns"] == two["starts"]["returns"]
 
 
+def test_a_warm_start_is_kept_when_every_solve_ends_lower(monkeypatch):
+    """The guarantee behind the monotone sweep, forced: IPOPT 'succeeds' at a worse point."""
+    problem = Problem("low", "distance", SHORT)
+    worse = fourier.FourierParameters(problem, 2).from_gait(
+        FourierGait([0.6, 0.3241813835208838], [[0.0, 0.0], [0.0, 0.0]], [[0.01, 0], [0, 0]], 1.0))
+    monkeypatch.setattr(fourier.LiftedNLP, "solve", lambda self, w0: (
+        worse, {"status": "Solve_Succeeded", "success": True, "iterations": 1,
+                "wall_time_s": 0.0}))
+    result = fourier.optimise(problem, 2, starts=1, warm_start=bfg())
+    assert result["ipopt"]["status"] == "warm start kept"
+    assert result["return"] == pytest.approx(problem.evaluate(
+        GaitPolicy(bfg()).actions(SHORT.steps))["return"], rel=1e-12)
+
+
 def test_no_start_solved_raises():
     problem = Problem("low", "distance", SHORT)
     with pytest.raises(OptimisationError, match="every start"):
@@ -193,6 +207,18 @@ def test_ceiling_is_not_below_its_warm_starts():
     # solved again from its own answer, it cannot get worse
     again = ceiling.optimise(problem, [actions])
     assert again["return"] >= result["return"]
+
+
+def test_ceiling_keeps_its_warm_start_when_ipopt_ends_lower(monkeypatch):
+    problem = Problem("high", "energy", SHORT)
+    warm = GaitPolicy(bfg()).actions(SHORT.steps)
+    monkeypatch.setattr(ceiling, "solve_ipopt", lambda solver, **kw: (
+        np.zeros_like(kw["x0"]), {"status": "Solve_Succeeded", "success": True,
+                                  "iterations": 1, "wall_time_s": 0.0}))
+    result = ceiling.optimise(problem, [warm])
+    assert result["ipopt"]["status"] == "warm start kept"
+    np.testing.assert_array_equal(result["actions"], warm)
+    assert result["return"] == pytest.approx(problem.evaluate(warm)["return"], rel=1e-12)
 
 
 # -- warm-start files --------------------------------------------------------------------------

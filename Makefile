@@ -9,16 +9,14 @@ OUT    ?= results
 $(BIN)/swimbench: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[test,ray]'
 	touch $@
 
 demo: $(BIN)/swimbench
-	$(BIN)/swimbench evaluate bfg --swimmer low --task distance
-	$(BIN)/swimbench evaluate bfg --swimmer low --task energy
-	$(BIN)/swimbench evaluate bfg --swimmer high --task distance
-	$(BIN)/swimbench evaluate bfg --swimmer high --task energy
-	$(BIN)/swimbench plot curvature --swimmer low -o $(OUT)/maps/curvature-low.png
-	$(BIN)/swimbench plot curvature --swimmer high -o $(OUT)/maps/curvature-high.png
+	$(BIN)/swimbench optimise --harmonics 3 --out $(OUT)/optimise
+	$(BIN)/swimbench bench configs/quick.toml --out $(OUT)/quick
+	$(BIN)/swimbench report $(OUT)/quick -o $(OUT)/report.pdf
+	@echo "report: $(OUT)/report.pdf (optimal gaits: $(OUT)/optimise/)"
 
 test: $(BIN)/swimbench
 	$(BIN)/python -m pytest -q

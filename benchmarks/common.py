@@ -29,6 +29,7 @@ def time_per_call(fn, *, calls: int, repeats: int = 7) -> dict:
 def record(name: str, command: str, rows: dict) -> Path:
     """Write ``benchmarks/results/{name}.json`` atomically with the machine and versions."""
     data = {"benchmark": name, "command": command, "machine": {
-        "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()},
+        "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+        "load_average_1min": os.getloadavg()[0]},
         "versions": versions(), "results": rows, "when": time.strftime("%Y-%m-%d %H:%M:%S")}
     return write_json(RESULTS / f"{name}.json", data)

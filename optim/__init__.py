@@ -100,16 +100,19 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
                      starts: int = 8, ipopt: dict | None = None, log=None) -> dict:
     """The free-form ceiling of one problem.
 
-    :param warm_starts: :class:`FourierGait` objects, Fourier result records, and (1000, 2)
-        action arrays (rad/s). Without any, the Fourier-``harmonics`` optimum (``starts`` starts)
-        is computed first and used.
+    :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
+        gait, a ceiling or ``actions.json`` record its actions), and (1000, 2) action arrays
+        (rad/s), each optionally as a ``(label, item)`` pair. Without any, the
+        Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used.
     :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
     from swimbench.optim.ceiling import optimise
 
     problem = _problem(swimmer, task, alpha_max, v_max)
-    warm = [FourierGait.from_dict(w) if isinstance(w, dict) else w for w in warm_starts]
+    warm = [w if not isinstance(w, dict) else
+            (f"{w.get('kind', 'record')} actions", np.asarray(w["actions"])) if "actions" in w
+            else FourierGait.from_dict(w) for w in warm_starts]
     if not warm:
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,

@@ -46,12 +46,15 @@ def _warm_starts(problem: Problem, warm_starts) -> list[dict]:
     """Each warm start as {label, kind, actions (applied, feasible), return}."""
     out = []
     for i, item in enumerate(warm_starts):
+        label = None
+        if isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str):
+            label, item = item
         if isinstance(item, FourierGait):
             actions = GaitPolicy(item, problem.settings.dt).actions(problem.steps)
-            label, kind = f"fourier {item.name} (h{item.harmonics})", "fourier"
+            label, kind = label or f"fourier {item.name} (h{item.harmonics})", "fourier"
         else:
             actions = np.asarray(item, dtype=float)
-            label, kind = f"actions #{i}", "actions"
+            label, kind = label or f"actions #{i}", "actions"
             if actions.shape != (problem.steps, 2) or not np.all(np.isfinite(actions)):
                 raise ValueError(f"a warm start must be {problem.steps} x 2 finite actions, got "
                                  f"shape {actions.shape}")
@@ -65,8 +68,9 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     """The ceiling of one problem from the given warm starts.
 
     :param problem: the :class:`swimbench.optim.problem.Problem`.
-    :param warm_starts: non-empty list of :class:`FourierGait` and (T, 2) action arrays (rad/s);
-        actions outside the limits are replaced by what the environment would apply.
+    :param warm_starts: non-empty list of :class:`FourierGait` and (T, 2) action arrays (rad/s),
+        each optionally as a ``(label, item)`` pair; actions outside the limits are replaced by
+        what the environment would apply.
     :param ipopt: extra IPOPT options.
     :param log: optional callable taking one line of progress per solve.
     :return: the result record (the keys of ``ceiling-*.json``, see :mod:`swimbench.optim`).

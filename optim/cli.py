@@ -11,14 +11,22 @@ from swimbench.cli import UsageError, add_problem_arguments, positive_float
 from swimbench.dynamics import ALPHA_MAX, V_MAX
 
 
-def positive_int(text: str) -> int:
+def _integer(text: str, least: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 1")
+    if value < least:
+        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= {least}")
     return value
+
+
+def positive_int(text: str) -> int:
+    return _integer(text, 1)
+
+
+def seed_int(text: str) -> int:
+    return _integer(text, 0)
 
 
 def add_parser(subparsers) -> None:
@@ -46,7 +54,8 @@ def add_parser(subparsers) -> None:
                         "'actions', CSV, NPY) or a gait JSON; otherwise a gait JSON")
     p.add_argument("--out", default="results/optimise", metavar="DIR",
                    help="output folder (default: results/optimise)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default: 0)")
+    p.add_argument("--seed", type=seed_int, default=0,
+                   help="seed of the random starts, an integer >= 0 (default: 0)")
     p.add_argument("--max-iter", type=positive_int, metavar="N",
                    help="IPOPT's iteration limit per solve (default: 200 per Fourier start, 3000 "
                         "for the ceiling)")
@@ -74,25 +83,28 @@ def _fourier_on_disk(out: Path, swimmer: str, task: str, settings) -> list:
 
 
 def _row(result: dict, seconds: float) -> list[str]:
+    """One table row: for a Fourier result the starts that were solved and that reached the best
+    (within ``REACHED_TOL``) out of all starts, and the spread of the solved ones' returns; for
+    the ceiling, the solves and the Fourier/ceiling ratio."""
     if result["kind"] == "fourier":
         st = result["starts"]
-        starts = f"{st['reached_best']}/{st['solved']}"
-        spread, label = f"{100 * st['spread']:.1f}%", str(result["harmonics"])
-        extra = ""
+        solved, reached = f"{st['solved']}/{st['count']}", f"{st['reached_best']}/{st['count']}"
+        spread, label, extra = f"{100 * st['spread']:.1f}%", str(result["harmonics"]), []
     else:
-        starts, spread, label = "-", "-", "ceiling"
+        solves = result["ipopt"]["solves"]
+        solved = f"{sum(s['success'] for s in solves)}/{len(solves)}"
+        reached, spread, label = "-", "-", "ceiling"
         ratio = result["ratio_fourier_to_ceiling"]
-        extra = "-" if ratio is None else f"{ratio:.3f}"
-    row = [result["swimmer"], result["task"], label, f"{result['return']:.2f}",
-           f"{result['distance_m']:.4f}", f"{result['penalty']:.2f}",
-           f"{result['bfg_return']:.2f}", f"{result['ratio_to_bfg']:.3f}", starts, spread,
-           f"{seconds:.1f}"]
-    return row + ([extra] if result["kind"] == "ceiling" else [])
+        extra = ["-" if ratio is None else f"{ratio:.3f}"]
+    return [result["swimmer"], result["task"], label, f"{result['return']:.2f}",
+            f"{result['distance_m']:.4f}", f"{result['penalty']:.2f}",
+            f"{result['bfg_return']:.2f}", f"{result['ratio_to_bfg']:.3f}", solved, reached,
+            spread, f"{seconds:.1f}", *extra]
 
 
 def print_table(rows: list[list[str]], ceiling: bool) -> None:
     head = ["swimmer", "task", "N", "return", "distance m", "penalty", "BFG", "x BFG",
-            "reached", "spread", "time s"] + (["Fourier/ceiling"] if ceiling else [])
+            "solved", "reached", "spread", "time s"] + (["Fourier/ceiling"] if ceiling else [])
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     print("  ".join(h.rjust(w) for h, w in zip(head, widths)))
     for r in rows:
@@ -150,8 +162,9 @@ def cmd_optimise(args) -> int:
                 start = time.perf_counter()
                 print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier gait(s)"
                       + (" and --warm-start" if extra is not None else "") + " ...", flush=True)
-                result = optimise_ceiling(problem, gaits + ([extra] if extra is not None else []),
-                                          ipopt=ipopt, log=log)
+                warm = gaits + ([(f"--warm-start {args.warm_start}", extra)]
+                                if extra is not None else [])
+                result = optimise_ceiling(problem, warm, ipopt=ipopt, log=log)
                 written.append(write_result(result, out))
                 rows.append(_row(result, time.perf_counter() - start))
             except OptimisationError as err:

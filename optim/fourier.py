@@ -35,10 +35,13 @@ starts it ended at least as high as L-BFGS (on 4 of them 10-25 % higher); the ei
 
 Multi-start: the problem has many local optima (the end of the episode cuts the last period at
 a phase that depends on omega, so the return ripples in omega with period about 2 pi / 40 s).
-``starts`` initial guesses are made from a seed: half are structured (BFG-like loops at several
-amplitudes, phase lags and offsets through alpha0, run near the speed limit, and squarer loops
-once N >= 3), half random (decaying random coefficients scaled into the joint box); any warm
-start (e.g. the N - 1 optimum, zero-padded) is added to them. The best is kept.
+``starts`` initial guesses are made from a seed (:func:`initial_guesses`): half are structured
+(BFG-like loops at several amplitudes, phase lags and amplitude ratios, squarer loops once
+N >= 3), half random (decaying random coefficients); each is started at its point nearest
+alpha0, fitted into the joint box and timed near the speed limit. Any warm start (e.g. the N - 1
+optimum, zero-padded) is added to them. The best replayed return is kept; measured here, the
+local optima of 8 starts spread over 20-80 % of the best return; with seed 0 the winner at N = 3
+was a random start in all four problems, and the best structured start ended 1-8 % below it.
 """
 
 from __future__ import annotations
@@ -331,7 +334,8 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0
         if stats["success"]:
             gait = params.to_gait(w)
             score = replay(problem, gait)
-            record.update(**{k: score[k] for k in ("return", "distance_m", "penalty", "clipped")})
+            record.update(**{k: score[k] for k in ("return", "distance_m", "penalty", "clipped")},
+                          gait=gait.to_dict())
             if score["clipped"] == 0.0:
                 candidates.append((score["return"], gait, score, record))
             else:  # cannot happen within MARGIN; never report a gait the clips would change

@@ -38,8 +38,9 @@ environment. Two forms are built on it:
   Fourier optimiser's NLP; without them, the free-form ceiling's.
 
 The per-step functions are SX, turned into C once per swimmer and cached (the same cache and
-compiler as :mod:`swimbench.kernels`); without a C compiler CasADi's virtual machine evaluates
-them instead, about ten times slower.
+compiler as :mod:`swimbench.kernels`; the first build takes 10-30 s). Mapped over the 1000 steps,
+the compiled step, Jacobian and Hessian take 1.6, 2.9 and 10 ms against 12, 43 and 213 ms in
+CasADi's virtual machine, which is used instead when there is no C compiler.
 """
 
 from __future__ import annotations

@@ -182,7 +182,7 @@ def _step_functions(params: tuple, n_links: int, fluid: str, dt: float,
              "stage_hess": stage_hess}
     if not compiled:
         return short
-    path = kernels._compile(gen.dump())  # cached by a hash of the source, like the kernels
+    path = kernels.compile_shared_library(gen.dump())  # cached by a hash of its source
     if path is None:
         return short
     return {key: ca.external(f.name(), str(path)) for key, f in short.items()}

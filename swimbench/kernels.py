@@ -90,8 +90,10 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("SWIMBENCH_CACHE", Path.home() / ".cache" / "swimbench"))
 
 
-def _compile(code: str) -> Path | None:
-    """Compile ``code`` to a shared library in the cache; ``None`` if no compiler works."""
+def compile_shared_library(code: str) -> Path | None:
+    """Compile C ``code`` to a shared library in the cache (keyed by a hash of the source, written
+    to a temporary name and renamed); ``None`` if no compiler works. Used for the kernels here and
+    for the optimiser's step derivatives (:mod:`swimbench.optim.problem`)."""
     digest = hashlib.sha256(code.encode()).hexdigest()[:16]
     target = _cache_dir() / f"kernels-{digest}.so"
     if target.exists():
@@ -169,7 +171,7 @@ class Kernels:
     def __init__(self, n_joints: int):
         self.n_joints = n_joints
         funcs = _functions(n_joints)
-        path = _compile(_source(funcs))
+        path = compile_shared_library(_source(funcs))
         if path is None:
             warnings.warn("no working C compiler: swimbench evaluates its kernels with CasADi's "
                           "virtual machine, which is much slower")

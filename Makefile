@@ -4,12 +4,14 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= results
 
-.PHONY: demo test bench clean-venv
+.PHONY: demo test perf clean-venv
 
-$(BIN)/swimbench: pyproject.toml
+# constraints.txt holds the exact pins of this machine's set-up (torch's CPU wheel); the package
+# metadata only states ranges
+$(BIN)/swimbench: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,ray]'
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[test,ray]'
 	touch $@
 
 demo: $(BIN)/swimbench
@@ -21,7 +23,8 @@ demo: $(BIN)/swimbench
 test: $(BIN)/swimbench
 	$(BIN)/python -m pytest -q
 
-bench: $(BIN)/swimbench
+# the performance benchmarks (benchmarks/); `swimbench bench` is the experiment-grid runner
+perf: $(BIN)/swimbench
 	$(BIN)/python benchmarks/run.py
 
 clean-venv:

@@ -29,8 +29,8 @@ from common import record
 from swimbench.evaluation import run_episode
 from swimbench.gaits import bfg
 from swimbench.rl.bgps import residual_actions
-from swimbench.rl.ppo import (N_ENVS, PAPER_SETTINGS, STEPS_PER_UPDATE, PhysicalActions, PPOAgent,
-                              UnitActions, make_ppo)
+from swimbench.rl.actions import PhysicalActions, UnitActions
+from swimbench.rl.ppo import N_ENVS, PAPER_SETTINGS, STEPS_PER_UPDATE, PPOAgent, make_ppo
 from swimbench.vec_env import SwimmerVecEnv
 
 RUN_STEPS = 2_500_000

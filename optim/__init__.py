@@ -1,4 +1,4 @@
-"""swimbench.optim: the reference optima (DESIGN.md, "Reference optima").
+"""swimbench.optim: the reference optima (``docs/design.md``, "Reference optima").
 
 * :func:`optimise_fourier`: the Fourier-N optimal gait of one problem (swimmer x task), the best
   of several IPOPT starts; its objective is the environment's own episode return.
@@ -42,10 +42,12 @@ from pathlib import Path
 
 import numpy as np
 
-from swimbench.dynamics import ALPHA_MAX, EPISODE_STEPS, V_MAX
 from swimbench.gaits import FourierGait
 from swimbench.io import write_json
+from swimbench.optim import ceiling, fourier
+from swimbench.optim.figure import save_optimum_figure
 from swimbench.optim.problem import OptimisationError, Problem, Settings
+from swimbench.protocol import ALPHA_MAX, EPISODE_STEPS, V_MAX
 
 __all__ = ["OptimisationError", "load_warm_start", "optimise_ceiling", "optimise_fourier",
            "result_path", "sweep_harmonics", "write_result"]
@@ -77,10 +79,8 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
         docstring).
     :raises OptimisationError: if IPOPT fails on every start.
     """
-    from swimbench.optim.fourier import optimise
-
-    return optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
-                    seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+    return fourier.optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
+                            seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
 
 
 def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 2, 3, 4, 5),
@@ -89,10 +89,8 @@ def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 
                     jobs: int = 1, log=None) -> list[dict]:
     """Fourier optima for every N in ``harmonics`` (ascending), N seeded by the N - 1 optimum
     (zero-padded): the return never decreases with N. Arguments as :func:`optimise_fourier`."""
-    from swimbench.optim.fourier import sweep
-
-    return sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts, seed=seed,
-                 warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+    return fourier.sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
+                         seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
 
 
 def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(), *,
@@ -107,8 +105,6 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
-    from swimbench.optim.ceiling import optimise
-
     problem = _problem(swimmer, task, alpha_max, v_max)
     warm = [w if not isinstance(w, dict) else
             (f"{w.get('kind', 'record')} actions", np.asarray(w["actions"])) if "actions" in w
@@ -117,7 +113,7 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,
                                                        ipopt=ipopt, log=log)["gait"])]
-    return optimise(problem, warm, ipopt=ipopt, log=log)
+    return ceiling.optimise(problem, warm, ipopt=ipopt, log=log)
 
 
 def result_path(out_dir, result: dict) -> Path:
@@ -132,8 +128,6 @@ def write_result(result: dict, out_dir) -> Path:
 
     :return: the JSON's path.
     """
-    from swimbench.reports.optimum_figure import save_optimum_figure
-
     path = result_path(out_dir, result)
     write_json(path, result)
     save_optimum_figure(result, path.with_suffix(".png"))

@@ -2,31 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 from pathlib import Path
 
-from swimbench.cli import UsageError, add_problem_arguments, positive_float
-from swimbench.dynamics import ALPHA_MAX, V_MAX
-
-
-def _integer(text: str, least: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < least:
-        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= {least}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    return _integer(text, 1)
-
-
-def seed_int(text: str) -> int:
-    return _integer(text, 0)
+from swimbench.arguments import (UsageError, add_problem_arguments, positive_float, positive_int,
+                                 seed_int)
+from swimbench.gaits import FourierGait
+from swimbench.io import read_json
+from swimbench.optim import ceiling, fourier, load_warm_start, write_result
+from swimbench.optim.problem import OptimisationError, Problem, Settings
+from swimbench.protocol import ALPHA_MAX, V_MAX
 
 
 def add_parser(subparsers) -> None:
@@ -68,9 +54,6 @@ def add_parser(subparsers) -> None:
 
 def _fourier_on_disk(out: Path, swimmer: str, task: str, settings) -> list:
     """The Fourier gaits already in ``out`` for this problem under the same settings."""
-    from swimbench.gaits import FourierGait
-    from swimbench.io import read_json
-
     gaits = []
     for path in sorted(out.glob(f"fourier-{swimmer}-{task}-h*.json")):
         try:
@@ -112,12 +95,6 @@ def print_table(rows: list[list[str]], ceiling: bool) -> None:
 
 
 def cmd_optimise(args) -> int:
-    from swimbench.gaits import FourierGait
-    from swimbench.optim import load_warm_start, write_result
-    from swimbench.optim.ceiling import optimise as optimise_ceiling
-    from swimbench.optim.fourier import optimise as optimise_fourier
-    from swimbench.optim.problem import OptimisationError, Problem, Settings
-
     settings = Settings(alpha_max=args.alpha_max, v_max=args.v_max)  # ValueError -> exit 2
     extra = None
     if args.warm_start is not None:
@@ -140,7 +117,7 @@ def cmd_optimise(args) -> int:
             start = time.perf_counter()
             print(f"{problem.swimmer_name} Re, {problem.task}: Fourier-{n}, "
                   f"{args.starts} starts ...", flush=True)
-            result = optimise_fourier(problem, n, starts=args.starts, seed=args.seed,
+            result = fourier.optimise(problem, n, starts=args.starts, seed=args.seed,
                                       warm_start=warm, ipopt=ipopt, jobs=args.jobs, log=log)
             written.append(write_result(result, out))
             if not args.ceiling:
@@ -164,7 +141,7 @@ def cmd_optimise(args) -> int:
                       + (" and --warm-start" if extra is not None else "") + " ...", flush=True)
                 warm = gaits + ([(f"--warm-start {args.warm_start}", extra)]
                                 if extra is not None else [])
-                result = optimise_ceiling(problem, warm, ipopt=ipopt, log=log)
+                result = ceiling.optimise(problem, warm, ipopt=ipopt, log=log)
                 written.append(write_result(result, out))
                 rows.append(_row(result, time.perf_counter() - start))
             except OptimisationError as err:

@@ -55,11 +55,12 @@ import casadi as ca
 import numpy as np
 
 from swimbench import kernels
-from swimbench.dynamics import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_task,
-                                distance_scale, episode_return, rollout)
+from swimbench.dynamics import distance_scale, episode_return, rollout
 from swimbench.gaits import GaitPolicy, bfg
-from swimbench.geometry import step_expr
+from swimbench.mechanism import step_expr
 from swimbench.model import make_swimmer
+from swimbench.protocol import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_task,
+                                energy_penalty, reward)
 
 #: Relative margin by which the optimiser's bounds sit inside the environment's limits, so that
 #: IPOPT's final constraint tolerance can never make a saved solution touch a clip: a limit of
@@ -242,7 +243,9 @@ class Problem:
         heading = ca.horzcat(0, ca.cumsum(delta[2, :-1], 1))  # theta_k before step k
         distance = ca.sum2(ca.cos(heading) * delta[0, :] - ca.sin(heading) * delta[1, :])
         effort = ca.sumsqr(velocity)
-        return self.scale * distance - self.beta * effort, distance, effort
+        value = reward(distance, energy_penalty(velocity, s.beta), scale=self.scale,
+                       task=self.task)
+        return value, distance, effort
 
     @functools.cached_property
     def bfg_return(self) -> float:

@@ -2,7 +2,7 @@
 
 Pages (A4 landscape), in order:
 
-1. title and set-up: the protocol (DESIGN.md) as used, the grid, versions, machine, compute time;
+1. title and set-up: the protocol as used, the grid, versions, machine, compute time;
 2. the paper's figure 2: dA_x maps of both swimmers with the BFG and Optimal-N loops;
 3. the paper's Table 1 from our runs (:mod:`swimbench.reports.table`);
 4. the paper's figure 3: training curves per action range, IQM over seeds with a bootstrap band;
@@ -24,15 +24,26 @@ import textwrap
 import time
 from pathlib import Path
 
+import matplotlib
 import numpy as np
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.figure import Figure
 
+from swimbench import dynamics, protocol
+from swimbench.bench.layout import action_range, is_learned
+from swimbench.drawing import link_segments
+from swimbench.dynamics import rollout
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.maps import draw_limit_box, plot_curvature
+from swimbench.model import make_swimmer
+from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
 from swimbench.reports import stats
-from swimbench.reports.results import Results, action_range, is_learned, load_results
+from swimbench.reports.results import Results, load_results
 from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, write_table
 from swimbench.reports.verdicts import judge
 
 PAGE = (11.69, 8.27)  #: A4 landscape, inches
-PAPER_STEPS = 2_500_000  #: the paper's learning budget per trial
 #: action range -> colour; the paper's figure 3: red 0.1, orange 0.2, cyan 0.3, blue 0.6
 RANGE_COLOURS = {0.1: "tab:red", 0.15: "tab:purple", 0.2: "tab:orange", 0.3: "tab:cyan",
                  0.6: "tab:blue"}
@@ -43,8 +54,6 @@ TASK_NAMES = {"distance": "Distance", "energy": "Energy"}
 
 
 def _figure():
-    from matplotlib.figure import Figure
-
     return Figure(figsize=PAGE)
 
 
@@ -58,8 +67,6 @@ def _problem_title(swimmer: str, task: str) -> str:
 
 def _gait(res: Results, swimmer: str, task: str):
     """The Optimal-N gait of a problem, or None if it was not solved."""
-    from swimbench.gaits import FourierGait
-
     record = res.fourier.get((swimmer, task, res.config.optimise.harmonics))
     return None if record is None else FourierGait.from_dict(record)
 
@@ -80,41 +87,47 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds / 60:.1f} min"
 
 
+def _fmt_setting(key: str, value) -> str:
+    return f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
+
+
 def _learner_settings(res: Results) -> list[str]:
-    """The learners' hyperparameters as installed, and the per-run settings the runs recorded."""
-    lines = []
-    learned = {m.split(":")[0] for m in res.methods if is_learned(m)}
-    if learned & {"ppo", "bgps", "bgps-optimal"}:
-        from swimbench.rl.ppo import PAPER_SETTINGS, POLICY_KWARGS
-
-        net = POLICY_KWARGS.get("net_arch")
-        lines.append("PPO and BGPS (SB3 PPO): " + ", ".join(
-            f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-            for k, v in PAPER_SETTINGS.items()) + f", networks {net}, ReLU")
-    if "phase-ddpg" in learned:
-        from dataclasses import asdict
-
-        from swimbench.rl.phase_ddpg import PhaseDDPGArgs
-
-        lines.append("phase-DDPG: " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else
-                                                f"{k}={v}" for k, v in
-                                                asdict(PhaseDDPGArgs()).items()))
-    per_run = {}
-    for (_, _, method), trials in res.trials.items():
+    """The learners' settings as the finished runs recorded them in metrics.json: per learner,
+    the hyperparameters of its runs (marked where runs disagree) and the per-run settings."""
+    hyper: dict[str, list[dict]] = {}
+    per_run: dict[str, dict] = {}
+    for trials in res.trials.values():
         for t in trials:
-            if t.finished and isinstance(t.metrics.get("config"), dict):
-                c = t.metrics["config"]
-                per_run.setdefault(c.get("method"), {
-                    k: c[k] for k in ("n_envs", "eval_every", "checkpoint_every") if k in c})
+            if not t.finished:
+                continue
+            config = t.metrics.get("config") or {}
+            method = config.get("method", t.metrics.get("method"))
+            hyper.setdefault(method, []).append(t.metrics.get("hyperparameters"))
+            per_run.setdefault(method, {k: config[k] for k in
+                                        ("n_envs", "eval_every", "checkpoint_every")
+                                        if k in config})
+    names = {"ppo": "PPO (SB3 PPO)", "bgps": "BGPS (SB3 PPO)", "phase-ddpg": "phase-DDPG"}
+    lines = []
+    for method in sorted(hyper):
+        recorded = [h for h in hyper[method] if h is not None]
+        if not recorded:
+            lines.append(f"{names.get(method, method)}: hyperparameters not recorded by its runs")
+            continue
+        first = recorded[0]
+        differ = sorted({k for h in recorded for k in set(h) | set(first)
+                         if h.get(k) != first.get(k)})
+        text = ", ".join(_fmt_setting(k, v) for k, v in first.items())
+        note = (f" [runs differ in: {', '.join(differ)}]" if differ else "") + (
+            f" [{len(hyper[method]) - len(recorded)} run(s) recorded none]"
+            if len(recorded) < len(hyper[method]) else "")
+        lines.append(f"{names.get(method, method)}, as its {len(hyper[method])} run(s) recorded: "
+                     f"{text}{note}")
     for method, settings in sorted(per_run.items()):
         lines.append(f"{method} runs: " + ", ".join(f"{k}={v}" for k, v in settings.items()))
     return lines
 
 
 def page_title(res: Results, cells: list[Cell]):
-    from swimbench import dynamics
-    from swimbench.model import make_swimmer
-
     cfg = res.config
     fig = _figure()
     fig.text(0.05, 0.94, f"swimbench report: {cfg.name}", fontsize=20, weight="bold")
@@ -126,17 +139,17 @@ def page_title(res: Results, cells: list[Cell]):
     fig.text(0.05, 0.835, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
                          f"    built {time.strftime('%Y-%m-%d %H:%M')}", fontsize=8, color="0.3")
     low, high = make_swimmer("low"), make_swimmer("high")
-    protocol = [
-        "PROTOCOL (DESIGN.md, paper protocol)",
-        f"step dt = {dynamics.DT} s, action held over the step, RK4",
-        f"episode {dynamics.EPISODE_STEPS} steps ({dynamics.EPISODE_STEPS * dynamics.DT:g} s), "
+    rules = [
+        "PROTOCOL (the paper protocol, docs/design.md)",
+        f"step dt = {protocol.DT} s, action held over the step, RK4",
+        f"episode {protocol.EPISODE_STEPS} steps ({protocol.EPISODE_STEPS * protocol.DT:g} s), "
         "truncation only",
-        f"initial g = 0, t = 0, alpha0 = ({dynamics.ALPHA0[0]:.3f}, {dynamics.ALPHA0[1]:.3f}) rad",
+        f"initial g = 0, t = 0, alpha0 = ({protocol.ALPHA0[0]:.3f}, {protocol.ALPHA0[1]:.3f}) rad",
         "observation (alpha1, alpha2, theta, t); action alpha_dot, rad/s",
-        f"|alpha_dot| <= v_max = {dynamics.V_MAX} rad/s, |alpha| <= alpha_max = "
-        f"{dynamics.ALPHA_MAX} rad (cut at the limit)",
+        f"|alpha_dot| <= v_max = {protocol.V_MAX} rad/s, |alpha| <= alpha_max = "
+        f"{protocol.ALPHA_MAX} rad (cut at the limit)",
         "distance task  R = s (x[t+1] - x[t])",
-        f"energy task    R = s (x[t+1] - x[t]) - beta |a|^2, beta = {dynamics.BETA}",
+        f"energy task    R = s (x[t+1] - x[t]) - beta |a|^2, beta = {protocol.BETA}",
         f"scale s = {dynamics.distance_scale('low'):.2f} /m (low), "
         f"{dynamics.distance_scale('high'):.3f} /m (high): BFG distance = paper's",
     ]
@@ -185,7 +198,7 @@ def page_title(res: Results, cells: list[Cell]):
         + ("" if finished == planned else f" ({planned - finished} not run)"),
         "versions: " + ", ".join(f"{k} {v}" for k, v in vers.items() if k != "platform"),
     ]
-    for x, blocks in ((0.04, (protocol, swimmers)), (0.52, (grid, provenance))):
+    for x, blocks in ((0.04, (rules, swimmers)), (0.52, (grid, provenance))):
         y = 0.79
         for block in blocks:
             for k, line in enumerate(block):
@@ -200,11 +213,6 @@ def page_title(res: Results, cells: list[Cell]):
 # ---------------------------------------------------------------------------------- page 2
 
 def page_curvature(res: Results, cells: list[Cell]):
-    from swimbench.dynamics import ALPHA_MAX, rollout
-    from swimbench.gaits import bfg
-    from swimbench.model import make_swimmer
-    from swimbench.reports.maps import plot_curvature
-
     fig = _figure()
     fig.set_layout_engine("constrained")
     axes = fig.subplots(1, 2)
@@ -430,12 +438,6 @@ def best_policy(res: Results, swimmer: str, task: str, family: str = "bgps"):
 
 
 def page_trajectories(res: Results, cells: list[Cell]):
-    from swimbench.drawing import link_segments
-    from swimbench.dynamics import DT
-    from swimbench.evaluation import run_episode
-    from swimbench.gaits import GaitPolicy, bfg
-    from swimbench.model import make_swimmer
-
     cfg = res.config
     task = "distance" if "distance" in cfg.tasks else cfg.tasks[0]
     fig = _figure()
@@ -518,13 +520,6 @@ def page_trajectories(res: Results, cells: list[Cell]):
 # ---------------------------------------------------------------------------------- page 6
 
 def page_optimisation(res: Results, cells: list[Cell]):
-    import matplotlib
-
-    from swimbench.dynamics import ALPHA_MAX, rollout
-    from swimbench.gaits import FourierGait
-    from swimbench.model import make_swimmer
-    from swimbench.reports.maps import draw_limit_box
-
     cfg = res.config
     fig = _figure()
     axes = fig.subplots(2, len(cfg.problems), squeeze=False)
@@ -739,9 +734,9 @@ def page_verdicts(res: Results, cells: list[Cell]):
                                                    for c, _ in beaten), fontsize=8.5,
                  color="tab:red")
         y -= 0.03
-    if res.config.learn.steps < PAPER_STEPS:
+    if res.config.learn.steps < LEARN_STEPS:
         fig.text(0.05, y, f"With {res.config.learn.steps:,} steps per trial (the paper: "
-                          f"{PAPER_STEPS:,}) these verdicts exercise the pipeline; they do not "
+                          f"{LEARN_STEPS:,}) these verdicts exercise the pipeline; they do not "
                           "test the paper's claims.", fontsize=9, color="tab:red")
         y -= 0.03
     fig.text(0.05, max(y, 0.05), "How each claim is judged: see swimbench.reports.verdicts "
@@ -762,10 +757,7 @@ def table_paths(output: Path) -> tuple[Path, Path]:
 
 def write_report(results_dir, output) -> list[Path]:
     """Build the PDF (and the table as JSON and CSV beside it). Returns the paths written."""
-    import matplotlib
-
     matplotlib.use("Agg")
-    from matplotlib.backends.backend_pdf import PdfPages
 
     res = load_results(results_dir)
     cells = build_table(res)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swimbench.dynamics import DT, EPISODE_STEPS, V_MAX
+from swimbench.protocol import DT, EPISODE_STEPS, V_MAX
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 
 #: The paper's five action ranges r, rad/s (Table 1). 0.15 was its best low-Re distance setting.

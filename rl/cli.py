@@ -3,7 +3,10 @@ swimbench.cli)."""
 
 from __future__ import annotations
 
-import argparse
+from pathlib import Path
+
+from swimbench.arguments import UsageError, add_problem_arguments, step_count
+from swimbench.protocol import LEARN_STEPS
 
 DESCRIPTION = """\
 Train one method on one problem and write a run folder: curve.csv (one deterministic evaluation
@@ -15,27 +18,14 @@ PPO paper's MuJoCo settings (SB3's defaults), two hidden layers of 64 with ReLU,
 and value networks."""
 
 
-def step_count(text: str) -> int:
-    """A whole number of steps, also written as a float such as 2.5e6."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value.is_integer():
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of steps")
-    return int(value)
-
-
 def add_parser(subparsers) -> None:
     """Register ``learn``."""
-    from swimbench.cli import add_problem_arguments
-
     p = subparsers.add_parser("learn", help="train PPO, BGPS or phase-DDPG on a swimmer and task",
                               description=DESCRIPTION)
     p.add_argument("--method", required=True, metavar="{ppo,bgps,phase-ddpg}",
                    help="PPO from scratch, BGPS (a residual on a baseline gait) or phase-DDPG")
     add_problem_arguments(p)
-    p.add_argument("--steps", type=step_count, default=2_500_000,
+    p.add_argument("--steps", type=step_count, default=LEARN_STEPS,
                    help="swimmer-steps of training (default: 2.5e6, the paper's)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--action-range", type=float, default=None, metavar="R",
@@ -67,9 +57,8 @@ def add_parser(subparsers) -> None:
 
 
 def cmd_learn(args) -> int:
-    from pathlib import Path
-
-    from swimbench.cli import UsageError
+    # imported here: the learners bring torch and SB3, which every ``swimbench --help`` would
+    # otherwise pay for
     from swimbench.rl.runs import run_state
     from swimbench.rl.train import DEFAULT_OUT_DIR, LearnConfig, train
 

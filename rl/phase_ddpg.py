@@ -11,7 +11,7 @@ documented where they are made: one gradient step per 8 swimmer-steps (``update_
 minibatches drawn as groups of transitions that share a phase (``phase_groups``,
 :class:`ReplayBuffer`), so that each group blends its weights once.
 
-Conventions for the swimmer (``shared/DESIGN.md``):
+Conventions for the swimmer (``docs/design.md``):
 
 - Observation (alpha1, alpha2, theta, t): rad, rad, rad, s. The phase comes from t with period
   T = 2 pi s, the BFG baseline's period. The networks also see the observation itself, with t
@@ -451,6 +451,11 @@ class PhaseDDPG:
         self._phase = torch.full((env.max_steps, 2, N_SETS), math.nan)
         self._obs = env.reset()
 
+    @property
+    def step_granularity(self) -> int:
+        """``learn`` advances in whole vector steps of ``num_envs`` swimmer-steps."""
+        return self.env.num_envs
+
     # -- collection ------------------------------------------------------------------------
 
     def learn(self, steps: int) -> None:
@@ -541,6 +546,10 @@ class PhaseDDPG:
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         """The current actor's action in rad/s; see :meth:`PhaseDDPGPolicy.predict`."""
         return self.policy.predict(obs, state, episode_start, deterministic)
+
+    def hyperparameters(self) -> dict:
+        """The arguments this agent runs with (recorded in metrics.json)."""
+        return asdict(self.args)
 
     # -- files -----------------------------------------------------------------------------
 

@@ -29,7 +29,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from swimbench.gaits import FourierGait
 from swimbench.io import read_json
+from swimbench.rl.actions import UnitActions
+from swimbench.rl.bgps import residual_actions
+from swimbench.rl.phase_ddpg import PhaseDDPG
+from swimbench.rl.ppo import PPOAgent
 
 METRICS = "metrics.json"
 CONFIG = "config.json"
@@ -58,15 +63,9 @@ def action_map(config: dict, run_dir):
     """The map from the SB3 box action to rad/s that a PPO or BGPS run used (``None`` for
     phase-DDPG, whose actor outputs the action itself). BGPS reads the run's own copy of its
     baseline gait."""
-    from swimbench.gaits import FourierGait
-
     if config["method"] == "ppo":
-        from swimbench.rl.ppo import UnitActions
-
         return UnitActions()
     if config["method"] == "bgps":
-        from swimbench.rl.bgps import residual_actions
-
         return residual_actions(FourierGait.load(Path(run_dir) / BASELINE), config["action_range"])
     return None
 
@@ -90,11 +89,7 @@ def load_run_policy(run_dir):
     if not policy_path.is_file():
         raise ValueError(f"{run_dir} is not a finished training run (no {policy_path.name})")
     if method == "phase-ddpg":
-        from swimbench.rl.phase_ddpg import PhaseDDPG
-
         policy = PhaseDDPG.load_policy(policy_path)
     else:
-        from swimbench.rl.ppo import PPOAgent
-
         policy = PPOAgent.load_policy(policy_path, action_map(config, run_dir))
     return policy, config["swimmer"], config["task"]

@@ -28,7 +28,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import math
 import random
 import shutil
 import time
@@ -36,26 +35,28 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
-from swimbench.dynamics import TASKS
+from swimbench.checks import is_finite_number, require_int
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.io import atomic_write_bytes, atomic_write_text, read_json, versions, write_json
+from swimbench.protocol import DT, LEARN_STEPS, check_swimmer, check_task
+from swimbench.rl.agent import Agent
 from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
-from swimbench.rl.runs import (BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS, LATEST,
-                               METRICS, POLICY_FILE, ACTIONS, action_map, run_state)
+from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
+from swimbench.rl.ppo import N_ENVS, PPOAgent
+from swimbench.rl.runs import (ACTIONS, BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS,
+                               LATEST, METRICS, POLICY_FILE, action_map, run_state)
+from swimbench.vec_env import SwimmerVecEnv
 
 METHODS = ("ppo", "bgps", "phase-ddpg")
-SWIMMERS = ("low", "high")
 DEFAULT_OUT_DIR = Path("results/learn")
 #: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
 #: ``fourier-{swimmer}-{task}-h3.json`` there.
 DEFAULT_OPTIMUM_DIR = Path("results/optimise")
 OPTIMUM_HARMONICS = 3
-
-
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -72,7 +73,7 @@ class LearnConfig:
     """``low`` or ``high`` Reynolds number"""
     task: str
     """``distance`` or ``energy``"""
-    steps: int = 2_500_000
+    steps: int = LEARN_STEPS
     """swimmer-steps of training (the paper's 2.5 M)"""
     seed: int = 0
     """seeds the networks, the exploration and the minibatch order"""
@@ -94,29 +95,24 @@ class LearnConfig:
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.swimmer not in SWIMMERS:
-            raise ValueError(f"unknown swimmer {self.swimmer!r}; choose one of low, high")
-        if self.task not in TASKS:
-            raise ValueError(f"unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
-        steps = _positive_int("steps", self.steps)
-        every = _positive_int("eval_every", self.eval_every)
+        check_swimmer(self.swimmer)
+        check_task(self.task)
+        steps = require_int("steps", self.steps)
+        every = require_int("eval_every", self.eval_every)
         if steps < every:
             raise ValueError(f"steps ({steps}) is below one evaluation interval "
                              f"(eval_every = {every})")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
-                or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        require_int("seed", self.seed, least=0)
         if self.checkpoint_every is not None:
-            _positive_int("checkpoint_every", self.checkpoint_every)
+            require_int("checkpoint_every", self.checkpoint_every)
         if self.n_envs is not None:
-            _positive_int("n_envs", self.n_envs)
+            require_int("n_envs", self.n_envs)
             if self.method != "phase-ddpg" and 2048 % self.n_envs:
                 raise ValueError(f"n_envs must divide 2048 (the steps per PPO update), "
                                  f"got {self.n_envs}")
         if self.method == "bgps":
             r = self.action_range
-            if isinstance(r, bool) or not isinstance(r, (int, float)) or not (
-                    math.isfinite(r) and r > 0):
+            if not is_finite_number(r) or r <= 0:
                 raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
             load_baseline(self.baseline)  # raises ValueError for a missing or bad gait file
 
@@ -127,12 +123,8 @@ class LearnConfig:
         if self.n_envs is not None:
             n_envs = int(self.n_envs)
         elif self.method == "phase-ddpg":
-            from swimbench.rl.phase_ddpg import PhaseDDPGArgs
-
             n_envs = PhaseDDPGArgs().n_envs
         else:
-            from swimbench.rl.ppo import N_ENVS
-
             n_envs = N_ENVS
         return {
             "method": self.method, "swimmer": self.swimmer, "task": self.task,
@@ -186,7 +178,6 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
     if not resume and state == "partial":
         raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or choose "
                          f"another --out")
-    import torch
 
     torch.set_num_threads(1)
     if not resume:
@@ -215,8 +206,6 @@ def evaluation_points(steps: int, eval_every: int, granularity: int) -> list[int
 
 
 def _rng_bytes() -> bytes:
-    import torch
-
     buffer = io.BytesIO()
     torch.save({"python": random.getstate(), "numpy": np.random.get_state(),
                 "torch": torch.get_rng_state()}, buffer)
@@ -224,8 +213,6 @@ def _rng_bytes() -> bytes:
 
 
 def _restore_rng(path: Path) -> None:
-    import torch
-
     saved = torch.load(path, weights_only=False)
     random.setstate(saved["python"])
     np.random.set_state(saved["numpy"])
@@ -242,29 +229,19 @@ class _Session:
     # -- the agent ---------------------------------------------------------------------------
 
     def _env(self):
-        from swimbench.vec_env import SwimmerVecEnv
-
         s = self.settings
         return SwimmerVecEnv(s["n_envs"], s["swimmer"], s["task"])
 
-    def _new_agent(self):
+    def _new_agent(self) -> Agent:
         s = self.settings
         if s["method"] == "phase-ddpg":
-            from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
-
             args = dataclasses.replace(PhaseDDPGArgs(), n_envs=s["n_envs"])
             return PhaseDDPG(self._env(), args, seed=s["seed"])
-        from swimbench.rl.ppo import PPOAgent
-
         return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"])
 
-    def _load_agent(self, path: Path):
+    def _load_agent(self, path: Path) -> Agent:
         if self.settings["method"] == "phase-ddpg":
-            from swimbench.rl.phase_ddpg import PhaseDDPG
-
             return PhaseDDPG.load_checkpoint(path, self._env())
-        from swimbench.rl.ppo import PPOAgent
-
         return PPOAgent.load_checkpoint(path, self._env(), action_map(self.settings, self.out))
 
     # -- the loop ----------------------------------------------------------------------------
@@ -283,12 +260,11 @@ class _Session:
             agent = self._new_agent()
             self.record = {"curve": [], "wall_time_s": 0.0, "eval_time_s": 0.0,
                            "checkpoint_time_s": 0.0, "checkpoint_steps": 0}
-        granularity = getattr(agent, "step_granularity", s["n_envs"])
+        granularity = agent.step_granularity
         points = evaluation_points(s["steps"], s["eval_every"], granularity)
         self._clock = time.perf_counter() - self.record["wall_time_s"]
         if not self.record["curve"]:
             self._evaluate(agent)  # the untrained policy: for BGPS, the baseline
-        from tqdm import tqdm
 
         bar = tqdm(total=points[-1], initial=agent.num_timesteps, unit="step", unit_scale=True,
                    dynamic_ncols=True, disable=None if self.progress else True,
@@ -309,7 +285,6 @@ class _Session:
                 if due and not last:
                     self._checkpoint(agent)
         if final is None:  # nothing left to learn (cannot happen from a checkpoint): replay only
-            from swimbench.evaluation import run_episode
 
             final = run_episode(agent, s["swimmer"], s["task"], record=True)
         return self._finish(agent, final)
@@ -319,8 +294,6 @@ class _Session:
 
     def _evaluate(self, agent, record: bool = False) -> dict:
         """One deterministic episode; appended to the curve, which is rewritten atomically."""
-        from swimbench.evaluation import run_episode
-
         start = time.perf_counter()
         result = run_episode(agent, self.settings["swimmer"], self.settings["task"], record=record)
         self.record["eval_time_s"] += time.perf_counter() - start
@@ -354,10 +327,6 @@ class _Session:
 
     def _finish(self, agent, final: dict) -> dict:
         """Policy, action sequence, then metrics.json (last), then the checkpoints go."""
-        from swimbench.dynamics import DT
-        from swimbench.evaluation import run_episode
-        from swimbench.gaits import FourierGait, GaitPolicy, bfg
-
         s, curve = self.settings, self.record["curve"]
         policy_file = POLICY_FILE[s["method"]]
         agent.save_policy(self.out / policy_file)
@@ -390,7 +359,7 @@ class _Session:
             "eval_time_s": self.record["eval_time_s"],
             "checkpoint_time_s": self.record["checkpoint_time_s"],
             "n_evaluations": len(curve), "policy_file": policy_file,
-            "config": s, "versions": versions(),
+            "config": s, "hyperparameters": agent.hyperparameters(), "versions": versions(),
         }
         write_json(self.out / METRICS, metrics)
         shutil.rmtree(self.checkpoints, ignore_errors=True)

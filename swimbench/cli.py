@@ -1,9 +1,13 @@
 """The ``swimbench`` command line.
 
 Subcommands: ``evaluate`` and ``plot`` (here), ``optimise`` (:mod:`swimbench.optim.cli`), ``learn``
-(:mod:`swimbench.rl.cli`), ``bench`` and ``report`` (:mod:`swimbench.reports.cli`). Each
-subcommand module has ``add_parser(subparsers)``, which registers its arguments and a ``func``
-taking the parsed arguments and returning an exit code; heavy imports happen inside ``func``.
+(:mod:`swimbench.rl.cli`), ``bench`` (:mod:`swimbench.bench.cli`) and ``report``
+(:mod:`swimbench.reports.cli`). Each subcommand module has ``add_parser(subparsers)``, which
+registers its arguments and a ``func`` taking the parsed arguments and returning an exit code.
+This module sits above every package (the only one that imports them all). Imports are at the top
+of files, except torch/SB3 (the learners, the runner), matplotlib's pyplot and the report, which
+are imported inside the ``func`` that needs them: together they would add about 2-3 s to every
+``swimbench --help``.
 
 Bad input never shows a traceback: a :class:`ValueError` (or :class:`UsageError`) raised by a
 handler is printed as one line, ``swimbench: error: ...``, with exit code 2.
@@ -16,27 +20,18 @@ import json
 import sys
 from pathlib import Path
 
-
-class UsageError(ValueError):
-    """Bad input from the command line: printed as one line, exit code 2."""
-
-
-SWIMMERS = ("low", "high")
-TASKS = ("distance", "energy")
-
-
-def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False) -> None:
-    """``--swimmer`` and ``--task``: one value each, or with ``many`` any subset (default: all)."""
-    if many:
-        parser.add_argument("--swimmer", nargs="+", choices=SWIMMERS, default=list(SWIMMERS),
-                            help="swimmers to include (default: both)")
-        parser.add_argument("--task", nargs="+", choices=TASKS, default=list(TASKS),
-                            help="tasks to include (default: both)")
-    else:
-        parser.add_argument("--swimmer", choices=SWIMMERS, default="low",
-                            help="fluid: low or high Reynolds number (default: low)")
-        parser.add_argument("--task", choices=TASKS, default="distance",
-                            help="distance, or distance minus the energy penalty (default: distance)")
+from swimbench.arguments import UsageError, add_problem_arguments, positive_float
+from swimbench.bench import cli as bench_cli
+from swimbench.dynamics import distance_scale
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.io import write_json
+from swimbench.maps import plot_connection, plot_curvature
+from swimbench.model import make_swimmer
+from swimbench.optim import cli as optim_cli
+from swimbench.protocol import SWIMMERS
+from swimbench.reports import cli as reports_cli
+from swimbench.rl import cli as rl_cli
 
 
 def load_policy(target: str, swimmer: str, task: str):
@@ -44,13 +39,11 @@ def load_policy(target: str, swimmer: str, task: str):
 
     :return: (policy, swimmer, task, label); a run folder fixes its own swimmer and task.
     """
-    from swimbench.gaits import FourierGait, GaitPolicy, bfg
-
     if target == "bfg":
         return GaitPolicy(bfg()), swimmer, task, "bfg"
     path = Path(target)
     if path.is_dir():
-        from swimbench.rl.runs import load_run_policy
+        from swimbench.rl.runs import load_run_policy  # torch: see the module docstring
 
         policy, run_swimmer, run_task = load_run_policy(path)
         return policy, run_swimmer, run_task, str(path)
@@ -60,10 +53,6 @@ def load_policy(target: str, swimmer: str, task: str):
 
 
 def cmd_evaluate(args) -> int:
-    from swimbench.dynamics import distance_scale
-    from swimbench.evaluation import run_episode
-    from swimbench.io import write_json
-
     policy, swimmer, task, label = load_policy(args.target, args.swimmer, args.task)
     result = run_episode(policy, swimmer, task)
     record = {"policy": label, "swimmer": swimmer, "task": task, **result,
@@ -80,14 +69,10 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    import matplotlib
+    import matplotlib  # pyplot: see the module docstring
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from swimbench.gaits import bfg
-    from swimbench.model import make_swimmer
-    from swimbench.reports.maps import plot_connection, plot_curvature
 
     swimmer = make_swimmer(args.swimmer)
     if args.kind == "curvature":
@@ -107,21 +92,7 @@ def cmd_plot(args) -> int:
     return 0
 
 
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from swimbench.optim import cli as optim_cli
-    from swimbench.reports import cli as reports_cli
-    from swimbench.rl import cli as rl_cli
-
     parser = argparse.ArgumentParser(
         prog="swimbench",
         description="Trajectory optimisation against reinforcement learning on three-link "
@@ -153,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     optim_cli.add_parser(sub)
     rl_cli.add_parser(sub)
+    bench_cli.add_parser(sub)
     reports_cli.add_parser(sub)
     return parser
 

@@ -7,7 +7,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from swimbench.model import link_frames
+from swimbench.mechanism import link_frames
 
 
 @functools.lru_cache(maxsize=None)

@@ -1,19 +1,10 @@
-"""The paper protocol's discrete step, for N swimmers at once.
+"""The paper protocol's discrete step, for N swimmers at once, and the distance scale.
 
 Both environments (:mod:`swimbench.env`, :mod:`swimbench.vec_env`) and every evaluation use this
-one step, so the single and batched environments agree exactly. Order of operations each step:
-
-1. the action alpha_dot (rad/s) is clipped to [-v_max, v_max];
-2. it is cut so that no joint crosses its limit: a_i is clipped to
-   [(-alpha_max - alpha_i) / dt, (alpha_max - alpha_i) / dt], so a joint driven into a limit stops
-   exactly at it, and a joint held against it does not move;
-3. the swimmer is advanced with that action held (alpha moves linearly, g by RK4,
-   :func:`swimbench.geometry.step_expr`);
-4. the reward is s (x_{t+1} - x_t), minus beta ||a||^2 with the *applied* action for the energy task.
-
-Steps 1-3 are one CasADi expression (:func:`protocol_step_expr`), compiled with the model into the
-kernel that advances all N swimmers in one call. The optimiser uses :func:`swimbench.geometry.step_expr`
-directly, with the limits as constraints instead of clips, so that its objective is smooth.
+one step, so the single and batched environments agree exactly. The step (clip the action to the
+speed limit, cut it at the joint limits, advance by RK4) is one CasADi expression,
+:func:`swimbench.mechanism.protocol_step_expr`, compiled with the model into the kernel that
+advances all N swimmers in one call; the reward is :func:`swimbench.protocol.reward`.
 """
 
 from __future__ import annotations
@@ -21,45 +12,13 @@ from __future__ import annotations
 import functools
 import math
 
-import casadi as ca
 import numpy as np
 
 from swimbench import kernels
-from swimbench.geometry import step_expr
-
-DT = 0.04  #: environment step, s
-EPISODE_STEPS = 1000  #: steps per episode (40 s)
-V_MAX = 1.2  #: joint speed limit, rad/s
-ALPHA_MAX = 1.0  #: joint angle limit, rad
-BETA = 0.1  #: energy-penalty weight
-ALPHA0 = (0.6, 0.6 * math.cos(1.0))  #: initial shape: the BFG gait at t = 0, rad
-TASKS = ("distance", "energy")
-
-#: Table 1 of Hu & Dear: the BFG returns the distance scale is calibrated to (distance), and the
-#: energy returns it must then reproduce to about 1 %.
-PAPER_BFG = {"low": {"distance": 111.05, "energy": 75.08},
-             "high": {"distance": 94.71, "energy": 58.75}}
-
-
-def check_task(task: str) -> str:
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
-    return task
-
-
-def protocol_step_expr(connection, state, action, dt, alpha_max, v_max):
-    """Steps 1-3 above, symbolically: returns (next state, applied action).
-
-    The final clip of alpha only removes rounding: after the cut a joint lands on its limit up to
-    one unit in the last place.
-    """
-    alpha = state[3:]
-    applied = ca.fmin(ca.fmax(action, -v_max), v_max)
-    applied = ca.fmin(ca.fmax(applied, (-alpha_max - alpha) / dt), (alpha_max - alpha) / dt)
-    nxt = step_expr(connection, state, applied, dt)
-    nxt = ca.vertcat(nxt[:3], ca.fmin(ca.fmax(nxt[3:], -alpha_max), alpha_max))
-    return nxt, applied
-
+from swimbench.gaits import GaitPolicy, bfg
+from swimbench.model import make_swimmer
+from swimbench.protocol import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, PAPER_BFG, V_MAX,
+                                check_swimmer, check_task, energy_penalty, reward)
 
 class Dynamics:
     """State and step of ``n`` swimmers under the paper protocol.
@@ -145,11 +104,7 @@ def distance_scale(fluid: str) -> float:
     low Re, 94.71 high Re); nothing else is fitted. The same s is used for swimmers with other
     parameters, so their returns stay comparable in metres.
     """
-    from swimbench.gaits import GaitPolicy, bfg
-    from swimbench.model import make_swimmer
-
-    if fluid not in PAPER_BFG:
-        raise ValueError(f"unknown swimmer {fluid!r}; choose one of {', '.join(PAPER_BFG)}")
+    check_swimmer(fluid)
     actions = GaitPolicy(bfg(), DT).actions(EPISODE_STEPS)
     metres = rollout(make_swimmer(fluid), actions)["dx"].sum()
     return PAPER_BFG[fluid]["distance"] / metres
@@ -165,6 +120,6 @@ def episode_return(dx, applied, *, fluid: str, task: str, beta: float = BETA) ->
     """
     check_task(task)
     distance = float(np.sum(dx))
-    penalty = float(beta * np.sum(np.square(applied)))
-    value = distance_scale(fluid) * distance - (penalty if task == "energy" else 0.0)
+    penalty = float(np.sum(energy_penalty(np.asarray(applied, dtype=float), beta)))
+    value = float(reward(distance, penalty, scale=distance_scale(fluid), task=task))
     return {"return": value, "distance_m": distance, "penalty": penalty}

@@ -2,20 +2,14 @@
 
 from __future__ import annotations
 
-import math
-
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from swimbench.dynamics import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, Dynamics,
-                                check_task, distance_scale)
+from swimbench import protocol
+from swimbench.drawing import draw_swimmer
+from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.model import Swimmer, make_swimmer
-
-
-def observation_space(alpha_max: float, horizon: float) -> spaces.Box:
-    return spaces.Box(low=np.array([-alpha_max, -alpha_max, -np.inf, 0.0]),
-                      high=np.array([alpha_max, alpha_max, np.inf, horizon]), dtype=np.float64)
+from swimbench.protocol import ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
 
 
 class SwimmerEnv(gym.Env):
@@ -27,7 +21,8 @@ class SwimmerEnv(gym.Env):
     Dear, "Guided Deep Reinforcement Learning for Articulated Swimming Robots". The joints are
     velocity-controlled; the fluid makes the swimmer kinematic, xi = -A(alpha) alpha_dot, so the
     body frame at the centre of link 1 moves only while the shape changes. The goal is to swim
-    along the world +x axis. The protocol is ``shared/DESIGN.md``'s "paper protocol".
+    along the world +x axis. The protocol is the paper's (:mod:`swimbench.protocol`, and
+    ``docs/design.md`` for the choices the paper leaves open).
 
     ## Action Space
 
@@ -108,22 +103,19 @@ class SwimmerEnv(gym.Env):
                  max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
                  v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0,
                  render_mode: str | None = None):
-        self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
-        self.task = check_task(task)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use None or 'rgb_array'")
-        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
-        if not (math.isfinite(beta) and beta >= 0):
-            raise ValueError(f"beta must be a non-negative finite number, got {beta!r}")
+        self.task = protocol.check_task(task)
+        self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
+                                              v_max=v_max, beta=beta, alpha0=alpha0)
+        self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
         self.dynamics = Dynamics(self.swimmer, 1, dt=dt, alpha_max=alpha_max, v_max=v_max)
-        self.alpha0 = np.asarray(alpha0, dtype=float)
-        self.dynamics.reset(self.alpha0)  # validates alpha0 against the limit
-        self.dt, self.max_steps, self.beta = float(dt), max_steps, float(beta)
+        self.dynamics.reset(self.alpha0)
+        self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = render_mode
-        self.action_space = spaces.Box(-v_max, v_max, shape=(2,), dtype=np.float64)
-        self.observation_space = observation_space(alpha_max, max_steps * self.dt)
+        self.action_space = protocol.action_space(v_max)
+        self.observation_space = protocol.observation_space(alpha_max, self.max_steps * self.dt)
         self._steps = 0
         self._distance = 0.0
         self._path: list[tuple[float, float]] = []
@@ -134,8 +126,7 @@ class SwimmerEnv(gym.Env):
         return self._steps
 
     def _obs(self) -> np.ndarray:
-        state = self.dynamics.state[0]
-        return np.array([state[3], state[4], state[2], self._steps * self.dt])
+        return protocol.observation(self.dynamics.state, self._steps * self.dt)[0]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -148,8 +139,8 @@ class SwimmerEnv(gym.Env):
     def step(self, action):
         applied, dx = self.dynamics.step(action)
         applied, dx = applied[0], float(dx[0])
-        penalty = self.beta * (applied[0] ** 2 + applied[1] ** 2)
-        reward = self.scale * dx - (penalty if self.task == "energy" else 0.0)
+        penalty = float(protocol.energy_penalty(applied, self.beta))
+        reward = protocol.reward(dx, penalty, scale=self.scale, task=self.task)
         self._steps += 1
         self._distance += dx
         if self.render_mode is not None:
@@ -161,6 +152,4 @@ class SwimmerEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from swimbench.drawing import draw_swimmer
-
         return draw_swimmer(self.swimmer, self.dynamics.state[0], np.array(self._path))

@@ -6,7 +6,7 @@ A Fourier gait with N harmonics is
 
 angles in rad, t in s, omega in rad/s. A gait *policy* plays it in the environment by outputting the
 secant velocity a_k = (alpha(t_{k+1}) - alpha(t_k)) / dt at step k, so the environment tracks the
-gait exactly at every step (DESIGN.md, "Gaits").
+gait exactly at every step.
 
 JSON form (what ``swimbench optimise`` writes, what ``swimbench evaluate`` and BGPS read)::
 
@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from swimbench.io import write_json
 
 
 @dataclass(frozen=True)
@@ -99,8 +101,6 @@ class FourierGait:
             raise ValueError(f"not a gait: {err}") from None
 
     def save(self, path) -> None:
-        from swimbench.io import write_json
-
         write_json(path, self.to_dict())
 
     @classmethod

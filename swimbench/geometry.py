@@ -1,50 +1,12 @@
-"""Geometry of the reconstruction: SE(2) integration, body-velocity integrals, grids of A and dA.
+"""Geometry of the reconstruction: body-velocity integrals and grids of A and dA.
 
-Conventions follow :mod:`swimbench.model`: xi = -A(alpha) alpha_dot is the body velocity of link 1's
-centre frame; g = (x, y, theta) is integrated in world coordinates with g_dot = T_e L_g xi, i.e.
-x_dot = cos(theta) xi_x - sin(theta) xi_y, y_dot = sin(theta) xi_x + cos(theta) xi_y,
-theta_dot = xi_theta.
+Conventions follow :mod:`swimbench.mechanism` (which also holds the SE(2) step): xi = -A(alpha)
+alpha_dot is the body velocity of link 1's centre frame.
 """
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
-
-#: RK4 sub-steps per environment step. One classical RK4 step per dt = 0.04 s agrees with a
-#: 64-sub-step reference to 2e-11 m (low Re, of 0.12 m travelled) and 2.5e-8 m (high Re, of 30 m)
-#: over the whole BFG episode: about 1e-9 of the distance, a thousand times below the 1e-6 to which
-#: scores are compared. A second sub-step would cost 60 % more per step for accuracy nothing sees.
-RK4_SUBSTEPS = 1
-
-
-def step_expr(connection, state, action, dt, substeps: int = RK4_SUBSTEPS):
-    """One environment step, symbolically: the action is held, the shape moves linearly.
-
-    :param connection: callable alpha -> A(alpha) (3 x n_joints CasADi expression).
-    :param state: CasADi column (x, y, theta, alpha_1, ..., alpha_{n-1}); metres and radians.
-    :param action: joint velocities alpha_dot (rad/s), held constant over the step.
-    :param dt: step length in seconds (number or symbol).
-    :param substeps: classical RK4 sub-steps for g; alpha(t) = alpha_0 + t alpha_dot is exact.
-    :return: the next state, same layout.
-    """
-    g, alpha = state[0:3], state[3:]
-    h = dt / substeps
-    # A depends on time only through alpha(t), so the body velocity is needed at the half-sub-step
-    # points t_j = j h / 2 alone; each is computed once and shared by the RK4 stages.
-    xi = [-connection(alpha + (j * h / 2) * action) @ action for j in range(2 * substeps + 1)]
-
-    def g_dot(g_now, xi_now):
-        c, s = ca.cos(g_now[2]), ca.sin(g_now[2])
-        return ca.vertcat(c * xi_now[0] - s * xi_now[1], s * xi_now[0] + c * xi_now[1], xi_now[2])
-
-    for k in range(substeps):
-        k1 = g_dot(g, xi[2 * k])
-        k2 = g_dot(g + h / 2 * k1, xi[2 * k + 1])
-        k3 = g_dot(g + h / 2 * k2, xi[2 * k + 1])
-        k4 = g_dot(g + h * k3, xi[2 * k + 2])
-        g = g + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.vertcat(g, alpha + dt * action)
 
 
 def body_velocity_integral(swimmer, loop, samples: int = 512) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Result files: atomic writes and provenance.
+"""Result files: atomic writes, reading JSON and CSV back, and provenance.
 
 Every result is written to a temporary file in the destination folder and renamed into place, so an
 interrupted run never leaves a half-written file under a finished name.
@@ -6,12 +6,15 @@ interrupted run never leaves a half-written file under a finished name.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import platform
 import tempfile
 from importlib import metadata
 from pathlib import Path
+
+import numpy as np
 
 PACKAGES = ("swimbench", "casadi", "numpy", "scipy", "gymnasium", "stable-baselines3", "torch",
             "matplotlib")
@@ -52,6 +55,19 @@ def write_json(path, data) -> Path:
 
 def read_json(path):
     return json.loads(Path(path).read_text())
+
+
+def read_columns(path) -> dict[str, np.ndarray] | None:
+    """A CSV file of numeric columns with a header row (e.g. a run's curve.csv) as one array per
+    column, or None if the file is missing or has no rows."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        return None
+    if not rows:
+        return None
+    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
 
 
 def versions() -> dict[str, str]:

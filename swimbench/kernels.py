@@ -1,4 +1,4 @@
-"""Fast numeric evaluation: the CasADi expressions of :mod:`swimbench.model`, compiled to C.
+"""Fast numeric evaluation: the CasADi expressions of :mod:`swimbench.mechanism`, compiled to C.
 
 The connection, the curvature and the environment's protocol step are built once as CasADi SX functions with
 the swimmer parameters as an input, turned into C by CasADi's code generator, wrapped in small
@@ -28,9 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from swimbench.model import connection_expr, curvature_expr
-
-N_PARAMS = 4
+from swimbench.mechanism import N_PARAMS, connection_expr, curvature_expr, protocol_step_expr
 
 
 def _functions(n_joints: int) -> dict[str, ca.Function]:
@@ -40,8 +38,6 @@ def _functions(n_joints: int) -> dict[str, ca.Function]:
     state = ca.SX.sym("state", 3 + n_joints)
     action = ca.SX.sym("action", n_joints)
     conn = connection_expr(alpha, params)
-    from swimbench.dynamics import protocol_step_expr
-
     limits = ca.SX.sym("limits", 3)  # dt, alpha_max, v_max
     next_state, applied = protocol_step_expr(lambda a: connection_expr(a, params), state, action,
                                              limits[0], limits[1], limits[2])

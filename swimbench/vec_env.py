@@ -14,13 +14,13 @@ rather than N dicts: after ``step_wait``, ``last_displacement_m`` (N,), ``last_p
 from __future__ import annotations
 
 import numpy as np
-from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from swimbench.dynamics import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, Dynamics,
-                                check_task, distance_scale)
-from swimbench.env import observation_space
+from swimbench import protocol
+from swimbench.checks import require_int
+from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.model import Swimmer, make_swimmer
+from swimbench.protocol import ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
 
 
 class SwimmerVecEnv(VecEnv):
@@ -36,18 +36,18 @@ class SwimmerVecEnv(VecEnv):
     def __init__(self, num_envs: int, swimmer: str | Swimmer = "low", task: str = "distance", *,
                  dt: float = DT, max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
                  v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        num_envs = require_int("num_envs", num_envs)
+        self.task = protocol.check_task(task)
+        self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
+                                              v_max=v_max, beta=beta, alpha0=alpha0)
         self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
-        self.task = check_task(task)
         self.dynamics = Dynamics(self.swimmer, num_envs, dt=dt, alpha_max=alpha_max, v_max=v_max)
-        self.alpha0 = np.asarray(alpha0, dtype=float)
         self.dynamics.reset(self.alpha0)
         self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = None
-        super().__init__(num_envs, observation_space(alpha_max, self.max_steps * self.dt),
-                         spaces.Box(-v_max, v_max, shape=(2,), dtype=np.float64))
+        super().__init__(num_envs, protocol.observation_space(alpha_max, self.max_steps * self.dt),
+                         protocol.action_space(v_max))
         self._steps = 0
         self._actions = np.zeros((num_envs, 2))
         self.last_displacement_m = np.zeros(num_envs)
@@ -55,11 +55,7 @@ class SwimmerVecEnv(VecEnv):
         self.last_applied_action = np.zeros((num_envs, 2))
 
     def _obs(self) -> np.ndarray:
-        obs = np.empty((self.num_envs, 4))
-        obs[:, 0:2] = self.dynamics.state[:, 3:5]
-        obs[:, 2] = self.dynamics.state[:, 2]
-        obs[:, 3] = self._steps * self.dt
-        return obs
+        return protocol.observation(self.dynamics.state, self._steps * self.dt)
 
     def reset(self) -> np.ndarray:
         self.dynamics.reset(self.alpha0)
@@ -73,10 +69,8 @@ class SwimmerVecEnv(VecEnv):
 
     def step_wait(self):
         applied, dx = self.dynamics.step(self._actions)
-        penalty = self.beta * np.einsum("ij,ij->i", applied, applied)
-        rewards = self.scale * dx
-        if self.task == "energy":
-            rewards -= penalty
+        penalty = protocol.energy_penalty(applied, self.beta)
+        rewards = protocol.reward(dx, penalty, scale=self.scale, task=self.task)
         self._steps += 1
         self.last_displacement_m, self.last_penalty, self.last_applied_action = dx, penalty, applied
         obs = self._obs()

@@ -5,10 +5,10 @@ from pathlib import Path
 import pytest
 
 from swimbench.cli import main
-from swimbench.reports.bench import plan
-from swimbench.reports.config import ConfigError, load_config
+from swimbench.bench.config import ConfigError, load_config
+from swimbench.bench.plan import plan
 from swimbench.reports.paper import TABLE1
-from swimbench.reports.results import method_ids
+from swimbench.bench.layout import method_ids
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 PAPER_RANGES = (0.6, 0.3, 0.2, 0.15, 0.1)

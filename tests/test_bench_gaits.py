@@ -7,7 +7,7 @@ import sys
 
 from benchutil import run_bench, write_config
 
-from swimbench.dynamics import PAPER_BFG
+from swimbench.protocol import PAPER_BFG
 
 
 def test_gait_only_bench_writes_evaluations_then_skips_them(tmp_path):

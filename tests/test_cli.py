@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from swimbench.cli import main
-from swimbench.dynamics import PAPER_BFG
+from swimbench.protocol import PAPER_BFG
 from swimbench.gaits import bfg
 
 

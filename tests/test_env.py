@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import swimbench  # noqa: F401
-from swimbench.dynamics import ALPHA0, PAPER_BFG
+from swimbench.protocol import ALPHA0, PAPER_BFG
 from swimbench.env import SwimmerEnv
 from swimbench.evaluation import run_episode
 from swimbench.gaits import GaitPolicy, bfg

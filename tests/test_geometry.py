@@ -7,9 +7,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import independent
-from swimbench.dynamics import ALPHA0, DT, Dynamics, rollout
+from swimbench.dynamics import Dynamics, rollout
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
-from swimbench.geometry import body_velocity_integral, step_expr
+from swimbench.geometry import body_velocity_integral
+from swimbench.mechanism import step_expr
+from swimbench.protocol import ALPHA0, DT
 from swimbench.model import make_swimmer
 
 fluids = st.sampled_from(["low", "high"])

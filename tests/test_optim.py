@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from swimbench.cli import main
-from swimbench.dynamics import DT, distance_scale, rollout
+from swimbench.dynamics import distance_scale, rollout
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
-from swimbench.geometry import step_expr
+from swimbench.mechanism import step_expr
+from swimbench.protocol import DT
 from swimbench.model import make_swimmer
 from swimbench.optim import (OptimisationError, load_warm_start, optimise_fourier, result_path,
                              write_result)

@@ -9,7 +9,7 @@ import pytest
 from scipy import stats as sps
 
 from swimbench.reports import stats
-from swimbench.reports.config import from_dict
+from swimbench.bench.config import from_dict
 from swimbench.reports.results import Results, Trial
 from swimbench.reports.table import NOT_RUN, best_in_row, build_table, write_table
 from swimbench.reports.verdicts import judge

@@ -10,13 +10,13 @@ import torch
 from stable_baselines3 import PPO
 from torch import nn
 
-from swimbench.dynamics import DT, V_MAX
+from swimbench.protocol import DT, V_MAX
 from swimbench.gaits import GaitPolicy, bfg
 from swimbench.gaits import FourierGait
 from swimbench.rl.bgps import ACTION_RANGES, ResidualActions, TabulatedGait, residual_actions
-from swimbench.rl.ppo import (PAPER_SETTINGS, POLICY_KWARGS, FastPPO, PhysicalActions,
-                              PhysicalPolicy, UnitActions, adam_step, make_ppo, model_bytes,
-                              ppo_gradient)
+from swimbench.rl.actions import PhysicalActions, PhysicalPolicy, UnitActions
+from swimbench.rl.fast_ppo import FastPPO, adam_step, ppo_gradient
+from swimbench.rl.ppo import PAPER_SETTINGS, POLICY_KWARGS, make_ppo, model_bytes
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from swimbench.vec_env import SwimmerVecEnv
 

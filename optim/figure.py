@@ -16,7 +16,7 @@ from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.model import make_swimmer
-from swimbench.reports.maps import plot_curvature
+from swimbench.maps import plot_curvature
 
 
 def _trajectory(result: dict):

@@ -34,18 +34,16 @@ and ``bgps-optimal`` (residual on the Optimal-N gait).
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-SWIMMERS = ("low", "high")
-TASKS = ("distance", "energy")
+from swimbench.checks import is_finite_number, is_int
+from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
+
 METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
 #: methods that learn (one trial per seed, and per action range for BGPS)
 LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
-#: rad/s; V_MAX = 1.2 is the BFG amplitude 0.6 plus 0.6, so no paper setting is clipped
-MAX_ACTION_RANGE = 0.6
 MAX_HARMONICS = 10
 
 
@@ -64,7 +62,7 @@ class OptimiseSettings:
 
 @dataclass(frozen=True)
 class LearnSettings:
-    steps: int = 2_500_000
+    steps: int = LEARN_STEPS
     eval_every: int = 25_000
     checkpoint_every: int | None = None
     action_ranges: tuple[float, ...] = (0.6, 0.3, 0.2, 0.15, 0.1)
@@ -158,7 +156,7 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         action_ranges=check.ranges(learn, "learn.action_ranges", d_learn.action_ranges),
         n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536))
     seeds = data.get("seeds", 5)
-    if isinstance(seeds, int) and not isinstance(seeds, bool):
+    if is_int(seeds):
         if not 1 <= seeds <= 1000:
             raise ConfigError(f"{source}: seeds must be a count from 1 to 1000 or a list of "
                               f"seeds, got {seeds!r}")
@@ -210,7 +208,7 @@ class _Checker:
         value = data.get(key.rsplit(".", 1)[-1], default)
         if value is None and default is None:
             return None
-        if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        if not is_int(value) or not low <= value <= high:
             self.fail(key, f"must be an integer from {low} to {high}, got {value!r}")
         return value
 
@@ -226,7 +224,7 @@ class _Checker:
                  empty: bool = False) -> list[int]:
         values = self._list(data, key, default, empty)
         for v in values:
-            if not isinstance(v, int) or isinstance(v, bool) or not low <= v <= high:
+            if not is_int(v) or not low <= v <= high:
                 self.fail(key, f"entries must be integers from {low} to {high}, got {v!r}")
         return values
 
@@ -240,8 +238,7 @@ class _Checker:
     def ranges(self, data: dict, key: str, default) -> tuple[float, ...]:
         values = self._list(data, key, default)
         for v in values:
-            if (not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v)
-                    or not 0 < v <= MAX_ACTION_RANGE):
+            if not is_finite_number(v) or not 0 < v <= MAX_ACTION_RANGE:
                 self.fail(key, f"entries must be action ranges in (0, {MAX_ACTION_RANGE}] "
                                f"rad/s, got {v!r}")
         return tuple(float(v) for v in values)

@@ -1,0 +1,43 @@
+"""``swimbench bench`` (see :mod:`swimbench.cli` for the conventions)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from swimbench.arguments import positive_int
+from swimbench.bench.config import load_config
+
+
+def cmd_bench(args) -> int:
+    # imported here: the runner brings the optimiser, the learners and torch, which every
+    # ``swimbench --help`` would otherwise pay for
+    from swimbench.bench.runner import run_bench
+
+    config = load_config(args.config)
+    out = Path(args.out) if args.out else Path("results") / config.name
+    return run_bench(config, out, workers=args.workers, backend=args.backend,
+                     address=args.address, dry_run=args.dry_run)
+
+
+def add_parser(subparsers) -> None:
+    """Register ``bench``."""
+    bench = subparsers.add_parser(
+        "bench", help="run every trial of an experiment config (resumable)",
+        description="Run the optimisations, then every learning trial of CONFIG, in parallel "
+                    "worker processes. Rerunning the same command skips finished trials and "
+                    "resumes interrupted ones from their checkpoints. An estimate of the total "
+                    "time is printed before the start.")
+    bench.add_argument("config", help="experiment config, e.g. configs/quick.toml")
+    bench.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                       help="parallel trials (default: the CPUs available; with ray: the "
+                            "cluster's CPUs)")
+    bench.add_argument("--out", metavar="DIR", default=None,
+                       help="results directory (default: results/NAME, NAME from the config)")
+    bench.add_argument("--backend", choices=("local", "ray"), default="local",
+                       help="local worker processes (default), or Ray tasks with one CPU each")
+    bench.add_argument("--address", metavar="ADDR", default=None,
+                       help="Ray cluster address (with --backend ray; default: start a local "
+                            "Ray instance)")
+    bench.add_argument("--dry-run", action="store_true",
+                       help="print the plan and the time estimate, then stop")
+    bench.set_defaults(func=cmd_bench)

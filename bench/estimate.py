@@ -1,0 +1,198 @@
+"""The time estimate printed before a bench starts, from measured speeds.
+
+Learning: finished runs already in the results directory; else a calibration stored there by an
+earlier run (``calibration.json``); else a short calibration run of each learner, timed after its
+warm-up (a trial no longer than that is simply run, and kept). Optimisation: finished solves in the
+results directory, else typical times (:data:`ASSUMED_SECONDS`, labelled as such); they are a small
+part of any grid with real learning budgets. The estimate assumes the jobs keep
+``min(workers, cpus)`` cores busy.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from swimbench.bench import layout
+from swimbench.bench.backends import default_workers
+from swimbench.bench.plan import Job
+from swimbench.bench.schedule import run_simple
+from swimbench.io import read_json, write_json
+from swimbench.rl.phase_ddpg import PhaseDDPGArgs
+
+#: Used only until this results directory has finished optimisations to time; the printed
+#: estimate says so. Typical values on the 2-core development machine: a Fourier start took
+#: 1.5-4 s, a ceiling solve 1-45 s (swimbench.optim.ceiling), a gait evaluation under 1 s.
+ASSUMED_SECONDS = {"fourier-start": 4.0, "ceiling": 45.0, "evaluate": 1.0}
+#: steps timed by the calibration run of each learner (after its warm-up; capped by the config)
+CALIBRATION_STEPS = 8192
+
+
+@dataclass
+class Estimate:
+    """Estimated seconds per pending job, and how the speeds were obtained."""
+
+    seconds: dict[str, float]
+    notes: list[str]
+    workers: int
+    ran: list[dict] = field(default_factory=list)  # trials run to time their learner
+
+    @property
+    def compute_s(self) -> float:
+        return sum(self.seconds.values())
+
+    @property
+    def wall_s(self) -> float:
+        return self.compute_s / max(1, min(self.workers, default_workers()))
+
+
+def _learner_kind(method: str) -> str:
+    return "bgps" if method.startswith("bgps") else method
+
+
+@dataclass
+class LearnSpeed:
+    """Seconds per environment step while learning, and per evaluation episode."""
+
+    per_step: float
+    per_eval: float
+    source: str
+
+    def trial_seconds(self, steps: int, eval_every: int) -> float:
+        return steps * self.per_step + (math.ceil(steps / eval_every) + 1) * self.per_eval
+
+
+def _speed_of(metrics: dict, source: str) -> LearnSpeed:
+    """Speed of a finished run from its metrics: learning time excludes evaluations and
+    checkpoints."""
+    learning = metrics["wall_time_s"] - metrics["eval_time_s"] - metrics["checkpoint_time_s"]
+    return LearnSpeed(learning / metrics["steps"], metrics["eval_time_s"] /
+                      metrics["n_evaluations"], source)
+
+
+def _finished_speeds(jobs: list[Job], out: Path) -> dict[str, LearnSpeed]:
+    """Median speed of the finished learning runs in ``out``, per learner kind."""
+    found: dict[str, list[LearnSpeed]] = {}
+    for job in jobs:
+        if job.kind == "learn" and job.done(out):
+            found.setdefault(_learner_kind(job.params["method"]), []).append(
+                _speed_of(read_json(job.output(out)), ""))
+    return {kind: LearnSpeed(statistics.median(s.per_step for s in speeds),
+                             statistics.median(s.per_eval for s in speeds),
+                             f"median of {len(speeds)} finished run(s) here")
+            for kind, speeds in found.items()}
+
+
+def _warm_up(kind: str) -> int:
+    """Steps before a learner's speed is representative: phase-DDPG acts at random (no gradient
+    steps) for its first ``learning_starts`` steps."""
+    if kind != "phase-ddpg":
+        return 0
+    return PhaseDDPGArgs().learning_starts
+
+
+def _is_short(kind: str, job: Job) -> bool:
+    return job.params["steps"] <= _warm_up(kind) + CALIBRATION_STEPS
+
+
+def _calibration_job(kind: str, base: Job) -> Job:
+    """Time ``CALIBRATION_STEPS`` steps after the learner's warm-up, in a scratch folder (or the
+    whole of a short trial, as configured)."""
+    params = {**base.params, "learner": kind, "checkpoint_every": None, "seed": 0}
+    if not _is_short(kind, base):
+        warm_up = _warm_up(kind)
+        params.update(steps=warm_up + CALIBRATION_STEPS,
+                      eval_every=warm_up or CALIBRATION_STEPS // 2)
+    return Job(f"calibrate {kind}", "calibrate", base.swimmer, base.task, params)
+
+
+def _optimum_seconds(record: dict) -> float | None:
+    ipopt = record.get("ipopt") or {}
+    return ipopt.get("wall_time_s")
+
+
+def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, keep: bool = True,
+             log=print) -> Estimate:
+    """Estimate every pending job's time from measured speeds (see the module docstring).
+
+    :param calibrate: time the learners that nothing has measured yet.
+    :param keep: a trial short enough to be its own calibration is run for real and kept;
+        without ``keep`` (a dry run) only scratch calibrations run.
+    """
+    notes = []
+    # learning: seconds per step and per evaluation, per learner kind
+    learning = [j for j in jobs if j.kind == "learn" and not j.done(out)]
+    kinds = sorted({_learner_kind(j.params["method"]) for j in learning})
+    speeds = {k: v for k, v in _finished_speeds(jobs, out).items() if k in kinds}
+    cal_path = out / layout.CALIBRATION_FILE
+    stored = read_json(cal_path) if cal_path.exists() else {}
+    missing = [k for k in kinds if k not in speeds and k not in stored]
+    ran = []
+    if missing and calibrate:
+        template = {}
+        for job in learning:  # the first job of each kind; for BGPS one on BFG (no gait needed)
+            kind = _learner_kind(job.params["method"])
+            if kind not in template or (template[kind].params["method"] == "bgps-optimal"
+                                        and job.params["method"] == "bgps"):
+                template[kind] = job
+        # a trial no longer than a calibration run is timed by running it (its result is kept),
+        # except in a dry run, which only ever runs scratch calibrations
+        cal_jobs = [template[k] if _is_short(k, template[k]) and keep else
+                    _calibration_job(k, template[k]) for k in missing]
+        what = ", ".join(f"{j.key}" if j.kind == "learn" else
+                         f"{j.params['learner']} ({j.params['steps']:,} steps)" for j in cal_jobs)
+        log(f"timing the learners: {what} on {backend.workers} worker(s) ...", flush=True)
+        for job, result in zip(cal_jobs, run_simple(cal_jobs, out, backend)):
+            if job.kind == "learn":
+                speeds[_learner_kind(job.params["method"])] = _speed_of(
+                    read_json(job.output(out)), f"timed on {job.key}")
+                ran.append(result)
+            else:
+                stored[job.params["learner"]] = {**result, "workers": backend.workers,
+                                                 "when": time.strftime("%Y-%m-%d %H:%M:%S")}
+        if stored:
+            write_json(cal_path, stored)
+    for kind in kinds:
+        if kind not in speeds and kind in stored:
+            rec = stored[kind]
+            speeds[kind] = LearnSpeed(rec["seconds_per_step"], rec["seconds_per_evaluation"],
+                                      f"calibration run, {rec['interval_steps']:,} steps timed "
+                                      f"on {rec['workers']} worker(s), {rec['when']}")
+    for kind, speed in sorted(speeds.items()):
+        rate = f"{1 / speed.per_step:,.0f}" if speed.per_step > 0 else "too many to time"
+        notes.append(f"{kind}: {rate} steps/s learning, {speed.per_eval:.2f} s per evaluation "
+                     f"[{speed.source}]")
+    pending = [j for j in jobs if not j.done(out)]
+    # optimisation: seconds per Fourier start and per ceiling, from finished files
+    fourier_starts, ceilings = [], []
+    for job in jobs:
+        if job.kind in ("fourier", "ceiling") and job.done(out):
+            seconds = _optimum_seconds(read_json(job.output(out)))
+            if seconds is not None and job.kind == "fourier":
+                fourier_starts.append(seconds / job.params["starts"])
+            elif seconds is not None:
+                ceilings.append(seconds)
+    opt = dict(ASSUMED_SECONDS)
+    for name, values in (("fourier-start", fourier_starts), ("ceiling", ceilings)):
+        if values:
+            opt[name] = statistics.median(values)
+            notes.append(f"{name}: {opt[name]:.1f} s [median of {len(values)} finished here]")
+        elif any(j.kind == name.split("-")[0] for j in pending):
+            notes.append(f"{name}: {opt[name]:.0f} s [assumed, typical of a 2-core machine: "
+                         f"nothing timed here yet]")
+    seconds = {}
+    for job in pending:
+        if job.kind == "learn":
+            speed = speeds.get(_learner_kind(job.params["method"]))
+            seconds[job.key] = math.nan if speed is None else speed.trial_seconds(
+                job.params["steps"], job.params["eval_every"])
+        elif job.kind == "fourier":
+            seconds[job.key] = opt["fourier-start"] * job.params["starts"]
+        elif job.kind in ("ceiling", "ceiling-check"):
+            seconds[job.key] = opt["ceiling"] * (0.5 if job.kind == "ceiling-check" else 1.0)
+        else:
+            seconds[job.key] = opt["evaluate"]
+    return Estimate(seconds, notes, backend.workers, ran)

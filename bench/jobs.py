@@ -1,0 +1,168 @@
+"""What a worker process does with one job: optimise, evaluate, learn, check the ceiling, or time
+a learner. Each function writes its job's output file atomically and returns a short summary."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from swimbench.bench import layout
+from swimbench.bench.plan import Job
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.io import read_columns, read_json, versions, write_json
+from swimbench.optim import optimise_ceiling, optimise_fourier, write_result
+from swimbench.rl.runs import CURVE, run_state
+from swimbench.rl.train import LearnConfig, train
+
+
+def init_worker(parent_pid: int) -> None:
+    """Worker set-up: one thread for OpenMP/MKL (the workers are the parallelism; torch gets
+    ``set_num_threads(1)`` before the first learning job, see :func:`execute`), and exit if the
+    parent dies (a killed bench must not leave trials running unseen)."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["MKL_NUM_THREADS"] = "1"
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(1.0)
+
+    if parent_pid:
+        threading.Thread(target=watch, daemon=True).start()
+
+
+def learn_config(job: Job, out):
+    """The learner's config for a learn job; BGPS-optimal's baseline is the Optimal-N file."""
+    p = job.params
+    method = "bgps" if p["method"].startswith("bgps") else p["method"]
+    baseline = "bfg"
+    if p["method"] == "bgps-optimal":
+        baseline = str(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
+    kwargs = dict(method=method, swimmer=job.swimmer, task=job.task, steps=p["steps"],
+                  seed=p["seed"], baseline=baseline, eval_every=p["eval_every"],
+                  optimum_dir=str(Path(out) / "optimise"))
+    if p["action_range"] is not None:
+        kwargs["action_range"] = p["action_range"]
+    for key in ("checkpoint_every", "n_envs"):
+        if p[key] is not None:
+            kwargs[key] = p[key]
+    return LearnConfig(**kwargs)
+
+
+def execute(job: Job, out: str) -> dict:
+    """Run one job to completion and write its output. Returns a short summary for the log."""
+    start = time.perf_counter()
+    if job.kind in ("learn", "calibrate"):
+        torch.set_num_threads(1)
+    summary = RUNNERS[job.kind](job, Path(out))
+    return {"key": job.key, "seconds": time.perf_counter() - start, **summary}
+
+
+def _fourier(job: Job, out: Path) -> dict:
+    p = job.params
+    warm = None
+    if p["warm_from"] is not None:
+        warm = FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, p["warm_from"]))
+    result = optimise_fourier(swimmer=job.swimmer, task=job.task, harmonics=p["harmonics"],
+                              starts=p["starts"], seed=0, warm_start=warm)
+    _write_optimum(result, job, out)
+    return {"return": result["return"]}
+
+
+def _fourier_gaits(job: Job, out: Path):
+    return [FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, n))
+            for n in job.params["harmonics"]]
+
+
+def _ceiling(job: Job, out: Path) -> dict:
+    result = optimise_ceiling(job.swimmer, job.task, warm_starts=_fourier_gaits(job, out))
+    _write_optimum(result, job, out)
+    return {"return": result["return"]}
+
+
+def _write_optimum(result: dict, job: Job, out: Path) -> None:
+    written = write_result(result, out / "optimise")
+    expected = job.output(out)
+    if written is not None and Path(written).resolve() != expected.resolve():
+        raise RuntimeError(f"the optimiser wrote {written}, expected {expected}")
+    if not expected.exists():
+        raise RuntimeError(f"the optimiser did not write {expected}")
+
+
+def _evaluate(job: Job, out: Path) -> dict:
+    p = job.params
+    if p["method"] == "bfg":
+        gait = bfg()
+    else:
+        gait = FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
+    result = run_episode(GaitPolicy(gait), job.swimmer, job.task)
+    write_json(job.output(out), {"method": p["method"], "swimmer": job.swimmer, "task": job.task,
+                                 "gait": gait.to_dict(), **result, "versions": versions()})
+    return {"return": result["return"]}
+
+
+def _learn(job: Job, out: Path) -> dict:
+    """A learning run: resumed from its checkpoint if it has one; a folder cut off before its
+    first checkpoint holds nothing to resume and is started afresh."""
+    path = job.output(out).parent
+    state = run_state(path)
+    if state == "new" and path.exists():
+        shutil.rmtree(path)
+    metrics = train(learn_config(job, out), path, resume=state == "partial", progress=False)
+    return {"return": metrics["final_return"]}
+
+
+def _ceiling_check(job: Job, out: Path) -> dict:
+    """Set the ceiling against the best finished policy of its problem; re-solve if beaten."""
+    ceiling = read_json(layout.ceiling_path(out, job.swimmer, job.task))
+    best, best_dir = None, None
+    for run in sorted((out / "runs" / f"{job.swimmer}-{job.task}").glob("*/seed*")):
+        actions = run / "actions.json"
+        if (run / "metrics.json").exists() and actions.exists():
+            record = read_json(actions)
+            if best is None or record["return"] > best["return"]:
+                best, best_dir = record, run
+    check = {"swimmer": job.swimmer, "task": job.task, "ceiling_return": ceiling["return"],
+             "best_policy": None if best_dir is None else str(best_dir.relative_to(out)),
+             "best_policy_return": None if best is None else best["return"], "refined": False}
+    if best is not None and best["return"] > ceiling["return"]:
+        warm = [*_fourier_gaits(job, out), np.asarray(ceiling["actions"]),
+                np.asarray(best["actions"])]
+        result = optimise_ceiling(job.swimmer, job.task, warm_starts=warm)
+        if result["return"] > ceiling["return"]:
+            _write_optimum(result, replace(job, kind="ceiling"), out)
+        check.update(refined=True, refined_return=result["return"])
+    check["ceiling_return_after"] = max(check.get("refined_return", -math.inf), ceiling["return"])
+    write_json(job.output(out), check)
+    return {"return": check["ceiling_return_after"]}
+
+
+def _calibrate(job: Job, out: Path) -> dict:
+    """A short learning run in a scratch folder, timed from its own curve: seconds per step over
+    its last evaluation interval (past any warm-up, e.g. phase-DDPG's random-action phase, when
+    the run is long enough) and seconds per evaluation episode."""
+    path = out / ".calibration" / job.params["learner"]
+    shutil.rmtree(path, ignore_errors=True)
+    metrics = train(learn_config(job, out), path, progress=False)
+    curve = read_columns(path / CURVE)
+    shutil.rmtree(path, ignore_errors=True)
+    per_eval = metrics["eval_time_s"] / metrics["n_evaluations"]
+    steps = curve["steps"][-1] - curve["steps"][-2]
+    seconds = curve["wall_time_s"][-1] - curve["wall_time_s"][-2] - per_eval
+    return {"steps": int(metrics["steps"]), "interval_steps": int(steps),
+            "seconds_per_step": max(seconds, 0.0) / steps, "seconds_per_evaluation": per_eval,
+            "wall_time_s": metrics["wall_time_s"]}
+
+
+RUNNERS = {"fourier": _fourier, "ceiling": _ceiling, "evaluate": _evaluate, "learn": _learn,
+           "ceiling-check": _ceiling_check, "calibrate": _calibrate}

@@ -1,0 +1,78 @@
+"""The results directory of ``swimbench bench``: where each file lives.
+
+Layout (every file is written atomically, so a file that exists is complete)::
+
+    RESULTS/
+      bench.json                       the config as run, machine, versions, one entry per session
+      calibration.json                 learner speeds timed for the estimate
+      optimise/fourier-{swimmer}-{task}-h{N}.json   Fourier-N optima (swimbench.optim)
+      optimise/ceiling-{swimmer}-{task}.json        the free-form ceiling (swimbench.optim)
+      optimise/ceiling-{swimmer}-{task}.checked.json  the ceiling set against the best policy
+      evaluations/{bfg|optimal}-{swimmer}-{task}.json  gaits replayed in the environment
+      runs/{swimmer}-{task}/{method}/seed{k}/     learning runs (swimbench.rl); finished when
+                                                  metrics.json is present
+
+A method id is ``bfg``, ``optimal``, ``ppo``, ``phase-ddpg``, ``bgps:R`` (BGPS on BFG with action
+range R) or ``bgps-optimal:R`` (BGPS on the Optimal-N gait). Its folder name replaces ``:`` by
+``-r``: ``bgps-r0.15``. This module and :mod:`swimbench.bench.config` are the results format: the
+runner writes by them and :mod:`swimbench.reports` reads by them, and they import nothing but the
+core.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from swimbench.bench.config import BenchConfig
+
+BENCH_FILE = "bench.json"
+CALIBRATION_FILE = "calibration.json"
+
+
+def method_ids(config: BenchConfig) -> list[str]:
+    """The table's columns in the paper's order, then this project's extension."""
+    ids = []
+    for method in config.methods:
+        if method in ("bgps", "bgps-optimal"):
+            ids += [f"{method}:{r:g}" for r in config.learn.action_ranges]
+        else:
+            ids.append(method)
+    order = {"bfg": 0, "optimal": 1, "ppo": 2, "phase-ddpg": 3, "bgps": 4, "bgps-optimal": 5}
+    return sorted(ids, key=lambda m: order[m.split(":")[0]])  # stable: keeps the ranges' order
+
+
+def method_label(method_id: str, harmonics: int) -> str:
+    """``BFG``, ``Optimal-3``, ``PPO``, ``phase-DDPG``, ``BGPS (0.15)``, ``BGPS-opt (0.15)``."""
+    base, _, r = method_id.partition(":")
+    names = {"bfg": "BFG", "optimal": f"Optimal-{harmonics}", "ppo": "PPO",
+             "phase-ddpg": "phase-DDPG", "bgps": "BGPS", "bgps-optimal": "BGPS-opt"}
+    return f"{names[base]} ({r})" if r else names[base]
+
+
+def is_learned(method_id: str) -> bool:
+    return method_id.split(":")[0] not in ("bfg", "optimal")
+
+
+def action_range(method_id: str) -> float | None:
+    _, _, r = method_id.partition(":")
+    return float(r) if r else None
+
+
+def fourier_path(out, swimmer: str, task: str, harmonics: int) -> Path:
+    return Path(out) / "optimise" / f"fourier-{swimmer}-{task}-h{harmonics}.json"
+
+
+def ceiling_path(out, swimmer: str, task: str) -> Path:
+    return Path(out) / "optimise" / f"ceiling-{swimmer}-{task}.json"
+
+
+def ceiling_check_path(out, swimmer: str, task: str) -> Path:
+    return Path(out) / "optimise" / f"ceiling-{swimmer}-{task}.checked.json"
+
+
+def evaluation_path(out, method: str, swimmer: str, task: str) -> Path:
+    return Path(out) / "evaluations" / f"{method}-{swimmer}-{task}.json"
+
+
+def run_dir(out, swimmer: str, task: str, method_id: str, seed: int) -> Path:
+    return Path(out) / "runs" / f"{swimmer}-{task}" / method_id.replace(":", "-r") / f"seed{seed}"

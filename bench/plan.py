@@ -1,0 +1,85 @@
+"""The plan: a config's jobs, each with the file whose presence means it is finished."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from swimbench.bench import layout
+from swimbench.bench.config import BenchConfig
+
+PRIORITY = {"fourier": 0, "ceiling": 1, "evaluate": 2, "learn": 3, "ceiling-check": 4}
+
+
+@dataclass
+class Job:
+    """One unit of work. ``key`` is unique and readable; ``deps`` are keys of jobs it needs."""
+
+    key: str
+    kind: str
+    swimmer: str
+    task: str
+    params: dict = field(default_factory=dict)
+    deps: tuple[str, ...] = ()
+
+    def output(self, out) -> Path:
+        """The file whose presence means this job is finished."""
+        p = self.params
+        if self.kind == "fourier":
+            return layout.fourier_path(out, self.swimmer, self.task, p["harmonics"])
+        if self.kind == "ceiling":
+            return layout.ceiling_path(out, self.swimmer, self.task)
+        if self.kind == "ceiling-check":
+            return layout.ceiling_check_path(out, self.swimmer, self.task)
+        if self.kind == "evaluate":
+            return layout.evaluation_path(out, p["method"], self.swimmer, self.task)
+        return layout.run_dir(out, self.swimmer, self.task, p["method_id"], p["seed"]) / \
+            "metrics.json"
+
+    def done(self, out) -> bool:
+        return self.output(out).exists()
+
+
+def plan(config: BenchConfig) -> list[Job]:
+    """Every job of a config, optimisations first (see the module docstring)."""
+    jobs: list[Job] = []
+    opt, learn = config.optimise, config.learn
+    for swimmer, task in config.problems:
+        tag = f"{swimmer}-{task}"
+        fourier_keys = {}
+        previous = None
+        for n in config.harmonics_needed:
+            key = f"fourier {tag} h{n}"
+            jobs.append(Job(key, "fourier", swimmer, task,
+                            {"harmonics": n, "starts": opt.starts, "warm_from": previous},
+                            deps=(fourier_keys[previous],) if previous else ()))
+            fourier_keys[n], previous = key, n
+        optimal_dep = (fourier_keys[opt.harmonics],) if opt.harmonics in fourier_keys else ()
+        if opt.ceiling:
+            jobs.append(Job(f"ceiling {tag}", "ceiling", swimmer, task,
+                            {"harmonics": list(fourier_keys)}, deps=tuple(fourier_keys.values())))
+        if "bfg" in config.methods:
+            jobs.append(Job(f"evaluate {tag} bfg", "evaluate", swimmer, task, {"method": "bfg"}))
+        if "optimal" in config.methods:
+            jobs.append(Job(f"evaluate {tag} optimal", "evaluate", swimmer, task,
+                            {"method": "optimal", "harmonics": opt.harmonics}, deps=optimal_dep))
+        learn_keys = []
+        for method_id in layout.method_ids(config):
+            if not layout.is_learned(method_id):
+                continue
+            method = method_id.split(":")[0]
+            for seed in config.seeds:
+                key = f"learn {tag} {method_id} seed{seed}"
+                learn_keys.append(key)
+                jobs.append(Job(key, "learn", swimmer, task, {
+                    "method_id": method_id, "method": method, "seed": seed,
+                    "action_range": layout.action_range(method_id),
+                    "harmonics": opt.harmonics, "steps": learn.steps,
+                    "eval_every": learn.eval_every, "checkpoint_every": learn.checkpoint_every,
+                    "n_envs": learn.n_envs},
+                    deps=optimal_dep if method == "bgps-optimal" else ()))
+        if opt.ceiling and opt.ceiling_from_policies and learn_keys:
+            jobs.append(Job(f"ceiling-check {tag}", "ceiling-check", swimmer, task,
+                            {"harmonics": list(fourier_keys)},
+                            deps=(f"ceiling {tag}", *learn_keys)))
+    return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind

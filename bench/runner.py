@@ -1,0 +1,148 @@
+"""``swimbench bench`` itself: lock the results directory, check its config, plan, estimate, run."""
+
+from __future__ import annotations
+
+import fcntl
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+from swimbench.bench import layout
+from swimbench.bench.backends import default_workers, make_backend, stop_children
+from swimbench.bench.config import BenchConfig
+from swimbench.bench.estimate import estimate
+from swimbench.bench.schedule import Outcome, format_duration, run_jobs
+from swimbench.bench.plan import Job, plan
+from swimbench.io import read_json, versions, write_json
+
+def machine() -> dict:
+    """Where the results were made: CPU model, cores, memory, OS."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    memory = None
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError, AttributeError):
+        pass
+    return {"cpu": cpu, "cpus": default_workers(), "memory_gib": memory and round(memory, 1),
+            "os": platform.platform(), "hostname": platform.node()}
+
+
+def _first_difference(a, b, prefix: str = "") -> str | None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in list(a) + [k for k in b if k not in a]:
+            diff = _first_difference(a.get(key), b.get(key), f"{prefix}{key}.")
+            if diff:
+                return diff
+        return None
+    return None if a == b else f"{prefix[:-1]} (was {a!r}, now {b!r})"
+
+
+def open_results(config: BenchConfig, out: Path) -> dict:
+    """Create ``out/bench.json`` or check that it was made with the same config."""
+    path = out / layout.BENCH_FILE
+    if path.exists():
+        bench = read_json(path)
+        diff = _first_difference(bench["config"], config.to_dict())
+        if diff:
+            raise ValueError(f"{out} holds results of a different config: {diff}; "
+                             f"use another --out")
+        return bench
+    bench = {"config": config.to_dict(), "config_file": config.source, "machine": machine(),
+             "versions": versions(), "sessions": []}
+    write_json(path, bench)
+    return bench
+
+
+class ResultsLock:
+    """An exclusive lock on a results directory, so two benches never run the same trial."""
+
+    def __init__(self, out: Path):
+        self.path = out / ".bench.lock"
+
+    def __enter__(self):
+        self.fh = open(self.path, "w")
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.fh.close()
+            raise ValueError(f"another swimbench bench is running on {self.path.parent}") from None
+        return self
+
+    def __exit__(self, *exc):
+        fcntl.flock(self.fh, fcntl.LOCK_UN)
+        self.fh.close()
+
+
+def describe(jobs: list[Job], out: Path) -> str:
+    kinds: dict[str, list[int]] = {}
+    for job in jobs:
+        counts = kinds.setdefault(job.kind, [0, 0])
+        counts[0] += 1
+        counts[1] += job.done(out)
+    return "; ".join(f"{kind} {n} ({d} done)" for kind, (n, d) in kinds.items())
+
+
+def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: str = "local",
+              address: str | None = None, dry_run: bool = False,
+              progress: bool | None = None) -> int:
+    """``swimbench bench``: plan, estimate, run. Returns the exit code (0 all done, 1 some failed,
+    130 interrupted)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with ResultsLock(out):
+        bench = open_results(config, out)
+        jobs = plan(config)
+        print(f"{config.name} ({config.source}) -> {out}")
+        print(f"jobs: {describe(jobs, out)}")
+        runner = make_backend(backend, workers, address)
+        started = time.time()
+        session = {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "backend": runner.name,
+                   "workers": runner.workers}
+        outcome = Outcome()
+        try:
+            est = estimate(jobs, out, runner, keep=not dry_run)
+            outcome.finished += est.ran  # trials run to time their learner
+            for note in est.notes:
+                print(f"  speed {note}")
+            print(f"estimated time: {format_duration(est.wall_s)} on {runner.workers} "
+                  f"{runner.name} worker(s) ({format_duration(est.compute_s)} of compute for the "
+                  f"{len(est.seconds)} unfinished jobs)", flush=True)
+            if dry_run:
+                return 0
+            session["estimated_s"] = est.wall_s if math.isfinite(est.wall_s) else None
+            ran = run_jobs(jobs, out, runner, est, progress=progress)
+            outcome.finished += ran.finished
+            outcome.failed, outcome.interrupted = ran.failed, ran.interrupted
+        except KeyboardInterrupt:  # during the timing runs, before the bars
+            outcome.interrupted = True
+            stop_children(runner, {})
+            if dry_run:
+                raise
+        finally:
+            runner.close()
+        session.update(wall_time_s=time.time() - started, jobs_run=len(outcome.finished),
+                       jobs_failed=len(outcome.failed), interrupted=outcome.interrupted)
+        bench["sessions"].append(session)
+        write_json(out / layout.BENCH_FILE, bench)
+    left = sum(not j.done(out) for j in jobs)
+    if outcome.interrupted:
+        print(f"interrupted: {len(outcome.finished)} job(s) finished this session, {left} left; "
+              f"run the same command again to resume", file=sys.stderr)
+        return 130
+    if outcome.failed:
+        for key, why in outcome.failed.items():
+            print(f"failed: {key}: {why}", file=sys.stderr)
+        return 1
+    print(f"all {len(jobs)} jobs finished in {out}; build the report with: "
+          f"swimbench report {out}")
+    return 0

@@ -1,0 +1,121 @@
+"""The paper protocol in one place: its constants, names, observation, reward and argument checks.
+
+Everything that must be identical wherever an episode is played lives here: the single environment
+(:mod:`swimbench.env`), the vector environment (:mod:`swimbench.vec_env`), the recorded-episode
+score (:func:`swimbench.dynamics.episode_return`) and the optimiser's objective
+(:mod:`swimbench.optim.problem`) all call these functions, so none of them can drift. The dynamics
+step itself (clips, then RK4) is :func:`swimbench.mechanism.protocol_step_expr`.
+
+Protocol (Hu & Dear; ``docs/design.md`` in the repository explains each choice):
+
+* step dt = 0.04 s, an action held over the step; 1000 steps (40 s) per episode, truncation only;
+* start g = 0, t = 0, alpha = (0.6, 0.6 cos 1) rad, the BFG gait's shape at t = 0;
+* observation (alpha_1, alpha_2, theta, t): rad, rad, rad, s;
+* action alpha_dot in [-1.2, 1.2]^2 rad/s; joint limits |alpha_i| <= 1 rad, cut before integrating;
+* reward R_t = s (x_{t+1} - x_t), minus beta ||a_t||^2 (beta = 0.1, a_t the *applied* action) for
+  the energy task; s is calibrated per fluid (:func:`swimbench.dynamics.distance_scale`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+from gymnasium import spaces
+
+from swimbench.checks import is_int
+
+DT = 0.04  #: environment step, s
+EPISODE_STEPS = 1000  #: steps per episode (40 s)
+V_MAX = 1.2  #: joint speed limit, rad/s
+ALPHA_MAX = 1.0  #: joint angle limit, rad
+BETA = 0.1  #: energy-penalty weight, per (rad/s)^2
+ALPHA0 = (0.6, 0.6 * math.cos(1.0))  #: initial shape: the BFG gait at t = 0, rad
+
+SWIMMERS = ("low", "high")  #: the two fluids: low Reynolds (viscous) and high Reynolds (ideal)
+TASKS = ("distance", "energy")
+LEARN_STEPS = 2_500_000  #: the paper's learning budget per trial, swimmer-steps
+MAX_ACTION_RANGE = 0.6  #: the largest BGPS action range (the paper's 0.6 rad/s)
+
+#: Table 1 of Hu & Dear: the BFG returns the distance scale is calibrated to (distance), and the
+#: energy returns it must then reproduce to about 1 %.
+PAPER_BFG = {"low": {"distance": 111.05, "energy": 75.08},
+             "high": {"distance": 94.71, "energy": 58.75}}
+
+
+def check_swimmer(swimmer: str) -> str:
+    """``swimmer`` if it names a fluid, else a ValueError naming the choices."""
+    if swimmer not in SWIMMERS:
+        raise ValueError(f"unknown swimmer {swimmer!r}; choose one of {', '.join(SWIMMERS)}")
+    return swimmer
+
+
+def check_task(task: str) -> str:
+    """``task`` if it names a task, else a ValueError naming the choices."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    return task
+
+
+def check_settings(*, dt, max_steps, alpha_max, v_max, beta, alpha0) -> np.ndarray:
+    """Validate an environment's protocol arguments; returns alpha0 as a float array (n_joints,).
+
+    The one argument check shared by :class:`swimbench.env.SwimmerEnv` and
+    :class:`swimbench.vec_env.SwimmerVecEnv`.
+    """
+    for name, value in (("dt", dt), ("alpha_max", alpha_max), ("v_max", v_max)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    if not is_int(max_steps) or max_steps < 1:
+        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+    if isinstance(beta, bool) or not isinstance(beta, (int, float)) \
+            or not (math.isfinite(beta) and beta >= 0):
+        raise ValueError(f"beta must be a non-negative finite number, got {beta!r}")
+    alpha0 = np.asarray(alpha0, dtype=float)
+    if alpha0.shape != (2,) or not np.all(np.isfinite(alpha0)):
+        raise ValueError(f"alpha0 must be two finite joint angles (rad), got {alpha0.tolist()}")
+    if np.any(np.abs(alpha0) > alpha_max):
+        raise ValueError(f"initial shape {alpha0.tolist()} lies outside the joint limit "
+                         f"|alpha| <= {alpha_max}")
+    return alpha0
+
+
+def observation_space(alpha_max: float, horizon: float) -> spaces.Box:
+    """Box of (alpha_1, alpha_2, theta, t): rad, rad, rad, s; t runs from 0 to ``horizon``."""
+    return spaces.Box(low=np.array([-alpha_max, -alpha_max, -np.inf, 0.0]),
+                      high=np.array([alpha_max, alpha_max, np.inf, horizon]), dtype=np.float64)
+
+
+def action_space(v_max: float) -> spaces.Box:
+    """Box of the joint velocities (alpha_1 dot, alpha_2 dot), rad/s."""
+    return spaces.Box(-v_max, v_max, shape=(2,), dtype=np.float64)
+
+
+def observation(state: np.ndarray, time_s: float) -> np.ndarray:
+    """Observations (n, 4) = (alpha_1, alpha_2, theta, t) of swimmer states (n, 5) =
+    (x, y, theta, alpha_1, alpha_2) at time ``time_s`` (s)."""
+    obs = np.empty((state.shape[0], 4))
+    obs[:, 0:2] = state[:, 3:5]
+    obs[:, 2] = state[:, 2]
+    obs[:, 3] = time_s
+    return obs
+
+
+def energy_penalty(applied, beta: float):
+    """beta ||a||^2 per step: ``applied`` (..., n_joints) rad/s -> (...). Works on NumPy arrays and
+    on CasADi expressions (one column per step, for the optimiser)."""
+    if isinstance(applied, np.ndarray):
+        return beta * np.einsum("...j,...j->...", applied, applied)
+    return beta * ca.sumsqr(applied)
+
+
+def reward(dx, penalty, *, scale: float, task: str):
+    """R = s dx (distance) or s dx - beta ||a||^2 (energy), elementwise.
+
+    :param dx: world-x displacement of the step(s), m.
+    :param penalty: :func:`energy_penalty` of the applied action(s).
+    :param scale: the distance scale s, per metre.
+    """
+    return scale * dx - penalty if task == "energy" else scale * dx

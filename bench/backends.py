@@ -48,7 +48,7 @@ class RayBackend:
 
     def __init__(self, workers: int | None, address: str | None):
         try:
-            import ray
+            import ray  # an optional extra: imported only when asked for
         except ImportError:
             raise ValueError("--backend ray needs Ray: pip install 'swimbench[ray]'") from None
         self.ray = ray

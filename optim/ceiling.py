@@ -1,22 +1,23 @@
 """The optimal-control ceiling: all 2 x 1000 actions free, same limits, same objective.
 
 No policy can beat the best open-loop action sequence, since the environment is deterministic
-from a fixed state (DESIGN.md, "Reference optima"). This solves for it locally with IPOPT, from
+from a fixed state (docs/design.md, "Reference optima"). This solves for it locally with IPOPT, from
 warm starts: the Fourier optima (their secant-velocity action sequences) and any other action
 sequence, such as a trained policy's recorded rollout.
 
 **Formulation, chosen by measurement.** Multiple shooting in the lifted form of
 :class:`swimbench.optim.problem.Transcription`: the actions, the shapes and the headings are
 variables, so the Jacobian and the Hessian of the Lagrangian are block-sparse (5 x 5 blocks per
-step) and IPOPT's exact sparse Hessian is cheap: about 20 ms per iteration on this machine, of
-which the per-step Hessians (compiled C) take about 6 ms and IPOPT's sparse linear algebra on the
-5000 variables about 10 ms. From a good Fourier optimum it converges in 40-110 iterations (1-3 s),
-to a nearly bang-bang loop that hugs the joint-limit box; from a poor one (the 271 Fourier-3
-local optimum of the low-Re distance problem) it took 1900 iterations (45 s) to a lower local
-optimum (396 against 422-430). The alternative, single shooting in the 2000 actions, has a dense
-2000 x 2000 Hessian (the heading couples every step to every later one): with L-BFGS it had not
-converged after 15 minutes in the reference solve (DESIGN.md), and the exact dense Hessian would
-need 2000 directional second derivatives of the whole episode per iteration.
+step) and IPOPT's exact sparse Hessian is cheap: an iteration costs about as much as a few
+evaluations of the episode, split between the compiled per-step Hessians and IPOPT's sparse linear
+algebra on the 5000 variables. From a good Fourier optimum it converges in 40-110 iterations to a
+nearly bang-bang loop that hugs the joint-limit box; from a poor one (the 271 Fourier-3 local
+optimum of the low-Re distance problem) it took 1900 iterations to a lower local optimum (396
+against 422-430). The alternative, single shooting in the 2000 actions, has a dense 2000 x 2000
+Hessian (the heading couples every step to every later one): with L-BFGS it had not converged
+after 15 minutes in an early reference solve, and the exact dense Hessian would need 2000
+directional second derivatives of the whole episode per iteration. Solve times are measured by
+``benchmarks/bench_optim.py`` (``benchmarks/results/optim.json``).
 
 **Never below the warm start.** The result is replayed in the protocol (the environment's clips
 and all) and its return compared with its warm start's; if IPOPT ends lower, or fails, the warm

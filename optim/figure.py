@@ -74,6 +74,8 @@ def plot_optimum(fig, result: dict) -> None:
 
 def save_optimum_figure(result: dict, path) -> Path:
     """Render :func:`plot_optimum` to ``path`` atomically (temporary name, then rename)."""
+    # imported here: matplotlib takes about 0.7 s, which every ``swimbench --help`` would
+    # otherwise pay (the optimiser is imported by the command line)
     from matplotlib.figure import Figure
 
     path = Path(path)

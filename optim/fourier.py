@@ -53,6 +53,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from swimbench.checks import is_int
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
@@ -311,9 +312,9 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0
     :return: the result record (the keys of ``fourier-*.json``, see :mod:`swimbench.optim`).
     :raises OptimisationError: if IPOPT fails on every start.
     """
-    if isinstance(harmonics, bool) or not isinstance(harmonics, (int, np.integer)) or harmonics < 1:
+    if not is_int(harmonics) or harmonics < 1:
         raise ValueError(f"harmonics must be an integer >= 1, got {harmonics!r}")
-    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+    if not is_int(starts) or starts < 1:
         raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
     harmonics, starts = int(harmonics), int(starts)
     began = time.perf_counter()

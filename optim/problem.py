@@ -6,7 +6,7 @@ a_0 .. a_{T-1} (rad/s) applied from g = 0, alpha = alpha0,
 
     R = s (x_T - x_0) - [energy task] beta sum_k ||a_k||^2,
 
-with x_k the world x (m) after k steps of :func:`swimbench.geometry.step_expr` (the same RK4 step the
+with x_k the world x (m) after k steps of :func:`swimbench.mechanism.step_expr` (the same RK4 step the
 environment takes) and s = :func:`swimbench.dynamics.distance_scale`. The limits |a_k| <= v_max
 and |alpha_k| <= alpha_max are constraints here, not the environment's clips, so R is smooth; a
 solution that satisfies them replays in the environment with both clips inactive, and its return
@@ -18,7 +18,7 @@ with the step from the identity,
 
     step(g, alpha, a) = g * delta(alpha, a),   delta(alpha, a) = step_expr((0, 0, 0, alpha), a)[:3],
 
-exactly (the RK4 stages rotate with g; :func:`swimbench.geometry.step_expr` is applied unchanged to
+exactly (the RK4 stages rotate with g; :func:`swimbench.mechanism.step_expr` is applied unchanged to
 the identity pose). With theta_k = delta_theta_0 + ... + delta_theta_{k-1}, the world increment
 of step k is R(theta_k) (delta_x, delta_y). The episode is therefore one ``map`` of the small SX
 function ``delta`` over the 1000 steps plus a cumulative sum, not a 1000-deep chain of steps;
@@ -38,9 +38,10 @@ environment. Two forms are built on it:
   Fourier optimiser's NLP; without them, the free-form ceiling's.
 
 The per-step functions are SX, turned into C once per swimmer and cached (the same cache and
-compiler as :mod:`swimbench.kernels`; the first build takes 10-30 s). Mapped over the 1000 steps,
-the compiled step, Jacobian and Hessian take 1.6, 2.9 and 10 ms against 12, 43 and 213 ms in
-CasADi's virtual machine, which is used instead when there is no C compiler.
+compiler as :mod:`swimbench.kernels`; the first build takes a while, every later one is a cache
+hit). Compiled, the step, its Jacobian and its Hessian mapped over the 1000 steps run several times
+(up to about twenty times) faster than in CasADi's virtual machine, which is used instead when there
+is no C compiler (``benchmarks/bench_optim.py`` measures the solves).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ import casadi as ca
 import numpy as np
 
 from swimbench import kernels
+from swimbench.checks import is_int
 from swimbench.dynamics import distance_scale, episode_return, rollout
 from swimbench.gaits import GaitPolicy, bfg
 from swimbench.mechanism import step_expr
@@ -101,7 +103,7 @@ def solve_ipopt(solver: ca.Function, **args) -> tuple[np.ndarray, dict]:
 
 @dataclass(frozen=True)
 class Settings:
-    """The protocol's limits and episode (DESIGN.md defaults).
+    """The protocol's limits and episode (the paper protocol, docs/design.md).
 
     :param alpha_max: joint limit, rad (must exceed |alpha0|, or the start is infeasible).
     :param v_max: joint speed limit, rad/s.
@@ -125,7 +127,7 @@ class Settings:
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
         if not (math.isfinite(self.beta) and self.beta >= 0):
             raise ValueError(f"beta must be a non-negative finite number, got {self.beta!r}")
-        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 2:
+        if not is_int(self.steps) or self.steps < 2:
             raise ValueError(f"steps must be an integer >= 2, got {self.steps!r}")
         object.__setattr__(self, "alpha0", tuple(float(a) for a in self.alpha0))
         reach = max(abs(a) for a in self.alpha0)

@@ -1,6 +1,6 @@
 """The published numbers the report sets ours beside: Table 1 of Hu & Dear, "Guided Deep
 Reinforcement Learning for Articulated Swimming Robots" (one trial per cell, returns of the learned
-policy after 2.5 M steps). Keys are this project's method ids (see :mod:`swimbench.reports.config`);
+policy after 2.5 M steps). Keys are this project's method ids (see :mod:`swimbench.bench.layout`);
 the paper has no Optimal-N gait and no BGPS on it, so those cells are absent.
 """
 

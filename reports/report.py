@@ -12,7 +12,9 @@ Pages (A4 landscape), in order:
 7. aggregate statistics with rliable, on returns as fractions of the ceiling;
 8. verdicts on the paper's claims (:mod:`swimbench.reports.verdicts`).
 
-The PDF is written to a temporary file and renamed into place; the table goes beside it as
+One function per page, in page order, over a few shared drawing helpers at the top: the file reads
+top to bottom like the PDF, which is why it runs past the project's usual length. The PDF is
+written to a temporary file and renamed into place; the table goes beside it as
 ``{stem}-table1.json`` and ``{stem}-table1.csv``. Nothing is invented for a missing trial: it is
 printed "not run".
 """

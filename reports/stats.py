@@ -3,7 +3,8 @@ rliable's aggregate metrics (Agarwal et al., "Deep RL at the Edge of the Statist
 NeurIPS 2021) with stratified-bootstrap intervals for the aggregate page.
 
 Scores are episode returns; across problems (swimmer x task) they are compared as fractions of the
-problem's ceiling, the best open-loop return (DESIGN.md, "Reference optima"), so 1.0 is optimal.
+problem's ceiling, the best open-loop return (``docs/design.md``, "Reference optima"), so 1.0 is
+optimal.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def iqm_band(curves, confidence: float = CONFIDENCE, reps: int = REPS, seed: int
 
 
 def _rliable_metrics():
+    # imported here: rliable (with arch and pandas) takes about 1.4 s, paid only by a report
     from rliable import metrics
 
     return metrics

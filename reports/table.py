@@ -14,9 +14,10 @@ import io
 import math
 from dataclasses import asdict, dataclass
 
+from swimbench.bench.layout import is_learned
 from swimbench.io import atomic_write_text, write_json
 from swimbench.reports.paper import paper_value
-from swimbench.reports.results import Results, is_learned
+from swimbench.reports.results import Results
 from swimbench.reports.stats import mean_ci
 
 NOT_RUN = "not run"

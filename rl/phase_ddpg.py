@@ -1,5 +1,9 @@
 """Phase-DDPG: DDPG with phase-parametric actor and critic, in one file.
 
+(One file on purpose, past the project's usual length: as in CleanRL, the whole algorithm -- the
+arguments, the spline, the layers, the buffer, the update and the checkpoints -- reads in one
+sitting, with no library to lean on.)
+
 Sharma & Kitani, "Phase-Parametric Policies for Reinforcement Learning in Cyclic Environments",
 AAAI 2018. Every layer of the actor and of the critic holds 4 sets of weights and biases; the layer
 used at phase phi = (t mod T) / T is their cyclic cubic Catmull-Rom blend, as in phase-functioned
@@ -41,6 +45,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from swimbench.checks import is_int
 from swimbench.io import atomic_write_bytes
 
 N_SETS = 4  #: weight sets per layer: the knots of the cyclic spline sit at phi = 0, 1/4, 1/2, 3/4
@@ -82,8 +87,8 @@ class PhaseDDPGArgs:
     """the actor and the targets are updated once every this many critic updates (as CleanRL)"""
     update_every: int = 8
     """swimmer-steps per gradient step: an update-to-data ratio of 1/8 instead of DDPG's 1, for
-    speed. The updates dominate the run time (the env costs ~1 us per swimmer-step); at 1/8 a
-    2.5 M-step run takes about 20 minutes on one CPU core, at 1 it would take hours"""
+    speed. The updates dominate the run time (the environment is a small fraction of it); at 1 a
+    2.5 M-step run would take eight times as long (``benchmarks/bench_phase_ddpg.py``)"""
     n_envs: int = 40
     """swimmers stepped together (the caller builds the vector env with this width). 40 makes
     acting cheap beside the updates (5 gradient steps per vector step) and divides the 25 000-step
@@ -98,9 +103,9 @@ class PhaseDDPGArgs:
         counts = {"batch_size": 1, "phase_groups": 1, "buffer_size": 1, "policy_frequency": 1,
                   "update_every": 1, "n_envs": 1, "learning_starts": 0}
         for name, low in counts.items():
-            self._require(name, f"an integer >= {low}", lambda v: _is_int(v, low))
+            self._require(name, f"an integer >= {low}", lambda v: is_int(v) and v >= low)
         self._require("hidden_sizes", "positive integers",
-                      lambda v: v and all(_is_int(h, 1) for h in v))
+                      lambda v: v and all(is_int(h) and h >= 1 for h in v))
         self._require("batch_size", "a multiple of phase_groups",
                       lambda v: v % self.phase_groups == 0)
         finite = ("gamma", "tau", "exploration_noise", "policy_lr", "q_lr", "period", "t_scale")
@@ -116,10 +121,6 @@ class PhaseDDPGArgs:
         value = getattr(self, name)
         if not ok(value):
             raise ValueError(f"{name} must be {what}, got {value!r}")
-
-
-def _is_int(value, low: int) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= low
 
 
 # ---------------------------------------------------------------------------------------------
@@ -464,7 +465,7 @@ class PhaseDDPG:
         Runs ceil(steps / num_envs) vector steps, so ``num_timesteps`` grows by a multiple of
         ``num_envs`` (exactly ``steps`` when it divides).
         """
-        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        if not is_int(steps) or steps < 0:
             raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
         n, args, clock = self.env.num_envs, self.args, self.time_s
         for _ in range(-(-int(steps) // n)):

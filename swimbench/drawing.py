@@ -36,6 +36,8 @@ def link_segments(swimmer, state) -> np.ndarray:
 
 def draw_swimmer(swimmer, state, path, size: int = 400) -> np.ndarray:
     """An RGB frame (size, size, 3) of the links and the path of link 1's centre."""
+    # imported here: matplotlib takes about 0.7 s, which every environment (and so every
+    # ``swimbench`` command) would otherwise pay for a frame it rarely draws
     import matplotlib
 
     matplotlib.use("Agg")

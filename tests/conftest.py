@@ -16,6 +16,7 @@ DATA = Path(__file__).parent / "data"
 
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
-    """Test data. ``connection_values.json`` is a copy of ``shared/reference/`` (values from an
-    implementation written independently of swimbench), kept here so a clone is self-contained."""
+    """Test data. ``connection_values.json``: the local connection at five shapes for both fluids,
+    computed by an implementation written independently of swimbench under the conventions of
+    ``docs/design.md`` (see "Reference values" there)."""
     return DATA

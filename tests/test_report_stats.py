@@ -111,3 +111,24 @@ def test_verdicts(tmp_path):
     v = judge(build_table(missing), missing.config.problems, missing.config.learn.action_ranges)
     assert [x.status for x in v] == ["cannot be judged"] * 3
     assert any("phase-DDPG" in line for line in v[1].lines)
+
+
+def test_setup_page_prints_the_hyperparameters_the_runs_recorded(tmp_path):
+    """The set-up page reads the learners' settings from the runs' own metrics.json, not from the
+    code installed now: a recorded value the code does not have is what it prints, a run that
+    disagrees with the others is flagged, and a run that recorded nothing is said so."""
+    from swimbench.reports.report import _learner_settings
+
+    res = _results(tmp_path, {})
+    ppo = {"config": {"method": "ppo", "n_envs": 2}, "final_return": 1.0,
+           "hyperparameters": {"learning_rate": 1.25e-4, "n_epochs": 7}}
+    res.trials[("low", "distance", "ppo")] = [
+        Trial(0, tmp_path, ppo),
+        Trial(1, tmp_path, {**ppo, "hyperparameters": {"learning_rate": 1.25e-4, "n_epochs": 9}})]
+    res.trials[("low", "distance", "phase-ddpg")] = [
+        Trial(0, tmp_path, {"config": {"method": "phase-ddpg"}, "final_return": 1.0})]
+    lines = _learner_settings(res)
+    ppo_line = next(line for line in lines if line.startswith("PPO"))
+    assert "learning_rate=0.000125" in ppo_line and "n_epochs=7" in ppo_line
+    assert "runs differ in: n_epochs" in ppo_line and "2 run(s)" in ppo_line
+    assert any(line.startswith("phase-DDPG") and "not recorded" in line for line in lines)

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +62,8 @@ def test_run_folder_files(ppo_run):
     assert metrics["steps"] == 8192 and metrics["n_evaluations"] == 5
     assert metrics["steps_per_second"] == pytest.approx(8192 / metrics["wall_time_s"])
     assert metrics["config"]["n_envs"] == 2 and metrics["config"]["action_range"] is None
+    assert metrics["hyperparameters"]["n_epochs"] == 10  # what the model ran with
+    assert metrics["hyperparameters"]["n_steps"] * metrics["hyperparameters"]["n_envs"] == 2048
     assert metrics["versions"]["stable-baselines3"] != "not installed"
     assert json.loads((run / "metrics.json").read_text()) == metrics
 
@@ -172,13 +175,14 @@ def test_optimum_ratio(tmp_path):
 def test_phase_ddpg_run(tmp_path, monkeypatch):
     """phase-DDPG through the same loop: files, replay, and an interrupted run resumed in
     process lands on the uninterrupted run's curve."""
-    from swimbench.rl.phase_ddpg import PhaseDDPG
+    from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
 
     config = LearnConfig("phase-ddpg", "low", "distance", steps=2048, eval_every=1024)
     whole = train(config, tmp_path / "whole", progress=False)
     assert (tmp_path / "whole" / "policy.pt").is_file()
     policy, _, _ = load_run_policy(tmp_path / "whole")
     assert run_episode(policy, "low", "distance")["return"] == whole["final_return"]
+    assert whole["hyperparameters"] == asdict(PhaseDDPGArgs())  # the arguments it ran with
 
     original, calls = PhaseDDPG.learn, []
 

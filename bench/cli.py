@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from swimbench.arguments import positive_int
+from swimbench.arguments import job_count, output_dir
 from swimbench.bench.config import load_config
 
 
@@ -14,7 +14,7 @@ def cmd_bench(args) -> int:
     from swimbench.bench.runner import run_bench
 
     config = load_config(args.config)
-    out = Path(args.out) if args.out else Path("results") / config.name
+    out = output_dir(Path(args.out) if args.out else Path("results") / config.name, "--out")
     return run_bench(config, out, workers=args.workers, backend=args.backend,
                      address=args.address, dry_run=args.dry_run)
 
@@ -28,7 +28,7 @@ def add_parser(subparsers) -> None:
                     "resumes interrupted ones from their checkpoints. An estimate of the total "
                     "time is printed before the start.")
     bench.add_argument("config", help="experiment config, e.g. configs/quick.toml")
-    bench.add_argument("--workers", type=positive_int, default=None, metavar="N",
+    bench.add_argument("--workers", type=job_count, default=None, metavar="N",
                        help="parallel trials (default: the CPUs available; with ray: the "
                             "cluster's CPUs)")
     bench.add_argument("--out", metavar="DIR", default=None,

@@ -5,6 +5,12 @@ A config names the grid (swimmers x tasks x methods x seeds) and the budgets. Ev
 checked: an unknown key, an unknown method or a bad value raises :class:`ConfigError` with one line
 naming the file and the key, which the CLI prints as ``swimbench: error: ...`` (exit code 2).
 
+A file names everything it runs: an empty or truncated file is an error, not the default grid.
+A file may instead build on another with ``extends = "paper.toml"`` (a path relative to it): the
+other file's keys first, its own on top, table by table. :data:`REQUIRED` lists what must be named;
+``learn.checkpoint_every`` and ``learn.n_envs`` may be left out. (:func:`from_dict`, the Python
+API, fills the defaults below for any key not given.)
+
 Schema (``configs/paper.toml`` is the paper's grid)::
 
     name = "paper"                        # a label for the report
@@ -39,12 +45,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swimbench.checks import is_finite_number, is_int
+from swimbench.gaits import MAX_HARMONICS
 from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
 
 METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
 #: methods that learn (one trial per seed, and per action range for BGPS)
 LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
-MAX_HARMONICS = 10
 
 
 class ConfigError(ValueError):
@@ -110,9 +116,18 @@ class BenchConfig:
                     "n_envs": self.learn.n_envs}.items() if v is not None}}
 
 
-def load_config(path) -> BenchConfig:
-    """Read and validate a TOML config file. Raises :class:`ConfigError` (one line)."""
-    path = Path(path)
+#: What a config file must say (a file is complete by itself, or through ``extends``); the
+#: optional keys (``learn.checkpoint_every``, ``learn.n_envs``) change how trials run, not which.
+REQUIRED = {"": ("name", "swimmers", "tasks", "seeds", "methods", "optimise"),
+            "optimise": ("harmonics", "sweep", "starts", "ceiling", "ceiling_from_policies"),
+            "learn": ("steps", "eval_every", "action_ranges")}
+
+
+def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """A config file's tables, with ``extends = "OTHER.toml"`` (relative to the file) resolved:
+    the other file's keys first, this file's on top (table by table)."""
+    if path.resolve() in chain:
+        raise ConfigError(f"{path}: extends itself (through {' -> '.join(map(str, chain))})")
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -123,7 +138,46 @@ def load_config(path) -> BenchConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not valid TOML: {err}") from None
-    return from_dict(data, source=str(path))
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or not base.strip():
+        raise ConfigError(f"{path}: extends must name a config file, got {base!r}")
+    merged = _read_toml(path.parent / base, chain + (path.resolve(),))
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged
+
+
+def _require_complete(data: dict, source: str) -> None:
+    """An empty or truncated file must not run a default grid: every key of :data:`REQUIRED`
+    is named (``[learn]`` only when a method learns)."""
+    learns = any(m in LEARNED for m in data.get("methods", ()) if isinstance(m, str))
+    for table, keys in REQUIRED.items():
+        if table == "learn" and not learns:
+            continue
+        where = data if not table else data.get(table)
+        if table and not isinstance(where, dict):
+            raise ConfigError(f"{source}: missing section [{table}] (a config names everything "
+                              f"it runs, or extends another: extends = \"paper.toml\")")
+        for key in keys:
+            if key not in where:
+                name = f"{table}.{key}" if table else key
+                raise ConfigError(f"{source}: missing key {name!r} (a config names everything it "
+                                  f"runs, or extends another: extends = \"paper.toml\")")
+
+
+def load_config(path) -> BenchConfig:
+    """Read and validate a TOML config file, which must name everything it runs (or extend a
+    file that does). Raises :class:`ConfigError` (one line)."""
+    path = Path(path)
+    data = _read_toml(path)
+    config = from_dict(data, source=str(path))  # unknown keys and bad values first
+    _require_complete(data, str(path))
+    return config
 
 
 def from_dict(data: dict, source: str = "<config>") -> BenchConfig:

@@ -17,7 +17,7 @@ import torch
 from swimbench.bench import layout
 from swimbench.bench.plan import Job
 from swimbench.evaluation import run_episode
-from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
 from swimbench.io import read_columns, read_json, versions, write_json
 from swimbench.optim import optimise_ceiling, optimise_fourier, write_result
 from swimbench.rl.runs import CURVE, run_state
@@ -104,7 +104,7 @@ def _evaluate(job: Job, out: Path) -> dict:
     if p["method"] == "bfg":
         gait = bfg()
     else:
-        gait = FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
+        gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
     result = run_episode(GaitPolicy(gait), job.swimmer, job.task)
     write_json(job.output(out), {"method": p["method"], "swimmer": job.swimmer, "task": job.task,
                                  "gait": gait.to_dict(), **result, "versions": versions()})

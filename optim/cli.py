@@ -6,8 +6,10 @@ import os
 import time
 from pathlib import Path
 
-from swimbench.arguments import (UsageError, add_problem_arguments, positive_float, positive_int,
-                                 seed_int)
+from swimbench.arguments import (MAX_ALPHA, MAX_ITER, MAX_STARTS, MAX_V, UsageError,
+                                 add_problem_arguments, integer_in, job_count, number_in,
+                                 output_dir, seed_int)
+from swimbench.gaits import MAX_HARMONICS
 from swimbench.gaits import FourierGait
 from swimbench.io import read_json
 from swimbench.optim import ceiling, fourier, load_warm_start, write_result
@@ -23,14 +25,15 @@ def add_parser(subparsers) -> None:
                     "four by default) with the environment's own episode return as objective, "
                     "or with --ceiling the free-form optimal-control ceiling. Writes one JSON "
                     "and one figure per result and prints a table.")
-    p.add_argument("--harmonics", type=positive_int, nargs="+", default=[3], metavar="N",
-                   help="harmonics; several make a sweep in which N seeds the next (default: 3)")
-    p.add_argument("--starts", type=positive_int, default=8, metavar="K",
+    p.add_argument("--harmonics", type=integer_in(1, MAX_HARMONICS), nargs="+", default=[3],
+                   metavar="N", help="harmonics, 1 to %d; several make a sweep in which N seeds the "
+                                     "next (default: 3)" % MAX_HARMONICS)
+    p.add_argument("--starts", type=integer_in(1, MAX_STARTS), default=8, metavar="K",
                    help="generated starts per problem, half structured, half random (default: 8)")
     add_problem_arguments(p, many=True)
-    p.add_argument("--alpha-max", type=positive_float, default=ALPHA_MAX, metavar="RAD",
+    p.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=ALPHA_MAX, metavar="RAD",
                    help=f"joint limit, rad; must exceed |alpha0| = 0.6 (default: {ALPHA_MAX:g})")
-    p.add_argument("--v-max", type=positive_float, default=V_MAX, metavar="RAD_S",
+    p.add_argument("--v-max", type=number_in(0, MAX_V), default=V_MAX, metavar="RAD_S",
                    help=f"joint speed limit, rad/s (default: {V_MAX:g})")
     p.add_argument("--ceiling", action="store_true",
                    help="solve the free-form ceiling, warm-started from the Fourier results in "
@@ -42,10 +45,10 @@ def add_parser(subparsers) -> None:
                    help="output folder (default: results/optimise)")
     p.add_argument("--seed", type=seed_int, default=0,
                    help="seed of the random starts, an integer >= 0 (default: 0)")
-    p.add_argument("--max-iter", type=positive_int, metavar="N",
+    p.add_argument("--max-iter", type=integer_in(1, MAX_ITER), metavar="N",
                    help="IPOPT's iteration limit per solve (default: 200 per Fourier start, 3000 "
                         "for the ceiling)")
-    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="J",
+    p.add_argument("--jobs", type=job_count, default=os.cpu_count() or 1, metavar="J",
                    help="processes to solve the starts of a problem in (default: one per CPU, "
                         f"{os.cpu_count() or 1} here; the results do not depend on it)")
     p.add_argument("-v", "--verbose", action="store_true", help="one line per start")
@@ -96,6 +99,7 @@ def print_table(rows: list[list[str]], ceiling: bool) -> None:
 
 def cmd_optimise(args) -> int:
     settings = Settings(alpha_max=args.alpha_max, v_max=args.v_max)  # ValueError -> exit 2
+    output_dir(args.out, "--out")
     extra = None
     if args.warm_start is not None:
         extra = load_warm_start(args.warm_start, settings.steps)

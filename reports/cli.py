@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from swimbench.arguments import output_file
+
 
 def cmd_report(args) -> int:
     # imported here: matplotlib and the report's modules take about a second, which every
@@ -11,7 +13,9 @@ def cmd_report(args) -> int:
     from swimbench.reports.report import write_report
 
     results = Path(args.results)
-    output = Path(args.output) if args.output else results / "report.pdf"
+    if not results.is_dir():
+        raise ValueError(f"{results}: no such results directory")
+    output = output_file(args.output or results / "report.pdf", "-o", (".pdf",))
     written = write_report(results, output)
     for path in written:
         print(f"wrote {path}")

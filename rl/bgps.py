@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
 from swimbench.protocol import DT, EPISODE_STEPS, V_MAX
-from swimbench.gaits import FourierGait, GaitPolicy, bfg
 
 #: The paper's five action ranges r, rad/s (Table 1). 0.15 was its best low-Re distance setting.
 ACTION_RANGES = (0.6, 0.3, 0.2, 0.15, 0.1)
@@ -50,11 +50,12 @@ def load_baseline(spec: str) -> tuple[FourierGait, str]:
     output such as ``fourier-low-distance-h3.json``, or any file :meth:`FourierGait.load` reads).
 
     :return: (gait, name), the name being ``"bfg"`` or the file's stem, for run folder names.
-    :raises ValueError: for a missing file or a file that is not a gait.
+    :raises ValueError: for a missing file, a file that is not a gait, or a gait the environment
+        would not play as written (:func:`swimbench.gaits.check_playable`).
     """
     if spec == "bfg":
         return bfg(), "bfg"
-    return FourierGait.load(spec), Path(spec).stem
+    return load_gait(spec), Path(spec).stem
 
 
 class TabulatedGait:

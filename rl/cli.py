@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from swimbench.arguments import UsageError, add_problem_arguments, step_count
-from swimbench.protocol import LEARN_STEPS
+from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments, integer_in,
+                                 number_in, output_dir, seed_int, step_count)
+from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE
 
 DESCRIPTION = """\
 Train one method on one problem and write a run folder: curve.csv (one deterministic evaluation
@@ -26,12 +27,14 @@ def add_parser(subparsers) -> None:
                    help="PPO from scratch, BGPS (a residual on a baseline gait) or phase-DDPG")
     add_problem_arguments(p)
     p.add_argument("--steps", type=step_count, default=LEARN_STEPS,
-                   help="swimmer-steps of training (default: 2.5e6, the paper's)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--action-range", type=float, default=None, metavar="R",
-                   help="BGPS only: the residual's bound r in rad/s, |pi_RL| <= r; the paper ran "
-                        "0.6, 0.3, 0.2, 0.15 and 0.1, one per run (default: 0.15, its best "
-                        "low-Re distance setting)")
+                   help="swimmer-steps of training, at most 1e9 (default: 2.5e6, the paper's)")
+    p.add_argument("--seed", type=seed_int, default=0,
+                   help="random seed, 0 to 2^32 - 1 (default: 0)")
+    p.add_argument("--action-range", type=number_in(0, MAX_ACTION_RANGE), default=None,
+                   metavar="R",
+                   help="BGPS only: the residual's bound r in rad/s, 0 < r <= 0.6, |pi_RL| <= r; "
+                        "the paper ran 0.6, 0.3, 0.2, 0.15 and 0.1, one per run (default: 0.15, "
+                        "its best low-Re distance setting)")
     p.add_argument("--baseline", default=None, metavar="bfg|GAIT.json",
                    help="BGPS only: the baseline gait, 'bfg' or a gait JSON file from swimbench "
                         "optimise, e.g. fourier-low-distance-h3.json (default: bfg)")
@@ -40,7 +43,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--checkpoint-every", type=step_count, default=None, metavar="STEPS",
                    help="steps between checkpoints, taken at evaluations (default: every "
                         "evaluation)")
-    p.add_argument("--n-envs", type=int, default=None, metavar="N",
+    p.add_argument("--n-envs", type=integer_in(1, MAX_N_ENVS), default=None, metavar="N",
                    help="swimmers stepped together (default: 2 for PPO/BGPS, where N must divide "
                         "2048 and N > 2 gives each update only part of an episode; "
                         "phase-DDPG's own default otherwise)")
@@ -75,7 +78,7 @@ def cmd_learn(args) -> int:
                              optimum_dir=args.optimum_dir, **extra)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    out = Path(args.out) if args.out else DEFAULT_OUT_DIR / config.run_name()
+    out = output_dir(Path(args.out) if args.out else DEFAULT_OUT_DIR / config.run_name(), "--out")
     was = run_state(out)
     m = train(config, out, resume=args.resume, progress=not args.no_progress)
     optimum = ("" if m["ratio_to_optimal"] is None else

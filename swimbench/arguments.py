@@ -1,20 +1,35 @@
-"""Command-line pieces shared by every subcommand: the usage error, argument types and the
-``--swimmer``/``--task`` pair.
+"""Command-line pieces shared by every subcommand: the parser with one-line errors, the usage
+error, bounded argument types, output-path checks and the ``--swimmer``/``--task`` pair.
 
 A subcommand module (``swimbench.optim.cli``, ``swimbench.rl.cli``, ...) builds on these; the
 top-level parser (:mod:`swimbench.cli`) turns a :class:`UsageError` or ``ValueError`` into one line,
-``swimbench: error: ...``, and exit code 2.
+``swimbench: error: ...``, and exit code 2. Every numeric option has a documented range (its
+``--help`` says it), checked before any work starts; so is every output path.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import tempfile
+from pathlib import Path
 
 from swimbench.protocol import SWIMMERS, TASKS
 
 
 class UsageError(ValueError):
     """Bad input from the command line: printed as one line, exit code 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors, ``swimbench: error: COMMAND: MESSAGE`` and exit code 2,
+    instead of the usage block (``--help`` still shows it). Subcommand parsers inherit the class."""
+
+    def error(self, message: str):
+        command = self.prog.partition(" ")[2]
+        self.exit(2, f"swimbench: error: {command + ': ' if command else ''}"
+                     f"{' '.join(message.split())}\n")
 
 
 def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False) -> None:
@@ -31,42 +46,111 @@ def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False
                             help="distance, or distance minus the energy penalty (default: distance)")
 
 
-def integer_at_least(least: int, most: int | None = None):
+#: Ranges of the numeric options (inclusive), in one place so that help texts and checks agree.
+MAX_STEPS = 10**9  #: swimmer-steps of one learning trial: 400x the paper's budget
+MAX_SEED = 2**32 - 1  #: NumPy's seed range
+MAX_STARTS = 1024  #: optimiser starts per problem
+MAX_JOBS = 256  #: parallel processes or workers
+MAX_ITER = 100_000  #: IPOPT iterations per solve
+MAX_N_ENVS = 1024  #: swimmers stepped together in one learning trial
+DPI_RANGE = (10, 1200)  #: dots per inch of a figure
+MAX_ALPHA = math.pi  #: joint limit, rad
+MAX_V = 10.0  #: joint speed limit, rad/s
+
+
+def integer_in(least: int, most: int):
     """An argparse type: a whole number in [least, most]."""
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < least or (most is not None and value > most):
-            bound = f">= {least}" if most is None else f"from {least} to {most}"
-            raise argparse.ArgumentTypeError(f"{text!r} must be an integer {bound}")
+        if not least <= value <= most:
+            raise argparse.ArgumentTypeError(f"{text!r} must be an integer from {least} to "
+                                             f"{most:,}")
         return value
     parse.__name__ = "integer"
     return parse
 
 
-positive_int = integer_at_least(1)
-seed_int = integer_at_least(0)
+def number_in(low: float, high: float, *, closed_low: bool = False):
+    """An argparse type: a finite number in (low, high] (or [low, high] with ``closed_low``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        above = value >= low if closed_low else value > low
+        if not (above and value <= high):
+            what = (f"a positive number, at most {high:g}" if low == 0 and not closed_low else
+                    f"a number in {'[' if closed_low else '('}{low:g}, {high:g}]")
+            raise argparse.ArgumentTypeError(f"{text!r} must be {what}")
+        return value
+    parse.__name__ = "number"
+    return parse
 
 
-def positive_float(text: str) -> float:
-    """An argparse type: a positive finite number."""
+def steps_in(least: int, most: int = MAX_STEPS):
+    """An argparse type: a whole number of steps in [least, most], also written as a float such
+    as 2.5e6."""
+    def parse(text: str) -> int:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not value.is_integer():
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of steps")
+        if not least <= value <= most:
+            raise argparse.ArgumentTypeError(f"{text!r} must be a number of steps from {least:,} "
+                                             f"to {most:,}")
+        return int(value)
+    parse.__name__ = "steps"
+    return parse
+
+
+seed_int = integer_in(0, MAX_SEED)
+job_count = integer_in(1, MAX_JOBS)
+step_count = steps_in(1)
+
+
+# -- output paths, checked before any work -----------------------------------------------------
+
+def _existing_ancestor(path: Path) -> Path:
+    for candidate in (path, *path.parents):
+        if candidate.exists():
+            return candidate
+    return Path(".")
+
+
+def _check_writable_folder(folder: Path, shown: Path) -> None:
+    """``folder`` exists: it must be a folder in which a file can be created (tried, not guessed:
+    permissions, a read-only file system and root's privileges all answer the same way)."""
+    if not folder.is_dir():
+        raise UsageError(f"{shown}: {folder} is a file, not a folder")
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return value
+        fd, probe = tempfile.mkstemp(prefix=".swimbench-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise UsageError(f"{shown}: cannot write in {folder} ({err.strerror})") from None
 
 
-def step_count(text: str) -> int:
-    """An argparse type: a whole number of steps, also written as a float such as 2.5e6."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value.is_integer():
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of steps")
-    return int(value)
+def output_dir(path, option: str) -> Path:
+    """Check that ``path`` can be the output folder of ``option`` (it may not exist yet)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path}: is a file, not a folder")
+    _check_writable_folder(_existing_ancestor(path), Path(f"{option} {path}"))
+    return path
+
+
+def output_file(path, option: str, suffixes: tuple[str, ...] = ()) -> Path:
+    """Check that ``path`` can be written as the output file of ``option``: not a folder, its
+    folder writable (or creatable), and with ``suffixes`` one of them."""
+    path = Path(path)
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise UsageError(f"{option} {path}: needs a file name ending in {' or '.join(suffixes)}")
+    if path.is_dir():
+        raise UsageError(f"{option} {path}: is a folder, not a file")
+    _check_writable_folder(_existing_ancestor(path.parent), Path(f"{option} {path}"))
+    return path

@@ -20,11 +20,12 @@ import json
 import sys
 from pathlib import Path
 
-from swimbench.arguments import UsageError, add_problem_arguments, positive_float
+from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, Parser, UsageError, add_problem_arguments,
+                                 number_in, output_file)
 from swimbench.bench import cli as bench_cli
 from swimbench.dynamics import distance_scale
 from swimbench.evaluation import run_episode
-from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.gaits import GaitPolicy, bfg, load_gait
 from swimbench.io import write_json
 from swimbench.maps import plot_connection, plot_curvature
 from swimbench.model import make_swimmer
@@ -49,10 +50,12 @@ def load_policy(target: str, swimmer: str, task: str):
         return policy, run_swimmer, run_task, str(path)
     if not path.exists():
         raise UsageError(f"{target}: no such gait file or run folder (or use 'bfg')")
-    return GaitPolicy(FourierGait.load(path)), swimmer, task, str(path)
+    return GaitPolicy(load_gait(path)), swimmer, task, str(path)
 
 
 def cmd_evaluate(args) -> int:
+    if args.json not in (None, "-"):
+        output_file(args.json, "--json")
     policy, swimmer, task, label = load_policy(args.target, args.swimmer, args.task)
     result = run_episode(policy, swimmer, task)
     record = {"policy": label, "swimmer": swimmer, "task": task, **result,
@@ -74,6 +77,7 @@ def cmd_plot(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    out = output_file(args.output, "-o", (".png", ".pdf", ".svg"))
     swimmer = make_swimmer(args.swimmer)
     if args.kind == "curvature":
         fig, ax = plt.subplots(figsize=(6.4, 5.4), constrained_layout=True)
@@ -83,7 +87,6 @@ def cmd_plot(args) -> int:
     else:
         fig, axes = plt.subplots(1, 3, figsize=(15, 5), constrained_layout=True)
         plot_connection(axes, swimmer, alpha_max=args.alpha_max)
-    out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.part{out.suffix}")
     fig.savefig(tmp, dpi=args.dpi)
@@ -93,7 +96,7 @@ def cmd_plot(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="swimbench",
         description="Trajectory optimisation against reinforcement learning on three-link "
                     "swimmers (Hu & Dear's protocol).")
@@ -116,9 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--swimmer", choices=SWIMMERS, default="low")
     pl.add_argument("--component", choices=("x", "y", "theta"), default="x",
                     help="curvature component (default: x)")
-    pl.add_argument("--alpha-max", type=positive_float, default=1.0,
-                    help="joint limit drawn as a box, rad (default: 1.0)")
-    pl.add_argument("--dpi", type=positive_float, default=150)
+    pl.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=1.0,
+                    help="joint limit drawn as a box, rad, at most pi (default: 1.0)")
+    pl.add_argument("--dpi", type=number_in(*DPI_RANGE, closed_low=True), default=150,
+                    help=f"resolution, {DPI_RANGE[0]} to {DPI_RANGE[1]} dots per inch (default: 150)")
     pl.add_argument("-o", "--output", required=True, help="image file (png, pdf, svg)")
     pl.set_defaults(func=cmd_plot)
 
@@ -129,14 +133,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(err: Exception) -> str:
+    """An error as one line (a message may carry a library's newlines)."""
+    return " ".join(str(err).split()) or type(err).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help (0) or a usage error (2, its line already printed)
+        return int(stop.code or 0)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, NotADirectoryError) as err:
-        print(f"swimbench: error: {err}", file=sys.stderr)
+    except (ValueError, FileNotFoundError, NotADirectoryError) as err:  # bad input
+        print(f"swimbench: error: {one_line(err)}", file=sys.stderr)
         return 2
+    except OSError as err:  # the machine refused something after the checks passed
+        print(f"swimbench: error: {one_line(err)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("swimbench: interrupted", file=sys.stderr)
         return 130

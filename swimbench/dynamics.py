@@ -64,9 +64,14 @@ class Dynamics:
 
         :return: (applied action after both clips, world-x displacement in m), arrays of shape
             (n, n_joints) and (n,). Both are fresh arrays.
-        :raises ValueError: for a NaN or infinite action; nothing is advanced.
+        :raises ValueError: for an action of another shape, or a NaN or infinite one; nothing is
+            advanced.
         """
-        self._action[...] = np.reshape(action, self._action.shape)
+        action = np.asarray(action, dtype=float)
+        if action.size != self._action.size:
+            raise ValueError(f"action must hold {self._action.shape[1]} joint velocities per "
+                             f"swimmer, shape {self._action.shape}, got shape {action.shape}")
+        self._action[...] = action.reshape(self._action.shape)
         if not np.isfinite(self._action).all():
             raise ValueError("action must be finite (got NaN or infinity)")
         nx = self.state.shape[1]

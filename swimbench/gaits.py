@@ -15,6 +15,13 @@ JSON form (what ``swimbench optimise`` writes, what ``swimbench evaluate`` and B
 
 Extra keys (results, provenance) are allowed and ignored; a file may also hold the gait under a
 ``"gait"`` key, as the optimiser's result files do.
+
+A gait file is scored, or used as a BGPS baseline, only if the environment plays it as written
+(:func:`load_gait`, :func:`check_playable`): it starts at the protocol's alpha0 (a gait policy
+outputs velocities from that fixed start, so an offset c0 that moves alpha(0) would be silently
+shifted away) and stays within the joint and speed limits at every step (else the environment's
+clips would turn it into some other policy). Anything else is refused with one line that names the
+file, the quantity, how far over and when.
 """
 
 from __future__ import annotations
@@ -27,6 +34,10 @@ from pathlib import Path
 import numpy as np
 
 from swimbench.io import write_json
+from swimbench.protocol import ALPHA0, ALPHA_MAX, DT, EPISODE_STEPS, V_MAX
+
+#: The most harmonics a gait of the benchmark has (the optimiser's and the configs' bound).
+MAX_HARMONICS = 10
 
 
 @dataclass(frozen=True)
@@ -114,6 +125,41 @@ class FourierGait:
         except (OSError, json.JSONDecodeError) as err:
             raise ValueError(f"cannot read gait file {path}: {err}") from None
         return cls.from_dict(data)
+
+
+def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int = EPISODE_STEPS,
+                   alpha0=ALPHA0, alpha_max: float = ALPHA_MAX, v_max: float = V_MAX,
+                   tol: float = 1e-6) -> FourierGait:
+    """``gait`` if the environment plays it exactly as written over ``steps`` steps, else a
+    ValueError naming ``source``: two joints, alpha(0) = alpha0 (rad), |alpha(t_k)| <= alpha_max
+    (rad) and secant speeds |a_k| <= v_max (rad/s), each to ``tol``."""
+    alpha0 = np.asarray(alpha0, dtype=float)
+    if gait.n_joints != len(alpha0):
+        raise ValueError(f"{source}: the gait has {gait.n_joints} joints; the swimmer has "
+                         f"{len(alpha0)}")
+    start = gait(0.0)
+    if np.max(np.abs(start - alpha0)) > tol:
+        raise ValueError(f"{source}: the gait starts at alpha(0) = ({start[0]:.4g}, {start[1]:.4g}) "
+                         f"rad, but every episode starts at alpha0 = ({alpha0[0]:.4g}, "
+                         f"{alpha0[1]:.4g}); choose c0 so that alpha(0) = alpha0")
+    t = np.arange(steps + 1) * dt
+    alpha = gait(t)
+    k, j = np.unravel_index(np.argmax(np.abs(alpha)), alpha.shape)
+    if abs(alpha[k, j]) > alpha_max + tol:
+        raise ValueError(f"{source}: alpha_{j + 1} reaches {alpha[k, j]:.4g} rad at t = {t[k]:g} s, "
+                         f"beyond the joint limit {alpha_max:g} rad")
+    speed = np.abs(np.diff(alpha, axis=0)) / dt
+    k, j = np.unravel_index(np.argmax(speed), speed.shape)
+    if speed[k, j] > v_max + tol:
+        raise ValueError(f"{source}: alpha_{j + 1} moves at {speed[k, j]:.4g} rad/s at "
+                         f"t = {t[k]:g} s, beyond the speed limit {v_max:g} rad/s")
+    return gait
+
+
+def load_gait(path) -> FourierGait:
+    """A gait file that the environment plays as written (:func:`check_playable`); raises
+    ValueError with one line naming the file otherwise."""
+    return check_playable(FourierGait.load(path), str(path))
 
 
 def bfg() -> FourierGait:

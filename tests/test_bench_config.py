@@ -86,10 +86,9 @@ def test_missing_config_file(tmp_path, capsys):
 
 
 def test_bad_workers_is_an_argument_error(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["bench", str(CONFIGS / "quick.toml"), "--workers", "0"])
-    assert exc.value.code == 2
-    assert "--workers" in capsys.readouterr().err
+    assert main(["bench", str(CONFIGS / "quick.toml"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--workers" in err and err.count("\n") == 1
 
 
 def test_report_of_a_folder_that_is_not_results(tmp_path, capsys):

@@ -242,10 +242,10 @@ def test_load_warm_start_formats(tmp_path):
 # -- the command line --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("args, message", [
-    (["--harmonics", "0"], "must be an integer >= 1"),
-    (["--harmonics", "-2"], "must be an integer >= 1"),
+    (["--harmonics", "0"], "must be an integer from 1 to 10"),
+    (["--harmonics", "-2"], "must be an integer from 1 to 10"),
     (["--harmonics", "2.5"], "is not an integer"),
-    (["--starts", "0"], "must be an integer >= 1"),
+    (["--starts", "0"], "must be an integer from 1 to 1,024"),
     (["--alpha-max", "0.5"], "initial shape is infeasible"),
     (["--alpha-max", "0.6"], "initial shape is infeasible"),
     (["--warm-start", "no-such-file.json"], "no such file"),

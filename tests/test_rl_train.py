@@ -139,7 +139,9 @@ def test_resume_after_kill(ppo_run, tmp_path):
 def test_bgps_starts_at_its_baseline(tmp_path):
     """The untrained residual is ~0, so the step-0 evaluation is the baseline gait's return
     (within 2 %, far inside the 20 % BGPS gains the paper reports), for BFG and for a gait file."""
-    gait = FourierGait(c0=[0.0, 0.0], a=[[0.5], [0.5 * np.cos(1.2)]],
+    # c0 puts alpha(0) at the protocol's alpha0, as a playable gait must
+    c0 = [0.6 - 0.5, 0.6 * np.cos(1.0) - 0.5 * np.cos(1.2)]
+    gait = FourierGait(c0=c0, a=[[0.5], [0.5 * np.cos(1.2)]],
                        b=[[0.0], [-0.5 * np.sin(1.2)]], omega=1.0, name="test-gait")
     gait_file = tmp_path / "fourier-low-distance-h1.json"
     gait.save(gait_file)
@@ -222,8 +224,8 @@ def one_line_error(capsys, argv) -> str:
 
 @pytest.mark.parametrize("argv, message", [
     (["--method", "sac"], "unknown method 'sac'"),
-    (["--method", "bgps", "--action-range", "0"], "action range must be a positive"),
-    (["--method", "bgps", "--action-range", "-0.15"], "action range must be a positive"),
+    (["--method", "bgps", "--action-range", "0"], "must be a positive number, at most 0.6"),
+    (["--method", "bgps", "--action-range", "-0.15"], "must be a positive number, at most 0.6"),
     (["--method", "ppo", "--steps", "1000"], "below one evaluation interval"),
     (["--method", "ppo", "--steps", "4096", "--eval-every", "5000"], "below one evaluation"),
     (["--method", "bgps", "--baseline", "no-such-gait.json"], "gait file not found"),

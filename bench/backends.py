@@ -16,7 +16,7 @@ class LocalBackend:
 
     name = "local"
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, out: str | None = None):
         self.workers = workers
         # Ending workers on Ctrl-C leaves the pool's queue semaphores to multiprocessing's
         # resource tracker, which frees them and warns; the warning is noise here.
@@ -24,7 +24,7 @@ class LocalBackend:
             sys.warnoptions.append("ignore::UserWarning:multiprocessing.resource_tracker")
         self.pool = ProcessPoolExecutor(max_workers=workers,
                                         mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=init_worker, initargs=(os.getpid(),))
+                                        initializer=init_worker, initargs=(os.getpid(), out))
 
     def submit(self, job: Job, out: str):
         return self.pool.submit(execute, job, out)
@@ -82,12 +82,14 @@ def _ray_execute(job: Job, out: str) -> dict:
     return execute(job, out)
 
 
-def make_backend(name: str, workers: int | None, address: str | None):
+def make_backend(name: str, workers: int | None, address: str | None, out=None):
+    """The backend ``name``; local workers hold ``out``'s workers lock (see
+    :func:`swimbench.bench.jobs.init_worker`)."""
     if name == "ray":
         return RayBackend(workers, address)
     if address is not None:
         raise ValueError("--address needs --backend ray")
-    return LocalBackend(workers or default_workers())
+    return LocalBackend(workers or default_workers(), None if out is None else str(out))
 
 
 def default_workers() -> int:

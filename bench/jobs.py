@@ -3,9 +3,13 @@ a learner. Each function writes its job's output file atomically and returns a s
 
 from __future__ import annotations
 
+import ctypes
+import fcntl
 import math
 import os
 import shutil
+import signal
+import sys
 import threading
 import time
 from dataclasses import replace
@@ -23,13 +27,33 @@ from swimbench.optim import optimise_ceiling, optimise_fourier, write_result
 from swimbench.rl.runs import CURVE, run_state
 from swimbench.rl.train import LearnConfig, train
 
+PR_SET_PDEATHSIG = 1  #: prctl(2): the signal the kernel sends this process when its parent dies
 
-def init_worker(parent_pid: int) -> None:
+#: the open workers-lock file of this worker process (kept open, so locked, for its lifetime)
+_WORKER_LOCK = None
+
+
+def init_worker(parent_pid: int, out: str | None = None) -> None:
     """Worker set-up: one thread for OpenMP/MKL (the workers are the parallelism; torch gets
-    ``set_num_threads(1)`` before the first learning job, see :func:`execute`), and exit if the
-    parent dies (a killed bench must not leave trials running unseen)."""
+    ``set_num_threads(1)`` before the first learning job, see :func:`execute`); die with the
+    parent (a killed bench must not leave trials running unseen: on Linux the kernel sends
+    SIGKILL the moment the parent dies, elsewhere a thread checks every second); and hold the
+    results directory's workers lock (shared) for life, so that a new bench on ``out`` waits until
+    every worker of an old one is gone."""
+    global _WORKER_LOCK
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"
+    if out is not None:
+        _WORKER_LOCK = open(Path(out) / layout.WORKERS_LOCK_FILE, "a")
+        fcntl.flock(_WORKER_LOCK, fcntl.LOCK_SH)
+    if not parent_pid:
+        return
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() != parent_pid:  # the parent died before prctl took effect
+            os._exit(1)
+        return
 
     def watch():
         while True:
@@ -37,8 +61,7 @@ def init_worker(parent_pid: int) -> None:
                 os._exit(1)
             time.sleep(1.0)
 
-    if parent_pid:
-        threading.Thread(target=watch, daemon=True).start()
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def learn_config(job: Job, out):

@@ -21,12 +21,31 @@ core.
 
 from __future__ import annotations
 
+import fcntl
 from pathlib import Path
 
 from swimbench.bench.config import BenchConfig
 
 BENCH_FILE = "bench.json"
 CALIBRATION_FILE = "calibration.json"
+#: held exclusively by a running ``swimbench bench`` for its whole session
+LOCK_FILE = ".bench.lock"
+#: held (shared) by each of its worker processes for as long as it lives
+WORKERS_LOCK_FILE = ".bench.workers.lock"
+
+
+def bench_running(out) -> bool:
+    """Whether a ``swimbench bench`` is writing into ``out`` now (it holds :data:`LOCK_FILE`)."""
+    path = Path(out) / LOCK_FILE
+    if not path.exists():
+        return False
+    with open(path) as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return False
 
 
 def method_ids(config: BenchConfig) -> list[str]:

@@ -18,6 +18,9 @@ from swimbench.bench.schedule import Outcome, format_duration, run_jobs
 from swimbench.bench.plan import Job, plan
 from swimbench.io import read_json, versions, write_json
 
+#: how long a new bench waits for the workers of a killed one to be gone, s
+WORKER_GRACE_S = 10.0
+
 def machine() -> dict:
     """Where the results were made: CPU model, cores, memory, OS."""
     cpu = platform.processor() or platform.machine()
@@ -64,10 +67,13 @@ def open_results(config: BenchConfig, out: Path) -> dict:
 
 
 class ResultsLock:
-    """An exclusive lock on a results directory, so two benches never run the same trial."""
+    """An exclusive lock on a results directory, so two benches never run the same trial: taken
+    only once no worker of an earlier bench lives (each holds the workers lock while it runs; they
+    die with their parent, so after a kill this waits at most ``WORKER_GRACE_S``)."""
 
     def __init__(self, out: Path):
-        self.path = out / ".bench.lock"
+        self.path = out / layout.LOCK_FILE
+        self.workers = out / layout.WORKERS_LOCK_FILE
 
     def __enter__(self):
         self.fh = open(self.path, "w")
@@ -76,6 +82,19 @@ class ResultsLock:
         except BlockingIOError:
             self.fh.close()
             raise ValueError(f"another swimbench bench is running on {self.path.parent}") from None
+        with open(self.workers, "a") as fh:
+            deadline = time.monotonic() + WORKER_GRACE_S
+            while True:
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if time.monotonic() > deadline:
+                        self.__exit__()
+                        raise ValueError(f"a worker of an earlier swimbench bench on "
+                                         f"{self.path.parent} is still running") from None
+                    time.sleep(0.05)
+            fcntl.flock(fh, fcntl.LOCK_UN)
         return self
 
     def __exit__(self, *exc):
@@ -92,6 +111,14 @@ def describe(jobs: list[Job], out: Path) -> str:
     return "; ".join(f"{kind} {n} ({d} done)" for kind, (n, d) in kinds.items())
 
 
+def check_finished(jobs: list[Job], out: Path) -> None:
+    """Every output that marks a job finished must be a readable result: a damaged one is named
+    before any work starts (ValueError), never counted as finished."""
+    for job in jobs:
+        if job.done(out):
+            read_json(job.output(out))
+
+
 def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: str = "local",
               address: str | None = None, dry_run: bool = False,
               progress: bool | None = None) -> int:
@@ -102,9 +129,10 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
     with ResultsLock(out):
         bench = open_results(config, out)
         jobs = plan(config)
+        check_finished(jobs, out)
         print(f"{config.name} ({config.source}) -> {out}")
         print(f"jobs: {describe(jobs, out)}")
-        runner = make_backend(backend, workers, address)
+        runner = make_backend(backend, workers, address, out)
         started = time.time()
         session = {"started": time.strftime("%Y-%m-%d %H:%M:%S"), "backend": runner.name,
                    "workers": runner.workers}

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from swimbench.arguments import output_file
+from swimbench.bench.layout import bench_running
 
 
 def cmd_report(args) -> int:
@@ -17,6 +19,9 @@ def cmd_report(args) -> int:
         raise ValueError(f"{results}: no such results directory")
     output = output_file(args.output or results / "report.pdf", "-o", (".pdf",))
     written = write_report(results, output)
+    if bench_running(results):
+        print(f"swimbench: warning: a bench is still writing {results}; the report is partial "
+              f"(the trials finished so far)", file=sys.stderr)
     for path in written:
         print(f"wrote {path}")
     return 0

@@ -140,6 +140,10 @@ def page_title(res: Results, cells: list[Cell]):
              va="top")
     fig.text(0.05, 0.835, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
                          f"    built {time.strftime('%Y-%m-%d %H:%M')}", fontsize=8, color="0.3")
+    if res.running:
+        fig.text(0.05, 0.815, "PARTIAL: a swimbench bench was still writing these results when "
+                              "the report was built; it shows the trials finished by then.",
+                 fontsize=9, color="tab:red", weight="bold")
     low, high = make_swimmer("low"), make_swimmer("high")
     rules = [
         "PROTOCOL (the paper protocol, docs/design.md)",

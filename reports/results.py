@@ -6,7 +6,6 @@ Only finished trials are ever counted; a trial with no finished file is "not run
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,17 +13,16 @@ import numpy as np
 
 from swimbench.bench.config import BenchConfig, from_dict
 from swimbench.bench.layout import (BENCH_FILE, ceiling_path, evaluation_path, fourier_path,
-                                    is_learned, method_ids, method_label, run_dir)
-from swimbench.io import read_columns
+                                    bench_running, is_learned, method_ids, method_label, run_dir)
+from swimbench.io import read_columns, read_json
+
 
 def _read(path: Path):
     """A finished result file's contents, or None if it is not there."""
     try:
-        return json.loads(path.read_text())
+        return read_json(path)
     except FileNotFoundError:
         return None
-    except json.JSONDecodeError as err:  # never written by swimbench (its writes are atomic)
-        raise ValueError(f"{path}: not a valid JSON result file ({err})") from None
 
 
 @dataclass
@@ -57,6 +55,7 @@ class Results:
     fourier: dict = field(default_factory=dict)       # (swimmer, task, N) -> dict | None
     ceiling: dict = field(default_factory=dict)       # (swimmer, task) -> dict | None
     trials: dict = field(default_factory=dict)        # (swimmer, task, method_id) -> [Trial]
+    running: bool = False  # a bench was still writing the directory when it was read
 
     @property
     def methods(self) -> list[str]:
@@ -91,7 +90,7 @@ def load_results(out) -> Results:
     if bench is None:
         raise ValueError(f"{out}: not a results directory of swimbench bench (no {BENCH_FILE})")
     config = from_dict(bench["config"], source=str(out / BENCH_FILE))
-    res = Results(out=out, config=config, bench=bench)
+    res = Results(out=out, config=config, bench=bench, running=bench_running(out))
     for swimmer, task in config.problems:
         for method in ("bfg", "optimal"):
             res.evaluations[(method, swimmer, task)] = _read(

@@ -54,7 +54,14 @@ def write_json(path, data) -> Path:
 
 
 def read_json(path):
-    return json.loads(Path(path).read_text())
+    """A JSON file's contents. A missing file raises FileNotFoundError; a file that is not valid
+    JSON (swimbench never leaves one: its writes are atomic) raises ValueError naming the file."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: not a valid JSON file ({err}); it was not written by "
+                         f"swimbench (or was damaged): remove it to redo its work") from None
 
 
 def read_columns(path) -> dict[str, np.ndarray] | None:

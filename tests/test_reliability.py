@@ -1,0 +1,326 @@
+"""Bad input, bad output paths and interrupted runs, as a hostile user meets them.
+
+Every bad input of the table gets exit code 2 and exactly one line on stderr that names the culprit,
+no traceback, and leaves no file behind (the README's reliability section lists the cases). Then
+the behaviours around killed runs: workers die with their bench, a new bench waits for an old one's
+workers, a trial cut off after its first checkpoint is resumed by the bench (not counted as
+finished, not restarted), a damaged result file is named before any work, and a report of a
+directory that a bench is still writing says it is partial.
+"""
+
+import fcntl
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from benchutil import CONFIGS, bench_command, run_bench, write_config
+
+from swimbench.bench import layout
+from swimbench.bench.config import ConfigError, load_config
+from swimbench.bench.runner import ResultsLock, open_results
+from swimbench.cli import main
+from swimbench.env import SwimmerEnv
+from swimbench.gaits import FourierGait, bfg, check_playable
+from swimbench.model import make_swimmer
+from swimbench.protocol import ALPHA0
+from swimbench.reports.results import load_results
+from swimbench.rl.phase_ddpg import PhaseDDPGArgs
+from swimbench.rl.train import LearnConfig, train
+from swimbench.vec_env import SwimmerVecEnv
+
+#: a tiny grid: one PPO trial of two updates with a checkpoint after the first, no optimisation
+TINY = dict(name="tiny", swimmers=["low"], tasks=["distance"], seeds=1, methods=["ppo"],
+            optimise=dict(sweep=[], starts=1, ceiling=False, ceiling_from_policies=False),
+            learn=dict(steps=4096, eval_every=2048, checkpoint_every=2048))
+
+
+def _gait(c0, a, b=None, omega=1.0) -> FourierGait:
+    a = np.asarray(a, dtype=float)
+    return FourierGait(c0=c0, a=a, b=np.zeros_like(a) if b is None else b, omega=omega)
+
+
+@pytest.fixture
+def inputs(tmp_path, monkeypatch):
+    """A working folder of bad inputs; the commands run in it."""
+    monkeypatch.chdir(tmp_path)
+    p = tmp_path
+    # starts at alpha0, then swings 60 rad: beyond the joint limit
+    _gait([ALPHA0[0] - 60, ALPHA0[1]], [[60.0], [0.0]]).save(p / "big-gait.json")
+    # within the joint box, but at 3 rad/s: beyond the speed limit
+    _gait([ALPHA0[0] - 0.3, ALPHA0[1]], [[0.3], [0.0]], omega=10.0).save(p / "fast-gait.json")
+    # BFG with an offset: alpha(0) is not alpha0
+    g = bfg()
+    FourierGait(c0=[0.2, 0.0], a=g.a, b=g.b, omega=g.omega).save(p / "offset-gait.json")
+    _gait([0.0, 0.0, 0.0], [[0.1], [0.1], [0.1]]).save(p / "three-joint.json")
+    (p / "corrupt.json").write_text('{"type": "fourier", "omega": ')
+    (p / "afile").write_text("a file, not a folder\n")
+    (p / "adir").mkdir()
+    (p / "adir.png").mkdir()
+    (p / "empty.toml").write_text("")
+    (p / "truncated.toml").write_text('name = "cut"\nswimmers = ["low"]\ntasks = ["distance"]\n'
+                                      'seeds = 1\n')
+    (p / "bad-extends.toml").write_text('extends = "no-such-base.toml"\n')
+    write_config(p / "tiny.toml", **TINY)
+    # a results directory whose one finished trial has a damaged metrics.json
+    res = p / "damaged"
+    open_results(load_config(p / "tiny.toml"), res)
+    run = layout.run_dir(res, "low", "distance", "ppo", 0)
+    run.mkdir(parents=True)
+    (run / "metrics.json").write_text("{not json")
+    (p / "notresults").mkdir()
+    return p
+
+
+#: (arguments, what the error line must name)
+CASES = {
+    "evaluate: missing gait file": (["evaluate", "missing.json"], "missing.json"),
+    "evaluate: gait beyond the joint limit": (["evaluate", "big-gait.json"], "joint limit"),
+    "evaluate: gait beyond the speed limit": (["evaluate", "fast-gait.json"], "speed limit"),
+    "evaluate: gait not starting at alpha0": (["evaluate", "offset-gait.json"], "alpha0"),
+    "evaluate: gait with three joints": (["evaluate", "three-joint.json"], "3 joints"),
+    "evaluate: corrupt gait file": (["evaluate", "corrupt.json"], "corrupt.json"),
+    "evaluate: unknown swimmer": (["evaluate", "bfg", "--swimmer", "medium"], "--swimmer"),
+    "evaluate: --json under a file": (["evaluate", "bfg", "--json", "afile/out.json"], "afile"),
+    "evaluate: --json onto a folder": (["evaluate", "bfg", "--json", "adir"], "is a folder"),
+    "plot: no image suffix": (["plot", "curvature", "-o", "noext"], "ending in"),
+    "plot: -o under a file": (["plot", "curvature", "-o", "afile/x.png"], "afile"),
+    "plot: -o onto a folder": (["plot", "curvature", "-o", "adir.png"], "is a folder"),
+    "plot: dpi too large": (["plot", "curvature", "-o", "x.png", "--dpi", "1e9"], "--dpi"),
+    "plot: joint limit too large": (["plot", "curvature", "-o", "x.png", "--alpha-max", "100"],
+                                    "--alpha-max"),
+    "plot: unknown map": (["plot", "spiral", "-o", "x.png"], "spiral"),
+    "optimise: harmonics too large": (["optimise", "--harmonics", "1000000000"], "--harmonics"),
+    "optimise: no starts": (["optimise", "--starts", "0"], "--starts"),
+    "optimise: negative seed": (["optimise", "--seed", "-1"], "--seed"),
+    "optimise: too many jobs": (["optimise", "--jobs", "100000"], "--jobs"),
+    "optimise: no iterations": (["optimise", "--max-iter", "0"], "--max-iter"),
+    "optimise: zero speed limit": (["optimise", "--v-max", "0"], "--v-max"),
+    "optimise: --out is a file": (["optimise", "--out", "afile"], "afile"),
+    "optimise: --out under a file": (["optimise", "--out", "afile/sub"], "afile"),
+    "optimise: corrupt warm start": (["optimise", "--ceiling", "--warm-start", "corrupt.json"],
+                                     "corrupt.json"),
+    "learn: unknown method": (["learn", "--method", "sac"], "sac"),
+    "learn: steps without bound": (["learn", "--method", "ppo", "--steps", "1e30"], "--steps"),
+    "learn: action range beyond 0.6": (["learn", "--method", "bgps", "--action-range", "10"],
+                                       "--action-range"),
+    "learn: baseline beyond the joint limit": (
+        ["learn", "--method", "bgps", "--baseline", "big-gait.json"], "joint limit"),
+    "learn: baseline with three joints": (
+        ["learn", "--method", "bgps", "--baseline", "three-joint.json"], "3 joints"),
+    "learn: --out is a file": (["learn", "--method", "ppo", "--out", "afile"], "afile"),
+    "learn: negative seed": (["learn", "--method", "ppo", "--seed", "-3"], "--seed"),
+    "learn: too many swimmers": (["learn", "--method", "ppo", "--n-envs", "100000"], "--n-envs"),
+    "learn: zero eval interval": (["learn", "--method", "ppo", "--eval-every", "0"],
+                                  "--eval-every"),
+    "bench: empty config": (["bench", "empty.toml", "--dry-run"], "missing key 'name'"),
+    "bench: truncated config": (["bench", "truncated.toml", "--dry-run"], "missing key 'methods'"),
+    "bench: missing config": (["bench", "missing.toml"], "missing.toml"),
+    "bench: extends a missing file": (["bench", "bad-extends.toml"], "no-such-base.toml"),
+    "bench: --out is a file": (["bench", "tiny.toml", "--out", "afile", "--dry-run"], "afile"),
+    "bench: no workers": (["bench", "tiny.toml", "--workers", "0"], "--workers"),
+    "bench: damaged finished trial": (["bench", "tiny.toml", "--out", "damaged", "--dry-run"],
+                                      "metrics.json"),
+    "report: missing folder": (["report", "missing-dir"], "missing-dir"),
+    "report: not a results folder": (["report", "notresults"], "bench.json"),
+    "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),
+    "report: -o under a file": (["report", "damaged", "-o", "afile/r.pdf"], "afile"),
+    "report: damaged result file": (["report", "damaged", "-o", "r.pdf"], "metrics.json"),
+    "no such command": (["nosuch"], "nosuch"),
+    "no command": ([], "COMMAND"),
+}
+
+
+def _files(folder: Path) -> set[Path]:
+    """Every file under ``folder`` but the bench's lock files (empty, and never taken for
+    results)."""
+    locks = {layout.LOCK_FILE, layout.WORKERS_LOCK_FILE}
+    return {p for p in folder.rglob("*") if p.is_file() and p.name not in locks}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_input_is_one_line_exit_2_and_leaves_nothing(case, inputs, capsys):
+    argv, culprit = CASES[case]
+    before = _files(inputs)
+    code = main(argv)
+    out, err = capsys.readouterr()
+    assert code == 2, (case, out, err)
+    assert err.count("\n") == 1 and err.startswith("swimbench: error: "), err
+    assert culprit in err, err
+    assert "Traceback" not in err + out
+    assert _files(inputs) == before, "a bad input left files behind"
+
+
+def test_the_table_covers_every_subcommand():
+    commands = {argv[0] for argv, _ in CASES.values() if argv}
+    assert commands >= {"evaluate", "plot", "optimise", "learn", "bench", "report"}
+    assert len(CASES) >= 40
+
+
+@pytest.mark.parametrize("case", ["learn: steps without bound", "bench: empty config",
+                                  "evaluate: gait beyond the joint limit"])
+def test_a_real_process_prints_the_same_one_line(case, inputs):
+    argv, culprit = CASES[case]
+    proc = subprocess.run([sys.executable, "-m", "swimbench.cli", *argv], capture_output=True,
+                          text=True, cwd=inputs)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and culprit in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+#: Python API calls with bad input: (call, what the ValueError must name)
+API_CASES = {
+    "env step with three joint velocities": (lambda p: SwimmerEnv().step(np.zeros(3)), "(3,)"),
+    "unknown fluid": (lambda p: make_swimmer("medium"), "medium"),
+    "vector env with no steps": (lambda p: SwimmerVecEnv(2, max_steps=0), "max_steps"),
+    "vector env starting outside the joint box": (
+        lambda p: SwimmerVecEnv(2, alpha0=(1.5, 0.0)), "joint limit"),
+    "env with a negative energy weight": (lambda p: SwimmerEnv(beta=-1.0), "beta"),
+    "corrupt gait file": (lambda p: FourierGait.load(p / "corrupt.json"), "corrupt.json"),
+    "gait not starting at alpha0": (
+        lambda p: check_playable(FourierGait.load(p / "offset-gait.json"), "offset-gait.json"),
+        "alpha0"),
+    "empty config file": (lambda p: load_config(p / "empty.toml"), "empty.toml"),
+    "BGPS baseline beyond the joint limit": (
+        lambda p: LearnConfig("bgps", "low", "distance", baseline=str(p / "big-gait.json")),
+        "joint limit"),
+    "learning budget of zero": (lambda p: LearnConfig("ppo", "low", "distance", steps=0),
+                                "steps"),
+}
+
+
+@pytest.mark.parametrize("case", list(API_CASES))
+def test_python_api_bad_input_is_a_one_line_value_error(case, inputs):
+    call, culprit = API_CASES[case]
+    with pytest.raises(ValueError) as err:
+        call(inputs)
+    message = str(err.value)
+    assert "\n" not in message and culprit in message, message
+    if "config" in case:
+        assert isinstance(err.value, ConfigError)
+
+
+def test_phase_ddpg_default_period_is_the_bfg_period():
+    """The phase of phase-DDPG's networks runs at the baseline gait's period, 2 pi s."""
+    assert PhaseDDPGArgs().period == pytest.approx(bfg().period)
+    assert bfg().period == pytest.approx(2 * math.pi)
+
+
+# -- interrupted runs --------------------------------------------------------------------------
+
+def test_bench_resumes_a_trial_cut_off_after_its_first_checkpoint(tmp_path):
+    """A run folder with a checkpoint and no metrics.json is unfinished: the bench resumes it from
+    the checkpoint (its curve up to there is kept as written) and finishes it."""
+    config = write_config(tmp_path / "tiny.toml", **TINY)
+    out = tmp_path / "results"
+    run = layout.run_dir(out, "low", "distance", "ppo", 0)
+    learn = LearnConfig("ppo", "low", "distance", steps=4096, eval_every=2048,
+                        checkpoint_every=2048, optimum_dir=str(out / "optimise"))
+    from swimbench.rl import ppo
+
+    original = ppo.PPOAgent.learn
+    calls = []
+
+    def learn_then_die(self, steps):
+        if calls:  # the second update, after the checkpoint at 2048 steps
+            raise KeyboardInterrupt
+        calls.append(steps)
+        original(self, steps)
+
+    ppo.PPOAgent.learn = learn_then_die
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train(learn, run, progress=False)
+    finally:
+        ppo.PPOAgent.learn = original
+    assert (run / "checkpoint" / "latest.json").is_file() and not (run / "metrics.json").exists()
+    partial = (run / "curve.csv").read_text().splitlines()
+    proc = run_bench(config, out, "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "learn 1 (0 done)" in proc.stdout
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["steps"] == 4096
+    curve = (run / "curve.csv").read_text().splitlines()
+    assert curve[:len(partial)] == partial  # resumed: the rows before the cut are untouched
+    assert len(curve) == len(partial) + 1
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (dead, waiting to be reaped)."""
+    try:
+        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for status in Path("/proc").glob("[0-9]*/status"):
+        try:
+            text = status.read_text()
+        except OSError:
+            continue
+        if f"\nPPid:\t{pid}\n" in text:
+            kids.append(int(status.parent.name))
+    return kids
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_killed_bench_takes_its_workers_with_it_and_a_rerun_finishes(tmp_path):
+    config = write_config(tmp_path / "tiny.toml", **{**TINY, "learn": dict(
+        steps=40_960, eval_every=2048, checkpoint_every=2048)})
+    out = tmp_path / "results"
+    proc = subprocess.Popen(bench_command(config, out, "--workers", "1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    curve = layout.run_dir(out, "low", "distance", "ppo", 0) / "curve.csv"
+    deadline = time.monotonic() + 120
+    while not curve.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert curve.exists(), "the trial never started"
+    workers = [p for p in _children(proc.pid) if p != proc.pid]
+    assert workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    def alive():
+        return [w for w in workers if _running(w)]
+
+    gone_by = time.monotonic() + 0.3  # the kernel kills them at once; a polling thread took ~1 s
+    while time.monotonic() < gone_by and alive():
+        time.sleep(0.01)
+    assert not alive(), "a worker outlived its bench by more than 0.3 s"
+    again = run_bench(config, out, "--workers", "1")
+    assert again.returncode == 0, again.stderr
+    assert json.loads((curve.parent / "metrics.json").read_text())["steps"] == 40_960
+
+
+def test_a_new_bench_waits_for_the_workers_of_an_old_one(tmp_path, monkeypatch):
+    """While a worker holds the workers lock, no bench may take the results directory."""
+    from swimbench.bench import runner
+
+    monkeypatch.setattr(runner, "WORKER_GRACE_S", 0.2)
+    with open(tmp_path / layout.WORKERS_LOCK_FILE, "a") as worker:
+        fcntl.flock(worker, fcntl.LOCK_SH)
+        with pytest.raises(ValueError, match="still running"):
+            with ResultsLock(tmp_path):
+                pass
+    with ResultsLock(tmp_path):  # the worker is gone: the lock is free
+        assert layout.bench_running(tmp_path)
+    assert not layout.bench_running(tmp_path)
+
+
+def test_a_report_of_a_running_bench_says_it_is_partial(inputs):
+    from swimbench.reports.report import page_title
+
+    results = inputs / "notresults"
+    open_results(load_config(inputs / "tiny.toml"), results)
+    assert not load_results(results).running
+    with ResultsLock(results):
+        res = load_results(results)
+        assert res.running
+        texts = [t.get_text() for t in page_title(res, []).texts]
+        assert any(t.startswith("PARTIAL") for t in texts)

@@ -20,6 +20,7 @@ from swimbench.model import make_swimmer
 from swimbench.protocol import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, PAPER_BFG, V_MAX,
                                 check_swimmer, check_task, energy_penalty, reward)
 
+
 class Dynamics:
     """State and step of ``n`` swimmers under the paper protocol.
 
@@ -28,12 +29,16 @@ class Dynamics:
     :param dt: step length, s.
     :param alpha_max: joint angle limit, rad.
     :param v_max: joint speed limit, rad/s.
+    :param per_swimmer: give every swimmer its own parameter vector (``params`` is then (n, 4),
+        filled with ``swimmer.params``; a perturbed environment redraws it at reset).
 
-    ``state`` is (n, 5): x (m), y (m), theta (rad), alpha_1, alpha_2 (rad).
+    ``state`` is (n, 5): x (m), y (m), theta (rad), alpha_1, alpha_2 (rad). ``params`` is the
+    mechanism's parameter vector (l, K_xx, K_yy, K_thetatheta) the kernel reads, (4,) or (n, 4);
+    change it in place.
     """
 
     def __init__(self, swimmer, n: int = 1, *, dt: float = DT, alpha_max: float = ALPHA_MAX,
-                 v_max: float = V_MAX):
+                 v_max: float = V_MAX, per_swimmer: bool = False):
         for name, value in (("dt", dt), ("alpha_max", alpha_max), ("v_max", v_max)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
@@ -44,10 +49,11 @@ class Dynamics:
         self.state = np.zeros((self.n, 3 + nj))
         self._action = np.zeros((self.n, nj))
         self._out = np.zeros((self.n, 3 + 2 * nj))  # next state, then the applied action
-        self._params = np.ascontiguousarray(swimmer.params)
+        self.params = np.ascontiguousarray(
+            np.tile(swimmer.params, (self.n, 1)) if per_swimmer else swimmer.params)
         self._limits = np.array([self.dt, self.alpha_max, self.v_max])
         k = kernels.kernels(nj).step_kernel
-        self._advance = k.bind(self.state, self._action, self._limits, self._params, n=self.n,
+        self._advance = k.bind(self.state, self._action, self._limits, self.params, n=self.n,
                                out=self._out)
 
     def reset(self, alpha0=ALPHA0) -> None:

@@ -9,6 +9,7 @@ from swimbench import protocol
 from swimbench.drawing import draw_swimmer
 from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.model import Swimmer, make_swimmer
+from swimbench.perturbations import Disturber, Perturbation
 from swimbench.protocol import ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
 
 
@@ -66,7 +67,24 @@ class SwimmerEnv(gym.Env):
 
     g = (0, 0, 0), t = 0 and alpha = (0.6, 0.6 cos 1), the BFG gait's shape at t = 0, so every
     method starts from the same state. The environment is deterministic; ``seed`` only seeds the
-    action space.
+    action space, unless a perturbation is given.
+
+    ## Perturbations (the robustness track; off by default)
+
+    ``perturbation={"start": l1, "action_noise": l2, "mismatch": l3, "shove": l4}`` (levels in
+    [0, 1], any subset; :class:`swimbench.perturbations.Perturbation`) adds seeded disturbances
+    drawn from the environment's generator, so ``reset(seed=k)`` fixes them:
+
+    * ``start``: initial shape drawn between alpha0 and a uniform point of the joint box, heading
+      uniform in [-l1 pi, l1 pi];
+    * ``action_noise``: N(0, (l2 v_max)^2) added to each joint velocity every step, before the clips
+      (the energy penalty is charged on the applied, noisy action);
+    * ``mismatch``: at reset, link length and drag ratio (low Re) or link length, aspect ratio and
+      fluid density (high Re) drawn from [1 - l3, 1 + l3] x nominal; the distance scale s stays the
+      nominal fluid's;
+    * ``shove``: once, at a step drawn from the middle half of the episode, the heading jumps by
+      l4 pi/2 (random sign) and the shape by l4 alpha_max u, u uniform in [-1, 1]^2, clipped to the
+      joint box.
 
     ## Episode Truncation
 
@@ -78,6 +96,7 @@ class SwimmerEnv(gym.Env):
     * ``task``: ``"distance"`` or ``"energy"``.
     * ``dt`` (0.04 s), ``max_steps`` (1000), ``alpha_max`` (1.0 rad), ``v_max`` (1.2 rad/s),
       ``beta`` (0.1), ``alpha0`` ((0.6, 0.6 cos 1) rad).
+    * ``perturbation``: ``None`` (the paper's protocol) or levels as above.
     * ``render_mode``: ``None`` or ``"rgb_array"`` (the links and the path of link 1's centre).
 
     ``info`` holds ``displacement_m`` (world x displacement of this step, m), ``distance_m`` (since
@@ -94,7 +113,8 @@ class SwimmerEnv(gym.Env):
 
     ## Version History
 
-    * v0: first version, the paper protocol.
+    * v0: first version, the paper protocol; the optional ``perturbation`` (default off) adds the
+      robustness track's disturbances without changing the unperturbed environment.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
@@ -102,15 +122,20 @@ class SwimmerEnv(gym.Env):
     def __init__(self, swimmer: str | Swimmer = "low", task: str = "distance", *, dt: float = DT,
                  max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
                  v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0,
+                 perturbation: Perturbation | dict | None = None,
                  render_mode: str | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use None or 'rgb_array'")
         self.task = protocol.check_task(task)
         self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
                                               v_max=v_max, beta=beta, alpha0=alpha0)
+        self.perturbation = Perturbation.make(perturbation)
         self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
-        self.dynamics = Dynamics(self.swimmer, 1, dt=dt, alpha_max=alpha_max, v_max=v_max)
+        self.dynamics = Dynamics(self.swimmer, 1, dt=dt, alpha_max=alpha_max, v_max=v_max,
+                                 per_swimmer=bool(self.perturbation.mismatch))
         self.dynamics.reset(self.alpha0)
+        self._disturber = (Disturber(self.perturbation, self.dynamics, self.alpha0, max_steps)
+                           if self.perturbation.active else None)
         self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = render_mode
@@ -131,18 +156,24 @@ class SwimmerEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.dynamics.reset(self.alpha0)
+        if self._disturber is not None:
+            self._disturber.reset(self.np_random)
         self._steps = 0
         self._distance = 0.0
         self._path = [(0.0, 0.0)]
         return self._obs(), {}
 
     def step(self, action):
+        if self._disturber is not None:
+            action = self._disturber.action(self.np_random, np.asarray(action, dtype=float))
         applied, dx = self.dynamics.step(action)
         applied, dx = applied[0], float(dx[0])
         penalty = float(protocol.energy_penalty(applied, self.beta))
         reward = protocol.reward(dx, penalty, scale=self.scale, task=self.task)
         self._steps += 1
         self._distance += dx
+        if self._disturber is not None:
+            self._disturber.after_step(self.np_random, self._steps)
         if self.render_mode is not None:
             self._path.append((float(self.dynamics.state[0, 0]), float(self.dynamics.state[0, 1])))
         info = {"displacement_m": dx, "distance_m": self._distance, "energy_penalty": penalty,

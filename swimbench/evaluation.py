@@ -13,13 +13,16 @@ import swimbench  # noqa: F401  (registers the environment)
 
 
 def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool = False,
-                **env_kwargs) -> dict:
+                seed: int = 0, **env_kwargs) -> dict:
     """Play ``policy`` for one episode of ``gym.make("swimbench/Swimmer-v0", ...)``.
 
     :param policy: callable observation (4,) -> action (2,) in rad/s, or an object with an SB3-style
         ``predict(obs, deterministic=True)``.
     :param swimmer: ``"low"``, ``"high"`` or a :class:`swimbench.model.Swimmer`.
     :param task: ``"distance"`` or ``"energy"``.
+    :param seed: the reset seed; it matters only with a ``perturbation`` in ``env_kwargs`` (the
+        unperturbed environment is deterministic). A policy with a ``reset()`` method (a stateful
+        controller) is reset before the episode.
     :param record: also return the observations (steps + 1, 4), the applied actions (steps, 2) and
         the world poses g = (x, y, theta) (steps + 1, 3).
     :return: dict with ``return``, ``distance_m`` (world x travelled, m), ``penalty``
@@ -28,7 +31,9 @@ def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool =
     env = gym.make("swimbench/Swimmer-v0", swimmer=swimmer, task=task, **env_kwargs)
     act = policy if not hasattr(policy, "predict") else (
         lambda o: policy.predict(o, deterministic=True)[0])
-    obs, _ = env.reset(seed=0)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    obs, _ = env.reset(seed=seed)
     core = env.unwrapped
     total = penalty = 0.0
     observations, applied, poses = [obs], [], [core.dynamics.state[0, :3].copy()]

@@ -92,6 +92,14 @@ class FourierGait:
         phase = self.omega * t[..., None] * k  # S + (N,)
         return self.c0 + np.cos(phase) @ self.a.T + np.sin(phase) @ self.b.T
 
+    def velocity(self, t) -> np.ndarray:
+        """d alpha / dt (rad/s): scalar t -> (n_joints,); array t of shape S -> S + (n_joints,)."""
+        t = np.asarray(t, dtype=float)
+        k = np.arange(1, self.harmonics + 1)
+        phase = self.omega * t[..., None] * k
+        rate = self.omega * k
+        return (-np.sin(phase) * rate) @ self.a.T + (np.cos(phase) * rate) @ self.b.T
+
     def to_dict(self) -> dict:
         return {"type": "fourier", "name": self.name, "omega": self.omega, "c0": self.c0.tolist(),
                 "a": self.a.tolist(), "b": self.b.tolist()}

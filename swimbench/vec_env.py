@@ -20,6 +20,7 @@ from swimbench import protocol
 from swimbench.checks import require_int
 from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.model import Swimmer, make_swimmer
+from swimbench.perturbations import Disturber, Perturbation
 from swimbench.protocol import ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
 
 
@@ -31,18 +32,28 @@ class SwimmerVecEnv(VecEnv):
     :param task: ``"distance"`` or ``"energy"``.
     :param dt: step, s. :param max_steps: episode length. :param alpha_max: joint limit, rad.
     :param v_max: joint speed limit, rad/s. :param beta: energy weight. :param alpha0: start shape.
+    :param perturbation: ``None`` or the robustness track's levels (see
+        :class:`swimbench.env.SwimmerEnv`); every swimmer draws its own disturbances, from a
+        generator seeded by ``perturbation_seed`` (and reseeded by ``seed(s)``, which SB3 calls
+        with the learner's seed).
     """
 
     def __init__(self, num_envs: int, swimmer: str | Swimmer = "low", task: str = "distance", *,
                  dt: float = DT, max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
-                 v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0):
+                 v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0,
+                 perturbation: Perturbation | dict | None = None, perturbation_seed: int = 0):
         num_envs = require_int("num_envs", num_envs)
         self.task = protocol.check_task(task)
         self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
                                               v_max=v_max, beta=beta, alpha0=alpha0)
         self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
-        self.dynamics = Dynamics(self.swimmer, num_envs, dt=dt, alpha_max=alpha_max, v_max=v_max)
+        self.perturbation = Perturbation.make(perturbation)
+        self.dynamics = Dynamics(self.swimmer, num_envs, dt=dt, alpha_max=alpha_max, v_max=v_max,
+                                 per_swimmer=bool(self.perturbation.mismatch))
         self.dynamics.reset(self.alpha0)
+        self._rng = np.random.default_rng(require_int("perturbation_seed", perturbation_seed, 0))
+        self._disturber = (Disturber(self.perturbation, self.dynamics, self.alpha0, max_steps)
+                           if self.perturbation.active else None)
         self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = None
@@ -59,6 +70,8 @@ class SwimmerVecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         self.dynamics.reset(self.alpha0)
+        if self._disturber is not None:
+            self._disturber.reset(self._rng)
         self._steps = 0
         self._reset_seeds()
         self._reset_options()
@@ -67,11 +80,22 @@ class SwimmerVecEnv(VecEnv):
     def step_async(self, actions) -> None:
         self._actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
 
+    def seed(self, seed: int | None = None):
+        """Reseed the disturbances' generator (with a perturbation); SB3's seeding contract."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        return super().seed(seed)
+
     def step_wait(self):
-        applied, dx = self.dynamics.step(self._actions)
+        actions = self._actions
+        if self._disturber is not None:
+            actions = self._disturber.action(self._rng, actions)
+        applied, dx = self.dynamics.step(actions)
         penalty = protocol.energy_penalty(applied, self.beta)
         rewards = protocol.reward(dx, penalty, scale=self.scale, task=self.task)
         self._steps += 1
+        if self._disturber is not None:
+            self._disturber.after_step(self._rng, self._steps)
         self.last_displacement_m, self.last_penalty, self.last_applied_action = dx, penalty, applied
         obs = self._obs()
         if self._steps >= self.max_steps:
@@ -88,12 +112,20 @@ class SwimmerVecEnv(VecEnv):
 
     def get_state(self) -> dict:
         """The batch's full mid-episode state, for checkpoints: arrays and plain numbers only."""
-        return {"state": self.dynamics.state.copy(), "steps": self._steps}
+        saved = {"state": self.dynamics.state.copy(), "steps": self._steps}
+        if self._disturber is not None:
+            saved.update(rng=self._rng.bit_generator.state, params=self.dynamics.params.copy(),
+                         shove_at=self._disturber.shove_at.copy())
+        return saved
 
     def set_state(self, saved: dict) -> None:
         """Restore :meth:`get_state`'s result (same ``num_envs``)."""
         self.dynamics.state[...] = saved["state"]
         self._steps = int(saved["steps"])
+        if self._disturber is not None:
+            self._rng.bit_generator.state = saved["rng"]
+            self.dynamics.params[...] = saved["params"]
+            self._disturber.shove_at[...] = saved["shove_at"]
 
     # The swimmers are identical and deterministic: attributes are the batch's own.
     def get_attr(self, attr_name, indices=None):

@@ -286,12 +286,14 @@ def page_table(res: Results, cells: list[Cell]):
     header_h, row_h, line_h = 0.055, 0.135, 0.028
     best = best_in_row(cells)
     by = {(c.swimmer, c.task, c.method): c for c in cells}
-    ax.text(x0, 0.965, "Table 1: return of the learned policy after training, mean over seeds "
-                       "± 95% Student-t interval", size=11, weight="bold")
+    ax.text(x0, 0.965, "Table 1: return of the learned policy after training (its final "
+                       "deterministic episode), mean over seeds ± 95% Student-t interval", size=11,
+            weight="bold")
     ax.text(x0, 0.94, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
                       f"{res.config.learn.steps:,} steps per trial. Bold: best mean in the row. "
                       "'paper': Hu & Dear's Table 1 (one trial per cell). 'ceiling': the mean as a "
-                      "percentage of the free-form optimal-control return (last column).",
+                      "percentage of the free-form optimal-control return (last column). The "
+                      "mean of each run's last 10 evaluations is in the table's CSV/JSON.",
             size=7.5, color="0.2")
     y = 0.91
     for swimmer in res.config.swimmers:

@@ -16,6 +16,9 @@ from swimbench.bench.layout import (BENCH_FILE, ceiling_path, evaluation_path, f
                                     bench_running, is_learned, method_ids, method_label, run_dir)
 from swimbench.io import read_columns, read_json
 
+#: the count behind ``last_mean_return`` (as the training loop records it)
+LAST_EVALUATIONS = 10
+
 
 def _read(path: Path):
     """A finished result file's contents, or None if it is not there."""
@@ -43,6 +46,14 @@ class Trial:
     def actions(self) -> dict | None:
         return _read(self.path / "actions.json")
 
+    def last_mean_return(self) -> float | None:
+        """Mean return over the run's last evaluations (see :meth:`Results.scores`); None if the
+        run recorded neither it nor a curve."""
+        if "last_mean_return" in self.metrics:
+            return float(self.metrics["last_mean_return"])
+        curve = self.curve()
+        return None if curve is None else float(np.mean(curve["return"][-LAST_EVALUATIONS:]))
+
 
 @dataclass
 class Results:
@@ -64,13 +75,23 @@ class Results:
     def label(self, method_id: str) -> str:
         return method_label(method_id, self.config.optimise.harmonics)
 
-    def scores(self, swimmer: str, task: str, method_id: str) -> np.ndarray:
-        """Returns of the finished trials of one cell (one per seed; one value for a gait)."""
+    def scores(self, swimmer: str, task: str, method_id: str, score: str = "final") -> np.ndarray:
+        """Returns of the finished trials of one cell (one per seed; one value for a gait).
+
+        :param score: ``"final"``, the final deterministic episode (what Table 1 shows), or
+            ``"last"``, the mean of the last evaluations (``last_mean_return``; for runs that
+            predate it, recomputed from their curve.csv over the same count; a run with neither
+            is left out). A gait has one value either way.
+        """
         if not is_learned(method_id):
             record = self.evaluations.get((method_id, swimmer, task))
             return np.array([record["return"]]) if record else np.array([])
-        return np.array([t.metrics["final_return"]
-                         for t in self.trials.get((swimmer, task, method_id), []) if t.finished])
+        trials = [t for t in self.trials.get((swimmer, task, method_id), []) if t.finished]
+        if score == "final":
+            return np.array([t.metrics["final_return"] for t in trials])
+        if score != "last":
+            raise ValueError(f"unknown score {score!r}; use 'final' or 'last'")
+        return np.array([v for v in (t.last_mean_return() for t in trials) if v is not None])
 
     def ceiling_return(self, swimmer: str, task: str) -> float | None:
         record = self.ceiling.get((swimmer, task))

@@ -57,6 +57,9 @@ DEFAULT_OUT_DIR = Path("results/learn")
 #: ``fourier-{swimmer}-{task}-h3.json`` there.
 DEFAULT_OPTIMUM_DIR = Path("results/optimise")
 OPTIMUM_HARMONICS = 3
+#: ``last_mean_return`` in metrics.json: the mean over the last this many evaluations (the final
+#: one included), the second way of scoring a run beside its final deterministic episode
+LAST_EVALUATIONS = 10
 
 
 @dataclass(frozen=True)
@@ -343,6 +346,7 @@ class _Session:
             optimal_return = run_episode(GaitPolicy(FourierGait.load(optimum)), s["swimmer"],
                                          s["task"])["return"]
         best = max(curve, key=lambda row: row["return"])
+        last = curve[-LAST_EVALUATIONS:]
         wall = self._elapsed()
         metrics = {
             "method": s["method"], "swimmer": s["swimmer"], "task": s["task"], "seed": s["seed"],
@@ -350,6 +354,8 @@ class _Session:
             "final_return": final["return"], "final_distance_m": final["distance_m"],
             "final_penalty": final["penalty"],
             "best_return": best["return"], "best_return_steps": best["steps"],
+            "last_mean_return": sum(row["return"] for row in last) / len(last),
+            "last_mean_evaluations": len(last),
             "bfg_return": bfg_return, "ratio_to_bfg": final["return"] / bfg_return,
             "optimal_return": optimal_return,
             "ratio_to_optimal": (None if optimal_return is None

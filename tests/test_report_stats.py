@@ -132,3 +132,26 @@ def test_setup_page_prints_the_hyperparameters_the_runs_recorded(tmp_path):
     assert "learning_rate=0.000125" in ppo_line and "n_epochs=7" in ppo_line
     assert "runs differ in: n_epochs" in ppo_line and "2 run(s)" in ppo_line
     assert any(line.startswith("phase-DDPG") and "not recorded" in line for line in lines)
+
+
+def test_cells_carry_the_second_score_the_mean_of_the_last_evaluations(tmp_path):
+    """Table 1 shows the final episode; the CSV also has the mean of the last 10 evaluations,
+    from metrics.json or, for older runs, recomputed from curve.csv."""
+    res = _results(tmp_path, {})
+    old = tmp_path / "old"
+    old.mkdir()
+    with open(old / "curve.csv", "w") as fh:
+        fh.write("steps,wall_time_s,return,distance_m,penalty\n")
+        for k, r in enumerate([0.0, 1.0, 2.0] + [10.0] * 10):
+            fh.write(f"{k},0,{r},0,0\n")
+    res.trials[("low", "distance", "ppo")] = [
+        Trial(0, tmp_path, {"final_return": 30.0, "last_mean_return": 20.0}),
+        Trial(1, old, {"final_return": 40.0})]
+    cells = {c.method: c for c in build_table(res)}
+    assert cells["ppo"].values == [30.0, 40.0] and cells["ppo"].mean == 35.0
+    assert cells["ppo"].last_values == [20.0, 10.0] and cells["ppo"].last_mean == 15.0
+    assert cells["bfg"].last_values == cells["bfg"].values == [100.0]
+    write_table(list(cells.values()), tmp_path / "t.json", tmp_path / "t.csv")
+    rows = {r["method"]: r for r in csv.DictReader(open(tmp_path / "t.csv"))}
+    assert float(rows["ppo"]["last_mean"]) == 15.0 and float(rows["ppo"]["mean"]) == 35.0
+    assert "final deterministic" in json.loads((tmp_path / "t.json").read_text())["score"]

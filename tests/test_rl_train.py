@@ -55,6 +55,8 @@ def test_run_folder_files(ppo_run):
     assert metrics["final_return"] == curve[-1]["return"]
     assert metrics["final_distance_m"] == curve[-1]["distance_m"]
     assert metrics["best_return"] == max(row["return"] for row in curve)
+    assert metrics["last_mean_return"] == pytest.approx(np.mean([r["return"] for r in curve[-10:]]))
+    assert metrics["last_mean_evaluations"] == min(10, len(curve))
     bfg_return = run_episode(GaitPolicy(bfg()), "low", "distance")["return"]
     assert metrics["bfg_return"] == bfg_return
     assert metrics["ratio_to_bfg"] == pytest.approx(metrics["final_return"] / bfg_return)

@@ -10,7 +10,9 @@ Pages (A4 landscape), in order:
    Optimal-N, replayed in the environment;
 6. optimisation: return against the number of harmonics, and the ceiling;
 7. aggregate statistics with rliable, on returns as fractions of the ceiling;
-8. verdicts on the paper's claims (:mod:`swimbench.reports.verdicts`).
+8. verdicts on the paper's claims from the table (:mod:`swimbench.reports.verdicts`);
+9. verdicts on its further claims, from the curves, the gaits and the optima
+   (:mod:`swimbench.reports.claims`).
 
 One function per page, in page order, over a few shared drawing helpers at the top: the file reads
 top to bottom like the PDF, which is why it runs past the project's usual length. The PDF is
@@ -41,6 +43,7 @@ from swimbench.maps import draw_limit_box, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
 from swimbench.reports import stats
+from swimbench.reports.claims import judge_further
 from swimbench.reports.results import Results, load_results
 from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, write_table
 from swimbench.reports.verdicts import judge
@@ -714,26 +717,39 @@ def page_aggregate(res: Results, cells: list[Cell]):
 
 # ---------------------------------------------------------------------------------- page 8
 
-def page_verdicts(res: Results, cells: list[Cell]):
-    fig = _figure()
-    verdicts = judge(cells, res.config.problems, res.config.learn.action_ranges)
-    fig.text(0.05, 0.93, "Verdicts: the paper's claims on our runs", fontsize=14, weight="bold")
+def _draw_verdicts(fig, verdicts, first: int, top: float, bottom: float) -> float:
+    """Verdicts numbered from ``first``, between heights ``top`` and ``bottom`` of the page, the
+    line spacing shrunk to fit; returns the height below the last."""
+    colours = {"reproduced": "tab:green", "not reproduced": "tab:red",
+               "cannot be judged": "0.4"}
+    rows = sum(len(v.lines) for v in verdicts)
+    step = min(0.024, (top - bottom - 0.053 * len(verdicts)) / max(rows, 1))
+    y = top
+    for k, v in enumerate(verdicts, first):
+        fig.text(0.05, y, f"{k}. {v.claim}", fontsize=10.5, weight="bold")
+        fig.text(0.95, y, v.status.upper(), fontsize=10.5, weight="bold", ha="right",
+                 color=colours[v.status])
+        y -= 0.033
+        for line in v.lines:
+            fig.text(0.08, y, line, fontsize=7.5 if step >= 0.02 else 6.5, family="monospace")
+            y -= step
+        y -= 0.02
+    return y
+
+
+def _verdicts_header(fig, res: Results, title: str) -> None:
+    fig.text(0.05, 0.93, title, fontsize=14, weight="bold")
     fig.text(0.05, 0.9, f"{res.config.name}: {len(res.config.seeds)} seed(s) per cell, "
                         f"{res.config.learn.steps:,} steps per trial (the paper: one trial, "
                         "2,500,000 steps). A claim is reproduced when it holds in every "
                         "problem.", fontsize=8.5, color="0.25")
-    y = 0.84
-    colours = {"reproduced": "tab:green", "not reproduced": "tab:red",
-               "cannot be judged": "0.4"}
-    for k, v in enumerate(verdicts, 1):
-        fig.text(0.05, y, f"{k}. {v.claim}", fontsize=11, weight="bold")
-        fig.text(0.95, y, v.status.upper(), fontsize=11, weight="bold", ha="right",
-                 color=colours[v.status])
-        y -= 0.033
-        for line in v.lines:
-            fig.text(0.08, y, line, fontsize=8, family="monospace")
-            y -= 0.024
-        y -= 0.02
+
+
+def page_verdicts(res: Results, cells: list[Cell]):
+    fig = _figure()
+    verdicts = judge(cells, res.config.problems, res.config.learn.action_ranges)
+    _verdicts_header(fig, res, "Verdicts: the paper's claims on our runs")
+    y = _draw_verdicts(fig, verdicts, 1, 0.84, 0.3)
     beaten = [(c, c.mean) for c in cells if c.mean is not None and c.ceiling is not None
               and is_learned(c.method) and max(c.values) > c.ceiling]
     if beaten:
@@ -754,8 +770,19 @@ def page_verdicts(res: Results, cells: list[Cell]):
     return fig
 
 
+def page_claims(res: Results, cells: list[Cell]):
+    """The further claims (swimbench.reports.claims), numbered after the first page's."""
+    fig = _figure()
+    first = len(judge(cells, res.config.problems, res.config.learn.action_ranges)) + 1
+    _verdicts_header(fig, res, "Verdicts (continued): the paper's further claims")
+    y = _draw_verdicts(fig, judge_further(res, cells), first, 0.84, 0.08)
+    fig.text(0.05, max(y, 0.04), "How each claim is judged, with its thresholds: see "
+                                 "swimbench.reports.claims.", fontsize=7.5, color="0.3")
+    return fig
+
+
 PAGES = (page_title, page_curvature, page_table, page_curves, page_trajectories,
-         page_optimisation, page_aggregate, page_verdicts)
+         page_optimisation, page_aggregate, page_verdicts, page_claims)
 
 
 def table_paths(output: Path) -> tuple[Path, Path]:

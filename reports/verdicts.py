@@ -3,8 +3,9 @@
 1. BGPS with a small action range beats BFG. Small means r <= 0.2, the ranges of the paper's best
    cells. In a problem it holds when the best small-range BGPS-on-BFG cell has its whole 95 %
    interval above the BFG return.
-2. PPO and phase-DDPG, learning from scratch, stay below BFG: both cells' whole 95 % intervals
-   lie below the BFG return.
+2. PPO and phase-DDPG, learning from scratch, "perform extremely poorly ... unable to learn a gait
+   that performs even close to the baseline": judged strictly as both cells' whole 95 % intervals
+   at or below half the BFG return (the ratio to BFG is printed).
 3. A smaller action range helps: the BGPS-on-BFG returns at r <= 0.2 exceed those at r >= 0.3, with
    a 95 % bootstrap interval of the difference of means above 0.
 
@@ -23,6 +24,7 @@ import numpy as np
 from swimbench.reports.table import Cell, fmt
 
 SMALL = 0.2  #: rad/s: action ranges at or below this count as small
+POOR = 0.5  #: "extremely poorly": at most this fraction of BFG's return
 
 
 @dataclass
@@ -32,7 +34,7 @@ class Verdict:
     lines: list[str] = field(default_factory=list)  # the evidence, one line per problem
 
 
-def _interval(c: Cell) -> tuple[float, float]:
+def interval(c: Cell) -> tuple[float, float]:
     half = c.ci95 or 0.0
     return c.mean - half, c.mean + half
 
@@ -42,7 +44,7 @@ def _seeds_note(*cells: Cell) -> str:
         else ""
 
 
-def _conclude(claim: str, lines: list[str], held: list[bool], missing: list[str]) -> Verdict:
+def conclude(claim: str, lines: list[str], held: list[bool], missing: list[str]) -> Verdict:
     """Reproduced if it holds in every problem; not reproduced as soon as one judged problem
     fails; otherwise (it holds wherever it could be judged, but cells are missing) undecided."""
     if missing:
@@ -70,16 +72,16 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
                                        else "BGPS r<=0.2")]
             continue
         best = max(run, key=lambda c: c.mean)
-        ok = _interval(best)[0] > bfg.mean
+        ok = interval(best)[0] > bfg.mean
         held.append(ok)
         lines.append(f"{s} Re {t}: best small range {best.label} {fmt(best.mean)}"
                      f" ± {fmt(best.ci95) if best.ci95 is not None else '-'} vs BFG "
                      f"{fmt(bfg.mean)}: {'above' if ok else 'not above'}{_seeds_note(best)}")
     claim = "BGPS with a small action range (r <= 0.2) beats BFG"
-    verdicts.append(_conclude(claim, lines, held, missing) if small else
+    verdicts.append(conclude(claim, lines, held, missing) if small else
                     Verdict(claim, "cannot be judged", ["no action range <= 0.2 in the config"]))
 
-    # 2. PPO and phase-DDPG from scratch stay below BFG
+    # 2. PPO and phase-DDPG from scratch perform extremely poorly: at most half of BFG
     lines, held, missing = [], [], []
     for s, t in problems:
         bfg = by.get((s, t, "bfg"))
@@ -88,14 +90,15 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
         if bfg is None or bfg.mean is None or absent:
             missing += [f"{s}-{t} {m}" for m in (absent or ["BFG"])]
             continue
-        ok = all(_interval(c)[1] < bfg.mean for c in scratch)
+        ok = all(interval(c)[1] <= POOR * bfg.mean for c in scratch)
         held.append(ok)
         parts = ", ".join(f"{c.label} {fmt(c.mean)}" + (f" ± {fmt(c.ci95)}" if c.ci95 else "")
-                          for c in scratch)
+                          + f" ({c.mean / bfg.mean:.2f} x)" for c in scratch)
         lines.append(f"{s} Re {t}: {parts} vs BFG {fmt(bfg.mean)}: "
-                     f"{'both below' if ok else 'not both below'}{_seeds_note(*scratch)}")
-    verdicts.append(_conclude("PPO and phase-DDPG from scratch stay below BFG", lines, held,
-                              missing))
+                     f"{'both at most half' if ok else 'not both at most half'}"
+                     f"{_seeds_note(*scratch)}")
+    verdicts.append(conclude("PPO and phase-DDPG from scratch perform extremely poorly (at most "
+                              "half of BFG)", lines, held, missing))
 
     # 3. a smaller action range helps
     lines, held, missing = [], [], []
@@ -117,7 +120,7 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
                      f"difference {fmt(a.mean() - b.mean())}, 95% CI lower end {fmt(low)}: "
                      f"{'helps' if ok else 'not shown'}")
     claim = "A smaller action range helps (BGPS on BFG, r <= 0.2 against r >= 0.3)"
-    verdicts.append(_conclude(claim, lines, held, missing) if small and large else
+    verdicts.append(conclude(claim, lines, held, missing) if small and large else
                     Verdict(claim, "cannot be judged",
                             ["needs action ranges both <= 0.2 and >= 0.3 in the config"]))
     return verdicts

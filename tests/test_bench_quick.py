@@ -85,7 +85,7 @@ def test_report_from_the_run(quick, tmp_path):
     assert written == [pdf_path, tmp_path / "report-table1.json", tmp_path / "report-table1.csv"]
     assert not list(tmp_path.glob(".*part*"))
     reader = PdfReader(pdf_path)
-    assert len(reader.pages) == 8
+    assert len(reader.pages) == 9
     table_text = reader.pages[2].extract_text()
     # every cell ran: "not run" appears only in the footnote that explains it
     assert "Table 1" in table_text and table_text.count("not run") == 1
@@ -110,6 +110,10 @@ def test_report_from_the_run(quick, tmp_path):
             assert by_method[name]["mean"] == pytest.approx(value)
     verdict_text = reader.pages[7].extract_text()
     assert verdict_text.count("REPRODUCED") + verdict_text.count("CANNOT BE JUDGED") == 3
+    further = reader.pages[8].extract_text()
+    assert "Verdicts (continued)" in further
+    assert all(f"{k}. " in further for k in range(4, 10))  # claims 4-9, numbered on
+    assert further.count("REPRODUCED") + further.count("CANNOT BE JUDGED") == 6
 
 
 def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):

@@ -97,7 +97,7 @@ def test_table_cells_not_run_partial_and_percentages(tmp_path):
 
 
 def test_verdicts(tmp_path):
-    good = _results(tmp_path, {"ppo": [30.0, 40.0], "phase-ddpg": [5.0, 6.0],
+    good = _results(tmp_path, {"ppo": [30.0, 31.0], "phase-ddpg": [5.0, 6.0],
                                "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
     v = judge(build_table(good), good.config.problems, good.config.learn.action_ranges)
     assert [x.status for x in v] == ["reproduced"] * 3
@@ -111,6 +111,12 @@ def test_verdicts(tmp_path):
     v = judge(build_table(missing), missing.config.problems, missing.config.learn.action_ranges)
     assert [x.status for x in v] == ["cannot be judged"] * 3
     assert any("phase-DDPG" in line for line in v[1].lines)
+    # strictly "extremely poorly": PPO below BFG but above half of it does not count
+    middling = _results(tmp_path, {"ppo": [60.0, 61.0], "phase-ddpg": [5.0, 6.0],
+                                   "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
+    v = judge(build_table(middling), middling.config.problems,
+              middling.config.learn.action_ranges)
+    assert v[1].status == "not reproduced" and "(0.60 x)" in v[1].lines[0]
 
 
 def test_setup_page_prints_the_hyperparameters_the_runs_recorded(tmp_path):

@@ -37,7 +37,7 @@ from swimbench import dynamics, protocol
 from swimbench.bench.layout import action_range, is_learned
 from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
-from swimbench.evaluation import run_episode
+from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.maps import draw_limit_box, plot_curvature
 from swimbench.model import make_swimmer
@@ -421,19 +421,6 @@ def page_curves(res: Results, cells: list[Cell]):
 
 
 # ---------------------------------------------------------------------------------- page 5
-
-class ActionReplay:
-    """Plays a recorded action sequence open loop: at time t it returns action round(t / dt).
-    The environment is deterministic, so this replays the recorded episode exactly."""
-
-    def __init__(self, actions, dt: float):
-        self.actions = np.asarray(actions, dtype=float)
-        self.dt = dt
-
-    def __call__(self, obs):
-        k = int(round(float(obs[-1]) / self.dt))
-        return self.actions[min(k, len(self.actions) - 1)]
-
 
 def best_policy(res: Results, swimmer: str, task: str, family: str = "bgps"):
     """The finished trial of a method family (``bgps``: BGPS on BFG, any range; ``bgps-optimal``)

@@ -20,13 +20,16 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from swimbench.animation import animate, record
 from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, Parser, UsageError, add_problem_arguments,
-                                 number_in, output_file)
+                                 integer_in, number_in, output_file)
 from swimbench.bench import cli as bench_cli
 from swimbench.dynamics import distance_scale
-from swimbench.evaluation import run_episode
+from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import GaitPolicy, bfg, load_gait
-from swimbench.io import write_json
+from swimbench.io import read_json, write_json
 from swimbench.maps import plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
@@ -36,7 +39,8 @@ from swimbench.rl import cli as rl_cli
 
 
 def load_policy(target: str, swimmer: str, task: str):
-    """Resolve an ``evaluate`` target: ``bfg``, a gait JSON file or a training run folder.
+    """Resolve an ``evaluate`` or ``animate`` target: ``bfg``, a gait JSON file, a training run
+    folder, or a JSON file of recorded ``"actions"`` (a ceiling file, a run's actions.json).
 
     :return: (policy, swimmer, task, label); a run folder fixes its own swimmer and task.
     """
@@ -49,7 +53,15 @@ def load_policy(target: str, swimmer: str, task: str):
         policy, run_swimmer, run_task = load_run_policy(path)
         return policy, run_swimmer, run_task, str(path)
     if not path.exists():
-        raise UsageError(f"{target}: no such gait file or run folder (or use 'bfg')")
+        raise UsageError(f"{target}: no such gait file, actions file or run folder (or use "
+                         f"'bfg')")
+    data = read_json(path)
+    if isinstance(data, dict) and "actions" in data:
+        actions = np.asarray(data["actions"], dtype=float)
+        if actions.ndim != 2 or actions.shape[1] != 2 or not np.all(np.isfinite(actions)):
+            raise UsageError(f"{target}: 'actions' must be rows of 2 finite joint velocities, "
+                             f"got shape {actions.shape}")
+        return ActionReplay(actions), swimmer, task, str(path)
     return GaitPolicy(load_gait(path)), swimmer, task, str(path)
 
 
@@ -95,6 +107,24 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_animate(args) -> int:
+    out = output_file(args.output, "-o", (".gif",))
+    policies = []
+    for target in args.targets:
+        policy, swimmer, task, label = load_policy(target, args.swimmer, args.task)
+        if (swimmer, task) != (args.swimmer, args.task):
+            raise UsageError(f"{target} is a {swimmer} Re {task} run; --swimmer {args.swimmer} "
+                             f"--task {args.task} asked for another problem")
+        policies.append((Path(label).stem if label != "bfg" else "BFG", policy))
+    episodes = record(policies, args.swimmer, args.task)
+    animate(episodes, args.swimmer, args.task, out, every=args.every, fps=args.fps,
+            dpi=args.dpi)
+    for ep in episodes:
+        print(f"{ep['label']}: return {ep['return']:.2f}")
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog="swimbench",
@@ -125,6 +155,23 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"resolution, {DPI_RANGE[0]} to {DPI_RANGE[1]} dots per inch (default: 150)")
     pl.add_argument("-o", "--output", required=True, help="image file (png, pdf, svg)")
     pl.set_defaults(func=cmd_plot)
+
+    an = sub.add_parser("animate", help="a GIF of gaits or policies swimming side by side",
+                        description="Play each target for one episode and write a GIF: per "
+                                    "target the links and the path in the plane, and the "
+                                    "shape in the joint-limit box.")
+    an.add_argument("targets", nargs="+", metavar="TARGET",
+                    help="'bfg', a gait JSON file, a training run folder, or a JSON file of "
+                         "recorded actions (a ceiling file, a run's actions.json)")
+    add_problem_arguments(an)
+    an.add_argument("-o", "--output", required=True, help="the GIF file")
+    an.add_argument("--every", type=integer_in(1, 100), default=5,
+                    help="steps per frame, 1 to 100 (default: 5, 200 frames)")
+    an.add_argument("--fps", type=integer_in(1, 60), default=25,
+                    help="frames per second, 1 to 60 (default: 25)")
+    an.add_argument("--dpi", type=integer_in(20, 300), default=80,
+                    help="resolution, 20 to 300 dots per inch (default: 80)")
+    an.set_defaults(func=cmd_animate)
 
     optim_cli.add_parser(sub)
     rl_cli.add_parser(sub)

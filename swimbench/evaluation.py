@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 import swimbench  # noqa: F401  (registers the environment)
+from swimbench.protocol import DT
 
 
 def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool = False,
@@ -53,3 +54,17 @@ def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool =
                       poses=np.array(poses))
     env.close()
     return result
+
+
+class ActionReplay:
+    """Plays a recorded action sequence (steps, 2) rad/s open loop: at time t it returns action
+    round(t / dt). The unperturbed environment is deterministic, so this replays the recorded
+    episode exactly (the ceiling's actions, a policy's ``actions.json``)."""
+
+    def __init__(self, actions, dt: float = DT):
+        self.actions = np.asarray(actions, dtype=float)
+        self.dt = dt
+
+    def __call__(self, obs):
+        k = int(round(float(obs[-1]) / self.dt))
+        return self.actions[min(k, len(self.actions) - 1)]

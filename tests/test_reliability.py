@@ -132,6 +132,9 @@ CASES = {
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),
     "report: -o under a file": (["report", "damaged", "-o", "afile/r.pdf"], "afile"),
     "report: damaged result file": (["report", "damaged", "-o", "r.pdf"], "metrics.json"),
+    "animate: output not a GIF": (["animate", "bfg", "-o", "swim.mp4"], "ending in .gif"),
+    "animate: gait beyond the joint limit": (["animate", "big-gait.json", "-o", "x.gif"],
+                                             "joint limit"),
     "no such command": (["nosuch"], "nosuch"),
     "no command": ([], "COMMAND"),
 }

@@ -1,0 +1,33 @@
+"""``swimbench animate``: a GIF of several policies side by side."""
+
+import json
+
+import numpy as np
+from PIL import Image
+
+from swimbench.cli import main
+from swimbench.gaits import GaitPolicy, bfg
+
+
+def test_animate_writes_one_frame_per_stride_and_replays_actions(tmp_path, capsys):
+    actions = tmp_path / "actions.json"
+    actions.write_text(json.dumps({"actions": GaitPolicy(bfg()).actions(1000).tolist()}))
+    out = tmp_path / "swim.gif"
+    assert main(["animate", "bfg", str(actions), "-o", str(out), "--every", "100",
+                 "--dpi", "30"]) == 0
+    printed = capsys.readouterr().out
+    # the recorded actions of BFG replay to BFG's return
+    assert printed.count("return 111.05") == 2 and f"wrote {out}" in printed
+    with Image.open(out) as gif:
+        assert gif.n_frames == 11  # steps 0, 100, ..., 1000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["actions.json", "swim.gif"]
+
+
+def test_animate_refuses_bad_actions_and_a_non_gif(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"actions": np.zeros((10, 3)).tolist()}))
+    assert main(["animate", str(bad), "-o", str(tmp_path / "x.gif")]) == 2
+    assert "rows of 2" in capsys.readouterr().err
+    assert main(["animate", "bfg", "-o", str(tmp_path / "x.png")]) == 2
+    assert "ending in .gif" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.gif"))

@@ -1,0 +1,444 @@
+"""K independent PPO/BGPS agents trained at once: weights stacked on a leading agent axis.
+
+Each agent is exactly the single-agent :class:`swimbench.rl.ppo.FastPPO` trainer (the paper's
+settings: 2048 steps per update over its own two swimmers, 10 epochs of minibatches of 64, Adam
+3e-4, gamma 0.99, GAE lambda 0.95, clip 0.2, gradient-norm clip 0.5, advantages normalised per
+minibatch), and the population does every step of it for all K agents in one NumPy call instead of
+K: one :class:`~swimbench.vec_env.SwimmerVecEnv` of 2K swimmers, batched networks
+(:class:`BatchedMlp`, matrices (K, out, in)), SB3's GAE on (steps, 2K) arrays, the hand-written
+minibatch gradient of :func:`swimbench.rl.ppo.ppo_gradient` with an agent axis, and Adam on the
+(K, P) parameter array. Nothing mixes agents: each has its own loss (not averaged over agents),
+its own gradient-norm clip over its own P parameters, its own Adam state and its own random
+streams, a torch generator for the exploration noise and a NumPy ``RandomState`` for the minibatch
+order, holding exactly the states that torch's and NumPy's global generators hold in a
+single-agent run of the same seed. So agent i follows its single-agent run to float rounding
+(``tests/test_rl_population.py``). Small networks make the single-agent trainer pay a fixed
+per-call cost a hundred times per minibatch; batching pays it once for all K agents.
+
+Agents enter as today's :class:`swimbench.rl.ppo.PPOAgent` objects (new, or loaded from their
+checkpoints) with their generators' states, and :meth:`PPOPopulation.sync` writes agent i's state
+back into its ``PPOAgent``, whose own code then evaluates, checkpoints and saves it; so a
+population's files are the single-agent trainer's files (:mod:`swimbench.rl.population_train`).
+
+Parameters are float32 (as SB3's), physics float64; Adam's bias corrections are computed in
+float64 and rounded once, as :func:`swimbench.rl.ppo.adam_step` does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from swimbench.rl.bgps import ResidualActions, TabulatedGait
+from swimbench.rl.ppo import N_ENVS, PPOAgent, UnitActions
+
+
+class BatchedMlp:
+    """K ReLU MLPs of one shape evaluated together (:class:`swimbench.rl.ppo.ReluMlp` with an
+    agent axis): hidden Linear+ReLU layers, then a linear output layer.
+
+    :param weights: W_k, arrays (K, out, in); :param biases: b_k, arrays (K, out).
+    :param grad_weights: arrays (same shapes) the backward pass overwrites with dL/dW_k (and
+        :param grad_biases: with dL/db_k); ``None`` for a forward-only network.
+    """
+
+    def __init__(self, weights, biases, grad_weights=None, grad_biases=None):
+        self.w, self.b = list(weights), list(biases)
+        self.grad_w, self.grad_b = grad_weights, grad_biases
+
+    def beside(self, other: "BatchedMlp") -> "BatchedMlp":
+        """Per agent, one forward-only network computing both on the same input, outputs side by
+        side (:meth:`swimbench.rl.ppo.ReluMlp.beside`). A snapshot of the current weights."""
+        weights = [np.concatenate([self.w[0], other.w[0]], axis=1)]
+        for a, b in zip(self.w[1:], other.w[1:]):
+            k, (ra, ca), (rb, cb) = len(a), a.shape[1:], b.shape[1:]
+            block = np.zeros((k, ra + rb, ca + cb), a.dtype)
+            block[:, :ra, :ca], block[:, ra:, ca:] = a, b
+            weights.append(block)
+        return BatchedMlp(weights, [np.concatenate([a, b], axis=1)
+                                    for a, b in zip(self.b, other.b)])
+
+    def forward(self, x: np.ndarray) -> list[np.ndarray]:
+        """Activations [x, h_1, ..., y] for inputs x (K, batch, in): h_k = relu(h_{k-1} W_k^T +
+        b_k), y linear."""
+        acts = [x]
+        last = len(self.w) - 1
+        for k, (w, b) in enumerate(zip(self.w, self.b)):
+            y = np.matmul(acts[-1], w.transpose(0, 2, 1))
+            y += b[:, None, :]
+            acts.append(y if k == last else np.maximum(y, 0, out=y))
+        return acts
+
+    def backward(self, acts: list[np.ndarray], grad_y: np.ndarray) -> None:
+        """Overwrite dL/dW_k and dL/db_k, given dL/dy (K, batch, out)."""
+        g = grad_y
+        for k in reversed(range(len(self.w))):
+            np.matmul(g.transpose(0, 2, 1), acts[k], out=self.grad_w[k])
+            np.add.reduce(g, axis=1, out=self.grad_b[k])
+            if k:
+                g = np.matmul(g, self.w[k]) * (acts[k] > 0)
+
+
+def _gaussian_log_prob(actions, mean, log_std):
+    """:func:`swimbench.rl.ppo.gaussian_log_prob` per agent: actions, mean (K, B, d), log_std
+    (K, d) -> (log-probabilities (K, B), z (K, B, d))."""
+    z = (actions - mean) * np.exp(-log_std)[:, None, :]
+    log_prob = -0.5 * (z * z).sum(axis=2) - (log_std.sum(axis=1)[:, None]
+                                            + 0.5 * math.log(2 * math.pi) * log_std.shape[1])
+    return log_prob, z
+
+
+def _dots(x: np.ndarray) -> np.ndarray:
+    """Row-wise x_k . x_k for x (K, n), float32 (K,), as ``np.dot`` computes each."""
+    return np.matmul(x[:, None, :], x[:, :, None])[:, 0, 0]
+
+
+class BatchedActions:
+    """The agents' action maps applied together, equal to each agent's own map on its rows:
+    :class:`~swimbench.rl.ppo.UnitActions` (a = v_max u) or BGPS's
+    :class:`~swimbench.rl.bgps.ResidualActions` around a :class:`~swimbench.rl.bgps.TabulatedGait`
+    (a = clip(pi_base + r u, -v_max, v_max)); the baselines' tables are stacked, since all
+    swimmers share the time t. Other maps, and times off the tables, fall back to the maps.
+
+    :param maps: one action map per agent; :param per_agent: swimmers per agent.
+    """
+
+    def __init__(self, maps, per_agent: int = N_ENVS):
+        self.maps, self.per_agent = list(maps), per_agent
+        self.tabulated = all(isinstance(m, UnitActions) or (
+            isinstance(m, ResidualActions) and isinstance(m.baseline, TabulatedGait))
+            for m in self.maps)
+        if not self.tabulated:
+            return
+        bgps = [m for m in self.maps if isinstance(m, ResidualActions)]
+        steps = len(bgps[0].baseline.table) if bgps else 0
+        if any(len(m.baseline.table) != steps for m in bgps):
+            self.tabulated = False
+            return
+        self.table = np.zeros((len(self.maps), steps, 2))
+        scale, self.dt = [], bgps[0].baseline.policy.dt if bgps else 1.0
+        self.high = np.full((len(self.maps), 1, 1), np.inf)
+        for i, m in enumerate(self.maps):
+            if isinstance(m, ResidualActions):
+                self.table[i] = m.baseline.table
+                scale.append(m.action_range)
+                self.high[i] = m.v_max
+                if m.baseline.policy.dt != self.dt:
+                    self.tabulated = False
+            else:
+                scale.append(m.v_max)
+        # r u and v_max u are float32 products, as NumPy computes a Python float times float32
+        self.scale = np.array(scale, dtype=np.float32)[:, None, None]
+
+    def __call__(self, obs: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Joint velocities (K * per_agent, 2), rad/s, for observations (K * per_agent, 4) and
+        box actions u (K * per_agent, 2)."""
+        k_agents = len(self.maps)
+        base = None
+        if self.tabulated and not self.table.shape[1]:
+            base = 0.0  # PPO agents only
+        elif self.tabulated:
+            t = obs[:, -1]
+            step = int(np.rint(t[0] / self.dt))
+            if 0 <= step < self.table.shape[1] and np.all(t == t[0]):
+                base = self.table[:, step][:, None, :]
+        if base is not None:
+            u = np.clip(u.reshape(k_agents, self.per_agent, 2), -1.0, 1.0)
+            return np.clip(base + self.scale * u, -self.high, self.high).reshape(-1, 2)
+        rows = np.arange(len(obs)).reshape(k_agents, self.per_agent)
+        return np.concatenate([m(obs[r], u[r]) for m, r in zip(self.maps, rows)])
+
+
+class PPOPopulation:
+    """K PPO/BGPS agents on one swimmer and task, trained together.
+
+    :param agents: :class:`~swimbench.rl.ppo.PPOAgent` objects at the paper's settings, all at the
+        same step count, each with its own two swimmers' state (new agents: all fresh).
+    :param rng_states: per agent, (torch generator state, NumPy ``RandomState`` state): what the
+        global generators would hold in that agent's single-agent run at this point.
+    """
+
+    def __init__(self, agents: list[PPOAgent], rng_states):
+        from swimbench.vec_env import SwimmerVecEnv
+
+        self.agents = list(agents)
+        models = [a.model for a in self.agents]
+        m0 = models[0]
+        for m in models:
+            if (m.n_envs, m.n_steps, m.n_epochs, m.batch_size) != (
+                    N_ENVS, m0.n_steps, m0.n_epochs, m0.batch_size) or m.num_timesteps != \
+                    m0.num_timesteps:
+                raise ValueError("a population needs agents of the same settings and step count")
+        self.n_steps, self.n_epochs, self.batch_size = m0.n_steps, m0.n_epochs, m0.batch_size
+        self.gamma, self.gae_lambda = float(m0.gamma), float(m0.gae_lambda)
+        self.clip = float(m0.clip_range(1.0))
+        self.vf_coef, self.ent_coef = float(m0.vf_coef), float(m0.ent_coef)
+        self.max_grad_norm = float(m0.max_grad_norm)
+        group = m0.policy.optimizer.param_groups[0]
+        self.lr, (self.beta1, self.beta2), self.eps = (float(m0.learning_rate), group["betas"],
+                                                        group["eps"])
+        venv0 = m0.get_env().venv
+        self.env = SwimmerVecEnv(N_ENVS * len(models), venv0.swimmer, venv0.task)
+        self.env.set_state({"state": np.concatenate([a.env.venv.get_state()["state"]
+                                                     for a in self.agents]),
+                            "steps": venv0.get_state()["steps"]})
+        self._layout(m0.policy)
+        k = len(models)
+        self.params = np.stack([m.policy.flat.data for m in models])
+        self.grad = np.zeros_like(self.params)
+        self.exp_avg, self.exp_avg_sq = np.zeros_like(self.params), np.zeros_like(self.params)
+        self.adam_steps = np.zeros(k)
+        for i, m in enumerate(models):
+            state = m.policy.optimizer.state.get(m.policy.flat.param)
+            if state:
+                self.adam_steps[i] = float(state["step"])
+                self.exp_avg[i], self.exp_avg_sq[i] = state["exp_avg"], state["exp_avg_sq"]
+        self.num_timesteps = np.array([m.num_timesteps for m in models], dtype=np.int64)
+        if m0._last_obs is None:  # SB3's _setup_learn on the first learn()
+            self.last_obs = self.env.reset()
+            self.last_starts = np.ones(N_ENVS * k, dtype=bool)
+        else:
+            self.last_obs = np.concatenate([m._last_obs for m in models])
+            self.last_starts = np.concatenate([m._last_episode_starts for m in models])
+        self.generators, self.orders = [], []
+        for torch_state, numpy_state in rng_states:
+            g = torch.Generator()
+            g.set_state(torch_state)
+            rs = np.random.RandomState()
+            rs.set_state(numpy_state)
+            self.generators.append(g)
+            self.orders.append(rs)
+        self.actions = BatchedActions([a.env.action_map for a in self.agents])
+        self.diverged = np.zeros(k, dtype=bool)
+        self._views()
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+    # -- parameter layout ---------------------------------------------------------------------
+
+    def _layout(self, policy) -> None:
+        """Offsets and shapes of each layer in FastPolicy's flat parameter vector."""
+        base = policy.flat.data.ctypes.data
+        itemsize = policy.flat.data.itemsize
+
+        def place(view):
+            return (view.ctypes.data - base) // itemsize, view.shape
+
+        self._net_layout = {name: ([place(w) for w in net.w], [place(b) for b in net.b])
+                            for name, net in (("actor", policy.actor), ("critic", policy.critic))}
+        self._log_std_layout = place(policy.log_std_view)
+
+    def _view(self, array, place):
+        offset, shape = place
+        n = int(np.prod(shape))
+        return array[:, offset:offset + n].reshape(len(array), *shape)
+
+    def _views(self) -> None:
+        """BatchedMlp views of ``params`` and ``grad`` (rebuilt whenever the arrays change)."""
+        nets = {}
+        for name, (w_places, b_places) in self._net_layout.items():
+            nets[name] = BatchedMlp([self._view(self.params, p) for p in w_places],
+                                    [self._view(self.params, p) for p in b_places],
+                                    [self._view(self.grad, p) for p in w_places],
+                                    [self._view(self.grad, p) for p in b_places])
+        self.actor, self.critic = nets["actor"], nets["critic"]
+        self.log_std = self._view(self.params, self._log_std_layout)
+        self.log_std_grad = self._view(self.grad, self._log_std_layout)
+
+    # -- one update of every agent ------------------------------------------------------------
+
+    def learn_update(self) -> None:
+        """One rollout of ``n_steps`` per swimmer (2048 steps per agent) and one PPO update, for
+        every agent; an agent whose actions or weights stop being finite is flagged in
+        ``diverged`` (and acts 0 until the caller removes it)."""
+        buffer = self._collect_rollout()
+        self._train(*buffer)
+        self.diverged |= ~np.isfinite(self.params).all(axis=1)
+
+    def _values(self, obs: np.ndarray, rowwise: bool = False) -> np.ndarray:
+        """V(s) per swimmer, float32 (2K,), for observations (2K, 4). ``rowwise``: one swimmer
+        at a time, as FastPPO values a terminal observation (a one-row product may round
+        differently from a two-row one)."""
+        x = obs.astype(np.float32).reshape(len(self), N_ENVS, -1)
+        if rowwise:
+            return np.stack([self.critic.forward(x[:, j:j + 1])[-1][:, 0, 0]
+                             for j in range(N_ENVS)], axis=1).reshape(-1)
+        return self.critic.forward(x)[-1][..., 0].reshape(-1)
+
+    def _collect_rollout(self):
+        """FastPPO.collect_rollouts for every agent: the buffers, (steps, 2K, ...), and GAE."""
+        k, t_steps = len(self), self.n_steps
+        n = N_ENVS * k
+        obs_buf = np.zeros((t_steps, n, 4))
+        act_buf = np.zeros((t_steps, n, 2), np.float32)
+        rew_buf, start_buf, val_buf, logp_buf = (np.zeros((t_steps, n), np.float32)
+                                                 for _ in range(4))
+        both = self.actor.beside(self.critic)
+        std = np.exp(self.log_std)[:, None, :]
+        obs, starts = self.last_obs, self.last_starts
+        dones = starts
+        for step in range(t_steps):
+            out = both.forward(obs.astype(np.float32).reshape(k, N_ENVS, -1))[-1]
+            mean, values = out[..., :-1], out[..., -1]
+            noise = np.stack([torch.randn(mean.shape[1:], generator=g).numpy()
+                              for g in self.generators])
+            actions = mean + std * noise
+            log_prob, _ = _gaussian_log_prob(actions, mean, self.log_std)
+            actions, values, log_prob = (actions.reshape(n, 2), values.reshape(n),
+                                         log_prob.reshape(n))
+            box = np.clip(actions, -1.0, 1.0).astype(np.float32)
+            bad = ~np.isfinite(box).reshape(k, -1).all(axis=1)
+            if bad.any():
+                self.diverged |= bad
+                box[np.repeat(bad, N_ENVS)] = 0.0
+            self.env.step_async(self.actions(obs, box))
+            new_obs, rewards, dones, infos = self.env.step_wait()
+            if dones.any():
+                idx = np.flatnonzero(dones)
+                truncated = [i for i in idx if infos[i].get("TimeLimit.truncated", False)
+                             and infos[i].get("terminal_observation") is not None]
+                if truncated:  # bootstrap the time limit with V(terminal observation)
+                    terminal = np.array([infos[i].get("terminal_observation", new_obs[i])
+                                         for i in range(n)])
+                    rewards[truncated] += self.gamma * self._values(terminal, rowwise=True)[
+                        truncated]
+            obs_buf[step], act_buf[step], rew_buf[step] = obs, actions, rewards
+            start_buf[step], val_buf[step], logp_buf[step] = starts, values, log_prob
+            obs, starts = new_obs, dones
+        self.last_obs, self.last_starts = obs, starts
+        self.num_timesteps += t_steps * N_ENVS
+        advantages = self._gae(rew_buf, start_buf, val_buf, self._values(obs), dones)
+        return obs_buf, act_buf, logp_buf, advantages, advantages + val_buf
+
+    def _gae(self, rewards, episode_starts, values, last_values, dones):
+        """SB3's RolloutBuffer.compute_returns_and_advantage on (steps, 2K) float32 arrays."""
+        advantages = np.zeros_like(rewards)
+        last_gae_lam = 0
+        for step in reversed(range(len(rewards))):
+            if step == len(rewards) - 1:
+                next_non_terminal = 1.0 - dones.astype(np.float32)
+                next_values = last_values
+            else:
+                next_non_terminal = 1.0 - episode_starts[step + 1]
+                next_values = values[step + 1]
+            delta = rewards[step] + self.gamma * next_values * next_non_terminal - values[step]
+            last_gae_lam = delta + self.gamma * self.gae_lambda * next_non_terminal * last_gae_lam
+            advantages[step] = last_gae_lam
+        return advantages
+
+    def _train(self, obs, actions, old_log_prob, advantages, returns) -> None:
+        """FastPPO.train for every agent: ``n_epochs`` passes over its 2048 rows in its own
+        shuffled minibatches; per minibatch its advantages normalised, its gradient, its
+        gradient-norm clip and its Adam step."""
+        k = len(self)
+        n = self.n_steps * N_ENVS
+
+        def rows(array):  # (steps, 2K, ...) -> (K, 2048, ...) in SB3's swap_and_flatten order
+            a = array.astype(np.float32).reshape(self.n_steps, k, N_ENVS, *array.shape[2:])
+            return np.ascontiguousarray(np.moveaxis(a, 0, 2)).reshape(k, n, *array.shape[2:])
+
+        data = [rows(a) for a in (obs, actions, old_log_prob, advantages, returns)]
+        agent = np.arange(k)[:, None]
+        for _ in range(self.n_epochs):
+            order = np.stack([rs.permutation(n) for rs in self.orders])
+            shuffled = [a[agent, order] for a in data]
+            for start in range(0, n, self.batch_size):
+                batch = [a[:, start:start + self.batch_size] for a in shuffled]
+                self._gradient(*batch)
+                self._clip_gradient()
+                self._adam_step()
+
+    def _gradient(self, obs, actions, old_log_prob, adv, returns) -> None:
+        """:func:`swimbench.rl.ppo.ppo_gradient` per agent into ``grad``, advantages normalised
+        first as FastPPO.train does (per agent, over its minibatch)."""
+        batch = obs.shape[1]
+        if batch > 1:
+            adv = adv - adv.mean(axis=1, keepdims=True)
+            sq = _dots(adv).astype(np.float64)
+            adv /= (np.sqrt(sq / (batch - 1)) + 1e-8).astype(np.float32)[:, None]
+        log_std = self.log_std
+        actor, critic = self.actor.forward(obs), self.critic.forward(obs)
+        log_prob, z = _gaussian_log_prob(actions, actor[-1], log_std)
+        ratio = np.exp(log_prob - old_log_prob)
+        unclipped = adv * ratio
+        clipped = adv * np.minimum(np.maximum(ratio, 1 - self.clip), 1 + self.clip)
+        error = critic[-1][..., 0] - returns
+        grad_log_prob = -(adv / batch) * (unclipped <= clipped) * ratio
+        self.log_std_grad[:] = np.matmul(grad_log_prob[:, None, :], z * z - 1)[:, 0] - self.ent_coef
+        self.actor.backward(actor, grad_log_prob[..., None] * z * np.exp(-log_std)[:, None, :])
+        self.critic.backward(critic, (2 * self.vf_coef / batch) * error[..., None])
+
+    def _clip_gradient(self) -> None:
+        """clip_grad_norm_ over each agent's own parameters."""
+        norm = np.sqrt(_dots(self.grad).astype(np.float64))
+        scale = np.minimum(self.max_grad_norm / (norm + 1e-6), 1.0).astype(np.float32)
+        self.grad *= scale[:, None]
+
+    def _adam_step(self) -> None:
+        """:func:`swimbench.rl.ppo.adam_step` per agent; the bias corrections 1 - beta^t in
+        float64, rounded to float32 once."""
+        self.adam_steps += 1
+        g, m, v = self.grad, self.exp_avg, self.exp_avg_sq
+        m += (1 - self.beta1) * (g - m)
+        v *= self.beta2
+        v += (1 - self.beta2) * g * g
+        denom = np.sqrt(v)
+        # Python's float power, as adam_step computes it (np.power may differ in the last bit)
+        steps = self.adam_steps.tolist()
+        denom /= np.array([math.sqrt(1 - self.beta2 ** t) for t in steps], np.float32)[:, None]
+        denom += self.eps
+        step = np.array([-self.lr / (1 - self.beta1 ** t) for t in steps], np.float32)[:, None]
+        self.params += step * m / denom
+
+    # -- agents in and out --------------------------------------------------------------------
+
+    def sync(self, i: int, full: bool = True) -> PPOAgent:
+        """Write agent i's weights (and, if ``full``, its Adam state, counters, last observation
+        and swimmers' state: what a checkpoint holds) into its ``PPOAgent``, and return it."""
+        agent = self.agents[i]
+        model = agent.model
+        model.policy.flat.data[:] = self.params[i]
+        model.num_timesteps = int(self.num_timesteps[i])
+        if not full:
+            return agent
+        optimizer = model.policy.optimizer
+        param = model.policy.flat.param
+        if self.adam_steps[i]:
+            optimizer.state[param] = {
+                "step": torch.tensor(float(self.adam_steps[i])),
+                "exp_avg": torch.from_numpy(self.exp_avg[i].copy()),
+                "exp_avg_sq": torch.from_numpy(self.exp_avg_sq[i].copy())}
+        model._n_updates = int(self.adam_steps[i]) // (self.n_steps * N_ENVS // self.batch_size)
+        rows = slice(N_ENVS * i, N_ENVS * (i + 1))
+        model._last_obs = self.last_obs[rows].copy()
+        model._last_episode_starts = self.last_starts[rows].copy()
+        state = self.env.get_state()
+        agent.env.venv.set_state({"state": state["state"][rows], "steps": state["steps"]})
+        agent.env.last_obs = model._last_obs
+        return agent
+
+    def rng_state(self, i: int):
+        """Agent i's (torch generator state, NumPy RandomState state)."""
+        return self.generators[i].get_state(), self.orders[i].get_state()
+
+    def keep(self, indices) -> None:
+        """Continue with the agents ``indices`` only (in that order)."""
+        from swimbench.vec_env import SwimmerVecEnv
+
+        indices = list(indices)
+        rows = np.array([N_ENVS * i + j for i in indices for j in range(N_ENVS)], dtype=int)
+        state = self.env.get_state()
+        self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
+        self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
+        self.last_obs, self.last_starts = self.last_obs[rows], self.last_starts[rows]
+        for name in ("params", "grad", "exp_avg", "exp_avg_sq", "adam_steps", "num_timesteps",
+                     "diverged"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[indices]))
+        self.agents = [self.agents[i] for i in indices]
+        self.generators = [self.generators[i] for i in indices]
+        self.orders = [self.orders[i] for i in indices]
+        self.actions = BatchedActions([a.env.action_map for a in self.agents])
+        self._views()

@@ -60,13 +60,19 @@ class BatchedMlp:
         return BatchedMlp(weights, [np.concatenate([a, b], axis=1)
                                     for a, b in zip(self.b, other.b)])
 
-    def forward(self, x: np.ndarray) -> list[np.ndarray]:
+    def forward(self, x: np.ndarray, copy_transposed: bool = False) -> list[np.ndarray]:
         """Activations [x, h_1, ..., y] for inputs x (K, batch, in): h_k = relu(h_{k-1} W_k^T +
-        b_k), y linear."""
+        b_k), y linear.
+
+        :param copy_transposed: multiply by a contiguous copy of W^T rather than the transposed
+            view: the same numbers for minibatches of 64 (``tests/test_rl_population.py``), and
+            OpenBLAS's kernel for the transposed case is several times slower at that size.
+        """
         acts = [x]
         last = len(self.w) - 1
         for k, (w, b) in enumerate(zip(self.w, self.b)):
-            y = np.matmul(acts[-1], w.transpose(0, 2, 1))
+            wt = w.transpose(0, 2, 1)
+            y = np.matmul(acts[-1], np.ascontiguousarray(wt) if copy_transposed else wt)
             y += b[:, None, :]
             acts.append(y if k == last else np.maximum(y, 0, out=y))
         return acts
@@ -188,6 +194,7 @@ class PPOPopulation:
         k = len(models)
         self.params = np.stack([m.policy.flat.data for m in models])
         self.grad = np.zeros_like(self.params)
+        self._adam_buffer = np.zeros_like(self.params)
         self.exp_avg, self.exp_avg_sq = np.zeros_like(self.params), np.zeros_like(self.params)
         self.adam_steps = np.zeros(k)
         for i, m in enumerate(models):
@@ -360,7 +367,8 @@ class PPOPopulation:
             sq = _dots(adv).astype(np.float64)
             adv /= (np.sqrt(sq / (batch - 1)) + 1e-8).astype(np.float32)[:, None]
         log_std = self.log_std
-        actor, critic = self.actor.forward(obs), self.critic.forward(obs)
+        actor = self.actor.forward(obs, copy_transposed=True)
+        critic = self.critic.forward(obs, copy_transposed=True)
         log_prob, z = _gaussian_log_prob(actions, actor[-1], log_std)
         ratio = np.exp(log_prob - old_log_prob)
         unclipped = adv * ratio
@@ -381,17 +389,23 @@ class PPOPopulation:
         """:func:`swimbench.rl.ppo.adam_step` per agent; the bias corrections 1 - beta^t in
         float64, rounded to float32 once."""
         self.adam_steps += 1
-        g, m, v = self.grad, self.exp_avg, self.exp_avg_sq
-        m += (1 - self.beta1) * (g - m)
-        v *= self.beta2
-        v += (1 - self.beta2) * g * g
-        denom = np.sqrt(v)
+        g, m, v, t = self.grad, self.exp_avg, self.exp_avg_sq, self._adam_buffer
+        np.subtract(g, m, out=t)  # m <- m + (1 - b1) (g - m)
+        t *= 1 - self.beta1
+        m += t
+        v *= self.beta2  # v <- b2 v + (1 - b2) g^2
+        np.multiply(g, 1 - self.beta2, out=t)
+        t *= g
+        v += t
+        denom = np.sqrt(v, out=g)  # the gradient is spent: its buffer holds the denominator
         # Python's float power, as adam_step computes it (np.power may differ in the last bit)
         steps = self.adam_steps.tolist()
-        denom /= np.array([math.sqrt(1 - self.beta2 ** t) for t in steps], np.float32)[:, None]
+        denom /= np.array([math.sqrt(1 - self.beta2 ** s) for s in steps], np.float32)[:, None]
         denom += self.eps
-        step = np.array([-self.lr / (1 - self.beta1 ** t) for t in steps], np.float32)[:, None]
-        self.params += step * m / denom
+        np.multiply(m, np.array([-self.lr / (1 - self.beta1 ** s) for s in steps],
+                                np.float32)[:, None], out=t)
+        t /= denom
+        self.params += t
 
     # -- agents in and out --------------------------------------------------------------------
 
@@ -434,7 +448,7 @@ class PPOPopulation:
         self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
         self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
         self.last_obs, self.last_starts = self.last_obs[rows], self.last_starts[rows]
-        for name in ("params", "grad", "exp_avg", "exp_avg_sq", "adam_steps", "num_timesteps",
+        for name in ("params", "grad", "_adam_buffer", "exp_avg", "exp_avg_sq", "adam_steps", "num_timesteps",
                      "diverged"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[indices]))
         self.agents = [self.agents[i] for i in indices]

@@ -214,12 +214,15 @@ def evaluation_points(steps: int, eval_every: int, granularity: int) -> list[int
     return sorted({-(-t // granularity) * granularity for t in targets})
 
 
-def _rng_bytes() -> bytes:
+def rng_bytes(numpy_state=None, torch_state=None) -> bytes:
+    """A checkpoint's RNG file: the global Python, NumPy and torch RNG states (or the NumPy and
+    torch states given, as ``np.random.get_state()`` and ``torch.get_rng_state()`` return)."""
     import torch
 
     buffer = io.BytesIO()
-    torch.save({"python": random.getstate(), "numpy": np.random.get_state(),
-                "torch": torch.get_rng_state()}, buffer)
+    torch.save({"python": random.getstate(),
+                "numpy": np.random.get_state() if numpy_state is None else numpy_state,
+                "torch": torch.get_rng_state() if torch_state is None else torch_state}, buffer)
     return buffer.getvalue()
 
 
@@ -269,8 +272,9 @@ class _Session:
 
     # -- the loop ----------------------------------------------------------------------------
 
-    def run(self, resume: bool) -> dict:
-        s = self.settings
+    def open(self, resume: bool):
+        """The agent, new or from the last checkpoint (with the global RNGs restored), and the
+        run's record so far; starts the run's clock."""
         if resume:
             latest = read_json(self.checkpoints / LATEST)
             agent = self._load_agent(self.checkpoints / latest["agent"])
@@ -283,9 +287,14 @@ class _Session:
             agent = self._new_agent()
             self.record = {"curve": [], "wall_time_s": 0.0, "eval_time_s": 0.0,
                            "checkpoint_time_s": 0.0, "checkpoint_steps": 0}
+        self._clock = time.perf_counter() - self.record["wall_time_s"]
+        return agent
+
+    def run(self, resume: bool) -> dict:
+        s = self.settings
+        agent = self.open(resume)
         granularity = getattr(agent, "step_granularity", s["n_envs"])
         points = evaluation_points(s["steps"], s["eval_every"], granularity)
-        self._clock = time.perf_counter() - self.record["wall_time_s"]
         if not self.record["curve"]:
             self._evaluate(agent)  # the untrained policy: for BGPS, the baseline
         from tqdm import tqdm
@@ -335,15 +344,16 @@ class _Session:
         atomic_write_text(self.out / CURVE, text.getvalue())
         return result
 
-    def _checkpoint(self, agent) -> None:
+    def _checkpoint(self, agent, rng: bytes | None = None) -> None:
         """Agent and RNG files first, then ``latest.json`` naming them (the commit), then the
-        older files are removed."""
+        older files are removed. ``rng``: the RNG file's content, if not the global RNGs'
+        (:func:`rng_bytes`)."""
         start = time.perf_counter()
         self.checkpoints.mkdir(exist_ok=True)
         steps = int(agent.num_timesteps)
         names = {"agent": f"agent-{steps:010d}.ckpt", "rng": f"rng-{steps:010d}.pt"}
         agent.save_checkpoint(self.checkpoints / names["agent"])
-        atomic_write_bytes(self.checkpoints / names["rng"], _rng_bytes())
+        atomic_write_bytes(self.checkpoints / names["rng"], rng or rng_bytes())
         self.record["checkpoint_steps"] = steps
         self.record["checkpoint_time_s"] += time.perf_counter() - start
         self.record["wall_time_s"] = self._elapsed()

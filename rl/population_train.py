@@ -1,0 +1,184 @@
+"""Training loop for a population of PPO/BGPS runs: many trials, one batched computation.
+
+Python API (the benchmark runner groups compatible trials and calls it in a worker)::
+
+    from swimbench.rl.train import LearnConfig
+    from swimbench.rl.population_train import train_population
+    configs = [LearnConfig("bgps", "low", "distance", seed=s, action_range=r)
+               for s in range(5) for r in (0.6, 0.3, 0.2, 0.15, 0.1)]
+    results = train_population(configs, [f"results/learn/{c.run_name()}" for c in configs])
+
+Every trial gets exactly the run folder that :func:`swimbench.rl.train.train` writes (config.json,
+baseline.json, curve.csv, checkpoint/, policy.zip, actions.json, metrics.json; see
+:mod:`swimbench.rl.runs`), with the same curve: each agent of the
+:class:`~swimbench.rl.population.PPOPopulation` is that trial's single-agent trainer, and the
+trial's own :class:`swimbench.rl.train._Session` evaluates, checkpoints and finishes it, through
+the trial's :class:`~swimbench.rl.ppo.PPOAgent` into which the population writes the agent's state
+first. Each trial keeps its own evaluation schedule; a checkpoint due for any trial is taken for
+every trial still running, each committed by its own ``latest.json`` as in single-agent training,
+so a trial folder of a population resumes alone (``swimbench learn --resume``) or in a population,
+and vice versa. Trials that are finished are read, not retrained; partial trials (with
+``resume``) continue from their checkpoints, grouped into populations of equal step counts (their
+swimmers must share the time t; a kill while a population commits its checkpoints can leave two
+groups); new trials form one population. A trial whose weights or actions stop being finite is
+stopped with a message on stderr; the others go on.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from swimbench.io import read_json
+from swimbench.rl.runs import CHECKPOINT_DIR, LATEST, METRICS, run_state
+
+
+def _check(configs, out_dirs) -> list[Path]:
+    if not configs:
+        raise ValueError("a population needs at least one trial")
+    if len(configs) != len(out_dirs):
+        raise ValueError(f"{len(configs)} trials but {len(out_dirs)} run folders")
+    outs = [Path(o) for o in out_dirs]
+    if len({o.resolve() for o in outs}) != len(outs):
+        raise ValueError("two trials of the population share a run folder")
+    first = configs[0]
+    for c in configs:
+        if c.method not in ("ppo", "bgps"):
+            raise ValueError(f"a population trains PPO and BGPS only, not {c.method}")
+        if (c.swimmer, c.task) != (first.swimmer, first.task):
+            raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
+                             f"{first.task} and {c.swimmer} {c.task}")
+        if c.resolved()["n_envs"] != 2:
+            raise ValueError("a population's agents step 2 swimmers each (n_envs = 2)")
+    return outs
+
+
+def train_population(configs, out_dirs, resume: bool = False, progress: bool = True) -> list[dict]:
+    """Train (or continue, or read) PPO/BGPS trials on one swimmer and task together.
+
+    :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, method ``ppo`` or ``bgps``,
+        one swimmer and task, any mix of seeds, action ranges, baselines, steps and schedules.
+    :param out_dirs: one run folder per trial.
+    :param resume: continue partial trials from their checkpoints (new trials start afresh).
+    :param progress: show a progress bar (only on a terminal): steps of all trials, aggregate
+        steps/s, time left, trials finished.
+    :return: per trial, in order, its metrics (what :func:`swimbench.rl.train.train` returns)
+        or, for a trial stopped by divergence, ``{"diverged": message}``.
+    :raises ValueError: before any training, for trials that cannot share a population, a
+        folder holding another configuration, or a partial trial without ``resume``.
+    """
+    from swimbench.rl.bgps import load_baseline
+    from swimbench.rl.runs import BASELINE, CONFIG
+    from swimbench.io import write_json
+    from swimbench.rl.train import _check_same_config
+
+    outs = _check(configs, out_dirs)
+    settings = [c.resolved() for c in configs]
+    states = [run_state(o) for o in outs]
+    for out, s, state in zip(outs, settings, states):
+        if state != "new":
+            _check_same_config(out, s)
+        if state == "partial" and not resume:
+            raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or "
+                             f"choose another --out")
+    import torch
+
+    torch.set_num_threads(1)
+    results: list[dict | None] = [None] * len(configs)
+    groups: dict[int, list[int]] = {}
+    for i, (config, out, s, state) in enumerate(zip(configs, outs, settings, states)):
+        if state == "finished":
+            results[i] = read_json(out / METRICS)
+            continue
+        if state == "new":
+            out.mkdir(parents=True, exist_ok=True)
+            if config.method == "bgps":
+                load_baseline(config.baseline)[0].save(out / BASELINE)
+            write_json(out / CONFIG, s)
+            steps = 0
+        else:
+            steps = int(read_json(out / CHECKPOINT_DIR / LATEST)["steps"])
+        groups.setdefault(steps, []).append(i)
+    for steps in sorted(groups):
+        members = groups[steps]
+        done = _PopulationRun([settings[i] for i in members], [outs[i] for i in members],
+                              resume=steps > 0, progress=progress).run()
+        for i, result in zip(members, done):
+            results[i] = result
+    return results
+
+
+class _PopulationRun:
+    """One population: its trials' sessions, from scratch or from checkpoints at one step."""
+
+    def __init__(self, settings: list[dict], outs: list[Path], resume: bool, progress: bool):
+        from swimbench.rl.train import _Session
+
+        self.sessions = [_Session(s, out, progress=False) for s, out in zip(settings, outs)]
+        self.resume, self.progress = resume, progress
+
+    def run(self) -> list[dict]:
+        import torch
+        from tqdm import tqdm
+
+        from swimbench.rl.population import PPOPopulation
+        from swimbench.rl.ppo import STEPS_PER_UPDATE
+        from swimbench.rl.train import evaluation_points, rng_bytes
+
+        agents, rngs = [], []
+        for session in self.sessions:  # new: seeds the global RNGs; resumed: restores them
+            agents.append(session.open(self.resume))
+            rngs.append((torch.get_rng_state(), np.random.get_state()))
+        population = PPOPopulation(agents, rngs)
+        points = []
+        for session, agent in zip(self.sessions, agents):
+            s = session.settings
+            todo = [p for p in evaluation_points(s["steps"], s["eval_every"], STEPS_PER_UPDATE)
+                    if p > agent.num_timesteps]
+            points.append(todo)
+            if not session.record["curve"]:
+                session._evaluate(agent)  # the untrained policy: for BGPS, the baseline
+        s0 = self.sessions[0].settings
+        results: list[dict | None] = [None] * len(self.sessions)
+        active = list(range(len(self.sessions)))  # trial of each population row
+        bar = tqdm(total=sum(p[-1] for p in points), unit="step", unit_scale=True,
+                   initial=int(population.num_timesteps.sum()), dynamic_ncols=True,
+                   disable=None if self.progress else True,
+                   desc=f"{len(active)} trials, {s0['swimmer']} {s0['task']}")
+        with bar:
+            while active:
+                population.learn_update()
+                bar.update(STEPS_PER_UPDATE * len(active))
+                keep, due = [], False
+                for row, trial in enumerate(active):
+                    session, steps = self.sessions[trial], int(population.num_timesteps[row])
+                    if population.diverged[row]:
+                        results[trial] = {"diverged": (
+                            f"{session.out}: diverged after {steps} steps (weights or actions "
+                            f"not finite); this trial stopped, the others go on")}
+                        tqdm.write(results[trial]["diverged"], file=sys.stderr)
+                        continue
+                    if points[trial][0] == steps:
+                        last = len(points[trial]) == 1
+                        points[trial].pop(0)
+                        final = session._evaluate(population.sync(row, full=False), record=last)
+                        if last:
+                            results[trial] = session._finish(population.sync(row), final)
+                            continue
+                        due |= (steps - session.record["checkpoint_steps"]
+                                >= session.settings["checkpoint_every"])
+                    keep.append(row)
+                if due:
+                    for row in keep:
+                        torch_state, numpy_state = population.rng_state(row)
+                        self.sessions[active[row]]._checkpoint(population.sync(row),
+                                                               rng_bytes(numpy_state, torch_state))
+                if len(keep) < len(active):
+                    active = [active[row] for row in keep]
+                    if active:
+                        population.keep(keep)
+                bar.set_postfix(finished=f"{sum(r is not None for r in results)}/"
+                                         f"{len(results)}")
+        return results

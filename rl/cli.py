@@ -37,14 +37,21 @@ def add_parser(subparsers) -> None:
     add_problem_arguments(p)
     p.add_argument("--steps", type=step_count, default=2_500_000,
                    help="swimmer-steps of training (default: 2.5e6, the paper's)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--action-range", type=float, default=None, metavar="R",
+    p.add_argument("--seed", type=int, nargs="+", default=[0], metavar="SEED",
+                   help="random seed; several train one trial each (default: 0)")
+    p.add_argument("--action-range", type=float, nargs="+", default=None, metavar="R",
                    help="BGPS only: the residual's bound r in rad/s, |pi_RL| <= r; the paper ran "
-                        "0.6, 0.3, 0.2, 0.15 and 0.1, one per run (default: 0.15, its best "
-                        "low-Re distance setting)")
-    p.add_argument("--baseline", default=None, metavar="bfg|GAIT.json",
+                        "0.6, 0.3, 0.2, 0.15 and 0.1, one per run; several train one trial each "
+                        "(default: 0.15, its best low-Re distance setting)")
+    p.add_argument("--baseline", nargs="+", default=None, metavar="bfg|GAIT.json",
                    help="BGPS only: the baseline gait, 'bfg' or a gait JSON file from swimbench "
-                        "optimise, e.g. fourier-low-distance-h3.json (default: bfg)")
+                        "optimise, e.g. fourier-low-distance-h3.json; several train one trial "
+                        "each (default: bfg)")
+    p.add_argument("--population-size", type=int, default=None, metavar="K",
+                   help="PPO/BGPS with several trials (the cross product of --seed, "
+                        "--action-range and --baseline): train them K at a time as one batched "
+                        "population (default: all at once); 1 trains them one after another "
+                        "as a single value does")
     p.add_argument("--eval-every", type=step_count, default=25_000, metavar="STEPS",
                    help="steps between evaluation episodes (default: 25000)")
     p.add_argument("--checkpoint-every", type=step_count, default=None, metavar="STEPS",
@@ -59,14 +66,27 @@ def add_parser(subparsers) -> None:
                         "the metrics compare to (default: results/optimise)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="run folder (default: results/learn/{method}-{swimmer}-{task}"
-                        "[-r{range}-{baseline}]-s{seed})")
+                        "[-r{range}-{baseline}]-s{seed}); with several trials, the folder "
+                        "holding their run folders, named so (default: results/learn)")
     p.add_argument("--resume", action="store_true",
-                   help="continue the partial run in --out from its last checkpoint")
+                   help="continue the partial run in --out from its last checkpoint (several "
+                        "trials: continue the partial ones, start the new ones, skip the "
+                        "finished ones)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_learn)
 
 
+def _summary(method: str, swimmer: str, task: str, m: dict, out, was: str) -> str:
+    optimum = ("" if m["ratio_to_optimal"] is None else
+               f", {m['ratio_to_optimal']:.3f} x the Fourier optimum {m['optimal_return']:.2f}")
+    return (f"{'already finished: ' if was == 'finished' else ''}{method} on {swimmer} Re, "
+            f"{task}: final return {m['final_return']:.2f} (best {m['best_return']:.2f}), "
+            f"{m['ratio_to_bfg']:.3f} x BFG {m['bfg_return']:.2f}{optimum}; "
+            f"{m['steps']} steps at {m['steps_per_second']:.0f} steps/s; {out}")
+
+
 def cmd_learn(args) -> int:
+    import itertools
     from pathlib import Path
 
     from swimbench.cli import UsageError
@@ -77,22 +97,58 @@ def cmd_learn(args) -> int:
                                           ("--baseline", args.baseline)) if value is not None]
     if args.method in ("ppo", "phase-ddpg") and bgps_only:
         raise UsageError(f"{' and '.join(bgps_only)} applies to --method bgps only")
-    extra = {key: value for key, value in (("action_range", args.action_range),
-                                           ("baseline", args.baseline)) if value is not None}
-    try:
-        config = LearnConfig(args.method, args.swimmer, args.task, steps=args.steps,
-                             seed=args.seed, eval_every=args.eval_every,
-                             checkpoint_every=args.checkpoint_every, n_envs=args.n_envs,
-                             optimum_dir=args.optimum_dir, **extra)
-    except ValueError as err:
-        raise UsageError(str(err)) from None
-    out = Path(args.out) if args.out else DEFAULT_OUT_DIR / config.run_name()
-    was = run_state(out)
-    m = train(config, out, resume=args.resume, progress=not args.no_progress)
-    optimum = ("" if m["ratio_to_optimal"] is None else
-               f", {m['ratio_to_optimal']:.3f} x the Fourier optimum {m['optimal_return']:.2f}")
-    print(f"{'already finished: ' if was == 'finished' else ''}{args.method} on {args.swimmer} Re, "
-          f"{args.task}: final return {m['final_return']:.2f} (best {m['best_return']:.2f}), "
-          f"{m['ratio_to_bfg']:.3f} x BFG {m['bfg_return']:.2f}{optimum}; "
-          f"{m['steps']} steps at {m['steps_per_second']:.0f} steps/s; {out}")
-    return 0
+    if args.population_size is not None and args.population_size < 1:
+        raise UsageError(f"--population-size must be a positive integer, got "
+                         f"{args.population_size}")
+    ranges = args.action_range or [None]
+    baselines = args.baseline or [None]
+    configs = []
+    for seed, r, baseline in itertools.product(args.seed, ranges, baselines):
+        extra = {key: value for key, value in (("action_range", r), ("baseline", baseline))
+                 if value is not None}
+        try:
+            configs.append(LearnConfig(args.method, args.swimmer, args.task, steps=args.steps,
+                                       seed=seed, eval_every=args.eval_every,
+                                       checkpoint_every=args.checkpoint_every,
+                                       n_envs=args.n_envs, optimum_dir=args.optimum_dir,
+                                       **extra))
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+    if len(configs) == 1:
+        out = Path(args.out) if args.out else DEFAULT_OUT_DIR / configs[0].run_name()
+        was = run_state(out)
+        m = train(configs[0], out, resume=args.resume, progress=not args.no_progress)
+        print(_summary(args.method, args.swimmer, args.task, m, out, was))
+        return 0
+    names = [c.run_name() for c in configs]
+    if len(set(names)) < len(names):
+        raise UsageError("two trials would share a run folder (repeated --seed, --action-range "
+                         "or --baseline value?)")
+    parent = Path(args.out) if args.out else DEFAULT_OUT_DIR
+    outs = [parent / name for name in names]
+    was = [run_state(o) for o in outs]
+    size = args.population_size or len(configs)
+    if args.method == "phase-ddpg" or size == 1:
+        for out, state in zip(outs, was):  # bad input first, as train() would find it
+            if state == "partial" and not args.resume:
+                raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "
+                                 f"choose another --out")
+        results = [train(c, o, resume=args.resume and w == "partial",
+                         progress=not args.no_progress) for c, o, w in zip(configs, outs, was)]
+    else:
+        from swimbench.rl.population_train import check_population, train_population
+
+        check_population(configs, outs, resume=args.resume)  # before any work
+        results = []
+        for start in range(0, len(configs), size):
+            chunk = slice(start, start + size)
+            results += train_population(configs[chunk], outs[chunk], resume=args.resume,
+                                        progress=not args.no_progress)
+    failed = 0
+    for out, state, m in zip(outs, was, results):
+        if "diverged" in m:
+            failed += 1
+            print(m["diverged"])
+        else:
+            print(_summary(args.method, args.swimmer, args.task, m, out, state))
+    return 1 if failed else 0

@@ -35,7 +35,12 @@ from swimbench.io import read_json
 from swimbench.rl.runs import CHECKPOINT_DIR, LATEST, METRICS, run_state
 
 
-def _check(configs, out_dirs) -> list[Path]:
+def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
+    """Raise ``ValueError`` naming the culprit if the trials cannot be trained together by
+    :func:`train_population`; return the run folders as paths. Reads the folders, writes
+    nothing."""
+    from swimbench.rl.train import _check_same_config
+
     if not configs:
         raise ValueError("a population needs at least one trial")
     if len(configs) != len(out_dirs):
@@ -44,14 +49,22 @@ def _check(configs, out_dirs) -> list[Path]:
     if len({o.resolve() for o in outs}) != len(outs):
         raise ValueError("two trials of the population share a run folder")
     first = configs[0]
-    for c in configs:
+    for c, out in zip(configs, outs):
         if c.method not in ("ppo", "bgps"):
             raise ValueError(f"a population trains PPO and BGPS only, not {c.method}")
         if (c.swimmer, c.task) != (first.swimmer, first.task):
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
-        if c.resolved()["n_envs"] != 2:
-            raise ValueError("a population's agents step 2 swimmers each (n_envs = 2)")
+        settings = c.resolved()
+        if settings["n_envs"] != 2:
+            raise ValueError(f"a population's agents step 2 swimmers each, not n_envs = "
+                             f"{settings['n_envs']}")
+        state = run_state(out)
+        if state != "new":
+            _check_same_config(out, settings)
+        if state == "partial" and not resume:
+            raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or "
+                             f"choose another --out")
     return outs
 
 
@@ -72,17 +85,10 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     from swimbench.rl.bgps import load_baseline
     from swimbench.rl.runs import BASELINE, CONFIG
     from swimbench.io import write_json
-    from swimbench.rl.train import _check_same_config
 
-    outs = _check(configs, out_dirs)
+    outs = check_population(configs, out_dirs, resume)
     settings = [c.resolved() for c in configs]
     states = [run_state(o) for o in outs]
-    for out, s, state in zip(outs, settings, states):
-        if state != "new":
-            _check_same_config(out, s)
-        if state == "partial" and not resume:
-            raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or "
-                             f"choose another --out")
     import torch
 
     torch.set_num_threads(1)

@@ -1,0 +1,245 @@
+"""The PPO/BGPS population: each agent is its single-agent trainer, a population of one is
+today's path, run folders, resume, divergence of one agent, and ``swimbench learn`` with several
+values."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from swimbench.cli import main
+from swimbench.gaits import FourierGait
+from swimbench.rl.bgps import residual_actions
+from swimbench.rl.population import BatchedActions, PPOPopulation
+from swimbench.rl.population_train import train_population
+from swimbench.rl.ppo import PPOAgent, UnitActions
+from swimbench.rl.runs import load_run_policy, run_state
+from swimbench.rl.train import LearnConfig, train
+from swimbench.evaluation import run_episode
+from swimbench.gaits import bfg
+from swimbench.vec_env import SwimmerVecEnv
+
+GAIT = FourierGait(c0=[0.0, 0.0], a=[[0.5], [0.5 * np.cos(1.2)]],
+                   b=[[0.0], [-0.5 * np.sin(1.2)]], omega=1.0, name="test-gait")
+
+
+def action_maps():
+    """PPO, BGPS on BFG and BGPS on a Fourier gait, with different ranges."""
+    return [UnitActions(), residual_actions(bfg(), 0.15), residual_actions(GAIT, 0.6)]
+
+
+def new_agent(seed, action_map, swimmer="low", task="distance"):
+    """A fresh single-agent trainer and the global RNG states it leaves, which are the
+    population agent's streams."""
+    agent = PPOAgent.create(SwimmerVecEnv(2, swimmer, task), action_map, seed)
+    return agent, (torch.get_rng_state(), np.random.get_state())
+
+
+def read_curve(run):
+    with open(run / "curve.csv") as fh:
+        return [(r["steps"], r["return"], r["distance_m"], r["penalty"])
+                for r in csv.DictReader(fh)]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.mark.parametrize("swimmer, task", [("low", "distance"), ("high", "energy")])
+def test_agents_equal_their_single_agent_trainers(swimmer, task):
+    """Three agents (PPO and two BGPS, seeds 3, 4, 5) for three updates (the second crosses the
+    1000-step time limit: truncation bootstrap) equal three separate FastPPO runs."""
+    maps, seeds, updates = action_maps(), [3, 4, 5], 3
+    made = [new_agent(s, m, swimmer, task) for s, m in zip(seeds, maps)]
+    population = PPOPopulation([a for a, _ in made], [r for _, r in made])
+    for _ in range(updates):
+        population.learn_update()
+    assert not population.diverged.any()
+    for i, (seed, action_map) in enumerate(zip(seeds, maps)):
+        reference, _ = new_agent(seed, action_map, swimmer, task)
+        reference.learn(updates * 2048)
+        model = reference.model
+        np.testing.assert_allclose(population.params[i], model.policy.flat.data,
+                                   rtol=1e-6, atol=1e-7)
+        state = model.policy.optimizer.state[model.policy.flat.param]
+        assert population.adam_steps[i] == float(state["step"]) == updates * 320
+        np.testing.assert_allclose(population.exp_avg[i], state["exp_avg"].numpy(),
+                                   rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(population.exp_avg_sq[i], state["exp_avg_sq"].numpy(),
+                                   rtol=1e-5, atol=1e-12)
+        np.testing.assert_allclose(population.last_obs[2 * i:2 * i + 2], model._last_obs,
+                                   rtol=1e-6, atol=1e-9)
+        assert population.num_timesteps[i] == model.num_timesteps == updates * 2048
+        synced = population.sync(i).model
+        assert synced._n_updates == model._n_updates
+
+
+def test_agents_resume_from_single_agent_checkpoints(tmp_path):
+    """A population built from checkpoints of single-agent runs continues each of them."""
+    made = [new_agent(s, m) for s, m in zip([0, 1], action_maps())]
+    agents, rngs = [], []
+    for i, (agent, _) in enumerate(made):
+        agent.learn(2048)
+        agent.save_checkpoint(tmp_path / f"{i}.ckpt")
+        rngs.append((torch.get_rng_state(), np.random.get_state()))
+        loaded = PPOAgent.load_checkpoint(tmp_path / f"{i}.ckpt", SwimmerVecEnv(2, "low"),
+                                          agent.env.action_map)
+        agents.append(loaded)
+        torch.set_rng_state(rngs[-1][0])
+        np.random.set_state(rngs[-1][1])
+        agent.learn(2 * 2048)  # the reference continues from the same state
+    population = PPOPopulation(agents, rngs)
+    population.learn_update()
+    population.learn_update()
+    for i, (agent, _) in enumerate(made):
+        np.testing.assert_allclose(population.params[i], agent.model.policy.flat.data,
+                                   rtol=1e-6, atol=1e-7)
+
+
+def test_batched_actions_equal_each_agents_map():
+    maps = action_maps()
+    batched = BatchedActions(maps)
+    rng = np.random.default_rng(0)
+    for t in (0.0, 0.04 * 17, 0.04 * 999, 0.04 * 1000.3):  # the last is off the tables
+        obs = np.column_stack([rng.uniform(-1, 1, (6, 3)), np.full(6, t)])
+        u = rng.uniform(-1.5, 1.5, (6, 2)).astype(np.float32)
+        expected = np.concatenate([m(obs[2 * i:2 * i + 2], u[2 * i:2 * i + 2])
+                                   for i, m in enumerate(maps)])
+        np.testing.assert_array_equal(batched(obs, u), expected)
+    only_ppo = BatchedActions([UnitActions(), UnitActions()])
+    obs = np.zeros((4, 4))
+    u = rng.uniform(-1.5, 1.5, (4, 2)).astype(np.float32)
+    np.testing.assert_array_equal(only_ppo(obs, u), UnitActions()(obs, u))
+
+
+def test_transposed_copy_is_the_same_product():
+    """BatchedMlp's training forward multiplies by a contiguous copy of W^T: the same numbers."""
+    made = [new_agent(s, m) for s, m in zip([0, 1, 2], action_maps())]
+    population = PPOPopulation([a for a, _ in made], [r for _, r in made])
+    x = np.random.default_rng(1).uniform(-1, 1, (3, 64, 4)).astype(np.float32)
+    for net in (population.actor, population.critic):
+        for a, b in zip(net.forward(x), net.forward(x, copy_transposed=True)):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+SHORT = dict(swimmer="low", task="distance", steps=8192, eval_every=2048)
+
+
+@pytest.fixture
+def no_optimum(tmp_path):
+    return str(tmp_path / "no-optimum")
+
+
+def test_population_of_one_is_todays_path(tmp_path, no_optimum):
+    """Run folder, curve, metrics, policy and actions of a population of one equal train()'s."""
+    config = LearnConfig("bgps", action_range=0.3, seed=2, optimum_dir=no_optimum, **SHORT)
+    single, pop = tmp_path / "single", tmp_path / "pop"
+    expected = train(config, single, progress=False)
+    (metrics,) = train_population([config], [pop], progress=False)
+    assert sorted(p.name for p in pop.iterdir()) == sorted(p.name for p in single.iterdir())
+    assert read_curve(pop) == read_curve(single)
+    for key in ("final_return", "final_distance_m", "final_penalty", "best_return",
+                "best_return_steps", "bfg_return", "ratio_to_bfg", "steps", "n_evaluations",
+                "policy_file", "config"):
+        assert metrics[key] == expected[key], key
+    assert json.loads((pop / "actions.json").read_text()) == \
+        json.loads((single / "actions.json").read_text())
+    policy, swimmer, task = load_run_policy(pop)
+    assert run_episode(policy, swimmer, task)["return"] == metrics["final_return"]
+    assert main(["evaluate", str(pop)]) == 0
+    assert train_population([config], [pop], progress=False) == [metrics]  # finished: read
+
+
+def test_interrupted_population_resumes(tmp_path, no_optimum, monkeypatch):
+    """Interrupt a population of two after its second checkpoint; resume one trial alone with
+    train() and the other as a population: both curves equal the uninterrupted runs'."""
+    configs = [LearnConfig("ppo", seed=0, optimum_dir=no_optimum, **SHORT),
+               LearnConfig("bgps", seed=1, optimum_dir=no_optimum, **SHORT)]
+    outs = [tmp_path / c.run_name() for c in configs]
+    reference = [tmp_path / "ref" / c.run_name() for c in configs]
+    train_population(configs, reference, progress=False)
+    updates = {"n": 0}
+    original = PPOPopulation.learn_update
+
+    def interrupted(self):
+        updates["n"] += 1
+        if updates["n"] == 3:
+            raise KeyboardInterrupt
+        original(self)
+
+    monkeypatch.setattr(PPOPopulation, "learn_update", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train_population(configs, outs, progress=False)
+    monkeypatch.setattr(PPOPopulation, "learn_update", original)
+    assert [run_state(o) for o in outs] == ["partial", "partial"]
+    with pytest.raises(ValueError, match="partial run"):
+        train_population(configs, outs, progress=False)
+    train(configs[0], outs[0], resume=True, progress=False)
+    train_population(configs, outs, resume=True, progress=False)
+    for out, ref in zip(outs, reference):
+        assert read_curve(out) == read_curve(ref)
+        assert run_state(out) == "finished" and not (out / "checkpoint").exists()
+
+
+def test_one_diverging_agent_stops_alone(tmp_path, no_optimum, monkeypatch, capsys):
+    """NaN weights in agent 1 entering its second update stop trial 1 with a message; trials 0
+    and 2 finish exactly as they do alone."""
+    configs = [LearnConfig("bgps", seed=s, action_range=r, optimum_dir=no_optimum, **SHORT)
+               for s, r in ((0, 0.15), (1, 0.3), (2, 0.6))]
+    outs = [tmp_path / c.run_name() for c in configs]
+    original = PPOPopulation.learn_update
+    calls = {"n": 0}
+
+    def poisoned(self):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            self.params[1, 5] = np.nan
+        original(self)
+
+    monkeypatch.setattr(PPOPopulation, "learn_update", poisoned)
+    results = train_population(configs, outs, progress=False)
+    monkeypatch.undo()
+    assert set(results[1]) == {"diverged"}
+    assert "diverged after 4096 steps" in results[1]["diverged"]
+    assert results[1]["diverged"] in capsys.readouterr().err
+    assert run_state(outs[1]) != "finished"
+    for i in (0, 2):
+        alone = train(configs[i], tmp_path / "alone" / configs[i].run_name(), progress=False)
+        assert results[i]["final_return"] == alone["final_return"]
+        assert read_curve(outs[i]) == read_curve(tmp_path / "alone" / configs[i].run_name())
+
+
+def test_learn_with_several_values(tmp_path, capsys):
+    gait_file = tmp_path / "fourier-low-distance-h1.json"
+    GAIT.save(gait_file)
+    args = ["learn", "--method", "bgps", "--seed", "0", "1", "--action-range", "0.3",
+            "--baseline", "bfg", str(gait_file), "--steps", "2048", "--eval-every", "2048",
+            "--optimum-dir", str(tmp_path / "none"), "--out", str(tmp_path / "runs"),
+            "--no-progress"]
+    assert main(args) == 0
+    names = sorted(p.name for p in (tmp_path / "runs").iterdir())
+    assert names == sorted(f"bgps-low-distance-r0.3-{b}-s{s}" for s in (0, 1)
+                           for b in ("bfg", "fourier-low-distance-h1"))
+    assert all(run_state(tmp_path / "runs" / n) == "finished" for n in names)
+    assert capsys.readouterr().out.count("final return") == 4
+    one_by_one = tmp_path / "one-by-one"
+    assert main([*args[:-3], "--out", str(one_by_one), "--population-size", "1",
+                 "--no-progress"]) == 0
+    for n in names:
+        assert read_curve(one_by_one / n) == read_curve(tmp_path / "runs" / n)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--method", "ppo", "--seed", "0", "1", "--population-size", "0"], "--population-size"),
+    (["--method", "ppo", "--seed", "0", "0"], "share a run folder"),
+    (["--method", "bgps", "--seed", "0", "1", "--n-envs", "4"], "2 swimmers each"),
+    (["--method", "bgps", "--action-range", "0.3", "-1"], "action range must be a positive"),
+])
+def test_bad_population_input(capsys, tmp_path, argv, message):
+    assert main(["learn", *argv, "--out", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    assert not (tmp_path / "runs").exists()

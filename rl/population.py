@@ -26,6 +26,7 @@ float64 and rounded once, as :func:`swimbench.rl.ppo.adam_step` does.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -99,6 +100,58 @@ def _gaussian_log_prob(actions, mean, log_std):
 def _dots(x: np.ndarray) -> np.ndarray:
     """Row-wise x_k . x_k for x (K, n), float32 (K,), as ``np.dot`` computes each."""
     return np.matmul(x[:, None, :], x[:, :, None])[:, 0, 0]
+
+
+_ADAM_SOURCE = r"""
+/* Gradient-norm clip and Adam for K agents x n float32 parameters, element by element in the
+   order of the NumPy path of PPOPopulation._clip_and_step; vectorised for the CPU at hand, each
+   lane rounding as the scalar code does (no fused multiply-add). */
+__attribute__((target_clones("avx512f", "avx2", "default")))
+void population_adam(long k_agents, long n, float *restrict p, const float *restrict g,
+                     float *restrict m, float *restrict v, const float *scale, const float *root,
+                     const float *step, float one_minus_b1, float b2, float one_minus_b2,
+                     float eps) {
+    for (long k = 0; k < k_agents; k++) {
+        float *restrict pk = p + k * n, *restrict mk = m + k * n, *restrict vk = v + k * n;
+        const float *restrict gk = g + k * n;
+        const float sk = scale[k], rk = root[k], tk = step[k];
+        for (long i = 0; i < n; i++) {
+            float gi = gk[i] * sk;
+            float t = gi - mk[i];
+            t = t * one_minus_b1;
+            mk[i] = mk[i] + t;
+            float u = gi * one_minus_b2;
+            u = u * gi;
+            vk[i] = vk[i] * b2;
+            vk[i] = vk[i] + u;
+            float d = sqrtf(vk[i]);
+            d = d / rk;
+            d = d + eps;
+            float w = mk[i] * tk;
+            w = w / d;
+            pk[i] = pk[i] + w;
+        }
+    }
+}
+"""
+
+
+@functools.cache
+def _adam_kernel():
+    """The compiled :data:`_ADAM_SOURCE` (through :func:`swimbench.kernels.compile_shared_library`,
+    cached per machine), or ``None`` without a working C compiler."""
+    import ctypes
+
+    from swimbench.kernels import compile_shared_library
+
+    path = compile_shared_library("#include <math.h>\n" + _ADAM_SOURCE,
+                                  ("-O3", "-fno-math-errno", "-ffp-contract=off"))
+    if path is None:
+        return None
+    fn = ctypes.CDLL(str(path)).population_adam
+    fn.restype = None
+    fn.argtypes = [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 7 + [ctypes.c_float] * 4
+    return fn
 
 
 class BatchedActions:
@@ -219,6 +272,7 @@ class PPOPopulation:
             self.orders.append(rs)
         self.actions = BatchedActions([a.env.action_map for a in self.agents])
         self.diverged = np.zeros(k, dtype=bool)
+        self.use_kernel = True
         self._views()
 
     def __len__(self) -> int:
@@ -287,11 +341,13 @@ class PPOPopulation:
         std = np.exp(self.log_std)[:, None, :]
         obs, starts = self.last_obs, self.last_starts
         dones = starts
+        noise = np.zeros((k, N_ENVS, 2), np.float32)
+        noise_rows = list(torch.from_numpy(noise))
         for step in range(t_steps):
             out = both.forward(obs.astype(np.float32).reshape(k, N_ENVS, -1))[-1]
             mean, values = out[..., :-1], out[..., -1]
-            noise = np.stack([torch.randn(mean.shape[1:], generator=g).numpy()
-                              for g in self.generators])
+            for row, g in zip(noise_rows, self.generators):  # torch.randn((2, 2), generator=g)
+                row.normal_(generator=g)
             actions = mean + std * noise
             log_prob, _ = _gaussian_log_prob(actions, mean, self.log_std)
             actions, values, log_prob = (actions.reshape(n, 2), values.reshape(n),
@@ -355,8 +411,7 @@ class PPOPopulation:
             for start in range(0, n, self.batch_size):
                 batch = [a[:, start:start + self.batch_size] for a in shuffled]
                 self._gradient(*batch)
-                self._clip_gradient()
-                self._adam_step()
+                self._clip_and_step()
 
     def _gradient(self, obs, actions, old_log_prob, adv, returns) -> None:
         """:func:`swimbench.rl.ppo.ppo_gradient` per agent into ``grad``, advantages normalised
@@ -379,17 +434,29 @@ class PPOPopulation:
         self.actor.backward(actor, grad_log_prob[..., None] * z * np.exp(-log_std)[:, None, :])
         self.critic.backward(critic, (2 * self.vf_coef / batch) * error[..., None])
 
-    def _clip_gradient(self) -> None:
-        """clip_grad_norm_ over each agent's own parameters."""
+    def _clip_and_step(self) -> None:
+        """clip_grad_norm_ over each agent's own parameters, then
+        :func:`swimbench.rl.ppo.adam_step` per agent (the bias corrections 1 - beta^t in
+        float64, rounded to float32 once), fused into one pass by :func:`_adam_kernel` when a C
+        compiler is available (the same float32 operations in the same order; ``tests/``
+        compares it with the NumPy path below)."""
         norm = np.sqrt(_dots(self.grad).astype(np.float64))
         scale = np.minimum(self.max_grad_norm / (norm + 1e-6), 1.0).astype(np.float32)
-        self.grad *= scale[:, None]
-
-    def _adam_step(self) -> None:
-        """:func:`swimbench.rl.ppo.adam_step` per agent; the bias corrections 1 - beta^t in
-        float64, rounded to float32 once."""
         self.adam_steps += 1
+        # Python's float power, as adam_step computes it (np.power may differ in the last bit)
+        steps = self.adam_steps.tolist()
+        root = np.array([math.sqrt(1 - self.beta2 ** t) for t in steps], np.float32)
+        step = np.array([-self.lr / (1 - self.beta1 ** t) for t in steps], np.float32)
+        kernel = _adam_kernel() if self.use_kernel else None
+        if kernel is not None:
+            k, n = self.params.shape
+            f32 = np.float32
+            kernel(k, n, *(a.ctypes.data for a in (self.params, self.grad, self.exp_avg,
+                                                    self.exp_avg_sq, scale, root, step)),
+                   f32(1 - self.beta1), f32(self.beta2), f32(1 - self.beta2), f32(self.eps))
+            return
         g, m, v, t = self.grad, self.exp_avg, self.exp_avg_sq, self._adam_buffer
+        g *= scale[:, None]
         np.subtract(g, m, out=t)  # m <- m + (1 - b1) (g - m)
         t *= 1 - self.beta1
         m += t
@@ -398,12 +465,9 @@ class PPOPopulation:
         t *= g
         v += t
         denom = np.sqrt(v, out=g)  # the gradient is spent: its buffer holds the denominator
-        # Python's float power, as adam_step computes it (np.power may differ in the last bit)
-        steps = self.adam_steps.tolist()
-        denom /= np.array([math.sqrt(1 - self.beta2 ** s) for s in steps], np.float32)[:, None]
+        denom /= root[:, None]
         denom += self.eps
-        np.multiply(m, np.array([-self.lr / (1 - self.beta1 ** s) for s in steps],
-                                np.float32)[:, None], out=t)
+        np.multiply(m, step[:, None], out=t)
         t /= denom
         self.params += t
 

@@ -90,11 +90,13 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("SWIMBENCH_CACHE", Path.home() / ".cache" / "swimbench"))
 
 
-def compile_shared_library(code: str) -> Path | None:
-    """Compile C ``code`` to a shared library in the cache (keyed by a hash of the source, written
-    to a temporary name and renamed); ``None`` if no compiler works. Used for the kernels here and
-    for the optimiser's step derivatives (:mod:`swimbench.optim.problem`)."""
-    digest = hashlib.sha256(code.encode()).hexdigest()[:16]
+def compile_shared_library(code: str, flags: tuple[str, ...] = ()) -> Path | None:
+    """Compile C ``code`` to a shared library in the cache (keyed by a hash of the source and
+    ``flags``, extra compiler flags; written to a temporary name and renamed); ``None`` if no
+    compiler works. Used for the kernels here, for the optimiser's step derivatives
+    (:mod:`swimbench.optim.problem`) and for the population's Adam step."""
+    key = code if not flags else " ".join((code, *flags))  # flag-free keys as before
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     target = _cache_dir() / f"kernels-{digest}.so"
     if target.exists():
         return target
@@ -106,7 +108,8 @@ def compile_shared_library(code: str) -> Path | None:
         src = Path(tmp) / "kernels.c"
         src.write_text(code)
         out = Path(tmp) / "kernels.so"
-        proc = subprocess.run([compiler, "-O2", "-fPIC", "-shared", str(src), "-o", str(out), "-lm"],
+        proc = subprocess.run([compiler, "-O2", *flags, "-fPIC", "-shared", str(src), "-o",
+                               str(out), "-lm"],
                               capture_output=True, text=True)
         if proc.returncode != 0:
             warnings.warn(f"compiling the swimbench kernels failed:\n{proc.stderr[-2000:]}")

@@ -26,13 +26,13 @@ float64 and rounded once, as :func:`swimbench.rl.ppo.adam_step` does.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
 import torch
 
 from swimbench.rl.bgps import ResidualActions, TabulatedGait
+from swimbench.rl.population_kernels import compiled
 from swimbench.rl.ppo import N_ENVS, PPOAgent, UnitActions
 
 
@@ -48,6 +48,10 @@ class BatchedMlp:
     def __init__(self, weights, biases, grad_weights=None, grad_biases=None):
         self.w, self.b = list(weights), list(biases)
         self.grad_w, self.grad_b = grad_weights, grad_biases
+        self.use_kernels = True  # the C passes of population_kernels, where compiled
+
+    def _kernels(self):
+        return compiled() if self.use_kernels else None
 
     def beside(self, other: "BatchedMlp") -> "BatchedMlp":
         """Per agent, one forward-only network computing both on the same input, outputs side by
@@ -71,21 +75,52 @@ class BatchedMlp:
         """
         acts = [x]
         last = len(self.w) - 1
+        c = self._kernels()
         for k, (w, b) in enumerate(zip(self.w, self.b)):
             wt = w.transpose(0, 2, 1)
             y = np.matmul(acts[-1], np.ascontiguousarray(wt) if copy_transposed else wt)
-            y += b[:, None, :]
-            acts.append(y if k == last else np.maximum(y, 0, out=y))
+            if c is not None and c.bias_relu is not None and b.strides[1] == b.itemsize:
+                c.bias_relu(*y.shape, y.ctypes.data, b.ctypes.data, b.strides[0] // b.itemsize,
+                            int(k != last))  # y += b; relu unless last
+            else:
+                y += b[:, None, :]
+                if k != last:
+                    np.maximum(y, 0, out=y)
+            acts.append(y)
         return acts
 
     def backward(self, acts: list[np.ndarray], grad_y: np.ndarray) -> None:
         """Overwrite dL/dW_k and dL/db_k, given dL/dy (K, batch, out)."""
+        c = self._kernels()
+        if c is not None and c.relu_grad_sum is not None:
+            return self._backward_fused(c, acts, grad_y)
         g = grad_y
         for k in reversed(range(len(self.w))):
             np.matmul(g.transpose(0, 2, 1), acts[k], out=self.grad_w[k])
             np.add.reduce(g, axis=1, out=self.grad_b[k])
             if k:
                 g = np.matmul(g, self.w[k]) * (acts[k] > 0)
+
+    def _backward_fused(self, c, acts, grad_y) -> None:
+        """:meth:`backward` with each layer's ReLU mask and bias gradient in one C pass."""
+
+        def mask_and_sum(g, act, grad_b):  # g *= act > 0 (unless act is None); grad_b = sum g
+            if g.shape[2] == 1:  # NumPy sums a contiguous axis pairwise, not row after row
+                if act is not None:
+                    g *= act > 0
+                np.add.reduce(g, axis=1, out=grad_b)
+                return
+            step = grad_b.strides[0] // grad_b.itemsize
+            c.relu_grad_sum(*g.shape, g.ctypes.data, None if act is None else act.ctypes.data,
+                            grad_b.ctypes.data, step)
+
+        g = np.ascontiguousarray(grad_y)
+        mask_and_sum(g, None, self.grad_b[-1])
+        for k in reversed(range(len(self.w))):
+            np.matmul(g.transpose(0, 2, 1), acts[k], out=self.grad_w[k])
+            if k:
+                g = np.matmul(g, self.w[k])
+                mask_and_sum(g, acts[k], self.grad_b[k - 1])
 
 
 def _gaussian_log_prob(actions, mean, log_std):
@@ -100,58 +135,6 @@ def _gaussian_log_prob(actions, mean, log_std):
 def _dots(x: np.ndarray) -> np.ndarray:
     """Row-wise x_k . x_k for x (K, n), float32 (K,), as ``np.dot`` computes each."""
     return np.matmul(x[:, None, :], x[:, :, None])[:, 0, 0]
-
-
-_ADAM_SOURCE = r"""
-/* Gradient-norm clip and Adam for K agents x n float32 parameters, element by element in the
-   order of the NumPy path of PPOPopulation._clip_and_step; vectorised for the CPU at hand, each
-   lane rounding as the scalar code does (no fused multiply-add). */
-__attribute__((target_clones("avx512f", "avx2", "default")))
-void population_adam(long k_agents, long n, float *restrict p, const float *restrict g,
-                     float *restrict m, float *restrict v, const float *scale, const float *root,
-                     const float *step, float one_minus_b1, float b2, float one_minus_b2,
-                     float eps) {
-    for (long k = 0; k < k_agents; k++) {
-        float *restrict pk = p + k * n, *restrict mk = m + k * n, *restrict vk = v + k * n;
-        const float *restrict gk = g + k * n;
-        const float sk = scale[k], rk = root[k], tk = step[k];
-        for (long i = 0; i < n; i++) {
-            float gi = gk[i] * sk;
-            float t = gi - mk[i];
-            t = t * one_minus_b1;
-            mk[i] = mk[i] + t;
-            float u = gi * one_minus_b2;
-            u = u * gi;
-            vk[i] = vk[i] * b2;
-            vk[i] = vk[i] + u;
-            float d = sqrtf(vk[i]);
-            d = d / rk;
-            d = d + eps;
-            float w = mk[i] * tk;
-            w = w / d;
-            pk[i] = pk[i] + w;
-        }
-    }
-}
-"""
-
-
-@functools.cache
-def _adam_kernel():
-    """The compiled :data:`_ADAM_SOURCE` (through :func:`swimbench.kernels.compile_shared_library`,
-    cached per machine), or ``None`` without a working C compiler."""
-    import ctypes
-
-    from swimbench.kernels import compile_shared_library
-
-    path = compile_shared_library("#include <math.h>\n" + _ADAM_SOURCE,
-                                  ("-O3", "-fno-math-errno", "-ffp-contract=off"))
-    if path is None:
-        return None
-    fn = ctypes.CDLL(str(path)).population_adam
-    fn.restype = None
-    fn.argtypes = [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 7 + [ctypes.c_float] * 4
-    return fn
 
 
 class BatchedActions:
@@ -437,7 +420,7 @@ class PPOPopulation:
     def _clip_and_step(self) -> None:
         """clip_grad_norm_ over each agent's own parameters, then
         :func:`swimbench.rl.ppo.adam_step` per agent (the bias corrections 1 - beta^t in
-        float64, rounded to float32 once), fused into one pass by :func:`_adam_kernel` when a C
+        float64, rounded to float32 once), fused into one pass by :mod:`~swimbench.rl.population_kernels` when a C
         compiler is available (the same float32 operations in the same order; ``tests/``
         compares it with the NumPy path below)."""
         norm = np.sqrt(_dots(self.grad).astype(np.float64))
@@ -447,7 +430,7 @@ class PPOPopulation:
         steps = self.adam_steps.tolist()
         root = np.array([math.sqrt(1 - self.beta2 ** t) for t in steps], np.float32)
         step = np.array([-self.lr / (1 - self.beta1 ** t) for t in steps], np.float32)
-        kernel = _adam_kernel() if self.use_kernel else None
+        kernel = compiled().adam if self.use_kernel else None
         if kernel is not None:
             k, n = self.params.shape
             f32 = np.float32

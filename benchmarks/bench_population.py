@@ -7,13 +7,14 @@ each writes its section of ``benchmarks/results/population.json`` (keeping the o
 
 ``throughput``: BGPS (r = 0.15 on BFG; PPO differs only in the action map) on the low-Re distance
 task, ``torch.set_num_threads(1)``, each measurement in a fresh process pinned to one core
-(``os.sched_setaffinity``): FastPPO, one trial per process, ``agent.learn`` of ``--updates``
+(``os.sched_setaffinity``): FastPPO, one trial per process, ``agent.learn`` of 4 x ``--updates``
 updates after a warm-up update; a population of K agents (:class:`PPOPopulation`),
 ``--updates`` calls of ``learn_update`` after a warm-up one; then the same with two processes at
 once, one per core, as a two-worker grid would run (FastPPO: two trials; population: two
 populations of K). Env-steps/s are aggregate (all agents) and wall clock; rounds alternate
 FastPPO and populations so that the ratios compare like with like on this shared machine, and
-the medians over ``--rounds`` are recorded with the load average. Peak RSS of each population
+the medians over ``--rounds`` are recorded with the load average; so are env-steps per
+CPU-second of the measuring processes, which other jobs on the machine disturb less. Peak RSS of each population
 process (``ru_maxrss``) is recorded too. Target: population aggregate >= 3.5x FastPPO's, peak RSS
 < 8 GiB for the largest population.
 
@@ -54,9 +55,15 @@ def _fast_ppo(updates: int) -> dict:
 
     agent = PPOAgent.create(SwimmerVecEnv(2, "low", "distance"), _bgps_map(), 0)
     agent.learn(STEPS_PER_UPDATE)
-    start = time.perf_counter()
+    updates *= 4  # about as long a measurement as a population's
+    start, cpu = time.perf_counter(), time.process_time()
     agent.learn(updates * STEPS_PER_UPDATE)
-    return {"steps_per_s": updates * STEPS_PER_UPDATE / (time.perf_counter() - start)}
+    return _rates(updates * STEPS_PER_UPDATE, start, cpu)
+
+
+def _rates(steps: int, start: float, cpu: float) -> dict:
+    return {"steps_per_s": steps / (time.perf_counter() - start),
+            "steps_per_cpu_s": steps / (time.process_time() - cpu)}
 
 
 def _population(k: int, updates: int) -> dict:
@@ -73,10 +80,10 @@ def _population(k: int, updates: int) -> dict:
         rngs.append((torch.get_rng_state(), np.random.get_state()))
     population = PPOPopulation(agents, rngs)
     population.learn_update()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(updates):
         population.learn_update()
-    return {"steps_per_s": updates * STEPS_PER_UPDATE * k / (time.perf_counter() - start)}
+    return _rates(updates * STEPS_PER_UPDATE * k, start, cpu)
 
 
 def _worker(core: int, kind: str, k: int, updates: int, queue) -> None:
@@ -103,6 +110,7 @@ def _measure(kind: str, k: int, updates: int, processes: int) -> dict:
     for p in procs:
         p.join()
     return {"steps_per_s": sum(r["steps_per_s"] for _, r in results),
+            "steps_per_cpu_s": sum(r["steps_per_cpu_s"] for _, r in results),
             "peak_rss_gib": max(r["peak_rss_gib"] for _, r in results)}
 
 
@@ -114,32 +122,38 @@ def throughput(opts) -> dict:
                 label = f"{'FastPPO' if kind == 'fast' else f'population K={k}'}, " \
                         f"{processes} process{'es' if processes > 1 else ''}"
                 row = rows.setdefault(label, {"kind": kind, "k": k, "processes": processes,
-                                              "steps_per_s": [], "peak_rss_gib": [],
-                                              "load_average": []})
+                                              "steps_per_s": [], "steps_per_cpu_s": [],
+                                              "peak_rss_gib": [], "load_average": []})
                 result = _measure(kind, k, opts.updates, processes)
-                row["steps_per_s"].append(result["steps_per_s"])
-                row["peak_rss_gib"].append(result["peak_rss_gib"])
+                for key in ("steps_per_s", "steps_per_cpu_s", "peak_rss_gib"):
+                    row[key].append(result[key])
                 row["load_average"].append(os.getloadavg()[0])
-                print(f"  {label}: {result['steps_per_s']:.0f} env-steps/s, peak RSS "
+                print(f"  {label}: {result['steps_per_s']:.0f} env-steps/s wall, "
+                      f"{result['steps_per_cpu_s']:.0f} per CPU-second, peak RSS "
                       f"{result['peak_rss_gib']:.2f} GiB, load {os.getloadavg()[0]:.1f}",
                       flush=True)
     for row in rows.values():
         row["median_steps_per_s"] = statistics.median(row["steps_per_s"])
-    ratios = {}
+        row["median_steps_per_cpu_s"] = statistics.median(row["steps_per_cpu_s"])
+    ratios, cpu_ratios = {}, {}
     for label, row in rows.items():
         if row["kind"] == "population":
             fast = rows[f"FastPPO, {label.split(', ')[1]}"]
             ratios[label] = row["median_steps_per_s"] / fast["median_steps_per_s"]
+            cpu_ratios[label] = row["median_steps_per_cpu_s"] / fast["median_steps_per_cpu_s"]
     largest = max(opts.sizes)
     peak = max(max(r["peak_rss_gib"]) for r in rows.values() if r["k"] == largest)
-    print("\nmedian aggregate env-steps/s (ratio to FastPPO with as many processes):")
+    print("\nmedian aggregate env-steps/s, wall and per CPU-second (ratios to FastPPO with as "
+          "many processes):")
     for label, row in rows.items():
-        ratio = f"  {ratios[label]:.2f}x" if label in ratios else ""
-        print(f"  {label:<32}{row['median_steps_per_s']:>10.0f}{ratio}")
+        ratio = (f"  {ratios[label]:.2f}x {cpu_ratios[label]:.2f}x" if label in ratios else "")
+        print(f"  {label:<32}{row['median_steps_per_s']:>10.0f}"
+              f"{row['median_steps_per_cpu_s']:>10.0f}{ratio}")
     met = all(r >= RATIO_TARGET for r in ratios.values())
     print(f"target >= {RATIO_TARGET}x: {'met' if met else 'NOT met'} at every size; peak RSS of "
           f"K={largest}: {peak:.2f} GiB (limit {RSS_LIMIT_GIB})")
-    return {"rows": rows, "ratios_to_fast_ppo": ratios, "ratio_target": RATIO_TARGET,
+    return {"rows": rows, "ratios_to_fast_ppo": ratios, "cpu_ratios_to_fast_ppo": cpu_ratios,
+            "ratio_target": RATIO_TARGET,
             "ratio_target_met": met, "largest_population_peak_rss_gib": peak,
             "rss_limit_gib": RSS_LIMIT_GIB, "updates_per_measurement": opts.updates,
             "rounds": opts.rounds}
@@ -200,7 +214,7 @@ def main(argv=None) -> None:
     t = sub.add_parser("throughput")
     t.add_argument("--sizes", type=int, nargs="+", default=[24, 55])
     t.add_argument("--updates", type=int, default=3, help="timed updates per measurement")
-    t.add_argument("--rounds", type=int, default=3)
+    t.add_argument("--rounds", type=int, default=5)
     learn = sub.add_parser("learning")
     learn.add_argument("--steps", type=int, default=200_000)
     learn.add_argument("--eval-every", type=int, default=25_000)

@@ -11,8 +11,8 @@ minibatch gradient of :func:`swimbench.rl.ppo.ppo_gradient` with an agent axis, 
 its own gradient-norm clip over its own P parameters, its own Adam state and its own random
 streams, a torch generator for the exploration noise and a NumPy ``RandomState`` for the minibatch
 order, holding exactly the states that torch's and NumPy's global generators hold in a
-single-agent run of the same seed. So agent i follows its single-agent run to float rounding
-(``tests/test_rl_population.py``). Small networks make the single-agent trainer pay a fixed
+single-agent run of the same seed. So agent i computes the numbers of its single-agent run
+(``tests/test_rl_population.py`` compares the weights after several updates). Small networks make the single-agent trainer pay a fixed
 per-call cost a hundred times per minibatch; batching pays it once for all K agents.
 
 Agents enter as today's :class:`swimbench.rl.ppo.PPOAgent` objects (new, or loaded from their
@@ -43,15 +43,14 @@ class BatchedMlp:
     :param weights: W_k, arrays (K, out, in); :param biases: b_k, arrays (K, out).
     :param grad_weights: arrays (same shapes) the backward pass overwrites with dL/dW_k (and
         :param grad_biases: with dL/db_k); ``None`` for a forward-only network.
+    :param kernels: :func:`swimbench.rl.population_kernels.compiled`, for the elementwise passes
+        in C; ``None``: NumPy throughout (the same numbers).
     """
 
-    def __init__(self, weights, biases, grad_weights=None, grad_biases=None):
+    def __init__(self, weights, biases, grad_weights=None, grad_biases=None, kernels=None):
         self.w, self.b = list(weights), list(biases)
         self.grad_w, self.grad_b = grad_weights, grad_biases
-        self.use_kernels = True  # the C passes of population_kernels, where compiled
-
-    def _kernels(self):
-        return compiled() if self.use_kernels else None
+        self.kernels = kernels
 
     def beside(self, other: "BatchedMlp") -> "BatchedMlp":
         """Per agent, one forward-only network computing both on the same input, outputs side by
@@ -63,7 +62,7 @@ class BatchedMlp:
             block[:, :ra, :ca], block[:, ra:, ca:] = a, b
             weights.append(block)
         return BatchedMlp(weights, [np.concatenate([a, b], axis=1)
-                                    for a, b in zip(self.b, other.b)])
+                                    for a, b in zip(self.b, other.b)], kernels=self.kernels)
 
     def forward(self, x: np.ndarray, copy_transposed: bool = False) -> list[np.ndarray]:
         """Activations [x, h_1, ..., y] for inputs x (K, batch, in): h_k = relu(h_{k-1} W_k^T +
@@ -75,7 +74,7 @@ class BatchedMlp:
         """
         acts = [x]
         last = len(self.w) - 1
-        c = self._kernels()
+        c = self.kernels
         for k, (w, b) in enumerate(zip(self.w, self.b)):
             wt = w.transpose(0, 2, 1)
             y = np.matmul(acts[-1], np.ascontiguousarray(wt) if copy_transposed else wt)
@@ -91,7 +90,7 @@ class BatchedMlp:
 
     def backward(self, acts: list[np.ndarray], grad_y: np.ndarray) -> None:
         """Overwrite dL/dW_k and dL/db_k, given dL/dy (K, batch, out)."""
-        c = self._kernels()
+        c = self.kernels
         if c is not None and c.relu_grad_sum is not None:
             return self._backward_fused(c, acts, grad_y)
         g = grad_y
@@ -200,19 +199,25 @@ class PPOPopulation:
         same step count, each with its own two swimmers' state (new agents: all fresh).
     :param rng_states: per agent, (torch generator state, NumPy ``RandomState`` state): what the
         global generators would hold in that agent's single-agent run at this point.
+    :param use_kernels: do the elementwise passes in C (:mod:`swimbench.rl.population_kernels`)
+        where a compiler is available; ``False``: NumPy only (the same numbers, slower).
     """
 
-    def __init__(self, agents: list[PPOAgent], rng_states):
+    def __init__(self, agents: list[PPOAgent], rng_states, use_kernels: bool = True):
         from swimbench.vec_env import SwimmerVecEnv
 
         self.agents = list(agents)
         models = [a.model for a in self.agents]
         m0 = models[0]
-        for m in models:
-            if (m.n_envs, m.n_steps, m.n_epochs, m.batch_size) != (
-                    N_ENVS, m0.n_steps, m0.n_epochs, m0.batch_size) or m.num_timesteps != \
-                    m0.num_timesteps:
-                raise ValueError("a population needs agents of the same settings and step count")
+        venv0 = m0.get_env().venv
+        for a, m in zip(self.agents, models):
+            venv = a.env.venv
+            if (m.n_envs, m.n_steps, m.n_epochs, m.batch_size, m.num_timesteps) != (
+                    N_ENVS, m0.n_steps, m0.n_epochs, m0.batch_size, m0.num_timesteps) or (
+                    venv.swimmer, venv.task, venv.get_state()["steps"]) != (
+                    venv0.swimmer, venv0.task, venv0.get_state()["steps"]):
+                raise ValueError("a population needs agents of the same settings, swimmer, task "
+                                 "and step count")
         self.n_steps, self.n_epochs, self.batch_size = m0.n_steps, m0.n_epochs, m0.batch_size
         self.gamma, self.gae_lambda = float(m0.gamma), float(m0.gae_lambda)
         self.clip = float(m0.clip_range(1.0))
@@ -221,7 +226,6 @@ class PPOPopulation:
         group = m0.policy.optimizer.param_groups[0]
         self.lr, (self.beta1, self.beta2), self.eps = (float(m0.learning_rate), group["betas"],
                                                         group["eps"])
-        venv0 = m0.get_env().venv
         self.env = SwimmerVecEnv(N_ENVS * len(models), venv0.swimmer, venv0.task)
         self.env.set_state({"state": np.concatenate([a.env.venv.get_state()["state"]
                                                      for a in self.agents]),
@@ -255,7 +259,7 @@ class PPOPopulation:
             self.orders.append(rs)
         self.actions = BatchedActions([a.env.action_map for a in self.agents])
         self.diverged = np.zeros(k, dtype=bool)
-        self.use_kernel = True
+        self.kernels = compiled() if use_kernels else None
         self._views()
 
     def __len__(self) -> int:
@@ -287,7 +291,7 @@ class PPOPopulation:
             nets[name] = BatchedMlp([self._view(self.params, p) for p in w_places],
                                     [self._view(self.params, p) for p in b_places],
                                     [self._view(self.grad, p) for p in w_places],
-                                    [self._view(self.grad, p) for p in b_places])
+                                    [self._view(self.grad, p) for p in b_places], self.kernels)
         self.actor, self.critic = nets["actor"], nets["critic"]
         self.log_std = self._view(self.params, self._log_std_layout)
         self.log_std_grad = self._view(self.grad, self._log_std_layout)
@@ -430,7 +434,7 @@ class PPOPopulation:
         steps = self.adam_steps.tolist()
         root = np.array([math.sqrt(1 - self.beta2 ** t) for t in steps], np.float32)
         step = np.array([-self.lr / (1 - self.beta1 ** t) for t in steps], np.float32)
-        kernel = compiled().adam if self.use_kernel else None
+        kernel = None if self.kernels is None else self.kernels.adam
         if kernel is not None:
             k, n = self.params.shape
             f32 = np.float32

@@ -77,6 +77,26 @@ def test_agents_equal_their_single_agent_trainers(swimmer, task):
         assert synced._n_updates == model._n_updates
 
 
+def test_numpy_path_equals_the_c_passes():
+    """Without the compiled passes (no C compiler) the population computes the same numbers."""
+    runs = []
+    for use_kernels in (True, False):
+        made = [new_agent(s, m) for s, m in zip([0, 1, 2], action_maps())]
+        population = PPOPopulation([a for a, _ in made], [r for _, r in made],
+                                   use_kernels=use_kernels)
+        population.learn_update()
+        runs.append(population)
+    assert runs[0].kernels is not None and runs[0].kernels.adam is not None  # compiled here
+    np.testing.assert_allclose(runs[0].params, runs[1].params, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(runs[0].exp_avg_sq, runs[1].exp_avg_sq, rtol=1e-5, atol=1e-12)
+
+
+def test_population_rejects_mixed_problems():
+    made = [new_agent(0, UnitActions(), "low"), new_agent(1, UnitActions(), "high")]
+    with pytest.raises(ValueError, match="same settings, swimmer, task"):
+        PPOPopulation([a for a, _ in made], [r for _, r in made])
+
+
 def test_agents_resume_from_single_agent_checkpoints(tmp_path):
     """A population built from checkpoints of single-agent runs continues each of them."""
     made = [new_agent(s, m) for s, m in zip([0, 1], action_maps())]

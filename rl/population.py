@@ -458,6 +458,31 @@ class PPOPopulation:
         t /= denom
         self.params += t
 
+    def evaluate(self, rows) -> list[dict]:
+        """One deterministic evaluation episode for each agent of ``rows``, all in one
+        :class:`~swimbench.vec_env.SwimmerVecEnv`: the mean action, clipped to [-1, 1] and sent
+        through the agent's action map, as :class:`~swimbench.rl.ppo.PhysicalPolicy` plays it.
+        Each result is what :func:`swimbench.evaluation.run_episode` returns for the agent (the
+        same numbers; ``tests/test_rl_population.py``), without the ``record`` arrays."""
+        from swimbench.vec_env import SwimmerVecEnv
+
+        rows = list(rows)
+        actor = BatchedMlp([w[rows] for w in self.actor.w], [b[rows] for b in self.actor.b],
+                           kernels=self.kernels)
+        action_map = BatchedActions([self.agents[i].env.action_map for i in rows], per_agent=1)
+        env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
+        obs = env.reset()
+        total, distance, penalty = (np.zeros(len(rows)) for _ in range(3))
+        for _ in range(env.max_steps):
+            mean = actor.forward(obs.astype(np.float32)[:, None, :])[-1][:, 0]
+            env.step_async(np.asarray(action_map(obs, np.clip(mean, -1.0, 1.0)), dtype=float))
+            obs, rewards, _, _ = env.step_wait()
+            total += rewards
+            distance += env.last_displacement_m
+            penalty += env.last_penalty
+        return [{"return": float(total[i]), "distance_m": float(distance[i]),
+                 "penalty": float(penalty[i]), "steps": env.max_steps} for i in range(len(rows))]
+
     # -- agents in and out --------------------------------------------------------------------
 
     def sync(self, i: int, full: bool = True) -> PPOAgent:

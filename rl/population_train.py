@@ -12,9 +12,12 @@ Every trial gets exactly the run folder that :func:`swimbench.rl.train.train` wr
 baseline.json, curve.csv, checkpoint/, policy.zip, actions.json, metrics.json; see
 :mod:`swimbench.rl.runs`), with the same curve: each agent of the
 :class:`~swimbench.rl.population.PPOPopulation` is that trial's single-agent trainer, and the
-trial's own :class:`swimbench.rl.train._Session` evaluates, checkpoints and finishes it, through
+trial's own :class:`swimbench.rl.train._Session` records, checkpoints and finishes it, through
 the trial's :class:`~swimbench.rl.ppo.PPOAgent` into which the population writes the agent's state
-first. Each trial keeps its own evaluation schedule; a checkpoint due for any trial is taken for
+first. The evaluation episodes due at one step are played together
+(:meth:`~swimbench.rl.population.PPOPopulation.evaluate`, equal to
+:func:`swimbench.evaluation.run_episode`); a trial's last one, whose actions are saved, is
+:func:`~swimbench.evaluation.run_episode` itself. Each trial keeps its own evaluation schedule; a checkpoint due for any trial is taken for
 every trial still running, each committed by its own ``latest.json`` as in single-agent training,
 so a trial folder of a population resumes alone (``swimbench learn --resume``) or in a population,
 and vice versa. Trials that are finished are read, not retrained; partial trials (with
@@ -27,6 +30,7 @@ stopped with a message on stderr; the others go on.
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -141,11 +145,16 @@ class _PopulationRun:
         points = []
         for session, agent in zip(self.sessions, agents):
             s = session.settings
-            todo = [p for p in evaluation_points(s["steps"], s["eval_every"], STEPS_PER_UPDATE)
-                    if p > agent.num_timesteps]
-            points.append(todo)
-            if not session.record["curve"]:
-                session._evaluate(agent)  # the untrained policy: for BGPS, the baseline
+            points.append([p for p in evaluation_points(s["steps"], s["eval_every"],
+                                                        STEPS_PER_UPDATE)
+                           if p > agent.num_timesteps])
+        new = [row for row, session in enumerate(self.sessions) if not session.record["curve"]]
+        if new:  # the untrained policies: for BGPS, the baselines
+            start = time.perf_counter()
+            episodes = population.evaluate(new)
+            seconds = (time.perf_counter() - start) / len(new)
+            for row, result in zip(new, episodes):
+                self.sessions[row].add_evaluation(0, result, seconds)
         s0 = self.sessions[0].settings
         results: list[dict | None] = [None] * len(self.sessions)
         active = list(range(len(self.sessions)))  # trial of each population row
@@ -158,6 +167,7 @@ class _PopulationRun:
                 population.learn_update()
                 bar.update(STEPS_PER_UPDATE * len(active))
                 keep, due = [], False
+                evaluations = self._evaluate_batch(population, active, points)
                 for row, trial in enumerate(active):
                     session, steps = self.sessions[trial], int(population.num_timesteps[row])
                     if population.diverged[row]:
@@ -167,12 +177,13 @@ class _PopulationRun:
                         tqdm.write(results[trial]["diverged"], file=sys.stderr)
                         continue
                     if points[trial][0] == steps:
-                        last = len(points[trial]) == 1
                         points[trial].pop(0)
-                        final = session._evaluate(population.sync(row, full=False), record=last)
-                        if last:
-                            results[trial] = session._finish(population.sync(row), final)
+                        if not points[trial]:  # the last: recorded, then the run's files
+                            agent = population.sync(row)
+                            final = session._evaluate(agent, record=True)
+                            results[trial] = session._finish(agent, final)
                             continue
+                        session.add_evaluation(steps, *evaluations[row])
                         due |= (steps - session.record["checkpoint_steps"]
                                 >= session.settings["checkpoint_every"])
                     keep.append(row)
@@ -188,3 +199,17 @@ class _PopulationRun:
                 bar.set_postfix(finished=f"{sum(r is not None for r in results)}/"
                                          f"{len(results)}")
         return results
+
+    @staticmethod
+    def _evaluate_batch(population, active, points) -> dict:
+        """The evaluation episodes due now (except trials' last ones, which run_episode plays
+        and records), played together: {row: (result, seconds per episode)}."""
+        rows = [row for row, trial in enumerate(active)
+                if not population.diverged[row] and len(points[trial]) > 1
+                and points[trial][0] == population.num_timesteps[row]]
+        if not rows:
+            return {}
+        start = time.perf_counter()
+        results = population.evaluate(rows)
+        seconds = (time.perf_counter() - start) / len(rows)
+        return {row: (result, seconds) for row, result in zip(rows, results)}

@@ -332,9 +332,16 @@ class _Session:
 
         start = time.perf_counter()
         result = run_episode(agent, self.settings["swimmer"], self.settings["task"], record=record)
-        self.record["eval_time_s"] += time.perf_counter() - start
+        self.add_evaluation(agent.num_timesteps, result, time.perf_counter() - start)
+        return result
+
+    def add_evaluation(self, steps: int, result: dict, seconds: float) -> None:
+        """Append an evaluation episode's ``result`` (as :func:`run_episode` returns it) after
+        ``steps`` steps, which took ``seconds``, to the curve; the curve is rewritten
+        atomically."""
+        self.record["eval_time_s"] += seconds
         self.record["curve"].append({
-            "steps": int(agent.num_timesteps), "wall_time_s": round(self._elapsed(), 3),
+            "steps": int(steps), "wall_time_s": round(self._elapsed(), 3),
             "return": result["return"], "distance_m": result["distance_m"],
             "penalty": result["penalty"]})
         text = io.StringIO()
@@ -342,7 +349,6 @@ class _Session:
         writer.writeheader()
         writer.writerows(self.record["curve"])
         atomic_write_text(self.out / CURVE, text.getvalue())
-        return result
 
     def _checkpoint(self, agent, rng: bytes | None = None) -> None:
         """Agent and RNG files first, then ``latest.json`` naming them (the commit), then the

@@ -91,6 +91,17 @@ def test_numpy_path_equals_the_c_passes():
     np.testing.assert_allclose(runs[0].exp_avg_sq, runs[1].exp_avg_sq, rtol=1e-5, atol=1e-12)
 
 
+@pytest.mark.parametrize("swimmer, task", [("low", "distance"), ("high", "energy")])
+def test_batched_evaluation_is_run_episode(swimmer, task):
+    made = [new_agent(s, m, swimmer, task) for s, m in zip([0, 1, 2], action_maps())]
+    population = PPOPopulation([a for a, _ in made], [r for _, r in made])
+    population.learn_update()
+    results = population.evaluate([2, 0])
+    for row, result in zip([2, 0], results):
+        expected = run_episode(population.sync(row, full=False), swimmer, task)
+        assert result == expected  # the same numbers, exactly
+
+
 def test_population_rejects_mixed_problems():
     made = [new_agent(0, UnitActions(), "low"), new_agent(1, UnitActions(), "high")]
     with pytest.raises(ValueError, match="same settings, swimmer, task"):

@@ -3,7 +3,14 @@ swimbench.cli)."""
 
 from __future__ import annotations
 
-import argparse
+from pathlib import Path
+
+from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments, integer_in,
+                                 number_in, output_dir, seed_int, step_count)
+
+#: Trials one ``--population-size`` may batch (the paper grid's largest swimmer x task cell is 55).
+MAX_POPULATION = 1024
+from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE
 
 DESCRIPTION = """\
 Train one method on one problem and write a run folder: curve.csv (one deterministic evaluation
@@ -15,49 +22,38 @@ PPO paper's MuJoCo settings (SB3's defaults), two hidden layers of 64 with ReLU,
 and value networks."""
 
 
-def step_count(text: str) -> int:
-    """A whole number of steps, also written as a float such as 2.5e6."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value.is_integer():
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of steps")
-    return int(value)
-
-
 def add_parser(subparsers) -> None:
     """Register ``learn``."""
-    from swimbench.cli import add_problem_arguments
-
     p = subparsers.add_parser("learn", help="train PPO, BGPS or phase-DDPG on a swimmer and task",
                               description=DESCRIPTION)
     p.add_argument("--method", required=True, metavar="{ppo,bgps,phase-ddpg}",
                    help="PPO from scratch, BGPS (a residual on a baseline gait) or phase-DDPG")
     add_problem_arguments(p)
-    p.add_argument("--steps", type=step_count, default=2_500_000,
-                   help="swimmer-steps of training (default: 2.5e6, the paper's)")
-    p.add_argument("--seed", type=int, nargs="+", default=[0], metavar="SEED",
-                   help="random seed; several train one trial each (default: 0)")
-    p.add_argument("--action-range", type=float, nargs="+", default=None, metavar="R",
-                   help="BGPS only: the residual's bound r in rad/s, |pi_RL| <= r; the paper ran "
-                        "0.6, 0.3, 0.2, 0.15 and 0.1, one per run; several train one trial each "
-                        "(default: 0.15, its best low-Re distance setting)")
+    p.add_argument("--steps", type=step_count, default=LEARN_STEPS,
+                   help="swimmer-steps of training, at most 1e9 (default: 2.5e6, the paper's)")
+    p.add_argument("--seed", type=seed_int, nargs="+", default=[0], metavar="SEED",
+                   help="random seed, 0 to 2^32 - 1; several train one trial each (default: 0)")
+    p.add_argument("--action-range", type=number_in(0, MAX_ACTION_RANGE), nargs="+",
+                   default=None, metavar="R",
+                   help="BGPS only: the residual's bound r in rad/s, 0 < r <= 0.6, |pi_RL| <= r; "
+                        "the paper ran 0.6, 0.3, 0.2, 0.15 and 0.1, one per run; several train "
+                        "one trial each (default: 0.15, its best low-Re distance setting)")
     p.add_argument("--baseline", nargs="+", default=None, metavar="bfg|GAIT.json",
                    help="BGPS only: the baseline gait, 'bfg' or a gait JSON file from swimbench "
                         "optimise, e.g. fourier-low-distance-h3.json; several train one trial "
                         "each (default: bfg)")
-    p.add_argument("--population-size", type=int, default=None, metavar="K",
+    p.add_argument("--population-size", type=integer_in(1, MAX_POPULATION), default=None,
+                   metavar="K",
                    help="PPO/BGPS with several trials (the cross product of --seed, "
                         "--action-range and --baseline): train them K at a time as one batched "
-                        "population (default: all at once); 1 trains them one after another "
+                        "population (default: all at once); 1 trains them one after another, "
                         "as a single value does")
     p.add_argument("--eval-every", type=step_count, default=25_000, metavar="STEPS",
                    help="steps between evaluation episodes (default: 25000)")
     p.add_argument("--checkpoint-every", type=step_count, default=None, metavar="STEPS",
                    help="steps between checkpoints, taken at evaluations (default: every "
                         "evaluation)")
-    p.add_argument("--n-envs", type=int, default=None, metavar="N",
+    p.add_argument("--n-envs", type=integer_in(1, MAX_N_ENVS), default=None, metavar="N",
                    help="swimmers stepped together (default: 2 for PPO/BGPS, where N must divide "
                         "2048 and N > 2 gives each update only part of an episode; "
                         "phase-DDPG's own default otherwise)")
@@ -87,9 +83,9 @@ def _summary(method: str, swimmer: str, task: str, m: dict, out, was: str) -> st
 
 def cmd_learn(args) -> int:
     import itertools
-    from pathlib import Path
 
-    from swimbench.cli import UsageError
+    # imported here: the learners bring torch and SB3, which every ``swimbench --help`` would
+    # otherwise pay for
     from swimbench.rl.runs import run_state
     from swimbench.rl.train import DEFAULT_OUT_DIR, LearnConfig, train
 
@@ -97,13 +93,9 @@ def cmd_learn(args) -> int:
                                           ("--baseline", args.baseline)) if value is not None]
     if args.method in ("ppo", "phase-ddpg") and bgps_only:
         raise UsageError(f"{' and '.join(bgps_only)} applies to --method bgps only")
-    if args.population_size is not None and args.population_size < 1:
-        raise UsageError(f"--population-size must be a positive integer, got "
-                         f"{args.population_size}")
-    ranges = args.action_range or [None]
-    baselines = args.baseline or [None]
     configs = []
-    for seed, r, baseline in itertools.product(args.seed, ranges, baselines):
+    for seed, r, baseline in itertools.product(args.seed, args.action_range or [None],
+                                               args.baseline or [None]):
         extra = {key: value for key, value in (("action_range", r), ("baseline", baseline))
                  if value is not None}
         try:
@@ -115,17 +107,18 @@ def cmd_learn(args) -> int:
         except ValueError as err:
             raise UsageError(str(err)) from None
     if len(configs) == 1:
-        out = Path(args.out) if args.out else DEFAULT_OUT_DIR / configs[0].run_name()
+        out = output_dir(Path(args.out) if args.out else DEFAULT_OUT_DIR / configs[0].run_name(),
+                         "--out")
         was = run_state(out)
         m = train(configs[0], out, resume=args.resume, progress=not args.no_progress)
         print(_summary(args.method, args.swimmer, args.task, m, out, was))
         return 0
     names = [c.run_name() for c in configs]
     if len(set(names)) < len(names):
-        raise UsageError("two trials would share a run folder (repeated --seed, --action-range "
-                         "or --baseline value?)")
-    parent = Path(args.out) if args.out else DEFAULT_OUT_DIR
-    outs = [parent / name for name in names]
+        raise UsageError("two trials would share a run folder (a repeated --seed, "
+                         "--action-range or --baseline value?)")
+    parent = output_dir(Path(args.out) if args.out else DEFAULT_OUT_DIR, "--out")
+    outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
     size = args.population_size or len(configs)
     if args.method == "phase-ddpg" or size == 1:

@@ -1,12 +1,12 @@
 """K independent PPO/BGPS agents trained at once: weights stacked on a leading agent axis.
 
-Each agent is exactly the single-agent :class:`swimbench.rl.ppo.FastPPO` trainer (the paper's
+Each agent is exactly the single-agent :class:`swimbench.rl.fast_ppo.FastPPO` trainer (the paper's
 settings: 2048 steps per update over its own two swimmers, 10 epochs of minibatches of 64, Adam
 3e-4, gamma 0.99, GAE lambda 0.95, clip 0.2, gradient-norm clip 0.5, advantages normalised per
 minibatch), and the population does every step of it for all K agents in one NumPy call instead of
 K: one :class:`~swimbench.vec_env.SwimmerVecEnv` of 2K swimmers, batched networks
 (:class:`BatchedMlp`, matrices (K, out, in)), SB3's GAE on (steps, 2K) arrays, the hand-written
-minibatch gradient of :func:`swimbench.rl.ppo.ppo_gradient` with an agent axis, and Adam on the
+minibatch gradient of :func:`swimbench.rl.fast_ppo.ppo_gradient` with an agent axis, and Adam on the
 (K, P) parameter array. Nothing mixes agents: each has its own loss (not averaged over agents),
 its own gradient-norm clip over its own P parameters, its own Adam state and its own random
 streams, a torch generator for the exploration noise and a NumPy ``RandomState`` for the minibatch
@@ -21,7 +21,7 @@ back into its ``PPOAgent``, whose own code then evaluates, checkpoints and saves
 population's files are the single-agent trainer's files (:mod:`swimbench.rl.population_train`).
 
 Parameters are float32 (as SB3's), physics float64; Adam's bias corrections are computed in
-float64 and rounded once, as :func:`swimbench.rl.ppo.adam_step` does.
+float64 and rounded once, as :func:`swimbench.rl.fast_ppo.adam_step` does.
 """
 
 from __future__ import annotations
@@ -33,11 +33,12 @@ import torch
 
 from swimbench.rl.bgps import ResidualActions, TabulatedGait
 from swimbench.rl.population_kernels import compiled
-from swimbench.rl.ppo import N_ENVS, PPOAgent, UnitActions
+from swimbench.rl.actions import UnitActions
+from swimbench.rl.ppo import N_ENVS, PPOAgent
 
 
 class BatchedMlp:
-    """K ReLU MLPs of one shape evaluated together (:class:`swimbench.rl.ppo.ReluMlp` with an
+    """K ReLU MLPs of one shape evaluated together (:class:`swimbench.rl.fast_ppo.ReluMlp` with an
     agent axis): hidden Linear+ReLU layers, then a linear output layer.
 
     :param weights: W_k, arrays (K, out, in); :param biases: b_k, arrays (K, out).
@@ -54,7 +55,7 @@ class BatchedMlp:
 
     def beside(self, other: "BatchedMlp") -> "BatchedMlp":
         """Per agent, one forward-only network computing both on the same input, outputs side by
-        side (:meth:`swimbench.rl.ppo.ReluMlp.beside`). A snapshot of the current weights."""
+        side (:meth:`swimbench.rl.fast_ppo.ReluMlp.beside`). A snapshot of the current weights."""
         weights = [np.concatenate([self.w[0], other.w[0]], axis=1)]
         for a, b in zip(self.w[1:], other.w[1:]):
             k, (ra, ca), (rb, cb) = len(a), a.shape[1:], b.shape[1:]
@@ -123,7 +124,7 @@ class BatchedMlp:
 
 
 def _gaussian_log_prob(actions, mean, log_std):
-    """:func:`swimbench.rl.ppo.gaussian_log_prob` per agent: actions, mean (K, B, d), log_std
+    """:func:`swimbench.rl.fast_ppo.gaussian_log_prob` per agent: actions, mean (K, B, d), log_std
     (K, d) -> (log-probabilities (K, B), z (K, B, d))."""
     z = (actions - mean) * np.exp(-log_std)[:, None, :]
     log_prob = -0.5 * (z * z).sum(axis=2) - (log_std.sum(axis=1)[:, None]
@@ -138,7 +139,7 @@ def _dots(x: np.ndarray) -> np.ndarray:
 
 class BatchedActions:
     """The agents' action maps applied together, equal to each agent's own map on its rows:
-    :class:`~swimbench.rl.ppo.UnitActions` (a = v_max u) or BGPS's
+    :class:`~swimbench.rl.actions.UnitActions` (a = v_max u) or BGPS's
     :class:`~swimbench.rl.bgps.ResidualActions` around a :class:`~swimbench.rl.bgps.TabulatedGait`
     (a = clip(pi_base + r u, -v_max, v_max)); the baselines' tables are stacked, since all
     swimmers share the time t. Other maps, and times off the tables, fall back to the maps.
@@ -401,7 +402,7 @@ class PPOPopulation:
                 self._clip_and_step()
 
     def _gradient(self, obs, actions, old_log_prob, adv, returns) -> None:
-        """:func:`swimbench.rl.ppo.ppo_gradient` per agent into ``grad``, advantages normalised
+        """:func:`swimbench.rl.fast_ppo.ppo_gradient` per agent into ``grad``, advantages normalised
         first as FastPPO.train does (per agent, over its minibatch)."""
         batch = obs.shape[1]
         if batch > 1:
@@ -423,7 +424,7 @@ class PPOPopulation:
 
     def _clip_and_step(self) -> None:
         """clip_grad_norm_ over each agent's own parameters, then
-        :func:`swimbench.rl.ppo.adam_step` per agent (the bias corrections 1 - beta^t in
+        :func:`swimbench.rl.fast_ppo.adam_step` per agent (the bias corrections 1 - beta^t in
         float64, rounded to float32 once), fused into one pass by :mod:`~swimbench.rl.population_kernels` when a C
         compiler is available (the same float32 operations in the same order; ``tests/``
         compares it with the NumPy path below)."""
@@ -461,7 +462,7 @@ class PPOPopulation:
     def evaluate(self, rows) -> list[dict]:
         """One deterministic evaluation episode for each agent of ``rows``, all in one
         :class:`~swimbench.vec_env.SwimmerVecEnv`: the mean action, clipped to [-1, 1] and sent
-        through the agent's action map, as :class:`~swimbench.rl.ppo.PhysicalPolicy` plays it.
+        through the agent's action map, as :class:`~swimbench.rl.actions.PhysicalPolicy` plays it.
         Each result is what :func:`swimbench.evaluation.run_episode` returns for the agent (the
         same numbers; ``tests/test_rl_population.py``), without the ``record`` arrays."""
         from swimbench.vec_env import SwimmerVecEnv

@@ -6,7 +6,7 @@ A Fourier gait with N harmonics is
 
 angles in rad, t in s, omega in rad/s. A gait *policy* plays it in the environment by outputting the
 secant velocity a_k = (alpha(t_{k+1}) - alpha(t_k)) / dt at step k, so the environment tracks the
-gait exactly at every step (DESIGN.md, "Gaits").
+gait exactly at every step.
 
 JSON form (what ``swimbench optimise`` writes, what ``swimbench evaluate`` and BGPS read)::
 
@@ -15,6 +15,13 @@ JSON form (what ``swimbench optimise`` writes, what ``swimbench evaluate`` and B
 
 Extra keys (results, provenance) are allowed and ignored; a file may also hold the gait under a
 ``"gait"`` key, as the optimiser's result files do.
+
+A gait file is scored, or used as a BGPS baseline, only if the environment plays it as written
+(:func:`load_gait`, :func:`check_playable`): it starts at the protocol's alpha0 (a gait policy
+outputs velocities from that fixed start, so an offset c0 that moves alpha(0) would be silently
+shifted away) and stays within the joint and speed limits at every step (else the environment's
+clips would turn it into some other policy). Anything else is refused with one line that names the
+file, the quantity, how far over and when.
 """
 
 from __future__ import annotations
@@ -25,6 +32,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from swimbench.io import write_json
+from swimbench.protocol import ALPHA0, ALPHA_MAX, DT, EPISODE_STEPS, V_MAX
+
+#: The most harmonics a gait of the benchmark has (the optimiser's and the configs' bound).
+MAX_HARMONICS = 10
 
 
 @dataclass(frozen=True)
@@ -79,6 +92,14 @@ class FourierGait:
         phase = self.omega * t[..., None] * k  # S + (N,)
         return self.c0 + np.cos(phase) @ self.a.T + np.sin(phase) @ self.b.T
 
+    def velocity(self, t) -> np.ndarray:
+        """d alpha / dt (rad/s): scalar t -> (n_joints,); array t of shape S -> S + (n_joints,)."""
+        t = np.asarray(t, dtype=float)
+        k = np.arange(1, self.harmonics + 1)
+        phase = self.omega * t[..., None] * k
+        rate = self.omega * k
+        return (-np.sin(phase) * rate) @ self.a.T + (np.cos(phase) * rate) @ self.b.T
+
     def to_dict(self) -> dict:
         return {"type": "fourier", "name": self.name, "omega": self.omega, "c0": self.c0.tolist(),
                 "a": self.a.tolist(), "b": self.b.tolist()}
@@ -99,8 +120,6 @@ class FourierGait:
             raise ValueError(f"not a gait: {err}") from None
 
     def save(self, path) -> None:
-        from swimbench.io import write_json
-
         write_json(path, self.to_dict())
 
     @classmethod
@@ -114,6 +133,41 @@ class FourierGait:
         except (OSError, json.JSONDecodeError) as err:
             raise ValueError(f"cannot read gait file {path}: {err}") from None
         return cls.from_dict(data)
+
+
+def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int = EPISODE_STEPS,
+                   alpha0=ALPHA0, alpha_max: float = ALPHA_MAX, v_max: float = V_MAX,
+                   tol: float = 1e-6) -> FourierGait:
+    """``gait`` if the environment plays it exactly as written over ``steps`` steps, else a
+    ValueError naming ``source``: two joints, alpha(0) = alpha0 (rad), |alpha(t_k)| <= alpha_max
+    (rad) and secant speeds |a_k| <= v_max (rad/s), each to ``tol``."""
+    alpha0 = np.asarray(alpha0, dtype=float)
+    if gait.n_joints != len(alpha0):
+        raise ValueError(f"{source}: the gait has {gait.n_joints} joints; the swimmer has "
+                         f"{len(alpha0)}")
+    start = gait(0.0)
+    if np.max(np.abs(start - alpha0)) > tol:
+        raise ValueError(f"{source}: the gait starts at alpha(0) = ({start[0]:.4g}, {start[1]:.4g}) "
+                         f"rad, but every episode starts at alpha0 = ({alpha0[0]:.4g}, "
+                         f"{alpha0[1]:.4g}); choose c0 so that alpha(0) = alpha0")
+    t = np.arange(steps + 1) * dt
+    alpha = gait(t)
+    k, j = np.unravel_index(np.argmax(np.abs(alpha)), alpha.shape)
+    if abs(alpha[k, j]) > alpha_max + tol:
+        raise ValueError(f"{source}: alpha_{j + 1} reaches {alpha[k, j]:.4g} rad at t = {t[k]:g} s, "
+                         f"beyond the joint limit {alpha_max:g} rad")
+    speed = np.abs(np.diff(alpha, axis=0)) / dt
+    k, j = np.unravel_index(np.argmax(speed), speed.shape)
+    if speed[k, j] > v_max + tol:
+        raise ValueError(f"{source}: alpha_{j + 1} moves at {speed[k, j]:.4g} rad/s at "
+                         f"t = {t[k]:g} s, beyond the speed limit {v_max:g} rad/s")
+    return gait
+
+
+def load_gait(path) -> FourierGait:
+    """A gait file that the environment plays as written (:func:`check_playable`); raises
+    ValueError with one line naming the file otherwise."""
+    return check_playable(FourierGait.load(path), str(path))
 
 
 def bfg() -> FourierGait:

@@ -5,10 +5,10 @@ from pathlib import Path
 import pytest
 
 from swimbench.cli import main
-from swimbench.reports.bench import plan
-from swimbench.reports.config import ConfigError, load_config
+from swimbench.bench.config import ConfigError, load_config
+from swimbench.bench.plan import plan
 from swimbench.reports.paper import TABLE1
-from swimbench.reports.results import method_ids
+from swimbench.bench.layout import method_ids
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 PAPER_RANGES = (0.6, 0.3, 0.2, 0.15, 0.1)
@@ -86,10 +86,9 @@ def test_missing_config_file(tmp_path, capsys):
 
 
 def test_bad_workers_is_an_argument_error(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["bench", str(CONFIGS / "quick.toml"), "--workers", "0"])
-    assert exc.value.code == 2
-    assert "--workers" in capsys.readouterr().err
+    assert main(["bench", str(CONFIGS / "quick.toml"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--workers" in err and err.count("\n") == 1
 
 
 def test_report_of_a_folder_that_is_not_results(tmp_path, capsys):

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from swimbench.cli import main
-from swimbench.dynamics import DT, distance_scale, rollout
+from swimbench.dynamics import distance_scale, rollout
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
-from swimbench.geometry import step_expr
+from swimbench.mechanism import step_expr
+from swimbench.protocol import DT
 from swimbench.model import make_swimmer
 from swimbench.optim import (OptimisationError, load_warm_start, optimise_fourier, result_path,
                              write_result)
@@ -241,10 +242,10 @@ def test_load_warm_start_formats(tmp_path):
 # -- the command line --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("args, message", [
-    (["--harmonics", "0"], "must be an integer >= 1"),
-    (["--harmonics", "-2"], "must be an integer >= 1"),
+    (["--harmonics", "0"], "must be an integer from 1 to 10"),
+    (["--harmonics", "-2"], "must be an integer from 1 to 10"),
     (["--harmonics", "2.5"], "is not an integer"),
-    (["--starts", "0"], "must be an integer >= 1"),
+    (["--starts", "0"], "must be an integer from 1 to 1,024"),
     (["--alpha-max", "0.5"], "initial shape is infeasible"),
     (["--alpha-max", "0.6"], "initial shape is infeasible"),
     (["--warm-start", "no-such-file.json"], "no such file"),

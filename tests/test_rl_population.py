@@ -14,15 +14,18 @@ from swimbench.gaits import FourierGait
 from swimbench.rl.bgps import residual_actions
 from swimbench.rl.population import BatchedActions, PPOPopulation
 from swimbench.rl.population_train import train_population
-from swimbench.rl.ppo import PPOAgent, UnitActions
+from swimbench.rl.actions import UnitActions
+from swimbench.rl.ppo import PPOAgent
 from swimbench.rl.runs import load_run_policy, run_state
 from swimbench.rl.train import LearnConfig, train
 from swimbench.evaluation import run_episode
 from swimbench.gaits import bfg
 from swimbench.vec_env import SwimmerVecEnv
 
-GAIT = FourierGait(c0=[0.0, 0.0], a=[[0.5], [0.5 * np.cos(1.2)]],
-                   b=[[0.0], [-0.5 * np.sin(1.2)]], omega=1.0, name="test-gait")
+#: A playable one-harmonic gait (c0 puts alpha(0) at the protocol's alpha0).
+GAIT = FourierGait(c0=[0.6 - 0.5, 0.6 * np.cos(1.0) - 0.5 * np.cos(1.2)],
+                   a=[[0.5], [0.5 * np.cos(1.2)]], b=[[0.0], [-0.5 * np.sin(1.2)]], omega=1.0,
+                   name="test-gait")
 
 
 def action_maps():
@@ -267,7 +270,7 @@ def test_learn_with_several_values(tmp_path, capsys):
     (["--method", "ppo", "--seed", "0", "1", "--population-size", "0"], "--population-size"),
     (["--method", "ppo", "--seed", "0", "0"], "share a run folder"),
     (["--method", "bgps", "--seed", "0", "1", "--n-envs", "4"], "2 swimmers each"),
-    (["--method", "bgps", "--action-range", "0.3", "-1"], "action range must be a positive"),
+    (["--method", "bgps", "--action-range", "0.3", "-1"], "'-1' must be a positive number"),
 ])
 def test_bad_population_input(capsys, tmp_path, argv, message):
     assert main(["learn", *argv, "--out", str(tmp_path / "runs")]) == 2

@@ -5,6 +5,12 @@ A config names the grid (swimmers x tasks x methods x seeds) and the budgets. Ev
 checked: an unknown key, an unknown method or a bad value raises :class:`ConfigError` with one line
 naming the file and the key, which the CLI prints as ``swimbench: error: ...`` (exit code 2).
 
+A file names everything it runs: an empty or truncated file is an error, not the default grid.
+A file may instead build on another with ``extends = "paper.toml"`` (a path relative to it): the
+other file's keys first, its own on top, table by table. :data:`REQUIRED` lists what must be named;
+``learn.checkpoint_every`` and ``learn.n_envs`` may be left out. (:func:`from_dict`, the Python
+API, fills the defaults below for any key not given.)
+
 Schema (``configs/paper.toml`` is the paper's grid)::
 
     name = "paper"                        # a label for the report
@@ -34,19 +40,17 @@ and ``bgps-optimal`` (residual on the Optimal-N gait).
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-SWIMMERS = ("low", "high")
-TASKS = ("distance", "energy")
+from swimbench.checks import is_finite_number, is_int
+from swimbench.gaits import MAX_HARMONICS
+from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
+
 METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
 #: methods that learn (one trial per seed, and per action range for BGPS)
 LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
-#: rad/s; V_MAX = 1.2 is the BFG amplitude 0.6 plus 0.6, so no paper setting is clipped
-MAX_ACTION_RANGE = 0.6
-MAX_HARMONICS = 10
 
 
 class ConfigError(ValueError):
@@ -64,7 +68,7 @@ class OptimiseSettings:
 
 @dataclass(frozen=True)
 class LearnSettings:
-    steps: int = 2_500_000
+    steps: int = LEARN_STEPS
     eval_every: int = 25_000
     checkpoint_every: int | None = None
     action_ranges: tuple[float, ...] = (0.6, 0.3, 0.2, 0.15, 0.1)
@@ -112,9 +116,18 @@ class BenchConfig:
                     "n_envs": self.learn.n_envs}.items() if v is not None}}
 
 
-def load_config(path) -> BenchConfig:
-    """Read and validate a TOML config file. Raises :class:`ConfigError` (one line)."""
-    path = Path(path)
+#: What a config file must say (a file is complete by itself, or through ``extends``); the
+#: optional keys (``learn.checkpoint_every``, ``learn.n_envs``) change how trials run, not which.
+REQUIRED = {"": ("name", "swimmers", "tasks", "seeds", "methods", "optimise"),
+            "optimise": ("harmonics", "sweep", "starts", "ceiling", "ceiling_from_policies"),
+            "learn": ("steps", "eval_every", "action_ranges")}
+
+
+def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """A config file's tables, with ``extends = "OTHER.toml"`` (relative to the file) resolved:
+    the other file's keys first, this file's on top (table by table)."""
+    if path.resolve() in chain:
+        raise ConfigError(f"{path}: extends itself (through {' -> '.join(map(str, chain))})")
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -125,7 +138,46 @@ def load_config(path) -> BenchConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not valid TOML: {err}") from None
-    return from_dict(data, source=str(path))
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or not base.strip():
+        raise ConfigError(f"{path}: extends must name a config file, got {base!r}")
+    merged = _read_toml(path.parent / base, chain + (path.resolve(),))
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged
+
+
+def _require_complete(data: dict, source: str) -> None:
+    """An empty or truncated file must not run a default grid: every key of :data:`REQUIRED`
+    is named (``[learn]`` only when a method learns)."""
+    learns = any(m in LEARNED for m in data.get("methods", ()) if isinstance(m, str))
+    for table, keys in REQUIRED.items():
+        if table == "learn" and not learns:
+            continue
+        where = data if not table else data.get(table)
+        if table and not isinstance(where, dict):
+            raise ConfigError(f"{source}: missing section [{table}] (a config names everything "
+                              f"it runs, or extends another: extends = \"paper.toml\")")
+        for key in keys:
+            if key not in where:
+                name = f"{table}.{key}" if table else key
+                raise ConfigError(f"{source}: missing key {name!r} (a config names everything it "
+                                  f"runs, or extends another: extends = \"paper.toml\")")
+
+
+def load_config(path) -> BenchConfig:
+    """Read and validate a TOML config file, which must name everything it runs (or extend a
+    file that does). Raises :class:`ConfigError` (one line)."""
+    path = Path(path)
+    data = _read_toml(path)
+    config = from_dict(data, source=str(path))  # unknown keys and bad values first
+    _require_complete(data, str(path))
+    return config
 
 
 def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
@@ -158,7 +210,7 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         action_ranges=check.ranges(learn, "learn.action_ranges", d_learn.action_ranges),
         n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536))
     seeds = data.get("seeds", 5)
-    if isinstance(seeds, int) and not isinstance(seeds, bool):
+    if is_int(seeds):
         if not 1 <= seeds <= 1000:
             raise ConfigError(f"{source}: seeds must be a count from 1 to 1000 or a list of "
                               f"seeds, got {seeds!r}")
@@ -210,7 +262,7 @@ class _Checker:
         value = data.get(key.rsplit(".", 1)[-1], default)
         if value is None and default is None:
             return None
-        if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        if not is_int(value) or not low <= value <= high:
             self.fail(key, f"must be an integer from {low} to {high}, got {value!r}")
         return value
 
@@ -226,7 +278,7 @@ class _Checker:
                  empty: bool = False) -> list[int]:
         values = self._list(data, key, default, empty)
         for v in values:
-            if not isinstance(v, int) or isinstance(v, bool) or not low <= v <= high:
+            if not is_int(v) or not low <= v <= high:
                 self.fail(key, f"entries must be integers from {low} to {high}, got {v!r}")
         return values
 
@@ -240,8 +292,7 @@ class _Checker:
     def ranges(self, data: dict, key: str, default) -> tuple[float, ...]:
         values = self._list(data, key, default)
         for v in values:
-            if (not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v)
-                    or not 0 < v <= MAX_ACTION_RANGE):
+            if not is_finite_number(v) or not 0 < v <= MAX_ACTION_RANGE:
                 self.fail(key, f"entries must be action ranges in (0, {MAX_ACTION_RANGE}] "
                                f"rad/s, got {v!r}")
         return tuple(float(v) for v in values)

@@ -22,9 +22,12 @@ class LocalBackend:
         # resource tracker, which frees them and warns; the warning is noise here.
         if "ignore::UserWarning:multiprocessing.resource_tracker" not in sys.warnoptions:
             sys.warnoptions.append("ignore::UserWarning:multiprocessing.resource_tracker")
-        self.pool = ProcessPoolExecutor(max_workers=workers,
-                                        mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=init_worker, initargs=(os.getpid(), out))
+        context = multiprocessing.get_context("spawn")
+        # one process per core, pinned, when there are no more workers than cores
+        counter = context.Value("i", 0) if workers <= default_workers() else None
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                                        initializer=init_worker,
+                                        initargs=(os.getpid(), out, counter))
 
     def submit(self, job: Job, out: str):
         return self.pool.submit(execute, job, out)

@@ -8,8 +8,8 @@ naming the file and the key, which the CLI prints as ``swimbench: error: ...`` (
 A file names everything it runs: an empty or truncated file is an error, not the default grid.
 A file may instead build on another with ``extends = "paper.toml"`` (a path relative to it): the
 other file's keys first, its own on top, table by table. :data:`REQUIRED` lists what must be named;
-``learn.checkpoint_every`` and ``learn.n_envs`` may be left out. (:func:`from_dict`, the Python
-API, fills the defaults below for any key not given.)
+``learn.checkpoint_every``, ``learn.n_envs`` and ``learn.population_size`` may be left out.
+(:func:`from_dict`, the Python API, fills the defaults below for any key not given.)
 
 Schema (``configs/paper.toml`` is the paper's grid)::
 
@@ -32,6 +32,7 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     checkpoint_every = 250_000            # steps between checkpoints (resume points)
     action_ranges = [0.6, 0.3, 0.2, 0.15, 0.1]   # BGPS residual bound |pi_RL| <= r, rad/s
     n_envs = 16                           # optional: swimmers per trial (the learner's default)
+    population_size = 32                  # optional: PPO/BGPS trials trained together (1: alone)
 
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
@@ -73,6 +74,7 @@ class LearnSettings:
     checkpoint_every: int | None = None
     action_ranges: tuple[float, ...] = (0.6, 0.3, 0.2, 0.15, 0.1)
     n_envs: int | None = None
+    population_size: int = 32
 
 
 @dataclass(frozen=True)
@@ -113,11 +115,13 @@ class BenchConfig:
                     "steps": self.learn.steps, "eval_every": self.learn.eval_every,
                     "checkpoint_every": self.learn.checkpoint_every,
                     "action_ranges": list(self.learn.action_ranges),
-                    "n_envs": self.learn.n_envs}.items() if v is not None}}
+                    "n_envs": self.learn.n_envs,
+                    "population_size": self.learn.population_size}.items() if v is not None}}
 
 
 #: What a config file must say (a file is complete by itself, or through ``extends``); the
-#: optional keys (``learn.checkpoint_every``, ``learn.n_envs``) change how trials run, not which.
+#: optional keys (``learn.checkpoint_every``, ``learn.n_envs``, ``learn.population_size``) change
+#: how trials run, not which.
 REQUIRED = {"": ("name", "swimmers", "tasks", "seeds", "methods", "optimise"),
             "optimise": ("harmonics", "sweep", "starts", "ceiling", "ceiling_from_policies"),
             "learn": ("steps", "eval_every", "action_ranges")}
@@ -189,7 +193,7 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
                                   "ceiling_from_policies"))
     learn = check.table(data, "learn")
     check.keys(learn, "learn.", ("steps", "eval_every", "checkpoint_every", "action_ranges",
-                                 "n_envs"))
+                                 "n_envs", "population_size"))
     d_opt, d_learn = OptimiseSettings(), LearnSettings()
 
     methods = check.choices(data, "methods", METHODS, default=METHODS)
@@ -208,7 +212,9 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
                                  steps),
         checkpoint_every=check.integer(learn, "learn.checkpoint_every", None, 1, 10**10),
         action_ranges=check.ranges(learn, "learn.action_ranges", d_learn.action_ranges),
-        n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536))
+        n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536),
+        population_size=check.integer(learn, "learn.population_size", d_learn.population_size,
+                                      1, 256))
     seeds = data.get("seeds", 5)
     if is_int(seeds):
         if not 1 <= seeds <= 1000:

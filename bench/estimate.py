@@ -18,7 +18,7 @@ from pathlib import Path
 
 from swimbench.bench import layout
 from swimbench.bench.backends import default_workers
-from swimbench.bench.plan import Job
+from swimbench.bench.plan import Job, shares_population
 from swimbench.bench.schedule import run_simple
 from swimbench.io import read_json, write_json
 from swimbench.rl.phase_ddpg import PhaseDDPGArgs
@@ -49,8 +49,13 @@ class Estimate:
         return self.compute_s / max(1, min(self.workers, default_workers()))
 
 
-def _learner_kind(method: str) -> str:
-    return "bgps" if method.startswith("bgps") else method
+def _learner_kind(job: Job, population_size: int = 1) -> str:
+    """The speed class of a learn job: ``ppo``, ``bgps`` or ``phase-ddpg``, with ``-population``
+    for a job that trains in a population (its speed is its share of the population's)."""
+    method = job.params["method"]
+    kind = "bgps" if method.startswith("bgps") else method
+    together = population_size > 1 and shares_population(job) is not None
+    return f"{kind}-population" if together else kind
 
 
 @dataclass
@@ -67,19 +72,23 @@ class LearnSpeed:
 
 def _speed_of(metrics: dict, source: str) -> LearnSpeed:
     """Speed of a finished run from its metrics: learning time excludes evaluations and
-    checkpoints."""
+    checkpoints; a run trained in a population of K shared its wall time with K - 1 others, so
+    its share of a core is 1/K of it."""
     learning = metrics["wall_time_s"] - metrics["eval_time_s"] - metrics["checkpoint_time_s"]
-    return LearnSpeed(learning / metrics["steps"], metrics["eval_time_s"] /
+    share = metrics.get("population_size", 1)
+    return LearnSpeed(learning / (metrics["steps"] * share), metrics["eval_time_s"] /
                       metrics["n_evaluations"], source)
 
 
 def _finished_speeds(jobs: list[Job], out: Path) -> dict[str, LearnSpeed]:
-    """Median speed of the finished learning runs in ``out``, per learner kind."""
+    """Median speed of the finished learning runs in ``out``, per learner kind (a run trained in
+    a population counts for the population kind)."""
     found: dict[str, list[LearnSpeed]] = {}
     for job in jobs:
         if job.kind == "learn" and job.done(out):
-            found.setdefault(_learner_kind(job.params["method"]), []).append(
-                _speed_of(read_json(job.output(out)), ""))
+            metrics = read_json(job.output(out))
+            kind = _learner_kind(job, metrics.get("population_size", 1))
+            found.setdefault(kind, []).append(_speed_of(metrics, ""))
     return {kind: LearnSpeed(statistics.median(s.per_step for s in speeds),
                              statistics.median(s.per_eval for s in speeds),
                              f"median of {len(speeds)} finished run(s) here")
@@ -95,14 +104,19 @@ def _warm_up(kind: str) -> int:
 
 
 def _is_short(kind: str, job: Job) -> bool:
-    return job.params["steps"] <= _warm_up(kind) + CALIBRATION_STEPS
+    """A trial no longer than a calibration run (population kinds are always timed apart: one
+    trial alone would not show a population's speed)."""
+    return not kind.endswith("-population") and \
+        job.params["steps"] <= _warm_up(kind) + CALIBRATION_STEPS
 
 
-def _calibration_job(kind: str, base: Job) -> Job:
+def _calibration_job(kind: str, base: Job, population: int = 1) -> Job:
     """Time ``CALIBRATION_STEPS`` steps after the learner's warm-up, in a scratch folder (or the
-    whole of a short trial, as configured)."""
-    params = {**base.params, "learner": kind, "checkpoint_every": None, "seed": 0}
-    if not _is_short(kind, base):
+    whole of a short trial, as configured); a population kind as ``population`` copies of the
+    trial with seeds 0, 1, ... trained together."""
+    params = {**base.params, "learner": kind, "checkpoint_every": None, "seed": 0,
+              "population": population}
+    if base.params["steps"] > _warm_up(kind) + CALIBRATION_STEPS:
         warm_up = _warm_up(kind)
         params.update(steps=warm_up + CALIBRATION_STEPS,
                       eval_every=warm_up or CALIBRATION_STEPS // 2)
@@ -115,17 +129,23 @@ def _optimum_seconds(record: dict) -> float | None:
 
 
 def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, keep: bool = True,
-             log=print) -> Estimate:
+             population_size: int = 1, log=print) -> Estimate:
     """Estimate every pending job's time from measured speeds (see the module docstring).
 
     :param calibrate: time the learners that nothing has measured yet.
     :param keep: a trial short enough to be its own calibration is run for real and kept;
         without ``keep`` (a dry run) only scratch calibrations run.
+    :param population_size: the bench's population size; compatible PPO/BGPS trials are timed
+        as populations of that size (or of all of them, when fewer).
     """
     notes = []
     # learning: seconds per step and per evaluation, per learner kind
     learning = [j for j in jobs if j.kind == "learn" and not j.done(out)]
-    kinds = sorted({_learner_kind(j.params["method"]) for j in learning})
+
+    def kind_of(job: Job) -> str:
+        return _learner_kind(job, population_size)
+
+    kinds = sorted({kind_of(j) for j in learning})
     speeds = {k: v for k, v in _finished_speeds(jobs, out).items() if k in kinds}
     cal_path = out / layout.CALIBRATION_FILE
     stored = read_json(cal_path) if cal_path.exists() else {}
@@ -134,20 +154,29 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
     if missing and calibrate:
         template = {}
         for job in learning:  # the first job of each kind; for BGPS one on BFG (no gait needed)
-            kind = _learner_kind(job.params["method"])
+            kind = kind_of(job)
             if kind not in template or (template[kind].params["method"] == "bgps-optimal"
                                         and job.params["method"] == "bgps"):
                 template[kind] = job
         # a trial no longer than a calibration run is timed by running it (its result is kept),
         # except in a dry run, which only ever runs scratch calibrations
+        groups: dict[tuple, int] = {}
+        for job in learning:
+            key = shares_population(job)
+            if key is not None:
+                groups[key] = groups.get(key, 0) + 1
+        size = min(population_size, max(groups.values(), default=1))
         cal_jobs = [template[k] if _is_short(k, template[k]) and keep else
-                    _calibration_job(k, template[k]) for k in missing]
+                    _calibration_job(k, template[k], size if k.endswith("-population") else 1)
+                    for k in missing]
         what = ", ".join(f"{j.key}" if j.kind == "learn" else
-                         f"{j.params['learner']} ({j.params['steps']:,} steps)" for j in cal_jobs)
+                         f"{j.params['learner']} ({j.params['steps']:,} steps"
+                         + (f" x {j.params['population']} agents" if j.params["population"] > 1
+                            else "") + ")" for j in cal_jobs)
         log(f"timing the learners: {what} on {backend.workers} worker(s) ...", flush=True)
         for job, result in zip(cal_jobs, run_simple(cal_jobs, out, backend)):
             if job.kind == "learn":
-                speeds[_learner_kind(job.params["method"])] = _speed_of(
+                speeds[kind_of(job)] = _speed_of(
                     read_json(job.output(out)), f"timed on {job.key}")
                 ran.append(result)
             else:
@@ -186,7 +215,7 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
     seconds = {}
     for job in pending:
         if job.kind == "learn":
-            speed = speeds.get(_learner_kind(job.params["method"]))
+            speed = speeds.get(kind_of(job))
             seconds[job.key] = math.nan if speed is None else speed.trial_seconds(
                 job.params["steps"], job.params["eval_every"])
         elif job.kind == "fourier":

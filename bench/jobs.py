@@ -24,6 +24,7 @@ from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
 from swimbench.io import read_columns, read_json, versions, write_json
 from swimbench.optim import optimise_ceiling, optimise_fourier, write_result
+from swimbench.rl.population_train import train_population
 from swimbench.rl.runs import CURVE, run_state
 from swimbench.rl.train import LearnConfig, train
 
@@ -33,16 +34,24 @@ PR_SET_PDEATHSIG = 1  #: prctl(2): the signal the kernel sends this process when
 _WORKER_LOCK = None
 
 
-def init_worker(parent_pid: int, out: str | None = None) -> None:
+def init_worker(parent_pid: int, out: str | None = None, counter=None) -> None:
     """Worker set-up: one thread for OpenMP/MKL (the workers are the parallelism; torch gets
     ``set_num_threads(1)`` before the first learning job, see :func:`execute`); die with the
     parent (a killed bench must not leave trials running unseen: on Linux the kernel sends
     SIGKILL the moment the parent dies, elsewhere a thread checks every second); and hold the
     results directory's workers lock (shared) for life, so that a new bench on ``out`` waits until
-    every worker of an old one is gone."""
+    every worker of an old one is gone. With ``counter`` (a shared integer; the local backend
+    passes one when it has at most one worker per CPU) worker k is pinned to the k-th CPU: one
+    process per core, none migrating."""
     global _WORKER_LOCK
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"
+    if counter is not None and hasattr(os, "sched_setaffinity"):
+        with counter.get_lock():
+            index = counter.value
+            counter.value += 1
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[index % len(cpus)]})
     if out is not None:
         _WORKER_LOCK = open(Path(out) / layout.WORKERS_LOCK_FILE, "a")
         fcntl.flock(_WORKER_LOCK, fcntl.LOCK_SH)
@@ -85,7 +94,7 @@ def learn_config(job: Job, out):
 def execute(job: Job, out: str) -> dict:
     """Run one job to completion and write its output. Returns a short summary for the log."""
     start = time.perf_counter()
-    if job.kind in ("learn", "calibrate"):
+    if job.kind in ("learn", "population", "calibrate"):
         torch.set_num_threads(1)
     summary = RUNNERS[job.kind](job, Path(out))
     return {"key": job.key, "seconds": time.perf_counter() - start, **summary}
@@ -145,6 +154,22 @@ def _learn(job: Job, out: Path) -> dict:
     return {"return": metrics["final_return"]}
 
 
+def _population(job: Job, out: Path) -> dict:
+    """Learn jobs trained together as one batched population; each member's run folder is what
+    its own learn job would write (finished ones are read, partial ones resume from their
+    checkpoints, a folder cut off before its first checkpoint starts afresh)."""
+    members = job.params["members"]
+    paths = [m.output(out).parent for m in members]
+    for path in paths:
+        if run_state(path) == "new" and path.exists():
+            shutil.rmtree(path)
+    results = train_population([learn_config(m, out) for m in members], paths, resume=True,
+                               progress=False)
+    return {"members": [{"key": m.key, **({"failed": r["diverged"]} if "diverged" in r else
+                                         {"return": r["final_return"]})}
+                        for m, r in zip(members, results)]}
+
+
 def _ceiling_check(job: Job, out: Path) -> dict:
     """Set the ceiling against the best finished policy of its problem; re-solve if beaten."""
     ceiling = read_json(layout.ceiling_path(out, job.swimmer, job.task))
@@ -173,19 +198,30 @@ def _ceiling_check(job: Job, out: Path) -> dict:
 def _calibrate(job: Job, out: Path) -> dict:
     """A short learning run in a scratch folder, timed from its own curve: seconds per step over
     its last evaluation interval (past any warm-up, e.g. phase-DDPG's random-action phase, when
-    the run is long enough) and seconds per evaluation episode."""
-    path = out / ".calibration" / job.params["learner"]
-    shutil.rmtree(path, ignore_errors=True)
-    metrics = train(learn_config(job, out), path, progress=False)
+    the run is long enough) and seconds per evaluation episode; with ``population`` K > 1, K
+    copies trained as one population, timed per agent."""
+    scratch = out / ".calibration" / job.params["learner"]
+    shutil.rmtree(scratch, ignore_errors=True)
+    size = job.params.get("population", 1)
+    if size > 1:  # a population of copies of the trial, seeds 0 .. size - 1
+        copies = [replace(job, params={**job.params, "seed": i}) for i in range(size)]
+        paths = [scratch / f"seed{i}" for i in range(size)]
+        metrics = train_population([learn_config(c, out) for c in copies], paths,
+                                   progress=False)[0]
+        path = paths[0]
+    else:
+        path = scratch
+        metrics = train(learn_config(job, out), path, progress=False)
     curve = read_columns(path / CURVE)
-    shutil.rmtree(path, ignore_errors=True)
+    shutil.rmtree(scratch, ignore_errors=True)
     per_eval = metrics["eval_time_s"] / metrics["n_evaluations"]
     steps = curve["steps"][-1] - curve["steps"][-2]
-    seconds = curve["wall_time_s"][-1] - curve["wall_time_s"][-2] - per_eval
+    # the population's agents share the interval's wall time: each has 1/size of it
+    seconds = (curve["wall_time_s"][-1] - curve["wall_time_s"][-2]) / size - per_eval
     return {"steps": int(metrics["steps"]), "interval_steps": int(steps),
             "seconds_per_step": max(seconds, 0.0) / steps, "seconds_per_evaluation": per_eval,
             "wall_time_s": metrics["wall_time_s"]}
 
 
 RUNNERS = {"fourier": _fourier, "ceiling": _ceiling, "evaluate": _evaluate, "learn": _learn,
-           "ceiling-check": _ceiling_check, "calibrate": _calibrate}
+           "population": _population, "ceiling-check": _ceiling_check, "calibrate": _calibrate}

@@ -37,7 +37,32 @@ class Job:
             "metrics.json"
 
     def done(self, out) -> bool:
+        if self.kind == "population":
+            return all(m.done(out) for m in self.params["members"])
         return self.output(out).exists()
+
+
+#: Learners that train as a population (:func:`swimbench.rl.population_train.train_population`).
+POPULATION_METHODS = ("ppo", "bgps", "bgps-optimal")
+
+
+def shares_population(job: Job) -> tuple | None:
+    """The key under which learn jobs may train together in one population (same problem and
+    budget, two swimmers per agent), or None for a job that trains alone."""
+    p = job.params
+    if job.kind != "learn" or p["method"] not in POPULATION_METHODS or p["n_envs"] not in (None, 2):
+        return None
+    return (job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"])
+
+
+def population(members: list[Job]) -> Job:
+    """One job that trains ``members`` (learn jobs with one :func:`shares_population` key) as one
+    batched population; it is done when every member is."""
+    first = members[0]
+    return Job(f"population {first.swimmer}-{first.task} of {len(members)} "
+               f"({first.key.split(' ', 2)[2]}, ...)", "population", first.swimmer, first.task,
+               {"members": list(members), "steps": sum(m.params["steps"] for m in members)},
+               deps=tuple(sorted({d for m in members for d in m.deps})))
 
 
 def plan(config: BenchConfig) -> list[Job]:

@@ -50,12 +50,19 @@ def _first_difference(a, b, prefix: str = "") -> str | None:
     return None if a == b else f"{prefix[:-1]} (was {a!r}, now {b!r})"
 
 
+def _what(config: dict) -> dict:
+    """A config's dict without the settings that change how trials run but not their results
+    (the population size: a population's agents compute exactly their single runs)."""
+    learn = {k: v for k, v in config.get("learn", {}).items() if k != "population_size"}
+    return {**config, "learn": learn}
+
+
 def open_results(config: BenchConfig, out: Path) -> dict:
     """Create ``out/bench.json`` or check that it was made with the same config."""
     path = out / layout.BENCH_FILE
     if path.exists():
         bench = read_json(path)
-        diff = _first_difference(bench["config"], config.to_dict())
+        diff = _first_difference(_what(bench["config"]), _what(config.to_dict()))
         if diff:
             raise ValueError(f"{out} holds results of a different config: {diff}; "
                              f"use another --out")
@@ -138,7 +145,8 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
                    "workers": runner.workers}
         outcome = Outcome()
         try:
-            est = estimate(jobs, out, runner, keep=not dry_run)
+            est = estimate(jobs, out, runner, keep=not dry_run,
+                           population_size=config.learn.population_size)
             outcome.finished += est.ran  # trials run to time their learner
             for note in est.notes:
                 print(f"  speed {note}")
@@ -148,7 +156,8 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
             if dry_run:
                 return 0
             session["estimated_s"] = est.wall_s if math.isfinite(est.wall_s) else None
-            ran = run_jobs(jobs, out, runner, est, progress=progress)
+            ran = run_jobs(jobs, out, runner, est, progress=progress,
+                           population_size=config.learn.population_size)
             outcome.finished += ran.finished
             outcome.failed, outcome.interrupted = ran.failed, ran.interrupted
         except KeyboardInterrupt:  # during the timing runs, before the bars

@@ -12,7 +12,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from swimbench.bench.backends import default_workers, stop_children
-from swimbench.bench.plan import Job
+from swimbench.bench.plan import Job, population, shares_population
 
 def format_duration(seconds: float) -> str:
     if not math.isfinite(seconds):
@@ -59,13 +59,39 @@ class Outcome:
     interrupted: bool = False
 
 
-def run_jobs(jobs: list[Job], out: Path, backend, est, *,
-             progress: bool | None = None) -> Outcome:
+def take(ready: list[Job], workers: int, population_size: int) -> Job:
+    """The next job to start, removed from ``ready``: a learn job that can share a population
+    takes up to ``population_size`` ready jobs of its kind along (a share that spreads them
+    evenly over the ``workers``), as one population job; any other job goes alone."""
+    job = ready.pop(0)
+    key = shares_population(job)
+    if key is None or population_size < 2:
+        return job
+    mates = [j for j in ready if shares_population(j) == key]
+    size = min(population_size, -(-(len(mates) + 1) // max(workers, 1)))
+    if size < 2:
+        return job
+    for mate in mates[:size - 1]:
+        ready.remove(mate)
+    return population([job, *mates[:size - 1]])
+
+
+def _steps_done(job: Job, out: Path) -> int:
+    """Steps a running learning or population job has done, from its curves."""
+    members = job.params["members"] if job.kind == "population" else [job]
+    return sum(min(m.params["steps"], _curve_steps(m.output(out).parent / "curve.csv"))
+               for m in members)
+
+
+def run_jobs(jobs: list[Job], out: Path, backend, est, *, progress: bool | None = None,
+             population_size: int = 1) -> Outcome:
     """Run every unfinished job, each once its dependencies are done, optimisations first.
 
     One overall bar (jobs done, estimated time left) sits above one bar per running job (steps
     done, read from the job's curve.csv). Bars are drawn only on a terminal; a line per finished
     job is printed either way. A failed job is reported and the jobs that need it are skipped.
+    Compatible PPO/BGPS learn jobs are started together as populations (:func:`take`); each of
+    their trials is reported, counted and failed on its own.
 
     :param est: the :class:`swimbench.bench.estimate.Estimate` of these jobs (its ``seconds``
         per job key drive the time left).
@@ -90,8 +116,9 @@ def run_jobs(jobs: list[Job], out: Path, backend, est, *,
         factor = spent / estimated if estimated > 0 else 1.0
         left = sum(est.seconds.get(j.key, 0.0) for j in pending)
         now = time.monotonic()
-        left += sum(max(0.0, est.seconds.get(j.key, 0.0) - (now - t0) / factor)
-                    for j, t0, _, _ in running.values())
+        left += sum(max(0.0, sum(est.seconds.get(m.key, 0.0) for m in
+                                 (j.params["members"] if j.kind == "population" else [j]))
+                        - (now - t0) / factor) for j, t0, _, _ in running.values())
         cores = max(1, min(backend.workers, default_workers()))
         return f"about {format_duration(factor * left / cores)} left"
 
@@ -104,12 +131,14 @@ def run_jobs(jobs: list[Job], out: Path, backend, est, *,
                     outcome.failed[job.key] = f"skipped: needs {broken[0]!r}, which failed"
             ready = [j for j in pending if all(d in done for d in j.deps)]
             while ready and len(running) < backend.workers:
-                job = ready.pop(0)
-                pending.remove(job)
+                job = take(ready, backend.workers, population_size)
+                for member in job.params["members"] if job.kind == "population" else [job]:
+                    pending.remove(member)
                 position = free.pop()
-                bar = tqdm(total=job.params.get("steps") if job.kind == "learn" else None,
+                learning = job.kind in ("learn", "population")
+                bar = tqdm(total=job.params.get("steps") if learning else None,
                            desc=job.key, position=position, leave=False, disable=not show,
-                           dynamic_ncols=True, unit=" steps" if job.kind == "learn" else "it")
+                           dynamic_ncols=True, unit=" steps" if learning else "it")
                 running[backend.submit(job, str(out))] = (job, time.monotonic(), bar, position)
             if not running:
                 break
@@ -117,25 +146,35 @@ def run_jobs(jobs: list[Job], out: Path, backend, est, *,
                 job, t0, bar, position = running.pop(handle)
                 free.append(position)
                 bar.close()
+                members = job.params["members"] if job.kind == "population" else [job]
                 try:
                     summary = backend.result(handle)
                 except Exception as err:  # a failed job must not stop the others
-                    outcome.failed[job.key] = f"{type(err).__name__}: {err}"
-                    report(f"FAILED {job.key}: {outcome.failed[job.key]}")
+                    for member in members:
+                        outcome.failed[member.key] = f"{type(err).__name__}: {err}"
+                        report(f"FAILED {member.key}: {outcome.failed[member.key]}")
                     continue
-                done.add(job.key)
-                outcome.finished.append(summary)
                 spent += summary["seconds"]
-                estimated += est.seconds.get(job.key, summary["seconds"])
-                overall.update(1)
-                score = summary.get("return")
-                report(f"[{len(done)}/{len(jobs)}] {job.key}: "
-                       f"{'' if score is None else f'return {score:.2f}, '}"
-                       f"{summary['seconds']:.0f} s")
+                estimated += sum(est.seconds.get(m.key, summary["seconds"] / len(members))
+                                 for m in members)
+                parts = summary["members"] if job.kind == "population" else [summary]
+                for member, part in zip(members, parts):
+                    if "failed" in part:
+                        outcome.failed[member.key] = part["failed"]
+                        report(f"FAILED {member.key}: {part['failed']}")
+                        continue
+                    done.add(member.key)
+                    outcome.finished.append({**part, "key": member.key,
+                                             "seconds": summary["seconds"] / len(members)})
+                    overall.update(1)
+                    score = part.get("return")
+                    together = f" (population of {len(members)})" if len(members) > 1 else ""
+                    report(f"[{len(done)}/{len(jobs)}] {member.key}: "
+                           f"{'' if score is None else f'return {score:.2f}, '}"
+                           f"{summary['seconds']:.0f} s{together}")
             for job, _, bar, _ in running.values():
-                if job.kind == "learn":
-                    bar.n = min(job.params["steps"], _curve_steps(job.output(out).parent /
-                                                                  "curve.csv"))
+                if job.kind in ("learn", "population"):
+                    bar.n = _steps_done(job, out)
                 bar.refresh()
             overall.set_postfix_str(eta(), refresh=True)
     except KeyboardInterrupt:

@@ -228,9 +228,12 @@ def _restore_rng(path: Path) -> None:
 class _Session:
     """One process's part of a run: from scratch or from the last checkpoint to the end."""
 
-    def __init__(self, settings: dict, out: Path, progress: bool):
+    def __init__(self, settings: dict, out: Path, progress: bool, population_size: int = 1):
         self.settings, self.out, self.progress = settings, out, progress
         self.checkpoints = out / CHECKPOINT_DIR
+        #: the trials trained together with this one (1: alone); recorded in metrics.json, as
+        #: the run's wall time is shared with the others (its speed estimate divides by it)
+        self.population_size = population_size
 
     # -- the agent ---------------------------------------------------------------------------
 
@@ -381,6 +384,7 @@ class _Session:
             "eval_time_s": self.record["eval_time_s"],
             "checkpoint_time_s": self.record["checkpoint_time_s"],
             "n_evaluations": len(curve), "policy_file": policy_file,
+            "population_size": self.population_size,
             "config": s, "hyperparameters": agent.hyperparameters(), "versions": versions(),
         }
         write_json(self.out / METRICS, metrics)

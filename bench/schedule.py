@@ -59,16 +59,17 @@ class Outcome:
     interrupted: bool = False
 
 
-def take(ready: list[Job], workers: int, population_size: int) -> Job:
+def take(ready: list[Job], workers: int, population_size: int, sizes: dict) -> Job:
     """The next job to start, removed from ``ready``: a learn job that can share a population
-    takes up to ``population_size`` ready jobs of its kind along (a share that spreads them
-    evenly over the ``workers``), as one population job; any other job goes alone."""
+    takes ready jobs of its kind along, as one population job; any other job goes alone. The
+    size for a kind is fixed when it is first seen (``sizes`` remembers it): the ready jobs
+    spread evenly over the ``workers``, at most ``population_size``."""
     job = ready.pop(0)
     key = shares_population(job)
     if key is None or population_size < 2:
         return job
     mates = [j for j in ready if shares_population(j) == key]
-    size = min(population_size, -(-(len(mates) + 1) // max(workers, 1)))
+    size = sizes.setdefault(key, min(population_size, -(-(len(mates) + 1) // max(workers, 1))))
     if size < 2:
         return job
     for mate in mates[:size - 1]:
@@ -102,6 +103,7 @@ def run_jobs(jobs: list[Job], out: Path, backend, est, *, progress: bool | None 
     pending = [j for j in jobs if j.key not in done]
     outcome = Outcome()
     running: dict = {}  # handle -> (job, start time, bar, bar position)
+    sizes: dict = {}  # population size per kind of learn job (see take)
     free = list(range(backend.workers, 0, -1))  # bar positions below the overall bar
     spent = estimated = 0.0  # this session's actual and estimated seconds, to correct the ETA
     overall = tqdm(total=len(jobs), initial=len(done), desc="bench", position=0, disable=not show,
@@ -131,7 +133,7 @@ def run_jobs(jobs: list[Job], out: Path, backend, est, *, progress: bool | None 
                     outcome.failed[job.key] = f"skipped: needs {broken[0]!r}, which failed"
             ready = [j for j in pending if all(d in done for d in j.deps)]
             while ready and len(running) < backend.workers:
-                job = take(ready, backend.workers, population_size)
+                job = take(ready, backend.workers, population_size, sizes)
                 for member in job.params["members"] if job.kind == "population" else [job]:
                     pending.remove(member)
                 position = free.pop()

@@ -104,3 +104,29 @@ def test_report_output_must_be_a_pdf(tmp_path, capsys):
     (tmp_path / "bench.json").write_text('{"config": {"methods": ["bfg"]}}')
     assert main(["report", str(tmp_path), "-o", str(tmp_path / "report.png")]) == 2
     assert "ending in .pdf" in capsys.readouterr().err
+
+
+def test_scheduler_groups_compatible_learn_jobs_into_even_populations():
+    from swimbench.bench.config import from_dict
+    from swimbench.bench.schedule import take
+
+    config = from_dict({"swimmers": ["low", "high"], "tasks": ["distance"], "seeds": 3,
+                        "methods": ["bfg", "ppo", "phase-ddpg", "bgps"],
+                        "optimise": {"sweep": [], "ceiling": False},
+                        "learn": {"steps": 4096, "eval_every": 2048,
+                                  "action_ranges": [0.3, 0.1]}})
+    ready = [j for j in plan(config) if j.kind in ("learn", "evaluate")]
+    sizes, started = {}, []
+    while ready:
+        started.append(take(ready, 2, 32, sizes))
+    populations = [j for j in started if j.kind == "population"]
+    # per swimmer: 3 PPO + 6 BGPS trials in two populations of 5 and 4; phase-DDPG alone
+    assert sorted(len(j.params["members"]) for j in populations) == [4, 4, 5, 5]
+    for j in populations:
+        assert {m.swimmer for m in j.params["members"]} == {j.swimmer}
+        assert {m.params["method"] for m in j.params["members"]} <= {"ppo", "bgps"}
+    alone = [j for j in started if j.kind == "learn"]
+    assert {j.params["method"] for j in alone} == {"phase-ddpg"} and len(alone) == 6
+    # population size 1: every trial alone, as before
+    ready = [j for j in plan(config) if j.kind == "learn"]
+    assert all(take(ready, 2, 1, {}).kind == "learn" for _ in range(len(ready)))

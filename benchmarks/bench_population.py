@@ -210,7 +210,7 @@ def learning(opts) -> dict:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="part", required=True)
+    sub = parser.add_subparsers(dest="part")  # none: throughput (benchmarks/run.py)
     t = sub.add_parser("throughput")
     t.add_argument("--sizes", type=int, nargs="+", default=[24, 55])
     t.add_argument("--updates", type=int, default=3, help="timed updates per measurement")
@@ -220,6 +220,8 @@ def main(argv=None) -> None:
     learn.add_argument("--eval-every", type=int, default=25_000)
     learn.add_argument("--seeds", type=int, default=5)
     opts = parser.parse_args(argv)
+    if opts.part is None:
+        opts = parser.parse_args(["throughput", *(sys.argv[1:] if argv is None else argv)])
     load = os.getloadavg()[0]
     part = throughput(opts) if opts.part == "throughput" else learning(opts)
     command = "python benchmarks/bench_population.py " + " ".join(

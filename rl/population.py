@@ -35,6 +35,7 @@ from swimbench.rl.bgps import ResidualActions, TabulatedGait
 from swimbench.rl.population_kernels import compiled
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.ppo import N_ENVS, PPOAgent
+from swimbench.vec_env import SwimmerVecEnv
 
 
 class BatchedMlp:
@@ -205,8 +206,6 @@ class PPOPopulation:
     """
 
     def __init__(self, agents: list[PPOAgent], rng_states, use_kernels: bool = True):
-        from swimbench.vec_env import SwimmerVecEnv
-
         self.agents = list(agents)
         models = [a.model for a in self.agents]
         m0 = models[0]
@@ -465,8 +464,6 @@ class PPOPopulation:
         through the agent's action map, as :class:`~swimbench.rl.actions.PhysicalPolicy` plays it.
         Each result is what :func:`swimbench.evaluation.run_episode` returns for the agent (the
         same numbers; ``tests/test_rl_population.py``), without the ``record`` arrays."""
-        from swimbench.vec_env import SwimmerVecEnv
-
         rows = list(rows)
         actor = BatchedMlp([w[rows] for w in self.actor.w], [b[rows] for b in self.actor.b],
                            kernels=self.kernels)
@@ -517,8 +514,6 @@ class PPOPopulation:
 
     def keep(self, indices) -> None:
         """Continue with the agents ``indices`` only (in that order)."""
-        from swimbench.vec_env import SwimmerVecEnv
-
         indices = list(indices)
         rows = np.array([N_ENVS * i + j for i in indices for j in range(N_ENVS)], dtype=int)
         state = self.env.get_state()

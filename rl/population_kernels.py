@@ -16,6 +16,8 @@ import ctypes
 import functools
 from types import SimpleNamespace
 
+from swimbench.kernels import compile_shared_library
+
 SOURCE = r"""
 #include <math.h>
 #define VECTORISED __attribute__((target_clones("avx512f", "avx2", "default")))
@@ -98,8 +100,6 @@ _L, _P, _F, _I = ctypes.c_long, ctypes.c_void_p, ctypes.c_float, ctypes.c_int
 def compiled() -> SimpleNamespace:
     """``adam``, ``bias_relu`` and ``relu_grad_sum`` (ctypes functions taking array addresses),
     all ``None`` without a working C compiler."""
-    from swimbench.kernels import compile_shared_library
-
     path = compile_shared_library(SOURCE, FLAGS)
     if path is None:
         return SimpleNamespace(adam=None, bias_relu=None, relu_grad_sum=None)

@@ -34,17 +34,21 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
-from swimbench.io import read_json
-from swimbench.rl.runs import CHECKPOINT_DIR, LATEST, METRICS, run_state
+from swimbench.io import read_json, write_json
+from swimbench.rl.bgps import load_baseline
+from swimbench.rl.population import PPOPopulation
+from swimbench.rl.ppo import STEPS_PER_UPDATE
+from swimbench.rl.runs import BASELINE, CHECKPOINT_DIR, CONFIG, LATEST, METRICS, run_state
+from swimbench.rl.train import _check_same_config, _Session, evaluation_points, rng_bytes
 
 
 def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
     """Raise ``ValueError`` naming the culprit if the trials cannot be trained together by
     :func:`train_population`; return the run folders as paths. Reads the folders, writes
     nothing."""
-    from swimbench.rl.train import _check_same_config
-
     if not configs:
         raise ValueError("a population needs at least one trial")
     if len(configs) != len(out_dirs):
@@ -86,15 +90,9 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     :raises ValueError: before any training, for trials that cannot share a population, a
         folder holding another configuration, or a partial trial without ``resume``.
     """
-    from swimbench.rl.bgps import load_baseline
-    from swimbench.rl.runs import BASELINE, CONFIG
-    from swimbench.io import write_json
-
     outs = check_population(configs, out_dirs, resume)
     settings = [c.resolved() for c in configs]
     states = [run_state(o) for o in outs]
-    import torch
-
     torch.set_num_threads(1)
     results: list[dict | None] = [None] * len(configs)
     groups: dict[int, list[int]] = {}
@@ -124,19 +122,10 @@ class _PopulationRun:
     """One population: its trials' sessions, from scratch or from checkpoints at one step."""
 
     def __init__(self, settings: list[dict], outs: list[Path], resume: bool, progress: bool):
-        from swimbench.rl.train import _Session
-
         self.sessions = [_Session(s, out, progress=False) for s, out in zip(settings, outs)]
         self.resume, self.progress = resume, progress
 
     def run(self) -> list[dict]:
-        import torch
-        from tqdm import tqdm
-
-        from swimbench.rl.population import PPOPopulation
-        from swimbench.rl.ppo import STEPS_PER_UPDATE
-        from swimbench.rl.train import evaluation_points, rng_bytes
-
         agents, rngs = [], []
         for session in self.sessions:  # new: seeds the global RNGs; resumed: restores them
             agents.append(session.open(self.resume))

@@ -34,7 +34,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 import torch
 from tqdm import tqdm
 
@@ -94,7 +93,6 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     outs = check_population(configs, out_dirs, resume)
     settings = [c.resolved() for c in configs]
     states = [run_state(o) for o in outs]
-
     torch.set_num_threads(1)
     results: list[dict | None] = [None] * len(configs)
     groups: dict[int, list[int]] = {}

@@ -166,6 +166,41 @@ def phase_coefficients(t: torch.Tensor, period: float) -> torch.Tensor:
 # Networks
 # ---------------------------------------------------------------------------------------------
 
+# The forward passes as functions of the weight sets, so that one definition serves a single
+# network (sets (4, in + 1, out), inputs (G, m, in)) and a population of K networks stacked on a
+# leading agent axis (sets (K, 4, in + 1, out), inputs (K, G, m, in); rl/phase_ddpg_population.py).
+
+def phase_linear(sets: torch.Tensor, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """y = x W(phi) + b(phi) for phase groups (see :class:`PhaseLinear`).
+
+    :param sets: (..., 4, in + 1, out): set k's weight in ``[..., k, :in, :]``, its bias in
+        ``[..., k, in, :]``. :param x: (..., G, m, in): group g's m rows share phase phi_g.
+    :param coeffs: (..., G, 4) blend coefficients (:func:`phase_coefficients`).
+    :return: (..., G, m, out).
+    """
+    blended = (coeffs @ sets.flatten(-2)).unflatten(-1, sets.shape[-2:])  # (..., G, in + 1, out)
+    return torch.matmul(F.pad(x, (0, 1), value=1.0), blended)  # [x, 1] [W; b] = x W + b
+
+
+def phase_mlp(layers: list[torch.Tensor], x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """:func:`phase_linear` layers (a list of sets) with ReLU between them (none after the last)."""
+    for i, sets in enumerate(layers):
+        x = phase_linear(sets, x, coeffs)
+        if i < len(layers) - 1:
+            x = F.relu(x)
+    return x
+
+
+def actor_output(layers: list[torch.Tensor], x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """mu(s, phi) = tanh(phase MLP): inputs (..., G, m, obs_dim) -> (..., G, m, act_dim)."""
+    return torch.tanh(phase_mlp(layers, x, coeffs))
+
+
+def critic_value(layers: list[torch.Tensor], x: torch.Tensor, action: torch.Tensor,
+                 coeffs: torch.Tensor) -> torch.Tensor:
+    """Q(s, a, phi): inputs (..., G, m, obs_dim), actions (..., G, m, act_dim) -> (..., G, m)."""
+    return phase_mlp(layers, torch.cat([x, action], -1), coeffs).squeeze(-1)
+
 class PhaseLinear(nn.Module):
     """A linear layer whose weight and bias are the Catmull-Rom blend of 4 sets at the phase:
     y = x W(phi) + b(phi).
@@ -205,9 +240,7 @@ class PhaseLinear(nn.Module):
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
         """:param x: (G, m, in). :param coeffs: (G, 4). :return: (G, m, out)."""
-        blended = (coeffs @ self.sets.reshape(N_SETS, -1)).reshape(-1, self.in_features + 1,
-                                                                   self.out_features)
-        return torch.bmm(F.pad(x, (0, 1), value=1.0), blended)  # [x, 1] [W; b] = x W + b
+        return phase_linear(self.sets, x, coeffs)
 
 
 class PhaseMLP(nn.Module):
@@ -218,11 +251,7 @@ class PhaseMLP(nn.Module):
         self.layers = nn.ModuleList(PhaseLinear(a, b, generator) for a, b in zip(sizes, sizes[1:]))
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        for i, layer in enumerate(self.layers):
-            x = layer(x, coeffs)
-            if i < len(self.layers) - 1:
-                x = F.relu(x)
-        return x
+        return phase_mlp([layer.sets for layer in self.layers], x, coeffs)
 
 
 class Actor(nn.Module):
@@ -234,7 +263,7 @@ class Actor(nn.Module):
         self.net = PhaseMLP((obs_dim, *hidden, act_dim), generator)
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(x, coeffs))
+        return actor_output([layer.sets for layer in self.net.layers], x, coeffs)
 
 
 class Critic(nn.Module):
@@ -246,7 +275,7 @@ class Critic(nn.Module):
         self.net = PhaseMLP((obs_dim + act_dim, *hidden, 1), generator)
 
     def forward(self, x: torch.Tensor, action: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([x, action], -1), coeffs).squeeze(-1)
+        return critic_value([layer.sets for layer in self.net.layers], x, action, coeffs)
 
 
 def input_scale(args: PhaseDDPGArgs) -> torch.Tensor:

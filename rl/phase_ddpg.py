@@ -339,6 +339,14 @@ class PhaseDDPGPolicy:
         """obs -> action in rad/s (the plain-callable policy convention of swimbench.evaluation)."""
         return self.predict(obs)[0]
 
+    def save(self, path) -> None:
+        """The actor with the hyperparameters and v_max, written atomically
+        (:meth:`PhaseDDPG.load_policy` reads it)."""
+        data = {"format": POLICY_FORMAT, "args": asdict(self.args), "v_max": self.v_max.tolist(),
+                "obs_dim": self.actor.net.layers[0].in_features,
+                "actor": self.actor.state_dict()}
+        atomic_write_bytes(path, _to_bytes(data))
+
 
 # ---------------------------------------------------------------------------------------------
 # Replay buffer
@@ -363,11 +371,16 @@ class ReplayBuffer:
     :param buffer_size: requested capacity in transitions (at least L n).
     :param episode_steps: L. :param num_envs: n. :param obs_dim: observation width.
     :param act_dim: action width.
+    :param agents: ``None`` for one agent's buffer; an integer K for K agents' buffers in one
+        array ``data`` (K, R L n, width) that fill in step (a population,
+        rl/phase_ddpg_population.py): :meth:`add` then takes fields with leading dimensions
+        (K, n), and each agent draws its own rows with :meth:`sample_rows`.
     """
 
     def __init__(self, buffer_size: int, episode_steps: int, num_envs: int, obs_dim: int,
-                 act_dim: int):
+                 act_dim: int, agents: int | None = None):
         self.steps, self.n = int(episode_steps), int(num_envs)
+        self._lead = () if agents is None else (int(agents),)
         self.rounds = buffer_size // (self.steps * self.n)
         if self.rounds < 1:
             raise ValueError(f"buffer_size {buffer_size} must hold at least one episode of every "
@@ -377,7 +390,8 @@ class ReplayBuffer:
         ends = np.cumsum(list(self.widths.values()))
         self.columns = {name: slice(end - w, end)
                         for (name, w), end in zip(self.widths.items(), ends)}
-        self.data = np.zeros((self.rounds * self.steps * self.n, ends[-1]), np.float32)
+        self.data = np.zeros((*self._lead, self.rounds * self.steps * self.n, ends[-1]),
+                             np.float32)
         self.writes = np.zeros(self.steps, np.int64)  # vector steps written at each step k so far
         self._update_counts()
 
@@ -392,36 +406,42 @@ class ReplayBuffer:
 
     def add(self, k: int, **fields) -> None:
         """Store the n swimmers' transitions at episode step ``k``: keyword arrays ``obs``,
-        ``action``, ``reward``, ``next_obs``, ``terminated`` with leading dimension n."""
+        ``action``, ``reward``, ``next_obs``, ``terminated`` with leading dimension n
+        (K, n for K agents)."""
         start = ((self.writes[k] % self.rounds) * self.steps + k) * self.n
-        rows = self.data[start:start + self.n]
+        rows = self.data[..., start:start + self.n, :]
         for name, columns in self.columns.items():
-            rows[:, columns] = np.reshape(fields[name], (self.n, -1))
+            rows[..., columns] = np.reshape(fields[name], (*self._lead, self.n, -1))
         self.writes[k] += 1
         self._update_counts()
 
     def sample(self, groups: int, per_group: int, rng: np.random.Generator):
         """The groups' steps k (groups,) and a dict of float32 tensors (groups, per_group, width)
         (width 1 squeezed away for reward and terminated)."""
-        k = np.searchsorted(self.cumulative, rng.integers(0, self.cumulative[-1], groups),
-                            side="right")
-        rows_k = np.repeat(k, per_group)
-        j = rng.integers(0, self.filled[rows_k] * self.n)  # (round, swimmer) = divmod(j, n)
-        idx = ((j // self.n) * self.steps + rows_k) * self.n + j % self.n
+        k, idx = self.sample_rows(groups, per_group, rng)
         batch = torch.from_numpy(self.data[idx]).view(groups, per_group, -1)
         parts = batch.split(list(self.widths.values()), -1)
         return k, {name: part.squeeze(-1) if part.shape[-1] == 1 else part
                    for name, part in zip(self.widths, parts)}
 
+    def sample_rows(self, groups: int, per_group: int, rng: np.random.Generator):
+        """The draw behind :meth:`sample`: the groups' steps k (groups,) and the row numbers
+        (groups * per_group,) into ``data`` (into one agent's ``data[i]`` for K agents)."""
+        k = np.searchsorted(self.cumulative, rng.integers(0, self.cumulative[-1], groups),
+                            side="right")
+        rows_k = np.repeat(k, per_group)
+        j = rng.integers(0, self.filled[rows_k] * self.n)  # (round, swimmer) = divmod(j, n)
+        return k, ((j // self.n) * self.steps + rows_k) * self.n + j % self.n
+
     def state_dict(self) -> dict:
         """The filled rounds only, as a tensor, plus the write counts."""
         rows = int(self.filled.max()) * self.steps * self.n
         return {"writes": torch.from_numpy(self.writes.copy()),
-                "data": torch.from_numpy(self.data[:rows].copy())}
+                "data": torch.from_numpy(self.data[..., :rows, :].copy())}
 
     def load_state_dict(self, saved: dict) -> None:
         self.writes[...] = saved["writes"].numpy()
-        self.data[:len(saved["data"])] = saved["data"].numpy()
+        self.data[..., :saved["data"].shape[-2], :] = saved["data"].numpy()
         self._update_counts()
 
 
@@ -628,9 +648,7 @@ class PhaseDDPG:
 
     def save_policy(self, path) -> None:
         """The actor alone, with the hyperparameters and v_max, written atomically."""
-        data = {"format": POLICY_FORMAT, "args": asdict(self.args), "v_max": self.v_max.tolist(),
-                "obs_dim": self.env.observation_space.shape[0], "actor": self.actor.state_dict()}
-        atomic_write_bytes(path, _to_bytes(data))
+        self.policy.save(path)
 
     @classmethod
     def load_policy(cls, path) -> PhaseDDPGPolicy:

@@ -1,0 +1,221 @@
+"""The phase-DDPG population: each agent is the single-agent PhaseDDPG (same data -> same
+weights), K = 1 is today's path, divergence stops one agent only, the policy files are today's,
+and checkpoint/resume continues bit for bit."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from swimbench.evaluation import run_episode
+from swimbench.io import write_json
+from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
+from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
+from swimbench.rl.runs import CONFIG, METRICS, POLICY_FILE, load_run_policy
+from swimbench.vec_env import SwimmerVecEnv
+
+# As tests/test_phase_ddpg.py: 4 swimmers per agent, one episode round of replay, quick updates.
+SMALL = PhaseDDPGArgs(batch_size=64, phase_groups=8, buffer_size=4000, learning_starts=400,
+                      n_envs=4)
+SEEDS = [3, 4, 5]
+NETS = ("actor", "critic", "target_actor", "target_critic")
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def population(seeds=SEEDS, args=SMALL, task="distance"):
+    return PhaseDDPGPopulation(SwimmerVecEnv(len(seeds) * args.n_envs, "low", task), args, seeds)
+
+
+def single(seed, args=SMALL, task="distance"):
+    return PhaseDDPG(SwimmerVecEnv(args.n_envs, "low", task), args, seed=seed)
+
+
+def agent_weights(pop: PhaseDDPGPopulation, i: int) -> dict:
+    """Agent i's networks, named as the single agent's parameters are."""
+    return {f"{name}.{j}": sets.detach()[i].clone()
+            for name in NETS for j, sets in enumerate(getattr(pop, name))}
+
+
+def single_weights(model: PhaseDDPG) -> dict:
+    return {f"{name}.{j}": layer.sets.detach().clone()
+            for name in NETS for j, layer in enumerate(getattr(model, name).net.layers)}
+
+
+def population_weights(pop: PhaseDDPGPopulation) -> dict:
+    return {f"{name}.{j}": sets.detach().clone()
+            for name in NETS for j, sets in enumerate(getattr(pop, name))}
+
+
+def assert_close(a: dict, b: dict, **tolerance):
+    assert a.keys() == b.keys()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], msg=key, **tolerance)
+
+
+def test_each_agent_starts_as_the_single_agent_of_its_seed():
+    pop = population()
+    for i, seed in enumerate(SEEDS):
+        model = single(seed)
+        for key, value in single_weights(model).items():
+            assert torch.equal(agent_weights(pop, i)[key], value), key
+
+
+def test_updates_equal_the_single_agent_given_the_same_data():
+    # Fill the replay buffers without updating (learning_starts not yet passed), give each single
+    # agent its population twin's replay contents, phase table and random stream, then take
+    # gradient steps (critic and actor and targets, several of each) on both sides.
+    args = dataclasses.replace(SMALL, learning_starts=1200)
+    pop = population(args=args)
+    pop.learn(1200)
+    assert pop.n_updates == 0
+    singles = [single(seed, args) for seed in SEEDS]
+    for i, model in enumerate(singles):
+        model.buffer.data[...] = pop.buffer.data[i]
+        model.buffer.writes[...] = pop.buffer.writes
+        model.buffer._update_counts()
+        model._phase = pop._phase.clone()
+        model.rng.bit_generator.state = pop.rngs[i].bit_generator.state
+    for _ in range(12):
+        pop.update()
+        for model in singles:
+            model.update()
+    for i, model in enumerate(singles):
+        expected = single_weights(model)
+        assert_close(agent_weights(pop, i), expected, rtol=1e-5, atol=1e-6)
+        assert pop.rngs[i].bit_generator.state == model.rng.bit_generator.state  # same draws
+        for name, value in model.losses.items():
+            assert pop.losses(i)[name] == pytest.approx(value, rel=1e-5)
+        moved = [not torch.equal(value, single_weights(single(SEEDS[i], args))[key])
+                 for key, value in expected.items()]
+        assert all(moved)  # every network, targets included, has been updated
+
+
+def test_population_of_one_is_todays_single_agent():
+    # collection (random, then noisy actor actions), the env, the buffer and the updates together
+    pop, model = population([7]), single(7)
+    pop.learn(2400)
+    model.learn(2400)
+    assert (pop.num_timesteps, pop.n_updates) == (model.num_timesteps, model.n_updates)
+    assert_close(agent_weights(pop, 0), single_weights(model), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(pop.buffer.data[0], model.buffer.data, rtol=1e-5, atol=1e-6)
+    obs = model.env.reset()
+    np.testing.assert_allclose(pop.agent_policy(0).predict(obs)[0], model.predict(obs)[0],
+                               rtol=1e-5, atol=1e-6)
+
+
+def test_learn_counts_steps_per_agent():
+    pop = population()
+    assert pop.step_granularity == SMALL.n_envs
+    pop.learn(1000)
+    assert pop.num_timesteps == 1000
+    assert pop.n_updates == (1000 - SMALL.learning_starts) // SMALL.update_every
+    pop.learn(10)  # whole vector steps of 4 swimmers per agent
+    assert pop.num_timesteps == 1012
+    assert pop.buffer.size == 1012
+    with pytest.raises(ValueError, match="steps"):
+        pop.learn(-1)
+
+
+def test_construction_is_checked():
+    with pytest.raises(ValueError, match="need 12"):
+        PhaseDDPGPopulation(SwimmerVecEnv(8), SMALL, SEEDS)
+    other = dataclasses.replace(SMALL, q_lr=1e-3)
+    with pytest.raises(ValueError, match="agent 2's hyperparameters differ .* q_lr"):
+        PhaseDDPGPopulation(SwimmerVecEnv(12), [SMALL, SMALL, other], SEEDS)
+    with pytest.raises(ValueError, match="at least one seed"):
+        PhaseDDPGPopulation(SwimmerVecEnv(4), SMALL, [])
+
+
+def test_a_nan_stops_that_agent_only():
+    clean, poisoned = population(), population()
+    for pop in (clean, poisoned):
+        pop.learn(800)
+    with torch.no_grad():
+        poisoned.critic[1][1, 0, 0, 0] = math.nan  # agent 1's critic, one weight
+    frozen = agent_weights(poisoned, 1)
+    clean.learn(800)
+    poisoned.learn(800)
+    assert poisoned.diverged[0] is None and poisoned.diverged[2] is None
+    message = poisoned.diverged[1]
+    assert message.startswith("agent 1 (seed 4) diverged: its critic loss is nan at update 50")
+    assert clean.diverged == [None, None, None]
+    for i in (0, 2):  # the healthy agents train exactly as they would have
+        assert_close(agent_weights(poisoned, i), agent_weights(clean, i), rtol=0, atol=0)
+    # the stopped agent: as it was when it stopped (its one NaN weight included, and nowhere else)
+    assert_close(agent_weights(poisoned, 1), frozen, rtol=0, atol=0, equal_nan=True)
+    assert sum(int(value.isnan().sum()) for value in frozen.values()) == 1
+    # its swimmers get zero actions from the divergence on: the last vector step's actions
+    buffer = poisoned.buffer
+    k = (poisoned.num_timesteps // SMALL.n_envs - 1) % buffer.steps
+    start = (((buffer.writes[k] - 1) % buffer.rounds) * buffer.steps + k) * buffer.n
+    actions = buffer.data[:, start:start + buffer.n, buffer.columns["action"]]
+    assert np.all(actions[1] == 0)
+    assert np.all(actions[[0, 2]] != 0)
+
+
+def test_agent_policy_files_are_todays_and_replay_through_evaluate(tmp_path):
+    pop = population()
+    pop.learn(1600)
+    pop.save_agent(1, tmp_path / "policy.pt")
+    loaded = PhaseDDPG.load_policy(tmp_path / "policy.pt")
+    obs = np.column_stack([np.random.default_rng(0).uniform(-1, 1, (30, 3)),
+                           np.random.default_rng(1).uniform(0, 40, 30)])
+    np.testing.assert_array_equal(loaded.predict(obs)[0], pop.agent_policy(1).predict(obs)[0])
+    assert not np.array_equal(loaded.predict(obs)[0], pop.agent_policy(0).predict(obs)[0])
+    # a run folder as swimbench learn leaves it: swimbench evaluate replays the agent exactly
+    run = tmp_path / "run"
+    run.mkdir()
+    pop.save_agent(1, run / POLICY_FILE["phase-ddpg"])
+    write_json(run / CONFIG, {"method": "phase-ddpg", "swimmer": "low", "task": "distance"})
+    write_json(run / METRICS, {"final_return": None})
+    policy, swimmer, task = load_run_policy(run)
+    assert run_episode(policy, swimmer, task)["return"] == \
+        run_episode(pop.agent_policy(1), "low", "distance")["return"]
+
+
+def test_resume_equals_uninterrupted_run(tmp_path):
+    # 2400 steps end mid-episode; the next 3200 cross the episode end and wrap the FIFO buffer.
+    run = population(task="energy")
+    run.learn(2400)
+    run.save_checkpoint(tmp_path / "ckpt.pt")
+    assert [p.name for p in tmp_path.iterdir()] == ["ckpt.pt"]  # no temporary left behind
+    run.learn(3200)
+    resumed = PhaseDDPGPopulation.load_checkpoint(tmp_path / "ckpt.pt",
+                                                  SwimmerVecEnv(12, "low", "energy"))
+    assert resumed.num_timesteps == 2400
+    resumed.learn(3200)
+    assert run.buffer.writes.max() > run.buffer.rounds  # the buffer did wrap
+    assert_close(population_weights(run), population_weights(resumed), rtol=0, atol=0)
+    for name in ("actor_optimizer", "critic_optimizer"):
+        a = getattr(run, name).state_dict()["state"]
+        b = getattr(resumed, name).state_dict()["state"]
+        for i in a:
+            for key in a[i]:
+                assert torch.equal(a[i][key], b[i][key])
+    assert (run.num_timesteps, run.n_updates) == (resumed.num_timesteps, resumed.n_updates)
+    np.testing.assert_array_equal(run.buffer.data, resumed.buffer.data)
+    np.testing.assert_array_equal(run.env.get_state()["state"], resumed.env.get_state()["state"])
+    assert [r.bit_generator.state for r in run.rngs] == \
+        [r.bit_generator.state for r in resumed.rngs]
+
+
+def test_checkpoint_refuses_a_different_environment_or_file(tmp_path):
+    pop = population()
+    pop.save_checkpoint(tmp_path / "ckpt.pt")
+    with pytest.raises(ValueError, match="num_envs"):
+        PhaseDDPGPopulation.load_checkpoint(tmp_path / "ckpt.pt", SwimmerVecEnv(8))
+    with pytest.raises(ValueError, match="task"):
+        PhaseDDPGPopulation.load_checkpoint(tmp_path / "ckpt.pt", SwimmerVecEnv(12, "low",
+                                                                                "energy"))
+    single(0).save_checkpoint(tmp_path / "single.pt")
+    with pytest.raises(ValueError, match="population_checkpoint"):
+        PhaseDDPGPopulation.load_checkpoint(tmp_path / "single.pt", SwimmerVecEnv(12))

@@ -22,7 +22,7 @@ i n .. (i + 1) n - 1. Step counts are per agent: ``num_timesteps`` is each agent
 (the same for all), and ``learn(steps)`` advances every agent by ``steps``.
 
 Divergence: after every loss is computed, a non-finite loss of agent i marks it diverged
-(``diverged[i]`` holds the message) before any step is taken with it. From then on its weights,
+(``messages[i]`` says so) before any step is taken with it. From then on its weights,
 targets and Adam state stay as they were (its gradient and Adam moments are zeroed, its target
 update weight is 0), its swimmers receive zero actions, and the other agents continue unaffected.
 """
@@ -40,9 +40,10 @@ import torch
 import torch.nn.functional as F
 
 from swimbench.io import atomic_write_bytes
-from swimbench.rl.phase_ddpg import (N_SETS, Actor, Critic, PhaseDDPGArgs, PhaseDDPGPolicy,
-                                     ReplayBuffer, _load, _to_bytes, actor_output, critic_value,
-                                     input_scale, phase_coefficients)
+from swimbench.rl.phase_ddpg import (N_SETS, Actor, Critic, PhaseDDPG, PhaseDDPGArgs,
+                                     PhaseDDPGPolicy, ReplayBuffer, _load, _to_bytes, actor_output,
+                                     critic_value, input_scale, phase_coefficients)
+from swimbench.vec_env import SwimmerVecEnv
 
 CHECKPOINT_FORMAT = "swimbench.phase_ddpg.population_checkpoint/1"
 _NETS = ("actor", "critic", "target_actor", "target_critic")
@@ -56,10 +57,17 @@ class PhaseDDPGPopulation:
         K equal ones (a population batches identical computations; agents differ by seed).
     :param seeds: K seeds; agent i is ``PhaseDDPG(env_i, args, seed=seeds[i])``.
 
-    Attributes: ``num_timesteps`` (swimmer-steps per agent so far), ``step_granularity``
-    (n: ``learn`` advances in multiples of it), ``n_updates`` (gradient steps per agent),
-    ``diverged`` (K messages, ``None`` for a healthy agent), ``time_s`` (wall seconds acting,
-    stepping the env, storing and updating, for all agents together).
+    Attributes: ``num_timesteps`` (K,) (swimmer-steps of each agent so far; the agents move in
+    step, so all equal), ``step_granularity`` (n: ``learn`` advances in multiples of it),
+    ``n_updates`` (gradient steps per agent), ``diverged`` (K,) bool and ``messages`` (K strings,
+    ``None`` for a healthy agent), ``time_s`` (wall seconds acting, stepping the env, storing and
+    updating, for all agents together).
+
+    A training loop that keeps one single-agent :class:`PhaseDDPG` per trial (for its
+    evaluations, its checkpoints in today's format and its final files) builds the population
+    with :meth:`from_agents`, writes an agent's state back with :meth:`sync` when it needs the
+    trial's learner, and drops finished or diverged agents with :meth:`keep`, as
+    :class:`swimbench.rl.population.PPOPopulation` does for PPO.
     """
 
     def __init__(self, env, args: PhaseDDPGArgs | Sequence[PhaseDDPGArgs], seeds: Sequence[int]):
@@ -99,15 +107,168 @@ class PhaseDDPGPopulation:
         self.critic_optimizer = torch.optim.Adam(self.critic, lr=args.q_lr, fused=True)
         self.buffer = ReplayBuffer(args.buffer_size, env.max_steps, n, obs_dim, act_dim, agents=k)
         self.rngs = [np.random.default_rng(seed) for seed in self.seeds]
-        self.num_timesteps, self.n_updates = 0, 0
+        self._steps, self.n_updates = 0, 0  # per agent
         self._losses = torch.full((2, k), math.nan)  # critic, actor
-        self.diverged: list[str | None] = [None] * k
+        self.messages: list[str | None] = [None] * k
         self._live = torch.ones(k, dtype=torch.bool)
         self.time_s = {"act": 0.0, "env": 0.0, "store": 0.0, "update": 0.0}
         self._scale = input_scale(args)
         self._phase = torch.full((env.max_steps, 2, N_SETS), math.nan)  # as PhaseDDPG._phase
         self._agents = np.arange(k)[:, None]
         self._obs = env.reset()
+        self.agents: list[PhaseDDPG | None] = [None] * k  # the trials' learners (see sync)
+
+    @classmethod
+    def from_agents(cls, agents: Sequence[PhaseDDPG]) -> "PhaseDDPGPopulation":
+        """A population that continues K single agents exactly where each stands (new, or
+        loaded from its checkpoint): their weights, targets, Adam states, replay buffers, random
+        streams, counters and swimmers. They must share the hyperparameters, swimmer and task,
+        and stand at the same step (their swimmers share the time t). The population keeps them
+        as ``agents``, for :meth:`sync`.
+
+        :raises ValueError: naming the first agent that does not fit.
+        """
+        first = agents[0] if agents else None
+        if first is None:
+            raise ValueError("a population needs at least one agent")
+        fit = {"args": lambda a: a.args, "num_timesteps": lambda a: a.num_timesteps,
+               "swimmer": lambda a: a.env.swimmer.fluid, "task": lambda a: a.env.task,
+               "num_envs": lambda a: a.env.num_envs}
+        for i, agent in enumerate(agents):
+            for what, get in fit.items():
+                if get(agent) != get(first):
+                    raise ValueError(f"agent {i} has {what} {get(agent)!r}, agent 0 "
+                                     f"{get(first)!r}; a population's agents share it")
+        if first.env.num_envs != first.args.n_envs:
+            raise ValueError(f"the agents step {first.env.num_envs} swimmers, not n_envs = "
+                             f"{first.args.n_envs}")
+        n = first.args.n_envs
+        self = cls(SwimmerVecEnv(len(agents) * n, first.env.swimmer, first.env.task), first.args,
+                   [agent.seed for agent in agents])
+        with torch.no_grad():
+            for name in _NETS:
+                for j, sets in enumerate(getattr(self, name)):
+                    sets.copy_(torch.stack([getattr(a, name).net.layers[j].sets for a in agents]))
+        for opt_name, net in (("actor_optimizer", "actor"), ("critic_optimizer", "critic")):
+            for j, sets in enumerate(getattr(self, net)):
+                states = [getattr(a, opt_name).state.get(getattr(a, net).net.layers[j].sets)
+                          for a in agents]
+                if states[0] is not None:  # equal steps, so all have stepped the same number
+                    getattr(self, opt_name).state[sets] = {
+                        "step": states[0]["step"].clone(),
+                        **{key: torch.stack([s[key] for s in states])
+                           for key in ("exp_avg", "exp_avg_sq")}}
+        for i, agent in enumerate(agents):
+            self.buffer.data[i] = agent.buffer.data
+            self.rngs[i].bit_generator.state = agent.rng.bit_generator.state
+            self._losses[:, i] = torch.stack(agent._losses)
+        self.buffer.writes[...] = first.buffer.writes
+        self.buffer._update_counts()
+        self._steps, self.n_updates = first.num_timesteps, first.n_updates
+        self.env.set_state({"state": np.concatenate([a.env.get_state()["state"] for a in agents]),
+                            "steps": first.env.get_state()["steps"]})
+        self._obs = np.concatenate([agent._obs for agent in agents])
+        self._phase = first._phase.clone()
+        self.agents = list(agents)
+        return self
+
+    def sync(self, i: int, full: bool = True) -> PhaseDDPG:
+        """Write agent i's state into its single-agent :class:`PhaseDDPG` (made on the first
+        call if the population was not built :meth:`from_agents`) and return it: the networks
+        and counters (enough to evaluate or save its policy), and with ``full`` also the Adam
+        state, replay buffer, random stream, swimmers and last observation (what
+        ``PhaseDDPG.save_checkpoint`` saves, so the trial resumes alone or in a population)."""
+        agent = self.agents[i]
+        if agent is None:
+            env = SwimmerVecEnv(self.n, self.env.swimmer, self.env.task)
+            agent = self.agents[i] = PhaseDDPG(env, self.args, seed=self.seeds[i])
+        with torch.no_grad():
+            for name in _NETS:
+                for layer, sets in zip(getattr(agent, name).net.layers, getattr(self, name)):
+                    layer.sets.copy_(sets[i])
+        agent.num_timesteps, agent.n_updates = self._steps, self.n_updates
+        agent._losses = list(self._losses[:, i].clone())
+        if not full:
+            return agent
+        for opt_name, net in (("actor_optimizer", "actor"), ("critic_optimizer", "critic")):
+            for layer, sets in zip(getattr(agent, net).net.layers, getattr(self, net)):
+                state = getattr(self, opt_name).state.get(sets)
+                if state:
+                    getattr(agent, opt_name).state[layer.sets] = {
+                        "step": state["step"].clone(),
+                        **{key: state[key][i].clone() for key in ("exp_avg", "exp_avg_sq")}}
+        agent.buffer.data[...] = self.buffer.data[i]
+        agent.buffer.writes[...] = self.buffer.writes
+        agent.buffer._update_counts()
+        agent.rng.bit_generator.state = self.rngs[i].bit_generator.state
+        rows = slice(i * self.n, (i + 1) * self.n)
+        agent.env.set_state({"state": self.env.get_state()["state"][rows],
+                             "steps": self.env.get_state()["steps"]})
+        agent._obs = self._obs[rows].copy()
+        agent._phase = self._phase.clone()
+        return agent
+
+    def keep(self, indices: Sequence[int]) -> None:
+        """Continue with the agents ``indices`` only (in that order), e.g. without the finished
+        or diverged ones; each kept agent continues exactly as it would have."""
+        idx = [int(i) for i in indices]
+        if not idx:
+            raise ValueError("keep at least one agent")
+        select = torch.tensor(idx)
+        rows = np.concatenate([np.arange(i * self.n, (i + 1) * self.n) for i in idx])
+        state = self.env.get_state()
+        self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
+        self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
+        self._obs = self._obs[rows]
+        for opt_name, net, grad in (("actor_optimizer", "actor", True),
+                                    ("critic_optimizer", "critic", True),
+                                    (None, "target_actor", False), (None, "target_critic", False)):
+            old = getattr(self, net)
+            new = [sets.detach()[select].clone().requires_grad_(grad) for sets in old]
+            setattr(self, net, new)
+            if opt_name is None:
+                continue
+            optimizer = getattr(self, opt_name)
+            replacement = torch.optim.Adam(new, **{key: optimizer.defaults[key]
+                                                   for key in ("lr", "fused")})
+            for before, after in zip(old, new):
+                if before in optimizer.state:
+                    saved = optimizer.state[before]
+                    replacement.state[after] = {
+                        "step": saved["step"].clone(),
+                        **{key: saved[key][select].clone() for key in ("exp_avg", "exp_avg_sq")}}
+            setattr(self, opt_name, replacement)
+        old = self.buffer
+        self.buffer = ReplayBuffer(self.args.buffer_size, old.steps, old.n, self.obs_dim,
+                                   self.act_dim, agents=len(idx))
+        for j, i in enumerate(idx):
+            self.buffer.data[j] = old.data[i]
+        self.buffer.writes[...] = old.writes
+        self.buffer._update_counts()
+        self.seeds = [self.seeds[i] for i in idx]
+        self.rngs = [self.rngs[i] for i in idx]
+        self.agents = [self.agents[i] for i in idx]
+        self.messages = [self.messages[i] for i in idx]
+        self._live, self._losses = self._live[select], self._losses[:, select]
+        self.k = len(idx)
+        self._agents = np.arange(self.k)[:, None]
+
+    def __len__(self) -> int:
+        return self.k
+
+    @property
+    def num_timesteps(self) -> np.ndarray:
+        """(K,) int64: each agent's swimmer-steps so far (all equal)."""
+        return np.full(self.k, self._steps, dtype=np.int64)
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """(K,) bool: agent i has stopped (``messages[i]`` says why)."""
+        return ~self._live.numpy()
+
+    def hyperparameters(self) -> dict:
+        """The arguments every agent runs with (recorded in metrics.json)."""
+        return asdict(self.args)
 
     # -- collection ------------------------------------------------------------------------
 
@@ -127,7 +288,7 @@ class PhaseDDPGPopulation:
                     raise ValueError("phase-DDPG needs the swimmers of the vector env in step")
                 self._phase[step, 0] = self._coefficients(self._obs[0, 3])
             obs = self._obs.reshape(k, n, -1)
-            if self.num_timesteps < args.learning_starts:
+            if self._steps < args.learning_starts:
                 action = np.stack([rng.uniform(-1.0, 1.0, shape) for rng in self.rngs])
             else:
                 noise = np.stack([rng.normal(0.0, args.exploration_noise, shape)
@@ -150,9 +311,9 @@ class PhaseDDPGPopulation:
                             next_obs=real_next.reshape(k, n, -1),
                             terminated=terminated.reshape(k, n))
             self._obs = next_obs
-            self.num_timesteps += n
+            self._steps += n
             t3 = time.perf_counter()
-            due = max(0, self.num_timesteps - args.learning_starts) // args.update_every
+            due = max(0, self._steps - args.learning_starts) // args.update_every
             while self.n_updates < due:
                 self.update()
             clock["act"] += t1 - t0
@@ -219,9 +380,9 @@ class PhaseDDPGPopulation:
         if not bad.any():
             return
         for i in torch.nonzero(bad).flatten().tolist():
-            self.diverged[i] = (f"agent {i} (seed {self.seeds[i]}) diverged: its {name} loss is "
+            self.messages[i] = (f"agent {i} (seed {self.seeds[i]}) diverged: its {name} loss is "
                                 f"{float(loss[i].detach())} at update {self.n_updates} "
-                                f"({self.num_timesteps} steps); its training stopped there")
+                                f"({self._steps} steps); its training stopped there")
             self._live[i] = False
         for optimizer in (self.actor_optimizer, self.critic_optimizer):
             for state in optimizer.state.values():  # a stopped agent's Adam moments: zero, so its
@@ -274,8 +435,8 @@ class PhaseDDPGPopulation:
             "buffer": self.buffer.state_dict(),
             "rng": {"numpy": [rng.bit_generator.state for rng in self.rngs],
                     "torch": torch.get_rng_state(), "python": random.getstate()},
-            "num_timesteps": self.num_timesteps, "n_updates": self.n_updates,
-            "losses": self._losses, "diverged": list(self.diverged), "time_s": dict(self.time_s),
+            "num_timesteps": self._steps, "n_updates": self.n_updates,
+            "losses": self._losses, "messages": list(self.messages), "time_s": dict(self.time_s),
             "last_obs": torch.from_numpy(np.array(self._obs)), "phase_table": self._phase,
         }
         atomic_write_bytes(path, _to_bytes(data))
@@ -307,10 +468,10 @@ class PhaseDDPGPopulation:
             rng.bit_generator.state = state
         torch.set_rng_state(data["rng"]["torch"])
         random.setstate(data["rng"]["python"])
-        self.num_timesteps, self.n_updates = int(data["num_timesteps"]), int(data["n_updates"])
+        self._steps, self.n_updates = int(data["num_timesteps"]), int(data["n_updates"])
         self._losses, self.time_s = data["losses"].clone(), dict(data["time_s"])
-        self.diverged = list(data["diverged"])
-        self._live = torch.tensor([d is None for d in self.diverged])
+        self.messages = list(data["messages"])
+        self._live = torch.tensor([m is None for m in self.messages])
         env.set_state({key: v.numpy() if isinstance(v, torch.Tensor) else v
                        for key, v in saved_env["state"].items()})
         self._obs = data["last_obs"].numpy()

@@ -104,7 +104,7 @@ def test_population_of_one_is_todays_single_agent():
     pop, model = population([7]), single(7)
     pop.learn(2400)
     model.learn(2400)
-    assert (pop.num_timesteps, pop.n_updates) == (model.num_timesteps, model.n_updates)
+    assert (pop.num_timesteps.tolist(), pop.n_updates) == ([model.num_timesteps], model.n_updates)
     assert_close(agent_weights(pop, 0), single_weights(model), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(pop.buffer.data[0], model.buffer.data, rtol=1e-5, atol=1e-6)
     obs = model.env.reset()
@@ -116,10 +116,10 @@ def test_learn_counts_steps_per_agent():
     pop = population()
     assert pop.step_granularity == SMALL.n_envs
     pop.learn(1000)
-    assert pop.num_timesteps == 1000
+    assert pop.num_timesteps.tolist() == [1000] * 3
     assert pop.n_updates == (1000 - SMALL.learning_starts) // SMALL.update_every
     pop.learn(10)  # whole vector steps of 4 swimmers per agent
-    assert pop.num_timesteps == 1012
+    assert pop.num_timesteps.tolist() == [1012] * 3
     assert pop.buffer.size == 1012
     with pytest.raises(ValueError, match="steps"):
         pop.learn(-1)
@@ -144,10 +144,11 @@ def test_a_nan_stops_that_agent_only():
     frozen = agent_weights(poisoned, 1)
     clean.learn(800)
     poisoned.learn(800)
-    assert poisoned.diverged[0] is None and poisoned.diverged[2] is None
-    message = poisoned.diverged[1]
-    assert message.startswith("agent 1 (seed 4) diverged: its critic loss is nan at update 50")
-    assert clean.diverged == [None, None, None]
+    assert poisoned.diverged.tolist() == [False, True, False]
+    assert poisoned.messages[0] is None and poisoned.messages[2] is None
+    assert poisoned.messages[1].startswith(
+        "agent 1 (seed 4) diverged: its critic loss is nan at update 50")
+    assert not clean.diverged.any()
     for i in (0, 2):  # the healthy agents train exactly as they would have
         assert_close(agent_weights(poisoned, i), agent_weights(clean, i), rtol=0, atol=0)
     # the stopped agent: as it was when it stopped (its one NaN weight included, and nowhere else)
@@ -155,7 +156,7 @@ def test_a_nan_stops_that_agent_only():
     assert sum(int(value.isnan().sum()) for value in frozen.values()) == 1
     # its swimmers get zero actions from the divergence on: the last vector step's actions
     buffer = poisoned.buffer
-    k = (poisoned.num_timesteps // SMALL.n_envs - 1) % buffer.steps
+    k = (int(poisoned.num_timesteps[0]) // SMALL.n_envs - 1) % buffer.steps
     start = (((buffer.writes[k] - 1) % buffer.rounds) * buffer.steps + k) * buffer.n
     actions = buffer.data[:, start:start + buffer.n, buffer.columns["action"]]
     assert np.all(actions[1] == 0)
@@ -191,7 +192,7 @@ def test_resume_equals_uninterrupted_run(tmp_path):
     run.learn(3200)
     resumed = PhaseDDPGPopulation.load_checkpoint(tmp_path / "ckpt.pt",
                                                   SwimmerVecEnv(12, "low", "energy"))
-    assert resumed.num_timesteps == 2400
+    assert resumed.num_timesteps.tolist() == [2400] * 3
     resumed.learn(3200)
     assert run.buffer.writes.max() > run.buffer.rounds  # the buffer did wrap
     assert_close(population_weights(run), population_weights(resumed), rtol=0, atol=0)
@@ -201,7 +202,8 @@ def test_resume_equals_uninterrupted_run(tmp_path):
         for i in a:
             for key in a[i]:
                 assert torch.equal(a[i][key], b[i][key])
-    assert (run.num_timesteps, run.n_updates) == (resumed.num_timesteps, resumed.n_updates)
+    assert (run.num_timesteps.tolist(), run.n_updates) == (resumed.num_timesteps.tolist(),
+                                                            resumed.n_updates)
     np.testing.assert_array_equal(run.buffer.data, resumed.buffer.data)
     np.testing.assert_array_equal(run.env.get_state()["state"], resumed.env.get_state()["state"])
     assert [r.bit_generator.state for r in run.rngs] == \
@@ -219,3 +221,51 @@ def test_checkpoint_refuses_a_different_environment_or_file(tmp_path):
     single(0).save_checkpoint(tmp_path / "single.pt")
     with pytest.raises(ValueError, match="population_checkpoint"):
         PhaseDDPGPopulation.load_checkpoint(tmp_path / "single.pt", SwimmerVecEnv(12))
+
+
+def test_from_agents_continues_single_agents_and_sync_hands_them_back(tmp_path):
+    # two trials learn alone, continue as a population, and one goes on alone again from its
+    # single-agent checkpoint: all as one uninterrupted single-agent run of its seed
+    first, second = single(3), single(4)
+    for model in (first, second):
+        model.learn(1200)
+    pop = PhaseDDPGPopulation.from_agents([first, second])
+    assert pop.agents == [first, second] and pop.num_timesteps.tolist() == [1200, 1200]
+    pop.learn(1600)
+    agent = pop.sync(0)
+    assert agent is first and agent.num_timesteps == 2800
+    agent.save_checkpoint(tmp_path / "agent.pt")
+    alone = PhaseDDPG.load_checkpoint(tmp_path / "agent.pt", SwimmerVecEnv(SMALL.n_envs))
+    alone.learn(800)
+    reference = single(3)
+    reference.learn(3600)
+    assert alone.n_updates == reference.n_updates
+    assert_close(single_weights(alone), single_weights(reference), rtol=1e-5, atol=1e-6)
+    for name in ("actor_optimizer", "critic_optimizer"):
+        a = getattr(alone, name).state_dict()["state"]
+        b = getattr(reference, name).state_dict()["state"]
+        for i in a:
+            for key in a[i]:
+                torch.testing.assert_close(a[i][key], b[i][key], rtol=1e-4, atol=1e-6)
+    # a population made without agents hands out new ones holding its state
+    fresh = population()
+    fresh.learn(800)
+    made = fresh.sync(2)
+    assert made.seed == SEEDS[2] and made.num_timesteps == 800
+    assert_close(single_weights(made), agent_weights(fresh, 2), rtol=0, atol=0)
+    np.testing.assert_array_equal(made.buffer.data, fresh.buffer.data[2])
+    with pytest.raises(ValueError, match="agent 1 has num_timesteps 0, agent 0 1200"):
+        PhaseDDPGPopulation.from_agents([second, single(5)])
+
+
+def test_keep_drops_agents_and_the_others_go_on_unchanged():
+    whole, kept = population(), population()
+    for pop in (whole, kept):
+        pop.learn(1200)
+    kept.keep([2, 0])
+    assert kept.seeds == [5, 3] and len(kept) == 2 and kept.env.num_envs == 2 * SMALL.n_envs
+    for pop in (whole, kept):
+        pop.learn(1600)
+    for row, agent in ((0, 2), (1, 0)):
+        assert_close(agent_weights(kept, row), agent_weights(whole, agent), rtol=0, atol=0)
+        np.testing.assert_array_equal(kept.buffer.data[row], whole.buffer.data[agent])

@@ -23,8 +23,9 @@ i n .. (i + 1) n - 1. Step counts are per agent: ``num_timesteps`` is each agent
 
 Divergence: after every loss is computed, a non-finite loss of agent i marks it diverged
 (``messages[i]`` says so) before any step is taken with it. From then on its weights,
-targets and Adam state stay as they were (its gradient and Adam moments are zeroed, its target
-update weight is 0), its swimmers receive zero actions, and the other agents continue unaffected.
+targets and Adam state stay as they were (its gradient and Adam moments are zeroed, its targets
+are left out of the Polyak update), its swimmers receive zero actions, and the other agents
+continue exactly as they would have.
 """
 
 from __future__ import annotations
@@ -37,7 +38,6 @@ from typing import Sequence
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from swimbench.io import atomic_write_bytes
 from swimbench.rl.phase_ddpg import (N_SETS, Actor, Critic, PhaseDDPG, PhaseDDPGArgs,

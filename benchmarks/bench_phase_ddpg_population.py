@@ -19,8 +19,9 @@ the same repeat, as medians over the repeats. Target (issue 10): ratio >= 5.
 Memory: in a fresh subprocess, the largest population with its replay buffers made fully
 resident (every page written) at two capacities: the default ``buffer_size`` (10^6 transitions
 per agent, what a 2.5 M-step run keeps) and 2.5 M (a buffer holding a whole 2.5 M-step run).
-Reported: the buffer bytes (float32, 11 numbers per transition: obs, action, reward, next_obs,
-terminated; the single agent's layout, kept so that a population agent equals it) and the peak
+Reported: the buffer bytes (float32, 12 numbers per transition: obs 4, action 2, reward,
+next_obs 4, terminated; the single agent's layout and dtype, kept so that a population agent
+equals it; float64 would double it) and the peak
 RSS (``ru_maxrss``) after some learning. Target: < 8 GiB.
 
 Agreement: ``seeds`` single agents (seeds 0 ..) and a population of as many agents (other seeds,

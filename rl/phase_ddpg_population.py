@@ -208,6 +208,13 @@ class PhaseDDPGPopulation:
         agent._phase = self._phase.clone()
         return agent
 
+    def rng_state(self, i: int):
+        """(torch, NumPy legacy) global RNG states, for a trial's checkpoint RNG file, as
+        ``PPOPopulation.rng_state`` gives them. Phase-DDPG draws nothing from the global
+        generators while learning (agent i's draws come from ``rngs[i]``, which :meth:`sync`
+        puts into its checkpoint), so every agent gets the process's current states."""
+        return torch.get_rng_state(), np.random.get_state()
+
     def keep(self, indices: Sequence[int]) -> None:
         """Continue with the agents ``indices`` only (in that order), e.g. without the finished
         or diverged ones; each kept agent continues exactly as it would have."""

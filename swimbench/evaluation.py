@@ -10,16 +10,20 @@ import gymnasium as gym
 import numpy as np
 
 import swimbench  # noqa: F401  (registers the environment)
+from swimbench.protocol import DT
 
 
 def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool = False,
-                **env_kwargs) -> dict:
+                seed: int = 0, **env_kwargs) -> dict:
     """Play ``policy`` for one episode of ``gym.make("swimbench/Swimmer-v0", ...)``.
 
     :param policy: callable observation (4,) -> action (2,) in rad/s, or an object with an SB3-style
         ``predict(obs, deterministic=True)``.
     :param swimmer: ``"low"``, ``"high"`` or a :class:`swimbench.model.Swimmer`.
     :param task: ``"distance"`` or ``"energy"``.
+    :param seed: the reset seed; it matters only with a ``perturbation`` in ``env_kwargs`` (the
+        unperturbed environment is deterministic). A policy with a ``reset()`` method (a stateful
+        controller) is reset before the episode.
     :param record: also return the observations (steps + 1, 4), the applied actions (steps, 2) and
         the world poses g = (x, y, theta) (steps + 1, 3).
     :return: dict with ``return``, ``distance_m`` (world x travelled, m), ``penalty``
@@ -28,7 +32,9 @@ def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool =
     env = gym.make("swimbench/Swimmer-v0", swimmer=swimmer, task=task, **env_kwargs)
     act = policy if not hasattr(policy, "predict") else (
         lambda o: policy.predict(o, deterministic=True)[0])
-    obs, _ = env.reset(seed=0)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    obs, _ = env.reset(seed=seed)
     core = env.unwrapped
     total = penalty = 0.0
     observations, applied, poses = [obs], [], [core.dynamics.state[0, :3].copy()]
@@ -48,3 +54,17 @@ def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool =
                       poses=np.array(poses))
     env.close()
     return result
+
+
+class ActionReplay:
+    """Plays a recorded action sequence (steps, 2) rad/s open loop: at time t it returns action
+    round(t / dt). The unperturbed environment is deterministic, so this replays the recorded
+    episode exactly (the ceiling's actions, a policy's ``actions.json``)."""
+
+    def __init__(self, actions, dt: float = DT):
+        self.actions = np.asarray(actions, dtype=float)
+        self.dt = dt
+
+    def __call__(self, obs):
+        k = int(round(float(obs[-1]) / self.dt))
+        return self.actions[min(k, len(self.actions) - 1)]

@@ -98,7 +98,7 @@ def _finished_speeds(jobs: list[Job], out: Path) -> dict[str, LearnSpeed]:
 def _warm_up(kind: str) -> int:
     """Steps before a learner's speed is representative: phase-DDPG acts at random (no gradient
     steps) for its first ``learning_starts`` steps."""
-    if kind != "phase-ddpg":
+    if not kind.startswith("phase-ddpg"):
         return 0
     return PhaseDDPGArgs().learning_starts
 
@@ -160,15 +160,20 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
                 template[kind] = job
         # a trial no longer than a calibration run is timed by running it (its result is kept),
         # except in a dry run, which only ever runs scratch calibrations
-        groups: dict[tuple, int] = {}
+        groups: dict[tuple, list[Job]] = {}  # the trials of each population key
         for job in learning:
             key = shares_population(job)
             if key is not None:
-                groups[key] = groups.get(key, 0) + 1
-        size = min(population_size, max(groups.values(), default=1))
+                groups.setdefault(key, []).append(job)
+
+        def size(kind: str) -> int:  # a calibration population as large as its largest one
+            if not kind.endswith("-population"):
+                return 1
+            return min(population_size, max(len(g) for g in groups.values()
+                                            if any(kind_of(j) == kind for j in g)))
+
         cal_jobs = [template[k] if _is_short(k, template[k]) and keep else
-                    _calibration_job(k, template[k], size if k.endswith("-population") else 1)
-                    for k in missing]
+                    _calibration_job(k, template[k], size(k)) for k in missing]
         what = ", ".join(f"{j.key}" if j.kind == "learn" else
                          f"{j.params['learner']} ({j.params['steps']:,} steps"
                          + (f" x {j.params['population']} agents" if j.params["population"] > 1

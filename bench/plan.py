@@ -42,17 +42,24 @@ class Job:
         return self.output(out).exists()
 
 
-#: Learners that train as a population (:func:`swimbench.rl.population_train.train_population`).
-POPULATION_METHODS = ("ppo", "bgps", "bgps-optimal")
+#: Learners that train as populations (:func:`swimbench.rl.population_train.train_population`),
+#: each with the population class that trains it.
+POPULATION_METHODS = {"ppo": "ppo", "bgps": "ppo", "bgps-optimal": "ppo",
+                      "phase-ddpg": "phase-ddpg"}
 
 
 def shares_population(job: Job) -> tuple | None:
-    """The key under which learn jobs may train together in one population (same problem and
-    budget, two swimmers per agent), or None for a job that trains alone."""
+    """The key under which learn jobs may train together in one population (one population
+    class, problem, budget and swimmers per agent; PPO/BGPS agents step two swimmers each), or
+    None for a job that trains alone."""
     p = job.params
-    if job.kind != "learn" or p["method"] not in POPULATION_METHODS or p["n_envs"] not in (None, 2):
+    if job.kind != "learn" or p["method"] not in POPULATION_METHODS:
         return None
-    return (job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"])
+    kind = POPULATION_METHODS[p["method"]]
+    if kind == "ppo" and p["n_envs"] not in (None, 2):
+        return None
+    return (kind, job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"],
+            p["n_envs"])
 
 
 def population(members: list[Job]) -> Job:

@@ -62,19 +62,26 @@ class Outcome:
 def take(ready: list[Job], workers: int, population_size: int, sizes: dict) -> Job:
     """The next job to start, removed from ``ready``: a learn job that can share a population
     takes ready jobs of its kind along, as one population job; any other job goes alone. The
-    size for a kind is fixed when it is first seen (``sizes`` remembers it): the ready jobs
-    spread evenly over the ``workers``, at most ``population_size``."""
+    size for a kind is fixed when it is first seen (``sizes`` remembers it), at most
+    ``population_size``: the kind's ready jobs spread over its share of the ``workers`` (all of
+    a kind in one population when there are at least as many kinds ready as workers, since a
+    larger population is faster per trial)."""
     job = ready.pop(0)
     key = shares_population(job)
     if key is None or population_size < 2:
         return job
     mates = [j for j in ready if shares_population(j) == key]
-    size = sizes.setdefault(key, min(population_size, -(-(len(mates) + 1) // max(workers, 1))))
-    if size < 2:
+    if key not in sizes:  # kinds seen so far or ready now, the ones running included
+        kinds = len(({shares_population(j) for j in ready} - {None}) | set(sizes) | {key})
+        share = max(1, workers // kinds)
+        sizes[key] = min(population_size, -(-(len(mates) + 1) // share))
+    size = sizes[key]
+    members = [job, *mates[:size - 1]]
+    if len(members) < 2:  # a population of one is a little slower than the trial alone
         return job
-    for mate in mates[:size - 1]:
+    for mate in members[1:]:
         ready.remove(mate)
-    return population([job, *mates[:size - 1]])
+    return population(members)
 
 
 def _steps_done(job: Job, out: Path) -> int:

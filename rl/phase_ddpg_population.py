@@ -39,6 +39,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from swimbench.evaluation import run_episode
 from swimbench.io import atomic_write_bytes
 from swimbench.rl.phase_ddpg import (N_SETS, Actor, Critic, PhaseDDPG, PhaseDDPGArgs,
                                      PhaseDDPGPolicy, ReplayBuffer, _load, _to_bytes, actor_output,
@@ -419,6 +420,12 @@ class PhaseDDPGPopulation:
         for layer, sets in zip(actor.net.layers, self.actor):
             layer.sets = torch.nn.Parameter(sets.detach()[i], requires_grad=False)
         return PhaseDDPGPolicy(actor, self.v_max, self.args)
+
+    def evaluate(self, rows) -> list[dict]:
+        """One deterministic evaluation episode for each agent of ``rows``: what
+        :func:`swimbench.evaluation.run_episode` returns for agent i's policy (played one after
+        another; the population loop of :mod:`swimbench.rl.population_train` calls it)."""
+        return [run_episode(self.agent_policy(i), self.env.swimmer, self.env.task) for i in rows]
 
     def save_agent(self, i: int, path) -> None:
         """Agent i's policy in PhaseDDPG's policy format (``PhaseDDPG.load_policy`` reads it, so

@@ -34,7 +34,7 @@ import torch
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.bgps import ResidualActions, TabulatedGait
 from swimbench.rl.population_kernels import compiled
-from swimbench.rl.ppo import N_ENVS, PPOAgent
+from swimbench.rl.ppo import N_ENVS, STEPS_PER_UPDATE, PPOAgent
 from swimbench.vec_env import SwimmerVecEnv
 
 
@@ -297,6 +297,16 @@ class PPOPopulation:
         self.log_std_grad = self._view(self.grad, self._log_std_layout)
 
     # -- one update of every agent ------------------------------------------------------------
+
+    #: ``learn`` advances every agent in whole updates of this many steps
+    step_granularity = STEPS_PER_UPDATE
+
+    def learn(self, steps: int) -> None:
+        """``steps`` more steps per agent, a multiple of ``step_granularity`` (whole updates)."""
+        if steps % self.step_granularity:
+            raise ValueError(f"PPO learns in whole updates of {self.step_granularity} steps")
+        for _ in range(steps // self.step_granularity):
+            self.learn_update()
 
     def learn_update(self) -> None:
         """One rollout of ``n_steps`` per swimmer (2048 steps per agent) and one PPO update, for

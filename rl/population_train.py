@@ -1,4 +1,6 @@
-"""Training loop for a population of PPO/BGPS runs: many trials, one batched computation.
+"""Training loop for a population of runs (PPO/BGPS, or phase-DDPG): many trials, one batched
+computation (:class:`~swimbench.rl.population.PPOPopulation`,
+:class:`~swimbench.rl.phase_ddpg_population.PhaseDDPGPopulation`).
 
 Python API (the benchmark runner groups compatible trials and calls it in a worker)::
 
@@ -39,10 +41,15 @@ from tqdm import tqdm
 
 from swimbench.io import read_json, write_json
 from swimbench.rl.bgps import load_baseline
+from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
 from swimbench.rl.population import PPOPopulation
-from swimbench.rl.ppo import STEPS_PER_UPDATE
 from swimbench.rl.runs import BASELINE, CHECKPOINT_DIR, CONFIG, LATEST, METRICS, run_state
 from swimbench.rl.train import _check_same_config, _Session, evaluation_points, rng_bytes
+
+
+def _kind(method: str) -> str:
+    """Which population class trains ``method``: ``ppo`` (PPO and BGPS) or ``phase-ddpg``."""
+    return "phase-ddpg" if method == "phase-ddpg" else "ppo"
 
 
 def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
@@ -58,15 +65,19 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         raise ValueError("two trials of the population share a run folder")
     first = configs[0]
     for c, out in zip(configs, outs):
-        if c.method not in ("ppo", "bgps"):
-            raise ValueError(f"a population trains PPO and BGPS only, not {c.method}")
+        if _kind(c.method) != _kind(first.method):
+            raise ValueError(f"a population trains PPO/BGPS or phase-DDPG, not both; got "
+                             f"{first.method} and {c.method}")
         if (c.swimmer, c.task) != (first.swimmer, first.task):
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
         settings = c.resolved()
-        if settings["n_envs"] != 2:
-            raise ValueError(f"a population's agents step 2 swimmers each, not n_envs = "
-                             f"{settings['n_envs']}")
+        if _kind(c.method) == "ppo" and settings["n_envs"] != 2:
+            raise ValueError(f"a population's PPO/BGPS agents step 2 swimmers each, not "
+                             f"n_envs = {settings['n_envs']}")
+        if settings["n_envs"] != first.resolved()["n_envs"]:
+            raise ValueError(f"a population's agents step as many swimmers each; got n_envs = "
+                             f"{first.resolved()['n_envs']} and {settings['n_envs']}")
         state = run_state(out)
         if state != "new":
             _check_same_config(out, settings)
@@ -77,10 +88,11 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
 
 
 def train_population(configs, out_dirs, resume: bool = False, progress: bool = True) -> list[dict]:
-    """Train (or continue, or read) PPO/BGPS trials on one swimmer and task together.
+    """Train (or continue, or read) trials on one swimmer and task together.
 
-    :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, method ``ppo`` or ``bgps``,
-        one swimmer and task, any mix of seeds, action ranges, baselines, steps and schedules.
+    :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, all of methods ``ppo`` and
+        ``bgps`` (any mix of seeds, action ranges, baselines, steps and schedules) or all
+        ``phase-ddpg`` (any seeds, steps and schedules), one swimmer and task.
     :param out_dirs: one run folder per trial.
     :param resume: continue partial trials from their checkpoints (new trials start afresh).
     :param progress: show a progress bar (only on a terminal): steps of all trials, aggregate
@@ -131,12 +143,16 @@ class _PopulationRun:
         for session in self.sessions:  # new: seeds the global RNGs; resumed: restores them
             agents.append(session.open(self.resume))
             rngs.append((torch.get_rng_state(), np.random.get_state()))
-        population = PPOPopulation(agents, rngs)
+        if _kind(self.sessions[0].settings["method"]) == "phase-ddpg":
+            population = PhaseDDPGPopulation.from_agents(agents)
+        else:
+            population = PPOPopulation(agents, rngs)
+        granularity = population.step_granularity
         points = []
         for session, agent in zip(self.sessions, agents):
             s = session.settings
             points.append([p for p in evaluation_points(s["steps"], s["eval_every"],
-                                                        STEPS_PER_UPDATE)
+                                                        granularity)
                            if p > agent.num_timesteps])
         new = [row for row, session in enumerate(self.sessions) if not session.record["curve"]]
         if new:  # the untrained policies: for BGPS, the baselines
@@ -154,8 +170,8 @@ class _PopulationRun:
                    desc=f"{len(active)} trials, {s0['swimmer']} {s0['task']}")
         with bar:
             while active:
-                population.learn_update()
-                bar.update(STEPS_PER_UPDATE * len(active))
+                population.learn(granularity)
+                bar.update(granularity * len(active))
                 keep, due = [], False
                 evaluations = self._evaluate_batch(population, active, points)
                 for row, trial in enumerate(active):

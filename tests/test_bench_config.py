@@ -120,13 +120,20 @@ def test_scheduler_groups_compatible_learn_jobs_into_even_populations():
     while ready:
         started.append(take(ready, 2, 32, sizes))
     populations = [j for j in started if j.kind == "population"]
-    # per swimmer: 3 PPO + 6 BGPS trials in two populations of 5 and 4; phase-DDPG alone
-    assert sorted(len(j.params["members"]) for j in populations) == [4, 4, 5, 5]
+    # four kinds (two swimmers x PPO/BGPS and phase-DDPG) for two workers: per swimmer, all
+    # 3 PPO + 6 BGPS trials in one population and the 3 phase-DDPG trials in another; never
+    # PPO and phase-DDPG together
+    assert sorted(len(j.params["members"]) for j in populations) == [3, 3, 9, 9]
     for j in populations:
         assert {m.swimmer for m in j.params["members"]} == {j.swimmer}
-        assert {m.params["method"] for m in j.params["members"]} <= {"ppo", "bgps"}
-    alone = [j for j in started if j.kind == "learn"]
-    assert {j.params["method"] for j in alone} == {"phase-ddpg"} and len(alone) == 6
+        methods = {m.params["method"] for m in j.params["members"]}
+        assert methods <= {"ppo", "bgps"} or methods == {"phase-ddpg"}
+    assert not [j for j in started if j.kind == "learn"]
+    # one kind for two workers: spread over both
+    one = [j for j in plan(config) if j.kind == "learn" and j.swimmer == "low"
+           and j.params["method"] != "phase-ddpg"]
+    sizes = {}
+    assert [len(take(one, 2, 32, sizes).params["members"]) for _ in range(2)] == [5, 4]
     # population size 1: every trial alone, as before
     ready = [j for j in plan(config) if j.kind == "learn"]
     assert all(take(ready, 2, 1, {}).kind == "learn" for _ in range(len(ready)))

@@ -69,10 +69,10 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert all(after[p] == mtime for p, mtime in quick.before.items())
     bench = json.loads((quick.out / "bench.json").read_text())
     assert [s["interrupted"] for s in bench["sessions"]] == [True, False]
-    # the bench trained its PPO/BGPS trials as populations, phase-DDPG alone
+    # the bench trained its trials as populations (PPO/BGPS together, phase-DDPG apart)
     sizes = {p.parts[-3]: json.loads(p.read_text())["population_size"]
              for p in _metrics_files(quick.out)}
-    assert sizes["phase-ddpg"] == 1 and max(sizes.values()) > 1
+    assert sizes["ppo"] > 2 and sizes["phase-ddpg"] == 2
 
 
 def test_rerun_of_a_finished_bench_does_nothing(quick):

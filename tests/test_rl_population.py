@@ -277,3 +277,28 @@ def test_bad_population_input(capsys, tmp_path, argv, message):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "runs").exists()
+
+
+def test_phase_ddpg_trials_train_as_a_population_equal_to_alone(tmp_path, no_optimum):
+    """Two phase-DDPG trials (past the random-action warm-up, so with gradient steps) trained as
+    one population give the curves, final returns and actions of the same trials alone, to float
+    tolerance (the batched float32 products sum in another order)."""
+    configs = [LearnConfig("phase-ddpg", "low", "distance", steps=26_000, eval_every=13_000,
+                           seed=seed, optimum_dir=no_optimum) for seed in (3, 4)]
+    alone = [train(c, tmp_path / f"alone{k}", progress=False) for k, c in enumerate(configs)]
+    together = train_population(configs, [tmp_path / f"pop{k}" for k in range(2)],
+                                progress=False)
+    for k in range(2):
+        pop, single = (np.array(read_curve(tmp_path / f"{name}{k}"), dtype=float)
+                       for name in ("pop", "alone"))
+        np.testing.assert_array_equal(pop[:, 0], single[:, 0])  # the same evaluation steps
+        np.testing.assert_allclose(pop, single, rtol=1e-7, atol=1e-9)
+        assert together[k]["final_return"] == pytest.approx(alone[k]["final_return"], rel=1e-7)
+        assert together[k]["population_size"] == 2 and alone[k]["population_size"] == 1
+        actions = [np.array(json.loads((tmp_path / f"{name}{k}" / "actions.json").read_text())
+                            ["actions"]) for name in ("pop", "alone")]
+        np.testing.assert_allclose(actions[0], actions[1], atol=1e-6)
+    with pytest.raises(ValueError, match="not both"):
+        train_population([configs[0], LearnConfig("ppo", "low", "distance", steps=2048,
+                                                  eval_every=2048)],
+                         [tmp_path / "x", tmp_path / "y"], progress=False)

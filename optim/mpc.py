@@ -1,0 +1,307 @@
+"""Model-predictive control on the nominal model: a receding-horizon IPOPT controller as a policy.
+
+At every environment step (dt = 0.04 s) the controller observes (alpha_1, alpha_2, theta, t),
+solves one nonlinear programme over the next H steps and applies the first action of its plan.
+The programme is the environment's own, on the NOMINAL swimmer (``make_swimmer(fluid)``):
+
+* variables: the actions a_0 .. a_{H-1} (rad/s), the shapes alpha_1 .. alpha_H (rad) and the
+  headings theta_1 .. theta_H (rad), tied by alpha_{k+1} = alpha_k + dt a_k and
+  theta_{k+1} = theta_k + delta_theta(alpha_k, a_k) (multiple shooting, as
+  :class:`swimbench.optim.problem.Transcription`); alpha_0, theta_0 are the observation;
+* limits as simple bounds: |a_k| <= v_max and |alpha_k| <= alpha_max, ``MARGIN`` inside, so the
+  plan never touches the environment's clips;
+* objective (maximised): the task's reward over the horizon, exactly as the environment scores it,
+  sum_k [s world_dx(theta_k, alpha_k, a_k) - (energy task) beta ||a_k||^2], plus a terminal term.
+
+Only the shape and the heading are observed, and that is all the dynamics need: they are
+invariant under translations (the step from pose g is g composed with the step from the identity),
+so the position never enters the plan; the heading enters only through the rotation of each
+step's displacement into the world frame.
+
+**The terminal term: the reference gait's value-to-go.** A horizon of a fraction of a gait period
+sees no reason to keep swimming: maximising distance over H steps drives the joints into the box
+corners and leaves them there. The terminal term hands the plan the value of the reference gait
+(the Fourier-N optimum, or BFG) continued from the end of the horizon, at the phase that matches
+the time t_H = t + H dt:
+
+    V(theta_H, alpha_H) = s [R(theta_H - theta_g(t_H)) (P_g(T) - P_g(t_H))]_x
+                          - w ||alpha_H - alpha_g(t_H)||^2,
+
+where alpha_g, theta_g and P_g are the gait's shape, heading and world position when it is played
+from the protocol's start, and T is the end of the episode. The first part is exact when the
+swimmer ends the horizon on the gait's loop at the matching phase (left-invariance: the rest of the
+episode is the gait's remaining displacement, rotated by the heading error); the second pulls the
+shape back onto the loop, with weight w (reward per rad^2, :data:`ALPHA_WEIGHT`). Near the end of
+the episode the steps past T are masked out of the reward and the terminal term is dropped (the
+plan is then the exact remaining problem). The energy task's future penalty of the gait is a
+constant and is left out. ``benchmarks/bench_mpc.py`` measures the returns with and without the
+terminal term and for several weights (``benchmarks/results/mpc.json``); the choice of
+:data:`ALPHA_WEIGHT` and :data:`HORIZON` is the one recorded there.
+
+**Warm start and speed.** Each solve starts from the previous plan shifted by one step, its last
+action taken from the reference gait (the first solve, or one after a jump in time, starts from the
+gait's own actions), projected onto the limits from the observed shape. The NLP is SX, so CasADi
+builds its exact sparse Hessian; its functions are generated as C and compiled once per
+(swimmer, task, horizon, weight) by :func:`swimbench.kernels.compile_shared_library` (cached by a
+hash of the source), and IPOPT runs with a warm-start barrier parameter and an iteration cap
+(:data:`IPOPT_MPC`). If IPOPT stops at the cap the plan it reached is used all the same (it is
+feasible: the limits are bounds, which IPOPT never leaves); the count of such steps is reported.
+The per-step solve time (wall clock and CPU) is recorded for every step.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from swimbench import kernels
+from swimbench.checks import is_int
+from swimbench.dynamics import distance_scale, rollout
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.model import make_swimmer
+from swimbench.optim.problem import IPOPT_OPTIONS, MARGIN, SOLVED, step_functions
+from swimbench.protocol import (ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_swimmer,
+                                check_task)
+
+#: Default horizon, steps (see the module docstring and ``benchmarks/results/mpc.json``).
+HORIZON = 10
+#: Largest horizon accepted (the per-step solve grows with it; far beyond real time here).
+MAX_HORIZON = 200
+#: Weight w of the terminal pull onto the gait's loop, reward per rad^2.
+ALPHA_WEIGHT = 100.0
+#: Weight of ||a||^2 on the steps of a horizon that reach past the end of the episode (they earn
+#: nothing; the small weight only keeps their actions determined).
+IDLE_WEIGHT = 1e-6
+#: IPOPT options of every MPC solve (on top of :data:`swimbench.optim.problem.IPOPT_OPTIONS`).
+IPOPT_MPC = {"max_iter": 30, "tol": 1e-6, "mu_init": 1e-3, "warm_start_init_point": "yes",
+             "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6}
+
+_N_FIXED = 9  # parameters before the mask: theta0, alpha0 (2), alpha_ref (2), theta_ref, dP (2), on
+
+
+def _build_nlp(fluid: str, task: str, horizon: int, alpha_weight: float):
+    """The NLP of one horizon (MX over a ``map`` of the per-step SX function, so the generated C
+    holds one copy of each step derivative, not H) and the model's prediction Function."""
+    stage = step_functions(make_swimmer(fluid), DT, compiled=False)["stage"]  # z -> (world dx, dtheta)
+    scale = distance_scale(fluid)
+    beta = BETA if task == "energy" else 0.0
+    H = horizon
+    x = ca.MX.sym("x", 5 * H)
+    p = ca.MX.sym("p", _N_FIXED + H)
+    actions = ca.reshape(x[:2 * H], 2, H)
+    shapes = ca.reshape(x[2 * H:4 * H], 2, H)                     # alpha_1 .. alpha_H
+    headings = x[4 * H:5 * H].T                                    # theta_1 .. theta_H
+    theta0, alpha0, alpha_ref = p[0], p[1:3], p[3:5]
+    theta_ref, d_ref, on, mask = p[5], p[6:8], p[8], p[_N_FIXED:].T
+    theta_all = ca.horzcat(theta0, headings)
+    alpha_all = ca.horzcat(alpha0, shapes)
+    z = ca.vertcat(theta_all[:, :-1], alpha_all[:, :-1], actions)
+    phi = stage.map(H)(z)                                          # 2 x H
+    effort = ca.sum1(actions ** 2)                                 # 1 x H
+    reward = ca.sum2(mask * (scale * phi[0, :] - beta * effort)) \
+        - IDLE_WEIGHT * ca.sum2((1 - mask) * effort)
+    error = headings[-1] - theta_ref
+    terminal = scale * (ca.cos(error) * d_ref[0] - ca.sin(error) * d_ref[1]) \
+        - alpha_weight * ca.sumsqr(shapes[:, -1] - alpha_ref)
+    g = ca.vertcat(ca.vec(shapes - alpha_all[:, :-1] - DT * actions),
+                   (headings - theta_all[:, :-1] - phi[1, :]).T)
+    nlp = {"x": x, "p": p, "f": -(reward + on * terminal), "g": g}
+
+    # the model's prediction of a plan: forward rollout of the actions alone (single shooting)
+    plan = ca.MX.sym("plan", 2, H)
+    alpha, theta, rewards, path = alpha0, theta0, [], []
+    for k in range(H):
+        d = stage(ca.vertcat(theta, alpha, plan[:, k]))
+        rewards.append(scale * d[0] - beta * ca.sumsqr(plan[:, k]))
+        alpha, theta = alpha + DT * plan[:, k], theta + d[1]
+        path.append(ca.vertcat(alpha, theta))
+    model = ca.Function("mpc_model", [p, plan], [ca.horzcat(*rewards), ca.horzcat(*path)])
+    return nlp, model
+
+
+@functools.lru_cache(maxsize=None)
+def _solver(fluid: str, task: str, horizon: int, alpha_weight: float, ipopt_items: tuple):
+    """(IPOPT solver, model Function), from compiled C when a compiler is available."""
+    nlp, model = _build_nlp(fluid, task, horizon, alpha_weight)
+    opts = {"print_time": False, "ipopt": {**IPOPT_OPTIONS, **dict(ipopt_items)}}
+    tag = hashlib.sha256(repr((fluid, task, horizon, alpha_weight)).encode()).hexdigest()[:10]
+    solver = ca.nlpsol(f"mpc{tag}", "ipopt", nlp, opts)
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = os.getcwd()
+        os.chdir(tmp)  # generate_dependencies writes into the working folder
+        try:
+            solver.generate_dependencies(f"mpc{tag}.c")
+            code = Path(f"mpc{tag}.c").read_text()
+        finally:
+            os.chdir(cwd)
+    gen = ca.CodeGenerator(f"mpc{tag}_model.c", {"with_header": False})
+    gen.add(model)
+    library = kernels.compile_shared_library(code)
+    model_library = kernels.compile_shared_library(gen.dump())
+    if library is not None:
+        solver = ca.nlpsol(f"mpc{tag}", "ipopt", str(library), opts)
+    if model_library is not None:
+        model = ca.external(model.name(), str(model_library))
+    return solver, model
+
+
+class MPCController:
+    """Receding-horizon control on the nominal model, as a policy: obs (4,) -> action (2,) rad/s.
+
+    :param swimmer: ``"low"`` or ``"high"`` (the nominal model the plans use).
+    :param task: ``"distance"`` or ``"energy"``.
+    :param horizon: H, steps per plan (1 to :data:`MAX_HORIZON`).
+    :param gait: the reference gait (terminal value and warm start); BFG when ``None``.
+    :param alpha_weight: w of the terminal pull onto the gait's loop, reward per rad^2.
+    :param terminal: include the terminal term (``False``: the horizon's reward alone).
+    :param steps: episode length the plans see (steps past it earn nothing), default 1000.
+    :param ipopt: extra IPOPT options.
+
+    After each call, :attr:`last` holds the plan: ``actions`` (H, 2), ``predicted`` (the model's
+    reward of each planned step, H), ``status``, ``iterations``, ``wall_s``, ``cpu_s``.
+    :attr:`times` collects (wall, cpu) seconds of every solve since :meth:`reset`.
+    """
+
+    def __init__(self, swimmer: str = "low", task: str = "distance", horizon: int = HORIZON,
+                 gait: FourierGait | None = None, *, alpha_weight: float = ALPHA_WEIGHT,
+                 terminal: bool = True, steps: int = EPISODE_STEPS, ipopt: dict | None = None):
+        self.swimmer, self.task = check_swimmer(swimmer), check_task(task)
+        if not is_int(horizon) or not 1 <= horizon <= MAX_HORIZON:
+            raise ValueError(f"horizon must be an integer from 1 to {MAX_HORIZON}, got {horizon!r}")
+        if not (isinstance(alpha_weight, (int, float)) and math.isfinite(alpha_weight)
+                and alpha_weight >= 0):
+            raise ValueError(f"alpha_weight must be a non-negative number, got {alpha_weight!r}")
+        self.horizon, self.steps = int(horizon), int(steps)
+        self.gait = gait if gait is not None else bfg()
+        self.terminal = bool(terminal)
+        options = {**IPOPT_MPC, **(ipopt or {})}
+        self.solver, self.model = _solver(swimmer, task, self.horizon, float(alpha_weight),
+                                            tuple(sorted(options.items())))
+        self.scale = distance_scale(swimmer)
+        H, T = self.horizon, self.steps
+        policy = GaitPolicy(self.gait, DT)
+        self._gait_actions = policy.actions(T + H)                     # (T + H, 2)
+        self._gait_alpha = self.gait(np.arange(T + H + 1) * DT)         # (T + H + 1, 2)
+        run = rollout(make_swimmer(swimmer), self._gait_actions[:T], alpha0=self._gait_alpha[0])
+        self._gait_pose = run["states"][:, :3]                           # (T + 1, 3) x, y, theta
+        ub = np.r_[np.full(2 * H, V_MAX * (1 - MARGIN)), np.full(2 * H, ALPHA_MAX * (1 - MARGIN)),
+                   np.full(H, np.inf)]
+        self._lbx, self._ubx = -ub, ub
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous plan and the recorded times (call before each episode)."""
+        self._previous = None
+        self._k = None
+        self.times: list[tuple[float, float]] = []
+        self.capped = 0
+        self.last: dict = {}
+
+    def parameters(self, obs) -> np.ndarray:
+        """The NLP's parameter vector at observation ``obs`` = (alpha_1, alpha_2, theta, t)."""
+        H, T = self.horizon, self.steps
+        k = int(round(float(obs[3]) / DT))
+        end = k + H
+        p = np.zeros(_N_FIXED + H)
+        p[0], p[1:3] = obs[2], obs[:2]
+        if self.terminal and end < T:
+            x_g, y_g, theta_g = self._gait_pose[end]
+            p[3:5] = self._gait_alpha[end]
+            p[5] = theta_g
+            p[6:8] = self._gait_pose[T, :2] - (x_g, y_g)
+            p[8] = 1.0
+        p[_N_FIXED:] = np.arange(k, end) < T
+        return p
+
+    def _project(self, alpha0, actions) -> np.ndarray:
+        """``actions`` (H, 2) clipped step by step as the environment would apply them."""
+        out = np.empty_like(actions)
+        alpha = np.asarray(alpha0, dtype=float).copy()
+        lim, vlim = ALPHA_MAX * (1 - MARGIN), V_MAX * (1 - MARGIN)
+        for j, a in enumerate(actions):
+            a = np.clip(a, -vlim, vlim)
+            a = np.clip(a, (-lim - alpha) / DT, (lim - alpha) / DT)
+            out[j] = a
+            alpha = alpha + DT * a
+        return out
+
+    def initial_guess(self, obs, p) -> np.ndarray:
+        """The warm start: the shifted previous plan (or the gait's actions), then its rollout."""
+        H = self.horizon
+        k = int(round(float(obs[3]) / DT))
+        if self._previous is not None and self._k == k - 1:
+            actions = np.vstack([self._previous[1:], self._gait_actions[min(k + H - 1,
+                                                                            len(self._gait_actions) - 1)]])
+        else:
+            actions = self._gait_actions[k:k + H]
+            if len(actions) < H:
+                actions = np.vstack([actions, np.zeros((H - len(actions), 2))])
+        actions = self._project(obs[:2], actions)
+        _, path = self.model(p, actions.T)
+        path = np.asarray(path)
+        return np.r_[actions.ravel(), path[:2].T.ravel(), path[2]]
+
+    def plan(self, obs) -> dict:
+        """Solve the horizon problem at ``obs``; returns :attr:`last` (see the class docstring)."""
+        obs = np.asarray(obs, dtype=float)
+        H = self.horizon
+        p = self.parameters(obs)
+        x0 = self.initial_guess(obs, p)
+        wall, cpu = time.perf_counter(), time.process_time()
+        sol = self.solver(x0=x0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=0, ubg=0)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        stats = self.solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        actions = self._project(obs[:2], x[:2 * H].reshape(H, 2))
+        rewards, _ = self.model(p, actions.T)
+        status = stats.get("return_status", "unknown")
+        self.capped += status == "Maximum_Iterations_Exceeded"
+        self.times.append((wall, cpu))
+        self._previous, self._k = actions, int(round(obs[3] / DT))
+        self.last = {"actions": actions, "predicted": np.asarray(rewards).ravel() * p[_N_FIXED:],
+                     "status": status, "success": status in SOLVED,
+                     "iterations": int(stats.get("iter_count", 0)), "wall_s": wall, "cpu_s": cpu}
+        return self.last
+
+    def __call__(self, obs) -> np.ndarray:
+        return self.plan(obs)["actions"][0].copy()
+
+    def timing(self) -> dict:
+        """Median and worst per-step solve time (wall clock and CPU), s, since :meth:`reset`."""
+        wall = [w for w, _ in self.times]
+        cpu = [c for _, c in self.times]
+        return {"steps": len(wall), "median_s": statistics.median(wall), "worst_s": max(wall),
+                "cpu_median_s": statistics.median(cpu), "cpu_worst_s": max(cpu),
+                "capped_steps": self.capped}
+
+
+def mpc_episode(swimmer: str = "low", task: str = "distance", horizon: int = HORIZON,
+                gait: FourierGait | None = None, steps: int | None = None,
+                **env_kwargs) -> dict:
+    """Play one episode (or its first ``steps`` steps) of the MPC controller in the environment.
+
+    :param env_kwargs: passed to ``gym.make`` (e.g. perturbations); the controller keeps planning
+        on the nominal model and only observes and acts.
+    :return: ``return``, ``distance_m``, ``penalty``, ``steps``, ``horizon``, ``solve_s`` (wall
+        seconds per step), ``solve_cpu_s`` and :meth:`MPCController.timing`'s summary.
+    """
+    controller = MPCController(swimmer, task, horizon, gait)
+    if steps is not None:
+        if not is_int(steps) or steps < 1:
+            raise ValueError(f"steps must be a positive integer, got {steps!r}")
+        env_kwargs = {**env_kwargs, "max_steps": min(int(steps), env_kwargs.get("max_steps",
+                                                                                EPISODE_STEPS))}
+    result = run_episode(controller, swimmer, task, **env_kwargs)
+    return {**result, "horizon": controller.horizon, "gait": controller.gait.name,
+            "solve_s": [w for w, _ in controller.times],
+            "solve_cpu_s": [c for _, c in controller.times], **controller.timing()}

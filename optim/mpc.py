@@ -86,10 +86,11 @@ IDLE_WEIGHT = 1e-6
 IPOPT_MPC = {"max_iter": 30, "tol": 1e-6, "mu_init": 1e-3, "warm_start_init_point": "yes",
              "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6}
 
-_N_FIXED = 9  # parameters before the mask: theta0, alpha0 (2), alpha_ref (2), theta_ref, dP (2), on
+#: parameters before the mask: theta0, alpha0 (2), alpha_ref (2), theta_ref, dP (2), on, weight
+_N_FIXED = 10
 
 
-def _build_nlp(fluid: str, task: str, horizon: int, alpha_weight: float):
+def _build_nlp(fluid: str, task: str, horizon: int):
     """The NLP of one horizon (MX over a ``map`` of the per-step SX function, so the generated C
     holds one copy of each step derivative, not H) and the model's prediction Function."""
     stage = step_functions(make_swimmer(fluid), DT, compiled=False)["stage"]  # z -> (world dx, dtheta)
@@ -102,7 +103,8 @@ def _build_nlp(fluid: str, task: str, horizon: int, alpha_weight: float):
     shapes = ca.reshape(x[2 * H:4 * H], 2, H)                     # alpha_1 .. alpha_H
     headings = x[4 * H:5 * H].T                                    # theta_1 .. theta_H
     theta0, alpha0, alpha_ref = p[0], p[1:3], p[3:5]
-    theta_ref, d_ref, on, mask = p[5], p[6:8], p[8], p[_N_FIXED:].T
+    theta_ref, d_ref, on, alpha_weight = p[5], p[6:8], p[8], p[9]
+    mask = p[_N_FIXED:].T
     theta_all = ca.horzcat(theta0, headings)
     alpha_all = ca.horzcat(alpha0, shapes)
     z = ca.vertcat(theta_all[:, :-1], alpha_all[:, :-1], actions)
@@ -130,11 +132,11 @@ def _build_nlp(fluid: str, task: str, horizon: int, alpha_weight: float):
 
 
 @functools.lru_cache(maxsize=None)
-def _solver(fluid: str, task: str, horizon: int, alpha_weight: float, ipopt_items: tuple):
+def _solver(fluid: str, task: str, horizon: int, ipopt_items: tuple):
     """(IPOPT solver, model Function), from compiled C when a compiler is available."""
-    nlp, model = _build_nlp(fluid, task, horizon, alpha_weight)
+    nlp, model = _build_nlp(fluid, task, horizon)
     opts = {"print_time": False, "ipopt": {**IPOPT_OPTIONS, **dict(ipopt_items)}}
-    tag = hashlib.sha256(repr((fluid, task, horizon, alpha_weight)).encode()).hexdigest()[:10]
+    tag = hashlib.sha256(repr((fluid, task, horizon, ipopt_items)).encode()).hexdigest()[:10]
     solver = ca.nlpsol(f"mpc{tag}", "ipopt", nlp, opts)
     with tempfile.TemporaryDirectory() as tmp:
         cwd = os.getcwd()
@@ -185,8 +187,9 @@ class MPCController:
         self.gait = gait if gait is not None else bfg()
         self.terminal = bool(terminal)
         options = {**IPOPT_MPC, **(ipopt or {})}
-        self.solver, self.model = _solver(swimmer, task, self.horizon, float(alpha_weight),
-                                            tuple(sorted(options.items())))
+        self.solver, self.model = _solver(swimmer, task, self.horizon,
+                                          tuple(sorted(options.items())))
+        self.alpha_weight = float(alpha_weight)
         self.scale = distance_scale(swimmer)
         H, T = self.horizon, self.steps
         policy = GaitPolicy(self.gait, DT)
@@ -220,6 +223,7 @@ class MPCController:
             p[5] = theta_g
             p[6:8] = self._gait_pose[T, :2] - (x_g, y_g)
             p[8] = 1.0
+        p[9] = self.alpha_weight
         p[_N_FIXED:] = np.arange(k, end) < T
         return p
 

@@ -30,6 +30,7 @@ from swimbench.io import write_json
 from swimbench.maps import plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
+from swimbench.optim import mpc_cli
 from swimbench.protocol import SWIMMERS
 from swimbench.reports import cli as reports_cli
 from swimbench.rl import cli as rl_cli
@@ -127,6 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plot)
 
     optim_cli.add_parser(sub)
+    mpc_cli.add_parser(sub)
     rl_cli.add_parser(sub)
     bench_cli.add_parser(sub)
     reports_cli.add_parser(sub)

@@ -1,0 +1,70 @@
+"""``swimbench mpc``: one episode of the MPC controller (see :mod:`swimbench.optim.mpc`)."""
+
+from __future__ import annotations
+
+import json
+
+from swimbench.arguments import UsageError, add_problem_arguments, integer_in, output_file
+from swimbench.evaluation import run_episode
+from swimbench.gaits import GaitPolicy, load_gait
+from swimbench.io import write_json
+from swimbench.optim.mpc import HORIZON, MAX_HORIZON, mpc_episode
+from swimbench.protocol import EPISODE_STEPS
+
+
+def add_parser(subparsers) -> None:
+    """Register ``mpc``."""
+    p = subparsers.add_parser(
+        "mpc", help="play one episode of receding-horizon control (IPOPT on the nominal model)",
+        description="Play one episode (or its first N steps) of the MPC controller: at every "
+                    "step one IPOPT solve over the next H steps, with the reference gait's "
+                    "value-to-go as terminal term. Prints the return and the median and worst "
+                    "per-step solve time, and the reference gait's own return if --gait is given.")
+    add_problem_arguments(p)
+    p.add_argument("--horizon", type=integer_in(1, MAX_HORIZON), default=HORIZON, metavar="H",
+                   help=f"steps per plan, 1 to {MAX_HORIZON} (default: {HORIZON})")
+    p.add_argument("--steps", type=integer_in(1, EPISODE_STEPS), metavar="N",
+                   help=f"play only the first N steps, 1 to {EPISODE_STEPS} (default: all)")
+    p.add_argument("--gait", metavar="FILE",
+                   help="reference gait JSON, e.g. results/optimise/fourier-low-distance-h3.json "
+                        "(default: BFG)")
+    p.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                   help="write the result as JSON to FILE (or stdout without FILE)")
+    p.set_defaults(func=cmd_mpc)
+
+
+def cmd_mpc(args) -> int:
+    if args.json not in (None, "-"):
+        output_file(args.json, "--json")
+    gait = None
+    if args.gait is not None:
+        try:
+            gait = load_gait(args.gait)
+        except ValueError as err:
+            raise UsageError(f"--gait {err}" if str(args.gait) in str(err)
+                             else f"--gait {args.gait}: {err}") from None
+    result = mpc_episode(args.swimmer, args.task, args.horizon, gait, steps=args.steps)
+    record = {"method": "mpc", "swimmer": args.swimmer, "task": args.task,
+              "gait_file": args.gait, **result}
+    if gait is not None:
+        kwargs = {} if args.steps is None else {"max_steps": args.steps}
+        record["gait_return"] = run_episode(GaitPolicy(gait), args.swimmer, args.task,
+                                            **kwargs)["return"]
+    if args.json is None:
+        line = (f"MPC (H = {result['horizon']}, reference {result['gait']}) on {args.swimmer} Re, "
+                f"{args.task} task, {result['steps']} steps: return {result['return']:.4f}, "
+                f"distance {result['distance_m']:.6g} m, energy penalty {result['penalty']:.4f}; "
+                f"solve per step: median {1e3 * result['median_s']:.1f} ms, worst "
+                f"{1e3 * result['worst_s']:.1f} ms (CPU {1e3 * result['cpu_median_s']:.1f} / "
+                f"{1e3 * result['cpu_worst_s']:.1f} ms)")
+        if result["capped_steps"]:
+            line += f"; {result['capped_steps']} step(s) stopped at IPOPT's iteration cap"
+        print(line)
+        if gait is not None:
+            print(f"reference gait {gait.name} played open loop: return {record['gait_return']:.4f}")
+    elif args.json == "-":
+        print(json.dumps(record, indent=2))
+    else:
+        write_json(args.json, record)
+        print(f"wrote {args.json}")
+    return 0

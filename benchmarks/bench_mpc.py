@@ -41,7 +41,7 @@ def reference(gaits: Path, swimmer: str, task: str):
 
 def summary(result: dict) -> dict:
     keep = ("return", "distance_m", "penalty", "steps", "horizon", "gait", "median_s", "worst_s",
-            "cpu_median_s", "cpu_worst_s", "capped_steps")
+            "cpu_median_s", "cpu_worst_s", "iterations_median", "iterations_max", "capped_steps")
     return {k: result[k] for k in keep} | {"load_average": os.getloadavg()[0]}
 
 

@@ -171,7 +171,8 @@ class MPCController:
 
     After each call, :attr:`last` holds the plan: ``actions`` (H, 2), ``predicted`` (the model's
     reward of each planned step, H), ``status``, ``iterations``, ``wall_s``, ``cpu_s``.
-    :attr:`times` collects (wall, cpu) seconds of every solve since :meth:`reset`.
+    :attr:`times` collects (wall, cpu) seconds of every solve since :meth:`reset`, and
+    :attr:`iterations` IPOPT's iteration counts.
     """
 
     def __init__(self, swimmer: str = "low", task: str = "distance", horizon: int = HORIZON,
@@ -183,6 +184,8 @@ class MPCController:
         if not (isinstance(alpha_weight, (int, float)) and math.isfinite(alpha_weight)
                 and alpha_weight >= 0):
             raise ValueError(f"alpha_weight must be a non-negative number, got {alpha_weight!r}")
+        if not is_int(steps) or steps < 1:
+            raise ValueError(f"steps must be a positive integer, got {steps!r}")
         self.horizon, self.steps = int(horizon), int(steps)
         self.gait = gait if gait is not None else bfg()
         self.terminal = bool(terminal)
@@ -207,6 +210,7 @@ class MPCController:
         self._previous = None
         self._k = None
         self.times: list[tuple[float, float]] = []
+        self.iterations: list[int] = []
         self.capped = 0
         self.last: dict = {}
 
@@ -271,6 +275,7 @@ class MPCController:
         status = stats.get("return_status", "unknown")
         self.capped += status == "Maximum_Iterations_Exceeded"
         self.times.append((wall, cpu))
+        self.iterations.append(int(stats.get("iter_count", 0)))
         self._previous, self._k = actions, int(round(obs[3] / DT))
         self.last = {"actions": actions, "predicted": np.asarray(rewards).ravel() * p[_N_FIXED:],
                      "status": status, "success": status in SOLVED,
@@ -281,25 +286,34 @@ class MPCController:
         return self.plan(obs)["actions"][0].copy()
 
     def timing(self) -> dict:
-        """Median and worst per-step solve time (wall clock and CPU), s, since :meth:`reset`."""
+        """Median and worst per-step solve time (wall clock and CPU), s, and IPOPT iterations, since
+        :meth:`reset`."""
         wall = [w for w, _ in self.times]
         cpu = [c for _, c in self.times]
         return {"steps": len(wall), "median_s": statistics.median(wall), "worst_s": max(wall),
                 "cpu_median_s": statistics.median(cpu), "cpu_worst_s": max(cpu),
-                "capped_steps": self.capped}
+                "iterations_median": statistics.median(self.iterations),
+                "iterations_max": max(self.iterations), "capped_steps": self.capped}
 
 
-def mpc_episode(swimmer: str = "low", task: str = "distance", horizon: int = HORIZON,
+def mpc_episode(swimmer="low", task: str = "distance", horizon: int = HORIZON,
                 gait: FourierGait | None = None, steps: int | None = None,
                 **env_kwargs) -> dict:
     """Play one episode (or its first ``steps`` steps) of the MPC controller in the environment.
 
-    :param env_kwargs: passed to ``gym.make`` (e.g. perturbations); the controller keeps planning
-        on the nominal model and only observes and acts.
-    :return: ``return``, ``distance_m``, ``penalty``, ``steps``, ``horizon``, ``solve_s`` (wall
-        seconds per step), ``solve_cpu_s`` and :meth:`MPCController.timing`'s summary.
+    :param swimmer: ``"low"`` or ``"high"``, or a :class:`swimbench.model.Swimmer` for the
+        environment (a mismatched model): the controller always plans on the nominal swimmer of
+        its fluid.
+    :param steps: play only the first ``steps`` steps of the 1000-step episode (the plans still
+        see the whole episode).
+    :param env_kwargs: passed to ``gym.make`` (e.g. perturbations); the controller only observes
+        and acts.
+    :return: ``return``, ``distance_m``, ``penalty``, ``steps``, ``horizon``, ``gait`` (the
+        reference's name), ``solve_s`` and ``solve_cpu_s`` (wall and CPU seconds of every step's
+        solve) and :meth:`MPCController.timing`'s summary.
     """
-    controller = MPCController(swimmer, task, horizon, gait)
+    fluid = swimmer if isinstance(swimmer, str) else swimmer.fluid
+    controller = MPCController(fluid, task, horizon, gait)
     if steps is not None:
         if not is_int(steps) or steps < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")

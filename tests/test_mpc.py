@@ -93,6 +93,18 @@ def test_short_episode_swims_forward_and_beats_the_bfg_it_starts_from():
     assert 0 < result["median_s"] <= result["worst_s"]
 
 
+def test_a_mismatched_swimmer_is_still_driven_forward_within_the_limits():
+    """The environment's swimmer has links 10 % longer than the model the plans use."""
+    steps = 40
+    swimmer = make_swimmer("low", link_length=0.33)
+    result = mpc_episode(swimmer, "distance", H, steps=steps)
+    assert result["steps"] == steps and result["return"] > 0
+    rec = Recorder(MPCController("low", "distance", H))
+    run = run_episode(rec, swimmer, "distance", record=True, max_steps=steps)
+    np.testing.assert_array_equal(run["actions"], np.array(rec.actions))
+    assert run["return"] == pytest.approx(result["return"], rel=1e-12)
+
+
 def test_bad_arguments_are_value_errors():
     with pytest.raises(ValueError, match="horizon"):
         MPCController("low", "distance", 0)

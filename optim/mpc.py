@@ -34,19 +34,33 @@ episode is the gait's remaining displacement, rotated by the heading error); the
 shape back onto the loop, with weight w (reward per rad^2, :data:`ALPHA_WEIGHT`). Near the end of
 the episode the steps past T are masked out of the reward and the terminal term is dropped (the
 plan is then the exact remaining problem). The energy task's future penalty of the gait is a
-constant and is left out. ``benchmarks/bench_mpc.py`` measures the returns with and without the
-terminal term and for several weights (``benchmarks/results/mpc.json``); the choice of
-:data:`ALPHA_WEIGHT` and :data:`HORIZON` is the one recorded there.
+constant and is left out.
+
+**Measured choice** (``benchmarks/bench_mpc.py``, ``benchmarks/results/mpc.json``; low Re,
+distance, full episode, the Fourier-3 optimum as reference; it returns 322.1 open loop, the
+ceiling 422.2, BFG 111.05). With H = 10 and no terminal term the controller swims 47.3, below BFG:
+the greedy plans pin the joints in the corners of the box. With the terminal term, w = 10 gives
+149.5, w = 100 gives 394.9 and w = 1000 gives 395.2: a weak pull lets the shape drift off the loop,
+where the value-to-go is wrong; above about 100 the return no longer depends on w, so
+:data:`ALPHA_WEIGHT` = 100. At w = 100 the horizon matters little: H = 5, 10, 20, 40 give 391.9,
+394.9, 399.0 and 407.9, i.e. the controller closes 70-86 % of the gap between the Fourier-3 gait
+and the ceiling whichever horizon. The solve time grows faster than linearly in H (the recorded
+per-step times), and H = 10 (:data:`HORIZON`, 0.4 s, 4-13 % of the reference gaits' periods of
+3-9.5 s) is the longest horizon tried whose worst step, wall clock, stayed inside the 40 ms of
+real time on this shared, loaded machine; the longer horizons buy 1-3 %.
 
 **Warm start and speed.** Each solve starts from the previous plan shifted by one step, its last
 action taken from the reference gait (the first solve, or one after a jump in time, starts from the
-gait's own actions), projected onto the limits from the observed shape. The NLP is SX, so CasADi
-builds its exact sparse Hessian; its functions are generated as C and compiled once per
-(swimmer, task, horizon, weight) by :func:`swimbench.kernels.compile_shared_library` (cached by a
-hash of the source), and IPOPT runs with a warm-start barrier parameter and an iteration cap
-(:data:`IPOPT_MPC`). If IPOPT stops at the cap the plan it reached is used all the same (it is
-feasible: the limits are bounds, which IPOPT never leaves); the count of such steps is reported.
-The per-step solve time (wall clock and CPU) is recorded for every step.
+gait's own actions), projected onto the limits from the observed shape. The NLP is MX over a
+``map`` of the per-step SX function of :func:`swimbench.optim.problem.step_functions`, so CasADi's
+AD gives the exact sparse Hessian while the generated C holds one copy of each step derivative
+(an SX graph of the whole horizon inlines H copies and took minutes to compile); its functions are
+generated as C and compiled once per (swimmer, task, horizon) by
+:func:`swimbench.kernels.compile_shared_library` (cached by a hash of the source), and IPOPT (MUMPS)
+runs with a warm-start barrier parameter and an iteration cap (:data:`IPOPT_MPC`). If IPOPT stops
+at the cap the plan it reached is used all the same (it is feasible: the limits are bounds, which
+IPOPT never leaves) and the step is counted (``capped_steps``). The per-step solve time (wall clock
+and CPU) and IPOPT's iterations are recorded for every step.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from swimbench.evaluation import run_episode
 from swimbench.gaits import GaitPolicy, bfg
 from swimbench.model import make_swimmer
 from swimbench.optim.mpc import MAX_HORIZON, MPCController, mpc_episode
-from swimbench.protocol import ALPHA_MAX, BETA, V_MAX, energy_penalty, reward
+from swimbench.protocol import ALPHA_MAX, BETA, DT, V_MAX, energy_penalty, reward
 
 H = 5  # a short horizon keeps the build and the solves quick
 
@@ -103,6 +103,24 @@ def test_a_mismatched_swimmer_is_still_driven_forward_within_the_limits():
     run = run_episode(rec, swimmer, "distance", record=True, max_steps=steps)
     np.testing.assert_array_equal(run["actions"], np.array(rec.actions))
     assert run["return"] == pytest.approx(result["return"], rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_in_a_perturbed_environment_every_requested_action_respects_the_limits(low_distance,
+                                                                               seed):
+    """Random start and heading, actuation noise, model mismatch and a shove: the controller only
+    observes and acts, and what it asks for is always admissible from the shape it observed."""
+    perturbation = {"start": 0.5, "action_noise": 0.1, "mismatch": 0.2, "shove": 0.5}
+    rec = Recorder(low_distance)
+    run = run_episode(rec, "low", "distance", seed=seed, perturbation=perturbation,
+                      max_steps=60)
+    obs, actions = np.array(rec.observations), np.array(rec.actions)
+    assert run["steps"] == 60 and np.isfinite(run["return"])
+    assert np.all(np.abs(actions) <= V_MAX)
+    assert np.all(np.abs(obs[:, :2] + DT * actions) <= ALPHA_MAX)
+    assert obs[0, :2].tolist() != [0.6, 0.6 * np.cos(1.0)]  # the start really was perturbed
+    result = mpc_episode("low", "distance", H, steps=60, seed=seed, perturbation=perturbation)
+    assert result["return"] == pytest.approx(run["return"], rel=1e-12)
 
 
 def test_bad_arguments_are_value_errors():

@@ -262,8 +262,8 @@ class MPCController:
         H = self.horizon
         k = int(round(float(obs[3]) / DT))
         if self._previous is not None and self._k == k - 1:
-            actions = np.vstack([self._previous[1:], self._gait_actions[min(k + H - 1,
-                                                                            len(self._gait_actions) - 1)]])
+            tail = self._gait_actions[min(k + H - 1, len(self._gait_actions) - 1)]
+            actions = np.vstack([self._previous[1:], tail])
         else:
             actions = self._gait_actions[k:k + H]
             if len(actions) < H:
@@ -302,6 +302,8 @@ class MPCController:
     def timing(self) -> dict:
         """Median and worst per-step solve time (wall clock and CPU), s, and IPOPT iterations, since
         :meth:`reset`."""
+        if not self.times:
+            raise ValueError("no step has been solved since the last reset")
         wall = [w for w, _ in self.times]
         cpu = [c for _, c in self.times]
         return {"steps": len(wall), "median_s": statistics.median(wall), "worst_s": max(wall),

@@ -13,7 +13,12 @@ core would take); the machine is shared, so read both against the load average b
   the weight of its pull onto the loop at several values, then the other horizons at the
   default weight; the defaults are chosen from it;
 * ``returns``: all four problems, full episode, default horizon and weight, Fourier-3 reference,
-  against BFG and the Fourier-3 gait played open loop.
+  against BFG and the Fourier-3 gait played open loop;
+* ``perturbed`` (low Re, distance, full episode): every disturbance of
+  :class:`swimbench.perturbations.Perturbation` at level 0.25 at once, a few reset seeds: MPC
+  against the Fourier-3 gait open loop and tracked by shape feedback
+  (:class:`swimbench.tracking.ShapeTracker`). A first look only; the robustness track's runner
+  evaluates on held-out seeds.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from common import record  # noqa: E402
 from swimbench.evaluation import run_episode  # noqa: E402
 from swimbench.gaits import GaitPolicy, bfg, load_gait  # noqa: E402
 from swimbench.optim.mpc import ALPHA_WEIGHT, HORIZON, MPCController, mpc_episode  # noqa: E402
+from swimbench.tracking import ShapeTracker  # noqa: E402
 
 PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
 
@@ -54,6 +60,7 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", type=float, nargs="+", default=[10.0, 100.0, 1000.0])
     ap.add_argument("--no-study", action="store_true")
     ap.add_argument("--no-returns", action="store_true")
+    ap.add_argument("--perturbed-seeds", type=int, nargs="*", default=[1, 2, 3])
     args = ap.parse_args(argv)
     os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     rows: dict = {"cpu_affinity": sorted(os.sched_getaffinity(0))}
@@ -97,6 +104,23 @@ def main(argv=None) -> int:
             print(f"{swimmer} {task}: MPC {row['return']:.2f}, BFG {row['bfg_return']:.2f}, "
                   f"Fourier-3 {row['fourier3_return']}, median {1e3 * row['median_s']:.1f} ms, "
                   f"worst {1e3 * row['worst_s']:.1f} ms", flush=True)
+    if args.perturbed_seeds and gait is not None:
+        level = {"start": 0.25, "action_noise": 0.25, "mismatch": 0.25, "shove": 0.25}
+        rows["perturbed"] = {"swimmer": "low", "task": "distance", "perturbation": level,
+                             "horizon": HORIZON, "seeds": []}
+        for seed in args.perturbed_seeds:
+            env = {"seed": seed, "perturbation": level}
+            row = {"seed": seed,
+                   "mpc": mpc_episode("low", "distance", HORIZON, gait, **env)["return"],
+                   "fourier3_open_loop": run_episode(GaitPolicy(gait), "low", "distance",
+                                                     **env)["return"],
+                   "fourier3_tracked": run_episode(ShapeTracker(gait), "low", "distance",
+                                                   **env)["return"],
+                   "load_average": os.getloadavg()[0]}
+            rows["perturbed"]["seeds"].append(row)
+            print(f"perturbed, seed {seed}: MPC {row['mpc']:.2f}, Fourier-3 open loop "
+                  f"{row['fourier3_open_loop']:.2f}, tracked {row['fourier3_tracked']:.2f}",
+                  flush=True)
     command = "benchmarks/bench_mpc.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print(f"wrote {record('mpc', command.strip(), rows)}")
     return 0

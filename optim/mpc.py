@@ -44,10 +44,10 @@ the greedy plans pin the joints in the corners of the box. With the terminal ter
 where the value-to-go is wrong; above about 100 the return no longer depends on w, so
 :data:`ALPHA_WEIGHT` = 100. At w = 100 the horizon matters little: H = 5, 10, 20, 40 give 391.9,
 394.9, 399.0 and 407.9, i.e. the controller closes 70-86 % of the gap between the Fourier-3 gait
-and the ceiling whichever horizon. The solve time grows faster than linearly in H (the recorded
-per-step times), and H = 10 (:data:`HORIZON`, 0.4 s, 4-13 % of the reference gaits' periods of
-3-9.5 s) is the longest horizon tried whose worst step, wall clock, stayed inside the 40 ms of
-real time on this shared, loaded machine; the longer horizons buy 1-3 %.
+and the ceiling whichever horizon. The solve time grows with H (the recorded per-step times), and
+H = 10 (:data:`HORIZON`, 0.4 s, 4-13 % of the reference gaits' periods of 3-9.5 s) keeps the
+worst step's CPU time at a small fraction of the 40 ms of real time, which leaves room for the
+scheduling delays of a loaded machine; the longer horizons buy 1-3 %.
 
 **Warm start and speed.** Each solve starts from the previous plan shifted by one step, its last
 action taken from the reference gait (the first solve, or one after a jump in time, starts from the

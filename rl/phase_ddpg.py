@@ -167,6 +167,41 @@ def phase_coefficients(t: torch.Tensor, period: float) -> torch.Tensor:
 # Networks
 # ---------------------------------------------------------------------------------------------
 
+# The forward passes as functions of the weight sets, so that one definition serves a single
+# network (sets (4, in + 1, out), inputs (G, m, in)) and a population of K networks stacked on a
+# leading agent axis (sets (K, 4, in + 1, out), inputs (K, G, m, in); rl/phase_ddpg_population.py).
+
+def phase_linear(sets: torch.Tensor, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """y = x W(phi) + b(phi) for phase groups (see :class:`PhaseLinear`).
+
+    :param sets: (..., 4, in + 1, out): set k's weight in ``[..., k, :in, :]``, its bias in
+        ``[..., k, in, :]``. :param x: (..., G, m, in): group g's m rows share phase phi_g.
+    :param coeffs: (..., G, 4) blend coefficients (:func:`phase_coefficients`).
+    :return: (..., G, m, out).
+    """
+    blended = (coeffs @ sets.flatten(-2)).unflatten(-1, sets.shape[-2:])  # (..., G, in + 1, out)
+    return torch.matmul(F.pad(x, (0, 1), value=1.0), blended)  # [x, 1] [W; b] = x W + b
+
+
+def phase_mlp(layers: list[torch.Tensor], x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """:func:`phase_linear` layers (a list of sets) with ReLU between them (none after the last)."""
+    for i, sets in enumerate(layers):
+        x = phase_linear(sets, x, coeffs)
+        if i < len(layers) - 1:
+            x = F.relu(x)
+    return x
+
+
+def actor_output(layers: list[torch.Tensor], x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """mu(s, phi) = tanh(phase MLP): inputs (..., G, m, obs_dim) -> (..., G, m, act_dim)."""
+    return torch.tanh(phase_mlp(layers, x, coeffs))
+
+
+def critic_value(layers: list[torch.Tensor], x: torch.Tensor, action: torch.Tensor,
+                 coeffs: torch.Tensor) -> torch.Tensor:
+    """Q(s, a, phi): inputs (..., G, m, obs_dim), actions (..., G, m, act_dim) -> (..., G, m)."""
+    return phase_mlp(layers, torch.cat([x, action], -1), coeffs).squeeze(-1)
+
 class PhaseLinear(nn.Module):
     """A linear layer whose weight and bias are the Catmull-Rom blend of 4 sets at the phase:
     y = x W(phi) + b(phi).
@@ -206,9 +241,7 @@ class PhaseLinear(nn.Module):
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
         """:param x: (G, m, in). :param coeffs: (G, 4). :return: (G, m, out)."""
-        blended = (coeffs @ self.sets.reshape(N_SETS, -1)).reshape(-1, self.in_features + 1,
-                                                                   self.out_features)
-        return torch.bmm(F.pad(x, (0, 1), value=1.0), blended)  # [x, 1] [W; b] = x W + b
+        return phase_linear(self.sets, x, coeffs)
 
 
 class PhaseMLP(nn.Module):
@@ -219,11 +252,7 @@ class PhaseMLP(nn.Module):
         self.layers = nn.ModuleList(PhaseLinear(a, b, generator) for a, b in zip(sizes, sizes[1:]))
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        for i, layer in enumerate(self.layers):
-            x = layer(x, coeffs)
-            if i < len(self.layers) - 1:
-                x = F.relu(x)
-        return x
+        return phase_mlp([layer.sets for layer in self.layers], x, coeffs)
 
 
 class Actor(nn.Module):
@@ -235,7 +264,7 @@ class Actor(nn.Module):
         self.net = PhaseMLP((obs_dim, *hidden, act_dim), generator)
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(x, coeffs))
+        return actor_output([layer.sets for layer in self.net.layers], x, coeffs)
 
 
 class Critic(nn.Module):
@@ -247,7 +276,7 @@ class Critic(nn.Module):
         self.net = PhaseMLP((obs_dim + act_dim, *hidden, 1), generator)
 
     def forward(self, x: torch.Tensor, action: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([x, action], -1), coeffs).squeeze(-1)
+        return critic_value([layer.sets for layer in self.net.layers], x, action, coeffs)
 
 
 def input_scale(args: PhaseDDPGArgs) -> torch.Tensor:
@@ -311,6 +340,14 @@ class PhaseDDPGPolicy:
         """obs -> action in rad/s (the plain-callable policy convention of swimbench.evaluation)."""
         return self.predict(obs)[0]
 
+    def save(self, path) -> None:
+        """The actor with the hyperparameters and v_max, written atomically
+        (:meth:`PhaseDDPG.load_policy` reads it)."""
+        data = {"format": POLICY_FORMAT, "args": asdict(self.args), "v_max": self.v_max.tolist(),
+                "obs_dim": self.actor.net.layers[0].in_features,
+                "actor": self.actor.state_dict()}
+        atomic_write_bytes(path, _to_bytes(data))
+
 
 # ---------------------------------------------------------------------------------------------
 # Replay buffer
@@ -335,11 +372,16 @@ class ReplayBuffer:
     :param buffer_size: requested capacity in transitions (at least L n).
     :param episode_steps: L. :param num_envs: n. :param obs_dim: observation width.
     :param act_dim: action width.
+    :param agents: ``None`` for one agent's buffer; an integer K for K agents' buffers in one
+        array ``data`` (K, R L n, width) that fill in step (a population,
+        rl/phase_ddpg_population.py): :meth:`add` then takes fields with leading dimensions
+        (K, n), and each agent draws its own rows with :meth:`sample_rows`.
     """
 
     def __init__(self, buffer_size: int, episode_steps: int, num_envs: int, obs_dim: int,
-                 act_dim: int):
+                 act_dim: int, agents: int | None = None):
         self.steps, self.n = int(episode_steps), int(num_envs)
+        self._lead = () if agents is None else (int(agents),)
         self.rounds = buffer_size // (self.steps * self.n)
         if self.rounds < 1:
             raise ValueError(f"buffer_size {buffer_size} must hold at least one episode of every "
@@ -349,7 +391,8 @@ class ReplayBuffer:
         ends = np.cumsum(list(self.widths.values()))
         self.columns = {name: slice(end - w, end)
                         for (name, w), end in zip(self.widths.items(), ends)}
-        self.data = np.zeros((self.rounds * self.steps * self.n, ends[-1]), np.float32)
+        self.data = np.zeros((*self._lead, self.rounds * self.steps * self.n, ends[-1]),
+                             np.float32)
         self.writes = np.zeros(self.steps, np.int64)  # vector steps written at each step k so far
         self._update_counts()
 
@@ -364,36 +407,42 @@ class ReplayBuffer:
 
     def add(self, k: int, **fields) -> None:
         """Store the n swimmers' transitions at episode step ``k``: keyword arrays ``obs``,
-        ``action``, ``reward``, ``next_obs``, ``terminated`` with leading dimension n."""
+        ``action``, ``reward``, ``next_obs``, ``terminated`` with leading dimension n
+        (K, n for K agents)."""
         start = ((self.writes[k] % self.rounds) * self.steps + k) * self.n
-        rows = self.data[start:start + self.n]
+        rows = self.data[..., start:start + self.n, :]
         for name, columns in self.columns.items():
-            rows[:, columns] = np.reshape(fields[name], (self.n, -1))
+            rows[..., columns] = np.reshape(fields[name], (*self._lead, self.n, -1))
         self.writes[k] += 1
         self._update_counts()
 
     def sample(self, groups: int, per_group: int, rng: np.random.Generator):
         """The groups' steps k (groups,) and a dict of float32 tensors (groups, per_group, width)
         (width 1 squeezed away for reward and terminated)."""
-        k = np.searchsorted(self.cumulative, rng.integers(0, self.cumulative[-1], groups),
-                            side="right")
-        rows_k = np.repeat(k, per_group)
-        j = rng.integers(0, self.filled[rows_k] * self.n)  # (round, swimmer) = divmod(j, n)
-        idx = ((j // self.n) * self.steps + rows_k) * self.n + j % self.n
+        k, idx = self.sample_rows(groups, per_group, rng)
         batch = torch.from_numpy(self.data[idx]).view(groups, per_group, -1)
         parts = batch.split(list(self.widths.values()), -1)
         return k, {name: part.squeeze(-1) if part.shape[-1] == 1 else part
                    for name, part in zip(self.widths, parts)}
 
+    def sample_rows(self, groups: int, per_group: int, rng: np.random.Generator):
+        """The draw behind :meth:`sample`: the groups' steps k (groups,) and the row numbers
+        (groups * per_group,) into ``data`` (into one agent's ``data[i]`` for K agents)."""
+        k = np.searchsorted(self.cumulative, rng.integers(0, self.cumulative[-1], groups),
+                            side="right")
+        rows_k = np.repeat(k, per_group)
+        j = rng.integers(0, self.filled[rows_k] * self.n)  # (round, swimmer) = divmod(j, n)
+        return k, ((j // self.n) * self.steps + rows_k) * self.n + j % self.n
+
     def state_dict(self) -> dict:
         """The filled rounds only, as a tensor, plus the write counts."""
         rows = int(self.filled.max()) * self.steps * self.n
         return {"writes": torch.from_numpy(self.writes.copy()),
-                "data": torch.from_numpy(self.data[:rows].copy())}
+                "data": torch.from_numpy(self.data[..., :rows, :].copy())}
 
     def load_state_dict(self, saved: dict) -> None:
         self.writes[...] = saved["writes"].numpy()
-        self.data[:len(saved["data"])] = saved["data"].numpy()
+        self.data[..., :saved["data"].shape[-2], :] = saved["data"].numpy()
         self._update_counts()
 
 
@@ -609,9 +658,7 @@ class PhaseDDPG:
 
     def save_policy(self, path) -> None:
         """The actor alone, with the hyperparameters and v_max, written atomically."""
-        data = {"format": POLICY_FORMAT, "args": asdict(self.args), "v_max": self.v_max.tolist(),
-                "obs_dim": self.env.observation_space.shape[0], "actor": self.actor.state_dict()}
-        atomic_write_bytes(path, _to_bytes(data))
+        self.policy.save(path)
 
     @classmethod
     def load_policy(cls, path) -> PhaseDDPGPolicy:

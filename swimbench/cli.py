@@ -33,6 +33,7 @@ from swimbench.io import read_json, write_json
 from swimbench.maps import plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
+from swimbench.optim import mpc_cli
 from swimbench.protocol import SWIMMERS
 from swimbench.reports import cli as reports_cli
 from swimbench.rl import cli as rl_cli
@@ -174,6 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     an.set_defaults(func=cmd_animate)
 
     optim_cli.add_parser(sub)
+    mpc_cli.add_parser(sub)
     rl_cli.add_parser(sub)
     bench_cli.add_parser(sub)
     reports_cli.add_parser(sub)

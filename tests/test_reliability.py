@@ -135,6 +135,8 @@ CASES = {
     "animate: output not a GIF": (["animate", "bfg", "-o", "swim.mp4"], "ending in .gif"),
     "animate: gait beyond the joint limit": (["animate", "big-gait.json", "-o", "x.gif"],
                                              "joint limit"),
+    "mpc: no horizon": (["mpc", "--horizon", "0"], "--horizon"),
+    "mpc: gait beyond the joint limit": (["mpc", "--gait", "big-gait.json"], "joint limit"),
     "no such command": (["nosuch"], "nosuch"),
     "no command": ([], "COMMAND"),
 }

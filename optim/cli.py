@@ -26,8 +26,8 @@ def add_parser(subparsers) -> None:
                     "or with --ceiling the free-form optimal-control ceiling. Writes one JSON "
                     "and one figure per result and prints a table.")
     p.add_argument("--harmonics", type=integer_in(1, MAX_HARMONICS), nargs="+", default=[3],
-                   metavar="N", help="harmonics, 1 to %d; several make a sweep in which N seeds the "
-                                     "next (default: 3)" % MAX_HARMONICS)
+                   metavar="N", help=f"harmonics, 1 to {MAX_HARMONICS}; several make a sweep in "
+                                     "which N seeds the next (default: 3)")
     p.add_argument("--starts", type=integer_in(1, MAX_STARTS), default=8, metavar="K",
                    help="generated starts per problem, half structured, half random (default: 8)")
     add_problem_arguments(p, many=True)

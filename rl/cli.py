@@ -3,6 +3,7 @@ swimbench.cli)."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments, integer_in,
@@ -82,8 +83,6 @@ def _summary(method: str, swimmer: str, task: str, m: dict, out, was: str) -> st
 
 
 def cmd_learn(args) -> int:
-    import itertools
-
     # imported here: the learners bring torch and SB3, which every ``swimbench --help`` would
     # otherwise pay for
     from swimbench.rl.runs import run_state

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from benchutil import CONFIGS, bench_command, run_bench, write_config
+from benchutil import bench_command, run_bench, write_config
 
 from swimbench.bench import layout
 from swimbench.bench.config import ConfigError, load_config

@@ -8,7 +8,6 @@ from pathlib import Path
 
 from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments, integer_in,
                                  number_in, output_dir, seed_int, step_count)
-
 from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE
 
 #: Trials one ``--population-size`` may batch (the paper grid's largest swimmer x task cell is 55).

@@ -3,12 +3,18 @@ swimbench.cli)."""
 
 from __future__ import annotations
 
+import argparse
 import itertools
+import math
+from dataclasses import fields
 from pathlib import Path
 
 from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments, integer_in,
                                  number_in, output_dir, seed_int, step_count)
+from swimbench.perturbations import Perturbation
 from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE
+
+PERTURBATIONS = tuple(f.name for f in fields(Perturbation))
 
 #: Trials one ``--population-size`` may batch (the paper grid's largest swimmer x task cell is 55).
 MAX_POPULATION = 1024
@@ -45,10 +51,14 @@ def add_parser(subparsers) -> None:
                         "each (default: bfg)")
     p.add_argument("--population-size", type=integer_in(1, MAX_POPULATION), default=None,
                    metavar="K",
-                   help="PPO/BGPS with several trials (the cross product of --seed, "
-                        "--action-range and --baseline): train them K at a time as one batched "
-                        "population (default: all at once); 1 trains them one after another, "
-                        "as a single value does")
+                   help="several trials (the cross product of --seed, --action-range and "
+                        "--baseline): train them K at a time as one batched population "
+                        "(default: all at once); 1 trains them one after another, as a single "
+                        "value does (and as trials with --perturbation always do)")
+    p.add_argument("--perturbation", nargs="+", type=level, default=None, metavar="NAME=LEVEL",
+                   help="domain randomisation: train on swimmers disturbed by start, "
+                        "action_noise, mismatch and/or shove at levels in [0, 1], e.g. "
+                        "start=0.25 mismatch=0.1 (evaluations stay unperturbed; default: none)")
     p.add_argument("--eval-every", type=step_count, default=25_000, metavar="STEPS",
                    help="steps between evaluation episodes (default: 25000)")
     p.add_argument("--checkpoint-every", type=step_count, default=None, metavar="STEPS",
@@ -71,6 +81,19 @@ def add_parser(subparsers) -> None:
                         "finished ones)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_learn)
+
+
+def level(text: str) -> tuple[str, float]:
+    """An argparse type: ``NAME=LEVEL``, a perturbation and its level in [0, 1]."""
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or name not in PERTURBATIONS or not 0.0 <= number <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=LEVEL with NAME one of "
+                                         f"{', '.join(PERTURBATIONS)} and LEVEL in [0, 1]")
+    return name, number
 
 
 def _summary(method: str, swimmer: str, task: str, m: dict, out, was: str) -> str:
@@ -102,7 +125,7 @@ def cmd_learn(args) -> int:
                                        seed=seed, eval_every=args.eval_every,
                                        checkpoint_every=args.checkpoint_every,
                                        n_envs=args.n_envs, optimum_dir=args.optimum_dir,
-                                       **extra))
+                                       perturbation=dict(args.perturbation or ()), **extra))
         except ValueError as err:
             raise UsageError(str(err)) from None
     if len(configs) == 1:
@@ -120,7 +143,7 @@ def cmd_learn(args) -> int:
     outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
     size = args.population_size or len(configs)
-    if args.method == "phase-ddpg" or size == 1:
+    if size == 1 or args.perturbation:  # trials with perturbations draw from their own seeds
         for out, state in zip(outs, was):  # bad input first, as train() would find it
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "

@@ -72,6 +72,9 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
         settings = c.resolved()
+        if "perturbation" in settings:
+            raise ValueError(f"{c.run_name()}: a trial trained with perturbations trains alone "
+                             f"(its swimmers draw from its own seed)")
         if _kind(c.method) == "ppo" and settings["n_envs"] != 2:
             raise ValueError(f"a population's PPO/BGPS agents step 2 swimmers each, not "
                              f"n_envs = {settings['n_envs']}")

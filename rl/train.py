@@ -31,7 +31,7 @@ import io
 import random
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +42,7 @@ from swimbench.checks import is_finite_number, require_int
 from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.io import atomic_write_bytes, atomic_write_text, read_json, versions, write_json
+from swimbench.perturbations import Perturbation
 from swimbench.protocol import DT, LEARN_STEPS, check_swimmer, check_task
 from swimbench.rl.agent import Agent
 from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
@@ -94,6 +95,10 @@ class LearnConfig:
     optimum_dir: str | None = None
     """folder searched for the Fourier optimum ``fourier-{swimmer}-{task}-h3.json``; default
     ``results/optimise``"""
+    perturbation: dict | None = None
+    """domain randomisation: the training swimmers draw these disturbances
+    (:class:`swimbench.perturbations.Perturbation` levels, seeded by ``seed``); the evaluation
+    episodes of the curve stay the paper's unperturbed protocol. ``None``: the paper's training"""
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -118,6 +123,7 @@ class LearnConfig:
             if not is_finite_number(r) or r <= 0:
                 raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
             load_baseline(self.baseline)  # raises ValueError for a missing or bad gait file
+        Perturbation.make(self.perturbation)  # raises ValueError for a bad level or name
 
     def resolved(self) -> dict:
         """The configuration as recorded in ``config.json`` and ``metrics.json``: defaults filled
@@ -139,6 +145,9 @@ class LearnConfig:
             "checkpoint_every": int(self.checkpoint_every or self.eval_every),
             "n_envs": n_envs,
             "optimum_dir": str(self.optimum_dir or DEFAULT_OPTIMUM_DIR),
+            # only when set, so that the folders of runs made before it still resume
+            **({"perturbation": asdict(Perturbation.make(self.perturbation))}
+               if Perturbation.make(self.perturbation).active else {}),
         }
 
     def run_name(self) -> str:
@@ -146,6 +155,8 @@ class LearnConfig:
         name = f"{self.method}-{self.swimmer}-{self.task}"
         if self.method == "bgps":
             name += f"-r{self.action_range:g}-{load_baseline(self.baseline)[1]}"
+        if Perturbation.make(self.perturbation).active:
+            name += "-dr"
         return f"{name}-s{self.seed}"
 
 
@@ -239,7 +250,8 @@ class _Session:
 
     def _env(self):
         s = self.settings
-        return SwimmerVecEnv(s["n_envs"], s["swimmer"], s["task"])
+        return SwimmerVecEnv(s["n_envs"], s["swimmer"], s["task"],
+                             perturbation=s.get("perturbation"), perturbation_seed=s["seed"])
 
     def _new_agent(self) -> Agent:
         s = self.settings

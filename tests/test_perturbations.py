@@ -1,5 +1,6 @@
 """The robustness track's perturbed environments and the shape-feedback tracker."""
 
+import json
 import math
 
 import numpy as np
@@ -150,3 +151,38 @@ def test_tracker_pulls_a_shoved_shape_back_onto_the_loop():
         assert np.all(np.abs(action) <= V_MAX)
         obs, *_ = env.step(action)
     assert before > 0.2 and off_loop(obs) < 0.02 * before
+
+
+def test_domain_randomised_training_draws_its_disturbances(tmp_path):
+    """A learner trained with a perturbation sees disturbed swimmers (so it learns otherwise than
+    the nominal run of the same seed), records it, is named for it, and trains alone."""
+    from swimbench.rl.population_train import train_population
+    from swimbench.rl.train import LearnConfig, train
+
+    kw = dict(steps=2048, eval_every=2048, optimum_dir=str(tmp_path / "none"))
+    nominal = train(LearnConfig("ppo", "low", "distance", **kw), tmp_path / "nominal",
+                    progress=False)
+    config = LearnConfig("ppo", "low", "distance", perturbation={"start": 0.5}, **kw)
+    randomised = train(config, tmp_path / "dr", progress=False)
+    assert randomised["config"]["perturbation"]["start"] == 0.5
+    assert "perturbation" not in nominal["config"]
+    assert randomised["final_return"] != nominal["final_return"]
+    assert config.run_name() == "ppo-low-distance-dr-s0"
+    with pytest.raises(ValueError, match="trains alone"):
+        train_population([config], [tmp_path / "pop"], progress=False)
+    with pytest.raises(ValueError, match="perturbation"):
+        LearnConfig("ppo", "low", "distance", perturbation={"gust": 0.1})
+
+
+def test_learn_takes_perturbation_levels_on_the_command_line(tmp_path, capsys):
+    from swimbench.cli import main
+
+    assert main(["learn", "--method", "ppo", "--perturbation", "gust=0.2",
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "NAME=LEVEL" in capsys.readouterr().err
+    assert main(["learn", "--method", "ppo", "--steps", "2048", "--eval-every", "2048",
+                 "--perturbation", "start=0.25", "shove=0.1", "--out", str(tmp_path / "run"),
+                 "--no-progress"]) == 0
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["perturbation"] == {"start": 0.25, "action_noise": 0.0, "mismatch": 0.0,
+                                      "shove": 0.1}

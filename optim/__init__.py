@@ -45,6 +45,7 @@ import numpy as np
 from swimbench.dynamics import ALPHA_MAX, EPISODE_STEPS, V_MAX
 from swimbench.gaits import FourierGait
 from swimbench.io import write_json
+from swimbench.optim.fourier import STARTS
 from swimbench.optim.problem import OptimisationError, Problem, Settings
 
 __all__ = ["OptimisationError", "load_warm_start", "optimise_ceiling", "optimise_fourier",
@@ -56,15 +57,17 @@ def _problem(swimmer: str, task: str, alpha_max: float, v_max: float) -> Problem
 
 
 def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: int = 3,
-                     starts: int = 8, seed: int = 0, warm_start=None, *,
+                     starts: int = STARTS, seed: int = 0, warm_start=None, *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
-                     jobs: int = 1, log=None) -> dict:
+                     jobs: int = 1, log=None, **search) -> dict:
     """The Fourier-N optimal gait of one problem.
 
     :param swimmer: ``"low"`` or ``"high"``.
     :param task: ``"distance"`` or ``"energy"``.
     :param harmonics: N >= 1.
-    :param starts: generated starts (half structured, half random from ``seed``).
+    :param starts: generated starts (structured and random from ``seed``, alternating); the
+        default is where the convergence study (``benchmarks/bench_optim_convergence.py``) found
+        the best no longer moving with the starts or the seed.
     :param seed: seed of the random starts; the result is deterministic in it.
     :param warm_start: a :class:`FourierGait` (or a list) with at most N harmonics, solved from in
         addition; the result is never below it.
@@ -73,6 +76,8 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
     :param ipopt: extra IPOPT options.
     :param jobs: processes to solve the starts in (forked; the result does not depend on it).
     :param log: optional callable for one line of progress per start.
+    :param search: further options of the search (``scan``, ``refine``, ``memo``; see
+        :func:`swimbench.optim.fourier.optimise`).
     :return: the record written to ``fourier-{swimmer}-{task}-h{N}.json`` (see the module
         docstring).
     :raises OptimisationError: if IPOPT fails on every start.
@@ -80,30 +85,35 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
     from swimbench.optim.fourier import optimise
 
     return optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
-                    seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+                    seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log, **search)
 
 
 def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 2, 3, 4, 5),
-                    starts: int = 8, seed: int = 0, warm_start=None, *,
+                    starts: int = STARTS, seed: int = 0, warm_start=None, *,
                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
-                    jobs: int = 1, log=None) -> list[dict]:
+                    jobs: int = 1, log=None, **search) -> list[dict]:
     """Fourier optima for every N in ``harmonics`` (ascending), N seeded by the N - 1 optimum
     (zero-padded): the return never decreases with N. Arguments as :func:`optimise_fourier`."""
     from swimbench.optim.fourier import sweep
 
     return sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts, seed=seed,
-                 warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+                 warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log, **search)
 
 
 def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(), *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, harmonics: int = 3,
-                     starts: int = 8, ipopt: dict | None = None, log=None) -> dict:
+                     starts: int = STARTS, ipopt: dict | None = None, log=None, jobs: int = 1,
+                     **search) -> dict:
     """The free-form ceiling of one problem.
 
     :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
         gait, a ceiling or ``actions.json`` record its actions), and (1000, 2) action arrays
         (rad/s), each optionally as a ``(label, item)`` pair. Without any, the
-        Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used.
+        Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used. The
+        bang-bang box loops (:func:`swimbench.optim.ceiling.box_loops`) are added to them.
+    :param jobs: processes to solve the warm starts in (forked; the result does not depend on it).
+    :param search: further options (``loops``, ``screen_iter``, ``polish``; see
+        :func:`swimbench.optim.ceiling.optimise`).
     :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
@@ -116,8 +126,9 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     if not warm:
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,
-                                                       ipopt=ipopt, log=log)["gait"])]
-    return optimise(problem, warm, ipopt=ipopt, log=log)
+                                                       ipopt=ipopt, log=log,
+                                                       jobs=jobs)["gait"])]
+    return optimise(problem, warm, ipopt=ipopt, log=log, jobs=jobs, **search)
 
 
 def result_path(out_dir, result: dict) -> Path:
@@ -140,15 +151,19 @@ def write_result(result: dict, out_dir) -> Path:
     return path
 
 
-def load_warm_start(path, steps: int = EPISODE_STEPS):
+def load_warm_start(path, steps: int = EPISODE_STEPS, joints: int = 2):
     """An action sequence or a gait from a file, for ``--warm-start``.
 
     Accepted: a JSON object with ``"actions"`` (a list of [a1, a2] rows, as the learners'
     ``actions.json`` and the ceiling files hold), a gait JSON (``FourierGait``, or a result file
     with a ``"gait"``), a CSV of two columns (a header line is allowed), or a ``.npy`` array.
 
-    :return: a :class:`FourierGait` or an array of shape (steps, 2), rad/s.
-    :raises ValueError: for a missing, unreadable or malformed file (one-line message).
+    :param steps: rows an action sequence must have (one per environment step).
+    :param joints: joints of the swimmer: columns of an action sequence, rows of a gait's c0, a, b.
+    :return: a :class:`FourierGait` (``joints`` joints, finite) or a finite array of shape
+        (steps, joints), rad/s.
+    :raises ValueError: for a missing, unreadable or malformed file: one line naming the file and
+        what is wrong with it.
     """
     path = Path(path)
     if not path.is_file():
@@ -166,11 +181,19 @@ def load_warm_start(path, steps: int = EPISODE_STEPS):
             if isinstance(data, dict) and "actions" in data:
                 actions = np.asarray(data["actions"], dtype=float)
             else:
-                return FourierGait.from_dict(data)
+                gait = FourierGait.from_dict(data)
+                if len(gait.c0) != joints:
+                    raise ValueError(f"a gait of {len(gait.c0)} joints; this swimmer has {joints}")
+                return gait
     except (OSError, json.JSONDecodeError, ValueError, TypeError) as err:
-        raise ValueError(f"warm start {path}: cannot read it ({err})") from None
+        what = " ".join(str(err).split()) or type(err).__name__  # numpy's messages span lines
+        raise ValueError(f"warm start {path}: cannot read it ({what})") from None
     actions = np.asarray(actions, dtype=float)
-    if actions.shape != (steps, 2) or not np.all(np.isfinite(actions)):
-        raise ValueError(f"warm start {path}: expected {steps} rows of 2 finite actions, got "
-                         f"shape {actions.shape}")
+    if actions.shape != (steps, joints):
+        shape = " x ".join(map(str, actions.shape)) or "a scalar"
+        raise ValueError(f"warm start {path}: expected {steps} rows of {joints} actions (one row "
+                         f"per step, one column per joint), got {shape}")
+    if not np.all(np.isfinite(actions)):
+        raise ValueError(f"warm start {path}: {int(np.sum(~np.isfinite(actions)))} actions are "
+                         f"NaN or infinite")
     return actions

@@ -30,6 +30,9 @@ from good starts each solve takes seconds.
 
 from __future__ import annotations
 
+import math
+import multiprocessing
+
 import casadi as ca
 import numpy as np
 
@@ -40,6 +43,45 @@ from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, 
 
 #: IPOPT's iteration limit per ceiling solve (the slowest seen needed 1900).
 MAX_ITER = 3000
+#: Iterations of the screening solve every warm start gets; only the best ``POLISH`` go on.
+SCREEN_ITER = 60
+#: Screened warm starts solved on to convergence (from where their screening solve stopped).
+POLISH = 3
+#: A solve counts as reaching the best when within this relative distance of it.
+REACHED_TOL = 1e-5
+#: Bang-bang warm starts: loops around the joint box at these fractions of the speed limit (each
+#: in both directions), their corners at this fraction of the joint limit.
+LOOP_SPEEDS = (1.0, 0.8, 0.6, 0.4)
+LOOP_EXTENT = 0.99
+
+
+def box_loops(problem: Problem) -> list[tuple[str, np.ndarray]]:
+    """Bang-bang action sequences that go round the joint box: from alpha0 to the next corner,
+    then corner to corner, each joint at +-v or at rest, for every speed in ``LOOP_SPEEDS`` and
+    both directions. They are feasible by construction (labelled ``(label, (T, 2) actions)``)."""
+    s = problem.settings
+    A = LOOP_EXTENT * s.alpha_max
+    corners = np.array([[A, A], [-A, A], [-A, -A], [A, -A]])            # counter-clockwise
+    angles = np.arctan2(corners[:, 1], corners[:, 0]) % (2 * np.pi)
+    start = math.atan2(s.alpha0[1], s.alpha0[0]) % (2 * np.pi)
+    loops = []
+    for direction in ("counter-clockwise", "clockwise"):
+        ahead = (angles - start) % (2 * np.pi) if direction == "counter-clockwise" else \
+            (start - angles) % (2 * np.pi)
+        first = int(np.argmin(ahead))
+        step = 1 if direction == "counter-clockwise" else -1
+        for fraction in LOOP_SPEEDS:
+            v = fraction * s.v_max
+            alpha, target = np.array(s.alpha0, dtype=float), first
+            actions = np.empty((s.steps, 2))
+            for k in range(s.steps):
+                if np.allclose(alpha, corners[target], rtol=0, atol=1e-12):
+                    target = (target + step) % 4
+                a = np.clip((corners[target] - alpha) / s.dt, -v, v)
+                actions[k] = a
+                alpha = alpha + s.dt * a
+            loops.append((f"box loop {direction}, {fraction:g} v_max", actions))
+    return loops
 
 
 def _warm_starts(problem: Problem, warm_starts) -> list[dict]:
@@ -64,69 +106,131 @@ def _warm_starts(problem: Problem, warm_starts) -> list[dict]:
     return out
 
 
-def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=None) -> dict:
-    """The ceiling of one problem from the given warm starts.
+_WORKER = None  # (solvers, bounds) a forked worker inherits from its parent (see _solve_all)
+
+
+def _solve(task):
+    solvers, lbx, ubx = _WORKER
+    which, x0 = task
+    return solve_ipopt(solvers[which], x0=x0, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+
+
+def _solve_all(solvers, lbx, ubx, tasks: list, jobs: int) -> list:
+    """Solve each (solver name, x0), in order; with ``jobs`` > 1 in forked processes (the
+    results do not depend on it)."""
+    global _WORKER
+    _WORKER = (solvers, lbx, ubx)
+    try:
+        if jobs <= 1 or len(tasks) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+            return [_solve(t) for t in tasks]
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(tasks))) as pool:
+            return pool.map(_solve, tasks, chunksize=1)
+    finally:
+        _WORKER = None
+
+
+def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=None,
+             loops: bool = True, screen_iter: int = SCREEN_ITER, polish: int = POLISH,
+             jobs: int = 1) -> dict:
+    """The ceiling of one problem from the given warm starts and the box loops.
 
     :param problem: the :class:`swimbench.optim.problem.Problem`.
-    :param warm_starts: non-empty list of :class:`FourierGait` and (T, 2) action arrays (rad/s),
-        each optionally as a ``(label, item)`` pair; actions outside the limits are replaced by
-        what the environment would apply.
-    :param ipopt: extra IPOPT options.
+    :param warm_starts: list of :class:`FourierGait` and (T, 2) action arrays (rad/s), each
+        optionally as a ``(label, item)`` pair; actions outside the limits are replaced by
+        what the environment would apply. May be empty when ``loops`` is on.
+    :param ipopt: extra IPOPT options (a ``max_iter`` here limits the full solves).
     :param log: optional callable taking one line of progress per solve.
+    :param loops: add the bang-bang :func:`box_loops` to the warm starts.
+    :param screen_iter: iterations of every warm start's screening solve (0: no screening, every
+        warm start solved to convergence).
+    :param polish: screened warm starts solved on to convergence, best screened first.
+    :param jobs: processes to solve in (forked; the result does not depend on it).
     :return: the result record (the keys of ``ceiling-*.json``, see :mod:`swimbench.optim`).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
-    starts = _warm_starts(problem, warm_starts)
+    given = list(warm_starts) + (box_loops(problem) if loops else [])
+    starts = _warm_starts(problem, given)
     if not starts:
         raise ValueError("the ceiling needs at least one warm start")
     fourier = [w for w in starts if w["kind"] == "fourier"]
     best_fourier = max(fourier, key=lambda w: w["return"]) if fourier else None
+    starts = sorted(starts, key=lambda w: -w["return"])
 
     tr = Transcription(problem)
-    opts = {"print_time": False, **tr.derivatives,
-            "ipopt": {**IPOPT_OPTIONS, "max_iter": MAX_ITER, **(ipopt or {})}}
-    solver = ca.nlpsol("ceiling", "ipopt", tr.nlp, opts)
+    options = {**IPOPT_OPTIONS, "max_iter": MAX_ITER, **(ipopt or {})}
+    solvers = {"full": ca.nlpsol("ceiling", "ipopt", tr.nlp, {
+        "print_time": False, **tr.derivatives, "ipopt": options})}
+    screening = bool(screen_iter) and len(starts) > polish
+    if screening:
+        solvers["screen"] = ca.nlpsol("ceiling_screen", "ipopt", tr.nlp, {
+            "print_time": False, **tr.derivatives,
+            "ipopt": {**options, "max_iter": min(screen_iter, options["max_iter"])}})
     lbx, ubx = tr.bounds()
+    x0 = [tr.initial(w["actions"]) for w in starts]
+    screens = [None] * len(starts)
+    chosen = list(range(len(starts)))
+    if screening:
+        results = _solve_all(solvers, lbx, ubx, [("screen", x) for x in x0], jobs)
+        for i, (x, stats) in enumerate(results):
+            screens[i] = {**stats, "return": problem.evaluate(tr.actions(x))["return"], "x": x}
+        chosen = sorted(chosen, key=lambda i: -screens[i]["return"])[:polish]
+    tasks = [("full", screens[i]["x"] if screening else x0[i]) for i in chosen]
+    finals = dict(zip(chosen, _solve_all(solvers, lbx, ubx, tasks, jobs)))
+
     candidates, solves = [], []
-    for warm in sorted(starts, key=lambda w: -w["return"]):
-        x, stats = solve_ipopt(solver, x0=tr.initial(warm["actions"]), lbx=lbx, ubx=ubx,
-                               lbg=0, ubg=0)
-        record = {"warm_start": warm["label"], "warm_return": warm["return"], **stats,
-                  "return": None}
-        if stats["success"]:
-            run = problem.evaluate(tr.actions(x))
-            record.update(**{k: run[k] for k in ("return", "clipped")},
-                          objective=-float(tr.trajectory(x)[0]))
-            candidates.append((run["return"], run["applied"], warm, record))
+    for i, warm in enumerate(starts):
+        record = {"warm_start": warm["label"], "warm_return": warm["return"], "return": None}
+        if screens[i] is not None:
+            record["screen"] = {k: screens[i][k] for k in ("status", "iterations",
+                                                           "wall_time_s", "return")}
+        if i not in finals:
+            record.update(status="screened out", success=False,
+                          iterations=screens[i]["iterations"],
+                          wall_time_s=screens[i]["wall_time_s"])
+        else:
+            x, stats = finals[i]
+            spent = screens[i]["wall_time_s"] if screens[i] else 0.0
+            record.update(**stats, polished=True)
+            record["iterations"] += screens[i]["iterations"] if screens[i] else 0
+            record["wall_time_s"] += spent
+            if stats["success"]:
+                run = problem.evaluate(tr.actions(x))
+                record.update(**{k: run[k] for k in ("return", "clipped")},
+                              objective=-float(tr.trajectory(x)[0]))
+                candidates.append((run["return"], run["applied"], warm, record))
         solves.append(record)
         if log is not None:
-            log(f"  from {warm['label']:40s} ({warm['return']:.4f}) {stats['status']:22s} "
-                f"{stats['iterations']:5d} it {stats['wall_time_s']:7.2f} s  return "
+            log(f"  from {warm['label']:40s} ({warm['return']:.4f}) {record['status']:22s} "
+                f"{record['iterations']:5d} it {record['wall_time_s']:7.2f} s  return "
                 + ("-" if record["return"] is None else f"{record['return']:.4f}"))
     if not candidates:
-        statuses = sorted({r["status"] for r in solves})
+        statuses = sorted({r["status"] for r in solves if r["status"] != "screened out"})
         raise OptimisationError(f"IPOPT failed from every warm start of the "
                                 f"{problem.swimmer_name} {problem.task} ceiling "
                                 f"({', '.join(statuses)})")
-    best_warm = max(starts, key=lambda w: w["return"])
+    best_warm = starts[0]
     if best_warm["return"] > max(c[0] for c in candidates):
         kept = {"warm_start": best_warm["label"], "status": "warm start kept", "iterations": 0}
         candidates.append((best_warm["return"], best_warm["actions"], best_warm, kept))
     value, actions, warm, record = max(candidates, key=lambda c: c[0])
     run = problem.evaluate(actions)
     fourier_return = None if best_fourier is None else best_fourier["return"]
+    polished = [r["return"] for r in solves if r.get("polished") and r["return"] is not None]
     return {
         "kind": "ceiling", "swimmer": problem.swimmer_name, "task": problem.task,
         "actions": actions.tolist(), "return": run["return"], "distance_m": run["distance_m"],
         "penalty": run["penalty"], "objective": record.get("objective"),
         "warm_start": {"label": warm["label"], "return": warm["return"]},
         "warm_starts": [{k: w[k] for k in ("label", "kind", "return")} for w in starts],
+        "reached_best": int(sum(r >= value - REACHED_TOL * abs(value) for r in polished)),
+        "polished": len(polished),
         "fourier_return": fourier_return,
         "ratio_fourier_to_ceiling": None if fourier_return is None else fourier_return / value,
         "bfg_return": problem.bfg_return, "ratio_to_bfg": value / problem.bfg_return,
         "active_constraints": problem.active_constraints(run["states"][:, 3:], actions),
         "ipopt": {"status": record["status"], "iterations": record["iterations"],
-                  "wall_time_s": sum(r["wall_time_s"] for r in solves),
-                  "formulation": "multiple shooting, exact sparse Hessian", "solves": solves},
+                  "wall_time_s": sum(r["wall_time_s"] for r in solves if "wall_time_s" in r),
+                  "formulation": "multiple shooting, exact sparse Hessian", "solves": solves,
+                  "screen_iter": screen_iter if screening else 0, "polish": polish},
         "settings": problem.settings.to_dict(), "versions": versions(),
     }

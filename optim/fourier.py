@@ -66,6 +66,18 @@ REACHED_TOL = 1e-5
 #: abandoned (reported unsolved): measured here, winning starts needed 40-130 iterations, and the
 #: few that ran past 200 (up to 320) all ended in poor local optima, at a third of the run time.
 MAX_ITER = 200
+#: Generated starts of the default search (see the module docstring: the convergence study).
+STARTS = 32
+#: Phase shifts of each start tried by the coarse scan (:class:`Scanner`), rad. Only the start's
+#: own phase: scanning eight phases too cost ten times as much and found no better optima.
+SCAN_PHASES = (0.0,)
+#: Fractions of the speed limit the fastest joint reaches, tried by the coarse scan.
+SCAN_SPEEDS = tuple(round(0.3 + 0.025 * j, 4) for j in range(29))
+#: The best distinct optima whose phase-shifted copies are solved from, and the shifts, rad.
+REFINE = 3
+REFINE_PHASES = (math.pi / 2, math.pi, 3 * math.pi / 2)
+#: At most this many rounds of copies (a round runs only if the one before improved the best).
+REFINE_ROUNDS = 3
 
 
 def omega_max(harmonics: int, dt: float) -> float:
@@ -219,13 +231,27 @@ def _spread(options: list[tuple]) -> list[tuple]:
     return chosen
 
 
-def initial_guesses(params: FourierParameters, count: int, seed: int) -> list[tuple[str, np.ndarray]]:
-    """``count`` labelled starting points w, deterministic in ``seed``.
+def _structured_options(harmonics: int) -> list[tuple]:
+    """(amplitude, lag, ratio, square) of the structured starts, spread (see
+    :func:`initial_guesses`)."""
+    options = []
+    for amp in (0.9, 0.6):
+        for lag in (math.pi / 2, math.pi / 3, 2 * math.pi / 3):
+            for ratio in (1.0, 0.7):
+                for square in ((False, True) if harmonics >= 3 else (False,)):
+                    options.append((amp, lag, ratio, square))
+    return _spread(options)
 
-    The first ceil(count / 2) are structured: BFG-like loops centred on 0, alpha_1 = A cos(x),
-    alpha_2 = A cos(x + lag) with joint 2 leading by a lag in (pi/2, pi/3, 2 pi/3), amplitudes
-    0.9 and 0.6 of the limit, the second joint's amplitude equal or 0.7 of the first and, for
-    N >= 3, squarer loops (a third harmonic of -1/6). The rest are random: coefficients with
+
+def initial_guesses(params: FourierParameters, count: int, seed: int) -> list[tuple[str, np.ndarray]]:
+    """The first ``count`` of a sequence of labelled starting points w, deterministic in ``seed``.
+
+    The sequence alternates structured and random starts (structured first) until the structured
+    ones run out (12 of them, 24 for N >= 3), then continues with random ones, so the starts of a
+    smaller ``count`` are the first starts of a larger one. Structured: BFG-like loops centred on
+    0, alpha_1 = A cos(x), alpha_2 = A cos(x + lag) with joint 2 leading by a lag in (pi/2, pi/3,
+    2 pi/3), amplitudes 0.9 and 0.6 of the limit, the second joint's amplitude equal or 0.7 of the
+    first and, for N >= 3, squarer loops (a third harmonic of -1/6). Random: coefficients with
     standard deviation 0.5 / k for harmonic k. Each is started at its point nearest alpha0,
     fitted into the box and timed (:func:`_fit`): near the speed limit (90 %, or 60 % in
     alternate structured ones, which the energy task may prefer; a random 70-95 % for the random
@@ -233,30 +259,98 @@ def initial_guesses(params: FourierParameters, count: int, seed: int) -> list[tu
     """
     N = params.harmonics
     amax = params.problem.settings.alpha_max
-    structured = []
-    for amp in (0.9, 0.6):
-        for lag in (math.pi / 2, math.pi / 3, 2 * math.pi / 3):
-            for ratio in (1.0, 0.7):
-                for square in ((False, True) if N >= 3 else (False,)):
-                    structured.append((amp, lag, ratio, square))
-    structured = _spread(structured)
-    guesses = []
-    n_struct = (count + 1) // 2
-    for j, (amp, lag, ratio, square) in enumerate(structured[:n_struct]):
-        a, b = np.zeros((2, N)), np.zeros((2, N))
-        for i, (A, phi) in enumerate(((amp * amax, 0.0), (ratio * amp * amax, lag))):
-            # A cos(x + phi) = A cos(phi) cos(x) - A sin(phi) sin(x), and -A/6 cos 3(x + phi)
-            a[i, 0], b[i, 0] = A * math.cos(phi), -A * math.sin(phi)
-            if square:
-                a[i, 2], b[i, 2] = -A / 6 * math.cos(3 * phi), A / 6 * math.sin(3 * phi)
-        label = f"loop A={amp:g} lag={lag:.2f} ratio={ratio:g}" + (" square" if square else "")
-        guesses.append((label, _fit(params, a, b, 0.9 if j % 2 == 0 else 0.6)))
+    structured = _structured_options(N)
     rng = np.random.default_rng(seed)
     scale = 0.5 * amax / np.arange(1, N + 1)
-    for j in range(count - len(guesses)):
-        a, b = rng.normal(size=(2, N)) * scale, rng.normal(size=(2, N)) * scale
-        guesses.append((f"random {j}", _fit(params, a, b, rng.uniform(0.7, 0.95))))
+    guesses, n_struct, n_random = [], 0, 0
+    for j in range(count):
+        if j % 2 == 0 and n_struct < len(structured):
+            amp, lag, ratio, square = structured[n_struct]
+            a, b = np.zeros((2, N)), np.zeros((2, N))
+            for i, (A, phi) in enumerate(((amp * amax, 0.0), (ratio * amp * amax, lag))):
+                # A cos(x + phi) = A cos(phi) cos(x) - A sin(phi) sin(x), and -A/6 cos 3(x + phi)
+                a[i, 0], b[i, 0] = A * math.cos(phi), -A * math.sin(phi)
+                if square:
+                    a[i, 2], b[i, 2] = -A / 6 * math.cos(3 * phi), A / 6 * math.sin(3 * phi)
+            label = f"loop A={amp:g} lag={lag:.2f} ratio={ratio:g}" + (" square" if square else "")
+            guesses.append((label, _fit(params, a, b, 0.9 if n_struct % 2 == 0 else 0.6)))
+            n_struct += 1
+        else:
+            a, b = rng.normal(size=(2, N)) * scale, rng.normal(size=(2, N)) * scale
+            guesses.append((f"random {n_random}", _fit(params, a, b, rng.uniform(0.7, 0.95))))
+            n_random += 1
     return guesses
+
+
+def shift_phase(params: FourierParameters, w, phase: float) -> np.ndarray:
+    """w of the same loop entered at another point: alpha(t) = alpha0 - L(phase) + L(omega t +
+    phase), with L the loop's oscillating part. The loop is translated so that it still passes
+    through alpha0 at t = 0."""
+    N = params.harmonics
+    w = np.asarray(w, dtype=float)
+    a, b = w[:2 * N].reshape(2, N), w[2 * N:4 * N].reshape(2, N)
+    k = np.arange(1, N + 1)
+    a2 = a * np.cos(k * phase) + b * np.sin(k * phase)
+    b2 = b * np.cos(k * phase) - a * np.sin(k * phase)
+    return np.r_[a2.ravel(), b2.ravel(), w[-1]]
+
+
+class Scanner:
+    """The coarse grid search that times each start before IPOPT sees it.
+
+    For a start w it evaluates the exact objective (the reduced form, a few tenths of a
+    millisecond per gait) on a grid: every phase shift of ``SCAN_PHASES`` (:func:`shift_phase`)
+    times every frequency omega = f v_max / r for f in ``SCAN_SPEEDS``, r the loop's largest
+    d alpha / d phase (so f is the fraction of the speed limit the fastest joint reaches), plus w
+    itself; it keeps the best point that stays within the limits. The return ripples in omega
+    (the episode cuts the last period at a phase set by omega) with a period of about
+    2 pi / 40 s = 0.16 rad/s; the grid is finer than that, so each start begins on the best
+    ripple the coarse grid sees rather than on the one its frequency happened to fall into.
+    """
+
+    def __init__(self, params: FourierParameters):
+        self.params = params
+        s = params.problem.settings
+        w = ca.MX.sym("w", params.n)
+        alpha = params.samples_fn(w)
+        value, _, _ = params.problem.episode_return_expr(alpha)
+        velocity = (alpha[:, 1:] - alpha[:, :-1]) / s.dt
+        f = ca.Function("scan", [w], [value, ca.mmax(ca.fabs(alpha[:, 1:])),
+                                      ca.mmax(ca.fabs(velocity))])
+        self.grid = len(SCAN_PHASES) * len(SCAN_SPEEDS) + 1
+        self.batch = f.map(self.grid)
+        self.lo, self.hi = params.bounds()
+
+    def evaluate(self, ws: np.ndarray) -> np.ndarray:
+        """Returns of gaits w (columns of ``ws``, n x grid); -inf where a limit is exceeded."""
+        s = self.params.problem.settings
+        value, amax, vmax = (np.asarray(v).ravel() for v in self.batch(ws))
+        ok = (amax <= s.alpha_bound) & (vmax <= s.v_bound)
+        return np.where(ok, value, -np.inf)
+
+    def scan(self, w) -> tuple[np.ndarray, dict]:
+        """The best grid point for start w, and {return_before, return, phase, speed}."""
+        params, N = self.params, self.params.harmonics
+        s = params.problem.settings
+        w = np.asarray(w, dtype=float)
+        k = np.arange(1, N + 1)
+        x = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+        points, labels = [w], [(0.0, None)]
+        for phase in SCAN_PHASES:
+            shifted = shift_phase(params, w, phase)
+            a, b = shifted[:2 * N].reshape(2, N), shifted[2 * N:4 * N].reshape(2, N)
+            rate = np.max(np.abs(np.sin(np.outer(x, k)) @ (-k * a).T
+                                 + np.cos(np.outer(x, k)) @ (k * b).T))
+            for speed in SCAN_SPEEDS:
+                omega = float(np.clip(speed * s.v_max / max(rate, 1e-12), self.lo[-1],
+                                      self.hi[-1]))
+                points.append(np.r_[shifted[:-1], omega])
+                labels.append((phase, speed))
+        values = self.evaluate(np.column_stack(points))
+        best = int(np.argmax(values))
+        phase, speed = labels[best]
+        return points[best], {"return_before": float(values[0]), "return": float(values[best]),
+                              "phase": phase, "speed": speed}
 
 
 # -- the multi-start optimisation ----------------------------------------------------------------
@@ -292,71 +386,152 @@ def _solve_all(nlp, starts: list, jobs: int):
         _WORKER_NLP = None
 
 
-def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0,
+class _Search:
+    """The bookkeeping of one search: solves (memoised), their records, and the candidates."""
+
+    def __init__(self, problem, params, nlp, jobs, log, memo, key):
+        self.problem, self.params, self.nlp, self.jobs, self.log = problem, params, nlp, jobs, log
+        self.memo, self.key = ({} if memo is None else memo), key
+        self.records, self.candidates = [], []
+
+    def solve(self, entries: list[dict]) -> None:
+        """Solve from each entry's ``w0`` (a dict with ``label`` and ``stage``), in order."""
+        keys = [(self.key, e["w0"].tobytes()) for e in entries]
+        todo = [i for i, k in enumerate(keys) if k not in self.memo]
+        for i, solution in zip(todo, _solve_all(self.nlp, [entries[i]["w0"] for i in todo],
+                                                self.jobs)):
+            self.memo[keys[i]] = solution
+        for entry, k in zip(entries, keys):
+            w, stats = self.memo[k]
+            record = {"label": entry["label"], "stage": entry["stage"], **stats, "return": None}
+            if "scan" in entry:
+                record["scan"] = entry["scan"]
+            if stats["success"]:
+                gait = self.params.to_gait(w)
+                score = replay(self.problem, gait)
+                record.update(**{k: score[k] for k in ("return", "distance_m", "penalty",
+                                                       "clipped")}, gait=gait.to_dict())
+                if score["clipped"] == 0.0:
+                    self.candidates.append((score["return"], gait, score, record))
+                else:  # cannot happen within MARGIN; never report a gait the clips would change
+                    record.update(success=False, status="limits violated in replay")
+            self.records.append(record)
+            if self.log is not None:
+                self.log(f"  {record['label']:44s} {record['status']:26s} "
+                         f"{record['iterations']:4d} it {record['wall_time_s']:6.2f} s  return "
+                         + ("-" if record["return"] is None else f"{record['return']:.4f}"))
+
+    def keep(self, label: str, w, status: str = "start kept") -> None:
+        """Add the gait of w itself (unsolved) as a candidate, if it replays within the limits:
+        the result is then never below it."""
+        gait = self.params.to_gait(w)
+        score = replay(self.problem, gait)
+        if score["clipped"] == 0.0:
+            self.candidates.append((score["return"], gait, score,
+                                    {"label": label, "status": status, "iterations": 0}))
+
+    def best(self) -> float:
+        return max((c[0] for c in self.candidates), default=-math.inf)
+
+    def distinct_optima(self, count: int) -> list[tuple[float, np.ndarray]]:
+        """The ``count`` best solved optima, each more than ``REACHED_TOL`` from the others."""
+        solved = sorted(((r["return"], self.params.from_gait(FourierGait.from_dict(r["gait"])))
+                         for r in self.records if r["success"]), key=lambda c: -c[0])
+        chosen = []
+        for value, w in solved:
+            if all(abs(value - v) > REACHED_TOL * abs(v) for v, _ in chosen):
+                chosen.append((value, w))
+            if len(chosen) == count:
+                break
+        return chosen
+
+
+def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: int = 0,
              warm_start=None, formulation: str = "lifted", ipopt: dict | None = None,
-             jobs: int = 1, log=None) -> dict:
-    """The Fourier-N optimum of one problem: the best of ``starts`` seeded starts plus warm starts.
+             jobs: int = 1, log=None, scan: bool = True, refine: int = REFINE,
+             memo: dict | None = None) -> dict:
+    """The Fourier-N optimum of one problem: the global search of the module docstring.
 
     :param problem: the :class:`swimbench.optim.problem.Problem`.
     :param harmonics: N >= 1.
-    :param starts: number of generated starts (>= 1); see :func:`initial_guesses`.
+    :param starts: number of generated starts (>= 1); see :func:`initial_guesses`. The default,
+        ``STARTS``, is where the convergence study found the best no longer moving.
     :param seed: seed of the random starts.
     :param warm_start: a :class:`FourierGait` or a list of them with at most N harmonics (e.g. the
-        N - 1 optimum), each solved from as an extra start. The result is never worse than the
-        best warm start: if every solve ends below it, that gait (zero-padded) is kept.
+        N - 1 optimum), each solved from as given and, scanned, as a further start. The result is
+        never worse than the best warm start nor than any start: if every solve ends below one,
+        that gait (zero-padded) is kept.
     :param formulation: ``"lifted"`` (exact Hessian, the default) or ``"reduced"`` (L-BFGS).
     :param ipopt: extra IPOPT options (e.g. ``{"max_iter": 5}``).
     :param jobs: processes to solve the starts in (forked; 1: in this process).
     :param log: optional callable taking one line of progress per start.
+    :param scan: time each start on the coarse grid of :class:`Scanner` first (``False``: solve
+        the starts as generated, the search before the convergence study).
+    :param refine: phase-shifted copies of this many of the best distinct optima are solved
+        from, in rounds while they improve the best (0: none).
+    :param memo: a dict that keeps every solve, keyed by the problem, N, the options and the
+        start; a later call with the same dict reuses them (the convergence study's nested
+        start counts). The result is the same with or without it.
     :return: the result record (the keys of ``fourier-*.json``, see :mod:`swimbench.optim`).
     :raises OptimisationError: if IPOPT fails on every start.
     """
-    if isinstance(harmonics, bool) or not isinstance(harmonics, (int, np.integer)) or harmonics < 1:
-        raise ValueError(f"harmonics must be an integer >= 1, got {harmonics!r}")
-    if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
-        raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
-    harmonics, starts = int(harmonics), int(starts)
+    for name, value, least in (("harmonics", harmonics, 1), ("starts", starts, 1),
+                               ("refine", refine, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+            raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+    harmonics, starts, refine = int(harmonics), int(starts), int(refine)
     began = time.perf_counter()
     params = FourierParameters(problem, harmonics)
     build = time.perf_counter()
     nlp = FORMULATIONS[formulation](params, ipopt)
+    scanner = Scanner(params) if scan else None
     build = time.perf_counter() - build
     warm = [] if warm_start is None else (
         [warm_start] if isinstance(warm_start, FourierGait) else list(warm_start))
-    guesses = [(f"warm start {g.name} (h{g.harmonics})", params.from_gait(g)) for g in warm]
-    n_warm = len(guesses)
-    guesses += initial_guesses(params, starts, seed)
+    key = (problem.swimmer_name, problem.task, repr(problem.settings),
+           harmonics, formulation, repr(sorted((ipopt or {}).items())))
+    search = _Search(problem, params, nlp, jobs, log, memo, key)
 
-    records, candidates = [], []
-    solutions = _solve_all(nlp, [w0 for _, w0 in guesses], jobs)
-    for (label, _), (w, stats) in zip(guesses, solutions):
-        record = {"label": label, **stats, "return": None}
-        if stats["success"]:
-            gait = params.to_gait(w)
-            score = replay(problem, gait)
-            record.update(**{k: score[k] for k in ("return", "distance_m", "penalty", "clipped")},
-                          gait=gait.to_dict())
-            if score["clipped"] == 0.0:
-                candidates.append((score["return"], gait, score, record))
-            else:  # cannot happen within MARGIN; never report a gait the clips would change
-                record.update(success=False, status="limits violated in replay")
-        records.append(record)
-        if log is not None:
-            log(f"  {label:44s} {record['status']:26s} {record['iterations']:4d} it "
-                f"{record['wall_time_s']:6.2f} s  return "
-                + ("-" if record["return"] is None else f"{record['return']:.4f}"))
-    if not candidates:
+    entries = []
+    for g in warm:
+        w0 = params.from_gait(g)
+        label = f"warm start {g.name} (h{g.harmonics})"
+        entries.append({"label": label, "stage": "warm", "w0": w0})
+        search.keep(f"{label} kept", w0, "warm start kept")
+        if scanner is not None:
+            w1, info = scanner.scan(w0)
+            entries.append({"label": f"{label} scanned", "stage": "warm", "w0": w1, "scan": info})
+    for label, w0 in initial_guesses(params, starts, seed):
+        entry = {"label": label, "stage": "start", "w0": w0}
+        if scanner is not None:
+            entry["w0"], entry["scan"] = scanner.scan(w0)
+        entries.append(entry)
+    search.solve(entries)
+    for entry in entries:
+        if entry["stage"] == "start" and "scan" in entry and entry["scan"]["return"] > search.best():
+            search.keep(f"{entry['label']} (scanned, unsolved) kept", entry["w0"])
+
+    copied = set()
+    for _ in range(REFINE_ROUNDS if refine else 0):
+        before = search.best()
+        fresh = [(v, w) for v, w in search.distinct_optima(refine) if round(v, 6) not in copied]
+        copies = []
+        for value, w in fresh:
+            copied.add(round(value, 6))
+            copies += [{"label": f"copy of {value:.4f}, phase {phase:.2f}", "stage": "copy",
+                        "w0": shift_phase(params, w, phase)} for phase in REFINE_PHASES]
+        if not copies:
+            break
+        search.solve(copies)
+        if search.best() <= before * (1 + REACHED_TOL):
+            break
+
+    records = search.records
+    if not any(r["success"] for r in records):
         statuses = sorted({r["status"] for r in records})
         raise OptimisationError(f"IPOPT failed on every start of {problem.swimmer_name} "
                                 f"{problem.task} h{harmonics} ({', '.join(statuses)})")
-    for g in warm:  # the guarantee: never below a warm start
-        padded = params.to_gait(params.from_gait(g))
-        score = replay(problem, padded)
-        if score["clipped"] == 0.0 and score["return"] > max(c[0] for c in candidates):
-            candidates.append((score["return"], padded, score,
-                               {"label": f"warm start {g.name} kept", "status": "warm start kept",
-                                "iterations": 0}))
-    best_return, gait, score, best = max(candidates, key=lambda c: c[0])
+    best_return, gait, score, best = max(search.candidates, key=lambda c: c[0])
     solved = [r["return"] for r in records if r["success"]]
     gait = FourierGait(gait.c0, gait.a, gait.b, gait.omega,
                        name=f"optimal-{harmonics}-{problem.swimmer_name}-{problem.task}")
@@ -372,13 +547,16 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = 8, seed: int = 0
                   "wall_time_s": sum(r["wall_time_s"] for r in records), "build_time_s": build,
                   "elapsed_s": time.perf_counter() - began, "jobs": jobs,
                   "formulation": nlp.name},
-        "starts": {"count": len(records), "generated": starts, "warm": n_warm,
+        "starts": {"count": len(records), "generated": starts, "warm": len(warm),
+                   "copies": sum(r["stage"] == "copy" for r in records),
                    "solved": len(solved),
                    "reached_best": int(sum(r >= best_return - REACHED_TOL * abs(best_return)
                                            for r in solved)),
                    "spread": (max(solved) - min(solved)) / abs(best_return),
                    "returns": [r["return"] for r in records], "details": records,
-                   "seed": seed},
+                   "seed": seed, "best_label": best["label"],
+                   "search": {"scan": scan, "refine": refine, "scan_phases": len(SCAN_PHASES),
+                              "scan_speeds": list(SCAN_SPEEDS), "converged_starts": STARTS}},
         "settings": problem.settings.to_dict(), "versions": versions(),
     }
 

@@ -114,7 +114,8 @@ def test_objective_gradient_matches_finite_differences(fluid, task):
 def low_distance_h1(tmp_path_factory):
     """A full-size Fourier-1 optimum (one generated start and BFG as a warm start), written."""
     out = tmp_path_factory.mktemp("optimise")
-    result = optimise_fourier("low", "distance", harmonics=1, starts=1, warm_start=bfg())
+    result = optimise_fourier("low", "distance", harmonics=1, starts=1, warm_start=bfg(),
+                              refine=0)
     return result, write_result(result, out)
 
 
@@ -146,7 +147,9 @@ def test_fourier_optimum_beats_bfg_within_the_limits(low_distance_h1):
     run = rollout(make_swimmer("low"), GaitPolicy(gait).actions(1000))
     np.testing.assert_array_equal(run["applied"], GaitPolicy(gait).actions(1000))  # no clip
     starts = result["starts"]
-    assert starts["count"] == 2 and 1 <= starts["reached_best"] <= starts["solved"]
+    assert starts["generated"] == 1 and starts["warm"] == 1
+    assert starts["count"] == 3  # the warm start as given and scanned, the generated start
+    assert 1 <= starts["reached_best"] <= starts["solved"]
     assert result["ipopt"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level",
                                          "warm start kept")
 
@@ -176,7 +179,7 @@ def test_a_warm_start_is_kept_when_every_solve_ends_lower(monkeypatch):
     monkeypatch.setattr(fourier.LiftedNLP, "solve", lambda self, w0: (
         worse, {"status": "Solve_Succeeded", "success": True, "iterations": 1,
                 "wall_time_s": 0.0}))
-    result = fourier.optimise(problem, 2, starts=1, warm_start=bfg())
+    result = fourier.optimise(problem, 2, starts=1, warm_start=bfg(), scan=False, refine=0)
     assert result["ipopt"]["status"] == "warm start kept"
     assert result["return"] == pytest.approx(problem.evaluate(
         GaitPolicy(bfg()).actions(SHORT.steps))["return"], rel=1e-12)
@@ -215,7 +218,7 @@ def test_ceiling_keeps_its_warm_start_when_ipopt_ends_lower(monkeypatch):
     monkeypatch.setattr(ceiling, "solve_ipopt", lambda solver, **kw: (
         np.zeros_like(kw["x0"]), {"status": "Solve_Succeeded", "success": True,
                                   "iterations": 1, "wall_time_s": 0.0}))
-    result = ceiling.optimise(problem, [warm])
+    result = ceiling.optimise(problem, [warm], loops=False)
     assert result["ipopt"]["status"] == "warm start kept"
     np.testing.assert_array_equal(result["actions"], warm)
     assert result["return"] == pytest.approx(problem.evaluate(warm)["return"], rel=1e-12)

@@ -1,0 +1,189 @@
+"""Convergence of the reference optima: the best return against the number of starts and the seed.
+
+Run: ``.venv/bin/python benchmarks/bench_optim_convergence.py [--jobs J] [--seeds S]
+[--starts 8 16 32 64 128] [--max-starts-all-seeds K]``; it is resumable: every finished cell is a
+file in ``benchmarks/results/optim_convergence/`` and is skipped when the study is run again, and
+the solves themselves are kept in ``.cache/`` there (not committed) so an interrupted
+problem-and-seed resumes without solving its starts again. The summary,
+``benchmarks/results/optim_convergence.json``, is rewritten after every cell from the cells
+present, so it always reflects what has finished.
+
+Cells:
+
+* ``fourier-{swimmer}-{task}-s{seed}-k{K}``: :func:`swimbench.optim.optimise_fourier` with
+  ``harmonics=3``, ``starts=K``, ``seed``, the default search. The starts of K are the first
+  starts of 2K (:func:`swimbench.optim.fourier.initial_guesses`), so one memo of solves serves
+  every K of a seed; the result is the same as a fresh call's.
+* ``ceiling-{swimmer}-{task}-s{seed}-k{K}``: :func:`swimbench.optim.optimise_ceiling` warm-started
+  from that cell's Fourier-3 optimum (and the box loops, as by default).
+
+The summary gives, per problem: the best per (K, seed), the relative change when K doubles (per
+seed, and its largest over seeds), the relative spread over seeds at each K ((max - min) / max),
+and the smallest K at which both stay within ``TOLERANCE`` (0.2 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import time
+from pathlib import Path
+
+from common import RESULTS
+from swimbench.io import read_json, versions, write_json
+
+PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
+CELLS = RESULTS / "optim_convergence"
+SUMMARY = RESULTS / "optim_convergence.json"
+TOLERANCE = 2e-3
+
+
+def cell_path(kind: str, swimmer: str, task: str, seed: int, starts: int) -> Path:
+    return CELLS / f"{kind}-{swimmer}-{task}-s{seed}-k{starts}.json"
+
+
+class Memo(dict):
+    """The optimiser's memo of solves, kept on disk per problem and seed (written atomically)."""
+
+    def __init__(self, path: Path):
+        super().__init__()
+        self.path = path
+        if path.is_file():
+            try:
+                self.update(pickle.loads(path.read_bytes()))
+            except (OSError, pickle.UnpicklingError, EOFError):
+                pass
+
+    def save(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps(dict(self)))
+        os.replace(tmp, self.path)
+
+
+def run_fourier(swimmer, task, seed, starts, jobs, memo) -> dict:
+    from swimbench.optim.fourier import optimise
+    from swimbench.optim.problem import Problem
+
+    load, began = os.getloadavg()[0], time.perf_counter()
+    result = optimise(Problem(swimmer, task), 3, starts=starts, seed=seed, jobs=jobs, memo=memo)
+    st = result["starts"]
+    return {"kind": "fourier", "swimmer": swimmer, "task": task, "seed": seed, "starts": starts,
+            "return": result["return"], "gait": result["gait"],
+            "reached_best": st["reached_best"], "solves": st["count"], "copies": st["copies"],
+            "best_label": st["best_label"], "replay_error": result["replay_error"],
+            "seconds_with_memo": time.perf_counter() - began, "load_average": load}
+
+
+def run_ceiling(swimmer, task, seed, starts, jobs) -> dict:
+    from swimbench.gaits import FourierGait
+    from swimbench.optim import optimise_ceiling
+
+    fourier = read_json(cell_path("fourier", swimmer, task, seed, starts))
+    load, began = os.getloadavg()[0], time.perf_counter()
+    result = optimise_ceiling(swimmer, task, [FourierGait.from_dict(fourier["gait"])], jobs=jobs)
+    return {"kind": "ceiling", "swimmer": swimmer, "task": task, "seed": seed, "starts": starts,
+            "return": result["return"], "fourier_return": fourier["return"],
+            "warm_start": result["warm_start"]["label"], "reached_best": result["reached_best"],
+            "polished": result["polished"], "seconds": time.perf_counter() - began,
+            "load_average": load}
+
+
+def summarise(command: str) -> dict:
+    """The summary of every finished cell (see the module docstring)."""
+    cells = [read_json(p) for p in sorted(CELLS.glob("*.json"))]
+    problems = {}
+    for kind in ("fourier", "ceiling"):
+        for swimmer, task in PROBLEMS:
+            mine = [c for c in cells if (c["kind"], c["swimmer"], c["task"]) == (kind, swimmer,
+                                                                                   task)]
+            if not mine:
+                continue
+            best = {}
+            for c in mine:
+                best.setdefault(c["starts"], {})[c["seed"]] = c["return"]
+            ks = sorted(best)
+            doubling = {}
+            for k in ks:
+                if 2 * k in best:
+                    common = sorted(set(best[k]) & set(best[2 * k]))
+                    if common:
+                        doubling[k] = {s: (best[2 * k][s] - best[k][s]) / abs(best[2 * k][s])
+                                       for s in common}
+            seeds_spread = {k: (max(v.values()) - min(v.values())) / abs(max(v.values()))
+                            for k, v in best.items() if len(v) > 1}
+            converged = None
+            for k in ks:
+                move = doubling.get(k)
+                if move is None or k not in seeds_spread:
+                    continue
+                if max(abs(m) for m in move.values()) <= TOLERANCE and \
+                        seeds_spread[k] <= TOLERANCE:
+                    converged = k
+                    break
+            problems[f"{kind} {swimmer} {task}"] = {
+                "best": {str(k): {str(s): v for s, v in sorted(best[k].items())} for k in ks},
+                "max_over_all": max(max(v.values()) for v in best.values()),
+                "doubling_change": {str(k): {str(s): v for s, v in d.items()}
+                                    for k, d in doubling.items()},
+                "doubling_change_max": {str(k): max(abs(m) for m in d.values())
+                                        for k, d in doubling.items()},
+                "seed_spread": {str(k): v for k, v in seeds_spread.items()},
+                "converged_at": converged,
+                "reached_best": {str(c["starts"]) + f" s{c['seed']}": c["reached_best"]
+                                 for c in mine}}
+    return write_json(SUMMARY, {
+        "benchmark": "optim_convergence", "command": command, "tolerance": TOLERANCE,
+        "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
+        "cells_finished": len(cells), "problems": problems, "versions": versions(),
+        "when": time.strftime("%Y-%m-%d %H:%M:%S")})
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--starts", type=int, nargs="+", default=[8, 16, 32, 64, 128])
+    parser.add_argument("--ceiling-starts", type=int, nargs="*", default=None,
+                        help="start counts whose Fourier optima warm-start a ceiling cell "
+                             "(default: all of --starts)")
+    parser.add_argument("--problems", nargs="*", default=None, metavar="SWIMMER:TASK")
+    args = parser.parse_args()
+    command = "python benchmarks/bench_optim_convergence.py " + " ".join(
+        [f"--jobs {args.jobs}", f"--seeds {args.seeds}",
+         "--starts " + " ".join(map(str, args.starts))]
+        + (["--ceiling-starts " + " ".join(map(str, args.ceiling_starts))]
+           if args.ceiling_starts is not None else []))
+    problems = PROBLEMS if not args.problems else [tuple(p.split(":")) for p in args.problems]
+    ceiling_starts = args.starts if args.ceiling_starts is None else args.ceiling_starts
+    CELLS.mkdir(parents=True, exist_ok=True)
+    for starts in sorted(args.starts):             # small K first: every K finishes early
+        for seed in range(args.seeds):
+            for swimmer, task in problems:
+                path = cell_path("fourier", swimmer, task, seed, starts)
+                if not path.is_file():
+                    memo = Memo(CELLS / ".cache" / f"{swimmer}-{task}-s{seed}.pickle")
+                    cell = run_fourier(swimmer, task, seed, starts, args.jobs, memo)
+                    memo.save()
+                    write_json(path, {**cell, "versions": versions()})
+                    summarise(command)
+                    print(f"fourier {swimmer:4s} {task:8s} seed {seed} K {starts:3d}: "
+                          f"{cell['return']:.4f} ({cell['reached_best']}/{cell['solves']} "
+                          f"reached, {cell['seconds_with_memo']:.0f} s)", flush=True)
+                if starts not in ceiling_starts:
+                    continue
+                path = cell_path("ceiling", swimmer, task, seed, starts)
+                if not path.is_file():
+                    cell = run_ceiling(swimmer, task, seed, starts, args.jobs)
+                    write_json(path, {**cell, "versions": versions()})
+                    summarise(command)
+                    print(f"ceiling {swimmer:4s} {task:8s} seed {seed} K {starts:3d}: "
+                          f"{cell['return']:.4f} (from {cell['warm_start']}, "
+                          f"{cell['reached_best']}/{cell['polished']} reached, "
+                          f"{cell['seconds']:.0f} s)", flush=True)
+    print(f"wrote {summarise(command)}")
+
+
+if __name__ == "__main__":
+    main()

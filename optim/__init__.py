@@ -151,6 +151,16 @@ def write_result(result: dict, out_dir) -> Path:
     return path
 
 
+def _numbers(line: str) -> bool:
+    """Whether a CSV line is all numbers (``1e-3`` is one: a letter alone does not make a
+    header)."""
+    try:
+        [float(field) for field in line.split(",")]
+    except ValueError:
+        return False
+    return True
+
+
 def load_warm_start(path, steps: int = EPISODE_STEPS, joints: int = 2):
     """An action sequence or a gait from a file, for ``--warm-start``.
 
@@ -174,7 +184,7 @@ def load_warm_start(path, steps: int = EPISODE_STEPS, joints: int = 2):
             actions = np.load(path, allow_pickle=False)
         elif suffix == ".csv":
             lines = path.read_text().strip().splitlines()
-            skip = 1 if lines and any(c.isalpha() for c in lines[0]) else 0
+            skip = 1 if lines and not _numbers(lines[0]) else 0  # a header line
             actions = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
         else:
             data = json.loads(path.read_text())

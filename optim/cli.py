@@ -9,6 +9,7 @@ from pathlib import Path
 
 from swimbench.cli import UsageError, add_problem_arguments, positive_float
 from swimbench.dynamics import ALPHA_MAX, V_MAX
+from swimbench.optim.fourier import STARTS
 
 
 def _integer(text: str, least: int) -> int:
@@ -39,8 +40,11 @@ def add_parser(subparsers) -> None:
                     "and one figure per result and prints a table.")
     p.add_argument("--harmonics", type=positive_int, nargs="+", default=[3], metavar="N",
                    help="harmonics; several make a sweep in which N seeds the next (default: 3)")
-    p.add_argument("--starts", type=positive_int, default=8, metavar="K",
-                   help="generated starts per problem, half structured, half random (default: 8)")
+    p.add_argument("--starts", type=positive_int, default=STARTS, metavar="K",
+                   help="generated starts per problem, structured and random alternating, each "
+                        "timed by a coarse omega scan; phase-shifted copies of the best optima "
+                        f"are solved from too (default: {STARTS}, where the convergence study "
+                        "found the best no longer moving)")
     add_problem_arguments(p, many=True)
     p.add_argument("--alpha-max", type=positive_float, default=ALPHA_MAX, metavar="RAD",
                    help=f"joint limit, rad; must exceed |alpha0| = 0.6 (default: {ALPHA_MAX:g})")
@@ -85,7 +89,8 @@ def _fourier_on_disk(out: Path, swimmer: str, task: str, settings) -> list:
 def _row(result: dict, seconds: float) -> list[str]:
     """One table row: for a Fourier result the starts that were solved and that reached the best
     (within ``REACHED_TOL``) out of all starts, and the spread of the solved ones' returns; for
-    the ceiling, the solves and the Fourier/ceiling ratio."""
+    the ceiling, the warm starts solved, how many of the polished solves reached its best, and
+    the Fourier/ceiling ratio."""
     if result["kind"] == "fourier":
         st = result["starts"]
         solved, reached = f"{st['solved']}/{st['count']}", f"{st['reached_best']}/{st['count']}"
@@ -93,7 +98,8 @@ def _row(result: dict, seconds: float) -> list[str]:
     else:
         solves = result["ipopt"]["solves"]
         solved = f"{sum(s['success'] for s in solves)}/{len(solves)}"
-        reached, spread, label = "-", "-", "ceiling"
+        reached = f"{result['reached_best']}/{result['polished']}" if "polished" in result else "-"
+        spread, label = "-", "ceiling"
         ratio = result["ratio_fourier_to_ceiling"]
         extra = ["-" if ratio is None else f"{ratio:.3f}"]
     return [result["swimmer"], result["task"], label, f"{result['return']:.2f}",
@@ -160,11 +166,12 @@ def cmd_optimise(args) -> int:
                 gaits = [g for _, g in found] or [FourierGait.from_dict(r["gait"])
                                                   for r in fourier_sweep(problem, None)]
                 start = time.perf_counter()
-                print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier gait(s)"
-                      + (" and --warm-start" if extra is not None else "") + " ...", flush=True)
+                print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier gait(s), the box "
+                      f"loops" + (" and --warm-start" if extra is not None else "") + " ...",
+                      flush=True)
                 warm = gaits + ([(f"--warm-start {args.warm_start}", extra)]
                                 if extra is not None else [])
-                result = optimise_ceiling(problem, warm, ipopt=ipopt, log=log)
+                result = optimise_ceiling(problem, warm, ipopt=ipopt, log=log, jobs=args.jobs)
                 written.append(write_result(result, out))
                 rows.append(_row(result, time.perf_counter() - start))
             except OptimisationError as err:

@@ -386,6 +386,33 @@ def _solve_all(nlp, starts: list, jobs: int):
         _WORKER_NLP = None
 
 
+def within_limits(params: FourierParameters, w) -> tuple[np.ndarray, float]:
+    """w with its loop shrunk about alpha0 just enough that every sample and secant velocity is
+    within the bounds (``MARGIN`` inside the limits), and the factor r <= 1 applied.
+
+    IPOPT meets the rows alpha_k = F_k(w) to its tolerance (about 1e-9 rad), so the gait of a
+    solution whose shapes sit on a bound can overshoot the limit by that much, and the
+    environment's clip would then act. alpha(t) - alpha0 and the velocities are linear in
+    (a, b), so scaling both by r scales the excursion; r is 1 - O(1e-9) when it acts at all.
+    """
+    s = params.problem.settings
+    w = np.asarray(w, dtype=float)
+    alpha = params.shapes(w)
+    excursion = alpha[1:] - np.asarray(s.alpha0)
+    velocity = np.diff(alpha, axis=0) / s.dt
+    if np.all(np.abs(alpha[1:]) <= s.alpha_bound) and np.all(np.abs(velocity) <= s.v_bound):
+        return w, 1.0
+    alpha0 = np.broadcast_to(np.asarray(s.alpha0), excursion.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(excursion > 0, (s.alpha_bound - alpha0) / excursion,
+                        (s.alpha_bound + alpha0) / -excursion)
+        speed_room = s.v_bound / np.abs(velocity)
+    r = min(1.0, float(np.nanmin(room[excursion != 0], initial=np.inf)),
+            float(np.nanmin(speed_room[velocity != 0], initial=np.inf))) * (1 - 1e-12)
+    N = params.harmonics
+    return np.r_[r * w[:4 * N], w[-1]], r
+
+
 class _Search:
     """The bookkeeping of one search: solves (memoised), their records, and the candidates."""
 
@@ -407,6 +434,9 @@ class _Search:
             if "scan" in entry:
                 record["scan"] = entry["scan"]
             if stats["success"]:
+                w, shrink = within_limits(self.params, w)
+                if shrink < 1.0:
+                    record["shrunk_by"] = 1.0 - shrink
                 gait = self.params.to_gait(w)
                 score = replay(self.problem, gait)
                 record.update(**{k: score[k] for k in ("return", "distance_m", "penalty",

@@ -56,7 +56,10 @@ def load_policy(target: str, swimmer: str, task: str):
         return policy, run_swimmer, run_task, str(path)
     if not path.exists():
         raise UsageError(f"{target}: no such gait file or run folder (or use 'bfg')")
-    return GaitPolicy(FourierGait.load(path)), swimmer, task, str(path)
+    gait = FourierGait.load(path)
+    if len(gait.c0) != 2:
+        raise UsageError(f"gait file {path}: a gait of {len(gait.c0)} joints; the swimmers have 2")
+    return GaitPolicy(gait), swimmer, task, str(path)
 
 
 def cmd_evaluate(args) -> int:

@@ -46,8 +46,14 @@ class FourierGait:
 
     def __post_init__(self):
         c0 = np.atleast_1d(np.asarray(self.c0, dtype=float))
-        a = np.asarray(self.a, dtype=float).reshape(len(c0), -1)
-        b = np.asarray(self.b, dtype=float).reshape(len(c0), -1)
+        if c0.ndim != 1:
+            raise ValueError(f"gait offsets c0 must be one number per joint, got shape {c0.shape}")
+        arrays = {name: np.asarray(getattr(self, name), dtype=float) for name in ("a", "b")}
+        for name, x in arrays.items():
+            if x.size == 0 or x.size % len(c0):
+                raise ValueError(f"gait coefficients {name} ({x.size} numbers) do not fit the "
+                                 f"{len(c0)} joints of c0")
+        a, b = (x.reshape(len(c0), -1) for x in arrays.values())
         if a.shape != b.shape:
             raise ValueError(f"gait coefficients a {a.shape} and b {b.shape} differ in shape")
         if not (np.all(np.isfinite(c0)) and np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
@@ -113,7 +119,10 @@ class FourierGait:
             raise ValueError(f"gait file not found: {path}") from None
         except (OSError, json.JSONDecodeError) as err:
             raise ValueError(f"cannot read gait file {path}: {err}") from None
-        return cls.from_dict(data)
+        try:
+            return cls.from_dict(data)
+        except ValueError as err:
+            raise ValueError(f"gait file {path}: {err}") from None
 
 
 def bfg() -> FourierGait:

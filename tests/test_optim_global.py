@@ -1,0 +1,185 @@
+"""The global search behind the reference optima (swimbench.optim.fourier, swimbench.optim.ceiling):
+never below any start, the same answer from every seed where the answer is known, the ceiling
+never below the Fourier optima, and bad warm-start files refused through the command line.
+
+The search tests use short episodes (60-100 steps), where a solve takes a few hundredths of a
+second, so that the full pipeline (scan, starts, copies) runs in seconds.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from swimbench.cli import main
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.optim import ceiling, fourier
+from swimbench.optim.problem import Problem, Settings
+
+SHORT = Settings(steps=100)
+
+
+def start_return(problem, params, w) -> float:
+    """The replayed return of a start itself, or -inf if the clips would change it."""
+    score = fourier.replay(problem, params.to_gait(w))
+    return score["return"] if score["clipped"] == 0.0 else -np.inf
+
+
+# -- the Fourier search --------------------------------------------------------------------------
+
+def test_starts_of_a_smaller_count_are_the_first_of_a_larger_one():
+    params = fourier.FourierParameters(Problem("low", "distance", SHORT), 3)
+    small, large = fourier.initial_guesses(params, 8, 4), fourier.initial_guesses(params, 60, 4)
+    assert [label for label, _ in small] == [label for label, _ in large[:8]]
+    for (_, a), (_, b) in zip(small, large):
+        np.testing.assert_array_equal(a, b)
+    assert sum(label.startswith("loop") for label, _ in large) == 24  # all structured ones used
+    other = fourier.initial_guesses(params, 8, 5)
+    assert any(not np.array_equal(a, b) for (_, a), (_, b) in zip(small, other))
+
+
+def test_the_scan_never_worsens_a_start_and_stays_within_the_limits():
+    problem = Problem("high", "energy", SHORT)
+    params = fourier.FourierParameters(problem, 2)
+    scanner = fourier.Scanner(params)
+    for label, w0 in fourier.initial_guesses(params, 6, 0):
+        w1, info = scanner.scan(w0)
+        before = start_return(problem, params, w0)
+        after = start_return(problem, params, w1)
+        assert after > -np.inf, label
+        assert after >= before - 1e-9 * abs(before)
+        assert after == pytest.approx(info["return"], rel=1e-9)
+        np.testing.assert_array_equal(w1[:-1], w0[:-1])  # only the frequency moved
+
+
+@pytest.mark.parametrize("fluid, task", [("low", "energy"), ("high", "distance")])
+def test_best_is_never_below_a_warm_start_or_a_structured_start(fluid, task):
+    problem = Problem(fluid, task, SHORT)
+    params = fourier.FourierParameters(problem, 2)
+    warm = bfg()
+    result = fourier.optimise(problem, 2, starts=6, seed=1, warm_start=warm)
+    floor = [start_return(problem, params, params.from_gait(warm))]
+    floor += [start_return(problem, params, w0) for label, w0 in
+              fourier.initial_guesses(params, 6, 1) if label.startswith("loop")]
+    assert result["return"] >= max(floor)
+    solved = [r for r in result["starts"]["returns"] if r is not None]
+    assert result["return"] >= max(solved)
+    assert result["starts"]["reached_best"] >= 1
+    # the record's invariant: the optimiser's objective is the replayed return
+    assert result["replay_error"] < 1e-9
+    replay = fourier.replay(problem, FourierGait.from_dict(result["gait"]))
+    assert replay["clipped"] == 0.0
+    assert replay["return"] == pytest.approx(result["return"], rel=1e-12)
+
+
+def test_memo_gives_the_same_result_as_a_fresh_search():
+    problem = Problem("low", "distance", Settings(steps=60))
+    memo = {}
+    fourier.optimise(problem, 1, starts=6, seed=2, memo=memo)
+    with_memo = fourier.optimise(problem, 1, starts=3, seed=2, memo=memo)
+    fresh = fourier.optimise(problem, 1, starts=3, seed=2)
+    assert with_memo["gait"] == fresh["gait"]
+    assert with_memo["starts"]["returns"] == fresh["starts"]["returns"]
+
+
+def test_a_known_optimum_is_found_from_every_seed():
+    """Fourier-1 on a 60-step episode: the reference is the best of 48 plain starts (no scan,
+    no copies) over three seeds; the default search with only 4 starts must reach it from each
+    of five seeds."""
+    problem = Problem("high", "distance", Settings(steps=60))
+    reference = max(fourier.optimise(problem, 1, starts=16, seed=100 + s, scan=False,
+                                     refine=0)["return"] for s in range(3))
+    for seed in range(5):
+        found = fourier.optimise(problem, 1, starts=4, seed=seed)["return"]
+        assert found == pytest.approx(reference, rel=1e-6), seed
+
+
+# -- the ceiling ---------------------------------------------------------------------------------
+
+def test_box_loops_are_feasible_bang_bang_and_go_both_ways():
+    problem = Problem("low", "distance", SHORT)
+    loops = ceiling.box_loops(problem)
+    assert len(loops) == 2 * len(ceiling.LOOP_SPEEDS)
+    net = []
+    for label, actions in loops:
+        run = problem.evaluate(actions)
+        assert run["clipped"] == 0.0, label
+        assert np.max(np.abs(run["states"][:, 3:])) <= ceiling.LOOP_EXTENT + 1e-12
+        net.append(run["distance_m"])
+    assert min(net) < 0 < max(net)  # the two directions swim opposite ways
+
+
+def test_ceiling_is_never_below_any_fourier_optimum_of_its_problem():
+    problem = Problem("high", "energy", SHORT)
+    optima = fourier.sweep(problem, [1, 2], starts=4, refine=1)
+    gaits = [FourierGait.from_dict(r["gait"]) for r in optima]
+    result = ceiling.optimise(problem, gaits)
+    assert result["return"] >= max(r["return"] for r in optima)
+    assert result["fourier_return"] == pytest.approx(max(r["return"] for r in optima), rel=1e-12)
+    assert 1 <= result["reached_best"] <= result["polished"] <= ceiling.POLISH
+    replay = problem.evaluate(np.asarray(result["actions"]))
+    assert replay["clipped"] == 0.0
+    assert replay["return"] == pytest.approx(result["return"], rel=1e-12)
+    labels = [w["label"] for w in result["warm_starts"]]
+    assert sum(label.startswith("box loop") for label in labels) == 2 * len(ceiling.LOOP_SPEEDS)
+
+
+def test_ceiling_parallel_solves_give_the_same_result():
+    problem = Problem("low", "energy", Settings(steps=60))
+    warm = [GaitPolicy(bfg()).actions(60)]
+    one = ceiling.optimise(problem, warm, jobs=1)
+    two = ceiling.optimise(problem, warm, jobs=2)
+    assert one["actions"] == two["actions"]
+
+
+# -- bad warm-start files ------------------------------------------------------------------------
+
+def _gait(joints: int) -> dict:
+    return {"type": "fourier", "c0": [0.0] * joints, "a": [[0.1]] * joints,
+            "b": [[0.0]] * joints, "omega": 1.0}
+
+
+BAD_FILES = {
+    "three-joints.json": (lambda p: p.write_text(json.dumps(_gait(3))), "3 joints"),
+    "nan-gait.json": (lambda p: p.write_text(json.dumps({**_gait(2), "omega": float("nan")})),
+                      "omega"),
+    "broken.json": (lambda p: p.write_text('{"actions": [[0, 0], '), "cannot read it"),
+    "ragged.json": (lambda p: p.write_text(json.dumps({"actions": [[0, 0], [0]]})),
+                    "cannot read it"),
+    "three-columns.npy": (lambda p: np.save(p, np.zeros((1000, 3))), "got 1000 x 3"),
+    "short.csv": (lambda p: np.savetxt(p, np.zeros((10, 2)), delimiter=","), "got 10 x 2"),
+    "nan.npy": (lambda p: np.save(p, np.where(np.eye(1000, 2) > 0, np.nan, 0.0)),
+                "NaN or infinite"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+@pytest.mark.parametrize("ceiling_flag", [[], ["--ceiling"]])
+def test_bad_warm_start_is_one_line_naming_the_file_and_exit_2(name, ceiling_flag, tmp_path,
+                                                               capsys):
+    write, message = BAD_FILES[name]
+    path = tmp_path / name
+    write(path)
+    out = tmp_path / "out"
+    code = main(["optimise", *ceiling_flag, "--warm-start", str(path), "--out", str(out),
+                 "--jobs", "1"])
+    assert code == 2
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in captured.err
+    assert str(path) in lines[0] and message in lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("gait, message", [
+    (_gait(3), "a gait of 3 joints"),
+    ({**_gait(2), "a": [[0.1], [0.1], [0.1]]}, "do not fit the 2 joints"),
+    ({**_gait(2), "omega": float("nan")}, "omega must be positive and finite"),
+])
+def test_bad_gait_file_for_evaluate_is_one_line_and_exit_2(gait, message, tmp_path, capsys):
+    path = tmp_path / "gait.json"
+    path.write_text(json.dumps(gait))
+    assert main(["evaluate", str(path)]) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and str(path) in lines[0] and message in lines[0]

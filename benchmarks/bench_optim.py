@@ -1,11 +1,11 @@
-"""Optimiser speed: one Fourier-3 problem (8 starts), all four problems, and the ceiling.
+"""Optimiser speed: one Fourier-3 problem, all four problems, and their ceilings, at the defaults.
 
 Run: ``.venv/bin/python benchmarks/bench_optim.py [--repeats R] [--jobs J] [--no-ceiling]
-[--study]``. Targets (issue 3), with the CLI's defaults (8 starts, one process per CPU):
+[--study]``. Targets, with the CLI's defaults (``STARTS`` starts and the global search of
+:mod:`swimbench.optim.fourier`; the ceiling from the Fourier-3 optimum and the box loops):
 
-* one problem, ``--harmonics 3``, 8 starts: <= 10 s median;
-* all four problems: <= 40 s;
-* the ceiling: <= 2 min per problem (warm-started from that problem's Fourier-3 optimum).
+* all four Fourier-3 problems and their four ceilings, ``--jobs 2``: <= 3 min wall (issue 9);
+* the ceiling: <= 2 min per problem.
 
 Times are wall-clock seconds of the public API calls, including building the NLP (the compiled
 per-step library is cached, and built once before timing), with the CPU seconds they used (this
@@ -25,6 +25,7 @@ import time
 
 from common import record
 from swimbench.optim import optimise_ceiling, optimise_fourier
+from swimbench.optim.fourier import STARTS
 from swimbench.optim.problem import Problem
 
 PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
@@ -74,7 +75,7 @@ def study(jobs: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3, help="repeats of the one-problem run")
+    parser.add_argument("--repeats", type=int, default=1, help="repeats of the one-problem run")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--no-ceiling", action="store_true")
     parser.add_argument("--study", action="store_true")
@@ -85,31 +86,41 @@ def main() -> None:
     rows, results = {}, {}
     one, loads, cpu = [], [], []
     for _ in range(args.repeats):
-        seconds, _, load, used = timed(lambda: optimise_fourier("low", "distance", 3, 8,
+        seconds, _, load, used = timed(lambda: optimise_fourier("low", "distance", 3, STARTS,
                                                                 jobs=args.jobs))
         one.append(seconds)
         loads.append(load)
         cpu.append(used)
-    rows["one problem (low, distance), h=3, 8 starts"] = summary(one, loads, cpu, "<= 10 s")
+    rows[f"one problem (low, distance), h=3, {STARTS} starts"] = summary(one, loads, cpu, "")
 
     total, loads, cpu = [], [], []
     for _ in range(max(1, args.repeats // 2)):
         seconds, four, load, used = timed(lambda: {
-            (s, t): optimise_fourier(s, t, 3, 8, jobs=args.jobs) for s, t in PROBLEMS})
+            (s, t): optimise_fourier(s, t, 3, STARTS, jobs=args.jobs) for s, t in PROBLEMS})
         results.update(four)
         total.append(seconds)
         loads.append(load)
         cpu.append(used)
-    rows["all four problems, h=3, 8 starts"] = summary(total, loads, cpu, "<= 40 s")
+    rows[f"all four problems, h=3, {STARTS} starts"] = summary(total, loads, cpu, "")
 
     if not args.no_ceiling:
+        ceilings = []
         for swimmer, task in PROBLEMS:
             seconds, ceiling, load, used = timed(lambda: optimise_ceiling(
-                swimmer, task, [results[swimmer, task]]))
+                swimmer, task, [results[swimmer, task]], jobs=args.jobs))
+            ceilings.append((seconds, used))
             rows[f"ceiling ({swimmer}, {task})"] = {
                 **summary([seconds], [load], [used], "<= 120 s"), "return": ceiling["return"],
                 "fourier_return": ceiling["fourier_return"],
+                "reached_best": ceiling["reached_best"], "polished": ceiling["polished"],
+                "warm_start": ceiling["warm_start"]["label"],
                 "iterations": ceiling["ipopt"]["iterations"], "status": ceiling["ipopt"]["status"]}
+        four = rows[f"all four problems, h=3, {STARTS} starts"]
+        rows["all four problems and their ceilings"] = {
+            **summary([four["samples_s"][-1] + sum(c[0] for c in ceilings)],
+                      [four["load_average"][-1]], [four["cpu_s"][-1] + sum(c[1] for c in ceilings)],
+                      "<= 180 s"),
+            "note": "the last run of the four Fourier-3 problems plus the four ceilings after it"}
     for (swimmer, task), r in results.items():
         rows[f"fourier-3 ({swimmer}, {task})"] = {
             "return": r["return"], "ratio_to_bfg": r["ratio_to_bfg"],
@@ -131,7 +142,7 @@ def main() -> None:
                      if "fourier_return" in row else ""))
         elif "ratio_to_bfg" in row:
             print(f"{name:48s} return {row['return']:.2f} ({row['ratio_to_bfg']:.3f} x BFG), "
-                  f"{row['reached_best']}/8+ reached best, spread {100 * row['spread']:.1f}%")
+                  f"{row['reached_best']} reached best, spread {100 * row['spread']:.1f}%")
     if args.study:
         for form, row in rows["study: formulation and Hessian"].items():
             print(f"study {row['formulation']:24s} total {row['total_s']:6.1f} s, "

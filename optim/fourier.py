@@ -33,15 +33,52 @@ The lifted exact form is used: for about the same time it reaches better optima.
 starts it ended at least as high as L-BFGS (on 4 of them 10-25 % higher); the eighth stopped at
 ``MAX_ITER``. Its Newton steps see the negative curvature that L-BFGS cannot.
 
-Multi-start: the problem has many local optima (the end of the episode cuts the last period at
-a phase that depends on omega, so the return ripples in omega with period about 2 pi / 40 s).
-``starts`` initial guesses are made from a seed (:func:`initial_guesses`): half are structured
-(BFG-like loops at several amplitudes, phase lags and amplitude ratios, squarer loops once
-N >= 3), half random (decaying random coefficients); each is started at its point nearest
-alpha0, fitted into the joint box and timed near the speed limit. Any warm start (e.g. the N - 1
-optimum, zero-padded) is added to them. The best replayed return is kept; measured here, the
-local optima of 8 starts spread over 20-80 % of the best return; with seed 0 the winner at N = 3
-was a random start in all four problems, and the best structured start ended 1-8 % below it.
+**The global search, chosen by measurement.** The problem has many local optima: the end of the
+episode cuts the last period at a phase that depends on omega, so the return ripples in omega
+with a period of about 2 pi / 40 s = 0.16 rad/s, and the loop's shape has its own basins. With
+the eight plain starts of the first version every problem's best came from one start of eight,
+and an independent solver found gaits 7-10 % better. The search (:func:`optimise`) is:
+
+1. **Starts** (:func:`initial_guesses`): structured BFG-like loops and random loops,
+   alternating, from ``seed``; the starts of a smaller count are the first of a larger one, so a
+   study over counts is nested. Warm starts (e.g. the N - 1 optimum, zero-padded: continuation
+   in N, :func:`sweep`) are added, as given and scanned.
+2. **Coarse scan in omega** (:class:`Scanner`): each start's shape is kept and its frequency
+   chosen on a grid of speeds (30-100 % of the speed limit, finer than the ripple) by the exact
+   objective; a few hundredths of a second per start. Measured on the same 32 starts (seed 0),
+   the scanned starts ended at 183.0 on the low-Re energy problem against 178.2 unscanned, with
+   more starts reaching the top basins; scanning eight phase shifts of each start as well cost
+   ten times as much and found no better optimum (103.7 against 104.2 on the high-Re energy
+   problem, 64 starts).
+3. **Full solves from every start.** Screening by a cheap solve was measured and rejected: a
+   10- or 25-iteration IPOPT solve costs about two thirds of a full one (most starts converge
+   in 30-80 iterations), and it ranks the starts badly: the starts that reached the best ranked
+   11th-32nd of 32 after 10 iterations and 19th-27th after 25 on the low-Re energy and high-Re
+   distance problems (Spearman 0.6-0.9 after 25 iterations, -0.1-0.6 after 10), so keeping the
+   best quarter would have lost the optimum in two of four problems. The scanned return does not
+   rank them either (Spearman about -0.2).
+4. **Copies of the best optima** (continuation in phase): the loops of the ``refine`` best
+   distinct optima, entered a quarter, a half and three quarters of a period later
+   (:func:`shift_phase`, translated to pass through alpha0), are solved from, in rounds while a
+   round improves the best. On the high-Re energy problem this lifted 101.3 to 103.0. Other
+   copies were measured and dropped: omega moved by +-1 or +-2 ripple periods ended below the
+   optimum they came from in 11 of 12 cases; the mirrored loop (alpha -> -alpha) and the
+   time-reversed loop with the joints swapped ended exactly at the optimum they came from.
+
+**Symmetries under the fixed initial shape.** The mirror image alpha -> -alpha is an exact
+symmetry of the dynamics (checked by rollout: the same world x, y and theta negated), and
+running a loop backwards reverses the net displacement of its periodic part. But the mirror maps
+alpha0 = (0.6, 0.32) to -alpha0, and time reversal swaps the episode's start and end, so with
+alpha(0) = alpha0 and theta(0) = 0 fixed neither maps the problem to itself (nor does swapping
+the joints: with this model's body frame it changes the motion, checked by rollout). They can
+only make further starts, whose loops are translated to pass through alpha0, and as such they
+were measured above.
+
+The default number of starts (``STARTS``) and what the search reaches are measured by
+``benchmarks/bench_optim_convergence.py`` (best against starts and seeds,
+``benchmarks/results/optim_convergence.json``; the README quotes it). The best replayed return
+over every solve and every start itself is kept, so the result is never below a warm start or a
+start.
 """
 
 from __future__ import annotations

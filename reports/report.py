@@ -517,6 +517,81 @@ def page_trajectories(res: Results, cells: list[Cell]):
 
 # ---------------------------------------------------------------------------------- page 6
 
+#: The convergence study of the reference optima (benchmarks/bench_optim_convergence.py), in the
+#: repository beside the package; absent from an installed copy, and then not shown.
+CONVERGENCE_STUDY = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / \
+    "optim_convergence.json"
+
+
+def optimisation_warnings(res: Results) -> list[str]:
+    """Why the optima in ``res`` may not be converged: Fourier optima from fewer starts than the
+    converged default (or from the search before it), ceilings without the box-loop warm starts.
+    Empty when every optimum was found with the converged settings."""
+    from swimbench.optim.fourier import STARTS
+
+    notes = []
+    for (swimmer, task, n), record in sorted(res.fourier.items()):
+        if record is None:
+            continue
+        starts = record.get("starts") or {}
+        if "search" not in starts:
+            notes.append(f"Fourier-{n} {swimmer} {task}: the plain multi-start search "
+                         f"({starts.get('generated', '?')} starts), before the converged one")
+        elif starts.get("generated", 0) < STARTS:
+            notes.append(f"Fourier-{n} {swimmer} {task}: {starts['generated']} starts, below the "
+                         f"converged default of {STARTS}")
+    for (swimmer, task), record in sorted(res.ceiling.items()):
+        if record is not None and "polished" not in record:
+            notes.append(f"ceiling {swimmer} {task}: without the box-loop warm starts")
+    return notes
+
+
+def convergence_lines(path: Path = CONVERGENCE_STUDY) -> list[str]:
+    """The convergence study as text lines: per problem, the best return at each number of
+    starts K (the best over the seeds run) with the spread over seeds ((best - worst) / best),
+    and the K at which doubling the starts and changing the seed both move it by <= 0.2 %."""
+    from swimbench.io import read_json
+
+    if not path.is_file():
+        return []
+    study = read_json(path)
+    problems = study.get("problems", {})
+    ks = sorted({int(k) for p in problems.values() for k in p["best"]})
+    lines = [f"{'':22s}" + "".join(f"{'K = ' + str(k):>20s}" for k in ks) + "   converged at"]
+    for name, p in problems.items():
+        row = f"{name:22s}"
+        for k in ks:
+            values = list(p["best"].get(str(k), {}).values())
+            if not values:
+                row += f"{'-':>20s}"
+                continue
+            spread = p["seed_spread"].get(str(k))
+            cell = f"{max(values):.2f}" + (f" ({100 * spread:.1f}%, {len(values)})"
+                                           if spread is not None else f" (1 seed)")
+            row += f"{cell:>20s}"
+        converged = p.get("converged_at")
+        lines.append(row + f"   {'K = ' + str(converged) if converged else 'not within 0.2 %'}")
+    return lines
+
+
+def _draw_optimisation_notes(fig, res: Results) -> None:
+    """The convergence study and, in red, the warnings of :func:`optimisation_warnings`, in the
+    bottom strip of the optimisation page."""
+    warnings = optimisation_warnings(res)
+    y = 0.205
+    if warnings:
+        text = "Optima NOT converged: " + "; ".join(warnings[:4]) + (
+            f"; and {len(warnings) - 4} more" if len(warnings) > 4 else "")
+        fig.text(0.06, y, textwrap.fill(text, 190), fontsize=6.5, color="tab:red", va="top")
+        y -= 0.035
+    lines = convergence_lines()
+    if lines:
+        fig.text(0.06, y, "Convergence of the reference optima (benchmarks/bench_optim_"
+                 "convergence.py): best return over seeds at K starts (spread over seeds, "
+                 "seeds run)", fontsize=6.5, va="top")
+        fig.text(0.06, y - 0.018, "\n".join(lines), fontsize=5.8, family="monospace", va="top")
+
+
 def page_optimisation(res: Results, cells: list[Cell]):
     import matplotlib
 
@@ -541,7 +616,7 @@ def page_optimisation(res: Results, cells: list[Cell]):
             for n, r in solved:
                 starts = (r.get("starts") or {}).get("returns") or []
                 ax.scatter([n] * len(starts), starts, s=8, color="0.6", zorder=2,
-                           label="random starts" if n == ns[0] else None)
+                           label="each solve" if n == ns[0] else None)
                 if ceiling:
                     ax.annotate(f"{100 * r['return'] / ceiling:.0f}%", (n, r["return"]),
                                 textcoords="offset points", xytext=(0, 6), ha="center",
@@ -589,9 +664,11 @@ def page_optimisation(res: Results, cells: list[Cell]):
             ax.set_ylabel(r"$\alpha_2$ (rad)", fontsize=7)
         ax.legend(fontsize=5, loc="upper left", ncol=2)
     fig.suptitle("Optimisation: return of the Fourier-N optimum against N (each N warm-started "
-                 "from N-1; grey: the random starts; labels: % of the free-form ceiling)",
+                 "from N-1; grey: each start's and copy's solve; labels: % of the free-form "
+                 "ceiling)",
                  fontsize=9.5)
-    fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.07, hspace=0.35, wspace=0.3)
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.27, hspace=0.35, wspace=0.3)
+    _draw_optimisation_notes(fig, res)
     return fig
 
 

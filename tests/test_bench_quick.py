@@ -108,6 +108,8 @@ def test_report_from_the_run(quick, tmp_path):
     for name, value in expected.items():
         if name != "ceiling":
             assert by_method[name]["mean"] == pytest.approx(value)
+    # the quick config's single start is below the converged default: the page says so
+    assert "NOT converged" in reader.pages[5].extract_text()
     verdict_text = reader.pages[7].extract_text()
     assert verdict_text.count("REPRODUCED") + verdict_text.count("CANNOT BE JUDGED") == 3
 

@@ -183,3 +183,38 @@ def test_bad_gait_file_for_evaluate_is_one_line_and_exit_2(gait, message, tmp_pa
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and str(path) in lines[0] and message in lines[0]
+
+
+# -- the report's optimisation page --------------------------------------------------------------
+
+def test_report_warns_when_optima_are_below_the_converged_settings(tmp_path):
+    from types import SimpleNamespace
+
+    from swimbench.reports.report import convergence_lines, optimisation_warnings
+
+    search = {"scan": True, "refine": 3}
+    res = SimpleNamespace(
+        fourier={("low", "distance", 3): {"starts": {"generated": fourier.STARTS,
+                                                     "search": search}},
+                 ("low", "energy", 3): {"starts": {"generated": 1, "search": search}},
+                 ("high", "energy", 3): {"starts": {"generated": 8}},
+                 ("high", "distance", 3): None},
+        ceiling={("low", "distance"): {"polished": 3}, ("low", "energy"): {"return": 1.0}})
+    notes = optimisation_warnings(res)
+    assert len(notes) == 3
+    assert any("low energy" in n and f"below the converged default of {fourier.STARTS}" in n
+               for n in notes)
+    assert any("high energy" in n and "plain multi-start" in n for n in notes)
+    assert any("ceiling low energy" in n for n in notes)
+    res.fourier = {k: v for k, v in res.fourier.items() if k[1] == "distance"}
+    res.ceiling = {("low", "distance"): {"polished": 3}}
+    assert optimisation_warnings(res) == []
+
+    study = tmp_path / "study.json"
+    study.write_text(json.dumps({"problems": {"fourier low distance": {
+        "best": {"8": {"0": 300.0, "1": 290.0}, "16": {"0": 300.0, "1": 300.0}},
+        "seed_spread": {"8": 10 / 300, "16": 0.0}, "converged_at": 16}}}))
+    lines = convergence_lines(study)
+    assert "K = 8" in lines[0] and "K = 16" in lines[0]
+    assert "300.00 (3.3%, 2)" in lines[1] and lines[1].endswith("K = 16")
+    assert convergence_lines(tmp_path / "absent.json") == []

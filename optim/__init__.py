@@ -1,11 +1,13 @@
 """swimbench.optim: the reference optima (DESIGN.md, "Reference optima").
 
 * :func:`optimise_fourier`: the Fourier-N optimal gait of one problem (swimmer x task), the best
-  of several IPOPT starts; its objective is the environment's own episode return.
+  of a global search over IPOPT starts (:mod:`swimbench.optim.fourier`); its objective is the
+  environment's own episode return.
 * :func:`sweep_harmonics`: Fourier optima for N = 1, 2, ..., each warm-started from the previous
   one, so the return never decreases with N.
 * :func:`optimise_ceiling`: the free-form optimal-control ceiling (all 2 x 1000 actions free),
-  warm-started from Fourier optima and any action sequence; never below its warm start.
+  warm-started from Fourier optima, any action sequence and bang-bang box loops; never below its
+  warm starts.
 * :func:`write_result`: the JSON and the figure of a result, atomically.
 * :func:`load_warm_start`: an action sequence or gait from a file.
 
@@ -21,13 +23,18 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     limit), ``ipopt`` (``status`` and ``iterations`` of the start that won, ``wall_time_s`` of
     all starts together, ``build_time_s``, ``formulation``), ``starts`` (``count``,
     ``reached_best``: solved starts within 1e-5 relative of the best, ``spread``: (best - worst) /
-    best over solved starts, ``returns`` per start, ``details`` per start), ``settings`` (alpha_max,
-    v_max, dt, steps, beta, alpha0, margin) and ``versions``.
+    best over solved starts, ``returns`` per solve, ``details`` per solve with its ``stage``:
+    "warm", "start" or "copy", its omega ``scan`` and, if its loop had to be shrunk into the
+    bounds, ``shrunk_by``; ``generated``, ``warm``, ``copies``, ``seed``, ``best_label`` and
+    ``search``: the options of the search and ``converged_starts``, the default the convergence
+    study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin) and
+    ``versions``.
 ``ceiling-{swimmer}-{task}.json``
     ``kind`` ("ceiling"), ``swimmer``, ``task``, ``actions`` (1000 x 2, rad/s: what the
     environment applies; replaying them gives ``return``), ``return``, ``distance_m``,
     ``penalty``, ``objective``, ``warm_start`` (the start that won: label and return),
-    ``warm_starts`` (all given), ``fourier_return`` (best Fourier warm start),
+    ``warm_starts`` (all given, and the box loops), ``reached_best`` (polished solves within
+    1e-5 of the best) of ``polished``, ``fourier_return`` (best Fourier warm start),
     ``ratio_fourier_to_ceiling``, ``bfg_return``, ``ratio_to_bfg``, ``active_constraints``,
     ``ipopt`` (with each solve), ``settings``, ``versions``.
 

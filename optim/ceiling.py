@@ -23,9 +23,17 @@ and all) and its return compared with its warm start's; if IPOPT ends lower, or 
 start's own action sequence is kept. So the ceiling is at least the best warm start, in
 particular at least the Fourier optimum it started from.
 
-Every warm start given is solved from, best first: the local optimum reached depends on it (from
-the Fourier-1 to -5 optima of the low-Re distance problem: 429.5, 422.2, 422.2, 422.2, 422.2), and
-from good starts each solve takes seconds.
+**Warm starts: every candidate there is, screened.** The local optimum reached depends on the
+warm start (from the Fourier-1 to -5 optima of the low-Re distance problem: 429.5, 422.2, 422.2,
+422.2, 422.2), so the ceiling is solved from all of them: the Fourier optima given (the CLI and
+the experiment runner pass every N found), any action sequence given (a trained policy's
+``actions.json``), and the bang-bang loops round the joint box (:func:`box_loops`: corner to
+corner at 100, 80, 60 and 40 % of the speed limit, both directions), which are what the ceiling
+looks like. Poor warm starts can take IPOPT thousands of iterations to a poor optimum, so each
+warm start first gets a screening solve of ``SCREEN_ITER`` iterations, and only the ``POLISH``
+best screened (by the replayed return of where the screening stopped) are solved on to
+convergence, from that point. The record says how many of the polished solves reached the best
+(``reached_best`` of ``polished``, within ``REACHED_TOL``).
 """
 
 from __future__ import annotations

@@ -534,8 +534,8 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     :param log: optional callable taking one line of progress per start.
     :param scan: time each start on the coarse grid of :class:`Scanner` first (``False``: solve
         the starts as generated, the search before the convergence study).
-    :param refine: phase-shifted copies of this many of the best distinct optima are solved
-        from, in rounds while they improve the best (0: none).
+    :param refine: phase-shifted copies of this many of the best distinct optima (at most
+        ``starts``) are solved from, in rounds while they improve the best (0: none).
     :param memo: a dict that keeps every solve, keyed by the problem, N, the options and the
         start; a later call with the same dict reuses them (the convergence study's nested
         start counts). The result is the same with or without it.
@@ -578,7 +578,7 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
         if entry["stage"] == "start" and "scan" in entry and entry["scan"]["return"] > search.best():
             search.keep(f"{entry['label']} (scanned, unsolved) kept", entry["w0"])
 
-    copied = set()
+    copied, refine = set(), min(refine, starts)  # one start has one optimum to copy
     for _ in range(REFINE_ROUNDS if refine else 0):
         before = search.best()
         fresh = [(v, w) for v, w in search.distinct_optima(refine) if round(v, 6) not in copied]

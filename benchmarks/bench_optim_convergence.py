@@ -133,8 +133,11 @@ def summarise(command: str) -> dict:
                 "converged_at": converged,
                 "reached_best": {str(c["starts"]) + f" s{c['seed']}": c["reached_best"]
                                  for c in mine}}
+    commands = read_json(SUMMARY).get("commands", []) if SUMMARY.is_file() else []
+    commands = [c for c in commands if c != command] + [command]  # every run that made cells
     return write_json(SUMMARY, {
-        "benchmark": "optim_convergence", "command": command, "tolerance": TOLERANCE,
+        "benchmark": "optim_convergence", "command": command, "commands": commands,
+        "tolerance": TOLERANCE,
         "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
         "cells_finished": len(cells), "problems": problems, "versions": versions(),
         "when": time.strftime("%Y-%m-%d %H:%M:%S")})
@@ -148,13 +151,16 @@ def main() -> None:
     parser.add_argument("--ceiling-starts", type=int, nargs="*", default=None,
                         help="start counts whose Fourier optima warm-start a ceiling cell "
                              "(default: all of --starts)")
+    parser.add_argument("--ceiling-seeds", type=int, default=None,
+                        help="ceiling cells only for the first this many seeds (default: all)")
     parser.add_argument("--problems", nargs="*", default=None, metavar="SWIMMER:TASK")
     args = parser.parse_args()
     command = "python benchmarks/bench_optim_convergence.py " + " ".join(
         [f"--jobs {args.jobs}", f"--seeds {args.seeds}",
          "--starts " + " ".join(map(str, args.starts))]
         + (["--ceiling-starts " + " ".join(map(str, args.ceiling_starts))]
-           if args.ceiling_starts is not None else []))
+           if args.ceiling_starts is not None else [])
+        + ([f"--ceiling-seeds {args.ceiling_seeds}"] if args.ceiling_seeds is not None else []))
     problems = PROBLEMS if not args.problems else [tuple(p.split(":")) for p in args.problems]
     ceiling_starts = args.starts if args.ceiling_starts is None else args.ceiling_starts
     CELLS.mkdir(parents=True, exist_ok=True)
@@ -171,7 +177,8 @@ def main() -> None:
                     print(f"fourier {swimmer:4s} {task:8s} seed {seed} K {starts:3d}: "
                           f"{cell['return']:.4f} ({cell['reached_best']}/{cell['solves']} "
                           f"reached, {cell['seconds_with_memo']:.0f} s)", flush=True)
-                if starts not in ceiling_starts:
+                if starts not in ceiling_starts or (args.ceiling_seeds is not None
+                                                    and seed >= args.ceiling_seeds):
                     continue
                 path = cell_path("ceiling", swimmer, task, seed, starts)
                 if not path.is_file():

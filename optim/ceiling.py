@@ -30,9 +30,12 @@ the experiment runner pass every N found), any action sequence given (a trained 
 ``actions.json``), and the bang-bang loops round the joint box (:func:`box_loops`: corner to
 corner at 100, 80, 60 and 40 % of the speed limit, both directions), which are what the ceiling
 looks like. Poor warm starts can take IPOPT thousands of iterations to a poor optimum, so each
-warm start first gets a screening solve of ``SCREEN_ITER`` iterations, and only the ``POLISH``
+box loop first gets a screening solve of ``SCREEN_ITER`` iterations, and only the ``POLISH``
 best screened (by the replayed return of where the screening stopped) are solved on to
-convergence, from that point. The record says how many of the polished solves reached the best
+convergence, from that point. The warm starts given are always solved to convergence: screening
+them was measured to lose the best (low-Re energy: from the Fourier-3 optimum and the loops
+screened together, 229.3, the loops having screened higher; the Fourier-3 optimum solved through
+reaches more). The record says how many of the polished solves reached the best
 (``reached_best`` of ``polished``, within ``REACHED_TOL``).
 """
 
@@ -149,17 +152,21 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     :param ipopt: extra IPOPT options (a ``max_iter`` here limits the full solves).
     :param log: optional callable taking one line of progress per solve.
     :param loops: add the bang-bang :func:`box_loops` to the warm starts.
-    :param screen_iter: iterations of every warm start's screening solve (0: no screening, every
-        warm start solved to convergence).
-    :param polish: screened warm starts solved on to convergence, best screened first.
+    :param screen_iter: iterations of each box loop's screening solve (0: no screening, every
+        warm start solved to convergence). The warm starts given are never screened.
+    :param polish: screened box loops solved on to convergence, best screened first.
     :param jobs: processes to solve in (forked; the result does not depend on it).
     :return: the result record (the keys of ``ceiling-*.json``, see :mod:`swimbench.optim`).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
-    given = list(warm_starts) + (box_loops(problem) if loops else [])
+    warm_starts = list(warm_starts)
+    given = warm_starts + (box_loops(problem) if loops else [])
+    n_given = len(warm_starts)
     starts = _warm_starts(problem, given)
     if not starts:
         raise ValueError("the ceiling needs at least one warm start")
+    for i, w in enumerate(starts):
+        w["screened"] = i >= n_given  # the box loops; the warm starts given are always polished
     fourier = [w for w in starts if w["kind"] == "fourier"]
     best_fourier = max(fourier, key=lambda w: w["return"]) if fourier else None
     starts = sorted(starts, key=lambda w: -w["return"])
@@ -168,7 +175,8 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     options = {**IPOPT_OPTIONS, "max_iter": MAX_ITER, **(ipopt or {})}
     solvers = {"full": ca.nlpsol("ceiling", "ipopt", tr.nlp, {
         "print_time": False, **tr.derivatives, "ipopt": options})}
-    screening = bool(screen_iter) and len(starts) > polish
+    loops_at = [i for i, w in enumerate(starts) if w["screened"]]
+    screening = bool(screen_iter) and len(loops_at) > polish
     if screening:
         solvers["screen"] = ca.nlpsol("ceiling_screen", "ipopt", tr.nlp, {
             "print_time": False, **tr.derivatives,
@@ -178,11 +186,12 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     screens = [None] * len(starts)
     chosen = list(range(len(starts)))
     if screening:
-        results = _solve_all(solvers, lbx, ubx, [("screen", x) for x in x0], jobs)
-        for i, (x, stats) in enumerate(results):
+        results = _solve_all(solvers, lbx, ubx, [("screen", x0[i]) for i in loops_at], jobs)
+        for i, (x, stats) in zip(loops_at, results):
             screens[i] = {**stats, "return": problem.evaluate(tr.actions(x))["return"], "x": x}
-        chosen = sorted(chosen, key=lambda i: -screens[i]["return"])[:polish]
-    tasks = [("full", screens[i]["x"] if screening else x0[i]) for i in chosen]
+        best_loops = sorted(loops_at, key=lambda i: -screens[i]["return"])[:polish]
+        chosen = [i for i in chosen if not starts[i]["screened"] or i in best_loops]
+    tasks = [("full", screens[i]["x"] if screens[i] is not None else x0[i]) for i in chosen]
     finals = dict(zip(chosen, _solve_all(solvers, lbx, ubx, tasks, jobs)))
 
     candidates, solves = [], []

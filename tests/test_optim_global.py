@@ -116,7 +116,7 @@ def test_ceiling_is_never_below_any_fourier_optimum_of_its_problem():
     result = ceiling.optimise(problem, gaits)
     assert result["return"] >= max(r["return"] for r in optima)
     assert result["fourier_return"] == pytest.approx(max(r["return"] for r in optima), rel=1e-12)
-    assert 1 <= result["reached_best"] <= result["polished"] <= ceiling.POLISH
+    assert 1 <= result["reached_best"] <= result["polished"] <= ceiling.POLISH + len(gaits)
     replay = problem.evaluate(np.asarray(result["actions"]))
     assert replay["clipped"] == 0.0
     assert replay["return"] == pytest.approx(result["return"], rel=1e-12)

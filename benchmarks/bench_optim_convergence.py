@@ -15,7 +15,8 @@ Cells:
   starts of 2K (:func:`swimbench.optim.fourier.initial_guesses`), so one memo of solves serves
   every K of a seed; the result is the same as a fresh call's.
 * ``ceiling-{swimmer}-{task}-s{seed}-k{K}``: :func:`swimbench.optim.optimise_ceiling` warm-started
-  from that cell's Fourier-3 optimum (and the box loops, as by default).
+  from that cell's Fourier-3 result (its best and next best distinct optima) and the box loops,
+  as by default.
 
 The summary gives, per problem: the best per (K, seed), the relative change when K doubles (per
 seed, and its largest over seeds), the relative spread over seeds at each K ((max - min) / max),
@@ -76,13 +77,15 @@ def run_fourier(swimmer, task, seed, starts, jobs, memo) -> dict:
             "seconds_with_memo": time.perf_counter() - began, "load_average": load}
 
 
-def run_ceiling(swimmer, task, seed, starts, jobs) -> dict:
-    from swimbench.gaits import FourierGait
-    from swimbench.optim import optimise_ceiling
+def run_ceiling(swimmer, task, seed, starts, jobs, memo) -> dict:
+    from swimbench.optim import optimise_ceiling, optimise_fourier
 
     fourier = read_json(cell_path("fourier", swimmer, task, seed, starts))
+    record = optimise_fourier(swimmer, task, 3, starts, seed, memo=memo)  # from the memo
+    if record["return"] != fourier["return"]:
+        raise RuntimeError(f"the memo gave {record['return']}, the cell {fourier['return']}")
     load, began = os.getloadavg()[0], time.perf_counter()
-    result = optimise_ceiling(swimmer, task, [FourierGait.from_dict(fourier["gait"])], jobs=jobs)
+    result = optimise_ceiling(swimmer, task, [record], jobs=jobs)
     return {"kind": "ceiling", "swimmer": swimmer, "task": task, "seed": seed, "starts": starts,
             "return": result["return"], "fourier_return": fourier["return"],
             "warm_start": result["warm_start"]["label"], "reached_best": result["reached_best"],
@@ -182,7 +185,8 @@ def main() -> None:
                     continue
                 path = cell_path("ceiling", swimmer, task, seed, starts)
                 if not path.is_file():
-                    cell = run_ceiling(swimmer, task, seed, starts, args.jobs)
+                    memo = Memo(CELLS / ".cache" / f"{swimmer}-{task}-s{seed}.pickle")
+                    cell = run_ceiling(swimmer, task, seed, starts, args.jobs, memo)
                     write_json(path, {**cell, "versions": versions()})
                     summarise(command)
                     print(f"ceiling {swimmer:4s} {task:8s} seed {seed} K {starts:3d}: "

@@ -114,7 +114,9 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     """The free-form ceiling of one problem.
 
     :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
-        gait, a ceiling or ``actions.json`` record its actions), and (1000, 2) action arrays
+        best gait and its next best distinct local optima,
+        :func:`swimbench.optim.ceiling.fourier_warm_starts`; a ceiling or ``actions.json``
+        record its actions), and (1000, 2) action arrays
         (rad/s), each optionally as a ``(label, item)`` pair. Without any, the
         Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used. The
         bang-bang box loops (:func:`swimbench.optim.ceiling.box_loops`) are added to them.
@@ -126,10 +128,19 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     """
     from swimbench.optim.ceiling import optimise
 
+    from swimbench.optim.ceiling import fourier_warm_starts
+
     problem = _problem(swimmer, task, alpha_max, v_max)
-    warm = [w if not isinstance(w, dict) else
-            (f"{w.get('kind', 'record')} actions", np.asarray(w["actions"])) if "actions" in w
-            else FourierGait.from_dict(w) for w in warm_starts]
+    warm = []
+    for w in warm_starts:
+        if not isinstance(w, dict):
+            warm.append(w)
+        elif "actions" in w:
+            warm.append((f"{w.get('kind', 'record')} actions", np.asarray(w["actions"])))
+        elif w.get("kind") == "fourier" and "return" in w:
+            warm += fourier_warm_starts(w)       # its best and next best distinct optima
+        else:
+            warm.append(FourierGait.from_dict(w))
     if not warm:
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,

@@ -25,18 +25,17 @@ particular at least the Fourier optimum it started from.
 
 **Warm starts: every candidate there is, screened.** The local optimum reached depends on the
 warm start (from the Fourier-1 to -5 optima of the low-Re distance problem: 429.5, 422.2, 422.2,
-422.2, 422.2), so the ceiling is solved from all of them: the Fourier optima given (the CLI and
-the experiment runner pass every N found), any action sequence given (a trained policy's
+422.2, 422.2), so the ceiling is solved from all of them: the Fourier optima given (the CLI
+passes every N found, and of each Fourier result also its next best distinct local optima,
+:func:`fourier_warm_starts`), any action sequence given (a trained policy's
 ``actions.json``), and the bang-bang loops round the joint box (:func:`box_loops`: corner to
 corner at 100, 80, 60 and 40 % of the speed limit, both directions), which are what the ceiling
 looks like. Poor warm starts can take IPOPT thousands of iterations to a poor optimum, so each
 box loop first gets a screening solve of ``SCREEN_ITER`` iterations, and only the ``POLISH``
 best screened (by the replayed return of where the screening stopped) are solved on to
-convergence, from that point. The warm starts given are always solved to convergence: screening
-them was measured to lose the best (low-Re energy: from the Fourier-3 optimum and the loops
-screened together, 229.3, the loops having screened higher; the Fourier-3 optimum solved through
-reaches more). The record says how many of the polished solves reached the best
-(``reached_best`` of ``polished``, within ``REACHED_TOL``).
+convergence, from that point. The warm starts given are few and good (from them a solve takes
+seconds), so they are always solved to convergence. The record says how many of the polished
+solves reached the best (``reached_best`` of ``polished``, within ``REACHED_TOL``).
 """
 
 from __future__ import annotations
@@ -64,6 +63,32 @@ REACHED_TOL = 1e-5
 #: in both directions), their corners at this fraction of the joint limit.
 LOOP_SPEEDS = (1.0, 0.8, 0.6, 0.4)
 LOOP_EXTENT = 0.99
+
+
+#: Distinct local optima of a Fourier result used as warm starts, its best first: a worse Fourier
+#: optimum can lead to a better ceiling (low-Re energy, Fourier-3: from the optima 183.0, 178.2
+#: and 168.9 the ceiling reached 229.3, from the fourth, 167.8, 234.3).
+FOURIER_OPTIMA = 4
+
+
+def fourier_warm_starts(record: dict, count: int = FOURIER_OPTIMA) -> list[tuple[str, FourierGait]]:
+    """The ``count`` best distinct local optima (returns more than 1e-4 apart) of a Fourier result
+    record (:func:`swimbench.optim.optimise_fourier`), as labelled gaits, its best first; a
+    record without per-start details gives its best gait only."""
+    best = FourierGait.from_dict(record["gait"])
+    n = record.get("harmonics", best.harmonics)
+    out, values = [(f"fourier optimum h{n} ({record['return']:.4f})", best)], [record["return"]]
+    solved = sorted((d for d in (record.get("starts") or {}).get("details", [])
+                     if d.get("success") and d.get("gait") is not None),
+                    key=lambda d: -d["return"])
+    for d in solved:
+        if len(out) >= count:
+            break
+        if all(abs(d["return"] - v) > 1e-4 * abs(v) for v in values):
+            out.append((f"fourier local optimum h{n} ({d['return']:.4f})",
+                        FourierGait.from_dict(d["gait"])))
+            values.append(d["return"])
+    return out
 
 
 def box_loops(problem: Problem) -> list[tuple[str, np.ndarray]]:

@@ -120,6 +120,7 @@ def print_table(rows: list[list[str]], ceiling: bool) -> None:
 def cmd_optimise(args) -> int:
     from swimbench.gaits import FourierGait
     from swimbench.optim import load_warm_start, write_result
+    from swimbench.optim.ceiling import fourier_warm_starts
     from swimbench.optim.ceiling import optimise as optimise_ceiling
     from swimbench.optim.fourier import optimise as optimise_fourier
     from swimbench.optim.problem import OptimisationError, Problem, Settings
@@ -162,11 +163,11 @@ def cmd_optimise(args) -> int:
                 if not args.ceiling:
                     fourier_sweep(problem, extra)
                     continue
-                found = _fourier_on_disk(out, swimmer, task, settings)
-                gaits = [g for _, g in found] or [FourierGait.from_dict(r["gait"])
-                                                  for r in fourier_sweep(problem, None)]
+                records = [r for r, _ in _fourier_on_disk(out, swimmer, task, settings)] or \
+                    fourier_sweep(problem, None)
+                gaits = [g for r in records for g in fourier_warm_starts(r)]
                 start = time.perf_counter()
-                print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier gait(s), the box "
+                print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier optima, the box "
                       f"loops" + (" and --warm-start" if extra is not None else "") + " ...",
                       flush=True)
                 warm = gaits + ([(f"--warm-start {args.warm_start}", extra)]

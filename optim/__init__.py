@@ -114,8 +114,8 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     """The free-form ceiling of one problem.
 
     :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
-        best gait and its next best distinct local optima,
-        :func:`swimbench.optim.ceiling.fourier_warm_starts`; a ceiling or ``actions.json``
+        best distinct local optima, solved through, and its lesser ones, screened:
+        :func:`swimbench.optim.ceiling.split_fourier`; a ceiling or ``actions.json``
         record its actions), and (1000, 2) action arrays
         (rad/s), each optionally as a ``(label, item)`` pair. Without any, the
         Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used. The
@@ -128,19 +128,22 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     """
     from swimbench.optim.ceiling import optimise
 
-    from swimbench.optim.ceiling import fourier_warm_starts
+    from swimbench.optim.ceiling import split_fourier
 
     problem = _problem(swimmer, task, alpha_max, v_max)
-    warm = []
+    warm, records = [], []
     for w in warm_starts:
         if not isinstance(w, dict):
             warm.append(w)
         elif "actions" in w:
             warm.append((f"{w.get('kind', 'record')} actions", np.asarray(w["actions"])))
         elif w.get("kind") == "fourier" and "return" in w:
-            warm += fourier_warm_starts(w)       # its best and next best distinct optima
+            records.append(w)                    # its distinct optima: split_fourier
         else:
             warm.append(FourierGait.from_dict(w))
+    through, screened = split_fourier(records)
+    warm += through
+    search = {"screened": screened, **search}
     if not warm:
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,

@@ -31,7 +31,9 @@ passes every N found, and of each Fourier result also its next best distinct loc
 ``actions.json``), and the bang-bang loops round the joint box (:func:`box_loops`: corner to
 corner at 100, 80, 60 and 40 % of the speed limit, both directions), which are what the ceiling
 looks like. Poor warm starts can take IPOPT thousands of iterations to a poor optimum, so each
-box loop first gets a screening solve of ``SCREEN_ITER`` iterations, and only the ``POLISH``
+box loop (and every lesser distinct local optimum of a Fourier result beyond its best
+``FOURIER_OPTIMA``) first gets a screening solve of ``SCREEN_ITER`` iterations, and only the
+``POLISH``
 best screened (by the replayed return of where the screening stopped) are solved on to
 convergence, from that point. The warm starts given are few and good (from them a solve takes
 seconds), so they are always solved to convergence. The record says how many of the polished
@@ -71,10 +73,11 @@ LOOP_EXTENT = 0.99
 FOURIER_OPTIMA = 4
 
 
-def fourier_warm_starts(record: dict, count: int = FOURIER_OPTIMA) -> list[tuple[str, FourierGait]]:
-    """The ``count`` best distinct local optima (returns more than 1e-4 apart) of a Fourier result
-    record (:func:`swimbench.optim.optimise_fourier`), as labelled gaits, its best first; a
-    record without per-start details gives its best gait only."""
+def fourier_warm_starts(record: dict, count: int | None = FOURIER_OPTIMA
+                        ) -> list[tuple[str, FourierGait]]:
+    """The ``count`` (``None``: all) best distinct local optima (returns more than 1e-4 apart) of
+    a Fourier result record (:func:`swimbench.optim.optimise_fourier`), as labelled gaits, its
+    best first; a record without per-start details gives its best gait only."""
     best = FourierGait.from_dict(record["gait"])
     n = record.get("harmonics", best.harmonics)
     out, values = [(f"fourier optimum h{n} ({record['return']:.4f})", best)], [record["return"]]
@@ -82,7 +85,7 @@ def fourier_warm_starts(record: dict, count: int = FOURIER_OPTIMA) -> list[tuple
                      if d.get("success") and d.get("gait") is not None),
                     key=lambda d: -d["return"])
     for d in solved:
-        if len(out) >= count:
+        if count is not None and len(out) >= count:
             break
         if all(abs(d["return"] - v) > 1e-4 * abs(v) for v in values):
             out.append((f"fourier local optimum h{n} ({d['return']:.4f})",
@@ -165,9 +168,20 @@ def _solve_all(solvers, lbx, ubx, tasks: list, jobs: int) -> list:
         _WORKER = None
 
 
+def split_fourier(records) -> tuple[list, list]:
+    """Warm starts from Fourier result records: (the ``FOURIER_OPTIMA`` best distinct optima of
+    each, to be solved through; all their other distinct local optima, to be screened)."""
+    given, screened = [], []
+    for record in records:
+        every = fourier_warm_starts(record, None)
+        given += every[:FOURIER_OPTIMA]
+        screened += every[FOURIER_OPTIMA:]
+    return given, screened
+
+
 def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=None,
              loops: bool = True, screen_iter: int = SCREEN_ITER, polish: int = POLISH,
-             jobs: int = 1) -> dict:
+             jobs: int = 1, screened=()) -> dict:
     """The ceiling of one problem from the given warm starts and the box loops.
 
     :param problem: the :class:`swimbench.optim.problem.Problem`.
@@ -177,6 +191,9 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     :param ipopt: extra IPOPT options (a ``max_iter`` here limits the full solves).
     :param log: optional callable taking one line of progress per solve.
     :param loops: add the bang-bang :func:`box_loops` to the warm starts.
+    :param screened: further warm starts (as ``warm_starts``) that are screened with the box
+        loops rather than solved through (e.g. the lesser Fourier optima of
+        :func:`split_fourier`).
     :param screen_iter: iterations of each box loop's screening solve (0: no screening, every
         warm start solved to convergence). The warm starts given are never screened.
     :param polish: screened box loops solved on to convergence, best screened first.
@@ -185,13 +202,13 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
     warm_starts = list(warm_starts)
-    given = warm_starts + (box_loops(problem) if loops else [])
+    given = warm_starts + list(screened) + (box_loops(problem) if loops else [])
     n_given = len(warm_starts)
     starts = _warm_starts(problem, given)
     if not starts:
         raise ValueError("the ceiling needs at least one warm start")
     for i, w in enumerate(starts):
-        w["screened"] = i >= n_given  # the box loops; the warm starts given are always polished
+        w["screened"] = i >= n_given  # the box loops and ``screened``; the others are polished
     fourier = [w for w in starts if w["kind"] == "fourier"]
     best_fourier = max(fourier, key=lambda w: w["return"]) if fourier else None
     starts = sorted(starts, key=lambda w: -w["return"])

@@ -120,7 +120,7 @@ def print_table(rows: list[list[str]], ceiling: bool) -> None:
 def cmd_optimise(args) -> int:
     from swimbench.gaits import FourierGait
     from swimbench.optim import load_warm_start, write_result
-    from swimbench.optim.ceiling import fourier_warm_starts
+    from swimbench.optim.ceiling import split_fourier
     from swimbench.optim.ceiling import optimise as optimise_ceiling
     from swimbench.optim.fourier import optimise as optimise_fourier
     from swimbench.optim.problem import OptimisationError, Problem, Settings
@@ -165,14 +165,15 @@ def cmd_optimise(args) -> int:
                     continue
                 records = [r for r, _ in _fourier_on_disk(out, swimmer, task, settings)] or \
                     fourier_sweep(problem, None)
-                gaits = [g for r in records for g in fourier_warm_starts(r)]
+                gaits, screened = split_fourier(records)
                 start = time.perf_counter()
                 print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier optima, the box "
                       f"loops" + (" and --warm-start" if extra is not None else "") + " ...",
                       flush=True)
                 warm = gaits + ([(f"--warm-start {args.warm_start}", extra)]
                                 if extra is not None else [])
-                result = optimise_ceiling(problem, warm, ipopt=ipopt, log=log, jobs=args.jobs)
+                result = optimise_ceiling(problem, warm, ipopt=ipopt, log=log, jobs=args.jobs,
+                                          screened=screened)
                 written.append(write_result(result, out))
                 rows.append(_row(result, time.perf_counter() - start))
             except OptimisationError as err:

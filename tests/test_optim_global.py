@@ -218,3 +218,17 @@ def test_report_warns_when_optima_are_below_the_converged_settings(tmp_path):
     assert "K = 8" in lines[0] and "K = 16" in lines[0]
     assert "300.00 (3.3%, 2)" in lines[1] and lines[1].endswith("K = 16")
     assert convergence_lines(tmp_path / "absent.json") == []
+
+
+def test_a_fourier_record_gives_its_distinct_local_optima_as_ceiling_warm_starts():
+    problem = Problem("low", "energy", SHORT)
+    record = fourier.optimise(problem, 2, starts=6, refine=0)
+    warm = ceiling.fourier_warm_starts(record, count=3)
+    assert warm[0][1].to_dict()["c0"] == record["gait"]["c0"]
+    values = [fourier.replay(problem, g)["return"] for _, g in warm]
+    assert values[0] == pytest.approx(record["return"], rel=1e-12)
+    assert all(abs(a - b) > 1e-4 * abs(b) for i, a in enumerate(values) for b in values[:i])
+    assert values == sorted(values, reverse=True)
+    result = ceiling.optimise(problem, warm, loops=False)
+    assert result["return"] >= max(values)
+    assert len(result["ipopt"]["solves"]) == len(warm)

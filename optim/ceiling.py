@@ -24,20 +24,21 @@ start's own action sequence is kept. So the ceiling is at least the best warm st
 particular at least the Fourier optimum it started from.
 
 **Warm starts: every candidate there is, screened.** The local optimum reached depends on the
-warm start (from the Fourier-1 to -5 optima of the low-Re distance problem: 429.5, 422.2, 422.2,
-422.2, 422.2), so the ceiling is solved from all of them: the Fourier optima given (the CLI
-passes every N found, and of each Fourier result also its next best distinct local optima,
-:func:`fourier_warm_starts`), any action sequence given (a trained policy's
+warm start, and not monotonically on how good the warm start is (low-Re distance, from the
+Fourier-1 to -5 optima: 429.5, 422.2, 422.2, 422.2, 422.2; low-Re energy, from the four best
+distinct Fourier-3 optima 183.0, 178.2, 168.9, 167.8: 229.3, 229.3, 229.3, 234.3), so the ceiling
+is solved from all of them: the Fourier results given (the CLI passes every N found; of each,
+its ``FOURIER_OPTIMA`` best distinct local optima are solved through and the lesser ones
+screened, :func:`split_fourier`), any action sequence given (a trained policy's
 ``actions.json``), and the bang-bang loops round the joint box (:func:`box_loops`: corner to
 corner at 100, 80, 60 and 40 % of the speed limit, both directions), which are what the ceiling
-looks like. Poor warm starts can take IPOPT thousands of iterations to a poor optimum, so each
-box loop (and every lesser distinct local optimum of a Fourier result beyond its best
-``FOURIER_OPTIMA``) first gets a screening solve of ``SCREEN_ITER`` iterations, and only the
-``POLISH``
-best screened (by the replayed return of where the screening stopped) are solved on to
-convergence, from that point. The warm starts given are few and good (from them a solve takes
-seconds), so they are always solved to convergence. The record says how many of the polished
-solves reached the best (``reached_best`` of ``polished``, within ``REACHED_TOL``).
+looks like. Poor warm starts can take IPOPT thousands of iterations to a poor optimum, so the
+box loops and the lesser Fourier optima first get a screening solve of ``SCREEN_ITER``
+iterations, and only the ``POLISH`` best screened (by the replayed return of where the
+screening stopped) are solved on to convergence, from that point; the warm starts given are few
+and good (a solve from one takes seconds) and are always solved to convergence. The record says
+how many of the full solves reached the best (``reached_best`` of ``polished``, within
+``REACHED_TOL``).
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ Cells:
 
 The summary gives, per problem: the best per (K, seed), the relative change when K doubles (per
 seed, and its largest over seeds), the relative spread over seeds at each K ((max - min) / max),
-and the smallest K at which both stay within ``TOLERANCE`` (0.2 %).
+and the smallest K from which on (at every K measured with 2K beside it, over the seeds run)
+both stay within ``TOLERANCE`` (0.2 %).
 """
 
 from __future__ import annotations
@@ -116,15 +117,18 @@ def summarise(command: str) -> dict:
                                        for s in common}
             seeds_spread = {k: (max(v.values()) - min(v.values())) / abs(max(v.values()))
                             for k, v in best.items() if len(v) > 1}
-            converged = None
-            for k in ks:
-                move = doubling.get(k)
-                if move is None or k not in seeds_spread:
-                    continue
-                if max(abs(m) for m in move.values()) <= TOLERANCE and \
-                        seeds_spread[k] <= TOLERANCE:
-                    converged = k
-                    break
+            # the smallest measured K from which on doubling and the seed move the best <= 0.2 %
+            measured = [k for k in ks if k in doubling and k in seeds_spread]
+
+            def within(k):
+                return max(abs(m) for m in doubling[k].values()) <= TOLERANCE and \
+                    seeds_spread[k] <= TOLERANCE and seeds_spread.get(2 * k, 0.0) <= TOLERANCE
+
+            converged = next((k for i, k in enumerate(measured)
+                              if all(within(j) for j in measured[i:])), None)
+            status = ("not measured (needs K and 2K over several seeds)" if not measured else
+                      f"K = {converged}" if converged is not None else
+                      f"not within 0.2 % up to K = {2 * measured[-1]}")
             problems[f"{kind} {swimmer} {task}"] = {
                 "best": {str(k): {str(s): v for s, v in sorted(best[k].items())} for k in ks},
                 "max_over_all": max(max(v.values()) for v in best.values()),
@@ -133,7 +137,8 @@ def summarise(command: str) -> dict:
                 "doubling_change_max": {str(k): max(abs(m) for m in d.values())
                                         for k, d in doubling.items()},
                 "seed_spread": {str(k): v for k, v in seeds_spread.items()},
-                "converged_at": converged,
+                "converged_at": converged, "status": status,
+                "seeds": {str(k): len(v) for k, v in best.items()},
                 "reached_best": {str(c["starts"]) + f" s{c['seed']}": c["reached_best"]
                                  for c in mine}}
     commands = read_json(SUMMARY).get("commands", []) if SUMMARY.is_file() else []

@@ -570,7 +570,8 @@ def convergence_lines(path: Path = CONVERGENCE_STUDY) -> list[str]:
                                            if spread is not None else f" (1 seed)")
             row += f"{cell:>20s}"
         converged = p.get("converged_at")
-        lines.append(row + f"   {'K = ' + str(converged) if converged else 'not within 0.2 %'}")
+        lines.append(row + "   " + p.get("status", f"K = {converged}" if converged else
+                                       "not within 0.2 %"))
     return lines
 
 

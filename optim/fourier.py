@@ -45,7 +45,7 @@ and an independent solver found gaits 7-10 % better. The search (:func:`optimise
    in N, :func:`sweep`) are added, as given and scanned.
 2. **Coarse scan in omega** (:class:`Scanner`): each start's shape is kept and its frequency
    chosen on a grid of speeds (30-100 % of the speed limit, finer than the ripple) by the exact
-   objective; a few hundredths of a second per start. Measured on the same 32 starts (seed 0),
+   objective, a small fraction of one solve's cost. Measured on the same 32 starts (seed 0),
    the scanned starts ended at 183.0 on the low-Re energy problem against 178.2 unscanned, with
    more starts reaching the top basins; scanning eight phase shifts of each start as well cost
    ten times as much and found no better optimum (103.7 against 104.2 on the high-Re energy
@@ -90,6 +90,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from swimbench.checks import is_int
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
@@ -280,7 +281,8 @@ def _structured_options(harmonics: int) -> list[tuple]:
     return _spread(options)
 
 
-def initial_guesses(params: FourierParameters, count: int, seed: int) -> list[tuple[str, np.ndarray]]:
+def initial_guesses(params: FourierParameters, count: int,
+                    seed: int) -> list[tuple[str, np.ndarray]]:
     """The first ``count`` of a sequence of labelled starting points w, deterministic in ``seed``.
 
     The sequence alternates structured and random starts (structured first) until the structured
@@ -335,11 +337,11 @@ def shift_phase(params: FourierParameters, w, phase: float) -> np.ndarray:
 class Scanner:
     """The coarse grid search that times each start before IPOPT sees it.
 
-    For a start w it evaluates the exact objective (the reduced form, a few tenths of a
-    millisecond per gait) on a grid: every phase shift of ``SCAN_PHASES`` (:func:`shift_phase`)
-    times every frequency omega = f v_max / r for f in ``SCAN_SPEEDS``, r the loop's largest
-    d alpha / d phase (so f is the fraction of the speed limit the fastest joint reaches), plus w
-    itself; it keeps the best point that stays within the limits. The return ripples in omega
+    For a start w it evaluates the exact objective (the reduced form, one batched evaluation of
+    the episode per grid point) on a grid: every phase shift of ``SCAN_PHASES``
+    (:func:`shift_phase`) times every frequency omega = f v_max / r for f in ``SCAN_SPEEDS``, r
+    the loop's largest d alpha / d phase (so f is the fraction of the speed limit the fastest
+    joint reaches), plus w itself; it keeps the best point that stays within the limits. The return ripples in omega
     (the episode cuts the last period at a phase set by omega) with a period of about
     2 pi / 40 s = 0.16 rad/s; the grid is finer than that, so each start begins on the best
     ripple the coarse grid sees rather than on the one its frequency happened to fall into.
@@ -544,7 +546,7 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     """
     for name, value, least in (("harmonics", harmonics, 1), ("starts", starts, 1),
                                ("refine", refine, 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+        if not is_int(value) or value < least:
             raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
     harmonics, starts, refine = int(harmonics), int(starts), int(refine)
     began = time.perf_counter()
@@ -575,7 +577,8 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
         entries.append(entry)
     search.solve(entries)
     for entry in entries:
-        if entry["stage"] == "start" and "scan" in entry and entry["scan"]["return"] > search.best():
+        if entry["stage"] == "start" and "scan" in entry and \
+                entry["scan"]["return"] > search.best():
             search.keep(f"{entry['label']} (scanned, unsolved) kept", entry["w0"])
 
     copied, refine = set(), min(refine, starts)  # one start has one optimum to copy

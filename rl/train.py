@@ -28,7 +28,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import math
 import random
 import shutil
 import time
@@ -36,26 +35,31 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
-from swimbench.dynamics import TASKS
+from swimbench.checks import is_finite_number, require_int
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.io import atomic_write_bytes, atomic_write_text, read_json, versions, write_json
+from swimbench.protocol import DT, LEARN_STEPS, check_swimmer, check_task
+from swimbench.rl.agent import Agent
 from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
-from swimbench.rl.runs import (BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS, LATEST,
-                               METRICS, POLICY_FILE, ACTIONS, action_map, run_state)
+from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
+from swimbench.rl.ppo import N_ENVS, PPOAgent
+from swimbench.rl.runs import (ACTIONS, BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS,
+                               LATEST, METRICS, POLICY_FILE, action_map, run_state)
+from swimbench.vec_env import SwimmerVecEnv
 
 METHODS = ("ppo", "bgps", "phase-ddpg")
-SWIMMERS = ("low", "high")
 DEFAULT_OUT_DIR = Path("results/learn")
 #: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
 #: ``fourier-{swimmer}-{task}-h3.json`` there.
 DEFAULT_OPTIMUM_DIR = Path("results/optimise")
 OPTIMUM_HARMONICS = 3
-
-
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
+#: ``last_mean_return`` in metrics.json: the mean over the last this many evaluations (the final
+#: one included), the second way of scoring a run beside its final deterministic episode
+LAST_EVALUATIONS = 10
 
 
 @dataclass(frozen=True)
@@ -72,7 +76,7 @@ class LearnConfig:
     """``low`` or ``high`` Reynolds number"""
     task: str
     """``distance`` or ``energy``"""
-    steps: int = 2_500_000
+    steps: int = LEARN_STEPS
     """swimmer-steps of training (the paper's 2.5 M)"""
     seed: int = 0
     """seeds the networks, the exploration and the minibatch order"""
@@ -94,29 +98,24 @@ class LearnConfig:
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.swimmer not in SWIMMERS:
-            raise ValueError(f"unknown swimmer {self.swimmer!r}; choose one of low, high")
-        if self.task not in TASKS:
-            raise ValueError(f"unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
-        steps = _positive_int("steps", self.steps)
-        every = _positive_int("eval_every", self.eval_every)
+        check_swimmer(self.swimmer)
+        check_task(self.task)
+        steps = require_int("steps", self.steps)
+        every = require_int("eval_every", self.eval_every)
         if steps < every:
             raise ValueError(f"steps ({steps}) is below one evaluation interval "
                              f"(eval_every = {every})")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
-                or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        require_int("seed", self.seed, least=0)
         if self.checkpoint_every is not None:
-            _positive_int("checkpoint_every", self.checkpoint_every)
+            require_int("checkpoint_every", self.checkpoint_every)
         if self.n_envs is not None:
-            _positive_int("n_envs", self.n_envs)
+            require_int("n_envs", self.n_envs)
             if self.method != "phase-ddpg" and 2048 % self.n_envs:
                 raise ValueError(f"n_envs must divide 2048 (the steps per PPO update), "
                                  f"got {self.n_envs}")
         if self.method == "bgps":
             r = self.action_range
-            if isinstance(r, bool) or not isinstance(r, (int, float)) or not (
-                    math.isfinite(r) and r > 0):
+            if not is_finite_number(r) or r <= 0:
                 raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
             load_baseline(self.baseline)  # raises ValueError for a missing or bad gait file
 
@@ -127,12 +126,8 @@ class LearnConfig:
         if self.n_envs is not None:
             n_envs = int(self.n_envs)
         elif self.method == "phase-ddpg":
-            from swimbench.rl.phase_ddpg import PhaseDDPGArgs
-
             n_envs = PhaseDDPGArgs().n_envs
         else:
-            from swimbench.rl.ppo import N_ENVS
-
             n_envs = N_ENVS
         return {
             "method": self.method, "swimmer": self.swimmer, "task": self.task,
@@ -186,7 +181,6 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
     if not resume and state == "partial":
         raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or choose "
                          f"another --out")
-    import torch
 
     torch.set_num_threads(1)
     if not resume:
@@ -214,18 +208,17 @@ def evaluation_points(steps: int, eval_every: int, granularity: int) -> list[int
     return sorted({-(-t // granularity) * granularity for t in targets})
 
 
-def _rng_bytes() -> bytes:
-    import torch
-
+def rng_bytes(numpy_state=None, torch_state=None) -> bytes:
+    """A checkpoint's RNG file: the global Python, NumPy and torch RNG states (or the NumPy and
+    torch states given, as ``np.random.get_state()`` and ``torch.get_rng_state()`` return)."""
     buffer = io.BytesIO()
-    torch.save({"python": random.getstate(), "numpy": np.random.get_state(),
-                "torch": torch.get_rng_state()}, buffer)
+    torch.save({"python": random.getstate(),
+                "numpy": np.random.get_state() if numpy_state is None else numpy_state,
+                "torch": torch.get_rng_state() if torch_state is None else torch_state}, buffer)
     return buffer.getvalue()
 
 
 def _restore_rng(path: Path) -> None:
-    import torch
-
     saved = torch.load(path, weights_only=False)
     random.setstate(saved["python"])
     np.random.set_state(saved["numpy"])
@@ -235,42 +228,36 @@ def _restore_rng(path: Path) -> None:
 class _Session:
     """One process's part of a run: from scratch or from the last checkpoint to the end."""
 
-    def __init__(self, settings: dict, out: Path, progress: bool):
+    def __init__(self, settings: dict, out: Path, progress: bool, population_size: int = 1):
         self.settings, self.out, self.progress = settings, out, progress
         self.checkpoints = out / CHECKPOINT_DIR
+        #: the trials trained together with this one (1: alone); recorded in metrics.json, as
+        #: the run's wall time is shared with the others (its speed estimate divides by it)
+        self.population_size = population_size
 
     # -- the agent ---------------------------------------------------------------------------
 
     def _env(self):
-        from swimbench.vec_env import SwimmerVecEnv
-
         s = self.settings
         return SwimmerVecEnv(s["n_envs"], s["swimmer"], s["task"])
 
-    def _new_agent(self):
+    def _new_agent(self) -> Agent:
         s = self.settings
         if s["method"] == "phase-ddpg":
-            from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
-
             args = dataclasses.replace(PhaseDDPGArgs(), n_envs=s["n_envs"])
             return PhaseDDPG(self._env(), args, seed=s["seed"])
-        from swimbench.rl.ppo import PPOAgent
-
         return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"])
 
-    def _load_agent(self, path: Path):
+    def _load_agent(self, path: Path) -> Agent:
         if self.settings["method"] == "phase-ddpg":
-            from swimbench.rl.phase_ddpg import PhaseDDPG
-
             return PhaseDDPG.load_checkpoint(path, self._env())
-        from swimbench.rl.ppo import PPOAgent
-
         return PPOAgent.load_checkpoint(path, self._env(), action_map(self.settings, self.out))
 
     # -- the loop ----------------------------------------------------------------------------
 
-    def run(self, resume: bool) -> dict:
-        s = self.settings
+    def open(self, resume: bool):
+        """The agent, new or from the last checkpoint (with the global RNGs restored), and the
+        run's record so far; starts the run's clock."""
         if resume:
             latest = read_json(self.checkpoints / LATEST)
             agent = self._load_agent(self.checkpoints / latest["agent"])
@@ -283,12 +270,16 @@ class _Session:
             agent = self._new_agent()
             self.record = {"curve": [], "wall_time_s": 0.0, "eval_time_s": 0.0,
                            "checkpoint_time_s": 0.0, "checkpoint_steps": 0}
-        granularity = getattr(agent, "step_granularity", s["n_envs"])
-        points = evaluation_points(s["steps"], s["eval_every"], granularity)
         self._clock = time.perf_counter() - self.record["wall_time_s"]
+        return agent
+
+    def run(self, resume: bool) -> dict:
+        s = self.settings
+        agent = self.open(resume)
+        granularity = agent.step_granularity
+        points = evaluation_points(s["steps"], s["eval_every"], granularity)
         if not self.record["curve"]:
             self._evaluate(agent)  # the untrained policy: for BGPS, the baseline
-        from tqdm import tqdm
 
         bar = tqdm(total=points[-1], initial=agent.num_timesteps, unit="step", unit_scale=True,
                    dynamic_ncols=True, disable=None if self.progress else True,
@@ -309,7 +300,6 @@ class _Session:
                 if due and not last:
                     self._checkpoint(agent)
         if final is None:  # nothing left to learn (cannot happen from a checkpoint): replay only
-            from swimbench.evaluation import run_episode
 
             final = run_episode(agent, s["swimmer"], s["task"], record=True)
         return self._finish(agent, final)
@@ -319,13 +309,18 @@ class _Session:
 
     def _evaluate(self, agent, record: bool = False) -> dict:
         """One deterministic episode; appended to the curve, which is rewritten atomically."""
-        from swimbench.evaluation import run_episode
-
         start = time.perf_counter()
         result = run_episode(agent, self.settings["swimmer"], self.settings["task"], record=record)
-        self.record["eval_time_s"] += time.perf_counter() - start
+        self.add_evaluation(agent.num_timesteps, result, time.perf_counter() - start)
+        return result
+
+    def add_evaluation(self, steps: int, result: dict, seconds: float) -> None:
+        """Append an evaluation episode's ``result`` (as :func:`run_episode` returns it) after
+        ``steps`` steps, which took ``seconds``, to the curve; the curve is rewritten
+        atomically."""
+        self.record["eval_time_s"] += seconds
         self.record["curve"].append({
-            "steps": int(agent.num_timesteps), "wall_time_s": round(self._elapsed(), 3),
+            "steps": int(steps), "wall_time_s": round(self._elapsed(), 3),
             "return": result["return"], "distance_m": result["distance_m"],
             "penalty": result["penalty"]})
         text = io.StringIO()
@@ -333,17 +328,17 @@ class _Session:
         writer.writeheader()
         writer.writerows(self.record["curve"])
         atomic_write_text(self.out / CURVE, text.getvalue())
-        return result
 
-    def _checkpoint(self, agent) -> None:
+    def _checkpoint(self, agent, rng: bytes | None = None) -> None:
         """Agent and RNG files first, then ``latest.json`` naming them (the commit), then the
-        older files are removed."""
+        older files are removed. ``rng``: the RNG file's content, if not the global RNGs'
+        (:func:`rng_bytes`)."""
         start = time.perf_counter()
         self.checkpoints.mkdir(exist_ok=True)
         steps = int(agent.num_timesteps)
         names = {"agent": f"agent-{steps:010d}.ckpt", "rng": f"rng-{steps:010d}.pt"}
         agent.save_checkpoint(self.checkpoints / names["agent"])
-        atomic_write_bytes(self.checkpoints / names["rng"], _rng_bytes())
+        atomic_write_bytes(self.checkpoints / names["rng"], rng or rng_bytes())
         self.record["checkpoint_steps"] = steps
         self.record["checkpoint_time_s"] += time.perf_counter() - start
         self.record["wall_time_s"] = self._elapsed()
@@ -354,10 +349,6 @@ class _Session:
 
     def _finish(self, agent, final: dict) -> dict:
         """Policy, action sequence, then metrics.json (last), then the checkpoints go."""
-        from swimbench.dynamics import DT
-        from swimbench.evaluation import run_episode
-        from swimbench.gaits import FourierGait, GaitPolicy, bfg
-
         s, curve = self.settings, self.record["curve"]
         policy_file = POLICY_FILE[s["method"]]
         agent.save_policy(self.out / policy_file)
@@ -374,6 +365,7 @@ class _Session:
             optimal_return = run_episode(GaitPolicy(FourierGait.load(optimum)), s["swimmer"],
                                          s["task"])["return"]
         best = max(curve, key=lambda row: row["return"])
+        last = curve[-LAST_EVALUATIONS:]
         wall = self._elapsed()
         metrics = {
             "method": s["method"], "swimmer": s["swimmer"], "task": s["task"], "seed": s["seed"],
@@ -381,6 +373,8 @@ class _Session:
             "final_return": final["return"], "final_distance_m": final["distance_m"],
             "final_penalty": final["penalty"],
             "best_return": best["return"], "best_return_steps": best["steps"],
+            "last_mean_return": sum(row["return"] for row in last) / len(last),
+            "last_mean_evaluations": len(last),
             "bfg_return": bfg_return, "ratio_to_bfg": final["return"] / bfg_return,
             "optimal_return": optimal_return,
             "ratio_to_optimal": (None if optimal_return is None
@@ -390,7 +384,8 @@ class _Session:
             "eval_time_s": self.record["eval_time_s"],
             "checkpoint_time_s": self.record["checkpoint_time_s"],
             "n_evaluations": len(curve), "policy_file": policy_file,
-            "config": s, "versions": versions(),
+            "population_size": self.population_size,
+            "config": s, "hyperparameters": agent.hyperparameters(), "versions": versions(),
         }
         write_json(self.out / METRICS, metrics)
         shutil.rmtree(self.checkpoints, ignore_errors=True)

@@ -1,9 +1,13 @@
 """The ``swimbench`` command line.
 
 Subcommands: ``evaluate`` and ``plot`` (here), ``optimise`` (:mod:`swimbench.optim.cli`), ``learn``
-(:mod:`swimbench.rl.cli`), ``bench`` and ``report`` (:mod:`swimbench.reports.cli`). Each
-subcommand module has ``add_parser(subparsers)``, which registers its arguments and a ``func``
-taking the parsed arguments and returning an exit code; heavy imports happen inside ``func``.
+(:mod:`swimbench.rl.cli`), ``bench`` (:mod:`swimbench.bench.cli`) and ``report``
+(:mod:`swimbench.reports.cli`). Each subcommand module has ``add_parser(subparsers)``, which
+registers its arguments and a ``func`` taking the parsed arguments and returning an exit code.
+This module sits above every package (the only one that imports them all). Imports are at the top
+of files, except torch/SB3 (the learners, the runner), matplotlib's pyplot and the report, which
+are imported inside the ``func`` that needs them: together they would add about 2-3 s to every
+``swimbench --help``.
 
 Bad input never shows a traceback: a :class:`ValueError` (or :class:`UsageError`) raised by a
 handler is printed as one line, ``swimbench: error: ...``, with exit code 2.
@@ -16,57 +20,54 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 
-class UsageError(ValueError):
-    """Bad input from the command line: printed as one line, exit code 2."""
-
-
-SWIMMERS = ("low", "high")
-TASKS = ("distance", "energy")
-
-
-def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False) -> None:
-    """``--swimmer`` and ``--task``: one value each, or with ``many`` any subset (default: all)."""
-    if many:
-        parser.add_argument("--swimmer", nargs="+", choices=SWIMMERS, default=list(SWIMMERS),
-                            help="swimmers to include (default: both)")
-        parser.add_argument("--task", nargs="+", choices=TASKS, default=list(TASKS),
-                            help="tasks to include (default: both)")
-    else:
-        parser.add_argument("--swimmer", choices=SWIMMERS, default="low",
-                            help="fluid: low or high Reynolds number (default: low)")
-        parser.add_argument("--task", choices=TASKS, default="distance",
-                            help="distance, or distance minus the energy penalty (default: distance)")
+from swimbench.animation import animate, record
+from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, Parser, UsageError, add_problem_arguments,
+                                 integer_in, number_in, output_file)
+from swimbench.bench import cli as bench_cli
+from swimbench.dynamics import distance_scale
+from swimbench.evaluation import ActionReplay, run_episode
+from swimbench.gaits import GaitPolicy, bfg, load_gait
+from swimbench.io import read_json, write_json
+from swimbench.maps import plot_connection, plot_curvature
+from swimbench.model import make_swimmer
+from swimbench.optim import cli as optim_cli
+from swimbench.protocol import SWIMMERS
+from swimbench.reports import cli as reports_cli
+from swimbench.rl import cli as rl_cli
 
 
 def load_policy(target: str, swimmer: str, task: str):
-    """Resolve an ``evaluate`` target: ``bfg``, a gait JSON file or a training run folder.
+    """Resolve an ``evaluate`` or ``animate`` target: ``bfg``, a gait JSON file, a training run
+    folder, or a JSON file of recorded ``"actions"`` (a ceiling file, a run's actions.json).
 
     :return: (policy, swimmer, task, label); a run folder fixes its own swimmer and task.
     """
-    from swimbench.gaits import FourierGait, GaitPolicy, bfg
-
     if target == "bfg":
         return GaitPolicy(bfg()), swimmer, task, "bfg"
     path = Path(target)
     if path.is_dir():
-        from swimbench.rl.runs import load_run_policy
+        from swimbench.rl.runs import load_run_policy  # torch: see the module docstring
 
         policy, run_swimmer, run_task = load_run_policy(path)
         return policy, run_swimmer, run_task, str(path)
     if not path.exists():
-        raise UsageError(f"{target}: no such gait file or run folder (or use 'bfg')")
-    gait = FourierGait.load(path)
-    if len(gait.c0) != 2:
-        raise UsageError(f"gait file {path}: a gait of {len(gait.c0)} joints; the swimmers have 2")
-    return GaitPolicy(gait), swimmer, task, str(path)
+        raise UsageError(f"{target}: no such gait file, actions file or run folder (or use "
+                         f"'bfg')")
+    data = read_json(path)
+    if isinstance(data, dict) and "actions" in data:
+        actions = np.asarray(data["actions"], dtype=float)
+        if actions.ndim != 2 or actions.shape[1] != 2 or not np.all(np.isfinite(actions)):
+            raise UsageError(f"{target}: 'actions' must be rows of 2 finite joint velocities, "
+                             f"got shape {actions.shape}")
+        return ActionReplay(actions), swimmer, task, str(path)
+    return GaitPolicy(load_gait(path)), swimmer, task, str(path)
 
 
 def cmd_evaluate(args) -> int:
-    from swimbench.dynamics import distance_scale
-    from swimbench.evaluation import run_episode
-    from swimbench.io import write_json
-
+    if args.json not in (None, "-"):
+        output_file(args.json, "--json")
     policy, swimmer, task, label = load_policy(args.target, args.swimmer, args.task)
     result = run_episode(policy, swimmer, task)
     record = {"policy": label, "swimmer": swimmer, "task": task, **result,
@@ -83,15 +84,12 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    import matplotlib
+    import matplotlib  # pyplot: see the module docstring
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from swimbench.gaits import bfg
-    from swimbench.model import make_swimmer
-    from swimbench.reports.maps import plot_connection, plot_curvature
-
+    out = output_file(args.output, "-o", (".png", ".pdf", ".svg"))
     swimmer = make_swimmer(args.swimmer)
     if args.kind == "curvature":
         fig, ax = plt.subplots(figsize=(6.4, 5.4), constrained_layout=True)
@@ -101,7 +99,6 @@ def cmd_plot(args) -> int:
     else:
         fig, axes = plt.subplots(1, 3, figsize=(15, 5), constrained_layout=True)
         plot_connection(axes, swimmer, alpha_max=args.alpha_max)
-    out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.part{out.suffix}")
     fig.savefig(tmp, dpi=args.dpi)
@@ -110,22 +107,26 @@ def cmd_plot(args) -> int:
     return 0
 
 
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return value
+def cmd_animate(args) -> int:
+    out = output_file(args.output, "-o", (".gif",))
+    policies = []
+    for target in args.targets:
+        policy, swimmer, task, label = load_policy(target, args.swimmer, args.task)
+        if (swimmer, task) != (args.swimmer, args.task):
+            raise UsageError(f"{target} is a {swimmer} Re {task} run; --swimmer {args.swimmer} "
+                             f"--task {args.task} asked for another problem")
+        policies.append((Path(label).stem if label != "bfg" else "BFG", policy))
+    episodes = record(policies, args.swimmer, args.task)
+    animate(episodes, args.swimmer, args.task, out, every=args.every, fps=args.fps,
+            dpi=args.dpi)
+    for ep in episodes:
+        print(f"{ep['label']}: return {ep['return']:.2f}")
+    print(f"wrote {out}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from swimbench.optim import cli as optim_cli
-    from swimbench.reports import cli as reports_cli
-    from swimbench.rl import cli as rl_cli
-
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="swimbench",
         description="Trajectory optimisation against reinforcement learning on three-link "
                     "swimmers (Hu & Dear's protocol).")
@@ -148,26 +149,56 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--swimmer", choices=SWIMMERS, default="low")
     pl.add_argument("--component", choices=("x", "y", "theta"), default="x",
                     help="curvature component (default: x)")
-    pl.add_argument("--alpha-max", type=positive_float, default=1.0,
-                    help="joint limit drawn as a box, rad (default: 1.0)")
-    pl.add_argument("--dpi", type=positive_float, default=150)
+    pl.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=1.0,
+                    help="joint limit drawn as a box, rad, at most pi (default: 1.0)")
+    pl.add_argument("--dpi", type=number_in(*DPI_RANGE, closed_low=True), default=150,
+                    help=f"resolution, {DPI_RANGE[0]} to {DPI_RANGE[1]} dots per inch (default: 150)")
     pl.add_argument("-o", "--output", required=True, help="image file (png, pdf, svg)")
     pl.set_defaults(func=cmd_plot)
 
+    an = sub.add_parser("animate", help="a GIF of gaits or policies swimming side by side",
+                        description="Play each target for one episode and write a GIF: per "
+                                    "target the links and the path in the plane, and the "
+                                    "shape in the joint-limit box.")
+    an.add_argument("targets", nargs="+", metavar="TARGET",
+                    help="'bfg', a gait JSON file, a training run folder, or a JSON file of "
+                         "recorded actions (a ceiling file, a run's actions.json)")
+    add_problem_arguments(an)
+    an.add_argument("-o", "--output", required=True, help="the GIF file")
+    an.add_argument("--every", type=integer_in(1, 100), default=5,
+                    help="steps per frame, 1 to 100 (default: 5, 200 frames)")
+    an.add_argument("--fps", type=integer_in(1, 60), default=25,
+                    help="frames per second, 1 to 60 (default: 25)")
+    an.add_argument("--dpi", type=integer_in(20, 300), default=80,
+                    help="resolution, 20 to 300 dots per inch (default: 80)")
+    an.set_defaults(func=cmd_animate)
+
     optim_cli.add_parser(sub)
     rl_cli.add_parser(sub)
+    bench_cli.add_parser(sub)
     reports_cli.add_parser(sub)
     return parser
 
 
+def one_line(err: Exception) -> str:
+    """An error as one line (a message may carry a library's newlines)."""
+    return " ".join(str(err).split()) or type(err).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help (0) or a usage error (2, its line already printed)
+        return int(stop.code or 0)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, NotADirectoryError) as err:
-        print(f"swimbench: error: {err}", file=sys.stderr)
+    except (ValueError, FileNotFoundError, NotADirectoryError) as err:  # bad input
+        print(f"swimbench: error: {one_line(err)}", file=sys.stderr)
         return 2
+    except OSError as err:  # the machine refused something after the checks passed
+        print(f"swimbench: error: {one_line(err)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("swimbench: interrupted", file=sys.stderr)
         return 130

@@ -172,7 +172,7 @@ def test_bad_warm_start_is_one_line_naming_the_file_and_exit_2(name, ceiling_fla
 
 
 @pytest.mark.parametrize("gait, message", [
-    (_gait(3), "a gait of 3 joints"),
+    (_gait(3), "has 3 joints"),
     ({**_gait(2), "a": [[0.1], [0.1], [0.1]]}, "do not fit the 2 joints"),
     ({**_gait(2), "omega": float("nan")}, "omega must be positive and finite"),
 ])

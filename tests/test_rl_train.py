@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,8 @@ def test_run_folder_files(ppo_run):
     assert metrics["final_return"] == curve[-1]["return"]
     assert metrics["final_distance_m"] == curve[-1]["distance_m"]
     assert metrics["best_return"] == max(row["return"] for row in curve)
+    assert metrics["last_mean_return"] == pytest.approx(np.mean([r["return"] for r in curve[-10:]]))
+    assert metrics["last_mean_evaluations"] == min(10, len(curve))
     bfg_return = run_episode(GaitPolicy(bfg()), "low", "distance")["return"]
     assert metrics["bfg_return"] == bfg_return
     assert metrics["ratio_to_bfg"] == pytest.approx(metrics["final_return"] / bfg_return)
@@ -61,6 +64,8 @@ def test_run_folder_files(ppo_run):
     assert metrics["steps"] == 8192 and metrics["n_evaluations"] == 5
     assert metrics["steps_per_second"] == pytest.approx(8192 / metrics["wall_time_s"])
     assert metrics["config"]["n_envs"] == 2 and metrics["config"]["action_range"] is None
+    assert metrics["hyperparameters"]["n_epochs"] == 10  # what the model ran with
+    assert metrics["hyperparameters"]["n_steps"] * metrics["hyperparameters"]["n_envs"] == 2048
     assert metrics["versions"]["stable-baselines3"] != "not installed"
     assert json.loads((run / "metrics.json").read_text()) == metrics
 
@@ -136,7 +141,9 @@ def test_resume_after_kill(ppo_run, tmp_path):
 def test_bgps_starts_at_its_baseline(tmp_path):
     """The untrained residual is ~0, so the step-0 evaluation is the baseline gait's return
     (within 2 %, far inside the 20 % BGPS gains the paper reports), for BFG and for a gait file."""
-    gait = FourierGait(c0=[0.0, 0.0], a=[[0.5], [0.5 * np.cos(1.2)]],
+    # c0 puts alpha(0) at the protocol's alpha0, as a playable gait must
+    c0 = [0.6 - 0.5, 0.6 * np.cos(1.0) - 0.5 * np.cos(1.2)]
+    gait = FourierGait(c0=c0, a=[[0.5], [0.5 * np.cos(1.2)]],
                        b=[[0.0], [-0.5 * np.sin(1.2)]], omega=1.0, name="test-gait")
     gait_file = tmp_path / "fourier-low-distance-h1.json"
     gait.save(gait_file)
@@ -172,13 +179,14 @@ def test_optimum_ratio(tmp_path):
 def test_phase_ddpg_run(tmp_path, monkeypatch):
     """phase-DDPG through the same loop: files, replay, and an interrupted run resumed in
     process lands on the uninterrupted run's curve."""
-    from swimbench.rl.phase_ddpg import PhaseDDPG
+    from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
 
     config = LearnConfig("phase-ddpg", "low", "distance", steps=2048, eval_every=1024)
     whole = train(config, tmp_path / "whole", progress=False)
     assert (tmp_path / "whole" / "policy.pt").is_file()
     policy, _, _ = load_run_policy(tmp_path / "whole")
     assert run_episode(policy, "low", "distance")["return"] == whole["final_return"]
+    assert whole["hyperparameters"] == asdict(PhaseDDPGArgs())  # the arguments it ran with
 
     original, calls = PhaseDDPG.learn, []
 
@@ -218,8 +226,8 @@ def one_line_error(capsys, argv) -> str:
 
 @pytest.mark.parametrize("argv, message", [
     (["--method", "sac"], "unknown method 'sac'"),
-    (["--method", "bgps", "--action-range", "0"], "action range must be a positive"),
-    (["--method", "bgps", "--action-range", "-0.15"], "action range must be a positive"),
+    (["--method", "bgps", "--action-range", "0"], "must be a positive number, at most 0.6"),
+    (["--method", "bgps", "--action-range", "-0.15"], "must be a positive number, at most 0.6"),
     (["--method", "ppo", "--steps", "1000"], "below one evaluation interval"),
     (["--method", "ppo", "--steps", "4096", "--eval-every", "5000"], "below one evaluation"),
     (["--method", "bgps", "--baseline", "no-such-gait.json"], "gait file not found"),

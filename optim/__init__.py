@@ -1,4 +1,4 @@
-"""swimbench.optim: the reference optima (DESIGN.md, "Reference optima").
+"""swimbench.optim: the reference optima (``docs/design.md``, "Reference optima").
 
 * :func:`optimise_fourier`: the Fourier-N optimal gait of one problem (swimmer x task), the best
   of a global search over IPOPT starts (:mod:`swimbench.optim.fourier`); its objective is the
@@ -49,11 +49,12 @@ from pathlib import Path
 
 import numpy as np
 
-from swimbench.dynamics import ALPHA_MAX, EPISODE_STEPS, V_MAX
 from swimbench.gaits import FourierGait
 from swimbench.io import write_json
-from swimbench.optim.fourier import STARTS
+from swimbench.optim import ceiling, fourier
+from swimbench.optim.figure import save_optimum_figure
 from swimbench.optim.problem import OptimisationError, Problem, Settings
+from swimbench.protocol import ALPHA_MAX, EPISODE_STEPS, V_MAX
 
 __all__ = ["OptimisationError", "load_warm_start", "optimise_ceiling", "optimise_fourier",
            "result_path", "sweep_harmonics", "write_result"]
@@ -64,7 +65,7 @@ def _problem(swimmer: str, task: str, alpha_max: float, v_max: float) -> Problem
 
 
 def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: int = 3,
-                     starts: int = STARTS, seed: int = 0, warm_start=None, *,
+                     starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
                      jobs: int = 1, log=None, **search) -> dict:
     """The Fourier-N optimal gait of one problem.
@@ -89,28 +90,26 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
         docstring).
     :raises OptimisationError: if IPOPT fails on every start.
     """
-    from swimbench.optim.fourier import optimise
-
-    return optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
-                    seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log, **search)
+    return fourier.optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
+                            seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
+                            **search)
 
 
 def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 2, 3, 4, 5),
-                    starts: int = STARTS, seed: int = 0, warm_start=None, *,
+                    starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
                     jobs: int = 1, log=None, **search) -> list[dict]:
     """Fourier optima for every N in ``harmonics`` (ascending), N seeded by the N - 1 optimum
     (zero-padded): the return never decreases with N. Arguments as :func:`optimise_fourier`."""
-    from swimbench.optim.fourier import sweep
-
-    return sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts, seed=seed,
-                 warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log, **search)
+    return fourier.sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
+                         seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
+                         **search)
 
 
 def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(), *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, harmonics: int = 3,
-                     starts: int = STARTS, ipopt: dict | None = None, log=None, jobs: int = 1,
-                     **search) -> dict:
+                     starts: int = fourier.STARTS, ipopt: dict | None = None, log=None,
+                     jobs: int = 1, **search) -> dict:
     """The free-form ceiling of one problem.
 
     :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
@@ -126,10 +125,6 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
-    from swimbench.optim.ceiling import optimise
-
-    from swimbench.optim.ceiling import split_fourier
-
     problem = _problem(swimmer, task, alpha_max, v_max)
     warm, records = [], []
     for w in warm_starts:
@@ -141,7 +136,7 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
             records.append(w)                    # its distinct optima: split_fourier
         else:
             warm.append(FourierGait.from_dict(w))
-    through, screened = split_fourier(records)
+    through, screened = ceiling.split_fourier(records)
     warm += through
     search = {"screened": screened, **search}
     if not warm:
@@ -149,7 +144,7 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
                                                        alpha_max=alpha_max, v_max=v_max,
                                                        ipopt=ipopt, log=log,
                                                        jobs=jobs)["gait"])]
-    return optimise(problem, warm, ipopt=ipopt, log=log, jobs=jobs, **search)
+    return ceiling.optimise(problem, warm, ipopt=ipopt, log=log, jobs=jobs, **search)
 
 
 def result_path(out_dir, result: dict) -> Path:
@@ -164,8 +159,6 @@ def write_result(result: dict, out_dir) -> Path:
 
     :return: the JSON's path.
     """
-    from swimbench.reports.optimum_figure import save_optimum_figure
-
     path = result_path(out_dir, result)
     write_json(path, result)
     save_optimum_figure(result, path.with_suffix(".png"))

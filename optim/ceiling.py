@@ -1,44 +1,44 @@
 """The optimal-control ceiling: all 2 x 1000 actions free, same limits, same objective.
 
 No policy can beat the best open-loop action sequence, since the environment is deterministic
-from a fixed state (DESIGN.md, "Reference optima"). This solves for it locally with IPOPT, from
+from a fixed state (docs/design.md, "Reference optima"). This solves for it locally with IPOPT, from
 warm starts: the Fourier optima (their secant-velocity action sequences) and any other action
 sequence, such as a trained policy's recorded rollout.
 
 **Formulation, chosen by measurement.** Multiple shooting in the lifted form of
 :class:`swimbench.optim.problem.Transcription`: the actions, the shapes and the headings are
 variables, so the Jacobian and the Hessian of the Lagrangian are block-sparse (5 x 5 blocks per
-step) and IPOPT's exact sparse Hessian is cheap: about 20 ms per iteration on this machine, of
-which the per-step Hessians (compiled C) take about 6 ms and IPOPT's sparse linear algebra on the
-5000 variables about 10 ms. From a good Fourier optimum it converges in 40-110 iterations (1-3 s),
-to a nearly bang-bang loop that hugs the joint-limit box; from a poor one (the 271 Fourier-3
-local optimum of the low-Re distance problem) it took 1900 iterations (45 s) to a lower local
-optimum (396 against 422-430). The alternative, single shooting in the 2000 actions, has a dense
-2000 x 2000 Hessian (the heading couples every step to every later one): with L-BFGS it had not
-converged after 15 minutes in the reference solve (DESIGN.md), and the exact dense Hessian would
-need 2000 directional second derivatives of the whole episode per iteration.
+step) and IPOPT's exact sparse Hessian is cheap: an iteration costs about as much as a few
+evaluations of the episode, split between the compiled per-step Hessians and IPOPT's sparse linear
+algebra on the 5000 variables. From a good Fourier optimum it converges in 40-110 iterations to a
+nearly bang-bang loop that hugs the joint-limit box; from a poor one (the 271 Fourier-3 local
+optimum of the low-Re distance problem) it took 1900 iterations to a lower local optimum (396
+against 422-430). The alternative, single shooting in the 2000 actions, has a dense 2000 x 2000
+Hessian (the heading couples every step to every later one): with L-BFGS it had not converged
+after 15 minutes in an early reference solve, and the exact dense Hessian would need 2000
+directional second derivatives of the whole episode per iteration. Solve times are measured by
+``benchmarks/bench_optim.py`` (``benchmarks/results/optim.json``).
 
 **Never below the warm start.** The result is replayed in the protocol (the environment's clips
 and all) and its return compared with its warm start's; if IPOPT ends lower, or fails, the warm
 start's own action sequence is kept. So the ceiling is at least the best warm start, in
 particular at least the Fourier optimum it started from.
 
-**Warm starts: every candidate there is, screened.** The local optimum reached depends on the
-warm start, and not monotonically on how good the warm start is (low-Re distance, from the
-Fourier-1 to -5 optima: 429.5, 422.2, 422.2, 422.2, 422.2; low-Re energy, from the four best
-distinct Fourier-3 optima 183.0, 178.2, 168.9, 167.8: 229.3, 229.3, 229.3, 234.3), so the ceiling
-is solved from all of them: the Fourier results given (the CLI passes every N found; of each,
-its ``FOURIER_OPTIMA`` best distinct local optima are solved through and the lesser ones
-screened, :func:`split_fourier`), any action sequence given (a trained policy's
-``actions.json``), and the bang-bang loops round the joint box (:func:`box_loops`: corner to
-corner at 100, 80, 60 and 40 % of the speed limit, both directions), which are what the ceiling
-looks like. Poor warm starts can take IPOPT thousands of iterations to a poor optimum, so the
-box loops and the lesser Fourier optima first get a screening solve of ``SCREEN_ITER``
-iterations, and only the ``POLISH`` best screened (by the replayed return of where the
-screening stopped) are solved on to convergence, from that point; the warm starts given are few
-and good (a solve from one takes seconds) and are always solved to convergence. The record says
-how many of the full solves reached the best (``reached_best`` of ``polished``, within
-``REACHED_TOL``).
+**Warm starts: every candidate there is, screened.** The local optimum reached depends on the warm
+start, and not monotonically on how good the warm start is (low-Re distance, from the Fourier-1 to
+-5 optima: 429.5, 422.2, 422.2, 422.2, 422.2; low-Re energy, from the four best distinct Fourier-3
+optima 183.0, 178.2, 168.9, 167.8: 229.3, 229.3, 229.3, 234.3), so the ceiling is solved from all
+of them: the Fourier results given (the CLI passes every N found; of each, its ``FOURIER_OPTIMA``
+best distinct local optima are solved through and the lesser ones screened, :func:`split_fourier`),
+any action sequence given (a trained policy's ``actions.json``), and the bang-bang loops round the
+joint box (:func:`box_loops`: corner to corner at 100, 80, 60 and 40 % of the speed limit, both
+directions), which are what the ceiling looks like. Poor warm starts can take IPOPT thousands of
+iterations to a poor optimum, so the box loops and the lesser Fourier optima first get a screening
+solve of ``SCREEN_ITER`` iterations, and only the ``POLISH`` best screened (by the replayed return
+of where the screening stopped) are solved on to convergence, from that point; the warm starts
+given are few and good (IPOPT converges from one in tens of iterations) and are always solved to
+convergence. The record says how many of the full solves reached the best (``reached_best`` of
+``polished``, within ``REACHED_TOL``).
 """
 
 from __future__ import annotations

@@ -2,32 +2,19 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 from pathlib import Path
 
-from swimbench.cli import UsageError, add_problem_arguments, positive_float
-from swimbench.dynamics import ALPHA_MAX, V_MAX
-from swimbench.optim.fourier import STARTS
-
-
-def _integer(text: str, least: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < least:
-        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= {least}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    return _integer(text, 1)
-
-
-def seed_int(text: str) -> int:
-    return _integer(text, 0)
+from swimbench.arguments import (MAX_ALPHA, MAX_ITER, MAX_STARTS, MAX_V, UsageError,
+                                 add_problem_arguments, integer_in, job_count, number_in,
+                                 output_dir, seed_int)
+from swimbench.gaits import MAX_HARMONICS
+from swimbench.gaits import FourierGait
+from swimbench.io import read_json
+from swimbench.optim import ceiling, fourier, load_warm_start, write_result
+from swimbench.optim.problem import OptimisationError, Problem, Settings
+from swimbench.protocol import ALPHA_MAX, V_MAX
 
 
 def add_parser(subparsers) -> None:
@@ -38,17 +25,18 @@ def add_parser(subparsers) -> None:
                     "four by default) with the environment's own episode return as objective, "
                     "or with --ceiling the free-form optimal-control ceiling. Writes one JSON "
                     "and one figure per result and prints a table.")
-    p.add_argument("--harmonics", type=positive_int, nargs="+", default=[3], metavar="N",
-                   help="harmonics; several make a sweep in which N seeds the next (default: 3)")
-    p.add_argument("--starts", type=positive_int, default=STARTS, metavar="K",
+    p.add_argument("--harmonics", type=integer_in(1, MAX_HARMONICS), nargs="+", default=[3],
+                   metavar="N", help="harmonics, 1 to %d; several make a sweep in which N seeds "
+                                     "the next (default: 3)" % MAX_HARMONICS)
+    p.add_argument("--starts", type=integer_in(1, MAX_STARTS), default=fourier.STARTS, metavar="K",
                    help="generated starts per problem, structured and random alternating, each "
                         "timed by a coarse omega scan; phase-shifted copies of the best optima "
-                        f"are solved from too (default: {STARTS}, where the convergence study "
-                        "found the best no longer moving)")
+                        f"are solved from too (default: {fourier.STARTS}, see the convergence "
+                        "study in the README)")
     add_problem_arguments(p, many=True)
-    p.add_argument("--alpha-max", type=positive_float, default=ALPHA_MAX, metavar="RAD",
+    p.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=ALPHA_MAX, metavar="RAD",
                    help=f"joint limit, rad; must exceed |alpha0| = 0.6 (default: {ALPHA_MAX:g})")
-    p.add_argument("--v-max", type=positive_float, default=V_MAX, metavar="RAD_S",
+    p.add_argument("--v-max", type=number_in(0, MAX_V), default=V_MAX, metavar="RAD_S",
                    help=f"joint speed limit, rad/s (default: {V_MAX:g})")
     p.add_argument("--ceiling", action="store_true",
                    help="solve the free-form ceiling, warm-started from the Fourier results in "
@@ -60,10 +48,10 @@ def add_parser(subparsers) -> None:
                    help="output folder (default: results/optimise)")
     p.add_argument("--seed", type=seed_int, default=0,
                    help="seed of the random starts, an integer >= 0 (default: 0)")
-    p.add_argument("--max-iter", type=positive_int, metavar="N",
+    p.add_argument("--max-iter", type=integer_in(1, MAX_ITER), metavar="N",
                    help="IPOPT's iteration limit per solve (default: 200 per Fourier start, 3000 "
                         "for the ceiling)")
-    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="J",
+    p.add_argument("--jobs", type=job_count, default=os.cpu_count() or 1, metavar="J",
                    help="processes to solve the starts of a problem in (default: one per CPU, "
                         f"{os.cpu_count() or 1} here; the results do not depend on it)")
     p.add_argument("-v", "--verbose", action="store_true", help="one line per start")
@@ -72,9 +60,6 @@ def add_parser(subparsers) -> None:
 
 def _fourier_on_disk(out: Path, swimmer: str, task: str, settings) -> list:
     """The Fourier gaits already in ``out`` for this problem under the same settings."""
-    from swimbench.gaits import FourierGait
-    from swimbench.io import read_json
-
     gaits = []
     for path in sorted(out.glob(f"fourier-{swimmer}-{task}-h*.json")):
         try:
@@ -118,14 +103,8 @@ def print_table(rows: list[list[str]], ceiling: bool) -> None:
 
 
 def cmd_optimise(args) -> int:
-    from swimbench.gaits import FourierGait
-    from swimbench.optim import load_warm_start, write_result
-    from swimbench.optim.ceiling import split_fourier
-    from swimbench.optim.ceiling import optimise as optimise_ceiling
-    from swimbench.optim.fourier import optimise as optimise_fourier
-    from swimbench.optim.problem import OptimisationError, Problem, Settings
-
     settings = Settings(alpha_max=args.alpha_max, v_max=args.v_max)  # ValueError -> exit 2
+    output_dir(args.out, "--out")
     extra = None
     if args.warm_start is not None:
         extra = load_warm_start(args.warm_start, settings.steps)
@@ -147,7 +126,7 @@ def cmd_optimise(args) -> int:
             start = time.perf_counter()
             print(f"{problem.swimmer_name} Re, {problem.task}: Fourier-{n}, "
                   f"{args.starts} starts ...", flush=True)
-            result = optimise_fourier(problem, n, starts=args.starts, seed=args.seed,
+            result = fourier.optimise(problem, n, starts=args.starts, seed=args.seed,
                                       warm_start=warm, ipopt=ipopt, jobs=args.jobs, log=log)
             written.append(write_result(result, out))
             if not args.ceiling:
@@ -165,14 +144,14 @@ def cmd_optimise(args) -> int:
                     continue
                 records = [r for r, _ in _fourier_on_disk(out, swimmer, task, settings)] or \
                     fourier_sweep(problem, None)
-                gaits, screened = split_fourier(records)
+                gaits, screened = ceiling.split_fourier(records)
                 start = time.perf_counter()
                 print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier optima, the box "
                       f"loops" + (" and --warm-start" if extra is not None else "") + " ...",
                       flush=True)
                 warm = gaits + ([(f"--warm-start {args.warm_start}", extra)]
                                 if extra is not None else [])
-                result = optimise_ceiling(problem, warm, ipopt=ipopt, log=log, jobs=args.jobs,
+                result = ceiling.optimise(problem, warm, ipopt=ipopt, log=log, jobs=args.jobs,
                                           screened=screened)
                 written.append(write_result(result, out))
                 rows.append(_row(result, time.perf_counter() - start))

@@ -1,5 +1,9 @@
 """Phase-DDPG: DDPG with phase-parametric actor and critic, in one file.
 
+(One file on purpose, past the project's usual length: as in CleanRL, the whole algorithm -- the
+arguments, the spline, the layers, the buffer, the update and the checkpoints -- reads in one
+sitting, with no library to lean on.)
+
 Sharma & Kitani, "Phase-Parametric Policies for Reinforcement Learning in Cyclic Environments",
 AAAI 2018. Every layer of the actor and of the critic holds 4 sets of weights and biases; the layer
 used at phase phi = (t mod T) / T is their cyclic cubic Catmull-Rom blend, as in phase-functioned
@@ -11,7 +15,7 @@ documented where they are made: one gradient step per 8 swimmer-steps (``update_
 minibatches drawn as groups of transitions that share a phase (``phase_groups``,
 :class:`ReplayBuffer`), so that each group blends its weights once.
 
-Conventions for the swimmer (``shared/DESIGN.md``):
+Conventions for the swimmer (``docs/design.md``):
 
 - Observation (alpha1, alpha2, theta, t): rad, rad, rad, s. The phase comes from t with period
   T = 2 pi s, the BFG baseline's period. The networks also see the observation itself, with t
@@ -41,6 +45,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from swimbench.checks import is_int
 from swimbench.io import atomic_write_bytes
 
 N_SETS = 4  #: weight sets per layer: the knots of the cyclic spline sit at phi = 0, 1/4, 1/2, 3/4
@@ -82,8 +87,8 @@ class PhaseDDPGArgs:
     """the actor and the targets are updated once every this many critic updates (as CleanRL)"""
     update_every: int = 8
     """swimmer-steps per gradient step: an update-to-data ratio of 1/8 instead of DDPG's 1, for
-    speed. The updates dominate the run time (the env costs ~1 us per swimmer-step); at 1/8 a
-    2.5 M-step run takes about 20 minutes on one CPU core, at 1 it would take hours"""
+    speed. The updates dominate the run time (the environment is a small fraction of it); at 1 a
+    2.5 M-step run would take eight times as long (``benchmarks/bench_phase_ddpg.py``)"""
     n_envs: int = 40
     """swimmers stepped together (the caller builds the vector env with this width). 40 makes
     acting cheap beside the updates (5 gradient steps per vector step) and divides the 25 000-step
@@ -98,9 +103,9 @@ class PhaseDDPGArgs:
         counts = {"batch_size": 1, "phase_groups": 1, "buffer_size": 1, "policy_frequency": 1,
                   "update_every": 1, "n_envs": 1, "learning_starts": 0}
         for name, low in counts.items():
-            self._require(name, f"an integer >= {low}", lambda v: _is_int(v, low))
+            self._require(name, f"an integer >= {low}", lambda v: is_int(v) and v >= low)
         self._require("hidden_sizes", "positive integers",
-                      lambda v: v and all(_is_int(h, 1) for h in v))
+                      lambda v: v and all(is_int(h) and h >= 1 for h in v))
         self._require("batch_size", "a multiple of phase_groups",
                       lambda v: v % self.phase_groups == 0)
         finite = ("gamma", "tau", "exploration_noise", "policy_lr", "q_lr", "period", "t_scale")
@@ -116,10 +121,6 @@ class PhaseDDPGArgs:
         value = getattr(self, name)
         if not ok(value):
             raise ValueError(f"{name} must be {what}, got {value!r}")
-
-
-def _is_int(value, low: int) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and value >= low
 
 
 # ---------------------------------------------------------------------------------------------
@@ -166,6 +167,41 @@ def phase_coefficients(t: torch.Tensor, period: float) -> torch.Tensor:
 # Networks
 # ---------------------------------------------------------------------------------------------
 
+# The forward passes as functions of the weight sets, so that one definition serves a single
+# network (sets (4, in + 1, out), inputs (G, m, in)) and a population of K networks stacked on a
+# leading agent axis (sets (K, 4, in + 1, out), inputs (K, G, m, in); rl/phase_ddpg_population.py).
+
+def phase_linear(sets: torch.Tensor, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """y = x W(phi) + b(phi) for phase groups (see :class:`PhaseLinear`).
+
+    :param sets: (..., 4, in + 1, out): set k's weight in ``[..., k, :in, :]``, its bias in
+        ``[..., k, in, :]``. :param x: (..., G, m, in): group g's m rows share phase phi_g.
+    :param coeffs: (..., G, 4) blend coefficients (:func:`phase_coefficients`).
+    :return: (..., G, m, out).
+    """
+    blended = (coeffs @ sets.flatten(-2)).unflatten(-1, sets.shape[-2:])  # (..., G, in + 1, out)
+    return torch.matmul(F.pad(x, (0, 1), value=1.0), blended)  # [x, 1] [W; b] = x W + b
+
+
+def phase_mlp(layers: list[torch.Tensor], x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """:func:`phase_linear` layers (a list of sets) with ReLU between them (none after the last)."""
+    for i, sets in enumerate(layers):
+        x = phase_linear(sets, x, coeffs)
+        if i < len(layers) - 1:
+            x = F.relu(x)
+    return x
+
+
+def actor_output(layers: list[torch.Tensor], x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
+    """mu(s, phi) = tanh(phase MLP): inputs (..., G, m, obs_dim) -> (..., G, m, act_dim)."""
+    return torch.tanh(phase_mlp(layers, x, coeffs))
+
+
+def critic_value(layers: list[torch.Tensor], x: torch.Tensor, action: torch.Tensor,
+                 coeffs: torch.Tensor) -> torch.Tensor:
+    """Q(s, a, phi): inputs (..., G, m, obs_dim), actions (..., G, m, act_dim) -> (..., G, m)."""
+    return phase_mlp(layers, torch.cat([x, action], -1), coeffs).squeeze(-1)
+
 class PhaseLinear(nn.Module):
     """A linear layer whose weight and bias are the Catmull-Rom blend of 4 sets at the phase:
     y = x W(phi) + b(phi).
@@ -205,9 +241,7 @@ class PhaseLinear(nn.Module):
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
         """:param x: (G, m, in). :param coeffs: (G, 4). :return: (G, m, out)."""
-        blended = (coeffs @ self.sets.reshape(N_SETS, -1)).reshape(-1, self.in_features + 1,
-                                                                   self.out_features)
-        return torch.bmm(F.pad(x, (0, 1), value=1.0), blended)  # [x, 1] [W; b] = x W + b
+        return phase_linear(self.sets, x, coeffs)
 
 
 class PhaseMLP(nn.Module):
@@ -218,11 +252,7 @@ class PhaseMLP(nn.Module):
         self.layers = nn.ModuleList(PhaseLinear(a, b, generator) for a, b in zip(sizes, sizes[1:]))
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        for i, layer in enumerate(self.layers):
-            x = layer(x, coeffs)
-            if i < len(self.layers) - 1:
-                x = F.relu(x)
-        return x
+        return phase_mlp([layer.sets for layer in self.layers], x, coeffs)
 
 
 class Actor(nn.Module):
@@ -234,7 +264,7 @@ class Actor(nn.Module):
         self.net = PhaseMLP((obs_dim, *hidden, act_dim), generator)
 
     def forward(self, x: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(x, coeffs))
+        return actor_output([layer.sets for layer in self.net.layers], x, coeffs)
 
 
 class Critic(nn.Module):
@@ -246,7 +276,7 @@ class Critic(nn.Module):
         self.net = PhaseMLP((obs_dim + act_dim, *hidden, 1), generator)
 
     def forward(self, x: torch.Tensor, action: torch.Tensor, coeffs: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([x, action], -1), coeffs).squeeze(-1)
+        return critic_value([layer.sets for layer in self.net.layers], x, action, coeffs)
 
 
 def input_scale(args: PhaseDDPGArgs) -> torch.Tensor:
@@ -310,6 +340,14 @@ class PhaseDDPGPolicy:
         """obs -> action in rad/s (the plain-callable policy convention of swimbench.evaluation)."""
         return self.predict(obs)[0]
 
+    def save(self, path) -> None:
+        """The actor with the hyperparameters and v_max, written atomically
+        (:meth:`PhaseDDPG.load_policy` reads it)."""
+        data = {"format": POLICY_FORMAT, "args": asdict(self.args), "v_max": self.v_max.tolist(),
+                "obs_dim": self.actor.net.layers[0].in_features,
+                "actor": self.actor.state_dict()}
+        atomic_write_bytes(path, _to_bytes(data))
+
 
 # ---------------------------------------------------------------------------------------------
 # Replay buffer
@@ -334,11 +372,16 @@ class ReplayBuffer:
     :param buffer_size: requested capacity in transitions (at least L n).
     :param episode_steps: L. :param num_envs: n. :param obs_dim: observation width.
     :param act_dim: action width.
+    :param agents: ``None`` for one agent's buffer; an integer K for K agents' buffers in one
+        array ``data`` (K, R L n, width) that fill in step (a population,
+        rl/phase_ddpg_population.py): :meth:`add` then takes fields with leading dimensions
+        (K, n), and each agent draws its own rows with :meth:`sample_rows`.
     """
 
     def __init__(self, buffer_size: int, episode_steps: int, num_envs: int, obs_dim: int,
-                 act_dim: int):
+                 act_dim: int, agents: int | None = None):
         self.steps, self.n = int(episode_steps), int(num_envs)
+        self._lead = () if agents is None else (int(agents),)
         self.rounds = buffer_size // (self.steps * self.n)
         if self.rounds < 1:
             raise ValueError(f"buffer_size {buffer_size} must hold at least one episode of every "
@@ -348,7 +391,8 @@ class ReplayBuffer:
         ends = np.cumsum(list(self.widths.values()))
         self.columns = {name: slice(end - w, end)
                         for (name, w), end in zip(self.widths.items(), ends)}
-        self.data = np.zeros((self.rounds * self.steps * self.n, ends[-1]), np.float32)
+        self.data = np.zeros((*self._lead, self.rounds * self.steps * self.n, ends[-1]),
+                             np.float32)
         self.writes = np.zeros(self.steps, np.int64)  # vector steps written at each step k so far
         self._update_counts()
 
@@ -363,36 +407,42 @@ class ReplayBuffer:
 
     def add(self, k: int, **fields) -> None:
         """Store the n swimmers' transitions at episode step ``k``: keyword arrays ``obs``,
-        ``action``, ``reward``, ``next_obs``, ``terminated`` with leading dimension n."""
+        ``action``, ``reward``, ``next_obs``, ``terminated`` with leading dimension n
+        (K, n for K agents)."""
         start = ((self.writes[k] % self.rounds) * self.steps + k) * self.n
-        rows = self.data[start:start + self.n]
+        rows = self.data[..., start:start + self.n, :]
         for name, columns in self.columns.items():
-            rows[:, columns] = np.reshape(fields[name], (self.n, -1))
+            rows[..., columns] = np.reshape(fields[name], (*self._lead, self.n, -1))
         self.writes[k] += 1
         self._update_counts()
 
     def sample(self, groups: int, per_group: int, rng: np.random.Generator):
         """The groups' steps k (groups,) and a dict of float32 tensors (groups, per_group, width)
         (width 1 squeezed away for reward and terminated)."""
-        k = np.searchsorted(self.cumulative, rng.integers(0, self.cumulative[-1], groups),
-                            side="right")
-        rows_k = np.repeat(k, per_group)
-        j = rng.integers(0, self.filled[rows_k] * self.n)  # (round, swimmer) = divmod(j, n)
-        idx = ((j // self.n) * self.steps + rows_k) * self.n + j % self.n
+        k, idx = self.sample_rows(groups, per_group, rng)
         batch = torch.from_numpy(self.data[idx]).view(groups, per_group, -1)
         parts = batch.split(list(self.widths.values()), -1)
         return k, {name: part.squeeze(-1) if part.shape[-1] == 1 else part
                    for name, part in zip(self.widths, parts)}
 
+    def sample_rows(self, groups: int, per_group: int, rng: np.random.Generator):
+        """The draw behind :meth:`sample`: the groups' steps k (groups,) and the row numbers
+        (groups * per_group,) into ``data`` (into one agent's ``data[i]`` for K agents)."""
+        k = np.searchsorted(self.cumulative, rng.integers(0, self.cumulative[-1], groups),
+                            side="right")
+        rows_k = np.repeat(k, per_group)
+        j = rng.integers(0, self.filled[rows_k] * self.n)  # (round, swimmer) = divmod(j, n)
+        return k, ((j // self.n) * self.steps + rows_k) * self.n + j % self.n
+
     def state_dict(self) -> dict:
         """The filled rounds only, as a tensor, plus the write counts."""
         rows = int(self.filled.max()) * self.steps * self.n
         return {"writes": torch.from_numpy(self.writes.copy()),
-                "data": torch.from_numpy(self.data[:rows].copy())}
+                "data": torch.from_numpy(self.data[..., :rows, :].copy())}
 
     def load_state_dict(self, saved: dict) -> None:
         self.writes[...] = saved["writes"].numpy()
-        self.data[:len(saved["data"])] = saved["data"].numpy()
+        self.data[..., :saved["data"].shape[-2], :] = saved["data"].numpy()
         self._update_counts()
 
 
@@ -451,6 +501,11 @@ class PhaseDDPG:
         self._phase = torch.full((env.max_steps, 2, N_SETS), math.nan)
         self._obs = env.reset()
 
+    @property
+    def step_granularity(self) -> int:
+        """``learn`` advances in whole vector steps of ``num_envs`` swimmer-steps."""
+        return self.env.num_envs
+
     # -- collection ------------------------------------------------------------------------
 
     def learn(self, steps: int) -> None:
@@ -459,7 +514,7 @@ class PhaseDDPG:
         Runs ceil(steps / num_envs) vector steps, so ``num_timesteps`` grows by a multiple of
         ``num_envs`` (exactly ``steps`` when it divides).
         """
-        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        if not is_int(steps) or steps < 0:
             raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
         n, args, clock = self.env.num_envs, self.args, self.time_s
         for _ in range(-(-int(steps) // n)):
@@ -542,6 +597,10 @@ class PhaseDDPG:
         """The current actor's action in rad/s; see :meth:`PhaseDDPGPolicy.predict`."""
         return self.policy.predict(obs, state, episode_start, deterministic)
 
+    def hyperparameters(self) -> dict:
+        """The arguments this agent runs with (recorded in metrics.json)."""
+        return asdict(self.args)
+
     # -- files -----------------------------------------------------------------------------
 
     def save_checkpoint(self, path) -> None:
@@ -599,9 +658,7 @@ class PhaseDDPG:
 
     def save_policy(self, path) -> None:
         """The actor alone, with the hyperparameters and v_max, written atomically."""
-        data = {"format": POLICY_FORMAT, "args": asdict(self.args), "v_max": self.v_max.tolist(),
-                "obs_dim": self.env.observation_space.shape[0], "actor": self.actor.state_dict()}
-        atomic_write_bytes(path, _to_bytes(data))
+        self.policy.save(path)
 
     @classmethod
     def load_policy(cls, path) -> PhaseDDPGPolicy:

@@ -1,4 +1,4 @@
-"""Fast numeric evaluation: the CasADi expressions of :mod:`swimbench.model`, compiled to C.
+"""Fast numeric evaluation: the CasADi expressions of :mod:`swimbench.mechanism`, compiled to C.
 
 The connection, the curvature and the environment's protocol step are built once as CasADi SX functions with
 the swimmer parameters as an input, turned into C by CasADi's code generator, wrapped in small
@@ -28,9 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from swimbench.model import connection_expr, curvature_expr
-
-N_PARAMS = 4
+from swimbench.mechanism import N_PARAMS, connection_expr, curvature_expr, protocol_step_expr
 
 
 def _functions(n_joints: int) -> dict[str, ca.Function]:
@@ -40,8 +38,6 @@ def _functions(n_joints: int) -> dict[str, ca.Function]:
     state = ca.SX.sym("state", 3 + n_joints)
     action = ca.SX.sym("action", n_joints)
     conn = connection_expr(alpha, params)
-    from swimbench.dynamics import protocol_step_expr
-
     limits = ca.SX.sym("limits", 3)  # dt, alpha_max, v_max
     next_state, applied = protocol_step_expr(lambda a: connection_expr(a, params), state, action,
                                              limits[0], limits[1], limits[2])
@@ -90,11 +86,13 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("SWIMBENCH_CACHE", Path.home() / ".cache" / "swimbench"))
 
 
-def compile_shared_library(code: str) -> Path | None:
-    """Compile C ``code`` to a shared library in the cache (keyed by a hash of the source, written
-    to a temporary name and renamed); ``None`` if no compiler works. Used for the kernels here and
-    for the optimiser's step derivatives (:mod:`swimbench.optim.problem`)."""
-    digest = hashlib.sha256(code.encode()).hexdigest()[:16]
+def compile_shared_library(code: str, flags: tuple[str, ...] = ()) -> Path | None:
+    """Compile C ``code`` to a shared library in the cache (keyed by a hash of the source and
+    ``flags``, extra compiler flags; written to a temporary name and renamed); ``None`` if no
+    compiler works. Used for the kernels here, for the optimiser's step derivatives
+    (:mod:`swimbench.optim.problem`) and for the population's Adam step."""
+    key = code if not flags else " ".join((code, *flags))  # flag-free keys as before
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     target = _cache_dir() / f"kernels-{digest}.so"
     if target.exists():
         return target
@@ -106,7 +104,8 @@ def compile_shared_library(code: str) -> Path | None:
         src = Path(tmp) / "kernels.c"
         src.write_text(code)
         out = Path(tmp) / "kernels.so"
-        proc = subprocess.run([compiler, "-O2", "-fPIC", "-shared", str(src), "-o", str(out), "-lm"],
+        proc = subprocess.run([compiler, "-O2", *flags, "-fPIC", "-shared", str(src), "-o",
+                               str(out), "-lm"],
                               capture_output=True, text=True)
         if proc.returncode != 0:
             warnings.warn(f"compiling the swimbench kernels failed:\n{proc.stderr[-2000:]}")

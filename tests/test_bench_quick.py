@@ -69,6 +69,10 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert all(after[p] == mtime for p, mtime in quick.before.items())
     bench = json.loads((quick.out / "bench.json").read_text())
     assert [s["interrupted"] for s in bench["sessions"]] == [True, False]
+    # the bench trained its PPO/BGPS trials as populations, phase-DDPG alone
+    sizes = {p.parts[-3]: json.loads(p.read_text())["population_size"]
+             for p in _metrics_files(quick.out)}
+    assert sizes["phase-ddpg"] == 1 and max(sizes.values()) > 1
 
 
 def test_rerun_of_a_finished_bench_does_nothing(quick):
@@ -85,7 +89,7 @@ def test_report_from_the_run(quick, tmp_path):
     assert written == [pdf_path, tmp_path / "report-table1.json", tmp_path / "report-table1.csv"]
     assert not list(tmp_path.glob(".*part*"))
     reader = PdfReader(pdf_path)
-    assert len(reader.pages) == 8
+    assert len(reader.pages) == 9
     table_text = reader.pages[2].extract_text()
     # every cell ran: "not run" appears only in the footnote that explains it
     assert "Table 1" in table_text and table_text.count("not run") == 1
@@ -112,6 +116,10 @@ def test_report_from_the_run(quick, tmp_path):
     assert "NOT converged" in reader.pages[5].extract_text()
     verdict_text = reader.pages[7].extract_text()
     assert verdict_text.count("REPRODUCED") + verdict_text.count("CANNOT BE JUDGED") == 3
+    further = reader.pages[8].extract_text()
+    assert "Verdicts (continued)" in further
+    assert all(f"{k}. " in further for k in range(4, 10))  # claims 4-9, numbered on
+    assert further.count("REPRODUCED") + further.count("CANNOT BE JUDGED") == 6
 
 
 def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):

@@ -9,7 +9,7 @@ import pytest
 from scipy import stats as sps
 
 from swimbench.reports import stats
-from swimbench.reports.config import from_dict
+from swimbench.bench.config import from_dict
 from swimbench.reports.results import Results, Trial
 from swimbench.reports.table import NOT_RUN, best_in_row, build_table, write_table
 from swimbench.reports.verdicts import judge
@@ -97,7 +97,7 @@ def test_table_cells_not_run_partial_and_percentages(tmp_path):
 
 
 def test_verdicts(tmp_path):
-    good = _results(tmp_path, {"ppo": [30.0, 40.0], "phase-ddpg": [5.0, 6.0],
+    good = _results(tmp_path, {"ppo": [30.0, 31.0], "phase-ddpg": [5.0, 6.0],
                                "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
     v = judge(build_table(good), good.config.problems, good.config.learn.action_ranges)
     assert [x.status for x in v] == ["reproduced"] * 3
@@ -111,3 +111,53 @@ def test_verdicts(tmp_path):
     v = judge(build_table(missing), missing.config.problems, missing.config.learn.action_ranges)
     assert [x.status for x in v] == ["cannot be judged"] * 3
     assert any("phase-DDPG" in line for line in v[1].lines)
+    # strictly "extremely poorly": PPO below BFG but above half of it does not count
+    middling = _results(tmp_path, {"ppo": [60.0, 61.0], "phase-ddpg": [5.0, 6.0],
+                                   "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
+    v = judge(build_table(middling), middling.config.problems,
+              middling.config.learn.action_ranges)
+    assert v[1].status == "not reproduced" and "(0.60 x)" in v[1].lines[0]
+
+
+def test_setup_page_prints_the_hyperparameters_the_runs_recorded(tmp_path):
+    """The set-up page reads the learners' settings from the runs' own metrics.json, not from the
+    code installed now: a recorded value the code does not have is what it prints, a run that
+    disagrees with the others is flagged, and a run that recorded nothing is said so."""
+    from swimbench.reports.report import _learner_settings
+
+    res = _results(tmp_path, {})
+    ppo = {"config": {"method": "ppo", "n_envs": 2}, "final_return": 1.0,
+           "hyperparameters": {"learning_rate": 1.25e-4, "n_epochs": 7}}
+    res.trials[("low", "distance", "ppo")] = [
+        Trial(0, tmp_path, ppo),
+        Trial(1, tmp_path, {**ppo, "hyperparameters": {"learning_rate": 1.25e-4, "n_epochs": 9}})]
+    res.trials[("low", "distance", "phase-ddpg")] = [
+        Trial(0, tmp_path, {"config": {"method": "phase-ddpg"}, "final_return": 1.0})]
+    lines = _learner_settings(res)
+    ppo_line = next(line for line in lines if line.startswith("PPO"))
+    assert "learning_rate=0.000125" in ppo_line and "n_epochs=7" in ppo_line
+    assert "runs differ in: n_epochs" in ppo_line and "2 run(s)" in ppo_line
+    assert any(line.startswith("phase-DDPG") and "not recorded" in line for line in lines)
+
+
+def test_cells_carry_the_second_score_the_mean_of_the_last_evaluations(tmp_path):
+    """Table 1 shows the final episode; the CSV also has the mean of the last 10 evaluations,
+    from metrics.json or, for older runs, recomputed from curve.csv."""
+    res = _results(tmp_path, {})
+    old = tmp_path / "old"
+    old.mkdir()
+    with open(old / "curve.csv", "w") as fh:
+        fh.write("steps,wall_time_s,return,distance_m,penalty\n")
+        for k, r in enumerate([0.0, 1.0, 2.0] + [10.0] * 10):
+            fh.write(f"{k},0,{r},0,0\n")
+    res.trials[("low", "distance", "ppo")] = [
+        Trial(0, tmp_path, {"final_return": 30.0, "last_mean_return": 20.0}),
+        Trial(1, old, {"final_return": 40.0})]
+    cells = {c.method: c for c in build_table(res)}
+    assert cells["ppo"].values == [30.0, 40.0] and cells["ppo"].mean == 35.0
+    assert cells["ppo"].last_values == [20.0, 10.0] and cells["ppo"].last_mean == 15.0
+    assert cells["bfg"].last_values == cells["bfg"].values == [100.0]
+    write_table(list(cells.values()), tmp_path / "t.json", tmp_path / "t.csv")
+    rows = {r["method"]: r for r in csv.DictReader(open(tmp_path / "t.csv"))}
+    assert float(rows["ppo"]["last_mean"]) == 15.0 and float(rows["ppo"]["mean"]) == 35.0
+    assert "final deterministic" in json.loads((tmp_path / "t.json").read_text())["score"]

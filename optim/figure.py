@@ -16,7 +16,7 @@ from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.model import make_swimmer
-from swimbench.reports.maps import plot_curvature
+from swimbench.maps import plot_curvature
 
 
 def _trajectory(result: dict):
@@ -74,6 +74,8 @@ def plot_optimum(fig, result: dict) -> None:
 
 def save_optimum_figure(result: dict, path) -> Path:
     """Render :func:`plot_optimum` to ``path`` atomically (temporary name, then rename)."""
+    # imported here: matplotlib takes about 0.7 s, which every ``swimbench --help`` would
+    # otherwise pay (the optimiser is imported by the command line)
     from matplotlib.figure import Figure
 
     path = Path(path)

@@ -39,6 +39,7 @@ from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.io import read_json
 from swimbench.maps import draw_limit_box, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
@@ -526,9 +527,8 @@ CONVERGENCE_STUDY = Path(__file__).resolve().parents[1] / "benchmarks" / "result
 def optimisation_warnings(res: Results) -> list[str]:
     """Why the optima in ``res`` may not be converged: Fourier optima from fewer starts than the
     converged default (or from the search before it), ceilings without the box-loop warm starts.
-    Empty when every optimum was found with the converged settings."""
-    from swimbench.optim.fourier import STARTS
-
+    Empty when every optimum was found with the converged settings (each Fourier record carries
+    the converged default it was run against, ``starts.search.converged_starts``)."""
     notes = []
     for (swimmer, task, n), record in sorted(res.fourier.items()):
         if record is None:
@@ -537,9 +537,9 @@ def optimisation_warnings(res: Results) -> list[str]:
         if "search" not in starts:
             notes.append(f"Fourier-{n} {swimmer} {task}: the plain multi-start search "
                          f"({starts.get('generated', '?')} starts), before the converged one")
-        elif starts.get("generated", 0) < STARTS:
+        elif starts.get("generated", 0) < starts["search"].get("converged_starts", 0):
             notes.append(f"Fourier-{n} {swimmer} {task}: {starts['generated']} starts, below the "
-                         f"converged default of {STARTS}")
+                         f"converged default of {starts['search']['converged_starts']}")
     for (swimmer, task), record in sorted(res.ceiling.items()):
         if record is not None and "polished" not in record:
             notes.append(f"ceiling {swimmer} {task}: without the box-loop warm starts")
@@ -550,8 +550,6 @@ def convergence_lines(path: Path = CONVERGENCE_STUDY) -> list[str]:
     """The convergence study as text lines: per problem, the best return at each number of
     starts K (the best over the seeds run) with the spread over seeds ((best - worst) / best),
     and the K at which doubling the starts and changing the seed both move it by <= 0.2 %."""
-    from swimbench.io import read_json
-
     if not path.is_file():
         return []
     study = read_json(path)

@@ -192,7 +192,7 @@ def test_report_warns_when_optima_are_below_the_converged_settings(tmp_path):
 
     from swimbench.reports.report import convergence_lines, optimisation_warnings
 
-    search = {"scan": True, "refine": 3}
+    search = {"scan": True, "refine": 3, "converged_starts": fourier.STARTS}
     res = SimpleNamespace(
         fourier={("low", "distance", 3): {"starts": {"generated": fourier.STARTS,
                                                      "search": search}},

@@ -1,11 +1,13 @@
 """swimbench.optim: the reference optima (``docs/design.md``, "Reference optima").
 
 * :func:`optimise_fourier`: the Fourier-N optimal gait of one problem (swimmer x task), the best
-  of several IPOPT starts; its objective is the environment's own episode return.
+  of a global search over IPOPT starts (:mod:`swimbench.optim.fourier`); its objective is the
+  environment's own episode return.
 * :func:`sweep_harmonics`: Fourier optima for N = 1, 2, ..., each warm-started from the previous
   one, so the return never decreases with N.
 * :func:`optimise_ceiling`: the free-form optimal-control ceiling (all 2 x 1000 actions free),
-  warm-started from Fourier optima and any action sequence; never below its warm start.
+  warm-started from Fourier optima, any action sequence and bang-bang box loops; never below its
+  warm starts.
 * :func:`write_result`: the JSON and the figure of a result, atomically.
 * :func:`load_warm_start`: an action sequence or gait from a file.
 
@@ -21,13 +23,18 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     limit), ``ipopt`` (``status`` and ``iterations`` of the start that won, ``wall_time_s`` of
     all starts together, ``build_time_s``, ``formulation``), ``starts`` (``count``,
     ``reached_best``: solved starts within 1e-5 relative of the best, ``spread``: (best - worst) /
-    best over solved starts, ``returns`` per start, ``details`` per start), ``settings`` (alpha_max,
-    v_max, dt, steps, beta, alpha0, margin) and ``versions``.
+    best over solved starts, ``returns`` per solve, ``details`` per solve with its ``stage``:
+    "warm", "start" or "copy", its omega ``scan`` and, if its loop had to be shrunk into the
+    bounds, ``shrunk_by``; ``generated``, ``warm``, ``copies``, ``seed``, ``best_label`` and
+    ``search``: the options of the search and ``converged_starts``, the default the convergence
+    study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin) and
+    ``versions``.
 ``ceiling-{swimmer}-{task}.json``
     ``kind`` ("ceiling"), ``swimmer``, ``task``, ``actions`` (1000 x 2, rad/s: what the
     environment applies; replaying them gives ``return``), ``return``, ``distance_m``,
     ``penalty``, ``objective``, ``warm_start`` (the start that won: label and return),
-    ``warm_starts`` (all given), ``fourier_return`` (best Fourier warm start),
+    ``warm_starts`` (all given, and the box loops), ``reached_best`` (polished solves within
+    1e-5 of the best) of ``polished``, ``fourier_return`` (best Fourier warm start),
     ``ratio_fourier_to_ceiling``, ``bfg_return``, ``ratio_to_bfg``, ``active_constraints``,
     ``ipopt`` (with each solve), ``settings``, ``versions``.
 
@@ -58,15 +65,17 @@ def _problem(swimmer: str, task: str, alpha_max: float, v_max: float) -> Problem
 
 
 def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: int = 3,
-                     starts: int = 8, seed: int = 0, warm_start=None, *,
+                     starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
-                     jobs: int = 1, log=None) -> dict:
+                     jobs: int = 1, log=None, **search) -> dict:
     """The Fourier-N optimal gait of one problem.
 
     :param swimmer: ``"low"`` or ``"high"``.
     :param task: ``"distance"`` or ``"energy"``.
     :param harmonics: N >= 1.
-    :param starts: generated starts (half structured, half random from ``seed``).
+    :param starts: generated starts (structured and random from ``seed``, alternating); the
+        default is where the convergence study (``benchmarks/bench_optim_convergence.py``) found
+        the best no longer moving with the starts or the seed.
     :param seed: seed of the random starts; the result is deterministic in it.
     :param warm_start: a :class:`FourierGait` (or a list) with at most N harmonics, solved from in
         addition; the result is never below it.
@@ -75,45 +84,67 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
     :param ipopt: extra IPOPT options.
     :param jobs: processes to solve the starts in (forked; the result does not depend on it).
     :param log: optional callable for one line of progress per start.
+    :param search: further options of the search (``scan``, ``refine``, ``memo``; see
+        :func:`swimbench.optim.fourier.optimise`).
     :return: the record written to ``fourier-{swimmer}-{task}-h{N}.json`` (see the module
         docstring).
     :raises OptimisationError: if IPOPT fails on every start.
     """
     return fourier.optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
-                            seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+                            seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
+                            **search)
 
 
 def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 2, 3, 4, 5),
-                    starts: int = 8, seed: int = 0, warm_start=None, *,
+                    starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
-                    jobs: int = 1, log=None) -> list[dict]:
+                    jobs: int = 1, log=None, **search) -> list[dict]:
     """Fourier optima for every N in ``harmonics`` (ascending), N seeded by the N - 1 optimum
     (zero-padded): the return never decreases with N. Arguments as :func:`optimise_fourier`."""
     return fourier.sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
-                         seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log)
+                         seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
+                         **search)
 
 
 def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(), *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, harmonics: int = 3,
-                     starts: int = 8, ipopt: dict | None = None, log=None) -> dict:
+                     starts: int = fourier.STARTS, ipopt: dict | None = None, log=None,
+                     jobs: int = 1, **search) -> dict:
     """The free-form ceiling of one problem.
 
     :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
-        gait, a ceiling or ``actions.json`` record its actions), and (1000, 2) action arrays
+        best distinct local optima, solved through, and its lesser ones, screened:
+        :func:`swimbench.optim.ceiling.split_fourier`; a ceiling or ``actions.json``
+        record its actions), and (1000, 2) action arrays
         (rad/s), each optionally as a ``(label, item)`` pair. Without any, the
-        Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used.
+        Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used. The
+        bang-bang box loops (:func:`swimbench.optim.ceiling.box_loops`) are added to them.
+    :param jobs: processes to solve the warm starts in (forked; the result does not depend on it).
+    :param search: further options (``loops``, ``screen_iter``, ``polish``; see
+        :func:`swimbench.optim.ceiling.optimise`).
     :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
     problem = _problem(swimmer, task, alpha_max, v_max)
-    warm = [w if not isinstance(w, dict) else
-            (f"{w.get('kind', 'record')} actions", np.asarray(w["actions"])) if "actions" in w
-            else FourierGait.from_dict(w) for w in warm_starts]
+    warm, records = [], []
+    for w in warm_starts:
+        if not isinstance(w, dict):
+            warm.append(w)
+        elif "actions" in w:
+            warm.append((f"{w.get('kind', 'record')} actions", np.asarray(w["actions"])))
+        elif w.get("kind") == "fourier" and "return" in w:
+            records.append(w)                    # its distinct optima: split_fourier
+        else:
+            warm.append(FourierGait.from_dict(w))
+    through, screened = ceiling.split_fourier(records)
+    warm += through
+    search = {"screened": screened, **search}
     if not warm:
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,
-                                                       ipopt=ipopt, log=log)["gait"])]
-    return ceiling.optimise(problem, warm, ipopt=ipopt, log=log)
+                                                       ipopt=ipopt, log=log,
+                                                       jobs=jobs)["gait"])]
+    return ceiling.optimise(problem, warm, ipopt=ipopt, log=log, jobs=jobs, **search)
 
 
 def result_path(out_dir, result: dict) -> Path:
@@ -134,15 +165,29 @@ def write_result(result: dict, out_dir) -> Path:
     return path
 
 
-def load_warm_start(path, steps: int = EPISODE_STEPS):
+def _numbers(line: str) -> bool:
+    """Whether a CSV line is all numbers (``1e-3`` is one: a letter alone does not make a
+    header)."""
+    try:
+        [float(field) for field in line.split(",")]
+    except ValueError:
+        return False
+    return True
+
+
+def load_warm_start(path, steps: int = EPISODE_STEPS, joints: int = 2):
     """An action sequence or a gait from a file, for ``--warm-start``.
 
     Accepted: a JSON object with ``"actions"`` (a list of [a1, a2] rows, as the learners'
     ``actions.json`` and the ceiling files hold), a gait JSON (``FourierGait``, or a result file
     with a ``"gait"``), a CSV of two columns (a header line is allowed), or a ``.npy`` array.
 
-    :return: a :class:`FourierGait` or an array of shape (steps, 2), rad/s.
-    :raises ValueError: for a missing, unreadable or malformed file (one-line message).
+    :param steps: rows an action sequence must have (one per environment step).
+    :param joints: joints of the swimmer: columns of an action sequence, rows of a gait's c0, a, b.
+    :return: a :class:`FourierGait` (``joints`` joints, finite) or a finite array of shape
+        (steps, joints), rad/s.
+    :raises ValueError: for a missing, unreadable or malformed file: one line naming the file and
+        what is wrong with it.
     """
     path = Path(path)
     if not path.is_file():
@@ -153,18 +198,26 @@ def load_warm_start(path, steps: int = EPISODE_STEPS):
             actions = np.load(path, allow_pickle=False)
         elif suffix == ".csv":
             lines = path.read_text().strip().splitlines()
-            skip = 1 if lines and any(c.isalpha() for c in lines[0]) else 0
+            skip = 1 if lines and not _numbers(lines[0]) else 0  # a header line
             actions = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
         else:
             data = json.loads(path.read_text())
             if isinstance(data, dict) and "actions" in data:
                 actions = np.asarray(data["actions"], dtype=float)
             else:
-                return FourierGait.from_dict(data)
+                gait = FourierGait.from_dict(data)
+                if len(gait.c0) != joints:
+                    raise ValueError(f"a gait of {len(gait.c0)} joints; this swimmer has {joints}")
+                return gait
     except (OSError, json.JSONDecodeError, ValueError, TypeError) as err:
-        raise ValueError(f"warm start {path}: cannot read it ({err})") from None
+        what = " ".join(str(err).split()) or type(err).__name__  # numpy's messages span lines
+        raise ValueError(f"warm start {path}: cannot read it ({what})") from None
     actions = np.asarray(actions, dtype=float)
-    if actions.shape != (steps, 2) or not np.all(np.isfinite(actions)):
-        raise ValueError(f"warm start {path}: expected {steps} rows of 2 finite actions, got "
-                         f"shape {actions.shape}")
+    if actions.shape != (steps, joints):
+        shape = " x ".join(map(str, actions.shape)) or "a scalar"
+        raise ValueError(f"warm start {path}: expected {steps} rows of {joints} actions (one row "
+                         f"per step, one column per joint), got {shape}")
+    if not np.all(np.isfinite(actions)):
+        raise ValueError(f"warm start {path}: {int(np.sum(~np.isfinite(actions)))} actions are "
+                         f"NaN or infinite")
     return actions

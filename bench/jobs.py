@@ -111,13 +111,15 @@ def _fourier(job: Job, out: Path) -> dict:
     return {"return": result["return"]}
 
 
-def _fourier_gaits(job: Job, out: Path):
-    return [FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, n))
+def _fourier_records(job: Job, out: Path) -> list[dict]:
+    """The problem's Fourier-N result records: the ceiling's warm starts (each gives its best
+    local optima to solve from, and its lesser ones to screen)."""
+    return [read_json(layout.fourier_path(out, job.swimmer, job.task, n))
             for n in job.params["harmonics"]]
 
 
 def _ceiling(job: Job, out: Path) -> dict:
-    result = optimise_ceiling(job.swimmer, job.task, warm_starts=_fourier_gaits(job, out))
+    result = optimise_ceiling(job.swimmer, job.task, warm_starts=_fourier_records(job, out))
     _write_optimum(result, job, out)
     return {"return": result["return"]}
 
@@ -184,7 +186,7 @@ def _ceiling_check(job: Job, out: Path) -> dict:
              "best_policy": None if best_dir is None else str(best_dir.relative_to(out)),
              "best_policy_return": None if best is None else best["return"], "refined": False}
     if best is not None and best["return"] > ceiling["return"]:
-        warm = [*_fourier_gaits(job, out), np.asarray(ceiling["actions"]),
+        warm = [*_fourier_records(job, out), np.asarray(ceiling["actions"]),
                 np.asarray(best["actions"])]
         result = optimise_ceiling(job.swimmer, job.task, warm_starts=warm)
         if result["return"] > ceiling["return"]:

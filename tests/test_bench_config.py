@@ -137,3 +137,12 @@ def test_scheduler_groups_compatible_learn_jobs_into_even_populations():
     # population size 1: every trial alone, as before
     ready = [j for j in plan(config) if j.kind == "learn"]
     assert all(take(ready, 2, 1, {}).kind == "learn" for _ in range(len(ready)))
+
+
+def test_the_bench_defaults_to_the_optimisers_number_of_starts():
+    """bench/config.py may not import the optimiser (the results format imports the core only),
+    so its default is written out; this holds the two equal."""
+    from swimbench.bench.config import OptimiseSettings
+    from swimbench.optim import fourier
+
+    assert OptimiseSettings().starts == fourier.STARTS

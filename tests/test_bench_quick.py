@@ -23,7 +23,10 @@ from swimbench.reports.report import write_report
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
 
-LEARN = dict(steps=2048, eval_every=2048, checkpoint_every=1024, action_ranges=[0.3, 0.1])
+#: populations of two: a population's trials finish together, and larger ones would finish the
+#: grid in a few bursts, too few to interrupt between
+LEARN = dict(steps=2048, eval_every=2048, checkpoint_every=1024, action_ranges=[0.3, 0.1],
+             population_size=2)
 OPTIMISE = dict(sweep=[1, 2, 3], starts=1)
 
 
@@ -69,10 +72,10 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert all(after[p] == mtime for p, mtime in quick.before.items())
     bench = json.loads((quick.out / "bench.json").read_text())
     assert [s["interrupted"] for s in bench["sessions"]] == [True, False]
-    # the bench trained its trials as populations (PPO/BGPS together, phase-DDPG apart)
-    sizes = {p.parts[-3]: json.loads(p.read_text())["population_size"]
-             for p in _metrics_files(quick.out)}
-    assert sizes["ppo"] > 2 and sizes["phase-ddpg"] == 2
+    # the bench trained its trials as populations of two (which trials pair up depends on when
+    # the interrupt came; the pairing itself: test_bench_config)
+    sizes = [json.loads(p.read_text())["population_size"] for p in _metrics_files(quick.out)]
+    assert set(sizes) <= {1, 2} and sizes.count(2) >= 4
 
 
 def test_rerun_of_a_finished_bench_does_nothing(quick):

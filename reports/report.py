@@ -293,12 +293,13 @@ def page_table(res: Results, cells: list[Cell]):
     ax.text(x0, 0.965, "Table 1: return of the learned policy after training (its final "
                        "deterministic episode), mean over seeds ± 95% Student-t interval", size=11,
             weight="bold")
-    ax.text(x0, 0.94, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
+    ax.text(x0, 0.953, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
                       f"{res.config.learn.steps:,} steps per trial. Bold: best mean in the row. "
                       "'paper': Hu & Dear's Table 1 (one trial per cell). 'ceiling': the mean as a "
-                      "percentage of the free-form optimal-control return (last column). The "
-                      "mean of each run's last 10 evaluations is in the table's CSV/JSON.",
-            size=7.5, color="0.2")
+                      "percentage of the free-form optimal-control return (last column).\nThe "
+                      "mean of each run's last 10 evaluations, the other way to score a run, is "
+                      "in the table's CSV and JSON.",
+            size=7.5, color="0.2", va="top")
     y = 0.91
     for swimmer in res.config.swimmers:
         ax.text(x0, y - 0.012, f"{swimmer} Reynolds number swimmer", size=9.5, weight="bold",

@@ -24,9 +24,10 @@ from swimbench.io import read_json, write_json
 from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 
 #: Used only until this results directory has finished optimisations to time; the printed
-#: estimate says so. Typical values on the 2-core development machine: a Fourier start took
-#: 1.5-4 s, a ceiling solve 1-45 s (swimbench.optim.ceiling), a gait evaluation under 1 s.
-ASSUMED_SECONDS = {"fourier-start": 4.0, "ceiling": 45.0, "evaluate": 1.0}
+#: estimate says so. The CPU seconds of benchmarks/results/optim.json (the global search at its
+#: defaults): 198 s for the 4 x 32 Fourier-3 starts, so about 1.5 s a start, and 17-24 s a
+#: ceiling; a gait evaluation takes under a second.
+ASSUMED_SECONDS = {"fourier-start": 1.5, "ceiling": 24.0, "evaluate": 1.0}
 #: steps timed by the calibration run of each learner (after its warm-up; capped by the config)
 CALIBRATION_STEPS = 8192
 

@@ -98,8 +98,9 @@ def run_jobs(jobs: list[Job], out: Path, backend, est, *, progress: bool | None 
     One overall bar (jobs done, estimated time left) sits above one bar per running job (steps
     done, read from the job's curve.csv). Bars are drawn only on a terminal; a line per finished
     job is printed either way. A failed job is reported and the jobs that need it are skipped.
-    Compatible PPO/BGPS learn jobs are started together as populations (:func:`take`); each of
-    their trials is reported, counted and failed on its own.
+    Compatible learn jobs (PPO/BGPS of one problem and budget; phase-DDPG likewise) are started
+    together as populations (:func:`take`); each of their trials is reported, counted and failed
+    on its own.
 
     :param est: the :class:`swimbench.bench.estimate.Estimate` of these jobs (its ``seconds``
         per job key drive the time left).

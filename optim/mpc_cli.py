@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 
-from swimbench.arguments import UsageError, add_problem_arguments, integer_in, output_file
+from swimbench.arguments import (UsageError, add_problem_arguments, integer_in, output_file,
+                                 print_json)
 from swimbench.evaluation import run_episode
 from swimbench.gaits import GaitPolicy, load_gait
-from swimbench.io import write_json
 from swimbench.optim.mpc import HORIZON, MAX_HORIZON, mpc_episode
 from swimbench.protocol import EPISODE_STEPS
 
@@ -62,9 +61,6 @@ def cmd_mpc(args) -> int:
         print(line)
         if gait is not None:
             print(f"reference gait {gait.name} played open loop: return {record['gait_return']:.4f}")
-    elif args.json == "-":
-        print(json.dumps(record, indent=2))
     else:
-        write_json(args.json, record)
-        print(f"wrote {args.json}")
+        print_json(record, args.json)
     return 0

@@ -10,11 +10,13 @@ top-level parser (:mod:`swimbench.cli`) turns a :class:`UsageError` or ``ValueEr
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import tempfile
 from pathlib import Path
 
+from swimbench.io import write_json
 from swimbench.protocol import SWIMMERS, TASKS
 
 
@@ -154,3 +156,12 @@ def output_file(path, option: str, suffixes: tuple[str, ...] = ()) -> Path:
         raise UsageError(f"{option} {path}: is a folder, not a file")
     _check_writable_folder(_existing_ancestor(path.parent), Path(f"{option} {path}"))
     return path
+
+
+def print_json(record: dict, target: str) -> None:
+    """A ``--json [FILE]`` result: to stdout for ``-``, else written atomically to FILE."""
+    if target == "-":
+        print(json.dumps(record, indent=2))
+    else:
+        write_json(target, record)
+        print(f"wrote {target}")

@@ -16,7 +16,6 @@ handler is printed as one line, ``swimbench: error: ...``, with exit code 2.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -24,12 +23,12 @@ import numpy as np
 
 from swimbench.animation import animate, record
 from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, Parser, UsageError, add_problem_arguments,
-                                 integer_in, number_in, output_file)
+                                 integer_in, number_in, output_file, print_json)
 from swimbench.bench import cli as bench_cli
 from swimbench.dynamics import distance_scale
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import GaitPolicy, bfg, load_gait
-from swimbench.io import read_json, write_json
+from swimbench.io import read_json
 from swimbench.maps import plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
@@ -76,11 +75,8 @@ def cmd_evaluate(args) -> int:
     if args.json is None:
         print(f"{label} on {swimmer} Re, {task} task: return {result['return']:.4f}, "
               f"distance {result['distance_m']:.6g} m, energy penalty {result['penalty']:.4f}")
-    elif args.json == "-":
-        print(json.dumps(record, indent=2))
     else:
-        write_json(args.json, record)
-        print(f"wrote {args.json}")
+        print_json(record, args.json)
     return 0
 
 

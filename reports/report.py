@@ -47,7 +47,7 @@ from swimbench.reports import stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.results import Results, load_results
 from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, write_table
-from swimbench.reports.verdicts import judge
+from swimbench.reports.verdicts import judge, write_verdicts
 
 PAGE = (11.69, 8.27)  #: A4 landscape, inches
 #: action range -> colour; the paper's figure 3: red 0.1, orange 0.2, cyan 0.3, blue 0.6
@@ -854,8 +854,19 @@ def table_paths(output: Path) -> tuple[Path, Path]:
             output.with_name(f"{output.stem}-table1.csv"))
 
 
+def verdicts_path(output: Path) -> Path:
+    return output.with_name(f"{output.stem}-verdicts.md")
+
+
+def all_verdicts(res: Results, cells: list[Cell]) -> list:
+    """Every verdict of the report's two verdict pages, in their order."""
+    return (judge(cells, res.config.problems, res.config.learn.action_ranges)
+            + judge_further(res, cells))
+
+
 def write_report(results_dir, output) -> list[Path]:
-    """Build the PDF (and the table as JSON and CSV beside it). Returns the paths written."""
+    """Build the PDF (and beside it the table as JSON and CSV, and the verdicts as Markdown).
+    Returns the paths written."""
     matplotlib.use("Agg")
 
     res = load_results(results_dir)
@@ -876,4 +887,9 @@ def write_report(results_dir, output) -> list[Path]:
         tmp.unlink(missing_ok=True)
     json_path, csv_path = table_paths(output)
     write_table(cells, json_path, csv_path)
-    return [output, json_path, csv_path]
+    md = verdicts_path(output)
+    partial = " (PARTIAL: a bench was still running)" if res.running else ""
+    write_verdicts(all_verdicts(res, cells), md,
+                   f"Verdicts on the paper's claims: {res.config.name}, "
+                   f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}")
+    return [output, json_path, csv_path, md]

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swimbench.io import atomic_write_text
 from swimbench.reports.table import Cell, fmt
 
 SMALL = 0.2  #: rad/s: action ranges at or below this count as small
@@ -124,3 +125,13 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
                     Verdict(claim, "cannot be judged",
                             ["needs action ranges both <= 0.2 and >= 0.3 in the config"]))
     return verdicts
+
+
+def write_verdicts(verdicts: list[Verdict], path, title: str) -> None:
+    """The verdicts as Markdown (numbered as on the report's pages, each with its evidence), for
+    the README and for reading beside the PDF."""
+    text = [f"# {title}", ""]
+    for k, v in enumerate(verdicts, 1):
+        text += [f"{k}. **{v.claim}**: *{v.status}*", ""]
+        text += [f"   - {line}" for line in v.lines] + [""]
+    atomic_write_text(path, "\n".join(text))

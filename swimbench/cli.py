@@ -104,15 +104,27 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def _panel_label(target: str) -> str:
+    """A panel's default title: ``BFG``, a file's stem, or a run folder's method/seed."""
+    path = Path(target)
+    if target == "bfg":
+        return "BFG"
+    return f"{path.parent.name}/{path.name}" if path.is_dir() else path.stem
+
+
 def cmd_animate(args) -> int:
     out = output_file(args.output, "-o", (".gif",))
+    if args.labels is not None and len(args.labels) != len(args.targets):
+        raise UsageError(f"--labels: {len(args.labels)} label(s) for {len(args.targets)} "
+                         f"target(s); give one per target")
+    labels = args.labels or [_panel_label(t) for t in args.targets]
     policies = []
-    for target in args.targets:
-        policy, swimmer, task, label = load_policy(target, args.swimmer, args.task)
+    for target, label in zip(args.targets, labels):
+        policy, swimmer, task, _ = load_policy(target, args.swimmer, args.task)
         if (swimmer, task) != (args.swimmer, args.task):
             raise UsageError(f"{target} is a {swimmer} Re {task} run; --swimmer {args.swimmer} "
                              f"--task {args.task} asked for another problem")
-        policies.append((Path(label).stem if label != "bfg" else "BFG", policy))
+        policies.append((label, policy))
     episodes = record(policies, args.swimmer, args.task)
     animate(episodes, args.swimmer, args.task, out, every=args.every, fps=args.fps,
             dpi=args.dpi)
@@ -162,6 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "recorded actions (a ceiling file, a run's actions.json)")
     add_problem_arguments(an)
     an.add_argument("-o", "--output", required=True, help="the GIF file")
+    an.add_argument("--labels", nargs="+", metavar="LABEL", default=None,
+                    help="one panel title per target (default: BFG, the file's name, or the "
+                         "run folder's method/seed)")
     an.add_argument("--every", type=integer_in(1, 100), default=5,
                     help="steps per frame, 1 to 100 (default: 5, 200 frames)")
     an.add_argument("--fps", type=integer_in(1, 60), default=25,

@@ -14,10 +14,11 @@ def test_animate_writes_one_frame_per_stride_and_replays_actions(tmp_path, capsy
     actions.write_text(json.dumps({"actions": GaitPolicy(bfg()).actions(1000).tolist()}))
     out = tmp_path / "swim.gif"
     assert main(["animate", "bfg", str(actions), "-o", str(out), "--every", "100",
-                 "--dpi", "30"]) == 0
+                 "--dpi", "30", "--labels", "BFG", "BFG replayed"]) == 0
     printed = capsys.readouterr().out
-    # the recorded actions of BFG replay to BFG's return
-    assert printed.count("return 111.05") == 2 and f"wrote {out}" in printed
+    # the recorded actions of BFG replay to BFG's return, under the titles given
+    assert "BFG: return 111.05" in printed and "BFG replayed: return 111.05" in printed
+    assert f"wrote {out}" in printed
     with Image.open(out) as gif:
         assert gif.n_frames == 11  # steps 0, 100, ..., 1000
     assert sorted(p.name for p in tmp_path.iterdir()) == ["actions.json", "swim.gif"]

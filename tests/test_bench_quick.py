@@ -19,7 +19,7 @@ import pytest
 from benchutil import bench_command, run_bench, write_config
 from pypdf import PdfReader
 
-from swimbench.reports.report import write_report
+from swimbench.reports.report import all_verdicts, write_report
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
 
@@ -89,7 +89,14 @@ def test_rerun_of_a_finished_bench_does_nothing(quick):
 def test_report_from_the_run(quick, tmp_path):
     pdf_path = tmp_path / "report.pdf"
     written = write_report(quick.out, pdf_path)
-    assert written == [pdf_path, tmp_path / "report-table1.json", tmp_path / "report-table1.csv"]
+    assert written == [pdf_path, tmp_path / "report-table1.json", tmp_path / "report-table1.csv",
+                       tmp_path / "report-verdicts.md"]
+    # the Markdown verdicts are the report's, one numbered claim each, with their status
+    verdicts = all_verdicts(load_results(quick.out), build_table(load_results(quick.out)))
+    markdown = written[3].read_text()
+    for k, v in enumerate(verdicts, 1):
+        assert f"{k}. **{v.claim}**: *{v.status}*" in markdown
+        assert all(line in markdown for line in v.lines)
     assert not list(tmp_path.glob(".*part*"))
     reader = PdfReader(pdf_path)
     assert len(reader.pages) == 9

@@ -133,6 +133,8 @@ CASES = {
     "report: -o under a file": (["report", "damaged", "-o", "afile/r.pdf"], "afile"),
     "report: damaged result file": (["report", "damaged", "-o", "r.pdf"], "metrics.json"),
     "animate: output not a GIF": (["animate", "bfg", "-o", "swim.mp4"], "ending in .gif"),
+    "animate: labels do not match the targets": (
+        ["animate", "bfg", "bfg", "--labels", "one", "-o", "x.gif"], "--labels: 1 label(s) for 2"),
     "animate: gait beyond the joint limit": (["animate", "big-gait.json", "-o", "x.gif"],
                                              "joint limit"),
     "mpc: no horizon": (["mpc", "--horizon", "0"], "--horizon"),

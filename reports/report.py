@@ -566,7 +566,7 @@ def convergence_lines(path: Path = CONVERGENCE_STUDY) -> list[str]:
                 continue
             spread = p["seed_spread"].get(str(k))
             cell = f"{max(values):.2f}" + (f" ({100 * spread:.1f}%, {len(values)})"
-                                           if spread is not None else f" (1 seed)")
+                                           if spread is not None else " (1 seed)")
             row += f"{cell:>20s}"
         converged = p.get("converged_at")
         lines.append(row + "   " + p.get("status", f"K = {converged}" if converged else

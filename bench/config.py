@@ -37,6 +37,30 @@ Schema (``configs/paper.toml`` is the paper's grid)::
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
 and ``bgps-optimal`` (residual on the Optimal-N gait).
+
+The robustness track is an optional section (``configs/robustness.toml``; every key required when
+the section is there)::
+
+    [robustness]
+    perturbations = ["start", "action_noise", "mismatch", "shove"]  # swimbench.perturbations
+    levels = [0.1, 0.25, 0.5]             # each perturbation alone at each level; the nominal
+                                          # (unperturbed) setting is always evaluated too
+    episodes = 20                         # held-out episodes per method, training seed and setting
+    first_seed = 1_000_000                # their reset seeds: first_seed .. first_seed + episodes - 1
+    steps = 1000                          # episode length of every robustness evaluation
+    controllers = ["bfg", "optimal", "tracking", "mpc"]
+    mpc_horizon = 10                      # MPC plans over this many steps
+    learners = ["ppo", "bgps:0.15", "bgps-optimal:0.15"]  # method ids of the grid
+    dr_level = 0.25                       # domain randomisation: every perturbation at this level
+
+Controllers: ``bfg`` and ``optimal`` (the BFG and Optimal-N gaits replayed open loop by time),
+``tracking`` (the Optimal-N gait tracked by shape feedback, :class:`swimbench.tracking.ShapeTracker`)
+and ``mpc`` (receding-horizon IPOPT on the nominal model, :mod:`swimbench.optim.mpc`, the
+Optimal-N gait as reference). Each learner is scored twice: the grid's own trials (trained
+nominally) and trials of the same method and seeds trained with domain randomisation (every listed
+perturbation at ``dr_level`` at once). Training draws its disturbances from generators seeded by
+the trial's seed, so the held-out evaluation seeds must differ from every training seed (checked).
+The nominal setting is deterministic: it is played once (one episode), not ``episodes`` times.
 """
 
 from __future__ import annotations
@@ -47,11 +71,23 @@ from pathlib import Path
 
 from swimbench.checks import is_finite_number, is_int
 from swimbench.gaits import MAX_HARMONICS
-from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
+from swimbench.perturbations import LEVELS, Perturbation
+from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
 
 METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
 #: methods that learn (one trial per seed, and per action range for BGPS)
 LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
+
+
+#: the robustness track's disturbances (:class:`swimbench.perturbations.Perturbation`'s fields)
+PERTURBATIONS = tuple(Perturbation().__dataclass_fields__)
+#: the robustness track's controllers (optimisation side; see the module docstring)
+CONTROLLERS = ("bfg", "optimal", "tracking", "mpc")
+#: the largest MPC horizon, swimbench.optim.mpc.MAX_HORIZON (written out: this module imports the
+#: core only; a test holds the two equal)
+MAX_MPC_HORIZON = 200
+#: learners whose method id names an action range (``bgps:0.15``)
+RANGED = ("bgps", "bgps-optimal")
 
 
 class ConfigError(ValueError):
@@ -78,6 +114,44 @@ class LearnSettings:
 
 
 @dataclass(frozen=True)
+class RobustnessSettings:
+    """The robustness track (see the module docstring)."""
+
+    perturbations: tuple[str, ...] = PERTURBATIONS
+    levels: tuple[float, ...] = LEVELS[1:]
+    episodes: int = 20
+    first_seed: int = 1_000_000
+    steps: int = EPISODE_STEPS
+    controllers: tuple[str, ...] = CONTROLLERS
+    mpc_horizon: int = 10
+    learners: tuple[str, ...] = ("ppo", "bgps:0.15", "bgps-optimal:0.15")
+    dr_level: float = 0.25
+
+    @property
+    def episode_seeds(self) -> tuple[int, ...]:
+        """The held-out reset seeds, one per episode."""
+        return tuple(range(self.first_seed, self.first_seed + self.episodes))
+
+    @property
+    def settings(self) -> list[tuple[str, dict | None]]:
+        """(name, perturbation) of every evaluated setting: ``("nominal", None)`` first, then
+        each perturbation alone at each level, ``("shove-0.25", {"shove": 0.25})``."""
+        return [("nominal", None)] + [(f"{p}-{level:g}", {p: level})
+                                      for p in self.perturbations for level in self.levels]
+
+    @property
+    def dr_perturbation(self) -> dict:
+        """The domain-randomised learners' training disturbances."""
+        return {p: self.dr_level for p in self.perturbations}
+
+    def to_dict(self) -> dict:
+        return {"perturbations": list(self.perturbations), "levels": list(self.levels),
+                "episodes": self.episodes, "first_seed": self.first_seed, "steps": self.steps,
+                "controllers": list(self.controllers), "mpc_horizon": self.mpc_horizon,
+                "learners": list(self.learners), "dr_level": self.dr_level}
+
+
+@dataclass(frozen=True)
 class BenchConfig:
     """A validated experiment config. ``source`` is the file it came from (for messages)."""
 
@@ -88,6 +162,7 @@ class BenchConfig:
     methods: tuple[str, ...]
     optimise: OptimiseSettings = field(default_factory=OptimiseSettings)
     learn: LearnSettings = field(default_factory=LearnSettings)
+    robustness: RobustnessSettings | None = None
     source: str = "<config>"
 
     @property
@@ -99,7 +174,10 @@ class BenchConfig:
     def harmonics_needed(self) -> tuple[int, ...]:
         """Every N for which a Fourier-N optimum is solved: the sweep plus the Optimal-N gait."""
         wanted = set(self.optimise.sweep)
-        if {"optimal", "bgps-optimal"} & set(self.methods) or self.optimise.ceiling:
+        gait_controllers = {"optimal", "tracking", "mpc"} & set(
+            self.robustness.controllers if self.robustness else ())
+        if {"optimal", "bgps-optimal"} & set(self.methods) or self.optimise.ceiling \
+                or gait_controllers:
             wanted.add(self.optimise.harmonics)
         return tuple(sorted(wanted))
 
@@ -116,7 +194,9 @@ class BenchConfig:
                     "checkpoint_every": self.learn.checkpoint_every,
                     "action_ranges": list(self.learn.action_ranges),
                     "n_envs": self.learn.n_envs,
-                    "population_size": self.learn.population_size}.items() if v is not None}}
+                    "population_size": self.learn.population_size}.items() if v is not None},
+                # only when set, so that the bench.json of a grid without it is unchanged
+                **({"robustness": self.robustness.to_dict()} if self.robustness else {})}
 
 
 #: What a config file must say (a file is complete by itself, or through ``extends``); the
@@ -124,7 +204,9 @@ class BenchConfig:
 #: how trials run, not which.
 REQUIRED = {"": ("name", "swimmers", "tasks", "seeds", "methods", "optimise"),
             "optimise": ("harmonics", "sweep", "starts", "ceiling", "ceiling_from_policies"),
-            "learn": ("steps", "eval_every", "action_ranges")}
+            "learn": ("steps", "eval_every", "action_ranges"),
+            "robustness": ("perturbations", "levels", "episodes", "first_seed", "steps",
+                           "controllers", "mpc_horizon", "learners", "dr_level")}
 
 
 def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
@@ -161,7 +243,7 @@ def _require_complete(data: dict, source: str) -> None:
     is named (``[learn]`` only when a method learns)."""
     learns = any(m in LEARNED for m in data.get("methods", ()) if isinstance(m, str))
     for table, keys in REQUIRED.items():
-        if table == "learn" and not learns:
+        if table == "learn" and not learns or table == "robustness" and table not in data:
             continue
         where = data if not table else data.get(table)
         if table and not isinstance(where, dict):
@@ -187,7 +269,8 @@ def load_config(path) -> BenchConfig:
 def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
     """Validate a parsed config (the TOML's tables as dicts). Raises :class:`ConfigError`."""
     check = _Checker(source)
-    check.keys(data, "", ("name", "swimmers", "tasks", "seeds", "methods", "optimise", "learn"))
+    check.keys(data, "", ("name", "swimmers", "tasks", "seeds", "methods", "optimise", "learn",
+                          "robustness"))
     opt = check.table(data, "optimise")
     check.keys(opt, "optimise.", ("harmonics", "sweep", "starts", "ceiling",
                                   "ceiling_from_policies"))
@@ -223,11 +306,48 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         seeds = tuple(range(seeds))
     else:
         seeds = tuple(check.integers(data, "seeds", None, 0, 2**31 - 1))
+    robustness = None
+    if "robustness" in data:
+        robustness = _robustness(check, check.table(data, "robustness"), seeds, methods,
+                                 settings.action_ranges)
     return BenchConfig(
         name=check.string(data, "name", Path(source).stem),
         swimmers=tuple(check.choices(data, "swimmers", SWIMMERS, default=SWIMMERS)),
         tasks=tuple(check.choices(data, "tasks", TASKS, default=TASKS)),
-        seeds=seeds, methods=tuple(methods), optimise=optimise, learn=settings, source=source)
+        seeds=seeds, methods=tuple(methods), optimise=optimise, learn=settings,
+        robustness=robustness, source=source)
+
+
+def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods: list[str],
+                action_ranges: tuple[float, ...]) -> RobustnessSettings:
+    """The ``[robustness]`` section, checked against the grid: its learners are the grid's
+    methods (the nominal trials are the grid's own) and its held-out seeds are not training
+    seeds."""
+    check.keys(table, "robustness.", tuple(RobustnessSettings.__dataclass_fields__))
+    d = RobustnessSettings()
+    episodes = check.integer(table, "robustness.episodes", d.episodes, 1, 1000)
+    first = check.integer(table, "robustness.first_seed", d.first_seed, 0, 2**31 - 1)
+    seen = sorted(set(seeds) & set(range(first, first + episodes)))
+    if seen:
+        check.fail("robustness.first_seed", f"the held-out seeds {first}..{first + episodes - 1} "
+                                            f"include training seed(s) {seen}; start them past "
+                                            f"every training seed")
+    levels = check.levels(table, "robustness.levels", d.levels)
+    learners = check.learners(table, "robustness.learners", d.learners, methods, action_ranges)
+    controllers = check.choices(table, "robustness.controllers", CONTROLLERS, d.controllers,
+                                empty=True)
+    if not controllers and not learners:
+        check.fail("robustness", "names no controller and no learner: nothing to evaluate")
+    return RobustnessSettings(
+        perturbations=tuple(check.choices(table, "robustness.perturbations", PERTURBATIONS,
+                                          d.perturbations)),
+        levels=tuple(levels), episodes=episodes, first_seed=first,
+        steps=check.integer(table, "robustness.steps", d.steps, 1, EPISODE_STEPS),
+        controllers=tuple(controllers),
+        mpc_horizon=check.integer(table, "robustness.mpc_horizon", d.mpc_horizon, 1,
+                                  MAX_MPC_HORIZON),
+        learners=tuple(learners),
+        dr_level=check.level(table, "robustness.dr_level", d.dr_level))
 
 
 class _Checker:
@@ -275,7 +395,9 @@ class _Checker:
     def _list(self, data: dict, key: str, default, empty: bool = False):
         value = data.get(key.rsplit(".", 1)[-1], default)
         if not isinstance(value, (list, tuple)) or not (value or empty):
-            self.fail(key, f"must be a non-empty list, got {value!r}")
+            self.fail(key, f"must be a {'' if empty else 'non-empty '}list, got {value!r}")
+        if any(isinstance(v, (list, dict)) for v in value):
+            self.fail(key, f"entries must be single values, got {list(value)!r}")
         if len(set(value)) != len(value):
             self.fail(key, f"has repeated entries: {list(value)!r}")
         return list(value)
@@ -288,11 +410,47 @@ class _Checker:
                 self.fail(key, f"entries must be integers from {low} to {high}, got {v!r}")
         return values
 
-    def choices(self, data: dict, key: str, allowed: tuple[str, ...], default) -> list[str]:
-        values = self._list(data, key, default)
+    def choices(self, data: dict, key: str, allowed: tuple[str, ...], default,
+                empty: bool = False) -> list[str]:
+        values = self._list(data, key, default, empty)
         for v in values:
             if v not in allowed:
                 self.fail(key, f"unknown entry {v!r} (choose from {', '.join(allowed)})")
+        return values
+
+    def level(self, data: dict, key: str, default) -> float:
+        """A perturbation level in (0, 1] (level 0 is the unperturbed protocol)."""
+        value = data.get(key.rsplit(".", 1)[-1], default)
+        if not is_finite_number(value) or not 0 < value <= 1:
+            self.fail(key, f"must be a perturbation level in (0, 1], got {value!r}")
+        return float(value)
+
+    def levels(self, data: dict, key: str, default) -> list[float]:
+        """Distinct perturbation levels in (0, 1], ascending (the nominal setting, level 0, is
+        always evaluated and is not listed)."""
+        values = self._list(data, key, default)
+        for v in values:
+            if not is_finite_number(v) or not 0 < v <= 1:
+                self.fail(key, f"entries must be perturbation levels in (0, 1] (the nominal "
+                               f"setting is always evaluated), got {v!r}")
+        return sorted(float(v) for v in values)
+
+    def learners(self, data: dict, key: str, default, methods: list[str],
+                 action_ranges: tuple[float, ...]) -> list[str]:
+        """Method ids of the grid's learners: ``ppo``, ``phase-ddpg``, or ``bgps:R`` /
+        ``bgps-optimal:R`` with R one of the grid's action ranges."""
+        values = self._list(data, key, default, empty=True)
+        grid = [m for m in methods if m in LEARNED]
+        for v in values:
+            base, sep, r = v.partition(":") if isinstance(v, str) else ("", "", "")
+            if base not in grid:
+                self.fail(key, f"unknown entry {v!r} (a learning method of the grid: "
+                               f"{', '.join(grid) or 'none'})")
+            if base in RANGED and r not in {f"{x:g}" for x in action_ranges}:
+                self.fail(key, f"{v!r}: name one of the grid's action ranges, e.g. "
+                               f"{base}:{action_ranges[0]:g} (learn.action_ranges)")
+            if base not in RANGED and sep:
+                self.fail(key, f"{v!r}: {base} has no action range")
         return values
 
     def ranges(self, data: dict, key: str, default) -> tuple[float, ...]:

@@ -4,8 +4,10 @@ Learning: finished runs already in the results directory; else a calibration sto
 earlier run (``calibration.json``); else a short calibration run of each learner, timed after its
 warm-up (a trial no longer than that is simply run, and kept). Optimisation: finished solves in the
 results directory, else typical times (:data:`ASSUMED_SECONDS`, labelled as such); they are a small
-part of any grid with real learning budgets. The estimate assumes the jobs keep
-``min(workers, cpus)`` cores busy.
+part of any grid with real learning budgets. Robustness evaluations: seconds per episode step of
+each kind of player (:func:`robustness_kind`; MPC, one IPOPT solve a step, is the expensive one),
+from the finished robustness files here, else :data:`ASSUMED_STEP_SECONDS`. The estimate assumes
+the jobs keep ``min(workers, cpus)`` cores busy.
 """
 
 from __future__ import annotations
@@ -28,6 +30,14 @@ from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 #: defaults): 198 s for the 4 x 32 Fourier-3 starts, so about 1.5 s a start, and 17-24 s a
 #: ceiling; a gait evaluation takes under a second.
 ASSUMED_SECONDS = {"fourier-start": 1.5, "ceiling": 24.0, "evaluate": 1.0}
+#: Seconds per episode step of a robustness evaluation, until this results directory has finished
+#: ones to time (labelled as assumed). Measured on the 2-core machine under load: a gait episode of
+#: 1000 steps takes 0.04-0.07 s, a tracked one 0.1 s, a learned policy's (one small torch forward a
+#: step) 0.05-0.1 s. MPC solves one NLP a step: benchmarks/results/mpc.json has a median CPU time of
+#: 2.6, 3.8, 6.1 and 11.1 ms at H = 5, 10, 20, 40, about 1.4 ms + 0.24 ms x H, and twice that in
+#: wall time at a load average of 5: :data:`ASSUMED_MPC_STEP_SECONDS` (intercept, per unit of H).
+ASSUMED_STEP_SECONDS = {"gait": 7e-5, "tracking": 1.2e-4, "policy": 1e-4}
+ASSUMED_MPC_STEP_SECONDS = (2.8e-3, 0.48e-3)
 #: steps timed by the calibration run of each learner (after its warm-up; capped by the config)
 CALIBRATION_STEPS = 8192
 
@@ -124,6 +134,40 @@ def _calibration_job(kind: str, base: Job, population: int = 1) -> Job:
     return Job(f"calibrate {kind}", "calibrate", base.swimmer, base.task, params)
 
 
+def robustness_kind(job: Job) -> str:
+    """The speed class of a robustness job: ``gait``, ``tracking``, ``mpc`` or ``policy``."""
+    method = job.params["method"]
+    if method in ("bfg", "optimal"):
+        return "gait"
+    return method if method in ("tracking", "mpc") else "policy"
+
+
+def _robustness_step_seconds(jobs: list[Job], out: Path, notes: list[str]) -> dict[str, float]:
+    """Seconds per episode step of each robustness kind, loading the policy included: the median
+    over the finished robustness files here (a config has one MPC horizon), else assumed."""
+    found: dict[str, list[float]] = {}
+    for job in jobs:
+        if job.kind == "robustness" and job.done(out):
+            record = read_json(job.output(out))
+            found.setdefault(robustness_kind(job), []).append(
+                record["job_wall_s"] / (len(record["returns"]) * record["steps"]))
+    pending = {robustness_kind(j): j for j in jobs if j.kind == "robustness" and not j.done(out)}
+    seconds = {}
+    for kind, job in sorted(pending.items()):
+        what = f" at H = {job.params['horizon']}" if kind == "mpc" else ""
+        if kind in found:
+            seconds[kind] = statistics.median(found[kind])
+            source = f"median of {len(found[kind])} finished here"
+        else:
+            base, per_h = ASSUMED_MPC_STEP_SECONDS
+            seconds[kind] = base + per_h * job.params["horizon"] if kind == "mpc" else \
+                ASSUMED_STEP_SECONDS[kind]
+            source = "assumed, typical of a 2-core machine: nothing timed here yet"
+        notes.append(f"robustness {kind}{what}: {1e3 * seconds[kind]:.3g} ms per episode step "
+                     f"[{source}]")
+    return seconds
+
+
 def _optimum_seconds(record: dict) -> float | None:
     ipopt = record.get("ipopt") or {}
     return ipopt.get("wall_time_s")
@@ -218,9 +262,13 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
         elif any(j.kind == name.split("-")[0] for j in pending):
             notes.append(f"{name}: {opt[name]:.0f} s [assumed, typical of a 2-core machine: "
                          f"nothing timed here yet]")
+    robust = _robustness_step_seconds(jobs, out, notes)
     seconds = {}
     for job in pending:
-        if job.kind == "learn":
+        if job.kind == "robustness":
+            p = job.params
+            seconds[job.key] = robust[robustness_kind(job)] * len(p["episode_seeds"]) * p["steps"]
+        elif job.kind == "learn":
             speed = speeds.get(kind_of(job))
             seconds[job.key] = math.nan if speed is None else speed.trial_seconds(
                 job.params["steps"], job.params["eval_every"])

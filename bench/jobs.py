@@ -1,5 +1,6 @@
-"""What a worker process does with one job: optimise, evaluate, learn, check the ceiling, or time
-a learner. Each function writes its job's output file atomically and returns a short summary."""
+"""What a worker process does with one job: optimise, evaluate, learn, check the ceiling, time a
+learner, or play a method's held-out robustness episodes. Each function writes its job's output
+file atomically and returns a short summary."""
 
 from __future__ import annotations
 
@@ -24,9 +25,11 @@ from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
 from swimbench.io import read_columns, read_json, versions, write_json
 from swimbench.optim import optimise_ceiling, optimise_fourier, write_result
+from swimbench.optim.mpc import MPCController
 from swimbench.rl.population_train import train_population
-from swimbench.rl.runs import CURVE, run_state
+from swimbench.rl.runs import CURVE, load_run_policy, run_state
 from swimbench.rl.train import LearnConfig, train
+from swimbench.tracking import ShapeTracker
 
 PR_SET_PDEATHSIG = 1  #: prctl(2): the signal the kernel sends this process when its parent dies
 
@@ -88,13 +91,15 @@ def learn_config(job: Job, out):
     for key in ("checkpoint_every", "n_envs"):
         if p[key] is not None:
             kwargs[key] = p[key]
+    if p.get("perturbation"):  # domain randomisation (the robustness track)
+        kwargs["perturbation"] = p["perturbation"]
     return LearnConfig(**kwargs)
 
 
 def execute(job: Job, out: str) -> dict:
     """Run one job to completion and write its output. Returns a short summary for the log."""
     start = time.perf_counter()
-    if job.kind in ("learn", "population", "calibrate"):
+    if job.kind in ("learn", "population", "calibrate", "robustness"):
         torch.set_num_threads(1)
     summary = RUNNERS[job.kind](job, Path(out))
     return {"key": job.key, "seconds": time.perf_counter() - start, **summary}
@@ -177,6 +182,8 @@ def _ceiling_check(job: Job, out: Path) -> dict:
     ceiling = read_json(layout.ceiling_path(out, job.swimmer, job.task))
     best, best_dir = None, None
     for run in sorted((out / "runs" / f"{job.swimmer}-{job.task}").glob("*/seed*")):
+        if run.parent.name.endswith(layout.DR_SUFFIX):
+            continue  # the robustness track's trials are not the grid's (and may finish later)
         actions = run / "actions.json"
         if (run / "metrics.json").exists() and actions.exists():
             record = read_json(actions)
@@ -225,5 +232,61 @@ def _calibrate(job: Job, out: Path) -> dict:
             "wall_time_s": metrics["wall_time_s"]}
 
 
+def _robustness_policy(job: Job, out: Path):
+    """The policy a robustness job plays and what its record says about it."""
+    p = job.params
+    method = p["method"]
+    if method == "bfg":
+        return GaitPolicy(bfg()), {"gait": "bfg"}
+    if method in ("optimal", "tracking", "mpc"):
+        gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
+        about = {"gait": gait.name}
+        if method == "optimal":
+            return GaitPolicy(gait), about
+        if method == "tracking":
+            tracker = ShapeTracker(gait)
+            return tracker, {**about, "gain": tracker.gain}
+        # plans on the nominal model of the fluid; the episode it plays may be perturbed
+        return MPCController(job.swimmer, job.task, p["horizon"], gait, steps=p["steps"]), \
+            {**about, "horizon": p["horizon"]}
+    run = layout.run_dir(out, job.swimmer, job.task, method, p["seed"], dr=p["dr"])
+    policy, _, _ = load_run_policy(run)
+    trained = read_json(run / "metrics.json")["config"].get("perturbation")
+    return policy, {"run": str(run.relative_to(out)), "trained_with": trained}
+
+
+def _robustness(job: Job, out: Path) -> dict:
+    """A method's held-out episodes under one setting: episode k is ``run_episode(...,
+    seed=episode_seeds[k])`` in the (perturbed) environment, every method on the same seeds, so
+    on the same disturbances. MPC records its per-step solve times (wall and CPU, s). Times:
+    ``episode_wall_s`` per episode, ``job_wall_s`` with loading the policy (the estimate's)."""
+    p = job.params
+    began = time.perf_counter()
+    policy, about = _robustness_policy(job, out)
+    returns, distances, penalties, walls, solves = [], [], [], [], []
+    for seed in p["episode_seeds"]:
+        start = time.perf_counter()
+        result = run_episode(policy, job.swimmer, job.task, seed=seed, max_steps=p["steps"],
+                             perturbation=p["perturbation"])
+        walls.append(time.perf_counter() - start)
+        returns.append(result["return"])
+        distances.append(result["distance_m"])
+        penalties.append(result["penalty"])
+        if isinstance(policy, MPCController):
+            solves.append({**policy.timing(), "solve_s": [w for w, _ in policy.times],
+                           "solve_cpu_s": [c for _, c in policy.times]})
+    record = {"method": p["method"], "swimmer": job.swimmer, "task": job.task, "seed": p["seed"],
+              "dr": p["dr"], "setting": p["setting"], "perturbation": p["perturbation"],
+              "episode_seeds": p["episode_seeds"], "steps": p["steps"], **about,
+              "returns": returns, "distances_m": distances, "penalties": penalties,
+              "episode_wall_s": walls, "wall_time_s": sum(walls),
+              "job_wall_s": time.perf_counter() - began}  # with loading the policy
+    if solves:
+        record["mpc"] = solves  # per episode: the timing summary and every step's solve time
+    write_json(job.output(out), {**record, "versions": versions()})
+    return {"return": float(np.median(returns))}
+
+
 RUNNERS = {"fourier": _fourier, "ceiling": _ceiling, "evaluate": _evaluate, "learn": _learn,
-           "population": _population, "ceiling-check": _ceiling_check, "calibrate": _calibrate}
+           "population": _population, "ceiling-check": _ceiling_check, "calibrate": _calibrate,
+           "robustness": _robustness}

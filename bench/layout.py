@@ -11,10 +11,14 @@ Layout (every file is written atomically, so a file that exists is complete)::
       evaluations/{bfg|optimal}-{swimmer}-{task}.json  gaits replayed in the environment
       runs/{swimmer}-{task}/{method}/seed{k}/     learning runs (swimbench.rl); finished when
                                                   metrics.json is present
+      runs/{swimmer}-{task}/{method}-dr/seed{k}/  the same, trained with domain randomisation
+      robustness/{swimmer}-{task}/{controller}/{setting}.json       the robustness track: held-out
+      robustness/{swimmer}-{task}/{method}[-dr]/seed{k}/{setting}.json  episodes under one setting
 
 A method id is ``bfg``, ``optimal``, ``ppo``, ``phase-ddpg``, ``bgps:R`` (BGPS on BFG with action
 range R) or ``bgps-optimal:R`` (BGPS on the Optimal-N gait). Its folder name replaces ``:`` by
-``-r``: ``bgps-r0.15``. This module and :mod:`swimbench.bench.config` are the results format: the
+``-r``: ``bgps-r0.15``. A robustness setting is ``nominal`` or ``{perturbation}-{level}``
+(``shove-0.25``; :attr:`swimbench.bench.config.RobustnessSettings.settings`). This module and :mod:`swimbench.bench.config` are the results format: the
 runner writes by them and :mod:`swimbench.reports` reads by them, and they import nothing but the
 core.
 """
@@ -27,6 +31,8 @@ from pathlib import Path
 from swimbench.bench.config import BenchConfig
 
 BENCH_FILE = "bench.json"
+#: folder suffix of a learner trained with domain randomisation (the robustness track)
+DR_SUFFIX = "-dr"
 CALIBRATION_FILE = "calibration.json"
 #: held exclusively by a running ``swimbench bench`` for its whole session
 LOCK_FILE = ".bench.lock"
@@ -93,5 +99,21 @@ def evaluation_path(out, method: str, swimmer: str, task: str) -> Path:
     return Path(out) / "evaluations" / f"{method}-{swimmer}-{task}.json"
 
 
-def run_dir(out, swimmer: str, task: str, method_id: str, seed: int) -> Path:
-    return Path(out) / "runs" / f"{swimmer}-{task}" / method_id.replace(":", "-r") / f"seed{seed}"
+def method_folder(method_id: str, dr: bool = False) -> str:
+    """``bgps:0.15`` -> ``bgps-r0.15``; with ``dr`` (trained with domain randomisation)
+    ``bgps-r0.15-dr``."""
+    return method_id.replace(":", "-r") + (DR_SUFFIX if dr else "")
+
+
+def run_dir(out, swimmer: str, task: str, method_id: str, seed: int, dr: bool = False) -> Path:
+    return Path(out) / "runs" / f"{swimmer}-{task}" / method_folder(method_id, dr) / f"seed{seed}"
+
+
+def robustness_path(out, swimmer: str, task: str, method: str, setting: str,
+                    seed: int | None = None, dr: bool = False) -> Path:
+    """The held-out episodes of a controller (``seed`` None) or of one learning trial under one
+    setting."""
+    folder = Path(out) / "robustness" / f"{swimmer}-{task}" / method_folder(method, dr)
+    if seed is not None:
+        folder = folder / f"seed{seed}"
+    return folder / f"{setting}.json"

@@ -1,4 +1,9 @@
-"""The plan: a config's jobs, each with the file whose presence means it is finished."""
+"""The plan: a config's jobs, each with the file whose presence means it is finished.
+
+With a ``[robustness]`` section the plan adds, per problem, a learn job for every robustness
+learner and seed trained with domain randomisation (``perturbation`` in its params; it trains
+alone, in a ``-dr`` run folder), and one ``robustness`` job per method (controllers; learners
+nominal and DR, per seed) and setting: its held-out episodes, in one result file."""
 
 from __future__ import annotations
 
@@ -8,7 +13,8 @@ from pathlib import Path
 from swimbench.bench import layout
 from swimbench.bench.config import BenchConfig
 
-PRIORITY = {"fourier": 0, "ceiling": 1, "evaluate": 2, "learn": 3, "ceiling-check": 4}
+PRIORITY = {"fourier": 0, "ceiling": 1, "evaluate": 2, "learn": 3, "ceiling-check": 4,
+            "robustness": 5}
 
 
 @dataclass
@@ -33,8 +39,11 @@ class Job:
             return layout.ceiling_check_path(out, self.swimmer, self.task)
         if self.kind == "evaluate":
             return layout.evaluation_path(out, p["method"], self.swimmer, self.task)
-        return layout.run_dir(out, self.swimmer, self.task, p["method_id"], p["seed"]) / \
-            "metrics.json"
+        if self.kind == "robustness":
+            return layout.robustness_path(out, self.swimmer, self.task, p["method"],
+                                          p["setting"], p["seed"], p["dr"])
+        return layout.run_dir(out, self.swimmer, self.task, p["method_id"], p["seed"],
+                              dr=bool(p.get("perturbation"))) / "metrics.json"
 
     def done(self, out) -> bool:
         if self.kind == "population":
@@ -53,8 +62,8 @@ def shares_population(job: Job) -> tuple | None:
     class, problem, budget and swimmers per agent; PPO/BGPS agents step two swimmers each), or
     None for a job that trains alone."""
     p = job.params
-    if job.kind != "learn" or p["method"] not in POPULATION_METHODS:
-        return None
+    if job.kind != "learn" or p["method"] not in POPULATION_METHODS or p.get("perturbation"):
+        return None  # trials with perturbations draw from their own seeds: they train alone
     kind = POPULATION_METHODS[p["method"]]
     if kind == "ppo" and p["n_envs"] not in (None, 2):
         return None
@@ -99,19 +108,58 @@ def plan(config: BenchConfig) -> list[Job]:
         for method_id in layout.method_ids(config):
             if not layout.is_learned(method_id):
                 continue
-            method = method_id.split(":")[0]
             for seed in config.seeds:
-                key = f"learn {tag} {method_id} seed{seed}"
-                learn_keys.append(key)
-                jobs.append(Job(key, "learn", swimmer, task, {
-                    "method_id": method_id, "method": method, "seed": seed,
-                    "action_range": layout.action_range(method_id),
-                    "harmonics": opt.harmonics, "steps": learn.steps,
-                    "eval_every": learn.eval_every, "checkpoint_every": learn.checkpoint_every,
-                    "n_envs": learn.n_envs},
-                    deps=optimal_dep if method == "bgps-optimal" else ()))
+                job = _learn_job(config, swimmer, task, method_id, seed, optimal_dep)
+                learn_keys.append(job.key)
+                jobs.append(job)
         if opt.ceiling and opt.ceiling_from_policies and learn_keys:
             jobs.append(Job(f"ceiling-check {tag}", "ceiling-check", swimmer, task,
                             {"harmonics": list(fourier_keys)},
                             deps=(f"ceiling {tag}", *learn_keys)))
+        if config.robustness is not None:
+            jobs += _robustness_jobs(config, swimmer, task, optimal_dep)
     return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind
+
+
+def _learn_job(config: BenchConfig, swimmer: str, task: str, method_id: str, seed: int,
+               optimal_dep: tuple[str, ...], perturbation: dict | None = None) -> Job:
+    """One learning trial; with ``perturbation``, trained with domain randomisation."""
+    method, learn = method_id.split(":")[0], config.learn
+    dr = " dr" if perturbation else ""
+    params = {"method_id": method_id, "method": method, "seed": seed,
+              "action_range": layout.action_range(method_id),
+              "harmonics": config.optimise.harmonics, "steps": learn.steps,
+              "eval_every": learn.eval_every, "checkpoint_every": learn.checkpoint_every,
+              "n_envs": learn.n_envs}
+    if perturbation:
+        params["perturbation"] = dict(perturbation)
+    return Job(f"learn {swimmer}-{task} {method_id}{dr} seed{seed}", "learn", swimmer, task,
+               params, deps=optimal_dep if method == "bgps-optimal" else ())
+
+
+def _robustness_jobs(config: BenchConfig, swimmer: str, task: str,
+                     optimal_dep: tuple[str, ...]) -> list[Job]:
+    """The robustness track of one problem: the domain-randomised trials, then one evaluation
+    job per method, (trial,) and setting. The nominal setting is deterministic: one episode."""
+    rob, tag = config.robustness, f"{swimmer}-{task}"
+    jobs, evaluated = [], []  # evaluated: (method, seed, dr, deps)
+    for method in rob.controllers:
+        evaluated.append((method, None, False, () if method == "bfg" else optimal_dep))
+    for method_id in rob.learners:
+        for seed in config.seeds:
+            dr_job = _learn_job(config, swimmer, task, method_id, seed, optimal_dep,
+                                rob.dr_perturbation)
+            jobs.append(dr_job)
+            evaluated.append((method_id, seed, False, (f"learn {tag} {method_id} seed{seed}",)))
+            evaluated.append((method_id, seed, True, (dr_job.key,)))
+    for method, seed, dr, deps in evaluated:
+        trial = (" dr" if dr else "") + ("" if seed is None else f" seed{seed}")
+        for setting, perturbation in rob.settings:
+            seeds = rob.episode_seeds[:1] if perturbation is None else rob.episode_seeds
+            jobs.append(Job(f"robustness {tag} {method}{trial} {setting}", "robustness",
+                            swimmer, task, {
+                                "method": method, "seed": seed, "dr": dr, "setting": setting,
+                                "perturbation": perturbation, "episode_seeds": list(seeds),
+                                "steps": rob.steps, "harmonics": config.optimise.harmonics,
+                                "horizon": rob.mpc_horizon}, deps=deps))
+    return jobs

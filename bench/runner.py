@@ -58,14 +58,23 @@ def _what(config: dict) -> dict:
 
 
 def open_results(config: BenchConfig, out: Path) -> dict:
-    """Create ``out/bench.json`` or check that it was made with the same config."""
+    """Create ``out/bench.json`` or check that it was made with the same config. A grid made
+    without a ``[robustness]`` section takes one (its jobs are added, the grid's are unchanged:
+    ``swimbench bench configs/robustness.toml --out results/paper`` adds the track to the paper
+    grid); once there, the section must stay the same."""
     path = out / layout.BENCH_FILE
     if path.exists():
         bench = read_json(path)
-        diff = _first_difference(_what(bench["config"]), _what(config.to_dict()))
+        new = config.to_dict()
+        added = "robustness" in new and "robustness" not in bench["config"]
+        old = {**bench["config"], "robustness": new["robustness"]} if added else bench["config"]
+        diff = _first_difference(_what(old), _what(new))
         if diff:
             raise ValueError(f"{out} holds results of a different config: {diff}; "
                              f"use another --out")
+        if added:
+            bench["config"] = new
+            write_json(path, bench)
         return bench
     bench = {"config": config.to_dict(), "config_file": config.source, "machine": machine(),
              "versions": versions(), "sessions": []}

@@ -12,7 +12,13 @@ Pages (A4 landscape), in order:
 7. aggregate statistics with rliable, on returns as fractions of the ceiling;
 8. verdicts on the paper's claims from the table (:mod:`swimbench.reports.verdicts`);
 9. verdicts on its further claims, from the curves, the gaits and the optima
-   (:mod:`swimbench.reports.claims`).
+   (:mod:`swimbench.reports.claims`);
+10. the robustness track: every method's held-out return under every perturbation level, IQM
+    with 95 % bootstrap intervals (:mod:`swimbench.reports.robustness`);
+11. where closed loop overtakes open loop, problem by problem and perturbation by perturbation.
+
+Pages 10 and 11 are left out when the results hold no robustness result (a page function returns
+None for a page it skips).
 
 One function per page, in page order, over a few shared drawing helpers at the top: the file reads
 top to bottom like the PDF, which is why it runs past the project's usual length. The PDF is
@@ -46,6 +52,9 @@ from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
 from swimbench.reports import stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.results import Results, load_results
+from swimbench.reports.robustness import (OPEN_LOOP, exercise_only, load_track, overtaking,
+                                          summary, verdict_lines)
+from swimbench.reports.robustness import label as robustness_label
 from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, write_table
 from swimbench.reports.verdicts import judge
 
@@ -845,8 +854,121 @@ def page_claims(res: Results, cells: list[Cell]):
     return fig
 
 
+# --------------------------------------------------------------------------------- page 10
+
+def _track(res: Results):
+    """The robustness track's scores (computed once per report), or None without results."""
+    if not hasattr(res, "_track"):
+        res._track = load_track(res)
+    track = res._track
+    return track if track is not None and track.scores else None
+
+
+def _robustness_header(fig, res: Results, track, title: str) -> float:
+    """Title, set-up and (for a toy run) the warning; returns the height below them."""
+    rob = res.config.robustness
+    fig.text(0.04, 0.955, title, fontsize=13, weight="bold")
+    seeds = f"{len(res.config.seeds)} training seed(s) x " if rob.learners else ""
+    mpc = ""
+    if track.mpc_solve_s:
+        solves = np.array(track.mpc_solve_s)
+        mpc = (f" MPC solve per step (wall): median {1e3 * np.median(solves):.1f} ms, worst "
+               f"{1e3 * solves.max():.1f} ms over {solves.size:,} steps (real time: "
+               f"{1e3 * DT:.0f} ms).")
+    setup = (f"{res.config.name}: held-out episodes on reset seeds {rob.first_seed}.."
+             f"{rob.first_seed + rob.episodes - 1} (never used in training), {seeds}"
+             f"{rob.episodes} episodes of {rob.steps} steps per setting (unperturbed: one, it is "
+             f"deterministic); the DR learners trained with every perturbation at level "
+             f"{rob.dr_level:g} at once. IQM with 95% two-way bootstrap intervals (training seeds "
+             f"and episodes resampled).{mpc}")
+    lines = textwrap.wrap(setup, 190)
+    fig.text(0.04, 0.93, "\n".join(lines), fontsize=7.5, color="0.25", va="top")
+    y = 0.93 - 0.018 * len(lines)
+    why = exercise_only(res.config)
+    if why:
+        warning = textwrap.wrap(f"NOT A RESULT: {why}. These numbers exercise the pipeline; they "
+                                "say nothing about robustness.", 150)
+        fig.text(0.04, y, "\n".join(warning), fontsize=9, color="tab:red", weight="bold",
+                 va="top")
+        y -= 0.022 * len(warning)
+    return y - 0.01
+
+
+def page_robustness(res: Results, cells: list[Cell]):
+    """Every method's held-out return against the perturbation level: a panel per problem (rows)
+    and perturbation (columns); open-loop methods dashed."""
+    track = _track(res)
+    if track is None:
+        return None
+    rob = res.config.robustness
+    fig = _figure()
+    top = _robustness_header(fig, res, track,
+                             "Robustness: held-out return under each perturbation")
+    problems, perts = res.config.problems, rob.perturbations
+    axes = np.atleast_2d(fig.subplots(len(problems), len(perts), squeeze=False))
+    levels = [0.0, *rob.levels]
+    offsets = np.linspace(-0.012, 0.012, len(track.players)) * max(levels)
+    for i, (swimmer, task) in enumerate(problems):
+        for j, pert in enumerate(perts):
+            ax = axes[i, j]
+            names = ["nominal"] + [f"{pert}-{lv:g}" for lv in rob.levels]
+            for k, player in enumerate(track.players):
+                got = [(lv + offsets[k], sc) for lv, n in zip(levels, names)
+                       if (sc := track.score(swimmer, task, player, n)) is not None]
+                if not got:
+                    continue
+                x = np.array([g[0] for g in got])
+                y = np.array([g[1].iqm for g in got])
+                err = np.array([[g[1].iqm - g[1].low for g in got],
+                                [g[1].high - g[1].iqm for g in got]])
+                ax.errorbar(x, y, yerr=err, color=f"C{k % 10}", lw=1.0, ms=2.5, capsize=1.5,
+                            marker="o", ls="--" if player.method in OPEN_LOOP else "-",
+                            label=robustness_label(player, res.config) if i == j == 0 else None)
+            ax.set_xticks(levels, [f"{lv:g}" for lv in levels], fontsize=6)
+            ax.tick_params(axis="y", labelsize=6)
+            if i == 0:
+                ax.set_title(pert.replace("_", " "), fontsize=9)
+            if j == 0:
+                ax.set_ylabel(f"{_problem_title(swimmer, task)}\nIQM return", fontsize=7)
+            if i == len(problems) - 1:
+                ax.set_xlabel("level", fontsize=7)
+    fig.legend(loc="lower center", ncol=min(6, len(track.players)), fontsize=6.5, frameon=False)
+    fig.subplots_adjust(left=0.07, right=0.98, top=top - 0.03, bottom=0.1, hspace=0.45,
+                        wspace=0.3)
+    return fig
+
+
+# --------------------------------------------------------------------------------- page 11
+
+def page_robustness_verdicts(res: Results, cells: list[Cell]):
+    """Where closed loop (tracking, MPC, learners) overtakes open loop, with the numbers."""
+    track = _track(res)
+    if track is None:
+        return None
+    fig = _figure()
+    top = _robustness_header(fig, res, track, "Robustness: where closed loop overtakes open loop")
+    results = [o for s, t in res.config.problems for p in res.config.robustness.perturbations
+               if (o := overtaking(track, res.config, s, t, p)) is not None]
+    lines = [summary(results, res.config), ""] if results else [
+        "No open-loop controller was played: nothing to set closed loop against.", ""]
+    for o in results:
+        head, *rest = verdict_lines(o, res.config)
+        lines.append(head)
+        lines += ["    " + w for r in rest for w in textwrap.wrap(r, 150,
+                                                                    subsequent_indent="    ")]
+    lines += ["", *textwrap.wrap(
+        "Overtakes: the 95% bootstrap interval of the IQM difference (paired over the shared "
+        "held-out episodes) lies above 0; the level named is the lowest such (the unperturbed "
+        "setting is deterministic, so there the difference is exact). See "
+        "swimbench.reports.robustness.", 150)]
+    size = 7.5 if len(lines) <= 60 else max(4.5, 7.5 * 60 / len(lines))
+    fig.text(0.04, top, "\n".join(lines), fontsize=size, family="monospace", va="top")
+    return fig
+
+
 PAGES = (page_title, page_curvature, page_table, page_curves, page_trajectories,
-         page_optimisation, page_aggregate, page_verdicts, page_claims)
+         page_optimisation, page_aggregate, page_verdicts, page_claims, page_robustness,
+         page_robustness_verdicts)
 
 
 def table_paths(output: Path) -> tuple[Path, Path]:
@@ -870,7 +992,9 @@ def write_report(results_dir, output) -> list[Path]:
             with PdfPages(tmp, metadata={"Title": f"swimbench report: {res.config.name}",
                                          "Creator": "swimbench report"}) as pdf:
                 for page in PAGES:
-                    pdf.savefig(page(res, cells))
+                    fig = page(res, cells)
+                    if fig is not None:  # a page with nothing to show is left out
+                        pdf.savefig(fig)
         os.replace(tmp, output)
     finally:
         tmp.unlink(missing_ok=True)

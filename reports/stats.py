@@ -137,3 +137,48 @@ def performance_profiles(scores: dict[str, np.ndarray], taus, reps: int = REPS, 
         fractions = (boot[:, :, None] > taus).mean(axis=1)  # (reps, taus)
         bands[name] = np.stack(_percentiles(fractions, CONFIDENCE))
     return profiles, bands
+
+
+def _two_way_picks(shape: tuple[int, int], reps: int, rng, episode_picks=None):
+    """Bootstrap indices for scores (seeds, episodes): seeds (reps, seeds) and episodes
+    (reps, episodes), each resampled with replacement, independently (given episode picks are
+    reused: two methods played on the same held-out episodes are resampled together)."""
+    seeds, episodes = shape
+    seed_picks = rng.integers(0, seeds, size=(reps, seeds))
+    if episode_picks is None:
+        episode_picks = rng.integers(0, episodes, size=(reps, episodes))
+    return seed_picks, episode_picks
+
+
+def _boot_iqm(x: np.ndarray, seed_picks: np.ndarray, episode_picks: np.ndarray) -> np.ndarray:
+    boot = x[seed_picks[:, :, None], episode_picks[:, None, :]]  # (reps, seeds, episodes)
+    return iqm(boot.reshape(len(boot), -1), axis=1)
+
+
+def iqm_interval(scores, reps: int = REPS, seed: int = 0):
+    """IQM of held-out returns (seeds, episodes) -- rliable's ``aggregate_iqm`` over all of them --
+    with a 95 % percentile interval from a two-way bootstrap that resamples the training seeds
+    and the held-out episodes independently (a controller is one "seed": its episodes alone).
+    Returns (iqm, (low, high))."""
+    x = np.asarray(scores, dtype=float)
+    rng = np.random.default_rng(seed)
+    values = _boot_iqm(x, *_two_way_picks(x.shape, reps, rng))
+    low, high = _percentiles(values, CONFIDENCE)
+    return float(_rliable_metrics().aggregate_iqm(x)), (float(low), float(high))
+
+
+def iqm_difference(x, y, reps: int = REPS, seed: int = 0):
+    """IQM(x) - IQM(y) for held-out returns (seeds, episodes) of two methods on the same episodes
+    (the same seeds, so the same disturbances), with a 95 % interval from the two-way bootstrap:
+    the episodes resampled together for both (paired), each method's seeds on their own.
+    Returns (difference, (low, high))."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"the two methods were played on different episodes: {x.shape[1]} "
+                         f"against {y.shape[1]}")
+    rng = np.random.default_rng(seed)
+    seeds_x, episodes = _two_way_picks(x.shape, reps, rng)
+    seeds_y, _ = _two_way_picks(y.shape, reps, rng, episodes)
+    diff = _boot_iqm(x, seeds_x, episodes) - _boot_iqm(y, seeds_y, episodes)
+    low, high = _percentiles(diff, CONFIDENCE)
+    return float(iqm(x) - iqm(y)), (float(low), float(high))

@@ -21,9 +21,16 @@ def _toml_value(value) -> str:
     return "[" + ", ".join(_toml_value(v) for v in value) + "]"
 
 
+def base_section(table: str, base: str = "quick.toml") -> dict:
+    """One table of configs/BASE, e.g. quick.toml's ``[robustness]``."""
+    return dict(tomllib.loads((CONFIGS / base).read_text())[table])
+
+
 def write_config(path: Path, base: str = "quick.toml", **changes) -> Path:
-    """configs/BASE with top-level keys replaced and tables updated (``learn={...}``)."""
+    """configs/BASE with top-level keys replaced and tables updated (``learn={...}``), without
+    the robustness track unless ``robustness={...}`` gives its whole section."""
     data = tomllib.loads((CONFIGS / base).read_text())
+    data.pop("robustness", None)
     for key, value in changes.items():
         if isinstance(value, dict):
             data.setdefault(key, {}).update(value)

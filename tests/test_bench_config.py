@@ -37,7 +37,14 @@ def test_quick_config_has_the_same_shape_with_smaller_budgets():
     assert quick.optimise.harmonics == paper.optimise.harmonics
     assert quick.optimise.sweep == paper.optimise.sweep
     assert quick.learn.steps < paper.learn.steps / 100 and len(quick.seeds) < len(paper.seeds)
-    assert {j.kind for j in plan(quick)} == {j.kind for j in plan(paper)}
+    # and the robustness track's shape (configs/robustness.toml), at a toy size
+    robustness = load_config(CONFIGS / "robustness.toml")
+    assert {j.kind for j in plan(quick)} == {j.kind for j in plan(robustness)} == \
+        {j.kind for j in plan(paper)} | {"robustness"}
+    track, toy = robustness.robustness, quick.robustness
+    assert toy.perturbations == track.perturbations and toy.controllers == track.controllers
+    assert [m.split(":")[0] for m in toy.learners] == [m.split(":")[0] for m in track.learners]
+    assert len(toy.levels) == 1 and toy.steps < track.steps and toy.episodes < track.episodes
 
 
 def test_plan_puts_optimisations_first_and_bgps_optimal_after_its_gait():
@@ -50,8 +57,11 @@ def test_plan_puts_optimisations_first_and_bgps_optimal_after_its_gait():
         assert set(job.deps) <= keys
         if job.kind == "learn" and job.params["method"] == "bgps-optimal":
             assert job.deps == (f"fourier {job.swimmer}-{job.task} h3",)
-    # 4 problems x (2 scratch methods + 2 baselines x 5 ranges) x 2 seeds
-    assert kinds.count("learn") == 4 * 12 * 2
+    # 4 problems x (2 scratch methods + 2 baselines x 5 ranges) x 2 seeds, and the robustness
+    # track's domain-randomised PPO, BGPS and BGPS-opt, 4 problems x 3 x 2 seeds
+    learn = [j for j in jobs if j.kind == "learn"]
+    assert sum(not j.params.get("perturbation") for j in learn) == 4 * 12 * 2
+    assert sum(bool(j.params.get("perturbation")) for j in learn) == 4 * 3 * 2
 
 
 @pytest.mark.parametrize("text, key", [

@@ -1,6 +1,8 @@
 """The quick grid for real, trimmed to the test budget: one swimmer and task, every method, two
-action ranges, two seeds, one PPO update per trial. The run is interrupted with Ctrl-C once a few
-trials have finished, then resumed; the report is built from the result.
+action ranges, two seeds, one PPO update per trial, and the robustness track (every kind of its
+jobs: domain-randomised trials, held-out episodes of every controller and of the learners trained
+either way). The run is interrupted with Ctrl-C once a few trials have finished, then resumed; the
+report is built from the result.
 
 Trimmed from configs/quick.toml (same methods and pipeline, fewer cells) so that the whole file
 stays within about two minutes on the 2-core machine; ``swimbench bench configs/quick.toml`` is
@@ -9,6 +11,7 @@ the full demo.
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -16,9 +19,15 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from benchutil import bench_command, run_bench, write_config
+from benchutil import base_section, bench_command, run_bench, write_config
 from pypdf import PdfReader
 
+from swimbench.bench import layout
+from swimbench.bench.config import load_config
+from swimbench.bench.jobs import execute
+from swimbench.bench.plan import plan
+from swimbench.evaluation import run_episode
+from swimbench.gaits import GaitPolicy, load_gait
 from swimbench.reports.report import write_report
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
@@ -28,10 +37,15 @@ from swimbench.reports.table import build_table
 LEARN = dict(steps=2048, eval_every=2048, checkpoint_every=1024, action_ranges=[0.3, 0.1],
              population_size=2)
 OPTIMISE = dict(sweep=[1, 2, 3], starts=1)
+#: quick.toml's robustness track with two perturbations (one drawn at reset, one mid-episode)
+ROBUSTNESS = {**base_section("robustness"), "perturbations": ["mismatch", "shove"]}
 
 
-def _metrics_files(out):
-    return sorted(out.glob("runs/*/*/seed*/metrics.json"))
+def _metrics_files(out, dr: bool | None = None):
+    """Finished trials' metrics; ``dr`` True/False: only those trained with/without domain
+    randomisation."""
+    return sorted(p for p in out.glob("runs/*/*/seed*/metrics.json")
+                  if dr is None or p.parent.parent.name.endswith(layout.DR_SUFFIX) == dr)
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +53,8 @@ def quick(tmp_path_factory):
     """Run the trimmed grid: Ctrl-C after three learning runs finish, then run it again."""
     base = tmp_path_factory.mktemp("quick")
     config = write_config(base / "quick-test.toml", name="quick-test", swimmers=["low"],
-                          tasks=["distance"], seeds=2, learn=LEARN, optimise=OPTIMISE)
+                          tasks=["distance"], seeds=2, learn=LEARN, optimise=OPTIMISE,
+                          robustness=ROBUSTNESS)
     out = base / "results"
     proc = subprocess.Popen(bench_command(config, out, "--workers", "2"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -60,13 +75,17 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert code == 130, stderr
     assert "interrupted" in stderr and "run the same command again" in stderr
     assert "estimated time" in stdout
-    total = 2 * (2 + 2 * 2)  # seeds x (PPO, phase-DDPG, BGPS and BGPS-opt at two ranges)
+    # seeds x (PPO, phase-DDPG, BGPS and BGPS-opt at two ranges; PPO, BGPS and BGPS-opt with
+    # domain randomisation)
+    total = 2 * (2 + 2 * 2) + 2 * 3
     assert 3 <= len(quick.before) < total, "the interrupt came too late to test resuming"
     # nothing half-done was counted: the table after the interrupt has exactly the finished runs
     learned = [c for c in quick.interrupted if c.planned > 1]
-    assert sum(len(c.values) for c in learned) == len(quick.before)
+    assert sum(len(c.values) for c in learned) == len([p for p in quick.before
+                                                       if p in _metrics_files(quick.out, False)])
     assert quick.second.returncode == 0, quick.second.stderr
     assert f"learn {total} ({len(quick.before)} done)" in quick.second.stdout
+    assert "robustness 48 (" in quick.second.stdout  # (4 + 3 x 2 x 2) methods x 3 settings
     after = {p: p.stat().st_mtime_ns for p in _metrics_files(quick.out)}
     assert len(after) == total
     assert all(after[p] == mtime for p, mtime in quick.before.items())
@@ -76,6 +95,43 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     # the interrupt came; the pairing itself: test_bench_config)
     sizes = [json.loads(p.read_text())["population_size"] for p in _metrics_files(quick.out)]
     assert set(sizes) <= {1, 2} and sizes.count(2) >= 4
+    # the domain-randomised trials trained alone, on the disturbances of the config
+    for path in _metrics_files(quick.out, True):
+        metrics = json.loads(path.read_text())
+        assert metrics["population_size"] == 1
+        assert metrics["config"]["perturbation"] == {"start": 0.0, "action_noise": 0.0,
+                                                     "mismatch": 0.25, "shove": 0.25}
+
+
+def test_every_robustness_job_wrote_its_held_out_episodes(quick, tmp_path):
+    config = load_config(quick.config)
+    track = config.robustness
+    jobs = [j for j in plan(config) if j.kind == "robustness"]
+    for job in jobs:
+        record = json.loads(job.output(quick.out).read_text())
+        held_out = record["episode_seeds"]
+        assert held_out == list(track.episode_seeds[:len(held_out)])
+        assert not set(held_out) & set(config.seeds)  # seeds training never saw
+        assert len(record["returns"]) == len(held_out) == (1 if job.params["perturbation"] is None
+                                                          else track.episodes)
+        if job.params["method"] == "mpc":
+            assert [len(e["solve_s"]) for e in record["mpc"]] == [track.steps] * len(held_out)
+    # the open-loop optimum, unperturbed, is its own replay over the track's episode length
+    gait = load_gait(layout.fourier_path(quick.out, "low", "distance", 3))
+    nominal = json.loads(layout.robustness_path(quick.out, "low", "distance", "optimal",
+                                                "nominal").read_text())
+    assert nominal["returns"] == [run_episode(GaitPolicy(gait), "low", "distance",
+                                              max_steps=track.steps)["return"]]
+    # a learner's held-out episodes, played again from its saved policy: the same returns
+    job = next(j for j in jobs if j.params["method"] == "bgps-optimal:0.3" and j.params["dr"]
+               and j.params["setting"] == "shove-0.25")
+    copy = tmp_path / "again"
+    shutil.copytree(quick.out, copy)
+    job.output(copy).unlink()
+    execute(job, str(copy))
+    again = json.loads(job.output(copy).read_text())
+    assert again["returns"] == json.loads(job.output(quick.out).read_text())["returns"]
+    assert again["trained_with"]["shove"] == 0.25
 
 
 def test_rerun_of_a_finished_bench_does_nothing(quick):
@@ -92,13 +148,15 @@ def test_report_from_the_run(quick, tmp_path):
     assert written == [pdf_path, tmp_path / "report-table1.json", tmp_path / "report-table1.csv"]
     assert not list(tmp_path.glob(".*part*"))
     reader = PdfReader(pdf_path)
-    assert len(reader.pages) == 9
+    assert len(reader.pages) == 11
     table_text = reader.pages[2].extract_text()
     # every cell ran: "not run" appears only in the footnote that explains it
     assert "Table 1" in table_text and table_text.count("not run") == 1
     # every mean in the table, recomputed from the result files themselves
     expected = {}
     for run in quick.out.glob("runs/low-distance/*"):
+        if run.name.endswith(layout.DR_SUFFIX):
+            continue  # the robustness track's trials are not the table's
         values = [json.loads(m.read_text())["final_return"] for m in run.glob("seed*/metrics.json")]
         expected[run.name] = np.mean(values)
     for method in ("bfg", "optimal"):
@@ -123,17 +181,28 @@ def test_report_from_the_run(quick, tmp_path):
     assert "Verdicts (continued)" in further
     assert all(f"{k}. " in further for k in range(4, 10))  # claims 4-9, numbered on
     assert further.count("REPRODUCED") + further.count("CANNOT BE JUDGED") == 6
+    # the robustness pages: a toy run, and the page says so; the verdict names the open-loop
+    # optimum's unperturbed return (its file's) and judges both perturbations
+    robust, overtakes = reader.pages[9].extract_text(), reader.pages[10].extract_text()
+    assert "held-out return under each perturbation" in robust and "NOT A RESULT" in robust
+    assert "where closed loop overtakes open loop" in overtakes and "NOT A RESULT" in overtakes
+    nominal = json.loads(layout.robustness_path(quick.out, "low", "distance", "optimal",
+                                                "nominal").read_text())["returns"][0]
+    for perturbation in ("mismatch", "shove"):
+        assert f"low-distance, {perturbation}: Optimal-3 (open loop) {nominal:.1f} unperturbed" \
+            in overtakes
 
 
 def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):
-    import shutil
-
     copy = tmp_path / "results"
     shutil.copytree(quick.out, copy)
     for metrics in copy.glob("runs/low-distance/ppo/seed*/metrics.json"):
         metrics.unlink()  # as if PPO had never finished
+    shutil.rmtree(copy / "robustness")  # and the robustness track had not started
     write_report(copy, tmp_path / "r.pdf")
-    text = PdfReader(tmp_path / "r.pdf").pages[2].extract_text()
+    reader = PdfReader(tmp_path / "r.pdf")
+    assert len(reader.pages) == 9  # no robustness result: its pages are left out
+    text = reader.pages[2].extract_text()
     assert text.count("not run") == 2  # the PPO cell and the footnote
     cells = json.loads((tmp_path / "r-table1.json").read_text())["cells"]
     ppo = next(c for c in cells if c["method"] == "ppo")

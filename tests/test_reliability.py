@@ -41,6 +41,28 @@ TINY = dict(name="tiny", swimmers=["low"], tasks=["distance"], seeds=1, methods=
             learn=dict(steps=4096, eval_every=2048, checkpoint_every=2048))
 
 
+#: a valid robustness section on TINY (its one learner, PPO, is the grid's)
+ROBUST = dict(perturbations=["shove"], levels=[0.5], episodes=2, first_seed=100, steps=10,
+              controllers=["bfg"], mpc_horizon=3, learners=["ppo"], dr_level=0.25)
+#: file stem -> (changes to ROBUST, what the error line must name); None removes the key
+BAD_ROBUSTNESS = {
+    "rob-unknown-key": (dict(horizon=5), "'robustness.horizon'"),
+    "rob-missing-key": (dict(dr_level=None), "robustness.dr_level"),
+    "rob-perturbation": (dict(perturbations=["wind"]), "'wind'"),
+    "rob-level-zero": (dict(levels=[0.0, 0.5]), "robustness.levels"),
+    "rob-level-above-one": (dict(levels=[1.5]), "robustness.levels"),
+    "rob-no-episodes": (dict(episodes=0), "robustness.episodes"),
+    "rob-seeds-overlap": (dict(first_seed=0), "training seed"),
+    "rob-negative-seed": (dict(first_seed=-1), "robustness.first_seed"),
+    "rob-long-episode": (dict(steps=5000), "robustness.steps"),
+    "rob-controller": (dict(controllers=["pid"]), "'pid'"),
+    "rob-horizon": (dict(controllers=["mpc"], mpc_horizon=0), "robustness.mpc_horizon"),
+    "rob-learner-not-in-grid": (dict(learners=["bgps:0.3"]), "'bgps:0.3'"),
+    "rob-dr-level-zero": (dict(dr_level=0), "robustness.dr_level"),
+    "rob-nothing": (dict(controllers=[], learners=[]), "nothing to evaluate"),
+}
+
+
 def _gait(c0, a, b=None, omega=1.0) -> FourierGait:
     a = np.asarray(a, dtype=float)
     return FourierGait(c0=c0, a=a, b=np.zeros_like(a) if b is None else b, omega=omega)
@@ -68,6 +90,12 @@ def inputs(tmp_path, monkeypatch):
                                       'seeds = 1\n')
     (p / "bad-extends.toml").write_text('extends = "no-such-base.toml"\n')
     write_config(p / "tiny.toml", **TINY)
+    for stem, (changes, _) in BAD_ROBUSTNESS.items():
+        section = {k: v for k, v in {**ROBUST, **changes}.items() if v is not None}
+        write_config(p / f"{stem}.toml", **TINY, robustness=section)
+    write_config(p / "rob-bgps-range.toml", **{**TINY, "methods": ["bgps"]},
+                 robustness={**ROBUST, "learners": ["bgps:0.25"]})
+    write_config(p / "rob-ppo-range.toml", **TINY, robustness={**ROBUST, "learners": ["ppo:0.3"]})
     # a results directory whose one finished trial has a damaged metrics.json
     res = p / "damaged"
     open_results(load_config(p / "tiny.toml"), res)
@@ -127,6 +155,12 @@ CASES = {
     "bench: no workers": (["bench", "tiny.toml", "--workers", "0"], "--workers"),
     "bench: damaged finished trial": (["bench", "tiny.toml", "--out", "damaged", "--dry-run"],
                                       "metrics.json"),
+    **{f"bench: robustness {stem[4:]}": (["bench", f"{stem}.toml", "--dry-run"], culprit)
+       for stem, (_, culprit) in BAD_ROBUSTNESS.items()},
+    "bench: robustness BGPS range not in the grid": (
+        ["bench", "rob-bgps-range.toml", "--dry-run"], "'bgps:0.25'"),
+    "bench: robustness PPO with a range": (["bench", "rob-ppo-range.toml", "--dry-run"],
+                                           "'ppo:0.3'"),
     "report: missing folder": (["report", "missing-dir"], "missing-dir"),
     "report: not a results folder": (["report", "notresults"], "bench.json"),
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),

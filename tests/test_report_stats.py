@@ -161,3 +161,70 @@ def test_cells_carry_the_second_score_the_mean_of_the_last_evaluations(tmp_path)
     rows = {r["method"]: r for r in csv.DictReader(open(tmp_path / "t.csv"))}
     assert float(rows["ppo"]["last_mean"]) == 15.0 and float(rows["ppo"]["mean"]) == 35.0
     assert "final deterministic" in json.loads((tmp_path / "t.json").read_text())["score"]
+
+
+def test_held_out_iqm_pools_seeds_and_episodes_with_a_two_way_bootstrap():
+    from rliable import metrics
+
+    rng = np.random.default_rng(4)
+    scores = rng.normal(100, 10, size=(5, 20))  # training seeds x held-out episodes
+    centre, (low, high) = stats.iqm_interval(scores, reps=500)
+    assert centre == pytest.approx(metrics.aggregate_iqm(scores))
+    assert low < centre < high
+    # one controller: its episodes alone; a constant return has no spread
+    assert stats.iqm_interval(np.full((1, 6), 3.0), reps=200) == (3.0, (3.0, 3.0))
+    one = stats.iqm_interval(scores[:1], reps=500)[1]
+    assert one[0] < one[1]
+    # paired over the episodes: a method better by c on every episode is better by exactly c
+    diff, (d_low, d_high) = stats.iqm_difference(scores[:1] + 2.5, scores[:1], reps=300)
+    assert diff == pytest.approx(2.5) and (d_low, d_high) == pytest.approx((2.5, 2.5))
+    # several seeds are resampled per method: the interval widens around the difference
+    diff, (d_low, d_high) = stats.iqm_difference(scores + 2.5, scores, reps=300)
+    assert diff == pytest.approx(2.5) and d_low < 2.5 < d_high
+    with pytest.raises(ValueError, match="different episodes"):
+        stats.iqm_difference(scores, scores[:, :5])
+
+
+def test_robustness_verdict_names_where_closed_loop_overtakes_open_loop():
+    from swimbench.reports.robustness import (Player, Score, Track, overtaking, players,
+                                              summary, verdict_lines)
+
+    config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 2,
+                        "methods": ["bfg", "optimal", "ppo"],
+                        "optimise": {"sweep": [], "ceiling": False},
+                        "learn": {"steps": 4096, "eval_every": 2048},
+                        "robustness": {"perturbations": ["shove"], "levels": [0.25, 0.5],
+                                       "episodes": 8, "first_seed": 100, "steps": 1000,
+                                       "controllers": ["optimal", "tracking"], "mpc_horizon": 10,
+                                       "learners": ["ppo"], "dr_level": 0.25}})
+    rob = config.robustness
+    track = Track(rob.settings, players(rob))
+    rng = np.random.default_rng(5)
+    # the open loop falls with the level; tracking holds on and overtakes it from 0.25 on; PPO
+    # never comes close
+    means = {"optimal": [300, 250, 200], "tracking": [300, 290, 280], "ppo": [50, 40, 30],
+             "ppo+dr": [60, 55, 50]}
+    for (setting, _), k in zip(rob.settings, range(3)):
+        for player in track.players:
+            rows = 2 if player.learned else 1
+            episodes = 1 if setting == "nominal" else 8
+            values = means[player.key][k] + (0 if setting == "nominal" else
+                                             rng.normal(0, 3, size=(rows, episodes)))
+            values = np.broadcast_to(values, (rows, episodes)).astype(float)
+            centre, (low, high) = stats.iqm_interval(values, reps=300)
+            track.scores[("low", "distance", player.key, setting)] = Score(values, centre, low,
+                                                                         high)
+    result = overtaking(track, config, "low", "distance", "shove", reps=300)
+    assert [(w[0], w[1]) for w in result.winners] == [(Player("tracking"), 0.25)]
+    lines = verdict_lines(result, config)
+    opt = track.score("low", "distance", Player("optimal"), "shove-0.5")
+    assert lines[0] == (f"low-distance, shove: Optimal-3 (open loop) 300.0 unperturbed, "
+                        f"{opt.iqm:.1f} [{opt.low:.1f}, {opt.high:.1f}] at level 0.5")
+    assert lines[1].startswith("overtaken by Optimal-3 tracked from 0.25 (")
+    assert summary([result], config).startswith(
+        "Closed loop overtakes Optimal-3 (open loop) in 1 of 1 (problem, perturbation) pairs; "
+        "in 1 of them only once perturbed")
+    # with the reference missing at a level nothing is judged
+    del track.scores[("low", "distance", "optimal", "shove-0.5")]
+    result = overtaking(track, config, "low", "distance", "shove", reps=300)
+    assert not result.judged and "cannot be judged" in verdict_lines(result, config)[0]

@@ -12,6 +12,9 @@ A config (:mod:`.config`) expands into *jobs* (:mod:`.plan`):
 5. ``ceiling-check``: once a problem's runs are done, the ceiling is set against the best policy;
    if a policy beat it, the ceiling was a local optimum and is solved again, warm-started from that
    policy's actions too.
+6. with a ``[robustness]`` section: ``learn`` jobs of the track's learners trained with domain
+   randomisation, and ``robustness`` jobs, each one method's (controller's, or one trial's)
+   held-out episodes under one perturbation setting (:mod:`.plan`, :func:`.jobs._robustness`).
 
 Jobs run in worker processes (:mod:`.backends`: spawned local processes, one torch thread each and
 pinned one per core, or Ray tasks; :mod:`.jobs` is what a worker does), optimisations first, at

@@ -66,7 +66,7 @@ The nominal setting is deterministic: it is played once (one episode), not ``epi
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from swimbench.checks import is_finite_number, is_int
@@ -80,7 +80,7 @@ LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
 
 
 #: the robustness track's disturbances (:class:`swimbench.perturbations.Perturbation`'s fields)
-PERTURBATIONS = tuple(Perturbation().__dataclass_fields__)
+PERTURBATIONS = tuple(f.name for f in fields(Perturbation))
 #: the robustness track's controllers (optimisation side; see the module docstring)
 CONTROLLERS = ("bfg", "optimal", "tracking", "mpc")
 #: the largest MPC horizon, swimbench.optim.mpc.MAX_HORIZON (written out: this module imports the
@@ -323,7 +323,7 @@ def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods:
     """The ``[robustness]`` section, checked against the grid: its learners are the grid's
     methods (the nominal trials are the grid's own) and its held-out seeds are not training
     seeds."""
-    check.keys(table, "robustness.", tuple(RobustnessSettings.__dataclass_fields__))
+    check.keys(table, "robustness.", tuple(f.name for f in fields(RobustnessSettings)))
     d = RobustnessSettings()
     episodes = check.integer(table, "robustness.episodes", d.episodes, 1, 1000)
     first = check.integer(table, "robustness.first_seed", d.first_seed, 0, 2**31 - 1)

@@ -273,8 +273,9 @@ def _robustness(job: Job, out: Path) -> dict:
         distances.append(result["distance_m"])
         penalties.append(result["penalty"])
         if isinstance(policy, MPCController):
-            solves.append({**policy.timing(), "solve_s": [w for w, _ in policy.times],
-                           "solve_cpu_s": [c for _, c in policy.times]})
+            solves.append({**policy.timing(),  # every step's solve, to the microsecond
+                           "solve_s": [round(w, 6) for w, _ in policy.times],
+                           "solve_cpu_s": [round(c, 6) for _, c in policy.times]})
     record = {"method": p["method"], "swimmer": job.swimmer, "task": job.task, "seed": p["seed"],
               "dr": p["dr"], "setting": p["setting"], "perturbation": p["perturbation"],
               "episode_seeds": p["episode_seeds"], "steps": p["steps"], **about,

@@ -108,38 +108,31 @@ def plan(config: BenchConfig) -> list[Job]:
         for method_id in layout.method_ids(config):
             if not layout.is_learned(method_id):
                 continue
+            method = method_id.split(":")[0]
             for seed in config.seeds:
-                job = _learn_job(config, swimmer, task, method_id, seed, optimal_dep)
-                learn_keys.append(job.key)
-                jobs.append(job)
+                key = f"learn {tag} {method_id} seed{seed}"
+                learn_keys.append(key)
+                jobs.append(Job(key, "learn", swimmer, task, {
+                    "method_id": method_id, "method": method, "seed": seed,
+                    "action_range": layout.action_range(method_id),
+                    "harmonics": opt.harmonics, "steps": learn.steps,
+                    "eval_every": learn.eval_every, "checkpoint_every": learn.checkpoint_every,
+                    "n_envs": learn.n_envs},
+                    deps=optimal_dep if method == "bgps-optimal" else ()))
         if opt.ceiling and opt.ceiling_from_policies and learn_keys:
             jobs.append(Job(f"ceiling-check {tag}", "ceiling-check", swimmer, task,
                             {"harmonics": list(fourier_keys)},
                             deps=(f"ceiling {tag}", *learn_keys)))
         if config.robustness is not None:
-            jobs += _robustness_jobs(config, swimmer, task, optimal_dep)
+            jobs += _robustness_jobs(config, swimmer, task, optimal_dep,
+                                     {j.key: j for j in jobs if j.kind == "learn"})
     return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind
 
 
-def _learn_job(config: BenchConfig, swimmer: str, task: str, method_id: str, seed: int,
-               optimal_dep: tuple[str, ...], perturbation: dict | None = None) -> Job:
-    """One learning trial; with ``perturbation``, trained with domain randomisation."""
-    method, learn = method_id.split(":")[0], config.learn
-    dr = " dr" if perturbation else ""
-    params = {"method_id": method_id, "method": method, "seed": seed,
-              "action_range": layout.action_range(method_id),
-              "harmonics": config.optimise.harmonics, "steps": learn.steps,
-              "eval_every": learn.eval_every, "checkpoint_every": learn.checkpoint_every,
-              "n_envs": learn.n_envs}
-    if perturbation:
-        params["perturbation"] = dict(perturbation)
-    return Job(f"learn {swimmer}-{task} {method_id}{dr} seed{seed}", "learn", swimmer, task,
-               params, deps=optimal_dep if method == "bgps-optimal" else ())
-
-
 def _robustness_jobs(config: BenchConfig, swimmer: str, task: str,
-                     optimal_dep: tuple[str, ...]) -> list[Job]:
-    """The robustness track of one problem: the domain-randomised trials, then one evaluation
+                     optimal_dep: tuple[str, ...], grid: dict[str, Job]) -> list[Job]:
+    """The robustness track of one problem: the domain-randomised trials (each the grid's trial
+    of its learner and seed, ``grid`` by key, with the track's disturbances), then one evaluation
     job per method, (trial,) and setting. The nominal setting is deterministic: one episode."""
     rob, tag = config.robustness, f"{swimmer}-{task}"
     jobs, evaluated = [], []  # evaluated: (method, seed, dr, deps)
@@ -147,10 +140,12 @@ def _robustness_jobs(config: BenchConfig, swimmer: str, task: str,
         evaluated.append((method, None, False, () if method == "bfg" else optimal_dep))
     for method_id in rob.learners:
         for seed in config.seeds:
-            dr_job = _learn_job(config, swimmer, task, method_id, seed, optimal_dep,
-                                rob.dr_perturbation)
+            nominal = grid[f"learn {tag} {method_id} seed{seed}"]
+            dr_job = Job(f"learn {tag} {method_id} dr seed{seed}", "learn", swimmer, task,
+                         {**nominal.params, "perturbation": rob.dr_perturbation},
+                         deps=nominal.deps)
             jobs.append(dr_job)
-            evaluated.append((method_id, seed, False, (f"learn {tag} {method_id} seed{seed}",)))
+            evaluated.append((method_id, seed, False, (nominal.key,)))
             evaluated.append((method_id, seed, True, (dr_job.key,)))
     for method, seed, dr, deps in evaluated:
         trial = (" dr" if dr else "") + ("" if seed is None else f" seed{seed}")

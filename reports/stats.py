@@ -1,6 +1,8 @@
-"""Statistics over seeds: Student-t intervals for the table, bootstrap bands for the curves, and
+"""Statistics over seeds: Student-t intervals for the table, bootstrap bands for the curves,
 rliable's aggregate metrics (Agarwal et al., "Deep RL at the Edge of the Statistical Precipice",
-NeurIPS 2021) with stratified-bootstrap intervals for the aggregate page.
+NeurIPS 2021) with stratified-bootstrap intervals for the aggregate page, and the robustness
+track's IQM over training seeds and held-out episodes with a two-way bootstrap
+(:func:`iqm_interval`, :func:`iqm_difference`).
 
 Scores are episode returns; across problems (swimmer x task) they are compared as fractions of the
 problem's ceiling, the best open-loop return (``docs/design.md``, "Reference optima"), so 1.0 is

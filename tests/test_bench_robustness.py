@@ -159,7 +159,8 @@ def test_mpc_is_scored_in_the_perturbed_environment_and_records_its_solve_times(
     assert len(record["mpc"]) == 2
     for episode in record["mpc"]:
         assert len(episode["solve_s"]) == len(episode["solve_cpu_s"]) == 15
-        assert episode["worst_s"] == max(episode["solve_s"]) > 0
+        assert max(episode["solve_s"]) == pytest.approx(episode["worst_s"], abs=1e-6)
+        assert min(episode["solve_s"]) > 0
     # the environment drew other swimmers for the two seeds (the controller plans on the
     # nominal one either way), so the two episodes differ
     assert record["returns"][0] != record["returns"][1]

@@ -121,16 +121,19 @@ def distance_scale(fluid: str) -> float:
     return PAPER_BFG[fluid]["distance"] / metres
 
 
-def episode_return(dx, applied, *, fluid: str, task: str, beta: float = BETA) -> dict[str, float]:
+def episode_return(dx, applied, *, fluid: str, task: str, beta: float = BETA,
+                   penalty: str = "squared") -> dict[str, float]:
     """Return, world distance (m) and energy penalty of a recorded episode.
 
     :param dx: world-x displacement per step, m.
     :param applied: applied action per step, rad/s.
+    :param penalty: the penalty's form, ``"squared"`` (beta ||a||^2) or ``"norm"`` (beta ||a||).
 
-    The penalty beta sum ||a||^2 is reported for both tasks; only the energy task subtracts it.
+    The penalty beta sum ||a||^2 (or beta sum ||a||) is reported for both tasks; only the energy
+    task subtracts it.
     """
     check_task(task)
     distance = float(np.sum(dx))
-    penalty = float(np.sum(energy_penalty(np.asarray(applied, dtype=float), beta)))
+    penalty = float(np.sum(energy_penalty(np.asarray(applied, dtype=float), beta, penalty)))
     value = float(reward(distance, penalty, scale=distance_scale(fluid), task=task))
     return {"return": value, "distance_m": distance, "penalty": penalty}

@@ -55,7 +55,8 @@ class SwimmerEnv(gym.Env):
     With x the world-frame x (m) of link 1's centre and a_t the applied action:
 
     * ``task="distance"``: R_t = s (x_{t+1} - x_t)
-    * ``task="energy"``:   R_t = s (x_{t+1} - x_t) - beta ||a_t||^2, beta = 0.1
+    * ``task="energy"``:   R_t = s (x_{t+1} - x_t) - beta ||a_t||^2, beta = 0.1 (with
+      ``penalty="norm"``: beta ||a_t||, the paper's notation; see :mod:`swimbench.variants`)
 
     The paper does not state its distance units. The scale s is calibrated per fluid so that the BFG
     gait's distance return equals the paper's Table 1 (111.05 low Re, 94.71 high Re): s = 937.47
@@ -95,12 +96,15 @@ class SwimmerEnv(gym.Env):
     * ``swimmer``: ``"low"`` or ``"high"``, or a :class:`swimbench.model.Swimmer`.
     * ``task``: ``"distance"`` or ``"energy"``.
     * ``dt`` (0.04 s), ``max_steps`` (1000), ``alpha_max`` (1.0 rad), ``v_max`` (1.2 rad/s),
-      ``beta`` (0.1), ``alpha0`` ((0.6, 0.6 cos 1) rad).
+      ``beta`` (0.1), ``penalty`` (``"squared"``: beta ||a||^2, or ``"norm"``: beta ||a||),
+      ``alpha0`` ((0.6, 0.6 cos 1) rad). A :class:`swimbench.variants.Variant` states the
+      paper's unstated choices among these (``**variant.env_kwargs(fluid)``).
     * ``perturbation``: ``None`` (the paper's protocol) or levels as above.
     * ``render_mode``: ``None`` or ``"rgb_array"`` (the links and the path of link 1's centre).
 
     ``info`` holds ``displacement_m`` (world x displacement of this step, m), ``distance_m`` (since
-    reset, m), ``energy_penalty`` (beta ||a_t||^2, reported for both tasks) and ``applied_action``
+    reset, m), ``energy_penalty`` (beta ||a_t||^2, or beta ||a_t|| with ``penalty="norm"``;
+    reported for both tasks) and ``applied_action``
     (after both clips, rad/s).
 
     Example::
@@ -121,14 +125,15 @@ class SwimmerEnv(gym.Env):
 
     def __init__(self, swimmer: str | Swimmer = "low", task: str = "distance", *, dt: float = DT,
                  max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
-                 v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0,
-                 perturbation: Perturbation | dict | None = None,
+                 v_max: float = V_MAX, beta: float = BETA, penalty: str = "squared",
+                 alpha0=ALPHA0, perturbation: Perturbation | dict | None = None,
                  render_mode: str | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use None or 'rgb_array'")
         self.task = protocol.check_task(task)
         self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
                                               v_max=v_max, beta=beta, alpha0=alpha0)
+        self.penalty = protocol.check_penalty(penalty)
         self.perturbation = Perturbation.make(perturbation)
         self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
         self.dynamics = Dynamics(self.swimmer, 1, dt=dt, alpha_max=alpha_max, v_max=v_max,
@@ -168,7 +173,7 @@ class SwimmerEnv(gym.Env):
             action = self._disturber.action(self.np_random, np.asarray(action, dtype=float))
         applied, dx = self.dynamics.step(action)
         applied, dx = applied[0], float(dx[0])
-        penalty = float(protocol.energy_penalty(applied, self.beta))
+        penalty = float(protocol.energy_penalty(applied, self.beta, self.penalty))
         reward = protocol.reward(dx, penalty, scale=self.scale, task=self.task)
         self._steps += 1
         self._distance += dx

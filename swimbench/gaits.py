@@ -173,10 +173,11 @@ def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int
     return gait
 
 
-def load_gait(path) -> FourierGait:
-    """A gait file that the environment plays as written (:func:`check_playable`); raises
-    ValueError with one line naming the file otherwise."""
-    return check_playable(FourierGait.load(path), str(path))
+def load_gait(path, **limits) -> FourierGait:
+    """A gait file that the environment plays as written (:func:`check_playable`, with
+    ``limits``: ``alpha_max``, ``v_max``, a protocol variant's); raises ValueError with one line
+    naming the file otherwise."""
+    return check_playable(FourierGait.load(path), str(path), **limits)
 
 
 def bfg() -> FourierGait:

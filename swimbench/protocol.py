@@ -14,6 +14,11 @@ Protocol (Hu & Dear; ``docs/design.md`` in the repository explains each choice):
 * action alpha_dot in [-1.2, 1.2]^2 rad/s; joint limits |alpha_i| <= 1 rad, cut before integrating;
 * reward R_t = s (x_{t+1} - x_t), minus beta ||a_t||^2 (beta = 0.1, a_t the *applied* action) for
   the energy task; s is calibrated per fluid (:func:`swimbench.dynamics.distance_scale`).
+
+The paper leaves some of these choices unstated; :class:`swimbench.variants.Variant` states one
+reading of them (limits, link density, observation scaling, penalty form); its default is the
+protocol above. The two penalty forms (:data:`PENALTIES`) and the observation scaling
+(:func:`observation_scaling`) are defined here.
 """
 
 from __future__ import annotations
@@ -37,6 +42,12 @@ SWIMMERS = ("low", "high")  #: the two fluids: low Reynolds (viscous) and high R
 TASKS = ("distance", "energy")
 LEARN_STEPS = 2_500_000  #: the paper's learning budget per trial, swimmer-steps
 MAX_ACTION_RANGE = 0.6  #: the largest BGPS action range (the paper's 0.6 rad/s)
+#: energy-penalty forms: beta ||a||^2 (the default; it reproduces the paper's BFG energy returns)
+#: and beta ||a|| (the paper writes a norm)
+PENALTIES = ("squared", "norm")
+#: what the learners' networks see: the observation as it is, or scaled into [-1, 1]
+#: (:func:`observation_scaling`)
+OBSERVATIONS = ("raw", "normalised")
 
 #: Table 1 of Hu & Dear: the BFG returns the distance scale is calibrated to (distance), and the
 #: energy returns it must then reproduce to about 1 %.
@@ -103,16 +114,40 @@ def observation(state: np.ndarray, time_s: float) -> np.ndarray:
     return obs
 
 
-def energy_penalty(applied, beta: float):
-    """beta ||a||^2 per step: ``applied`` (..., n_joints) rad/s -> (...). Works on NumPy arrays and
-    on CasADi expressions (one column per step, for the optimiser)."""
+def check_penalty(penalty: str) -> str:
+    """``penalty`` if it names a penalty form, else a ValueError naming the choices."""
+    if penalty not in PENALTIES:
+        raise ValueError(f"unknown penalty {penalty!r}; choose one of {', '.join(PENALTIES)}")
+    return penalty
+
+
+def energy_penalty(applied, beta: float, penalty: str = "squared"):
+    """The energy penalty per step, beta ||a||^2 (``penalty="squared"``, the default) or
+    beta ||a|| (``"norm"``): ``applied`` (..., n_joints) rad/s -> (...). Works on NumPy arrays and
+    on CasADi expressions (one column per step, for the optimiser; summed over the columns)."""
     if isinstance(applied, np.ndarray):
-        return beta * np.einsum("...j,...j->...", applied, applied)
-    return beta * ca.sumsqr(applied)
+        squares = np.einsum("...j,...j->...", applied, applied)
+        return beta * (squares if check_penalty(penalty) == "squared" else np.sqrt(squares))
+    if check_penalty(penalty) == "squared":
+        return beta * ca.sumsqr(applied)
+    return beta * ca.sum2(ca.sqrt(ca.sum1(applied * applied)))
+
+
+def observation_scaling(alpha_max: float, horizon: float) -> tuple[np.ndarray, np.ndarray]:
+    """(offset, gain), each (4,), of the normalised observation (obs - offset) * gain =
+    (alpha_1 / alpha_max, alpha_2 / alpha_max, theta / pi, 2 t / horizon - 1).
+
+    The joint angles and t lie in [-1, 1] (the joint limit and the episode, ``horizon`` s);
+    theta / pi lies in [-1, 1] while the heading stays within half a turn of the start (it is not
+    wrapped: the heading is integrated, and a wrap would put a jump into the input).
+    """
+    offset = np.array([0.0, 0.0, 0.0, horizon / 2])
+    gain = np.array([1 / alpha_max, 1 / alpha_max, 1 / math.pi, 2 / horizon])
+    return offset, gain
 
 
 def reward(dx, penalty, *, scale: float, task: str):
-    """R = s dx (distance) or s dx - beta ||a||^2 (energy), elementwise.
+    """R = s dx (distance) or s dx - penalty (energy), elementwise.
 
     :param dx: world-x displacement of the step(s), m.
     :param penalty: :func:`energy_penalty` of the applied action(s).

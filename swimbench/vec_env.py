@@ -31,7 +31,8 @@ class SwimmerVecEnv(VecEnv):
     :param swimmer: ``"low"``, ``"high"`` or a :class:`swimbench.model.Swimmer`.
     :param task: ``"distance"`` or ``"energy"``.
     :param dt: step, s. :param max_steps: episode length. :param alpha_max: joint limit, rad.
-    :param v_max: joint speed limit, rad/s. :param beta: energy weight. :param alpha0: start shape.
+    :param v_max: joint speed limit, rad/s. :param beta: energy weight. :param penalty: its form,
+        ``"squared"`` (beta ||a||^2) or ``"norm"`` (beta ||a||). :param alpha0: start shape.
     :param perturbation: ``None`` or the robustness track's levels (see
         :class:`swimbench.env.SwimmerEnv`); every swimmer draws its own disturbances, from a
         generator seeded by ``perturbation_seed`` (and reseeded by ``seed(s)``, which SB3 calls
@@ -40,12 +41,14 @@ class SwimmerVecEnv(VecEnv):
 
     def __init__(self, num_envs: int, swimmer: str | Swimmer = "low", task: str = "distance", *,
                  dt: float = DT, max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
-                 v_max: float = V_MAX, beta: float = BETA, alpha0=ALPHA0,
-                 perturbation: Perturbation | dict | None = None, perturbation_seed: int = 0):
+                 v_max: float = V_MAX, beta: float = BETA, penalty: str = "squared",
+                 alpha0=ALPHA0, perturbation: Perturbation | dict | None = None,
+                 perturbation_seed: int = 0):
         num_envs = require_int("num_envs", num_envs)
         self.task = protocol.check_task(task)
         self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
                                               v_max=v_max, beta=beta, alpha0=alpha0)
+        self.penalty = protocol.check_penalty(penalty)
         self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
         self.perturbation = Perturbation.make(perturbation)
         self.dynamics = Dynamics(self.swimmer, num_envs, dt=dt, alpha_max=alpha_max, v_max=v_max,
@@ -91,7 +94,7 @@ class SwimmerVecEnv(VecEnv):
         if self._disturber is not None:
             actions = self._disturber.action(self._rng, actions)
         applied, dx = self.dynamics.step(actions)
-        penalty = protocol.energy_penalty(applied, self.beta)
+        penalty = protocol.energy_penalty(applied, self.beta, self.penalty)
         rewards = protocol.reward(dx, penalty, scale=self.scale, task=self.task)
         self._steps += 1
         if self._disturber is not None:
@@ -109,6 +112,15 @@ class SwimmerVecEnv(VecEnv):
 
     def close(self) -> None:
         pass
+
+    def settings(self) -> dict:
+        """The protocol this batch runs: ``SwimmerVecEnv(n, **env.settings())`` is a batch of
+        ``n`` swimmers under the same one (swimmer, task, limits, energy weight and form, start;
+        not the perturbation)."""
+        return {"swimmer": self.swimmer, "task": self.task, "dt": self.dt,
+                "max_steps": self.max_steps, "alpha_max": self.dynamics.alpha_max,
+                "v_max": self.dynamics.v_max, "beta": self.beta, "penalty": self.penalty,
+                "alpha0": tuple(float(a) for a in self.alpha0)}
 
     def get_state(self) -> dict:
         """The batch's full mid-episode state, for checkpoints: arrays and plain numbers only."""

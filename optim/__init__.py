@@ -27,8 +27,8 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     "warm", "start" or "copy", its omega ``scan`` and, if its loop had to be shrunk into the
     bounds, ``shrunk_by``; ``generated``, ``warm``, ``copies``, ``seed``, ``best_label`` and
     ``search``: the options of the search and ``converged_starts``, the default the convergence
-    study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin) and
-    ``versions``.
+    study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin, and for a
+    protocol variant its link_density and penalty) and ``versions``.
 ``ceiling-{swimmer}-{task}.json``
     ``kind`` ("ceiling"), ``swimmer``, ``task``, ``actions`` (1000 x 2, rad/s: what the
     environment applies; replaying them gives ``return``), ``return``, ``distance_m``,
@@ -60,14 +60,18 @@ __all__ = ["OptimisationError", "load_warm_start", "optimise_ceiling", "optimise
            "result_path", "sweep_harmonics", "write_result"]
 
 
-def _problem(swimmer: str, task: str, alpha_max: float, v_max: float) -> Problem:
-    return Problem(swimmer, task, Settings(alpha_max=alpha_max, v_max=v_max))
+def _problem(swimmer: str, task: str, alpha_max: float, v_max: float, variant) -> Problem:
+    if variant is None:
+        return Problem(swimmer, task, Settings(alpha_max=alpha_max, v_max=v_max))
+    if (alpha_max, v_max) != (ALPHA_MAX, V_MAX):
+        raise ValueError("give the limits either as alpha_max and v_max or in the variant")
+    return Problem(swimmer, task, Settings.of(variant))
 
 
 def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: int = 3,
                      starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
-                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
-                     jobs: int = 1, log=None, **search) -> dict:
+                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, variant=None,
+                     ipopt: dict | None = None, jobs: int = 1, log=None, **search) -> dict:
     """The Fourier-N optimal gait of one problem.
 
     :param swimmer: ``"low"`` or ``"high"``.
@@ -81,6 +85,8 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
         addition; the result is never below it.
     :param alpha_max: joint limit, rad (must exceed |alpha0| = 0.6).
     :param v_max: speed limit, rad/s.
+    :param variant: a protocol variant (:class:`swimbench.variants.Variant` or a dict of its
+        fields) instead of ``alpha_max`` and ``v_max``: its limits, link density and penalty form.
     :param ipopt: extra IPOPT options.
     :param jobs: processes to solve the starts in (forked; the result does not depend on it).
     :param log: optional callable for one line of progress per start.
@@ -90,26 +96,28 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
         docstring).
     :raises OptimisationError: if IPOPT fails on every start.
     """
-    return fourier.optimise(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
+    return fourier.optimise(_problem(swimmer, task, alpha_max, v_max, variant), harmonics,
+                            starts=starts,
                             seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
                             **search)
 
 
 def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 2, 3, 4, 5),
                     starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
-                    alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, ipopt: dict | None = None,
-                    jobs: int = 1, log=None, **search) -> list[dict]:
+                    alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, variant=None,
+                    ipopt: dict | None = None, jobs: int = 1, log=None, **search) -> list[dict]:
     """Fourier optima for every N in ``harmonics`` (ascending), N seeded by the N - 1 optimum
     (zero-padded): the return never decreases with N. Arguments as :func:`optimise_fourier`."""
-    return fourier.sweep(_problem(swimmer, task, alpha_max, v_max), harmonics, starts=starts,
+    return fourier.sweep(_problem(swimmer, task, alpha_max, v_max, variant), harmonics,
+                         starts=starts,
                          seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
                          **search)
 
 
 def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(), *,
-                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, harmonics: int = 3,
-                     starts: int = fourier.STARTS, ipopt: dict | None = None, log=None,
-                     jobs: int = 1, **search) -> dict:
+                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, variant=None,
+                     harmonics: int = 3, starts: int = fourier.STARTS, ipopt: dict | None = None,
+                     log=None, jobs: int = 1, **search) -> dict:
     """The free-form ceiling of one problem.
 
     :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
@@ -119,13 +127,14 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
         (rad/s), each optionally as a ``(label, item)`` pair. Without any, the
         Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used. The
         bang-bang box loops (:func:`swimbench.optim.ceiling.box_loops`) are added to them.
+    :param variant: a protocol variant, as for :func:`optimise_fourier`.
     :param jobs: processes to solve the warm starts in (forked; the result does not depend on it).
     :param search: further options (``loops``, ``screen_iter``, ``polish``; see
         :func:`swimbench.optim.ceiling.optimise`).
     :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
-    problem = _problem(swimmer, task, alpha_max, v_max)
+    problem = _problem(swimmer, task, alpha_max, v_max, variant)
     warm, records = [], []
     for w in warm_starts:
         if not isinstance(w, dict):
@@ -142,7 +151,7 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     if not warm:
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,
-                                                       ipopt=ipopt, log=log,
+                                                       variant=variant, ipopt=ipopt, log=log,
                                                        jobs=jobs)["gait"])]
     return ceiling.optimise(problem, warm, ipopt=ipopt, log=log, jobs=jobs, **search)
 

@@ -256,7 +256,7 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
             if stats["success"]:
                 run = problem.evaluate(tr.actions(x))
                 record.update(**{k: run[k] for k in ("return", "clipped")},
-                              objective=-float(tr.trajectory(x)[0]))
+                              objective=-tr.exact_objective(x))
                 candidates.append((run["return"], run["applied"], warm, record))
         solves.append(record)
         if log is not None:

@@ -1,10 +1,12 @@
 """The optimal-control problem behind the reference optima: the environment's episode, as CasADi.
 
 One problem is a swimmer ("low" or "high"), a task ("distance" or "energy") and the protocol's
-:class:`Settings`. Its objective is **the environment's own episode return**: for an action sequence
-a_0 .. a_{T-1} (rad/s) applied from g = 0, alpha = alpha0,
+:class:`Settings` (a protocol variant's, :meth:`Settings.of`). Its objective is **the environment's
+own episode return**: for an action sequence a_0 .. a_{T-1} (rad/s) applied from g = 0,
+alpha = alpha0,
 
-    R = s (x_T - x_0) - [energy task] beta sum_k ||a_k||^2,
+    R = s (x_T - x_0) - [energy task] beta sum_k ||a_k||^2   (or beta sum_k ||a_k||, the
+                                                              variant's plain-norm penalty),
 
 with x_k the world x (m) after k steps of :func:`swimbench.mechanism.step_expr` (the same RK4 step the
 environment takes) and s = :func:`swimbench.dynamics.distance_scale`. The limits |a_k| <= v_max
@@ -61,8 +63,9 @@ from swimbench.dynamics import distance_scale, episode_return, rollout
 from swimbench.gaits import GaitPolicy, bfg
 from swimbench.mechanism import step_expr
 from swimbench.model import make_swimmer
-from swimbench.protocol import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_task,
-                                energy_penalty, reward)
+from swimbench.protocol import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_penalty,
+                                check_task, energy_penalty, reward)
+from swimbench.variants import Variant
 
 #: Relative margin by which the optimiser's bounds sit inside the environment's limits, so that
 #: IPOPT's final constraint tolerance can never make a saved solution touch a clip: a limit of
@@ -71,6 +74,12 @@ MARGIN = 1e-9
 
 #: A limit counts as active where the trajectory is within this relative distance of it.
 ACTIVE_TOL = 1e-6
+
+#: The plain-norm penalty beta ||a|| has no derivative at a = 0; inside the NLP it is smoothed to
+#: beta sqrt(||a||^2 + eps^2) with this eps (rad/s), which differs from beta ||a|| by at most
+#: beta eps per step (at a = 0) and by beta eps^2 / (2 ||a||) elsewhere. Every reported return and
+#: objective is the exact one (the replay, :meth:`Transcription.exact_objective`).
+NORM_SMOOTHING = 1e-4
 
 #: IPOPT statuses that count as a solved start.
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -111,6 +120,9 @@ class Settings:
     :param steps: steps per episode.
     :param beta: energy-penalty weight (energy task only).
     :param alpha0: initial shape, rad.
+    :param link_density: high-Re link density, kg/m^2 (``None``: massless links; see
+        :func:`swimbench.model.make_swimmer`).
+    :param penalty: the energy penalty's form, ``"squared"`` (beta ||a||^2) or ``"norm"``.
     """
 
     alpha_max: float = ALPHA_MAX
@@ -119,6 +131,16 @@ class Settings:
     steps: int = EPISODE_STEPS
     beta: float = BETA
     alpha0: tuple[float, float] = ALPHA0
+    link_density: float | None = None
+    penalty: str = "squared"
+
+    @classmethod
+    def of(cls, variant: Variant | None) -> "Settings":
+        """The settings of a protocol variant (:class:`swimbench.variants.Variant`; ``None``: the
+        default protocol). Its observation setting concerns the learners only."""
+        v = Variant.make(variant)
+        return cls(alpha_max=v.alpha_max, v_max=v.v_max, link_density=v.link_density,
+                   penalty=v.penalty)
 
     def __post_init__(self):
         for name in ("alpha_max", "v_max", "dt"):
@@ -129,6 +151,9 @@ class Settings:
             raise ValueError(f"beta must be a non-negative finite number, got {self.beta!r}")
         if not is_int(self.steps) or self.steps < 2:
             raise ValueError(f"steps must be an integer >= 2, got {self.steps!r}")
+        check_penalty(self.penalty)
+        if self.link_density is not None:
+            Variant(link_density=self.link_density)  # a positive number, or a ValueError
         object.__setattr__(self, "alpha0", tuple(float(a) for a in self.alpha0))
         reach = max(abs(a) for a in self.alpha0)
         if self.alpha_max * (1 - MARGIN) <= reach:
@@ -146,7 +171,13 @@ class Settings:
         return self.v_max * (1 - MARGIN)
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "alpha0": list(self.alpha0), "margin": MARGIN}
+        """As recorded in the result files; ``link_density`` and ``penalty`` only when they are
+        not the default protocol's (so the files of the default protocol read as before)."""
+        data = {**asdict(self), "alpha0": list(self.alpha0), "margin": MARGIN}
+        for key in ("link_density", "penalty"):
+            if data[key] == getattr(Settings, key):
+                del data[key]
+        return data
 
 
 # -- per-step functions, compiled once per swimmer -----------------------------------------------
@@ -158,10 +189,12 @@ def _tag(swimmer, dt: float) -> str:
 
 @functools.lru_cache(maxsize=None)
 def _step_functions(params: tuple, n_links: int, fluid: str, dt: float,
-                    compiled: bool) -> dict[str, ca.Function]:
-    swimmer = make_swimmer(fluid)  # only for its connection; the parameters are checked below
+                    compiled: bool, link_density: float | None = None) -> dict[str, ca.Function]:
+    # only for its connection; the parameters are checked below
+    swimmer = make_swimmer(fluid, link_density=link_density)
     if tuple(swimmer.params.tolist()) != params or swimmer.n_links != n_links:
-        raise ValueError("the optimiser supports the default swimmers of make_swimmer only")
+        raise ValueError("the optimiser supports the swimmers of make_swimmer(fluid, "
+                         "link_density=...) only")
     tag = _tag(swimmer, dt)
     alpha, action = ca.SX.sym("alpha", 2), ca.SX.sym("action", 2)
     delta = step_expr(swimmer.connection_sx, ca.vertcat(0, 0, 0, alpha), action, dt)[:3]
@@ -204,7 +237,7 @@ def step_functions(swimmer, dt: float = DT, compiled: bool = True) -> dict[str, 
       (2 x 5) and weighted Hessian ``stage_hess(z, w)`` = Hessian of w . stage(z) (5 x 5).
     """
     return _step_functions(tuple(swimmer.params.tolist()), swimmer.n_links, swimmer.fluid,
-                           float(dt), bool(compiled))
+                           float(dt), bool(compiled), swimmer.settings.get("link_density"))
 
 
 # -- the problem ---------------------------------------------------------------------------------
@@ -223,10 +256,12 @@ class Problem:
         self.swimmer_name = swimmer
         self.task = check_task(task)
         self.settings = settings or Settings()
-        self.swimmer = make_swimmer(swimmer)
+        self.swimmer = make_swimmer(swimmer, link_density=self.settings.link_density)
         self.scale = distance_scale(swimmer)
         #: the penalty weight inside the objective: beta for the energy task, 0 for distance
         self.beta = self.settings.beta if task == "energy" else 0.0
+        #: the penalty's form: ``"squared"`` (beta ||a||^2) or ``"norm"`` (beta ||a||)
+        self.penalty = self.settings.penalty
         self.functions = step_functions(self.swimmer, self.settings.dt, compiled)
 
     @property
@@ -237,7 +272,8 @@ class Problem:
         """The return as a CasADi expression of the shape samples (reduced form).
 
         :param alpha: 2 x (T + 1) expression, alpha_k at t_k = k dt (column 0 must be alpha0).
-        :return: (return, distance in m, sum of ||a_k||^2), with a_k the secant velocities.
+        :return: (return, distance in m, sum of ||a_k||^2), with a_k the secant velocities (the
+            return's penalty in the settings' form).
         """
         s = self.settings
         velocity = (alpha[:, 1:] - alpha[:, :-1]) / s.dt
@@ -245,7 +281,7 @@ class Problem:
         heading = ca.horzcat(0, ca.cumsum(delta[2, :-1], 1))  # theta_k before step k
         distance = ca.sum2(ca.cos(heading) * delta[0, :] - ca.sin(heading) * delta[1, :])
         effort = ca.sumsqr(velocity)
-        value = reward(distance, energy_penalty(velocity, s.beta), scale=self.scale,
+        value = reward(distance, energy_penalty(velocity, s.beta, s.penalty), scale=self.scale,
                        task=self.task)
         return value, distance, effort
 
@@ -259,7 +295,8 @@ class Problem:
         :class:`swimbench.dynamics.Dynamics`).
 
         :return: ``return``, ``distance_m``, ``penalty`` (beta sum ||a||^2 of the applied actions,
-            reported for both tasks), ``states`` (T + 1, 5), ``applied`` (T, 2) and ``clipped``
+            or beta sum ||a||, reported for both tasks), ``states`` (T + 1, 5), ``applied``
+            (T, 2) and ``clipped``
             (largest |applied - requested| action, rad/s: 0 when no clip acted).
         """
         s = self.settings
@@ -267,7 +304,7 @@ class Problem:
         run = rollout(self.swimmer, actions, alpha0=s.alpha0, dt=s.dt, alpha_max=s.alpha_max,
                       v_max=s.v_max)
         score = episode_return(run["dx"], run["applied"], fluid=self.swimmer_name, task=self.task,
-                               beta=s.beta)
+                               beta=s.beta, penalty=s.penalty)
         clipped = float(np.max(np.abs(run["applied"] - actions))) if len(actions) else 0.0
         return {**score, "states": run["states"], "applied": run["applied"], "clipped": clipped}
 
@@ -290,6 +327,16 @@ class Problem:
 
 # -- the lifted form -----------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=None)
+def _smoothed_norm() -> ca.Function:
+    """a (2,) -> (sqrt(|a|^2 + eps^2), its gradient (2,), its Hessian's upper triangle (3,):
+    (0, 0), (0, 1), (1, 1)), with eps = ``NORM_SMOOTHING``."""
+    a = ca.SX.sym("a", 2)
+    value = ca.sqrt(ca.dot(a, a) + NORM_SMOOTHING**2)
+    hess = ca.hessian(value, a)[0]
+    return ca.Function("smoothed_norm", [a], [value, ca.gradient(value, a),
+                                              ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])])
+
 def _sparse(rows, cols, values, shape):
     """A sparse MX from unique (row, col) triplets; ``values`` is an MX column, one per triplet."""
     rows, cols = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
@@ -311,7 +358,9 @@ class Transcription:
     theta_{k+1} - theta_k - delta_theta(z_k) = 0 (T - 1 rows), then the 2T rows of ``shapes``.
     The limits are simple bounds on V and A.
 
-    Objective (minimised): -(s sum_k world_dx(z_k) - beta sum_k ||a_k||^2), i.e. minus the return.
+    Objective (minimised): -(s sum_k world_dx(z_k) - beta sum_k ||a_k||^2), i.e. minus the return;
+    with the plain-norm penalty beta sum_k sqrt(||a_k||^2 + eps^2) (``NORM_SMOOTHING``) in place of
+    beta sum_k ||a_k||, whose exact value :meth:`exact_objective` gives.
 
     :param problem: the :class:`Problem`.
     :param shapes: optional ``(w, F)``: a symbolic column w of extra variables and an
@@ -346,7 +395,14 @@ class Transcription:
         scale, beta = problem.scale, problem.beta
 
         phi = f["stage"].map(T)(Z)                                      # 2 x T
-        objective = -scale * ca.sum2(phi[0, :]) + beta * ca.sumsqr(V)
+        norm = problem.penalty == "norm"
+        if norm:  # per step: sqrt(|a|^2 + eps^2), its gradient and its Hessian's upper triangle
+            effort, effort_grad, effort_hess = _smoothed_norm().map(T)(V)   # 1, 2 and 3 x T
+            objective = -scale * ca.sum2(phi[0, :]) + beta * ca.sum2(effort)
+        else:
+            objective = -scale * ca.sum2(phi[0, :]) + beta * ca.sumsqr(V)
+        exact = (-scale * ca.sum2(phi[0, :]) + beta * ca.sum2(ca.sqrt(ca.sum1(V * V)))
+                 if norm else None)
         alpha_all = ca.horzcat(ca.DM(s.alpha0), A)
         theta_all = ca.horzcat(0, Th)
         g_shape = ca.vec(alpha_all[:, 1:] - alpha_all[:, :-1] - s.dt * V)
@@ -363,7 +419,7 @@ class Transcription:
         target = idx.ravel(order="F")[flat]
         grad = ca.MX(self.n, 1)
         grad[target.tolist()] = -scale * ca.vec(jac_obj)[flat.tolist()]
-        grad[:2 * T] += 2 * beta * ca.vec(V)
+        grad[:2 * T] += beta * ca.vec(effort_grad) if norm else 2 * beta * ca.vec(V)
         grad = ca.densify(grad)
 
         # Jacobian of the constraints: constant part (shape rows, +-1 of the heading rows) plus
@@ -413,9 +469,16 @@ class Transcription:
         hsrc = np.concatenate(hsrc)
         hess = _sparse(np.concatenate(hr), np.concatenate(hc), ca.vec(blocks)[hsrc.tolist()],
                        (self.n, self.n))
-        v_diag = np.arange(2 * T)
-        hess = hess + ca.DM.triplet(v_diag.tolist(), v_diag.tolist(), 2 * beta * np.ones(2 * T),
-                                    self.n, self.n) * sigma
+        if norm:  # step k's 2 x 2 block on (a_k1, a_k2): entries (0, 0), (0, 1), (1, 1)
+            k2 = 2 * np.arange(T)
+            rows_e = np.stack([k2, k2, k2 + 1], axis=1).ravel()
+            cols_e = np.stack([k2, k2 + 1, k2 + 1], axis=1).ravel()
+            hess = hess + _sparse(rows_e, cols_e, beta * sigma * ca.vec(effort_hess),
+                                  (self.n, self.n))
+        else:
+            v_diag = np.arange(2 * T)
+            hess = hess + ca.DM.triplet(v_diag.tolist(), v_diag.tolist(),
+                                        2 * beta * np.ones(2 * T), self.n, self.n) * sigma
 
         if shapes is not None:
             w_sym, f_sym = shapes                   # rows A - F(w) = 0, vec order of A
@@ -441,7 +504,15 @@ class Transcription:
             "hess_lag": ca.Function("hess_lag", [X, p, sigma, lam], [ca.triu(hess)]),
         }
         self.trajectory = ca.Function("trajectory", [X], [objective, g])
+        self._exact = ca.Function("exact_objective", [X], [exact]) if norm else None
         self._X = X
+
+    def exact_objective(self, x) -> float:
+        """The objective at x with the exact penalty (for the plain-norm penalty, beta ||a_k||
+        rather than its smoothed form; otherwise the NLP's own objective): minus the return."""
+        if self._exact is None:
+            return float(self.trajectory(x)[0])
+        return float(self._exact(x))
 
     def bounds(self, extra_lb=(), extra_ub=()):
         """(lbx, ubx) with the limits as simple bounds (``MARGIN`` inside) and free headings."""

@@ -59,7 +59,8 @@ class PhysicalPolicy:
     """A trained PPO/BGPS policy played deterministically: obs -> action_map(obs, mean action),
     in rad/s.
 
-    The mean action comes from the policy's NumPy view of its actor (:class:`FastPolicy`), clipped
+    The mean action comes from the policy's NumPy view of its actor (:class:`FastPolicy`, fed its
+    :meth:`~swimbench.rl.fast_ppo.FastPolicy.inputs`: normalised if it was trained so), clipped
     to [-1, 1] as SB3's ``predict(obs, deterministic=True)`` clips it; it agrees with SB3's torch
     computation to float32 rounding, at a fraction of the per-call cost, which keeps a 1000-step
     evaluation episode cheap. ``predict`` follows SB3's signature.
@@ -75,7 +76,7 @@ class PhysicalPolicy:
     def unit_action(self, obs) -> np.ndarray:
         """The deterministic action u in [-1, 1]^2 for observations (4,) or (N, 4)."""
         x = np.asarray(obs, dtype=np.float32)
-        mean = self.policy.actor.forward(x.reshape(-1, x.shape[-1]))[-1]
+        mean = self.policy.actor.forward(self.policy.inputs(x.reshape(-1, x.shape[-1])))[-1]
         return np.clip(mean, -1.0, 1.0).reshape(x.shape[:-1] + (2,))
 
     def __call__(self, obs) -> np.ndarray:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
+from swimbench.gaits import FourierGait, GaitPolicy, bfg, check_playable, load_gait
 from swimbench.protocol import DT, EPISODE_STEPS, V_MAX
 
 #: The paper's five action ranges r, rad/s (Table 1). 0.15 was its best low-Re distance setting.
@@ -45,17 +45,18 @@ class ResidualActions:
         return np.clip(self.baseline(obs) + residual, -self.v_max, self.v_max)
 
 
-def load_baseline(spec: str) -> tuple[FourierGait, str]:
+def load_baseline(spec: str, **limits) -> tuple[FourierGait, str]:
     """The baseline gait named by ``spec``: ``"bfg"`` or a gait JSON file (``swimbench optimise``
     output such as ``fourier-low-distance-h3.json``, or any file :meth:`FourierGait.load` reads).
 
+    :param limits: ``alpha_max``, ``v_max`` of a protocol variant (default: the protocol's).
     :return: (gait, name), the name being ``"bfg"`` or the file's stem, for run folder names.
     :raises ValueError: for a missing file, a file that is not a gait, or a gait the environment
-        would not play as written (:func:`swimbench.gaits.check_playable`).
+        would not play as written under the limits (:func:`swimbench.gaits.check_playable`).
     """
     if spec == "bfg":
-        return bfg(), "bfg"
-    return load_gait(spec), Path(spec).stem
+        return check_playable(bfg(), "the BGPS baseline BFG", **limits), "bfg"
+    return load_gait(spec, **limits), Path(spec).stem
 
 
 class TabulatedGait:
@@ -79,6 +80,8 @@ class TabulatedGait:
         return self.policy(obs)
 
 
-def residual_actions(gait: FourierGait, action_range: float) -> ResidualActions:
-    """BGPS's action map around ``gait`` played at the environment step."""
-    return ResidualActions(TabulatedGait(gait, DT), action_range)
+def residual_actions(gait: FourierGait, action_range: float,
+                     v_max: float = V_MAX) -> ResidualActions:
+    """BGPS's action map around ``gait`` played at the environment step, clipped to ``v_max``
+    (rad/s, the protocol's speed limit)."""
+    return ResidualActions(TabulatedGait(gait, DT), action_range, v_max)

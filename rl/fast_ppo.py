@@ -109,19 +109,47 @@ def gaussian_log_prob(actions: np.ndarray, mean: np.ndarray, log_std: np.ndarray
     return log_prob, z
 
 
+class ScaledInputs(FlattenExtractor):
+    """SB3's flatten feature extractor followed by a fixed affine map, x -> (x - offset) * gain
+    (float32, elementwise): the normalised observations of a protocol variant
+    (:func:`swimbench.protocol.observation_scaling`). It has no parameters; ``offset`` and
+    ``gain`` are saved with the policy (its ``policy_kwargs``), so a loaded policy scales its
+    inputs as it was trained to.
+
+    :param offset: (obs_dim,) numbers. :param gain: (obs_dim,) numbers.
+    """
+
+    def __init__(self, observation_space, offset, gain):
+        super().__init__(observation_space)
+        self.register_buffer("offset", torch.tensor(list(offset), dtype=torch.float32),
+                             persistent=False)
+        self.register_buffer("gain", torch.tensor(list(gain), dtype=torch.float32),
+                             persistent=False)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return (super().forward(observations) - self.offset) * self.gain
+
+
 class FastPolicy(ActorCriticPolicy):
     """SB3's MLP actor-critic policy whose parameters live in one flat tensor
     (:class:`FlatParameters`, ``self.flat``) with NumPy views of the two networks
     (``self.actor``, ``self.critic``: :class:`ReluMlp`), so that the rollout step (:meth:`forward`)
     and :class:`FastPPO`'s update run in NumPy. Everything else (``predict``,
     ``evaluate_actions``, ``predict_values``, saving) is SB3's own torch code on the same weights.
-    ``self.optimizer`` is the policy's optimiser class over the flat tensor.
+    ``self.optimizer`` is the policy's optimiser class over the flat tensor. The networks' input
+    is :meth:`inputs` of the observation: the observation itself in float32, or with the
+    :class:`ScaledInputs` extractor its normalised form (``input_scaling``: (offset, gain) in
+    float32, else ``None``).
     """
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
         if not isinstance(self.features_extractor, FlattenExtractor):
             raise ValueError("FastPolicy expects SB3's default flatten feature extractor")
+        self.input_scaling = None
+        if isinstance(self.features_extractor, ScaledInputs):
+            self.input_scaling = (self.features_extractor.offset.numpy(),
+                                  self.features_extractor.gain.numpy())
         if self.activation_fn is not nn.ReLU or self.use_sde:
             raise ValueError("FastPolicy's hand-written networks are ReLU MLPs without gSDE")
         self.flat = FlatParameters(self)
@@ -136,6 +164,16 @@ class FastPolicy(ActorCriticPolicy):
         self.log_std_view = self.log_std.data.numpy()
         self.log_std_grad_view = self.log_std.grad.numpy()
 
+    def inputs(self, obs: np.ndarray) -> np.ndarray:
+        """The networks' input for observations (N, 4): float32, scaled by the
+        :class:`ScaledInputs` extractor's (offset, gain) when the policy has one (the same
+        float32 operations as its torch forward)."""
+        x = obs.astype(np.float32, copy=False)
+        if self.input_scaling is None:
+            return x
+        offset, gain = self.input_scaling
+        return (x - offset) * gain
+
     def act(self, obs: np.ndarray, both: ReluMlp | None = None):
         """The rollout step in NumPy: (actions, values, log-probabilities), float32, for
         observations (N, 4); the Gaussian noise comes from torch's global generator, as in SB3.
@@ -143,7 +181,7 @@ class FastPolicy(ActorCriticPolicy):
         :param both: ``actor.beside(critic)``, if the caller made that snapshot of the current
             weights (one network call instead of two; equal to float32 rounding).
         """
-        x = obs.astype(np.float32)
+        x = self.inputs(obs)
         if both is None:
             mean, values = self.actor.forward(x)[-1], self.critic.forward(x)[-1][:, 0]
         else:
@@ -156,14 +194,14 @@ class FastPolicy(ActorCriticPolicy):
 
     def value(self, obs: np.ndarray) -> np.ndarray:
         """V(s) for observations (N, 4), float32 (N,)."""
-        return self.critic.forward(obs.astype(np.float32))[-1][:, 0]
+        return self.critic.forward(self.inputs(obs))[-1][:, 0]
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False):
         """SB3's interface to :meth:`act`: tensors (actions, values (N, 1), log-probabilities);
         the deterministic variant returns the mean action."""
         x = obs.numpy()
         if deterministic:
-            actions = self.actor.forward(x.astype(np.float32))[-1]
+            actions = self.actor.forward(self.inputs(x))[-1]
             values = self.value(x)
             log_prob, _ = gaussian_log_prob(actions, actions, self.log_std_view)
         else:
@@ -321,7 +359,7 @@ class FastPPO(PPO):
         def rows(array):  # (steps, envs, ...) -> (steps * envs, ...) in SB3's order, float32
             return buffer.swap_and_flatten(array).astype(np.float32).reshape(n, *array.shape[2:])
 
-        obs, actions = rows(buffer.observations), rows(buffer.actions)
+        obs, actions = policy.inputs(rows(buffer.observations)), rows(buffer.actions)
         old_log_prob, advantages, returns = (rows(buffer.log_probs), rows(buffer.advantages),
                                              rows(buffer.returns))
         grad = policy.flat.grad

@@ -134,7 +134,7 @@ class PhaseDDPGPopulation:
             raise ValueError("a population needs at least one agent")
         fit = {"args": lambda a: a.args, "num_timesteps": lambda a: a.num_timesteps,
                "swimmer": lambda a: a.env.swimmer.fluid, "task": lambda a: a.env.task,
-               "num_envs": lambda a: a.env.num_envs}
+               "num_envs": lambda a: a.env.num_envs, "protocol": lambda a: a.env.settings()}
         for i, agent in enumerate(agents):
             for what, get in fit.items():
                 if get(agent) != get(first):
@@ -144,7 +144,7 @@ class PhaseDDPGPopulation:
             raise ValueError(f"the agents step {first.env.num_envs} swimmers, not n_envs = "
                              f"{first.args.n_envs}")
         n = first.args.n_envs
-        self = cls(SwimmerVecEnv(len(agents) * n, first.env.swimmer, first.env.task), first.args,
+        self = cls(SwimmerVecEnv(len(agents) * n, **first.env.settings()), first.args,
                    [agent.seed for agent in agents])
         with torch.no_grad():
             for name in _NETS:
@@ -181,7 +181,7 @@ class PhaseDDPGPopulation:
         ``PhaseDDPG.save_checkpoint`` saves, so the trial resumes alone or in a population)."""
         agent = self.agents[i]
         if agent is None:
-            env = SwimmerVecEnv(self.n, self.env.swimmer, self.env.task)
+            env = SwimmerVecEnv(self.n, **self.env.settings())
             agent = self.agents[i] = PhaseDDPG(env, self.args, seed=self.seeds[i])
         with torch.no_grad():
             for name in _NETS:
@@ -225,7 +225,7 @@ class PhaseDDPGPopulation:
         select = torch.tensor(idx)
         rows = np.concatenate([np.arange(i * self.n, (i + 1) * self.n) for i in idx])
         state = self.env.get_state()
-        self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
+        self.env = SwimmerVecEnv(len(rows), **self.env.settings())
         self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
         self._obs = self._obs[rows]
         for opt_name, net, grad in (("actor_optimizer", "actor", True),

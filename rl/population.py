@@ -38,6 +38,13 @@ from swimbench.rl.ppo import N_ENVS, STEPS_PER_UPDATE, PPOAgent
 from swimbench.vec_env import SwimmerVecEnv
 
 
+def _same_inputs(a, b) -> bool:
+    """Whether two policies' input scalings (FastPolicy.input_scaling) are the same."""
+    if a is None or b is None:
+        return a is None and b is None
+    return all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
 class BatchedMlp:
     """K ReLU MLPs of one shape evaluated together (:class:`swimbench.rl.fast_ppo.ReluMlp` with an
     agent axis): hidden Linear+ReLU layers, then a linear output layer.
@@ -214,10 +221,13 @@ class PPOPopulation:
             venv = a.env.venv
             if (m.n_envs, m.n_steps, m.n_epochs, m.batch_size, m.num_timesteps) != (
                     N_ENVS, m0.n_steps, m0.n_epochs, m0.batch_size, m0.num_timesteps) or (
-                    venv.swimmer, venv.task, venv.get_state()["steps"]) != (
-                    venv0.swimmer, venv0.task, venv0.get_state()["steps"]):
-                raise ValueError("a population needs agents of the same settings, swimmer, task "
-                                 "and step count")
+                    venv.settings(), venv.get_state()["steps"]) != (
+                    venv0.settings(), venv0.get_state()["steps"]) or not _same_inputs(
+                    m.policy.input_scaling, m0.policy.input_scaling):
+                raise ValueError("a population needs agents of the same settings, swimmer, task, "
+                                 "protocol (limits, penalty, network inputs) and step count")
+        #: the networks' input of observations (N, 4): FastPolicy.inputs, the same for every agent
+        self.inputs = m0.policy.inputs
         self.n_steps, self.n_epochs, self.batch_size = m0.n_steps, m0.n_epochs, m0.batch_size
         self.gamma, self.gae_lambda = float(m0.gamma), float(m0.gae_lambda)
         self.clip = float(m0.clip_range(1.0))
@@ -226,7 +236,7 @@ class PPOPopulation:
         group = m0.policy.optimizer.param_groups[0]
         self.lr, (self.beta1, self.beta2), self.eps = (float(m0.learning_rate), group["betas"],
                                                         group["eps"])
-        self.env = SwimmerVecEnv(N_ENVS * len(models), venv0.swimmer, venv0.task)
+        self.env = SwimmerVecEnv(N_ENVS * len(models), **venv0.settings())
         self.env.set_state({"state": np.concatenate([a.env.venv.get_state()["state"]
                                                      for a in self.agents]),
                             "steps": venv0.get_state()["steps"]})
@@ -320,7 +330,7 @@ class PPOPopulation:
         """V(s) per swimmer, float32 (2K,), for observations (2K, 4). ``rowwise``: one swimmer
         at a time, as FastPPO values a terminal observation (a one-row product may round
         differently from a two-row one)."""
-        x = obs.astype(np.float32).reshape(len(self), N_ENVS, -1)
+        x = self.inputs(obs).reshape(len(self), N_ENVS, -1)
         if rowwise:
             return np.stack([self.critic.forward(x[:, j:j + 1])[-1][:, 0, 0]
                              for j in range(N_ENVS)], axis=1).reshape(-1)
@@ -341,7 +351,7 @@ class PPOPopulation:
         noise = np.zeros((k, N_ENVS, 2), np.float32)
         noise_rows = list(torch.from_numpy(noise))
         for step in range(t_steps):
-            out = both.forward(obs.astype(np.float32).reshape(k, N_ENVS, -1))[-1]
+            out = both.forward(self.inputs(obs).reshape(k, N_ENVS, -1))[-1]
             mean, values = out[..., :-1], out[..., -1]
             for row, g in zip(noise_rows, self.generators):  # torch.randn((2, 2), generator=g)
                 row.normal_(generator=g)
@@ -401,6 +411,7 @@ class PPOPopulation:
             return np.ascontiguousarray(np.moveaxis(a, 0, 2)).reshape(k, n, *array.shape[2:])
 
         data = [rows(a) for a in (obs, actions, old_log_prob, advantages, returns)]
+        data[0] = self.inputs(data[0])  # the networks' inputs (as FastPPO.train feeds them)
         agent = np.arange(k)[:, None]
         for _ in range(self.n_epochs):
             order = np.stack([rs.permutation(n) for rs in self.orders])
@@ -478,11 +489,11 @@ class PPOPopulation:
         actor = BatchedMlp([w[rows] for w in self.actor.w], [b[rows] for b in self.actor.b],
                            kernels=self.kernels)
         action_map = BatchedActions([self.agents[i].env.action_map for i in rows], per_agent=1)
-        env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
+        env = SwimmerVecEnv(len(rows), **self.env.settings())
         obs = env.reset()
         total, distance, penalty = (np.zeros(len(rows)) for _ in range(3))
         for _ in range(env.max_steps):
-            mean = actor.forward(obs.astype(np.float32)[:, None, :])[-1][:, 0]
+            mean = actor.forward(self.inputs(obs)[:, None, :])[-1][:, 0]
             env.step_async(np.asarray(action_map(obs, np.clip(mean, -1.0, 1.0)), dtype=float))
             obs, rewards, _, _ = env.step_wait()
             total += rewards
@@ -527,7 +538,7 @@ class PPOPopulation:
         indices = list(indices)
         rows = np.array([N_ENVS * i + j for i in indices for j in range(N_ENVS)], dtype=int)
         state = self.env.get_state()
-        self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
+        self.env = SwimmerVecEnv(len(rows), **self.env.settings())
         self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
         self.last_obs, self.last_starts = self.last_obs[rows], self.last_starts[rows]
         for name in ("params", "grad", "_adam_buffer", "exp_avg", "exp_avg_sq", "adam_steps", "num_timesteps",

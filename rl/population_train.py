@@ -45,6 +45,7 @@ from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
 from swimbench.rl.population import PPOPopulation
 from swimbench.rl.runs import BASELINE, CHECKPOINT_DIR, CONFIG, LATEST, METRICS, run_state
 from swimbench.rl.train import _check_same_config, _Session, evaluation_points, rng_bytes
+from swimbench.variants import Variant
 
 
 def _kind(method: str) -> str:
@@ -72,6 +73,9 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
         settings = c.resolved()
+        if settings.get("variant") != first.resolved().get("variant"):
+            raise ValueError(f"a population trains under one protocol variant; got "
+                             f"{first.resolved().get('variant')} and {settings.get('variant')}")
         if "perturbation" in settings:
             raise ValueError(f"{c.run_name()}: a trial trained with perturbations trains alone "
                              f"(its swimmers draw from its own seed)")
@@ -118,7 +122,8 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
         if state == "new":
             out.mkdir(parents=True, exist_ok=True)
             if config.method == "bgps":
-                load_baseline(config.baseline)[0].save(out / BASELINE)
+                limits = Variant.make(config.variant).limits()
+                load_baseline(config.baseline, **limits)[0].save(out / BASELINE)
             write_json(out / CONFIG, s)
             steps = 0
         else:

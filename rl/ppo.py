@@ -8,7 +8,10 @@ entropy bonus, advantages normalised per minibatch. Networks as in Hu & Dear: a 
 network, each two hidden layers of 64 with ReLU and a linear output, no shared parameters; SB3's
 state-independent log standard deviation, initialised to 0; SB3's orthogonal initialisation, whose
 0.01 gain on the action layer makes the initial policy mean almost exactly zero. Observations are
-fed raw, as SB3's defaults do (no normalisation wrapper). The algorithm is
+fed raw, as SB3's defaults do (no normalisation wrapper), unless a protocol variant asks for
+normalised ones (``observation="normalised"``: the fixed scaling of
+:func:`swimbench.protocol.observation_scaling`, by the :class:`~swimbench.rl.fast_ppo.ScaledInputs`
+extractor, saved with the policy). The algorithm is
 :class:`swimbench.rl.fast_ppo.FastPPO` (SB3's PPO, the hot loops in NumPy); actions go through an
 action map (:mod:`swimbench.rl.actions`).
 
@@ -32,8 +35,9 @@ import torch
 from torch import nn
 
 from swimbench.io import atomic_write_bytes
+from swimbench.protocol import OBSERVATIONS, observation_scaling
 from swimbench.rl.actions import PhysicalActions, PhysicalPolicy
-from swimbench.rl.fast_ppo import FastPolicy, FastPPO
+from swimbench.rl.fast_ppo import FastPolicy, FastPPO, ScaledInputs
 
 #: The PPO paper's MuJoCo hyperparameters (SB3's defaults), by SB3's argument names.
 PAPER_SETTINGS = dict(learning_rate=3e-4, n_epochs=10, batch_size=64, gamma=0.99, gae_lambda=0.95,
@@ -49,15 +53,32 @@ N_ENVS = 2
 POLICY_KWARGS = dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ReLU)
 
 
-def make_ppo(env, action_map, seed: int, **overrides) -> FastPPO:
+def policy_kwargs(env, observation: str = "raw") -> dict:
+    """The networks' settings (:data:`POLICY_KWARGS`); with ``observation="normalised"`` their
+    inputs scaled into [-1, 1] by the :class:`~swimbench.rl.fast_ppo.ScaledInputs` extractor
+    with the scaling of ``env``'s joint limit and episode
+    (:func:`swimbench.protocol.observation_scaling`)."""
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"unknown observation {observation!r}; choose one of "
+                         f"{', '.join(OBSERVATIONS)}")
+    if observation == "raw":
+        return POLICY_KWARGS
+    offset, gain = observation_scaling(env.dynamics.alpha_max, env.max_steps * env.dt)
+    return {**POLICY_KWARGS, "features_extractor_class": ScaledInputs,
+            "features_extractor_kwargs": {"offset": offset.tolist(), "gain": gain.tolist()}}
+
+
+def make_ppo(env, action_map, seed: int, observation: str = "raw", **overrides) -> FastPPO:
     """A :class:`FastPPO` at the paper's settings (``overrides`` replace some, for tests) on
     ``env``, a SwimmerVecEnv whose width N divides 2048 (each update takes 2048 / N steps per
-    swimmer)."""
+    swimmer); ``observation``: ``"raw"`` or ``"normalised"`` network inputs
+    (:func:`policy_kwargs`)."""
     if STEPS_PER_UPDATE % env.num_envs:
         raise ValueError(f"n_envs must divide {STEPS_PER_UPDATE} (the steps per PPO update), "
                          f"got {env.num_envs}")
     return FastPPO(FastPolicy, PhysicalActions(env, action_map),
-                   n_steps=STEPS_PER_UPDATE // env.num_envs, policy_kwargs=POLICY_KWARGS,
+                   n_steps=STEPS_PER_UPDATE // env.num_envs,
+                   policy_kwargs=policy_kwargs(env, observation),
                    seed=seed, device="cpu", verbose=0, **{**PAPER_SETTINGS, **overrides})
 
 
@@ -87,8 +108,8 @@ class PPOAgent:
         self.policy = PhysicalPolicy(model.policy, self.env.action_map)
 
     @classmethod
-    def create(cls, env, action_map, seed: int) -> "PPOAgent":
-        return cls(make_ppo(env, action_map, seed))
+    def create(cls, env, action_map, seed: int, observation: str = "raw") -> "PPOAgent":
+        return cls(make_ppo(env, action_map, seed, observation))
 
     @property
     def num_timesteps(self) -> int:
@@ -114,7 +135,10 @@ class PPOAgent:
                 "ent_coef": float(m.ent_coef), "vf_coef": float(m.vf_coef),
                 "max_grad_norm": float(m.max_grad_norm),
                 "normalize_advantage": bool(m.normalize_advantage),
-                "net_arch": m.policy.net_arch, "activation_fn": m.policy.activation_fn.__name__}
+                "net_arch": m.policy.net_arch, "activation_fn": m.policy.activation_fn.__name__,
+                # only when set, so that the records of raw-input runs read as before
+                **({"input_scaling": [a.tolist() for a in m.policy.input_scaling]}
+                   if m.policy.input_scaling is not None else {})}
 
     def save_checkpoint(self, path) -> None:
         state = {"model": model_bytes(self.model), "env": self.env.venv.get_state()}

@@ -35,6 +35,7 @@ from swimbench.rl.actions import UnitActions
 from swimbench.rl.bgps import residual_actions
 from swimbench.rl.phase_ddpg import PhaseDDPG
 from swimbench.rl.ppo import PPOAgent
+from swimbench.variants import Variant
 
 METRICS = "metrics.json"
 CONFIG = "config.json"
@@ -59,14 +60,22 @@ def run_state(run_dir) -> str:
     return "new"
 
 
+def run_variant(config: dict) -> Variant:
+    """The protocol variant a run was made under (its config's ``variant``; absent: the
+    default protocol)."""
+    return Variant.make(config.get("variant"))
+
+
 def action_map(config: dict, run_dir):
     """The map from the SB3 box action to rad/s that a PPO or BGPS run used (``None`` for
-    phase-DDPG, whose actor outputs the action itself). BGPS reads the run's own copy of its
-    baseline gait."""
+    phase-DDPG, whose actor outputs the action itself), at the speed limit of the run's protocol
+    variant. BGPS reads the run's own copy of its baseline gait."""
+    v_max = run_variant(config).v_max
     if config["method"] == "ppo":
-        return UnitActions()
+        return UnitActions(v_max)
     if config["method"] == "bgps":
-        return residual_actions(FourierGait.load(Path(run_dir) / BASELINE), config["action_range"])
+        return residual_actions(FourierGait.load(Path(run_dir) / BASELINE), config["action_range"],
+                                v_max)
     return None
 
 
@@ -74,7 +83,9 @@ def load_run_policy(run_dir):
     """The final policy of a finished training run, for ``swimbench evaluate RUN_DIR``.
 
     :return: (policy, swimmer, task): the policy has an SB3-style ``predict(obs)`` returning joint
-        velocities in rad/s (and is callable obs -> action).
+        velocities in rad/s (and is callable obs -> action). It must be played under the run's
+        protocol variant (:func:`run_variant` of its config.json; a normalised-input policy
+        scales its inputs itself).
     :raises ValueError: if the folder is not a finished run.
     """
     run_dir = Path(run_dir)

@@ -49,7 +49,8 @@ from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
 from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
 from swimbench.rl.ppo import N_ENVS, PPOAgent
 from swimbench.rl.runs import (ACTIONS, BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS,
-                               LATEST, METRICS, POLICY_FILE, action_map, run_state)
+                               LATEST, METRICS, POLICY_FILE, action_map, run_state, run_variant)
+from swimbench.variants import Variant
 from swimbench.vec_env import SwimmerVecEnv
 
 METHODS = ("ppo", "bgps", "phase-ddpg")
@@ -99,6 +100,10 @@ class LearnConfig:
     """domain randomisation: the training swimmers draw these disturbances
     (:class:`swimbench.perturbations.Perturbation` levels, seeded by ``seed``); the evaluation
     episodes of the curve stay the paper's unperturbed protocol. ``None``: the paper's training"""
+    variant: dict | None = None
+    """a protocol variant: the fields of :class:`swimbench.variants.Variant` that differ from
+    the default (e.g. ``{"alpha_max": 0.8}``); training, every evaluation, the BFG and optimum
+    references and the saved policy all run under it. ``None``: the default protocol"""
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -118,11 +123,16 @@ class LearnConfig:
             if self.method != "phase-ddpg" and 2048 % self.n_envs:
                 raise ValueError(f"n_envs must divide 2048 (the steps per PPO update), "
                                  f"got {self.n_envs}")
+        variant = Variant.make(self.variant)  # raises ValueError for a bad setting
+        if variant.observation != "raw" and self.method == "phase-ddpg":
+            raise ValueError("phase-DDPG scales its own inputs (t by t_scale); the normalised "
+                             "observations of a protocol variant are for PPO and BGPS")
         if self.method == "bgps":
             r = self.action_range
             if not is_finite_number(r) or r <= 0:
                 raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
-            load_baseline(self.baseline)  # raises ValueError for a missing or bad gait file
+            # raises ValueError for a missing or bad gait file, or one beyond the limits
+            load_baseline(self.baseline, **variant.limits())
         Perturbation.make(self.perturbation)  # raises ValueError for a bad level or name
 
     def resolved(self) -> dict:
@@ -140,7 +150,8 @@ class LearnConfig:
             "steps": int(self.steps), "seed": int(self.seed),
             "action_range": float(self.action_range) if bgps else None,
             "baseline": str(self.baseline) if bgps else None,
-            "baseline_name": load_baseline(self.baseline)[1] if bgps else None,
+            "baseline_name": (load_baseline(self.baseline, **Variant.make(self.variant).limits())[1]
+                              if bgps else None),
             "eval_every": int(self.eval_every),
             "checkpoint_every": int(self.checkpoint_every or self.eval_every),
             "n_envs": n_envs,
@@ -148,15 +159,21 @@ class LearnConfig:
             # only when set, so that the folders of runs made before it still resume
             **({"perturbation": asdict(Perturbation.make(self.perturbation))}
                if Perturbation.make(self.perturbation).active else {}),
+            **({"variant": Variant.make(self.variant).to_dict()}
+               if not Variant.make(self.variant).is_default else {}),
         }
 
     def run_name(self) -> str:
-        """``{method}-{swimmer}-{task}[-r{range}-{baseline name}]-s{seed}``."""
+        """``{method}-{swimmer}-{task}[-r{range}-{baseline name}][-dr][-{variant tag}]-s{seed}``
+        (the tag of a protocol variant: :meth:`swimbench.variants.Variant.tag`)."""
         name = f"{self.method}-{self.swimmer}-{self.task}"
+        variant = Variant.make(self.variant)
         if self.method == "bgps":
-            name += f"-r{self.action_range:g}-{load_baseline(self.baseline)[1]}"
+            name += f"-r{self.action_range:g}-{load_baseline(self.baseline, **variant.limits())[1]}"
         if Perturbation.make(self.perturbation).active:
             name += "-dr"
+        if not variant.is_default:
+            name += f"-{variant.tag()}"
         return f"{name}-s{self.seed}"
 
 
@@ -197,7 +214,8 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
     if not resume:
         out.mkdir(parents=True, exist_ok=True)
         if config.method == "bgps":
-            load_baseline(config.baseline)[0].save(out / BASELINE)
+            limits = Variant.make(config.variant).limits()
+            load_baseline(config.baseline, **limits)[0].save(out / BASELINE)
         write_json(out / CONFIG, settings)
     return _Session(settings, out, progress).run(resume)
 
@@ -245,20 +263,28 @@ class _Session:
         #: the trials trained together with this one (1: alone); recorded in metrics.json, as
         #: the run's wall time is shared with the others (its speed estimate divides by it)
         self.population_size = population_size
+        #: the protocol variant every episode of the run is played under
+        self.variant = run_variant(settings)
 
     # -- the agent ---------------------------------------------------------------------------
 
     def _env(self):
         s = self.settings
-        return SwimmerVecEnv(s["n_envs"], s["swimmer"], s["task"],
-                             perturbation=s.get("perturbation"), perturbation_seed=s["seed"])
+        return SwimmerVecEnv(s["n_envs"], task=s["task"], perturbation=s.get("perturbation"),
+                             perturbation_seed=s["seed"], **self.variant.env_kwargs(s["swimmer"]))
+
+    def _episode(self, policy, record: bool = False) -> dict:
+        """One deterministic episode of ``policy`` on the run's problem, under its variant."""
+        return run_episode(policy, task=self.settings["task"], record=record,
+                           **self.variant.env_kwargs(self.settings["swimmer"]))
 
     def _new_agent(self) -> Agent:
         s = self.settings
         if s["method"] == "phase-ddpg":
             args = dataclasses.replace(PhaseDDPGArgs(), n_envs=s["n_envs"])
             return PhaseDDPG(self._env(), args, seed=s["seed"])
-        return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"])
+        return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"],
+                               self.variant.observation)
 
     def _load_agent(self, path: Path) -> Agent:
         if self.settings["method"] == "phase-ddpg":
@@ -313,7 +339,7 @@ class _Session:
                     self._checkpoint(agent)
         if final is None:  # nothing left to learn (cannot happen from a checkpoint): replay only
 
-            final = run_episode(agent, s["swimmer"], s["task"], record=True)
+            final = self._episode(agent, record=True)
         return self._finish(agent, final)
 
     def _elapsed(self) -> float:
@@ -322,7 +348,7 @@ class _Session:
     def _evaluate(self, agent, record: bool = False) -> dict:
         """One deterministic episode; appended to the curve, which is rewritten atomically."""
         start = time.perf_counter()
-        result = run_episode(agent, self.settings["swimmer"], self.settings["task"], record=record)
+        result = self._episode(agent, record=record)
         self.add_evaluation(agent.num_timesteps, result, time.perf_counter() - start)
         return result
 
@@ -368,14 +394,14 @@ class _Session:
             "actions": final["actions"].tolist(), "return": final["return"],
             "distance_m": final["distance_m"], "penalty": final["penalty"],
             "swimmer": s["swimmer"], "task": s["task"], "dt": DT, "steps": int(agent.num_timesteps),
-            "units": "joint velocities (rad/s) as applied by the environment, one row per step"})
-        bfg_return = run_episode(GaitPolicy(bfg()), s["swimmer"], s["task"])["return"]
+            "units": "joint velocities (rad/s) as applied by the environment, one row per step",
+            **({"variant": self.variant.to_dict()} if not self.variant.is_default else {})})
+        bfg_return = self._episode(GaitPolicy(bfg()))["return"]
         name = f"fourier-{s['swimmer']}-{s['task']}-h{OPTIMUM_HARMONICS}.json"
         optimum = Path(s["optimum_dir"]) / name
         optimal_return = None
         if optimum.is_file():
-            optimal_return = run_episode(GaitPolicy(FourierGait.load(optimum)), s["swimmer"],
-                                         s["task"])["return"]
+            optimal_return = self._episode(GaitPolicy(FourierGait.load(optimum)))["return"]
         best = max(curve, key=lambda row: row["return"])
         last = curve[-LAST_EVALUATIONS:]
         wall = self._elapsed()

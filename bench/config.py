@@ -34,6 +34,28 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     n_envs = 16                           # optional: swimmers per trial (the learner's default)
     population_size = 32                  # optional: PPO/BGPS trials trained together (1: alone)
 
+    [sensitivity]                         # optional: the key cells again under protocol variants
+    methods = ["bfg", "optimal", "ppo", "bgps"]   # optional: which of `methods` (default: all)
+    action_ranges = [0.6, 0.15]           # optional: which of learn.action_ranges (default: all)
+    ceiling = true                        # optional: each variant's own ceiling (default:
+                                          # optimise.ceiling)
+    [sensitivity.variants]                # named variants (swimbench.variants.Variant fields)
+    "joint-0.8" = { alpha_max = 0.8 }     # a name with a dot is quoted (TOML nests bare dots)
+    buoyant = { link_density = 1.0 }
+
+Under ``[sensitivity]`` every variant runs the key cells (those methods and action ranges, the same
+seeds and budgets) in its own sub-tree of the results (``variants/NAME/``,
+:mod:`swimbench.bench.layout`), with its own Optimal-N gait and ceiling: the references every score
+is divided by are solved again under each variant. It runs them on the problems it changes
+(:meth:`swimbench.variants.Variant.acts_on`: a link density only the high-Re ones, a penalty form
+only the energy task); on the others its results are the default protocol's, bit for bit, and
+are read from there. The harmonic sweep is not (it is the
+optimisation page's, not a key cell), so a variant's ceiling is warm-started from its Optimal-N
+optima and the box loops. A variant must change something in the grid (a link density needs the
+high-Re swimmer, a penalty form the energy task, normalised observations a PPO/BGPS learner) and
+must leave BFG playable (BFG is every verdict's reference and BGPS's baseline): otherwise the
+config is refused before any work, naming the variant and the limit BFG would cross.
+
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
 and ``bgps-optimal`` (residual on the Optimal-N gait).
@@ -66,13 +88,14 @@ The nominal setting is deterministic: it is played once (one episode), not ``epi
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from swimbench.checks import is_finite_number, is_int
 from swimbench.gaits import MAX_HARMONICS
 from swimbench.perturbations import LEVELS, Perturbation
 from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
+from swimbench.variants import NAME, Variant
 
 METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
 #: methods that learn (one trial per seed, and per action range for BGPS)
@@ -152,8 +175,27 @@ class RobustnessSettings:
 
 
 @dataclass(frozen=True)
+class SensitivitySettings:
+    """``[sensitivity]``: the key cells (``methods`` with BGPS at ``action_ranges``, and the
+    ceiling if ``ceiling``) run again under each of ``variants``, (name, variant) pairs in the
+    file's order."""
+
+    variants: tuple[tuple[str, Variant], ...]
+    methods: tuple[str, ...]
+    action_ranges: tuple[float, ...]
+    ceiling: bool
+
+    def to_dict(self) -> dict:
+        return {"methods": list(self.methods), "action_ranges": list(self.action_ranges),
+                "ceiling": self.ceiling,
+                "variants": {name: v.changes() for name, v in self.variants}}
+
+
+@dataclass(frozen=True)
 class BenchConfig:
-    """A validated experiment config. ``source`` is the file it came from (for messages)."""
+    """A validated experiment config. ``source`` is the file it came from (for messages).
+    ``variant`` is the protocol its grid runs under (``None``: the default; set only on the
+    grids :meth:`for_variant` derives)."""
 
     name: str
     swimmers: tuple[str, ...]
@@ -164,6 +206,31 @@ class BenchConfig:
     learn: LearnSettings = field(default_factory=LearnSettings)
     robustness: RobustnessSettings | None = None
     source: str = "<config>"
+    sensitivity: SensitivitySettings | None = None
+    variant: Variant | None = None
+
+    @property
+    def variants(self) -> dict[str, Variant]:
+        """The ``[sensitivity]`` variants by name ({} without one)."""
+        return dict(self.sensitivity.variants) if self.sensitivity else {}
+
+    def key_cells(self) -> "BenchConfig":
+        """The grid of the ``[sensitivity]`` key cells under the default protocol: its methods
+        and action ranges, its ceiling setting, no harmonic sweep and no robustness track (what
+        every variant runs)."""
+        sens = self.sensitivity
+        if sens is None:
+            raise ValueError(f"{self.source}: no [sensitivity] section")
+        return replace(self, methods=sens.methods, sensitivity=None, robustness=None,
+                       learn=replace(self.learn, action_ranges=sens.action_ranges),
+                       optimise=replace(self.optimise, sweep=(), ceiling=sens.ceiling))
+
+    def for_variant(self, name: str) -> "BenchConfig":
+        """The grid one variant runs: :meth:`key_cells` under that variant."""
+        if name not in self.variants:
+            raise ValueError(f"{self.source}: no variant {name!r} in [sensitivity.variants]")
+        return replace(self.key_cells(), name=f"{self.name} [{name}]",
+                       variant=self.variants[name])
 
     @property
     def problems(self) -> list[tuple[str, str]]:
@@ -196,7 +263,8 @@ class BenchConfig:
                     "n_envs": self.learn.n_envs,
                     "population_size": self.learn.population_size}.items() if v is not None},
                 # only when set, so that the bench.json of a grid without it is unchanged
-                **({"robustness": self.robustness.to_dict()} if self.robustness else {})}
+                **({"robustness": self.robustness.to_dict()} if self.robustness else {}),
+                **({"sensitivity": self.sensitivity.to_dict()} if self.sensitivity else {})}
 
 
 #: What a config file must say (a file is complete by itself, or through ``extends``); the
@@ -270,7 +338,7 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
     """Validate a parsed config (the TOML's tables as dicts). Raises :class:`ConfigError`."""
     check = _Checker(source)
     check.keys(data, "", ("name", "swimmers", "tasks", "seeds", "methods", "optimise", "learn",
-                          "robustness"))
+                          "robustness", "sensitivity"))
     opt = check.table(data, "optimise")
     check.keys(opt, "optimise.", ("harmonics", "sweep", "starts", "ceiling",
                                   "ceiling_from_policies"))
@@ -310,12 +378,16 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
     if "robustness" in data:
         robustness = _robustness(check, check.table(data, "robustness"), seeds, methods,
                                  settings.action_ranges)
-    return BenchConfig(
+    config = BenchConfig(
         name=check.string(data, "name", Path(source).stem),
         swimmers=tuple(check.choices(data, "swimmers", SWIMMERS, default=SWIMMERS)),
         tasks=tuple(check.choices(data, "tasks", TASKS, default=TASKS)),
         seeds=seeds, methods=tuple(methods), optimise=optimise, learn=settings,
         robustness=robustness, source=source)
+    if "sensitivity" not in data:
+        return config
+    return replace(config, sensitivity=_sensitivity(check, check.table(data, "sensitivity"),
+                                                    config))
 
 
 def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods: list[str],
@@ -348,6 +420,57 @@ def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods:
                                   MAX_MPC_HORIZON),
         learners=tuple(learners),
         dr_level=check.level(table, "robustness.dr_level", d.dr_level))
+
+
+#: PPO-family learners: what normalised observations act on
+_SCALED = ("ppo", "bgps", "bgps-optimal")
+
+
+def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> SensitivitySettings:
+    """Validate ``[sensitivity]`` (the module docstring) against the rest of the config."""
+    check.keys(sens, "sensitivity.", ("methods", "action_ranges", "ceiling", "variants"))
+    methods = tuple(check.choices(sens, "sensitivity.methods", METHODS, default=config.methods))
+    for m in methods:
+        if m not in config.methods:
+            check.fail("sensitivity.methods", f"{m!r} is not in methods (the key cells are also "
+                                              f"run under the default protocol, for comparison)")
+    ranges = check.ranges(sens, "sensitivity.action_ranges", config.learn.action_ranges)
+    for r in ranges:
+        if r not in config.learn.action_ranges:
+            check.fail("sensitivity.action_ranges", f"{r:g} is not in learn.action_ranges")
+    ceiling = check.boolean(sens, "sensitivity.ceiling", config.optimise.ceiling)
+    table = sens.get("variants")
+    if not isinstance(table, dict) or not table:
+        check.fail("sensitivity.variants", "must be a table of named protocol variants, e.g. "
+                                           "joint-0.8 = { alpha_max = 0.8 }")
+    variants = []
+    for name, spec in table.items():
+        key = f"sensitivity.variants.{name}"
+        if not NAME.fullmatch(name):
+            check.fail(key, "a variant's name is a folder name: letters, digits, '.', '_' and '-'")
+        if isinstance(spec, dict) and any(isinstance(v, dict) for v in spec.values()):
+            check.fail(key, "is a table of tables: TOML reads a dot in a bare key as nesting, so "
+                            "quote a name with a dot: \"joint-0.8\" = { alpha_max = 0.8 }")
+        try:
+            variant = Variant.make(spec).check_bfg()
+        except ValueError as err:
+            check.fail(key, str(err))
+        if variant.is_default:
+            check.fail(key, "is the default protocol, which the results folder itself runs")
+        twin = [other for other, v in variants if v == variant]
+        if twin:
+            check.fail(key, f"is the same protocol as variant {twin[0]!r}")
+        acts = [p for p in config.problems if variant.acts_on(*p)]
+        if not acts or (set(variant.changes()) == {"observation"}
+                        and not set(_SCALED) & set(methods)):
+            check.fail(key, "changes nothing in this grid (a link density acts on the high-Re "
+                            "swimmer only, a penalty form on the energy task, normalised "
+                            "observations on PPO and BGPS)")
+        if variant.observation != "raw" and "phase-ddpg" in methods:
+            check.fail(key, "normalised observations are for PPO and BGPS; phase-DDPG scales its "
+                            "own inputs (leave phase-ddpg out of sensitivity.methods)")
+        variants.append((name, variant))
+    return SensitivitySettings(tuple(variants), methods, ranges, ceiling)
 
 
 class _Checker:

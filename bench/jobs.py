@@ -1,6 +1,9 @@
 """What a worker process does with one job: optimise, evaluate, learn, check the ceiling, time a
 learner, or play a method's held-out robustness episodes. Each function writes its job's output
-file atomically and returns a short summary."""
+file atomically and returns a short summary.
+
+A job of a protocol variant runs in its variant's sub-tree as if it were the top-level results
+directory (:meth:`swimbench.bench.plan.Job.local`), under ``params["protocol"]``."""
 
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ from swimbench.rl.population_train import train_population
 from swimbench.rl.runs import CURVE, load_run_policy, run_state
 from swimbench.rl.train import LearnConfig, train
 from swimbench.tracking import ShapeTracker
+from swimbench.variants import Variant
 
 PR_SET_PDEATHSIG = 1  #: prctl(2): the signal the kernel sends this process when its parent dies
 
@@ -76,6 +80,11 @@ def init_worker(parent_pid: int, out: str | None = None, counter=None) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def _variant(job: Job) -> Variant:
+    """The protocol variant a job runs under (the default protocol if it names none)."""
+    return Variant.make(job.params.get("protocol"))
+
+
 def learn_config(job: Job, out):
     """The learner's config for a learn job; BGPS-optimal's baseline is the Optimal-N file."""
     p = job.params
@@ -93,6 +102,8 @@ def learn_config(job: Job, out):
             kwargs[key] = p[key]
     if p.get("perturbation"):  # domain randomisation (the robustness track)
         kwargs["perturbation"] = p["perturbation"]
+    if not _variant(job).is_default:
+        kwargs["variant"] = _variant(job).changes()
     return LearnConfig(**kwargs)
 
 
@@ -101,7 +112,7 @@ def execute(job: Job, out: str) -> dict:
     start = time.perf_counter()
     if job.kind in ("learn", "population", "calibrate", "robustness"):
         torch.set_num_threads(1)
-    summary = RUNNERS[job.kind](job, Path(out))
+    summary = RUNNERS[job.kind](job.local(), job.root(out))
     return {"key": job.key, "seconds": time.perf_counter() - start, **summary}
 
 
@@ -111,7 +122,8 @@ def _fourier(job: Job, out: Path) -> dict:
     if p["warm_from"] is not None:
         warm = FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, p["warm_from"]))
     result = optimise_fourier(swimmer=job.swimmer, task=job.task, harmonics=p["harmonics"],
-                              starts=p["starts"], seed=0, warm_start=warm)
+                              starts=p["starts"], seed=0, warm_start=warm,
+                              variant=p.get("protocol"))
     _write_optimum(result, job, out)
     return {"return": result["return"]}
 
@@ -124,7 +136,8 @@ def _fourier_records(job: Job, out: Path) -> list[dict]:
 
 
 def _ceiling(job: Job, out: Path) -> dict:
-    result = optimise_ceiling(job.swimmer, job.task, warm_starts=_fourier_records(job, out))
+    result = optimise_ceiling(job.swimmer, job.task, warm_starts=_fourier_records(job, out),
+                              variant=job.params.get("protocol"))
     _write_optimum(result, job, out)
     return {"return": result["return"]}
 
@@ -139,14 +152,21 @@ def _write_optimum(result: dict, job: Job, out: Path) -> None:
 
 
 def _evaluate(job: Job, out: Path) -> dict:
-    p = job.params
+    """A gait replayed under the job's protocol variant; a gait the environment would not play
+    as written under its limits (clipped into another policy) is refused, never scored."""
+    p, variant = job.params, _variant(job)
     if p["method"] == "bfg":
+        variant.check_bfg()
         gait = bfg()
     else:
-        gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
-    result = run_episode(GaitPolicy(gait), job.swimmer, job.task)
+        gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]),
+                         **variant.limits())
+    result = run_episode(GaitPolicy(gait), task=job.task, **variant.env_kwargs(job.swimmer))
     write_json(job.output(out), {"method": p["method"], "swimmer": job.swimmer, "task": job.task,
-                                 "gait": gait.to_dict(), **result, "versions": versions()})
+                                 "gait": gait.to_dict(), **result,
+                                 **({"variant": variant.to_dict()}
+                                    if not variant.is_default else {}),
+                                 "versions": versions()})
     return {"return": result["return"]}
 
 
@@ -195,7 +215,8 @@ def _ceiling_check(job: Job, out: Path) -> dict:
     if best is not None and best["return"] > ceiling["return"]:
         warm = [*_fourier_records(job, out), np.asarray(ceiling["actions"]),
                 np.asarray(best["actions"])]
-        result = optimise_ceiling(job.swimmer, job.task, warm_starts=warm)
+        result = optimise_ceiling(job.swimmer, job.task, warm_starts=warm,
+                                  variant=job.params.get("protocol"))
         if result["return"] > ceiling["return"]:
             _write_optimum(result, replace(job, kind="ceiling"), out)
         check.update(refined=True, refined_return=result["return"])

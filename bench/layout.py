@@ -14,6 +14,9 @@ Layout (every file is written atomically, so a file that exists is complete)::
       runs/{swimmer}-{task}/{method}-dr/seed{k}/  the same, trained with domain randomisation
       robustness/{swimmer}-{task}/{controller}/{setting}.json       the robustness track: held-out
       robustness/{swimmer}-{task}/{method}[-dr]/seed{k}/{setting}.json  episodes under one setting
+      variants/{name}/optimise/ ... runs/ ...      with [sensitivity] in the config: the key cells
+                                                  under protocol variant {name}, laid out as the
+                                                  top level (its own optima, BFG, runs)
 
 A method id is ``bfg``, ``optimal``, ``ppo``, ``phase-ddpg``, ``bgps:R`` (BGPS on BFG with action
 range R) or ``bgps-optimal:R`` (BGPS on the Optimal-N gait). Its folder name replaces ``:`` by
@@ -117,3 +120,10 @@ def robustness_path(out, swimmer: str, task: str, method: str, setting: str,
     if seed is not None:
         folder = folder / f"seed{seed}"
     return folder / f"{setting}.json"
+
+
+def variant_dir(out, name: str) -> Path:
+    """The sub-tree of protocol variant ``name``: a results directory of the same layout (without
+    bench.json, which stays at the top)."""
+    return Path(out) / "variants" / name
+

@@ -3,7 +3,13 @@
 With a ``[robustness]`` section the plan adds, per problem, a learn job for every robustness
 learner and seed trained with domain randomisation (``perturbation`` in its params; it trains
 alone, in a ``-dr`` run folder), and one ``robustness`` job per method (controllers; learners
-nominal and DR, per seed) and setting: its held-out episodes, in one result file."""
+nominal and DR, per seed) and setting: its held-out episodes, in one result file.
+
+With ``[sensitivity]`` in the config, the key cells' jobs are planned again for every protocol
+variant, on the problems it changes (:meth:`swimbench.variants.Variant.acts_on`): the same jobs
+with `` [NAME]`` after their keys (and their dependencies'),
+``params["variant"]`` (the name: their results go under ``variants/NAME/``, :meth:`Job.root`) and
+``params["protocol"]`` (the :class:`swimbench.variants.Variant` they run under)."""
 
 from __future__ import annotations
 
@@ -28,8 +34,22 @@ class Job:
     params: dict = field(default_factory=dict)
     deps: tuple[str, ...] = ()
 
+    def root(self, out) -> Path:
+        """The results directory this job writes into: ``out``, or its variant's sub-tree."""
+        name = self.params.get("variant")
+        return Path(out) if name is None else layout.variant_dir(out, name)
+
+    def local(self) -> "Job":
+        """This job as seen from :meth:`root`: the same job without ``params["variant"]`` (its
+        members too), so that its paths under ``root`` are those of the top-level layout."""
+        p = {k: v for k, v in self.params.items() if k != "variant"}
+        if self.kind == "population":
+            p["members"] = [m.local() for m in p["members"]]
+        return Job(self.key, self.kind, self.swimmer, self.task, p, self.deps)
+
     def output(self, out) -> Path:
         """The file whose presence means this job is finished."""
+        out = self.root(out)
         p = self.params
         if self.kind == "fourier":
             return layout.fourier_path(out, self.swimmer, self.task, p["harmonics"])
@@ -68,21 +88,40 @@ def shares_population(job: Job) -> tuple | None:
     if kind == "ppo" and p["n_envs"] not in (None, 2):
         return None
     return (kind, job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"],
-            p["n_envs"])
+            p["n_envs"], p.get("variant"))
 
 
 def population(members: list[Job]) -> Job:
     """One job that trains ``members`` (learn jobs with one :func:`shares_population` key) as one
     batched population; it is done when every member is."""
     first = members[0]
+    protocol = {k: first.params[k] for k in ("variant", "protocol") if k in first.params}
     return Job(f"population {first.swimmer}-{first.task} of {len(members)} "
                f"({first.key.split(' ', 2)[2]}, ...)", "population", first.swimmer, first.task,
-               {"members": list(members), "steps": sum(m.params["steps"] for m in members)},
+               {"members": list(members), "steps": sum(m.params["steps"] for m in members),
+                **protocol},
                deps=tuple(sorted({d for m in members for d in m.deps})))
 
 
+def _under(job: Job, name: str, variant) -> Job:
+    """A job of a variant's grid, as the plan holds it (the module docstring)."""
+    return Job(f"{job.key} [{name}]", job.kind, job.swimmer, job.task,
+               {**job.params, "variant": name, "protocol": variant},
+               deps=tuple(f"{d} [{name}]" for d in job.deps))
+
+
 def plan(config: BenchConfig) -> list[Job]:
-    """Every job of a config, optimisations first (see the module docstring)."""
+    """Every job of a config, optimisations first (see the module docstring); then, kind by
+    kind, those of its protocol variants."""
+    jobs = _grid(config)
+    for name, variant in config.variants.items():  # on the problems it changes
+        jobs += [_under(job, name, variant) for job in _grid(config.for_variant(name))
+                 if variant.acts_on(job.swimmer, job.task)]
+    return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind
+
+
+def _grid(config: BenchConfig) -> list[Job]:
+    """The jobs of one grid (one protocol), in an order the sort of :func:`plan` keeps."""
     jobs: list[Job] = []
     opt, learn = config.optimise, config.learn
     for swimmer, task in config.problems:
@@ -126,7 +165,7 @@ def plan(config: BenchConfig) -> list[Job]:
         if config.robustness is not None:
             jobs += _robustness_jobs(config, swimmer, task, optimal_dep,
                                      {j.key: j for j in jobs if j.kind == "learn"})
-    return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind
+    return jobs
 
 
 def _robustness_jobs(config: BenchConfig, swimmer: str, task: str,

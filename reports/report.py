@@ -17,14 +17,18 @@ Pages (A4 landscape), in order:
     with 95 % bootstrap intervals (:mod:`swimbench.reports.robustness`);
 11. where closed loop overtakes open loop, problem by problem and perturbation by perturbation.
 
-Pages 10 and 11 are left out when the results hold no robustness result (a page function returns
-None for a page it skips).
+12. and 13., only for a config with ``[sensitivity]``: the key cells under every protocol variant,
+    and which verdicts flip (:mod:`swimbench.reports.sensitivity`).
+
+Pages 10 and 11 are left out when the results hold no robustness result, 12 and 13 without
+``[sensitivity]`` (a page function returns None for a page it skips).
 
 One function per page, in page order, over a few shared drawing helpers at the top: the file reads
 top to bottom like the PDF, which is why it runs past the project's usual length. The PDF is
 written to a temporary file and renamed into place; the table goes beside it as
-``{stem}-table1.json`` and ``{stem}-table1.csv``. Nothing is invented for a missing trial: it is
-printed "not run".
+``{stem}-table1.json`` and ``{stem}-table1.csv`` (and, with ``[sensitivity]``, everything of its
+pages as ``{stem}-sensitivity.json``). Nothing is invented for a missing trial: it is printed
+"not run".
 """
 
 from __future__ import annotations
@@ -45,11 +49,11 @@ from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
-from swimbench.io import read_json
+from swimbench.io import read_json, write_json
 from swimbench.maps import draw_limit_box, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
-from swimbench.reports import stats
+from swimbench.reports import sensitivity, stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.results import Results, load_results
 from swimbench.reports.robustness import (OPEN_LOOP, exercise_only, load_track, overtaking,
@@ -963,12 +967,131 @@ def page_robustness_verdicts(res: Results, cells: list[Cell]):
         "swimbench.reports.robustness.", 150)]
     size = 7.5 if len(lines) <= 60 else max(4.5, 7.5 * 60 / len(lines))
     fig.text(0.04, top, "\n".join(lines), fontsize=size, family="monospace", va="top")
+
+
+# -------------------------------------------------------------------------- pages 12 and 13
+
+def _short_cell(c: Cell | None) -> str:
+    """A key cell in one line: mean ± 95% half-width (% of the protocol's ceiling)."""
+    if c is None or c.mean is None:
+        return NOT_RUN
+    spread = f" ± {fmt(c.ci95)}" if c.ci95 is not None else ""
+    pct = "" if c.pct_ceiling is None else f" ({c.pct_ceiling:.0f}%)"
+    return f"{fmt(c.mean)}{spread}{pct}"
+
+
+def page_sensitivity(res: Results, cells: list[Cell]):
+    """The key cells under every protocol (``None`` without ``[sensitivity]``)."""
+    found = sensitivity.protocols(res)
+    if not found:
+        return None
+    fig = _figure()
+    default = found[0]
+    methods = default.res.methods
+    fig.text(0.04, 0.955, "Sensitivity: the key cells under the paper's unstated choices",
+             fontsize=14, weight="bold")
+    fig.text(0.04, 0.93, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
+                         f"{res.config.learn.steps:,} steps per trial. Each cell: mean ± 95% "
+                         "Student-t interval over seeds (gaits: one exact value), and in "
+                         "brackets the mean as % of that protocol's own ceiling (its Optimal-N "
+                         "and ceiling are solved again under it).
+'= default': the variant does "
+                         "not change this problem (a link density acts at high Re only, a "
+                         "penalty form on the energy task), so its cells are the default's.",
+             fontsize=7.5, color="0.25", va="top")
+    name_w = max(len(p.name) for p in found) + 11
+    widths = [max(len(res.label(m)), 21) for m in methods] + [9]
+    head = "protocol".ljust(name_w) + "".join(
+        (res.label(m) if m != "ceiling" else "ceiling").ljust(w)
+        for m, w in zip([*methods, "ceiling"], widths))
+    rows = sum(1 + len(found) for _ in default.res.config.problems) + len(found) + 2
+    step = min(0.0185, 0.82 / rows)
+    y = 0.875
+    for swimmer, task in default.res.config.problems:
+        fig.text(0.04, y, _problem_title(swimmer, task), fontsize=8.5, weight="bold")
+        fig.text(0.2, y, head, fontsize=6.3, family="monospace", color="0.3")
+        y -= step
+        for p in found:
+            by = {(c.swimmer, c.task, c.method): c for c in p.cells}
+            variant = p.res.config.variant
+            same = variant is not None and not variant.acts_on(swimmer, task)
+            ceiling = p.res.ceiling_return(swimmer, task)
+            text = (p.name + (" (= default)" if same else "")).ljust(name_w) + "".join(
+                _short_cell(by.get((swimmer, task, m))).ljust(w)
+                for m, w in zip(methods, widths)) + fmt(ceiling)
+            fig.text(0.2, y, text, fontsize=6.3, family="monospace",
+                     color="0.5" if same else "k")
+            y -= step
+        y -= step * 0.5
+    fig.text(0.04, y, "Protocols:", fontsize=8, weight="bold")
+    y -= step
+    for p in found:
+        fig.text(0.06, y, f"{p.name}: {p.label}", fontsize=7, family="monospace")
+        y -= step
+    return fig
+
+
+def page_flips(res: Results, cells: list[Cell]):
+    """Which of the paper's verdicts flip under each variant (``None`` without
+    ``[sensitivity]``)."""
+    found = sensitivity.protocols(res)
+    if not found:
+        return None
+    fig = _figure()
+    default, variants = found[0], found[1:]
+    fig.text(0.04, 0.955, "Sensitivity: which of the paper's verdicts flip under each variant",
+             fontsize=14, weight="bold")
+    fig.text(0.04, 0.93, "Each claim judged as on the verdict pages, on the key cells of each "
+                         "protocol (the default on the same key cells). R: reproduced, x: not "
+                         "reproduced, ?: cannot be judged. A flip (red) is a claim judged under "
+                         "both protocols with opposite verdicts; its evidence follows, the "
+                         "default's first.", fontsize=7.5, color="0.25", va="top", wrap=True)
+    symbol = {"reproduced": "R", "not reproduced": "x", "cannot be judged": "?"}
+    col_w = max(9, *(len(p.name) + 2 for p in found))
+    y = 0.885
+    fig.text(0.04, y, "claim".ljust(6) + "".join(p.name.ljust(col_w) for p in found),
+             fontsize=7, family="monospace", weight="bold")
+    flipped = {p.name: sensitivity.flips(default, p) for p in variants}
+    for k, v in default.verdicts.items():
+        y -= 0.021
+        fig.text(0.04, y, k.ljust(6), fontsize=7, family="monospace")
+        for j, p in enumerate(found):
+            status = p.verdicts[k].status if k in p.verdicts else "cannot be judged"
+            red = p is not default and k in flipped[p.name]
+            fig.text(0.04 + (6 + j * col_w) * 0.005, y, symbol[status] + (" FLIP" if red else ""),
+                     fontsize=7, family="monospace", color="tab:red" if red else "k",
+                     weight="bold" if red else "normal")
+        fig.text(0.04 + (6 + len(found) * col_w) * 0.005, y, v.claim[:70], fontsize=6.5,
+                 color="0.3")
+    y -= 0.035
+    lines = []
+    for p in variants:
+        for k in flipped[p.name]:
+            lines.append((f"{p.name} ({p.label}), claim {k}: {default.verdicts[k].status} under "
+                          f"the default, {p.verdicts[k].status} under the variant", True))
+            lines += [(f"  default: {line}", False) for line in default.verdicts[k].lines]
+            lines += [(f"  {p.name}: {line}", False) for line in p.verdicts[k].lines]
+    if not lines:
+        lines = [("No verdict flips: under every variant each claim judged under both protocols "
+                  "keeps its verdict.", True)]
+    step = min(0.017, max(y - 0.05, 0.1) / max(len(lines), 1))
+    shown = 0
+    for text, bold in lines:
+        if y < 0.04:
+            break
+        fig.text(0.04, y, text[:190], fontsize=7 if bold else 6, weight="bold" if bold else
+                 "normal", family=None if bold else "monospace")
+        y -= step
+        shown += 1
+    if shown < len(lines):
+        fig.text(0.04, 0.02, f"... {len(lines) - shown} more line(s) in the report's "
+                             "-sensitivity.json", fontsize=7, color="tab:red")
     return fig
 
 
 PAGES = (page_title, page_curvature, page_table, page_curves, page_trajectories,
          page_optimisation, page_aggregate, page_verdicts, page_claims, page_robustness,
-         page_robustness_verdicts)
+         page_robustness_verdicts, page_sensitivity, page_flips)
 
 
 def table_paths(output: Path) -> tuple[Path, Path]:
@@ -986,9 +1109,13 @@ def all_verdicts(res: Results, cells: list[Cell]) -> list:
             + judge_further(res, cells))
 
 
+def sensitivity_path(output: Path) -> Path:
+    return output.with_name(f"{output.stem}-sensitivity.json")
+
+
 def write_report(results_dir, output) -> list[Path]:
-    """Build the PDF (and beside it the table as JSON and CSV, and the verdicts as Markdown).
-    Returns the paths written."""
+    """Build the PDF (and beside it the table as JSON and CSV, the verdicts as Markdown and, with
+    ``[sensitivity]``, the sensitivity pages' content as JSON). Returns the paths written."""
     matplotlib.use("Agg")
 
     res = load_results(results_dir)
@@ -1016,4 +1143,8 @@ def write_report(results_dir, output) -> list[Path]:
     write_verdicts(all_verdicts(res, cells), md,
                    f"Verdicts on the paper's claims: {res.config.name}, "
                    f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}")
-    return [output, json_path, csv_path, md]
+    study = sensitivity.summary(res)
+    if study is None:
+        return [output, json_path, csv_path, md]
+    write_json(sensitivity_path(output), study)
+    return [output, json_path, csv_path, md, sensitivity_path(output)]

@@ -13,7 +13,8 @@ import numpy as np
 
 from swimbench.bench.config import BenchConfig, from_dict
 from swimbench.bench.layout import (BENCH_FILE, ceiling_path, evaluation_path, fourier_path,
-                                    bench_running, is_learned, method_ids, method_label, run_dir)
+                                    bench_running, is_learned, method_ids, method_label, run_dir,
+                                    variant_dir)
 from swimbench.io import read_columns, read_json
 
 #: the count behind ``last_mean_return`` (as the training loop records it)
@@ -111,18 +112,38 @@ def load_results(out) -> Results:
     if bench is None:
         raise ValueError(f"{out}: not a results directory of swimbench bench (no {BENCH_FILE})")
     config = from_dict(bench["config"], source=str(out / BENCH_FILE))
-    res = Results(out=out, config=config, bench=bench, running=bench_running(out))
+    return _read_grid(out, config, bench, running=bench_running(out))
+
+
+def load_variants(res: Results) -> tuple[Results, dict[str, Results]]:
+    """The ``[sensitivity]`` key cells of a results directory read by :func:`load_results`:
+    under the default protocol (from the top level, read as the key-cell grid) and under each
+    variant (from ``variants/NAME/``; a problem the variant does not change is read from the top
+    level, being the same problem). Raises ValueError without ``[sensitivity]``."""
+    default = _read_grid(res.out, res.config.key_cells(), res.bench, res.running)
+    variants = {name: _read_grid(variant_dir(res.out, name), res.config.for_variant(name),
+                                 res.bench, res.running, top=res.out)
+                for name in res.config.variants}
+    return default, variants
+
+
+def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
+               top: Path | None = None) -> Results:
+    """Every finished file of one grid under ``out``; with ``top``, the problems that
+    ``config.variant`` does not act on are read from ``top``."""
+    res = Results(out=out, config=config, bench=bench, running=running)
     for swimmer, task in config.problems:
+        root = out if top is None or config.variant.acts_on(swimmer, task) else top
         for method in ("bfg", "optimal"):
             res.evaluations[(method, swimmer, task)] = _read(
-                evaluation_path(out, method, swimmer, task))
+                evaluation_path(root, method, swimmer, task))
         for n in config.harmonics_needed:
-            res.fourier[(swimmer, task, n)] = _read(fourier_path(out, swimmer, task, n))
-        res.ceiling[(swimmer, task)] = _read(ceiling_path(out, swimmer, task))
+            res.fourier[(swimmer, task, n)] = _read(fourier_path(root, swimmer, task, n))
+        res.ceiling[(swimmer, task)] = _read(ceiling_path(root, swimmer, task))
         for method_id in res.methods:
             if is_learned(method_id):
                 res.trials[(swimmer, task, method_id)] = [
                     Trial(seed, p, _read(p / "metrics.json"))
                     for seed in config.seeds
-                    for p in [run_dir(out, swimmer, task, method_id, seed)]]
+                    for p in [run_dir(root, swimmer, task, method_id, seed)]]
     return res

@@ -36,44 +36,52 @@ from swimbench.optim import mpc_cli
 from swimbench.protocol import SWIMMERS
 from swimbench.reports import cli as reports_cli
 from swimbench.rl import cli as rl_cli
+from swimbench.variants import Variant
 
 
 def load_policy(target: str, swimmer: str, task: str):
     """Resolve an ``evaluate`` or ``animate`` target: ``bfg``, a gait JSON file, a training run
     folder, or a JSON file of recorded ``"actions"`` (a ceiling file, a run's actions.json).
 
-    :return: (policy, swimmer, task, label); a run folder fixes its own swimmer and task.
+    :return: (policy, swimmer, task, label, variant); a run folder fixes its own swimmer and
+        task; the variant is the protocol the target was made under (a run folder's config, a
+        result file's ``variant`` or ``settings``; the default protocol otherwise), under which it
+        is replayed.
     """
     if target == "bfg":
-        return GaitPolicy(bfg()), swimmer, task, "bfg"
+        return GaitPolicy(bfg()), swimmer, task, "bfg", Variant()
     path = Path(target)
     if path.is_dir():
         from swimbench.rl.runs import load_run_policy  # torch: see the module docstring
 
         policy, run_swimmer, run_task = load_run_policy(path)
-        return policy, run_swimmer, run_task, str(path)
+        return (policy, run_swimmer, run_task, str(path),
+                Variant.of_record(read_json(path / "config.json")))
     if not path.exists():
         raise UsageError(f"{target}: no such gait file, actions file or run folder (or use "
                          f"'bfg')")
     data = read_json(path)
+    variant = Variant.of_record(data) if isinstance(data, dict) else Variant()
     if isinstance(data, dict) and "actions" in data:
         actions = np.asarray(data["actions"], dtype=float)
         if actions.ndim != 2 or actions.shape[1] != 2 or not np.all(np.isfinite(actions)):
             raise UsageError(f"{target}: 'actions' must be rows of 2 finite joint velocities, "
                              f"got shape {actions.shape}")
-        return ActionReplay(actions), swimmer, task, str(path)
-    return GaitPolicy(load_gait(path)), swimmer, task, str(path)
+        return ActionReplay(actions), swimmer, task, str(path), variant
+    return GaitPolicy(load_gait(path, **variant.limits())), swimmer, task, str(path), variant
 
 
 def cmd_evaluate(args) -> int:
     if args.json not in (None, "-"):
         output_file(args.json, "--json")
-    policy, swimmer, task, label = load_policy(args.target, args.swimmer, args.task)
-    result = run_episode(policy, swimmer, task)
+    policy, swimmer, task, label, variant = load_policy(args.target, args.swimmer, args.task)
+    result = run_episode(policy, task=task, **variant.env_kwargs(swimmer))
     record = {"policy": label, "swimmer": swimmer, "task": task, **result,
-              "distance_scale": distance_scale(swimmer)}
+              "distance_scale": distance_scale(swimmer),
+              **({"variant": variant.to_dict()} if not variant.is_default else {})}
     if args.json is None:
-        print(f"{label} on {swimmer} Re, {task} task: return {result['return']:.4f}, "
+        under = "" if variant.is_default else f" under {variant.label()}"
+        print(f"{label} on {swimmer} Re, {task} task{under}: return {result['return']:.4f}, "
               f"distance {result['distance_m']:.6g} m, energy penalty {result['penalty']:.4f}")
     else:
         print_json(record, args.json)
@@ -120,7 +128,11 @@ def cmd_animate(args) -> int:
     labels = args.labels or [_panel_label(t) for t in args.targets]
     policies = []
     for target, label in zip(args.targets, labels):
-        policy, swimmer, task, _ = load_policy(target, args.swimmer, args.task)
+        policy, swimmer, task, _, variant = load_policy(target, args.swimmer, args.task)
+        if not variant.is_default:
+            raise UsageError(f"{target} was made under {variant.label()}; animate plays the "
+                             f"default protocol only (swimbench evaluate replays it under its "
+                             f"own)")
         if (swimmer, task) != (args.swimmer, args.task):
             raise UsageError(f"{target} is a {swimmer} Re {task} run; --swimmer {args.swimmer} "
                              f"--task {args.task} asked for another problem")

@@ -1,0 +1,161 @@
+"""Which of the paper's verdicts survive the choices it did not state: the ``[sensitivity]`` study.
+
+A config's ``[sensitivity]`` section runs its key cells again under protocol variants
+(:mod:`swimbench.variants`; results under ``variants/NAME/``). Here every protocol (the default and
+each variant) is read as its own grid of key cells (:func:`swimbench.reports.results.load_variants`),
+its table built (:func:`swimbench.reports.table.build_table`: means, 95 % intervals, % of *that
+protocol's* ceiling) and the paper's claims judged on it exactly as the verdict pages judge them
+(:func:`swimbench.reports.verdicts.judge`, :func:`swimbench.reports.claims.judge_further`). A claim
+*flips* under a variant when it is judged under both protocols and the two verdicts differ
+(reproduced against not reproduced); a claim that cannot be judged under one of them does not
+flip, and says so.
+
+The default protocol is judged on the same key cells as the variants (not on the whole grid the
+verdict pages judge), so that a flip is the variant's doing. When the key cells leave out
+phase-DDPG, claims 2 and 7 (which set PPO *and* phase-DDPG against BFG and BGPS) cannot be judged;
+each then gets a PPO-only reading with the same rule, numbered 2' and 7'.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swimbench.reports.claims import AHEAD, judge_further, steps_to_reach
+from swimbench.reports.results import Results, load_variants
+from swimbench.reports.table import Cell, build_table, cell_dict, fmt
+from swimbench.reports.verdicts import POOR, SMALL, Verdict, conclude, interval, judge
+
+DEFAULT = "default"  #: the name of the default protocol in the tables and the JSON
+
+
+@dataclass
+class Protocol:
+    """One protocol's key cells: ``name`` (``default`` or the variant's), its results, table
+    and numbered verdicts (claim number -> verdict; 2' and 7' when phase-DDPG is not a key
+    cell)."""
+
+    name: str
+    label: str
+    res: Results
+    cells: list[Cell]
+    verdicts: dict[str, Verdict]
+
+
+def _ppo_poor(cells: list[Cell], problems) -> Verdict:
+    """Claim 2 with PPO alone: its whole 95 % interval at or below half of BFG's return."""
+    by = {(c.swimmer, c.task, c.method): c for c in cells}
+    lines, held, missing = [], [], []
+    for s, t in problems:
+        bfg, ppo = by.get((s, t, "bfg")), by.get((s, t, "ppo"))
+        if bfg is None or bfg.mean is None or ppo is None or ppo.mean is None:
+            missing.append(f"{s}-{t} " + ("BFG" if bfg is None or bfg.mean is None else "PPO"))
+            continue
+        ok = interval(ppo)[1] <= POOR * bfg.mean
+        held.append(ok)
+        lines.append(f"{s} Re {t}: PPO {fmt(ppo.mean)}"
+                     + (f" ± {fmt(ppo.ci95)}" if ppo.ci95 else "")
+                     + f" ({ppo.mean / bfg.mean:.2f} x) vs BFG {fmt(bfg.mean)}: "
+                     + ("at most half" if ok else "more than half"))
+    return conclude("PPO from scratch performs extremely poorly (at most half of BFG; "
+                    "PPO alone)", lines, held, missing)
+
+
+def _ppo_speed(res: Results, problems, action_ranges) -> Verdict:
+    """Claim 7 with PPO alone: small-range BGPS reaches AHEAD x BFG in fewer steps (medians)."""
+    small = [f"bgps:{r:g}" for r in action_ranges if r <= SMALL + 1e-12]
+    lines, held, missing = [], [], []
+    for s, t in problems:
+        target = res.bfg_return(s, t)
+        medians = {}
+        for name, methods in (("BGPS r<=0.2", small), ("PPO", ["ppo"])):
+            curves = [tr.curve() for m in methods for tr in res.trials.get((s, t, m), [])
+                      if tr.finished]
+            steps = [steps_to_reach(c, AHEAD * target) for c in curves
+                     if c is not None] if target is not None else []
+            if steps:
+                medians[name] = float(np.median(steps))
+        if target is None or len(medians) < 2:
+            missing.append(f"{s}-{t} " + ", ".join(n for n in ("BGPS r<=0.2", "PPO")
+                                                   if n not in medians))
+            continue
+        ok = medians["BGPS r<=0.2"] < medians["PPO"]
+        held.append(ok)
+        text = ", ".join(f"{n} {'never' if math.isinf(v) else f'{v:,.0f}'}"
+                         for n, v in medians.items())
+        lines.append(f"{s} Re {t}: median steps to {AHEAD:g} x BFG: {text}: "
+                     f"{'faster' if ok else 'not faster'}")
+    return conclude(f"Small-range BGPS reaches {AHEAD:g} x BFG in fewer steps than PPO (PPO "
+                    f"alone)", lines, held, missing)
+
+
+def numbered_verdicts(res: Results, cells: list[Cell]) -> dict[str, Verdict]:
+    """Claims 1-9 as the verdict pages number them (:func:`judge`, then
+    :func:`judge_further`), and 2' and 7' when phase-DDPG is not among the methods."""
+    config = res.config
+    table = judge(cells, config.problems, config.learn.action_ranges)
+    further = judge_further(res, cells)
+    out = {str(k): v for k, v in enumerate(table + further, 1)}
+    if "phase-ddpg" not in config.methods and "ppo" in config.methods:
+        out["2'"] = _ppo_poor(cells, config.problems)
+        out["7'"] = _ppo_speed(res, config.problems, config.learn.action_ranges)
+    return dict(sorted(out.items(), key=lambda kv: (int(kv[0].rstrip("'")), kv[0])))
+
+
+def protocols(res: Results) -> list[Protocol]:
+    """The default protocol's key cells, then each variant's, in the config's order (empty for
+    a results directory without ``[sensitivity]``)."""
+    if not res.config.variants:
+        return []
+    default, variants = load_variants(res)
+    out = []
+    for name, grid in [(DEFAULT, default), *variants.items()]:
+        cells = build_table(grid)
+        label = "the default protocol" if grid.config.variant is None else \
+            grid.config.variant.label()
+        out.append(Protocol(name, label, grid, cells, numbered_verdicts(grid, cells)))
+    return out
+
+
+def judged(v: Verdict) -> bool:
+    return v.status in ("reproduced", "not reproduced")
+
+
+def flips(default: Protocol, variant: Protocol) -> list[str]:
+    """The claim numbers whose verdict differs between the two protocols, both judged."""
+    return [k for k, v in variant.verdicts.items()
+            if k in default.verdicts and judged(v) and judged(default.verdicts[k])
+            and v.status != default.verdicts[k].status]
+
+
+def summary(res: Results) -> dict | None:
+    """Everything the sensitivity pages show, as plain JSON values (``None`` without
+    ``[sensitivity]``): per protocol its variant, the problems it changes, its cells and its
+    verdicts; per variant the claims that flip and the claims judged under only one of the two
+    protocols."""
+    found = protocols(res)
+    if not found:
+        return None
+    default = found[0]
+    out = {"key_methods": list(default.res.config.methods),
+           "key_action_ranges": list(default.res.config.learn.action_ranges),
+           "claims": {k: v.claim for k, v in default.verdicts.items()}, "protocols": []}
+    for p in found:
+        variant = p.res.config.variant
+        entry = {"name": p.name, "label": p.label,
+                 "variant": None if variant is None else variant.to_dict(),
+                 "changes": [f"{s}-{t}" for s, t in p.res.config.problems
+                             if variant is None or variant.acts_on(s, t)],
+                 "cells": [cell_dict(c) for c in p.cells],
+                 "verdicts": {k: {"claim": v.claim, "status": v.status, "lines": v.lines}
+                              for k, v in p.verdicts.items()}}
+        if p is not default:
+            entry["flips"] = flips(default, p)
+            entry["judged_once"] = [k for k, v in p.verdicts.items()
+                                    if k in default.verdicts
+                                    and judged(v) != judged(default.verdicts[k])]
+        out["protocols"].append(entry)
+    return out
+

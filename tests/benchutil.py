@@ -12,6 +12,9 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def _toml_value(value) -> str:
+    if isinstance(value, dict):  # an inline table; keys quoted (a name may hold a dot)
+        return "{ " + ", ".join(f"{_toml_value(k)} = {_toml_value(v)}"
+                                for k, v in value.items()) + " }"
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (int, float)):
@@ -28,9 +31,12 @@ def base_section(table: str, base: str = "quick.toml") -> dict:
 
 def write_config(path: Path, base: str = "quick.toml", **changes) -> Path:
     """configs/BASE with top-level keys replaced and tables updated (``learn={...}``), without
-    the robustness track unless ``robustness={...}`` gives its whole section."""
+    the robustness track unless ``robustness={...}`` gives its whole section, and without BASE's
+    ``[sensitivity]`` (its protocol variants) unless ``sensitivity={...}`` is given: a test runs
+    them only where it asks for them."""
     data = tomllib.loads((CONFIGS / base).read_text())
     data.pop("robustness", None)
+    data.pop("sensitivity", None)
     for key, value in changes.items():
         if isinstance(value, dict):
             data.setdefault(key, {}).update(value)

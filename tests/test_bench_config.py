@@ -57,11 +57,20 @@ def test_plan_puts_optimisations_first_and_bgps_optimal_after_its_gait():
         assert set(job.deps) <= keys
         if job.kind == "learn" and job.params["method"] == "bgps-optimal":
             assert job.deps == (f"fourier {job.swimmer}-{job.task} h3",)
+    default = [j for j in jobs if "variant" not in j.params]
     # 4 problems x (2 scratch methods + 2 baselines x 5 ranges) x 2 seeds, and the robustness
     # track's domain-randomised PPO, BGPS and BGPS-opt, 4 problems x 3 x 2 seeds
-    learn = [j for j in jobs if j.kind == "learn"]
+    learn = [j for j in default if j.kind == "learn"]
     assert sum(not j.params.get("perturbation") for j in learn) == 4 * 12 * 2
     assert sum(bool(j.params.get("perturbation")) for j in learn) == 4 * 3 * 2
+    # and the key cells (PPO, BGPS at 0.6 and 0.15) x 2 seeds under each variant, on the
+    # problems it changes: a joint limit all four, the plain-norm penalty the energy task
+    learn = [j for j in jobs if j.kind == "learn" and "variant" in j.params]
+    assert sum(j.params["variant"] == "joint-0.8" for j in learn) == 4 * 3 * 2
+    assert sum(j.params["variant"] == "norm-penalty" for j in learn) == 2 * 3 * 2
+    assert all(j.task == "energy" for j in learn if j.params["variant"] == "norm-penalty")
+    assert not any(j.kind == "robustness" or j.params.get("perturbation") for j in jobs
+                   if "variant" in j.params)  # the track runs under the default protocol only
 
 
 @pytest.mark.parametrize("text, key", [
@@ -156,3 +165,58 @@ def test_the_bench_defaults_to_the_optimisers_number_of_starts():
     from swimbench.optim import fourier
 
     assert OptimiseSettings().starts == fourier.STARTS
+
+
+def test_sensitivity_config_is_the_studys_grid():
+    """configs/sensitivity.toml: the key cells (BFG, Optimal-3, the ceiling, PPO, BGPS at 0.6 and
+    0.15) at the paper's budget with 3 seeds, under the default protocol and seven variants; the
+    variants run exactly the config's methods, so adding a method to the study is one word."""
+    cfg = load_config(CONFIGS / "sensitivity.toml")
+    assert cfg.learn.steps == 2_500_000 and cfg.seeds == (0, 1, 2)
+    assert cfg.methods == ("bfg", "optimal", "ppo", "bgps")
+    assert cfg.learn.action_ranges == (0.6, 0.15) and cfg.optimise.ceiling
+    assert cfg.sensitivity.methods == cfg.methods and cfg.sensitivity.ceiling
+    assert {name: v.changes() for name, v in cfg.variants.items()} == {
+        "joint-0.8": {"alpha_max": 0.8}, "joint-1.2": {"alpha_max": 1.2},
+        "speed-0.9": {"v_max": 0.9}, "speed-1.8": {"v_max": 1.8},
+        "buoyant": {"link_density": 1.0}, "normalised": {"observation": "normalised"},
+        "norm-penalty": {"penalty": "norm"}}
+    jobs = plan(cfg)
+    by_variant = {}
+    for job in jobs:
+        by_variant.setdefault(job.params.get("variant"), []).append(job)
+    # every protocol solves its own Optimal-3 and ceiling and runs 3 learners x 3 seeds, on the
+    # problems it changes (buoyant links: high Re; the plain norm: the energy task)
+    for name, mine in by_variant.items():
+        problems = {(j.swimmer, j.task) for j in mine}
+        assert len(problems) == (2 if name in ("buoyant", "norm-penalty") else 4)
+        assert [j.kind for j in mine].count("learn") == len(problems) * 3 * 3
+        assert [j.kind for j in mine].count("ceiling") == len(problems)
+
+
+def test_variant_jobs_live_in_their_own_sub_tree_and_populations():
+    from swimbench.bench.config import from_dict
+    from swimbench.bench.plan import shares_population
+
+    config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
+                        "methods": ["bfg", "optimal", "ppo"],
+                        "optimise": {"sweep": [1, 2], "ceiling": True},
+                        "learn": {"steps": 4096, "eval_every": 2048, "action_ranges": [0.1]},
+                        "sensitivity": {"variants": {"speed-1.8": {"v_max": 1.8}}}})
+    jobs = {j.key: j for j in plan(config)}
+    fourier, ceiling = jobs["fourier low-distance h3 [speed-1.8]"], jobs[
+        "ceiling low-distance [speed-1.8]"]
+    assert fourier.deps == () and ceiling.deps == (fourier.key,)  # no harmonic sweep
+    assert fourier.params["protocol"].v_max == 1.8
+    assert str(ceiling.output("R")) == "R/variants/speed-1.8/optimise/ceiling-low-distance.json"
+    assert ceiling.local().output("R") == Path("R/optimise/ceiling-low-distance.json")
+    assert ceiling.root("R") == Path("R/variants/speed-1.8")
+    learn = jobs["learn low-distance ppo seed0 [speed-1.8]"]
+    assert str(learn.output("R")) == "R/variants/speed-1.8/runs/low-distance/ppo/seed0/metrics.json"
+    default = jobs["learn low-distance ppo seed0"]
+    assert shares_population(default) != shares_population(learn)  # never one population
+    check = jobs["ceiling-check low-distance [speed-1.8]"]
+    assert set(check.deps) == {ceiling.key, learn.key}
+    # the default grid is planned exactly as without [sensitivity]
+    plain = from_dict({k: v for k, v in config.to_dict().items() if k != "sensitivity"})
+    assert [j.key for j in plan(plain)] == [k for k in jobs if "[" not in k]

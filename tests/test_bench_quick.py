@@ -1,8 +1,9 @@
 """The quick grid for real, trimmed to the test budget: one swimmer and task, every method, two
-action ranges, two seeds, one PPO update per trial, and the robustness track (every kind of its
-jobs: domain-randomised trials, held-out episodes of every controller and of the learners trained
-either way). The run is interrupted with Ctrl-C once a few trials have finished, then resumed; the
-report is built from the result.
+action ranges, two seeds, one PPO update per trial, the robustness track (every kind of its jobs:
+domain-randomised trials, held-out episodes of every controller and of the learners trained either
+way) and the key cells again under one protocol variant (the sensitivity study's path). The run is
+interrupted with Ctrl-C once a few trials have finished, then resumed; the report is built from
+the result.
 
 Trimmed from configs/quick.toml (same methods and pipeline, fewer cells) so that the whole file
 stays within about two minutes on the 2-core machine; ``swimbench bench configs/quick.toml`` is
@@ -39,6 +40,10 @@ LEARN = dict(steps=2048, eval_every=2048, checkpoint_every=1024, action_ranges=[
 OPTIMISE = dict(sweep=[1, 2, 3], starts=1)
 #: quick.toml's robustness track with two perturbations (one drawn at reset, one mid-episode)
 ROBUSTNESS = {**base_section("robustness"), "perturbations": ["mismatch", "shove"]}
+#: the key cells (no ceiling: it is the slowest solve) under a joint limit of 0.8 rad
+SENSITIVITY = dict(methods=["bfg", "optimal", "ppo", "bgps"], action_ranges=[0.1], ceiling=False,
+                   variants={"joint-0.8": {"alpha_max": 0.8}})
+VARIANT_TRIALS = 2 * 2  # seeds x (PPO, BGPS at 0.1)
 
 
 def _metrics_files(out, dr: bool | None = None):
@@ -48,13 +53,17 @@ def _metrics_files(out, dr: bool | None = None):
                   if dr is None or p.parent.parent.name.endswith(layout.DR_SUFFIX) == dr)
 
 
+def _variant_files(out):
+    return sorted(out.glob("variants/*/runs/*/*/seed*/metrics.json"))
+
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     """Run the trimmed grid: Ctrl-C after three learning runs finish, then run it again."""
     base = tmp_path_factory.mktemp("quick")
     config = write_config(base / "quick-test.toml", name="quick-test", swimmers=["low"],
                           tasks=["distance"], seeds=2, learn=LEARN, optimise=OPTIMISE,
-                          robustness=ROBUSTNESS)
+                          robustness=ROBUSTNESS, sensitivity=SENSITIVITY)
     out = base / "results"
     proc = subprocess.Popen(bench_command(config, out, "--workers", "2"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -64,10 +73,12 @@ def quick(tmp_path_factory):
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends: the whole process group
     stdout, stderr = proc.communicate(timeout=60)
     before = {p: p.stat().st_mtime_ns for p in _metrics_files(out)}
+    before_variant = {p: p.stat().st_mtime_ns for p in _variant_files(out)}
     interrupted = build_table(load_results(out))
     second = run_bench(config, out, "--workers", "2")
     return SimpleNamespace(out=out, config=config, first=(proc.returncode, stdout, stderr),
-                           before=before, interrupted=interrupted, second=second)
+                           before=before, before_variant=before_variant,
+                           interrupted=interrupted, second=second)
 
 
 def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
@@ -84,11 +95,18 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert sum(len(c.values) for c in learned) == len([p for p in quick.before
                                                        if p in _metrics_files(quick.out, False)])
     assert quick.second.returncode == 0, quick.second.stderr
-    assert f"learn {total} ({len(quick.before)} done)" in quick.second.stdout
+    done = len(quick.before) + len(quick.before_variant)
+    assert f"learn {total + VARIANT_TRIALS} ({done} done)" in quick.second.stdout
     assert "robustness 48 (" in quick.second.stdout  # (4 + 3 x 2 x 2) methods x 3 settings
     after = {p: p.stat().st_mtime_ns for p in _metrics_files(quick.out)}
     assert len(after) == total
     assert all(after[p] == mtime for p, mtime in quick.before.items())
+    # the variant's trials resumed the same way, each in its own sub-tree, under its protocol
+    after = {p: p.stat().st_mtime_ns for p in _variant_files(quick.out)}
+    assert len(after) == VARIANT_TRIALS
+    assert all(after[p] == mtime for p, mtime in quick.before_variant.items())
+    for path in after:
+        assert json.loads(path.read_text())["config"]["variant"]["alpha_max"] == 0.8
     bench = json.loads((quick.out / "bench.json").read_text())
     assert [s["interrupted"] for s in bench["sessions"]] == [True, False]
     # the bench trained its trials as populations of two (which trials pair up depends on when
@@ -142,11 +160,18 @@ def test_rerun_of_a_finished_bench_does_nothing(quick):
     assert "[1/" not in third.stdout  # no job ran
 
 
-def test_report_from_the_run(quick, tmp_path):
+@pytest.fixture(scope="module")
+def report(quick, tmp_path_factory):
+    """The report of the run (built once): the paths written."""
+    folder = tmp_path_factory.mktemp("report")
+    return folder, write_report(quick.out, folder / "report.pdf")
+
+
+def test_report_from_the_run(quick, report):
+    tmp_path, written = report
     pdf_path = tmp_path / "report.pdf"
-    written = write_report(quick.out, pdf_path)
     assert written == [pdf_path, tmp_path / "report-table1.json", tmp_path / "report-table1.csv",
-                       tmp_path / "report-verdicts.md"]
+                       tmp_path / "report-verdicts.md", tmp_path / "report-sensitivity.json"]
     # the Markdown verdicts are the report's, one numbered claim each, with their status
     verdicts = all_verdicts(load_results(quick.out), build_table(load_results(quick.out)))
     markdown = written[3].read_text()
@@ -155,7 +180,7 @@ def test_report_from_the_run(quick, tmp_path):
         assert all(line in markdown for line in v.lines)
     assert not list(tmp_path.glob(".*part*"))
     reader = PdfReader(pdf_path)
-    assert len(reader.pages) == 11
+    assert len(reader.pages) == 13  # the nine, the robustness track's two, the study's two
     table_text = reader.pages[2].extract_text()
     # every cell ran: "not run" appears only in the footnote that explains it
     assert "Table 1" in table_text and table_text.count("not run") == 1
@@ -201,16 +226,57 @@ def test_report_from_the_run(quick, tmp_path):
 
 
 def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):
+    """A trial that never finished is "not run"; and a results folder without robustness results
+    and without variants (this copy, with [sensitivity] taken out) has neither's pages, nor a
+    -sensitivity.json."""
     copy = tmp_path / "results"
-    shutil.copytree(quick.out, copy)
+    shutil.copytree(quick.out, copy, ignore=shutil.ignore_patterns("variants"))
+    bench = json.loads((copy / "bench.json").read_text())
+    del bench["config"]["sensitivity"]
+    (copy / "bench.json").write_text(json.dumps(bench))
     for metrics in copy.glob("runs/low-distance/ppo/seed*/metrics.json"):
         metrics.unlink()  # as if PPO had never finished
     shutil.rmtree(copy / "robustness")  # and the robustness track had not started
-    write_report(copy, tmp_path / "r.pdf")
+    written = write_report(copy, tmp_path / "r.pdf")
     reader = PdfReader(tmp_path / "r.pdf")
-    assert len(reader.pages) == 9  # no robustness result: its pages are left out
     text = reader.pages[2].extract_text()
     assert text.count("not run") == 2  # the PPO cell and the footnote
     cells = json.loads((tmp_path / "r-table1.json").read_text())["cells"]
     ppo = next(c for c in cells if c["method"] == "ppo")
     assert ppo["status"] == "not run" and ppo["mean"] is None and ppo["values"] == []
+    assert len(reader.pages) == 9 and len(written) == 4
+    assert not (tmp_path / "r-sensitivity.json").exists()
+
+
+def test_sensitivity_pages_from_the_run(quick, report):
+    """The variant's key cells come from its own sub-tree (its own BFG and Optimal-3, solved under
+    its joint limit), and the pages name them and the verdicts' flips."""
+    _, written = report
+    summary = json.loads(written[-1].read_text())
+    assert [p["name"] for p in summary["protocols"]] == ["default", "joint-0.8"]
+    default, variant = summary["protocols"]
+    assert variant["variant"]["alpha_max"] == 0.8 and variant["changes"] == ["low-distance"]
+    root = quick.out / "variants" / "joint-0.8"
+    cells = {c["method"]: c for c in variant["cells"]}
+    assert set(cells) == {"bfg", "optimal", "ppo", "bgps:0.1"}
+    for method in ("bfg", "optimal"):
+        record = json.loads((root / "evaluations" / f"{method}-low-distance.json").read_text())
+        assert cells[method]["mean"] == record["return"]
+        assert record["variant"]["alpha_max"] == 0.8
+    optimum = json.loads((root / "optimise" / "fourier-low-distance-h3.json").read_text())
+    assert optimum["settings"]["alpha_max"] == 0.8
+    assert optimum["active_constraints"]["joint_limit"]["max_abs_alpha"] <= 0.8
+    runs = [json.loads(p.read_text())["final_return"] for p in
+            sorted((root / "runs" / "low-distance" / "ppo").glob("seed*/metrics.json"))]
+    assert cells["ppo"]["values"] == runs
+    assert cells["bfg"]["pct_ceiling"] is None  # no ceiling under the variant in this config
+    # a flip is a claim judged under both protocols with opposite verdicts
+    for k in variant["flips"]:
+        pair = {default["verdicts"][k]["status"], variant["verdicts"][k]["status"]}
+        assert pair == {"reproduced", "not reproduced"}
+    reader = PdfReader(written[0])
+    table, flips = reader.pages[11].extract_text(), reader.pages[12].extract_text()
+    assert "Sensitivity" in table and "joint-0.8" in table
+    assert f"{cells['bfg']['mean']:.2f}" in table and f"{cells['optimal']['mean']:.2f}" in table
+    assert "which of the paper's verdicts flip" in flips and "joint limit 0.8 rad" in table
+

@@ -64,12 +64,13 @@ def test_reduced_form_equals_chained_steps_and_the_environment(fluid, task):
     assert value == pytest.approx(expected, rel=1e-12)
 
 
-def test_lifted_derivatives_match_casadi_ad():
+@pytest.mark.parametrize("penalty", ["squared", "norm"])
+def test_lifted_derivatives_match_casadi_ad(penalty):
     """The hand-assembled gradient, Jacobian and Hessian of the lifted form (used by IPOPT) equal
     CasADi's AD of the same NLP built from the uncompiled SX step functions, with the Fourier
-    rows of a 2-harmonic gait."""
+    rows of a 2-harmonic gait; for either penalty form (the plain norm's smoothed one)."""
     steps = 12
-    problem = Problem("low", "energy", Settings(steps=steps), compiled=False)
+    problem = Problem("low", "energy", Settings(steps=steps, penalty=penalty), compiled=False)
     params = fourier.FourierParameters(problem, 2)
     w = ca.MX.sym("w", params.n)
     tr = Transcription(problem, shapes=(w, ca.vec(params.samples(w)[:, 1:])))

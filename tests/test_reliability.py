@@ -31,8 +31,13 @@ from swimbench.gaits import FourierGait, bfg, check_playable
 from swimbench.model import make_swimmer
 from swimbench.protocol import ALPHA0
 from swimbench.reports.results import load_results
+from swimbench.optim import optimise_fourier
+from swimbench.optim.problem import Settings
 from swimbench.rl.phase_ddpg import PhaseDDPGArgs
+from swimbench.rl.population_train import check_population
+from swimbench.rl.ppo import policy_kwargs
 from swimbench.rl.train import LearnConfig, train
+from swimbench.variants import Variant
 from swimbench.vec_env import SwimmerVecEnv
 
 #: a tiny grid: one PPO trial of two updates with a checkpoint after the first, no optimisation
@@ -96,6 +101,20 @@ def inputs(tmp_path, monkeypatch):
     write_config(p / "rob-bgps-range.toml", **{**TINY, "methods": ["bgps"]},
                  robustness={**ROBUST, "learners": ["bgps:0.25"]})
     write_config(p / "rob-ppo-range.toml", **TINY, robustness={**ROBUST, "learners": ["ppo:0.3"]})
+    for name, sensitivity in BAD_SENSITIVITY.items():
+        if isinstance(sensitivity, str):  # as written, for what write_config cannot write: a
+            tiny = (p / "tiny.toml").read_text()  # top-level key first, a table last
+            text = tiny + sensitivity if sensitivity.startswith("\n[") else sensitivity + tiny
+            (p / f"{name}.toml").write_text(text)
+        else:
+            write_config(p / f"{name}.toml", **{**TINY, **sensitivity})
+    # a finished-looking run folder whose config names an impossible protocol variant
+    bad_run = p / "bad-variant-run"
+    bad_run.mkdir()
+    (bad_run / "metrics.json").write_text("{}")
+    (bad_run / "policy.zip").write_text("")
+    (bad_run / "config.json").write_text(json.dumps(
+        {"method": "ppo", "swimmer": "low", "task": "distance", "variant": {"v_max": -1}}))
     # a results directory whose one finished trial has a damaged metrics.json
     res = p / "damaged"
     open_results(load_config(p / "tiny.toml"), res)
@@ -105,6 +124,33 @@ def inputs(tmp_path, monkeypatch):
     (p / "notresults").mkdir()
     return p
 
+
+#: bad [sensitivity] sections of a tiny config (one low-Re distance PPO cell): name -> the
+#: config's changes, or text added to it as written
+BAD_SENSITIVITY = {
+    "sens-not-table": "sensitivity = 3\n",
+    "sens-unknown-key": {"sensitivity": {"variant": {"a": {"v_max": 1.8}}}},
+    "sens-method": {"sensitivity": {"methods": ["bfg"], "variants": {"a": {"v_max": 1.8}}}},
+    "sens-range": {"sensitivity": {"action_ranges": [0.5], "variants": {"a": {"v_max": 1.8}}}},
+    "sens-ceiling": {"sensitivity": {"ceiling": "yes", "variants": {"a": {"v_max": 1.8}}}},
+    "sens-no-variants": {"sensitivity": {"methods": ["ppo"]}},
+    "sens-empty-variants": "\n[sensitivity.variants]\n",
+    "sens-bad-name": {"sensitivity": {"variants": {"bad/name": {"v_max": 1.8}}}},
+    "sens-dotted-name": "\n[sensitivity.variants]\njoint-0.8 = { alpha_max = 0.8 }\n",
+    "sens-not-a-table": {"sensitivity": {"variants": {"a": 0.8}}},
+    "sens-unknown-field": {"sensitivity": {"variants": {"a": {"alpha": 0.8}}}},
+    "sens-joint-limit": {"sensitivity": {"variants": {"a": {"alpha_max": 0.5}}}},
+    "sens-joint-limit-text": {"sensitivity": {"variants": {"a": {"alpha_max": "wide"}}}},
+    "sens-speed-limit": {"sensitivity": {"variants": {"a": {"v_max": 0.3}}}},
+    "sens-density": {"sensitivity": {"variants": {"a": {"link_density": -1.0}}}},
+    "sens-observation": {"sensitivity": {"variants": {"a": {"observation": "scaled"}}}},
+    "sens-penalty": {"sensitivity": {"variants": {"a": {"penalty": "cube"}}}},
+    "sens-default": {"sensitivity": {"variants": {"a": {"alpha_max": 1.0}}}},
+    "sens-twins": {"sensitivity": {"variants": {"a": {"v_max": 1.8}, "b": {"v_max": 1.8}}}},
+    "sens-idle": {"sensitivity": {"variants": {"a": {"link_density": 1.0}}}},
+    "sens-phase-ddpg": {"methods": ["ppo", "phase-ddpg"],
+                        "sensitivity": {"variants": {"a": {"observation": "normalised"}}}},
+}
 
 #: (arguments, what the error line must name)
 CASES = {
@@ -161,6 +207,30 @@ CASES = {
         ["bench", "rob-bgps-range.toml", "--dry-run"], "'bgps:0.25'"),
     "bench: robustness PPO with a range": (["bench", "rob-ppo-range.toml", "--dry-run"],
                                            "'ppo:0.3'"),
+    **{f"bench: [sensitivity] {what}": (["bench", f"{name}.toml", "--dry-run"], culprit)
+       for name, what, culprit in (
+           ("sens-not-table", "not a table", "sensitivity: must be a table"),
+           ("sens-unknown-key", "unknown key", "'sensitivity.variant'"),
+           ("sens-method", "method not in methods", "sensitivity.methods: 'bfg'"),
+           ("sens-range", "range not in learn", "sensitivity.action_ranges: 0.5"),
+           ("sens-ceiling", "ceiling not a boolean", "sensitivity.ceiling"),
+           ("sens-no-variants", "no variants", "sensitivity.variants: must be a table"),
+           ("sens-empty-variants", "empty variants", "sensitivity.variants: must be a table"),
+           ("sens-bad-name", "name not a folder name", "sensitivity.variants.bad/name"),
+           ("sens-dotted-name", "unquoted dotted name", "quote a name with a dot"),
+           ("sens-not-a-table", "variant not a table", "table of settings"),
+           ("sens-unknown-field", "unknown setting", "unknown protocol setting 'alpha'"),
+           ("sens-joint-limit", "joint limit inside alpha0", "alpha_max must exceed"),
+           ("sens-joint-limit-text", "joint limit not a number", "alpha_max must be a positive"),
+           ("sens-speed-limit", "BFG beyond the speed limit", "beyond the speed limit 0.3"),
+           ("sens-density", "negative link density", "link_density must be a positive"),
+           ("sens-observation", "unknown observation", "unknown observation 'scaled'"),
+           ("sens-penalty", "unknown penalty", "unknown penalty 'cube'"),
+           ("sens-default", "the default protocol", "is the default protocol"),
+           ("sens-twins", "two names for one variant", "same protocol as variant 'a'"),
+           ("sens-idle", "a variant that changes nothing", "changes nothing in this grid"),
+           ("sens-phase-ddpg", "normalised with phase-DDPG", "phase-DDPG"))},
+    "evaluate: run folder with a bad variant": (["evaluate", "bad-variant-run"], "v_max"),
     "report: missing folder": (["report", "missing-dir"], "missing-dir"),
     "report: not a results folder": (["report", "notresults"], "bench.json"),
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),
@@ -232,6 +302,32 @@ API_CASES = {
         "joint limit"),
     "learning budget of zero": (lambda p: LearnConfig("ppo", "low", "distance", steps=0),
                                 "steps"),
+    "variant inside the start shape": (lambda p: Variant(alpha_max=0.5), "alpha_max"),
+    "variant with an unknown setting": (lambda p: Variant.make({"alpha": 1.0}), "'alpha'"),
+    "variant with an unknown penalty": (lambda p: Variant(penalty="cube"), "cube"),
+    "variant with a text speed limit": (lambda p: Variant(v_max="fast"), "v_max"),
+    "env with an unknown penalty": (lambda p: SwimmerEnv(penalty="cube"), "penalty"),
+    "vector env with an unknown penalty": (lambda p: SwimmerVecEnv(2, penalty="cube"),
+                                           "penalty"),
+    "optimiser settings with an unknown penalty": (lambda p: Settings(penalty="cube"),
+                                                   "penalty"),
+    "optimiser given limits twice": (
+        lambda p: optimise_fourier(alpha_max=0.9, variant={"v_max": 1.8}), "either"),
+    "learner with a bad variant": (
+        lambda p: LearnConfig("ppo", "low", "distance", variant={"v_max": 0}), "v_max"),
+    "BGPS on BFG beyond a variant's speed limit": (
+        lambda p: LearnConfig("bgps", "low", "distance", variant={"v_max": 0.3}),
+        "speed limit 0.3"),
+    "phase-DDPG with normalised observations": (
+        lambda p: LearnConfig("phase-ddpg", "low", "distance",
+                              variant={"observation": "normalised"}), "phase-DDPG"),
+    "population of two protocols": (
+        lambda p: check_population([LearnConfig("ppo", "low", "distance"),
+                                    LearnConfig("ppo", "low", "distance", seed=1,
+                                                variant={"v_max": 1.8})], [p / "a", p / "b"]),
+        "one protocol variant"),
+    "PPO inputs of an unknown kind": (
+        lambda p: policy_kwargs(SwimmerVecEnv(2), "scaled"), "scaled"),
 }
 
 

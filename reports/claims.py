@@ -34,7 +34,7 @@ from swimbench.gaits import FourierGait, bfg
 from swimbench.protocol import ALPHA0, DT
 from swimbench.reports.results import Results
 from swimbench.reports.table import Cell, fmt
-from swimbench.reports.verdicts import SMALL, Verdict, conclude, interval
+from swimbench.reports.verdicts import SMALL, Verdict, conclude, interval, non_positive_bfg
 
 WINDOW = 10  #: evaluations at the end of a curve that show whether it converged
 STEADY = 0.05  #: a converged run's last evaluations vary by at most this fraction of their mean
@@ -121,9 +121,12 @@ def steps_to_reach(curve, target: float) -> float:
 def speed(res: Results, problems, action_ranges) -> Verdict:
     """Claim 6: small-range BGPS reaches AHEAD x BFG sooner than PPO and phase-DDPG."""
     small = [f"bgps:{r:g}" for r in action_ranges if r <= SMALL + 1e-12]
-    lines, held, missing = [], [], []
+    lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:
         bfg_return = res.bfg_return(s, t)
+        if bfg_return is not None and bfg_return <= 0:
+            unjudged.append(non_positive_bfg(s, t, bfg_return))
+            continue
         medians = {}
         for name, methods in (("BGPS r<=0.2", small), ("PPO", ["ppo"]),
                               ("phase-DDPG", ["phase-ddpg"])):
@@ -144,7 +147,7 @@ def speed(res: Results, problems, action_ranges) -> Verdict:
         lines.append(f"{s} Re {t}: median steps to {AHEAD:g} x BFG: {text}: "
                      f"{'faster' if ok else 'not faster'}")
     claim = f"Small-range BGPS reaches {AHEAD:g} x BFG in fewer steps than PPO and phase-DDPG"
-    return conclude(claim, lines, held, missing)
+    return conclude(claim, lines, held, missing, unjudged)
 
 
 def first_harmonic(alpha: np.ndarray, omega: float, dt: float = DT):

@@ -990,26 +990,26 @@ def page_sensitivity(res: Results, cells: list[Cell]):
     methods = default.res.methods
     fig.text(0.04, 0.955, "Sensitivity: the key cells under the paper's unstated choices",
              fontsize=14, weight="bold")
-    fig.text(0.04, 0.93, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
-                         f"{res.config.learn.steps:,} steps per trial. Each cell: mean ± 95% "
-                         "Student-t interval over seeds (gaits: one exact value), and in "
-                         "brackets the mean as % of that protocol's own ceiling (its Optimal-N "
-                         "and ceiling are solved again under it).
-'= default': the variant does "
-                         "not change this problem (a link density acts at high Re only, a "
-                         "penalty form on the energy task), so its cells are the default's.",
-             fontsize=7.5, color="0.25", va="top")
-    name_w = max(len(p.name) for p in found) + 11
+    note = (f"{res.config.name}: {len(res.config.seeds)} seed(s), {res.config.learn.steps:,} "
+            "steps per trial. Each cell: mean ± 95% Student-t interval over seeds (gaits: one "
+            "exact value), and in brackets the mean as % of that protocol's own ceiling (its "
+            "Optimal-N and ceiling are solved again under it). '= default': the variant does not "
+            "change this problem (a link density acts at high Re only, a penalty form on the "
+            "energy task), so its cells are the default's.")
+    fig.text(0.04, 0.93, "\n".join(textwrap.wrap(note, 200)), fontsize=7.5, color="0.25",
+             va="top")
+    name_w = max(len(p.name) for p in found) + len(" (= default)") + 2
     widths = [max(len(res.label(m)), 21) for m in methods] + [9]
     head = "protocol".ljust(name_w) + "".join(
         (res.label(m) if m != "ceiling" else "ceiling").ljust(w)
         for m, w in zip([*methods, "ceiling"], widths))
     rows = sum(1 + len(found) for _ in default.res.config.problems) + len(found) + 2
     step = min(0.0185, 0.82 / rows)
+    size = 6.8 if step >= 0.017 else 6.0
     y = 0.875
     for swimmer, task in default.res.config.problems:
         fig.text(0.04, y, _problem_title(swimmer, task), fontsize=8.5, weight="bold")
-        fig.text(0.2, y, head, fontsize=6.3, family="monospace", color="0.3")
+        fig.text(0.17, y, head, fontsize=size, family="monospace", color="0.3")
         y -= step
         for p in found:
             by = {(c.swimmer, c.task, c.method): c for c in p.cells}
@@ -1019,7 +1019,7 @@ def page_sensitivity(res: Results, cells: list[Cell]):
             text = (p.name + (" (= default)" if same else "")).ljust(name_w) + "".join(
                 _short_cell(by.get((swimmer, task, m))).ljust(w)
                 for m, w in zip(methods, widths)) + fmt(ceiling)
-            fig.text(0.2, y, text, fontsize=6.3, family="monospace",
+            fig.text(0.17, y, text, fontsize=size, family="monospace",
                      color="0.5" if same else "k")
             y -= step
         y -= step * 0.5
@@ -1048,20 +1048,26 @@ def page_flips(res: Results, cells: list[Cell]):
                          "default's first.", fontsize=7.5, color="0.25", va="top", wrap=True)
     symbol = {"reproduced": "R", "not reproduced": "x", "cannot be judged": "?"}
     col_w = max(9, *(len(p.name) + 2 for p in found))
+    char = 7 * 0.6 / (PAGE[0] * 72)  # the width of a 7 pt monospace character, in page widths
+
+    def column(j: int) -> float:
+        return 0.04 + (6 + j * col_w) * char
+
     y = 0.885
-    fig.text(0.04, y, "claim".ljust(6) + "".join(p.name.ljust(col_w) for p in found),
-             fontsize=7, family="monospace", weight="bold")
+    fig.text(0.04, y, "claim", fontsize=7, family="monospace", weight="bold")
+    for j, p in enumerate(found):
+        fig.text(column(j), y, p.name, fontsize=7, family="monospace", weight="bold")
     flipped = {p.name: sensitivity.flips(default, p) for p in variants}
     for k, v in default.verdicts.items():
         y -= 0.021
-        fig.text(0.04, y, k.ljust(6), fontsize=7, family="monospace")
+        fig.text(0.04, y, k, fontsize=7, family="monospace")
         for j, p in enumerate(found):
             status = p.verdicts[k].status if k in p.verdicts else "cannot be judged"
             red = p is not default and k in flipped[p.name]
-            fig.text(0.04 + (6 + j * col_w) * 0.005, y, symbol[status] + (" FLIP" if red else ""),
-                     fontsize=7, family="monospace", color="tab:red" if red else "k",
+            fig.text(column(j), y, symbol[status] + (" FLIP" if red else ""), fontsize=7,
+                     family="monospace", color="tab:red" if red else "k",
                      weight="bold" if red else "normal")
-        fig.text(0.04 + (6 + len(found) * col_w) * 0.005, y, v.claim[:70], fontsize=6.5,
+        fig.text(column(len(found)), y, textwrap.shorten(v.claim, 110), fontsize=6.5,
                  color="0.3")
     y -= 0.035
     lines = []

@@ -26,7 +26,8 @@ import numpy as np
 from swimbench.reports.claims import AHEAD, judge_further, steps_to_reach
 from swimbench.reports.results import Results, load_variants
 from swimbench.reports.table import Cell, build_table, cell_dict, fmt
-from swimbench.reports.verdicts import POOR, SMALL, Verdict, conclude, interval, judge
+from swimbench.reports.verdicts import (POOR, SMALL, Verdict, conclude, interval, judge,
+                                        non_positive_bfg)
 
 DEFAULT = "default"  #: the name of the default protocol in the tables and the JSON
 
@@ -47,11 +48,14 @@ class Protocol:
 def _ppo_poor(cells: list[Cell], problems) -> Verdict:
     """Claim 2 with PPO alone: its whole 95 % interval at or below half of BFG's return."""
     by = {(c.swimmer, c.task, c.method): c for c in cells}
-    lines, held, missing = [], [], []
+    lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:
         bfg, ppo = by.get((s, t, "bfg")), by.get((s, t, "ppo"))
         if bfg is None or bfg.mean is None or ppo is None or ppo.mean is None:
             missing.append(f"{s}-{t} " + ("BFG" if bfg is None or bfg.mean is None else "PPO"))
+            continue
+        if bfg.mean <= 0:
+            unjudged.append(non_positive_bfg(s, t, bfg.mean))
             continue
         ok = interval(ppo)[1] <= POOR * bfg.mean
         held.append(ok)
@@ -60,15 +64,18 @@ def _ppo_poor(cells: list[Cell], problems) -> Verdict:
                      + f" ({ppo.mean / bfg.mean:.2f} x) vs BFG {fmt(bfg.mean)}: "
                      + ("at most half" if ok else "more than half"))
     return conclude("PPO from scratch performs extremely poorly (at most half of BFG; "
-                    "PPO alone)", lines, held, missing)
+                    "PPO alone)", lines, held, missing, unjudged)
 
 
 def _ppo_speed(res: Results, problems, action_ranges) -> Verdict:
     """Claim 7 with PPO alone: small-range BGPS reaches AHEAD x BFG in fewer steps (medians)."""
     small = [f"bgps:{r:g}" for r in action_ranges if r <= SMALL + 1e-12]
-    lines, held, missing = [], [], []
+    lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:
         target = res.bfg_return(s, t)
+        if target is not None and target <= 0:
+            unjudged.append(non_positive_bfg(s, t, target))
+            continue
         medians = {}
         for name, methods in (("BGPS r<=0.2", small), ("PPO", ["ppo"])):
             curves = [tr.curve() for m in methods for tr in res.trials.get((s, t, m), [])
@@ -88,7 +95,7 @@ def _ppo_speed(res: Results, problems, action_ranges) -> Verdict:
         lines.append(f"{s} Re {t}: median steps to {AHEAD:g} x BFG: {text}: "
                      f"{'faster' if ok else 'not faster'}")
     return conclude(f"Small-range BGPS reaches {AHEAD:g} x BFG in fewer steps than PPO (PPO "
-                    f"alone)", lines, held, missing)
+                    f"alone)", lines, held, missing, unjudged)
 
 
 def numbered_verdicts(res: Results, cells: list[Cell]) -> dict[str, Verdict]:

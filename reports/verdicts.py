@@ -45,15 +45,26 @@ def _seeds_note(*cells: Cell) -> str:
         else ""
 
 
-def conclude(claim: str, lines: list[str], held: list[bool], missing: list[str]) -> Verdict:
+def conclude(claim: str, lines: list[str], held: list[bool], missing: list[str],
+             unjudged: list[str] = ()) -> Verdict:
     """Reproduced if it holds in every problem; not reproduced as soon as one judged problem
-    fails; otherwise (it holds wherever it could be judged, but cells are missing) undecided."""
+    fails; otherwise (it holds wherever it could be judged, but cells are missing, or
+    ``unjudged`` problems have no meaningful test) undecided."""
     if missing:
         lines.append(f"not run: {', '.join(sorted(set(missing)))}")
+    if unjudged:
+        lines.append(f"not judged: {'; '.join(unjudged)}")
     lines.append(f"holds in {sum(held)} of {len(held)} problems judged")
     if not all(held):
         return Verdict(claim, "not reproduced", lines)
-    return Verdict(claim, "cannot be judged" if missing or not held else "reproduced", lines)
+    return Verdict(claim, "cannot be judged" if missing or unjudged or not held else
+                   "reproduced", lines)
+
+
+def non_positive_bfg(swimmer: str, task: str, bfg_return: float) -> str:
+    """Why a claim stated as a multiple of BFG's return is not judged where that return is not
+    positive (a protocol variant can make it so: a multiple of it then means nothing)."""
+    return f"{swimmer}-{task}: BFG's return {fmt(bfg_return)} is not positive"
 
 
 def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Verdict]:
@@ -83,13 +94,16 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
                     Verdict(claim, "cannot be judged", ["no action range <= 0.2 in the config"]))
 
     # 2. PPO and phase-DDPG from scratch perform extremely poorly: at most half of BFG
-    lines, held, missing = [], [], []
+    lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:
         bfg = by.get((s, t, "bfg"))
         scratch = [by.get((s, t, m)) for m in ("ppo", "phase-ddpg")]
         absent = [m for m, c in zip(("PPO", "phase-DDPG"), scratch) if c is None or c.mean is None]
         if bfg is None or bfg.mean is None or absent:
             missing += [f"{s}-{t} {m}" for m in (absent or ["BFG"])]
+            continue
+        if bfg.mean <= 0:
+            unjudged.append(non_positive_bfg(s, t, bfg.mean))
             continue
         ok = all(interval(c)[1] <= POOR * bfg.mean for c in scratch)
         held.append(ok)
@@ -99,7 +113,7 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
                      f"{'both at most half' if ok else 'not both at most half'}"
                      f"{_seeds_note(*scratch)}")
     verdicts.append(conclude("PPO and phase-DDPG from scratch perform extremely poorly (at most "
-                              "half of BFG)", lines, held, missing))
+                              "half of BFG)", lines, held, missing, unjudged))
 
     # 3. a smaller action range helps
     lines, held, missing = [], [], []

@@ -38,8 +38,7 @@ from dataclasses import asdict, dataclass, fields
 from swimbench.checks import is_finite_number
 from swimbench.gaits import bfg, check_playable
 from swimbench.model import Swimmer, make_swimmer
-from swimbench.protocol import (ALPHA0, ALPHA_MAX, OBSERVATIONS, PENALTIES, V_MAX,
-                                check_penalty)
+from swimbench.protocol import ALPHA0, ALPHA_MAX, OBSERVATIONS, V_MAX, check_penalty
 
 #: A variant name is a folder name: letters, digits, ``.``, ``_`` and ``-``.
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")

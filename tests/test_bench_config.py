@@ -220,3 +220,32 @@ def test_variant_jobs_live_in_their_own_sub_tree_and_populations():
     # the default grid is planned exactly as without [sensitivity]
     plain = from_dict({k: v for k, v in config.to_dict().items() if k != "sensitivity"})
     assert [j.key for j in plan(plain)] == [k for k in jobs if "[" not in k]
+
+
+def test_the_estimate_counts_every_variants_jobs(tmp_path):
+    """With the learners' speeds known (a stored calibration), the estimate of
+    configs/sensitivity.toml is the sum over all 392 jobs, the variants' included: each trial
+    its steps and evaluations at those speeds, each optimisation its assumed time."""
+    import math
+    from types import SimpleNamespace
+
+    from swimbench.bench.estimate import ASSUMED_SECONDS, estimate
+    from swimbench.io import write_json
+
+    cfg = load_config(CONFIGS / "sensitivity.toml")
+    jobs = plan(cfg)
+    speed = {"seconds_per_step": 1e-5, "seconds_per_evaluation": 0.01, "interval_steps": 4096,
+             "workers": 2, "when": "then"}
+    write_json(tmp_path / "calibration.json", {"ppo-population": speed, "bgps-population": speed})
+    est = estimate(jobs, tmp_path, SimpleNamespace(workers=2), calibrate=False, keep=False,
+                   population_size=cfg.learn.population_size, log=lambda *a, **k: None)
+    assert len(est.seconds) == len(jobs) == 392
+    count = {kind: sum(j.kind == kind for j in jobs) for kind in
+             ("learn", "fourier", "ceiling", "ceiling-check", "evaluate")}
+    assert count["learn"] == 252
+    trial = 2_500_000 * 1e-5 + (math.ceil(2_500_000 / 25_000) + 1) * 0.01
+    expected = (count["learn"] * trial
+                + count["fourier"] * 32 * ASSUMED_SECONDS["fourier-start"]
+                + (count["ceiling"] + 0.5 * count["ceiling-check"]) * ASSUMED_SECONDS["ceiling"]
+                + count["evaluate"] * ASSUMED_SECONDS["evaluate"])
+    assert est.compute_s == pytest.approx(expected)

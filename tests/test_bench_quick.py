@@ -40,8 +40,9 @@ LEARN = dict(steps=2048, eval_every=2048, checkpoint_every=1024, action_ranges=[
 OPTIMISE = dict(sweep=[1, 2, 3], starts=1)
 #: quick.toml's robustness track with two perturbations (one drawn at reset, one mid-episode)
 ROBUSTNESS = {**base_section("robustness"), "perturbations": ["mismatch", "shove"]}
-#: the key cells (no ceiling: it is the slowest solve) under a joint limit of 0.8 rad
-SENSITIVITY = dict(methods=["bfg", "optimal", "ppo", "bgps"], action_ranges=[0.1], ceiling=False,
+#: key cells under a joint limit of 0.8 rad; without the optimiser's (Optimal-3 and the ceiling:
+#: tens of seconds even at one start), whose bench jobs under a variant test_variants.py runs
+SENSITIVITY = dict(methods=["bfg", "ppo", "bgps"], action_ranges=[0.1], ceiling=False,
                    variants={"joint-0.8": {"alpha_max": 0.8}})
 VARIANT_TRIALS = 2 * 2  # seeds x (PPO, BGPS at 0.1)
 
@@ -249,7 +250,7 @@ def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):
 
 
 def test_sensitivity_pages_from_the_run(quick, report):
-    """The variant's key cells come from its own sub-tree (its own BFG and Optimal-3, solved under
+    """The variant's key cells come from its own sub-tree (its own BFG episode and trials, under
     its joint limit), and the pages name them and the verdicts' flips."""
     _, written = report
     summary = json.loads(written[-1].read_text())
@@ -258,14 +259,10 @@ def test_sensitivity_pages_from_the_run(quick, report):
     assert variant["variant"]["alpha_max"] == 0.8 and variant["changes"] == ["low-distance"]
     root = quick.out / "variants" / "joint-0.8"
     cells = {c["method"]: c for c in variant["cells"]}
-    assert set(cells) == {"bfg", "optimal", "ppo", "bgps:0.1"}
-    for method in ("bfg", "optimal"):
-        record = json.loads((root / "evaluations" / f"{method}-low-distance.json").read_text())
-        assert cells[method]["mean"] == record["return"]
-        assert record["variant"]["alpha_max"] == 0.8
-    optimum = json.loads((root / "optimise" / "fourier-low-distance-h3.json").read_text())
-    assert optimum["settings"]["alpha_max"] == 0.8
-    assert optimum["active_constraints"]["joint_limit"]["max_abs_alpha"] <= 0.8
+    assert set(cells) == {"bfg", "ppo", "bgps:0.1"}
+    record = json.loads((root / "evaluations" / "bfg-low-distance.json").read_text())
+    assert cells["bfg"]["mean"] == record["return"] and record["variant"]["alpha_max"] == 0.8
+    assert not (root / "optimise").exists()  # no optimisation asked of the variant
     runs = [json.loads(p.read_text())["final_return"] for p in
             sorted((root / "runs" / "low-distance" / "ppo").glob("seed*/metrics.json"))]
     assert cells["ppo"]["values"] == runs
@@ -277,6 +274,7 @@ def test_sensitivity_pages_from_the_run(quick, report):
     reader = PdfReader(written[0])
     table, flips = reader.pages[11].extract_text(), reader.pages[12].extract_text()
     assert "Sensitivity" in table and "joint-0.8" in table
-    assert f"{cells['bfg']['mean']:.2f}" in table and f"{cells['optimal']['mean']:.2f}" in table
+    assert f"{cells['bfg']['mean']:.2f}" in table
+    assert f"{cells['bgps:0.1']['mean']:.2f}" in table
     assert "which of the paper's verdicts flip" in flips and "joint limit 0.8 rad" in table
 

@@ -17,7 +17,6 @@ from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg, check_playable
 from swimbench.io import read_columns
 from swimbench.model import make_swimmer
-from swimbench.optim import optimise_fourier, write_result
 from swimbench.optim.ceiling import box_loops
 from swimbench.optim.problem import MARGIN, NORM_SMOOTHING, Problem, Settings, Transcription
 from swimbench.protocol import ALPHA0, BETA, DT, observation_scaling
@@ -186,24 +185,39 @@ def test_normalised_observations_are_in_the_documented_range():
                                np.clip(torch_mean.numpy(), -1, 1), rtol=1e-5, atol=1e-6)
 
 
-def test_an_optimum_replayed_under_its_variant_gives_the_optimisers_objective(tmp_path):
-    """A Fourier-1 optimum solved under a joint limit of 0.8 rad and the plain-norm penalty:
-    within the limit, its replay equals the optimiser's objective, and ``swimbench evaluate``
-    replays the file under the variant its settings record."""
-    v = Variant(alpha_max=0.8, penalty="norm")
-    result = optimise_fourier("low", "energy", harmonics=1, starts=1, refine=0, variant=v)
-    assert result["settings"]["alpha_max"] == 0.8 and result["settings"]["penalty"] == "norm"
-    assert result["replay_error"] < 1e-9
-    assert result["active_constraints"]["joint_limit"]["max_abs_alpha"] <= 0.8
-    path = write_result(result, tmp_path)
-    assert Variant.of_record(_json(path)) == Variant(alpha_max=0.8, penalty="norm")
+def test_an_optimum_solved_by_the_bench_under_a_variant_replays_to_its_objective(tmp_path):
+    """The bench's own jobs of a variant (a Fourier-1 optimum from one start, then its
+    evaluation) write into variants/NAME/ under the variant's joint limit and plain-norm penalty:
+    the optimum stays within 0.8 rad, its replay equals the optimiser's objective, and
+    ``swimbench evaluate`` replays the file under the variant its settings record."""
+    from swimbench.bench.config import from_dict
+    from swimbench.bench.jobs import execute
+    from swimbench.bench.plan import plan
+
+    config = from_dict({"swimmers": ["low"], "tasks": ["energy"], "seeds": 1,
+                        "methods": ["bfg", "optimal"],
+                        "optimise": {"harmonics": 1, "sweep": [], "starts": 1, "ceiling": False},
+                        "sensitivity": {"variants": {"tight": {"alpha_max": 0.8,
+                                                               "penalty": "norm"}}}})
+    jobs = {j.key: j for j in plan(config)}
+    for key in ("fourier low-energy h1 [tight]", "evaluate low-energy optimal [tight]"):
+        execute(jobs[key], str(tmp_path))
+    root = tmp_path / "variants" / "tight"
+    optimum = _json(root / "optimise" / "fourier-low-energy-h1.json")
+    evaluation = _json(root / "evaluations" / "optimal-low-energy.json")
+    assert optimum["settings"]["alpha_max"] == 0.8 and optimum["settings"]["penalty"] == "norm"
+    assert optimum["active_constraints"]["joint_limit"]["max_abs_alpha"] <= 0.8
+    assert evaluation["return"] == pytest.approx(optimum["return"], rel=1e-12)
+    assert evaluation["variant"] == Variant(alpha_max=0.8, penalty="norm").to_dict()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["variants"]
+    assert optimum["replay_error"] < 1e-9
+    path = root / "optimise" / "fourier-low-energy-h1.json"
+    assert Variant.of_record(optimum) == Variant(alpha_max=0.8, penalty="norm")
     out = tmp_path / "eval.json"
     assert main(["evaluate", str(path), "--task", "energy", "--json", str(out)]) == 0
-    replay = _json(out)
-    assert replay["return"] == pytest.approx(result["return"], rel=1e-12)
-    assert replay["variant"]["penalty"] == "norm"
-    default = run_episode(GaitPolicy(FourierGait.from_dict(result)), task="energy")
-    assert default["return"] != pytest.approx(result["return"])  # the squared penalty's return
+    assert _json(out)["return"] == pytest.approx(optimum["return"], rel=1e-12)
+    default = run_episode(GaitPolicy(FourierGait.from_dict(optimum)), task="energy")
+    assert default["return"] != pytest.approx(optimum["return"])  # the squared penalty's
 
 
 # -- learners ----------------------------------------------------------------------------------

@@ -980,9 +980,16 @@ def _short_cell(c: Cell | None) -> str:
     return f"{fmt(c.mean)}{spread}{pct}"
 
 
+def _protocols(res: Results) -> list:
+    """The sensitivity study's protocols (computed once per report; [] without one)."""
+    if not hasattr(res, "_protocols"):
+        res._protocols = sensitivity.protocols(res)
+    return res._protocols
+
+
 def page_sensitivity(res: Results, cells: list[Cell]):
     """The key cells under every protocol (``None`` without ``[sensitivity]``)."""
-    found = sensitivity.protocols(res)
+    found = _protocols(res)
     if not found:
         return None
     fig = _figure()
@@ -1034,7 +1041,7 @@ def page_sensitivity(res: Results, cells: list[Cell]):
 def page_flips(res: Results, cells: list[Cell]):
     """Which of the paper's verdicts flip under each variant (``None`` without
     ``[sensitivity]``)."""
-    found = sensitivity.protocols(res)
+    found = _protocols(res)
     if not found:
         return None
     fig = _figure()
@@ -1149,7 +1156,7 @@ def write_report(results_dir, output) -> list[Path]:
     write_verdicts(all_verdicts(res, cells), md,
                    f"Verdicts on the paper's claims: {res.config.name}, "
                    f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}")
-    study = sensitivity.summary(res)
+    study = sensitivity.summary(res, _protocols(res))
     if study is None:
         return [output, json_path, csv_path, md]
     write_json(sensitivity_path(output), study)

@@ -137,12 +137,12 @@ def flips(default: Protocol, variant: Protocol) -> list[str]:
             and v.status != default.verdicts[k].status]
 
 
-def summary(res: Results) -> dict | None:
+def summary(res: Results, found: list[Protocol] | None = None) -> dict | None:
     """Everything the sensitivity pages show, as plain JSON values (``None`` without
     ``[sensitivity]``): per protocol its variant, the problems it changes, its cells and its
     verdicts; per variant the claims that flip and the claims judged under only one of the two
-    protocols."""
-    found = protocols(res)
+    protocols. ``found``: :func:`protocols` of ``res``, if already computed."""
+    found = protocols(res) if found is None else found
     if not found:
         return None
     default = found[0]

@@ -967,6 +967,7 @@ def page_robustness_verdicts(res: Results, cells: list[Cell]):
         "swimbench.reports.robustness.", 150)]
     size = 7.5 if len(lines) <= 60 else max(4.5, 7.5 * 60 / len(lines))
     fig.text(0.04, top, "\n".join(lines), fontsize=size, family="monospace", va="top")
+    return fig
 
 
 # -------------------------------------------------------------------------- pages 12 and 13

@@ -466,9 +466,11 @@ def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> Sensitiv
             check.fail(key, "changes nothing in this grid (a link density acts on the high-Re "
                             "swimmer only, a penalty form on the energy task, normalised "
                             "observations on PPO and BGPS)")
-        if variant.observation != "raw" and "phase-ddpg" in methods:
-            check.fail(key, "normalised observations are for PPO and BGPS; phase-DDPG scales its "
-                            "own inputs (leave phase-ddpg out of sensitivity.methods)")
+        others = [m for m in methods if m in LEARNED and m not in _SCALED]
+        if variant.observation != "raw" and others:
+            check.fail(key, f"normalised observations are for PPO and BGPS; {', '.join(others)} "
+                            f"has its own inputs (phase-DDPG scales t itself): leave it out of "
+                            f"sensitivity.methods")
         variants.append((name, variant))
     return SensitivitySettings(tuple(variants), methods, ranges, ceiling)
 

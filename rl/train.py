@@ -54,6 +54,9 @@ from swimbench.variants import Variant
 from swimbench.vec_env import SwimmerVecEnv
 
 METHODS = ("ppo", "bgps", "phase-ddpg")
+#: the learners whose networks take a protocol variant's normalised observations (FastPolicy's
+#: ScaledInputs); any other refuses such a variant rather than ignore it
+SCALED_INPUTS = ("ppo", "bgps")
 DEFAULT_OUT_DIR = Path("results/learn")
 #: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
 #: ``fourier-{swimmer}-{task}-h3.json`` there.
@@ -124,9 +127,10 @@ class LearnConfig:
                 raise ValueError(f"n_envs must divide 2048 (the steps per PPO update), "
                                  f"got {self.n_envs}")
         variant = Variant.make(self.variant)  # raises ValueError for a bad setting
-        if variant.observation != "raw" and self.method == "phase-ddpg":
-            raise ValueError("phase-DDPG scales its own inputs (t by t_scale); the normalised "
-                             "observations of a protocol variant are for PPO and BGPS")
+        if variant.observation != "raw" and self.method not in SCALED_INPUTS:
+            raise ValueError(f"{self.method} has its own inputs (phase-DDPG scales t by "
+                             f"t_scale); the normalised observations of a protocol variant are "
+                             f"for {' and '.join(SCALED_INPUTS)}")
         if self.method == "bgps":
             r = self.action_range
             if not is_finite_number(r) or r <= 0:

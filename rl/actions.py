@@ -65,15 +65,22 @@ class PhysicalPolicy:
     evaluation episode cheap. ``predict`` follows SB3's signature.
 
     :param policy: a :class:`swimbench.rl.fast_ppo.FastPolicy`.
-    :param action_map: as for :class:`PhysicalActions`.
+    :param action_map: as for :class:`PhysicalActions`; it receives the raw observation.
+    :param normalize: for a policy trained on normalised observations, the map raw observation
+        -> what the policy saw (``VecNormalize.normalize_obs`` while training, the frozen
+        :class:`swimbench.rl.normalize.ObsNormalizer` of its policy file afterwards); ``None``:
+        raw observations.
     """
 
-    def __init__(self, policy, action_map):
+    def __init__(self, policy, action_map, normalize=None):
         self.policy = policy
         self.action_map = action_map
+        self.normalize = normalize
 
     def unit_action(self, obs) -> np.ndarray:
-        """The deterministic action u in [-1, 1]^2 for observations (4,) or (N, 4)."""
+        """The deterministic action u in [-1, 1]^2 for raw observations (4,) or (N, 4)."""
+        if self.normalize is not None:
+            obs = self.normalize(np.asarray(obs, dtype=float))
         x = np.asarray(obs, dtype=np.float32)
         mean = self.policy.actor.forward(x.reshape(-1, x.shape[-1]))[-1]
         return np.clip(mean, -1.0, 1.0).reshape(x.shape[:-1] + (2,))

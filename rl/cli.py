@@ -1,5 +1,5 @@
-"""``swimbench learn``: train PPO, BGPS or phase-DDPG on one swimmer and task (see
-swimbench.cli)."""
+"""``swimbench learn``: train one learner (PPO, BGPS, phase-DDPG, or the fair fight's library
+learners PPO-tuned, BGPS-tuned, SAC and TD3) on one swimmer and task (see swimbench.cli)."""
 
 from __future__ import annotations
 
@@ -26,15 +26,20 @@ the end the policy, actions.json (the final policy's 1000 applied actions, rad/s
 metrics.json (final and best return, ratios to BFG and to the 3-harmonic Fourier optimum when
 one exists, steps/s, configuration, versions). Defaults follow Hu & Dear: 2.5 M steps; PPO at the
 PPO paper's MuJoCo settings (SB3's defaults), two hidden layers of 64 with ReLU, separate policy
-and value networks."""
+and value networks. ppo-tuned, bgps-tuned, sac and td3 are Stable-Baselines3's learners at the RL
+Baselines3 Zoo's settings for Gymnasium's Swimmer (see the README's learners table)."""
 
 
 def add_parser(subparsers) -> None:
     """Register ``learn``."""
-    p = subparsers.add_parser("learn", help="train PPO, BGPS or phase-DDPG on a swimmer and task",
-                              description=DESCRIPTION)
-    p.add_argument("--method", required=True, metavar="{ppo,bgps,phase-ddpg}",
-                   help="PPO from scratch, BGPS (a residual on a baseline gait) or phase-DDPG")
+    p = subparsers.add_parser("learn", help="train a learner (PPO, BGPS, phase-DDPG, SAC, ...) on "
+                                            "a swimmer and task", description=DESCRIPTION)
+    p.add_argument("--method", required=True,
+                   metavar="{ppo,bgps,phase-ddpg,ppo-tuned,bgps-tuned,sac,td3}",
+                   help="PPO from scratch, BGPS (a residual on a baseline gait) or phase-DDPG, "
+                        "at the paper's settings; ppo-tuned and bgps-tuned (PPO and BGPS at the "
+                        "RL Zoo's tuned Swimmer settings), sac or td3 (SB3's, at the Zoo's "
+                        "Swimmer settings)")
     add_problem_arguments(p)
     p.add_argument("--steps", type=step_count, default=LEARN_STEPS,
                    help="swimmer-steps of training, at most 1e9 (default: 2.5e6, the paper's)")
@@ -42,11 +47,11 @@ def add_parser(subparsers) -> None:
                    help="random seed, 0 to 2^32 - 1; several train one trial each (default: 0)")
     p.add_argument("--action-range", type=number_in(0, MAX_ACTION_RANGE), nargs="+",
                    default=None, metavar="R",
-                   help="BGPS only: the residual's bound r in rad/s, 0 < r <= 0.6, |pi_RL| <= r; "
+                   help="BGPS (and bgps-tuned) only: the residual's bound r in rad/s, 0 < r <= 0.6, |pi_RL| <= r; "
                         "the paper ran 0.6, 0.3, 0.2, 0.15 and 0.1, one per run; several train "
                         "one trial each (default: 0.15, its best low-Re distance setting)")
     p.add_argument("--baseline", nargs="+", default=None, metavar="bfg|GAIT.json",
-                   help="BGPS only: the baseline gait, 'bfg' or a gait JSON file from swimbench "
+                   help="BGPS (and bgps-tuned) only: the baseline gait, 'bfg' or a gait JSON file from swimbench "
                         "optimise, e.g. fourier-low-distance-h3.json; several train one trial "
                         "each (default: bfg)")
     p.add_argument("--population-size", type=integer_in(1, MAX_POPULATION), default=None,
@@ -54,7 +59,8 @@ def add_parser(subparsers) -> None:
                    help="several trials (the cross product of --seed, --action-range and "
                         "--baseline): train them K at a time as one batched population "
                         "(default: all at once); 1 trains them one after another, as a single "
-                        "value does (and as trials with --perturbation always do)")
+                        "value does (and as trials with --perturbation, and SAC and TD3 trials, "
+                        "always do)")
     p.add_argument("--perturbation", nargs="+", type=level, default=None, metavar="NAME=LEVEL",
                    help="domain randomisation: train on swimmers disturbed by start, "
                         "action_noise, mismatch and/or shove at levels in [0, 1], e.g. "
@@ -66,7 +72,8 @@ def add_parser(subparsers) -> None:
                         "evaluation)")
     p.add_argument("--n-envs", type=integer_in(1, MAX_N_ENVS), default=None, metavar="N",
                    help="swimmers stepped together (default: 2 for PPO/BGPS, where N must divide "
-                        "2048 and N > 2 gives each update only part of an episode; "
+                        "2048 and N > 2 gives each update only part of an episode; 4 for the "
+                        "tuned ones, dividing 4096; 1 for SAC and TD3, the only value; "
                         "phase-DDPG's own default otherwise)")
     p.add_argument("--optimum-dir", default=None, metavar="DIR",
                    help="where to look for fourier-{swimmer}-{task}-h3.json, the Fourier optimum "
@@ -109,12 +116,12 @@ def cmd_learn(args) -> int:
     # imported here: the learners bring torch and SB3, which every ``swimbench --help`` would
     # otherwise pay for
     from swimbench.rl.runs import run_state
-    from swimbench.rl.train import DEFAULT_OUT_DIR, LearnConfig, train
+    from swimbench.rl.train import DEFAULT_OUT_DIR, OFF_POLICY, RESIDUAL, LearnConfig, train
 
     bgps_only = [flag for flag, value in (("--action-range", args.action_range),
                                           ("--baseline", args.baseline)) if value is not None]
-    if args.method in ("ppo", "phase-ddpg") and bgps_only:
-        raise UsageError(f"{' and '.join(bgps_only)} applies to --method bgps only")
+    if args.method not in RESIDUAL and bgps_only:
+        raise UsageError(f"{' and '.join(bgps_only)} applies to --method bgps or bgps-tuned only")
     configs = []
     for seed, r, baseline in itertools.product(args.seed, args.action_range or [None],
                                                args.baseline or [None]):
@@ -143,7 +150,8 @@ def cmd_learn(args) -> int:
     outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
     size = args.population_size or len(configs)
-    if size == 1 or args.perturbation:  # trials with perturbations draw from their own seeds
+    # trials with perturbations draw from their own seeds; SAC and TD3 have no population
+    if size == 1 or args.perturbation or args.method in OFF_POLICY:
         for out, state in zip(outs, was):  # bad input first, as train() would find it
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "

@@ -50,27 +50,38 @@ class FlatParameters:
         self.grad = self.param.grad.numpy()
 
 
-class ReluMlp:
-    """A ReLU MLP in NumPy (hidden Linear+ReLU layers, then a linear output layer), with the
-    forward and the backward pass written out.
+#: the hidden-layer activations :class:`Mlp` writes out, by SB3's ``activation_fn``
+ACTIVATIONS = {nn.ReLU: "relu", nn.Tanh: "tanh"}
+
+
+class Mlp:
+    """An MLP in NumPy (hidden Linear + ReLU or tanh layers, then a linear output layer), with
+    the forward and the backward pass written out.
 
     :param weights: W_k, arrays (out, in); :param biases: b_k, arrays (out,).
     :param grad_weights: arrays the backward pass overwrites with dL/dW_k (and
         :param grad_biases: with dL/db_k); ``None`` for a forward-only network.
+    :param activation: ``"relu"`` (Hu & Dear's networks) or ``"tanh"`` (SB3's default
+        ``MlpPolicy``, which the RL Zoo's tuned PPO uses).
     """
 
-    def __init__(self, weights, biases, grad_weights=None, grad_biases=None):
+    def __init__(self, weights, biases, grad_weights=None, grad_biases=None,
+                 activation: str = "relu"):
+        if activation not in ACTIVATIONS.values():
+            raise ValueError(f"unknown activation {activation!r}")
         self.w, self.b = list(weights), list(biases)
         self.grad_w, self.grad_b = grad_weights, grad_biases
+        self.activation = activation
 
     @classmethod
-    def of_linears(cls, linears) -> "ReluMlp":
+    def of_linears(cls, linears, activation: str = "relu") -> "Mlp":
         """Views of torch ``nn.Linear`` layers' weights and gradients (which must be views of a
         :class:`FlatParameters`, so that the gradients exist and stay in place)."""
         return cls([m.weight.data.numpy() for m in linears], [m.bias.data.numpy() for m in linears],
-                   [m.weight.grad.numpy() for m in linears], [m.bias.grad.numpy() for m in linears])
+                   [m.weight.grad.numpy() for m in linears], [m.bias.grad.numpy() for m in linears],
+                   activation)
 
-    def beside(self, other: "ReluMlp") -> "ReluMlp":
+    def beside(self, other: "Mlp") -> "Mlp":
         """One forward-only network computing both on the same input, outputs side by side: the
         first layers stacked, the others block-diagonal. A snapshot of the current weights."""
         weights = [np.vstack([self.w[0], other.w[0]])]
@@ -78,16 +89,19 @@ class ReluMlp:
             block = np.zeros((a.shape[0] + b.shape[0], a.shape[1] + b.shape[1]), a.dtype)
             block[:a.shape[0], :a.shape[1]], block[a.shape[0]:, a.shape[1]:] = a, b
             weights.append(block)
-        return ReluMlp(weights, [np.concatenate([a, b]) for a, b in zip(self.b, other.b)])
+        return Mlp(weights, [np.concatenate([a, b]) for a, b in zip(self.b, other.b)],
+                   activation=self.activation)
 
     def forward(self, x: np.ndarray) -> list[np.ndarray]:
-        """Activations [x, h_1, ..., h_L, y]: h_k = relu(h_{k-1} W_k^T + b_k), y linear."""
+        """Activations [x, h_1, ..., h_L, y]: h_k = act(h_{k-1} W_k^T + b_k), y linear."""
         acts = [x]
         last = len(self.w) - 1
         for k, (w, b) in enumerate(zip(self.w, self.b)):
             y = acts[-1] @ w.T
             y += b
-            acts.append(y if k == last else np.maximum(y, 0, out=y))
+            if k != last:
+                activate(y, self.activation)
+            acts.append(y)
         return acts
 
     def backward(self, acts: list[np.ndarray], grad_y: np.ndarray) -> None:
@@ -97,7 +111,21 @@ class ReluMlp:
             np.matmul(g.T, acts[k], out=self.grad_w[k])
             np.add.reduce(g, axis=0, out=self.grad_b[k])
             if k:
-                g = (g @ self.w[k]) * (acts[k] > 0)
+                g = (g @ self.w[k]) * derivative(acts[k], self.activation)
+
+
+def activate(y: np.ndarray, activation: str) -> None:
+    """y <- relu(y) or tanh(y), in place."""
+    if activation == "relu":
+        np.maximum(y, 0, out=y)
+    else:
+        np.tanh(y, out=y)
+
+
+def derivative(h: np.ndarray, activation: str) -> np.ndarray:
+    """d act / d pre-activation, from the activation's output h: 1[h > 0] for ReLU (a boolean
+    array), 1 - h^2 for tanh."""
+    return h > 0 if activation == "relu" else 1 - h * h
 
 
 def gaussian_log_prob(actions: np.ndarray, mean: np.ndarray, log_std: np.ndarray):
@@ -112,7 +140,7 @@ def gaussian_log_prob(actions: np.ndarray, mean: np.ndarray, log_std: np.ndarray
 class FastPolicy(ActorCriticPolicy):
     """SB3's MLP actor-critic policy whose parameters live in one flat tensor
     (:class:`FlatParameters`, ``self.flat``) with NumPy views of the two networks
-    (``self.actor``, ``self.critic``: :class:`ReluMlp`), so that the rollout step (:meth:`forward`)
+    (``self.actor``, ``self.critic``: :class:`Mlp`), so that the rollout step (:meth:`forward`)
     and :class:`FastPPO`'s update run in NumPy. Everything else (``predict``,
     ``evaluate_actions``, ``predict_values``, saving) is SB3's own torch code on the same weights.
     ``self.optimizer`` is the policy's optimiser class over the flat tensor.
@@ -122,8 +150,10 @@ class FastPolicy(ActorCriticPolicy):
         super()._build(lr_schedule)
         if not isinstance(self.features_extractor, FlattenExtractor):
             raise ValueError("FastPolicy expects SB3's default flatten feature extractor")
-        if self.activation_fn is not nn.ReLU or self.use_sde:
-            raise ValueError("FastPolicy's hand-written networks are ReLU MLPs without gSDE")
+        if self.activation_fn not in ACTIVATIONS or self.use_sde:
+            raise ValueError("FastPolicy's hand-written networks are ReLU or tanh MLPs without "
+                             "gSDE")
+        activation = ACTIVATIONS[self.activation_fn]
         self.flat = FlatParameters(self)
         self.optimizer = self.optimizer_class([self.flat.param], lr=lr_schedule(1),
                                               **self.optimizer_kwargs)
@@ -131,12 +161,14 @@ class FastPolicy(ActorCriticPolicy):
         def linears(mlp, head):
             return [m for m in mlp if isinstance(m, nn.Linear)] + [head]
 
-        self.actor = ReluMlp.of_linears(linears(self.mlp_extractor.policy_net, self.action_net))
-        self.critic = ReluMlp.of_linears(linears(self.mlp_extractor.value_net, self.value_net))
+        self.actor = Mlp.of_linears(linears(self.mlp_extractor.policy_net, self.action_net),
+                                    activation)
+        self.critic = Mlp.of_linears(linears(self.mlp_extractor.value_net, self.value_net),
+                                     activation)
         self.log_std_view = self.log_std.data.numpy()
         self.log_std_grad_view = self.log_std.grad.numpy()
 
-    def act(self, obs: np.ndarray, both: ReluMlp | None = None):
+    def act(self, obs: np.ndarray, both: Mlp | None = None):
         """The rollout step in NumPy: (actions, values, log-probabilities), float32, for
         observations (N, 4); the Gaussian noise comes from torch's global generator, as in SB3.
 
@@ -190,7 +222,7 @@ def ppo_gradient(policy: FastPolicy, obs, actions, old_log_prob, advantages, ret
     where the unclipped term is the minimum (ties included: there clip(r) = r; autograd splits
     the tie in halves that add up to the same), 0 elsewhere; dL/dlog pi = r dL/dr;
     dlog pi/dmu = z / sigma; dlog pi/dlog sigma = z^2 - 1; dL/dV = 2 c_v (V - R) / B; then back
-    through the two networks (:class:`ReluMlp`).
+    through the two networks (:class:`Mlp`).
 
     :return: with ``losses``, the policy-gradient loss and the value loss (mean squared error),
         for logging; else ``None``.

@@ -1,18 +1,23 @@
 """K independent PPO/BGPS agents trained at once: weights stacked on a leading agent axis.
 
-Each agent is exactly the single-agent :class:`swimbench.rl.fast_ppo.FastPPO` trainer (the paper's
-settings: 2048 steps per update over its own two swimmers, 10 epochs of minibatches of 64, Adam
+Each agent is exactly the single-agent :class:`swimbench.rl.fast_ppo.FastPPO` trainer, at one of
+the two settings of :mod:`swimbench.rl.ppo` (all agents of a population at the same one): the
+paper's (2048 steps per update over its own two swimmers, 10 epochs of minibatches of 64, Adam
 3e-4, gamma 0.99, GAE lambda 0.95, clip 0.2, gradient-norm clip 0.5, advantages normalised per
-minibatch), and the population does every step of it for all K agents in one NumPy call instead of
-K: one :class:`~swimbench.vec_env.SwimmerVecEnv` of 2K swimmers, batched networks
-(:class:`BatchedMlp`, matrices (K, out, in)), SB3's GAE on (steps, 2K) arrays, the hand-written
+minibatch, ReLU networks) or the RL Zoo's tuned one (4 swimmers x 1024 steps, minibatches of 256,
+Adam 6e-4, gamma 0.9999, GAE lambda 0.98, tanh networks, and SB3's ``VecNormalize`` of
+observations and rewards, per agent: :class:`~swimbench.rl.normalize.BatchedRunningMeanStd`). The
+population does every step of it for all K agents in one NumPy call instead of K: one
+:class:`~swimbench.vec_env.SwimmerVecEnv` of nK swimmers (n per agent), batched networks
+(:class:`BatchedMlp`, matrices (K, out, in)), SB3's GAE on (steps, nK) arrays, the hand-written
 minibatch gradient of :func:`swimbench.rl.fast_ppo.ppo_gradient` with an agent axis, and Adam on the
 (K, P) parameter array. Nothing mixes agents: each has its own loss (not averaged over agents),
 its own gradient-norm clip over its own P parameters, its own Adam state and its own random
 streams, a torch generator for the exploration noise and a NumPy ``RandomState`` for the minibatch
 order, holding exactly the states that torch's and NumPy's global generators hold in a
 single-agent run of the same seed. So agent i computes the numbers of its single-agent run
-(``tests/test_rl_population.py`` compares the weights after several updates). Small networks make the single-agent trainer pay a fixed
+(``tests/test_rl_population.py`` compares the weights and the normalisation statistics after
+several updates). Small networks make the single-agent trainer pay a fixed
 per-call cost a hundred times per minibatch; batching pays it once for all K agents.
 
 Agents enter as today's :class:`swimbench.rl.ppo.PPOAgent` objects (new, or loaded from their
@@ -33,30 +38,35 @@ import torch
 
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.bgps import ResidualActions, TabulatedGait
+from swimbench.rl.fast_ppo import ACTIVATIONS, activate, derivative
+from swimbench.rl.normalize import BatchedRunningMeanStd
 from swimbench.rl.population_kernels import compiled
-from swimbench.rl.ppo import N_ENVS, STEPS_PER_UPDATE, PPOAgent
+from swimbench.rl.ppo import N_ENVS, PPOAgent
 from swimbench.vec_env import SwimmerVecEnv
 
 
 class BatchedMlp:
-    """K ReLU MLPs of one shape evaluated together (:class:`swimbench.rl.fast_ppo.ReluMlp` with an
-    agent axis): hidden Linear+ReLU layers, then a linear output layer.
+    """K MLPs of one shape evaluated together (:class:`swimbench.rl.fast_ppo.Mlp` with an agent
+    axis): hidden Linear + ReLU (or tanh) layers, then a linear output layer.
 
     :param weights: W_k, arrays (K, out, in); :param biases: b_k, arrays (K, out).
     :param grad_weights: arrays (same shapes) the backward pass overwrites with dL/dW_k (and
         :param grad_biases: with dL/db_k); ``None`` for a forward-only network.
     :param kernels: :func:`swimbench.rl.population_kernels.compiled`, for the elementwise passes
-        in C; ``None``: NumPy throughout (the same numbers).
+        in C (ReLU networks); ``None``: NumPy throughout (the same numbers).
+    :param activation: ``"relu"`` or ``"tanh"``.
     """
 
-    def __init__(self, weights, biases, grad_weights=None, grad_biases=None, kernels=None):
+    def __init__(self, weights, biases, grad_weights=None, grad_biases=None, kernels=None,
+                 activation: str = "relu"):
         self.w, self.b = list(weights), list(biases)
         self.grad_w, self.grad_b = grad_weights, grad_biases
-        self.kernels = kernels
+        self.activation = activation
+        self.kernels = kernels if activation == "relu" else None  # the C passes are ReLU's
 
     def beside(self, other: "BatchedMlp") -> "BatchedMlp":
         """Per agent, one forward-only network computing both on the same input, outputs side by
-        side (:meth:`swimbench.rl.fast_ppo.ReluMlp.beside`). A snapshot of the current weights."""
+        side (:meth:`swimbench.rl.fast_ppo.Mlp.beside`). A snapshot of the current weights."""
         weights = [np.concatenate([self.w[0], other.w[0]], axis=1)]
         for a, b in zip(self.w[1:], other.w[1:]):
             k, (ra, ca), (rb, cb) = len(a), a.shape[1:], b.shape[1:]
@@ -64,10 +74,11 @@ class BatchedMlp:
             block[:, :ra, :ca], block[:, ra:, ca:] = a, b
             weights.append(block)
         return BatchedMlp(weights, [np.concatenate([a, b], axis=1)
-                                    for a, b in zip(self.b, other.b)], kernels=self.kernels)
+                                    for a, b in zip(self.b, other.b)], kernels=self.kernels,
+                          activation=self.activation)
 
     def forward(self, x: np.ndarray, copy_transposed: bool = False) -> list[np.ndarray]:
-        """Activations [x, h_1, ..., y] for inputs x (K, batch, in): h_k = relu(h_{k-1} W_k^T +
+        """Activations [x, h_1, ..., y] for inputs x (K, batch, in): h_k = act(h_{k-1} W_k^T +
         b_k), y linear.
 
         :param copy_transposed: multiply by a contiguous copy of W^T rather than the transposed
@@ -86,7 +97,7 @@ class BatchedMlp:
             else:
                 y += b[:, None, :]
                 if k != last:
-                    np.maximum(y, 0, out=y)
+                    activate(y, self.activation)
             acts.append(y)
         return acts
 
@@ -100,7 +111,7 @@ class BatchedMlp:
             np.matmul(g.transpose(0, 2, 1), acts[k], out=self.grad_w[k])
             np.add.reduce(g, axis=1, out=self.grad_b[k])
             if k:
-                g = np.matmul(g, self.w[k]) * (acts[k] > 0)
+                g = np.matmul(g, self.w[k]) * derivative(acts[k], self.activation)
 
     def _backward_fused(self, c, acts, grad_y) -> None:
         """:meth:`backward` with each layer's ReLU mask and bias gradient in one C pass."""
@@ -197,41 +208,50 @@ class BatchedActions:
 class PPOPopulation:
     """K PPO/BGPS agents on one swimmer and task, trained together.
 
-    :param agents: :class:`~swimbench.rl.ppo.PPOAgent` objects at the paper's settings, all at the
-        same step count, each with its own two swimmers' state (new agents: all fresh).
+    :param agents: :class:`~swimbench.rl.ppo.PPOAgent` objects at one of the settings of
+        :mod:`swimbench.rl.ppo` (all the same hyperparameters), all at the same step count, each
+        with its own swimmers' state (new agents: all fresh).
     :param rng_states: per agent, (torch generator state, NumPy ``RandomState`` state): what the
         global generators would hold in that agent's single-agent run at this point.
     :param use_kernels: do the elementwise passes in C (:mod:`swimbench.rl.population_kernels`)
         where a compiler is available; ``False``: NumPy only (the same numbers, slower).
+
+    Observations: ``last_obs`` (nK, 4) is what the networks see (normalised, with the Zoo's
+    settings), ``last_raw`` what the swimmers report (the action maps' input).
     """
 
     def __init__(self, agents: list[PPOAgent], rng_states, use_kernels: bool = True):
         self.agents = list(agents)
         models = [a.model for a in self.agents]
         m0 = models[0]
-        venv0 = m0.get_env().venv
+        venv0 = self.agents[0].env.venv
+        settings0 = self.agents[0].hyperparameters()
         for a, m in zip(self.agents, models):
             venv = a.env.venv
-            if (m.n_envs, m.n_steps, m.n_epochs, m.batch_size, m.num_timesteps) != (
-                    N_ENVS, m0.n_steps, m0.n_epochs, m0.batch_size, m0.num_timesteps) or (
+            if a.hyperparameters() != settings0 or m.num_timesteps != m0.num_timesteps or (
                     venv.swimmer, venv.task, venv.get_state()["steps"]) != (
                     venv0.swimmer, venv0.task, venv0.get_state()["steps"]):
                 raise ValueError("a population needs agents of the same settings, swimmer, task "
                                  "and step count")
+        #: swimmers per agent
+        self.per_agent = int(m0.n_envs)
         self.n_steps, self.n_epochs, self.batch_size = m0.n_steps, m0.n_epochs, m0.batch_size
+        #: ``learn`` advances every agent in whole updates of this many steps
+        self.step_granularity = self.n_steps * self.per_agent
         self.gamma, self.gae_lambda = float(m0.gamma), float(m0.gae_lambda)
         self.clip = float(m0.clip_range(1.0))
         self.vf_coef, self.ent_coef = float(m0.vf_coef), float(m0.ent_coef)
         self.max_grad_norm = float(m0.max_grad_norm)
+        self.activation = ACTIVATIONS[m0.policy.activation_fn]
         group = m0.policy.optimizer.param_groups[0]
         self.lr, (self.beta1, self.beta2), self.eps = (float(m0.learning_rate), group["betas"],
                                                         group["eps"])
-        self.env = SwimmerVecEnv(N_ENVS * len(models), venv0.swimmer, venv0.task)
+        k = len(models)
+        self.env = SwimmerVecEnv(self.per_agent * k, venv0.swimmer, venv0.task)
         self.env.set_state({"state": np.concatenate([a.env.venv.get_state()["state"]
                                                      for a in self.agents]),
                             "steps": venv0.get_state()["steps"]})
         self._layout(m0.policy)
-        k = len(models)
         self.params = np.stack([m.policy.flat.data for m in models])
         self.grad = np.zeros_like(self.params)
         self._adam_buffer = np.zeros_like(self.params)
@@ -243,10 +263,11 @@ class PPOPopulation:
                 self.adam_steps[i] = float(state["step"])
                 self.exp_avg[i], self.exp_avg_sq[i] = state["exp_avg"], state["exp_avg_sq"]
         self.num_timesteps = np.array([m.num_timesteps for m in models], dtype=np.int64)
-        if m0._last_obs is None:  # SB3's _setup_learn on the first learn()
-            self.last_obs = self.env.reset()
-            self.last_starts = np.ones(N_ENVS * k, dtype=bool)
+        self._normalizers_in()
+        if m0._last_obs is None:  # new agents: reset on the first update, as SB3's learn() does
+            self.last_raw = self.last_obs = self.last_starts = None
         else:
+            self.last_raw = np.concatenate([a.env.last_obs for a in self.agents])
             self.last_obs = np.concatenate([m._last_obs for m in models])
             self.last_starts = np.concatenate([m._last_episode_starts for m in models])
         self.generators, self.orders = [], []
@@ -257,13 +278,72 @@ class PPOPopulation:
             rs.set_state(numpy_state)
             self.generators.append(g)
             self.orders.append(rs)
-        self.actions = BatchedActions([a.env.action_map for a in self.agents])
+        self.actions = BatchedActions([a.env.action_map for a in self.agents], self.per_agent)
         self.diverged = np.zeros(k, dtype=bool)
         self.kernels = compiled() if use_kernels else None
         self._views()
 
     def __len__(self) -> int:
         return len(self.agents)
+
+    # -- observation and reward normalisation (SB3's VecNormalize, per agent) -----------------
+
+    def _normalizers_in(self) -> None:
+        """The agents' VecNormalize statistics, stacked (``normalize`` is ``None`` without)."""
+        first = self.agents[0].normalizer
+        self.normalize = None
+        if first is None:
+            return
+        k = len(self)
+        self.normalize = dict(gamma=float(first.gamma), epsilon=float(first.epsilon),
+                              clip_obs=float(first.clip_obs), clip_reward=float(first.clip_reward),
+                              norm_obs=bool(first.norm_obs), norm_reward=bool(first.norm_reward))
+        if not (first.norm_obs and first.norm_reward):
+            raise ValueError("the population normalises both observations and rewards, or neither")
+        self.obs_rms = BatchedRunningMeanStd(k, first.obs_rms.mean.shape)
+        self.ret_rms = BatchedRunningMeanStd(k, ())
+        for i, agent in enumerate(self.agents):
+            self.obs_rms.set(i, agent.normalizer.obs_rms)
+            self.ret_rms.set(i, agent.normalizer.ret_rms)
+        self.returns = np.concatenate([a.normalizer.returns for a in self.agents])
+
+    def _by_agent(self, array: np.ndarray) -> np.ndarray:
+        """(nK, ...) -> (K, n, ...), a view."""
+        return array.reshape(len(self), self.per_agent, *array.shape[1:])
+
+    def _normalize_obs(self, raw: np.ndarray, rows=None) -> np.ndarray:
+        """VecNormalize.normalize_obs per agent (of ``rows``, one swimmer each, if given) for raw
+        observations (nK, 4) (or (len(rows), 4)): float32; the raw ones without normalisation."""
+        if self.normalize is None:
+            return raw
+        if rows is None:
+            mean, var, x = self.obs_rms.mean[:, None], self.obs_rms.var[:, None], self._by_agent(raw)
+        else:
+            mean, var, x = self.obs_rms.mean[rows], self.obs_rms.var[rows], raw
+        clip = self.normalize["clip_obs"]
+        out = np.clip((x - mean) / np.sqrt(var + self.normalize["epsilon"]), -clip, clip)
+        return out.astype(np.float32).reshape(raw.shape)
+
+    def _reset_normalizers(self, raw: np.ndarray) -> np.ndarray:
+        """VecNormalize.reset after the swimmers' reset: the network observations."""
+        if self.normalize is None:
+            return raw
+        self.returns = np.zeros(len(raw))
+        self.obs_rms.update(self._by_agent(raw))
+        return self._normalize_obs(raw)
+
+    def _normalize_step(self, raw: np.ndarray, rewards: np.ndarray, dones: np.ndarray):
+        """VecNormalize.step_wait's training-mode work after a step: (network observations,
+        normalised rewards float32); the discounted returns of finished episodes restart."""
+        self.obs_rms.update(self._by_agent(raw))
+        obs = self._normalize_obs(raw)
+        self.returns = self.returns * self.normalize["gamma"] + rewards
+        self.ret_rms.update(self._by_agent(self.returns))
+        scale = np.sqrt(self.ret_rms.var + self.normalize["epsilon"])
+        clip = self.normalize["clip_reward"]
+        rewards = np.clip(self._by_agent(rewards) / scale[:, None], -clip, clip)
+        self.returns[dones] = 0
+        return obs, rewards.astype(np.float32).reshape(-1)
 
     # -- parameter layout ---------------------------------------------------------------------
 
@@ -291,15 +371,13 @@ class PPOPopulation:
             nets[name] = BatchedMlp([self._view(self.params, p) for p in w_places],
                                     [self._view(self.params, p) for p in b_places],
                                     [self._view(self.grad, p) for p in w_places],
-                                    [self._view(self.grad, p) for p in b_places], self.kernels)
+                                    [self._view(self.grad, p) for p in b_places], self.kernels,
+                                    self.activation)
         self.actor, self.critic = nets["actor"], nets["critic"]
         self.log_std = self._view(self.params, self._log_std_layout)
         self.log_std_grad = self._view(self.grad, self._log_std_layout)
 
     # -- one update of every agent ------------------------------------------------------------
-
-    #: ``learn`` advances every agent in whole updates of this many steps
-    step_granularity = STEPS_PER_UPDATE
 
     def learn(self, steps: int) -> None:
         """``steps`` more steps per agent, a multiple of ``step_granularity`` (whole updates)."""
@@ -309,41 +387,45 @@ class PPOPopulation:
             self.learn_update()
 
     def learn_update(self) -> None:
-        """One rollout of ``n_steps`` per swimmer (2048 steps per agent) and one PPO update, for
-        every agent; an agent whose actions or weights stop being finite is flagged in
-        ``diverged`` (and acts 0 until the caller removes it)."""
+        """One rollout of ``n_steps`` per swimmer (``step_granularity`` steps per agent) and one
+        PPO update, for every agent; an agent whose actions or weights stop being finite is
+        flagged in ``diverged`` (and acts 0 until the caller removes it)."""
         buffer = self._collect_rollout()
         self._train(*buffer)
         self.diverged |= ~np.isfinite(self.params).all(axis=1)
 
     def _values(self, obs: np.ndarray, rowwise: bool = False) -> np.ndarray:
-        """V(s) per swimmer, float32 (2K,), for observations (2K, 4). ``rowwise``: one swimmer
-        at a time, as FastPPO values a terminal observation (a one-row product may round
-        differently from a two-row one)."""
-        x = obs.astype(np.float32).reshape(len(self), N_ENVS, -1)
+        """V(s) per swimmer, float32 (nK,), for network observations (nK, 4). ``rowwise``: one
+        swimmer at a time, as FastPPO values a terminal observation (a one-row product may
+        round differently from a two-row one)."""
+        x = obs.astype(np.float32).reshape(len(self), self.per_agent, -1)
         if rowwise:
             return np.stack([self.critic.forward(x[:, j:j + 1])[-1][:, 0, 0]
-                             for j in range(N_ENVS)], axis=1).reshape(-1)
+                             for j in range(self.per_agent)], axis=1).reshape(-1)
         return self.critic.forward(x)[-1][..., 0].reshape(-1)
 
     def _collect_rollout(self):
-        """FastPPO.collect_rollouts for every agent: the buffers, (steps, 2K, ...), and GAE."""
-        k, t_steps = len(self), self.n_steps
-        n = N_ENVS * k
+        """FastPPO.collect_rollouts for every agent: the buffers, (steps, nK, ...), and GAE."""
+        k, t_steps, per = len(self), self.n_steps, self.per_agent
+        n = per * k
+        if self.last_obs is None:  # SB3's _setup_learn on the first learn()
+            self.last_raw = self.env.reset()
+            self.last_obs = self._reset_normalizers(self.last_raw)
+            self.last_starts = np.ones(n, dtype=bool)
         obs_buf = np.zeros((t_steps, n, 4))
         act_buf = np.zeros((t_steps, n, 2), np.float32)
         rew_buf, start_buf, val_buf, logp_buf = (np.zeros((t_steps, n), np.float32)
                                                  for _ in range(4))
         both = self.actor.beside(self.critic)
         std = np.exp(self.log_std)[:, None, :]
-        obs, starts = self.last_obs, self.last_starts
+        obs, raw, starts = self.last_obs, self.last_raw, self.last_starts
         dones = starts
-        noise = np.zeros((k, N_ENVS, 2), np.float32)
+        noise = np.zeros((k, per, 2), np.float32)
         noise_rows = list(torch.from_numpy(noise))
         for step in range(t_steps):
-            out = both.forward(obs.astype(np.float32).reshape(k, N_ENVS, -1))[-1]
+            out = both.forward(obs.astype(np.float32).reshape(k, per, -1))[-1]
             mean, values = out[..., :-1], out[..., -1]
-            for row, g in zip(noise_rows, self.generators):  # torch.randn((2, 2), generator=g)
+            for row, g in zip(noise_rows, self.generators):  # torch.randn((n, 2), generator=g)
                 row.normal_(generator=g)
             actions = mean + std * noise
             log_prob, _ = _gaussian_log_prob(actions, mean, self.log_std)
@@ -353,28 +435,31 @@ class PPOPopulation:
             bad = ~np.isfinite(box).reshape(k, -1).all(axis=1)
             if bad.any():
                 self.diverged |= bad
-                box[np.repeat(bad, N_ENVS)] = 0.0
-            self.env.step_async(self.actions(obs, box))
-            new_obs, rewards, dones, infos = self.env.step_wait()
+                box[np.repeat(bad, per)] = 0.0
+            self.env.step_async(self.actions(raw, box))
+            new_raw, rewards, dones, infos = self.env.step_wait()
+            new_obs = new_raw
+            if self.normalize is not None:
+                new_obs, rewards = self._normalize_step(new_raw, rewards, dones)
             if dones.any():
                 idx = np.flatnonzero(dones)
                 truncated = [i for i in idx if infos[i].get("TimeLimit.truncated", False)
                              and infos[i].get("terminal_observation") is not None]
                 if truncated:  # bootstrap the time limit with V(terminal observation)
-                    terminal = np.array([infos[i].get("terminal_observation", new_obs[i])
+                    terminal = np.array([infos[i].get("terminal_observation", new_raw[i])
                                          for i in range(n)])
-                    rewards[truncated] += self.gamma * self._values(terminal, rowwise=True)[
-                        truncated]
+                    rewards[truncated] += self.gamma * self._values(
+                        self._normalize_obs(terminal), rowwise=True)[truncated]
             obs_buf[step], act_buf[step], rew_buf[step] = obs, actions, rewards
             start_buf[step], val_buf[step], logp_buf[step] = starts, values, log_prob
-            obs, starts = new_obs, dones
-        self.last_obs, self.last_starts = obs, starts
-        self.num_timesteps += t_steps * N_ENVS
+            obs, raw, starts = new_obs, new_raw, dones
+        self.last_obs, self.last_raw, self.last_starts = obs, raw, starts
+        self.num_timesteps += t_steps * per
         advantages = self._gae(rew_buf, start_buf, val_buf, self._values(obs), dones)
         return obs_buf, act_buf, logp_buf, advantages, advantages + val_buf
 
     def _gae(self, rewards, episode_starts, values, last_values, dones):
-        """SB3's RolloutBuffer.compute_returns_and_advantage on (steps, 2K) float32 arrays."""
+        """SB3's RolloutBuffer.compute_returns_and_advantage on (steps, nK) float32 arrays."""
         advantages = np.zeros_like(rewards)
         last_gae_lam = 0
         for step in reversed(range(len(rewards))):
@@ -390,14 +475,14 @@ class PPOPopulation:
         return advantages
 
     def _train(self, obs, actions, old_log_prob, advantages, returns) -> None:
-        """FastPPO.train for every agent: ``n_epochs`` passes over its 2048 rows in its own
-        shuffled minibatches; per minibatch its advantages normalised, its gradient, its
-        gradient-norm clip and its Adam step."""
-        k = len(self)
-        n = self.n_steps * N_ENVS
+        """FastPPO.train for every agent: ``n_epochs`` passes over its rows in its own shuffled
+        minibatches; per minibatch its advantages normalised, its gradient, its gradient-norm
+        clip and its Adam step."""
+        k, per = len(self), self.per_agent
+        n = self.n_steps * per
 
-        def rows(array):  # (steps, 2K, ...) -> (K, 2048, ...) in SB3's swap_and_flatten order
-            a = array.astype(np.float32).reshape(self.n_steps, k, N_ENVS, *array.shape[2:])
+        def rows(array):  # (steps, nK, ...) -> (K, steps * n, ...) in SB3's swap_and_flatten order
+            a = array.astype(np.float32).reshape(self.n_steps, k, per, *array.shape[2:])
             return np.ascontiguousarray(np.moveaxis(a, 0, 2)).reshape(k, n, *array.shape[2:])
 
         data = [rows(a) for a in (obs, actions, old_log_prob, advantages, returns)]
@@ -470,19 +555,22 @@ class PPOPopulation:
 
     def evaluate(self, rows) -> list[dict]:
         """One deterministic evaluation episode for each agent of ``rows``, all in one
-        :class:`~swimbench.vec_env.SwimmerVecEnv`: the mean action, clipped to [-1, 1] and sent
-        through the agent's action map, as :class:`~swimbench.rl.actions.PhysicalPolicy` plays it.
-        Each result is what :func:`swimbench.evaluation.run_episode` returns for the agent (the
-        same numbers; ``tests/test_rl_population.py``), without the ``record`` arrays."""
+        :class:`~swimbench.vec_env.SwimmerVecEnv`: the mean action (of the observation
+        normalised with the agent's current statistics, if it normalises), clipped to [-1, 1]
+        and sent through the agent's action map, as :class:`~swimbench.rl.actions.PhysicalPolicy`
+        plays it. Each result is what :func:`swimbench.evaluation.run_episode` returns for the
+        agent (the same numbers; ``tests/test_rl_population.py``), without the ``record``
+        arrays."""
         rows = list(rows)
         actor = BatchedMlp([w[rows] for w in self.actor.w], [b[rows] for b in self.actor.b],
-                           kernels=self.kernels)
+                           kernels=self.kernels, activation=self.activation)
         action_map = BatchedActions([self.agents[i].env.action_map for i in rows], per_agent=1)
         env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
         obs = env.reset()
         total, distance, penalty = (np.zeros(len(rows)) for _ in range(3))
         for _ in range(env.max_steps):
-            mean = actor.forward(obs.astype(np.float32)[:, None, :])[-1][:, 0]
+            seen = self._normalize_obs(obs, rows)
+            mean = actor.forward(seen.astype(np.float32)[:, None, :])[-1][:, 0]
             env.step_async(np.asarray(action_map(obs, np.clip(mean, -1.0, 1.0)), dtype=float))
             obs, rewards, _, _ = env.step_wait()
             total += rewards
@@ -494,13 +582,17 @@ class PPOPopulation:
     # -- agents in and out --------------------------------------------------------------------
 
     def sync(self, i: int, full: bool = True) -> PPOAgent:
-        """Write agent i's weights (and, if ``full``, its Adam state, counters, last observation
-        and swimmers' state: what a checkpoint holds) into its ``PPOAgent``, and return it."""
+        """Write agent i's weights and observation statistics (what an evaluation needs) and, if
+        ``full``, its Adam state, counters, reward statistics, last observations and swimmers'
+        state (what a checkpoint holds) into its ``PPOAgent``, and return it."""
         agent = self.agents[i]
         model = agent.model
         model.policy.flat.data[:] = self.params[i]
         model.num_timesteps = int(self.num_timesteps[i])
-        if not full:
+        normalizer = agent.normalizer
+        if normalizer is not None:
+            normalizer.obs_rms = self.obs_rms.get(i)
+        if not full or self.last_obs is None:  # (not reset yet: nothing else has changed)
             return agent
         optimizer = model.policy.optimizer
         param = model.policy.flat.param
@@ -509,13 +601,18 @@ class PPOPopulation:
                 "step": torch.tensor(float(self.adam_steps[i])),
                 "exp_avg": torch.from_numpy(self.exp_avg[i].copy()),
                 "exp_avg_sq": torch.from_numpy(self.exp_avg_sq[i].copy())}
-        model._n_updates = int(self.adam_steps[i]) // (self.n_steps * N_ENVS // self.batch_size)
-        rows = slice(N_ENVS * i, N_ENVS * (i + 1))
+        per = self.per_agent
+        model._n_updates = int(self.adam_steps[i]) // (self.n_steps * per // self.batch_size)
+        rows = slice(per * i, per * (i + 1))
         model._last_obs = self.last_obs[rows].copy()
         model._last_episode_starts = self.last_starts[rows].copy()
         state = self.env.get_state()
         agent.env.venv.set_state({"state": state["state"][rows], "steps": state["steps"]})
-        agent.env.last_obs = model._last_obs
+        agent.env.last_obs = self.last_raw[rows].copy()
+        if normalizer is not None:
+            normalizer.ret_rms = self.ret_rms.get(i)
+            normalizer.returns = self.returns[rows].copy()
+            normalizer.old_obs = self.last_raw[rows].copy()
         return agent
 
     def rng_state(self, i: int):
@@ -525,16 +622,22 @@ class PPOPopulation:
     def keep(self, indices) -> None:
         """Continue with the agents ``indices`` only (in that order)."""
         indices = list(indices)
-        rows = np.array([N_ENVS * i + j for i in indices for j in range(N_ENVS)], dtype=int)
+        per = self.per_agent
+        rows = np.array([per * i + j for i in indices for j in range(per)], dtype=int)
         state = self.env.get_state()
         self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
         self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
         self.last_obs, self.last_starts = self.last_obs[rows], self.last_starts[rows]
-        for name in ("params", "grad", "_adam_buffer", "exp_avg", "exp_avg_sq", "adam_steps", "num_timesteps",
-                     "diverged"):
+        self.last_raw = self.last_raw[rows]
+        for name in ("params", "grad", "_adam_buffer", "exp_avg", "exp_avg_sq", "adam_steps",
+                     "num_timesteps", "diverged"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[indices]))
+        if self.normalize is not None:
+            self.obs_rms.select(indices)
+            self.ret_rms.select(indices)
+            self.returns = self.returns[rows]
         self.agents = [self.agents[i] for i in indices]
         self.generators = [self.generators[i] for i in indices]
         self.orders = [self.orders[i] for i in indices]
-        self.actions = BatchedActions([a.env.action_map for a in self.agents])
+        self.actions = BatchedActions([a.env.action_map for a in self.agents], per)
         self._views()

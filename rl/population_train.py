@@ -44,12 +44,21 @@ from swimbench.rl.bgps import load_baseline
 from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
 from swimbench.rl.population import PPOPopulation
 from swimbench.rl.runs import BASELINE, CHECKPOINT_DIR, CONFIG, LATEST, METRICS, run_state
-from swimbench.rl.train import _check_same_config, _Session, evaluation_points, rng_bytes
+from swimbench.rl.train import (RESIDUAL, _check_same_config, _Session, evaluation_points,
+                                rng_bytes)
 
 
-def _kind(method: str) -> str:
-    """Which population class trains ``method``: ``ppo`` (PPO and BGPS) or ``phase-ddpg``."""
-    return "phase-ddpg" if method == "phase-ddpg" else "ppo"
+#: the population each learner trains in: PPO and BGPS together, their tuned versions together
+#: (other settings), phase-DDPG apart (another population class); SAC and TD3 train alone
+KINDS = {"ppo": "ppo", "bgps": "ppo", "ppo-tuned": "ppo-tuned", "bgps-tuned": "ppo-tuned",
+         "phase-ddpg": "phase-ddpg"}
+#: swimmers per agent of a PPO population (the settings' n_envs)
+PPO_POPULATION_ENVS = {"ppo": 2, "ppo-tuned": 4}
+
+
+def _kind(method: str) -> str | None:
+    """Which population trains ``method`` (:data:`KINDS`); ``None``: it trains alone."""
+    return KINDS.get(method)
 
 
 def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
@@ -65,9 +74,12 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         raise ValueError("two trials of the population share a run folder")
     first = configs[0]
     for c, out in zip(configs, outs):
+        if _kind(c.method) is None:
+            raise ValueError(f"{c.method} trains alone, not in a population (one trial per "
+                             f"process)")
         if _kind(c.method) != _kind(first.method):
-            raise ValueError(f"a population trains PPO/BGPS or phase-DDPG, not both; got "
-                             f"{first.method} and {c.method}")
+            raise ValueError(f"a population trains PPO/BGPS, tuned PPO/BGPS or phase-DDPG, one "
+                             f"of them; got {first.method} and {c.method}")
         if (c.swimmer, c.task) != (first.swimmer, first.task):
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
@@ -75,9 +87,10 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         if "perturbation" in settings:
             raise ValueError(f"{c.run_name()}: a trial trained with perturbations trains alone "
                              f"(its swimmers draw from its own seed)")
-        if _kind(c.method) == "ppo" and settings["n_envs"] != 2:
-            raise ValueError(f"a population's PPO/BGPS agents step 2 swimmers each, not "
-                             f"n_envs = {settings['n_envs']}")
+        per_agent = PPO_POPULATION_ENVS.get(_kind(c.method))
+        if per_agent is not None and settings["n_envs"] != per_agent:
+            raise ValueError(f"a population's {c.method} agents step {per_agent} swimmers each, "
+                             f"not n_envs = {settings['n_envs']}")
         if settings["n_envs"] != first.resolved()["n_envs"]:
             raise ValueError(f"a population's agents step as many swimmers each; got n_envs = "
                              f"{first.resolved()['n_envs']} and {settings['n_envs']}")
@@ -94,8 +107,9 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     """Train (or continue, or read) trials on one swimmer and task together.
 
     :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, all of methods ``ppo`` and
-        ``bgps`` (any mix of seeds, action ranges, baselines, steps and schedules) or all
-        ``phase-ddpg`` (any seeds, steps and schedules), one swimmer and task.
+        ``bgps`` (any mix of seeds, action ranges, baselines, steps and schedules), or all
+        ``ppo-tuned`` and ``bgps-tuned`` (likewise), or all ``phase-ddpg`` (any seeds, steps and
+        schedules), one swimmer and task.
     :param out_dirs: one run folder per trial.
     :param resume: continue partial trials from their checkpoints (new trials start afresh).
     :param progress: show a progress bar (only on a terminal): steps of all trials, aggregate
@@ -117,7 +131,7 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
             continue
         if state == "new":
             out.mkdir(parents=True, exist_ok=True)
-            if config.method == "bgps":
+            if config.method in RESIDUAL:
                 load_baseline(config.baseline)[0].save(out / BASELINE)
             write_json(out / CONFIG, s)
             steps = 0

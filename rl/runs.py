@@ -6,13 +6,15 @@ A run folder (``swimbench learn --out``, default ``results/learn/{run_name}``) h
 file               written                          content
 =================  ===============================  ============================================
 ``config.json``    at the start                     the resolved :class:`LearnConfig` as a dict
-``baseline.json``  at the start (BGPS)              the baseline gait, so the folder stands alone
+``baseline.json``  at the start (BGPS, BGPS-tuned)  the baseline gait, so the folder stands alone
 ``curve.csv``      after every evaluation           steps, wall_time_s, return, distance_m,
                                                     penalty: one deterministic episode per row
 ``checkpoint/``    every ``checkpoint_every`` steps ``latest.json`` (the commit point: counters,
                                                     the curve so far) and the agent and RNG
                                                     files it names
-``policy.zip``     at the end (PPO, BGPS)           the SB3 model (``FastPPO.load``)
+``policy.zip``     at the end (PPO, BGPS, the tuned   the SB3 model (``FastPPO.load``; the tuned
+                   ones, SAC, TD3)                  ones hold their observation statistics;
+                                                    ``SAC.load``, ``TD3.load``)
 ``policy.pt``      at the end (phase-DDPG)          the actor (``PhaseDDPG.load_policy``)
 ``actions.json``   at the end                       the final policy's episode: ``actions``
                                                     (1000 x 2 applied joint velocities, rad/s)
@@ -33,6 +35,7 @@ from swimbench.gaits import FourierGait
 from swimbench.io import read_json
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.bgps import residual_actions
+from swimbench.rl.offpolicy import OffPolicyAgent
 from swimbench.rl.phase_ddpg import PhaseDDPG
 from swimbench.rl.ppo import PPOAgent
 
@@ -45,7 +48,9 @@ CHECKPOINT_DIR = "checkpoint"
 LATEST = "latest.json"
 CURVE_COLUMNS = ("steps", "wall_time_s", "return", "distance_m", "penalty")
 #: The final policy's file name per method.
-POLICY_FILE = {"ppo": "policy.zip", "bgps": "policy.zip", "phase-ddpg": "policy.pt"}
+POLICY_FILE = {"ppo": "policy.zip", "bgps": "policy.zip", "phase-ddpg": "policy.pt",
+               "ppo-tuned": "policy.zip", "bgps-tuned": "policy.zip", "sac": "policy.zip",
+               "td3": "policy.zip"}
 
 
 def run_state(run_dir) -> str:
@@ -60,14 +65,14 @@ def run_state(run_dir) -> str:
 
 
 def action_map(config: dict, run_dir):
-    """The map from the SB3 box action to rad/s that a PPO or BGPS run used (``None`` for
-    phase-DDPG, whose actor outputs the action itself). BGPS reads the run's own copy of its
-    baseline gait."""
-    if config["method"] == "ppo":
-        return UnitActions()
-    if config["method"] == "bgps":
+    """The map from the SB3 box action to rad/s that a run used (``None`` for phase-DDPG, whose
+    actor outputs the action itself): a = v_max u for PPO, PPO-tuned, SAC and TD3; the residual
+    for BGPS and BGPS-tuned, which read the run's own copy of their baseline gait."""
+    if config["method"] in ("bgps", "bgps-tuned"):
         return residual_actions(FourierGait.load(Path(run_dir) / BASELINE), config["action_range"])
-    return None
+    if config["method"] == "phase-ddpg":
+        return None
+    return UnitActions()
 
 
 def load_run_policy(run_dir):
@@ -90,6 +95,8 @@ def load_run_policy(run_dir):
         raise ValueError(f"{run_dir} is not a finished training run (no {policy_path.name})")
     if method == "phase-ddpg":
         policy = PhaseDDPG.load_policy(policy_path)
+    elif method in ("sac", "td3"):
+        policy = OffPolicyAgent.load_policy(policy_path, action_map(config, run_dir), method)
     else:
         policy = PPOAgent.load_policy(policy_path, action_map(config, run_dir))
     return policy, config["swimmer"], config["task"]

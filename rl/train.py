@@ -1,4 +1,5 @@
-"""The training loop behind ``swimbench learn``: PPO, BGPS or phase-DDPG on one swimmer and task.
+"""The training loop behind ``swimbench learn``: one learner (:data:`METHODS`) on one swimmer and
+task.
 
 Python API (the benchmark runner calls it from worker processes)::
 
@@ -12,8 +13,9 @@ environment is deterministic, so one episode is the exact score), append it to t
 checkpoint when due. At the end it saves the policy, the final policy's action sequence and the
 metrics (the folder layout is in :mod:`swimbench.rl.runs`).
 
-Steps are swimmer-steps. PPO learns in whole updates of 2048 steps and phase-DDPG in vector steps
-of ``n_envs`` swimmers, so every evaluation point (each multiple of ``eval_every``, and ``steps``)
+Steps are swimmer-steps. PPO learns in whole updates (2048 steps at the paper's settings, 4096 at
+the RL Zoo's), phase-DDPG, SAC and TD3 in vector steps of ``n_envs`` swimmers, so every evaluation
+point (each multiple of ``eval_every``, and ``steps``)
 is rounded up to a whole number of them; the curve's ``steps`` column is the exact count. A
 checkpoint holds the agent (networks, optimiser state, phase-DDPG's replay buffer, the swimmers'
 mid-episode state), the global Python, NumPy and torch RNG states and the curve so far; it is
@@ -46,13 +48,23 @@ from swimbench.perturbations import Perturbation
 from swimbench.protocol import DT, LEARN_STEPS, check_swimmer, check_task
 from swimbench.rl.agent import Agent
 from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
+from swimbench.rl.offpolicy import OffPolicyAgent
 from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
-from swimbench.rl.ppo import N_ENVS, PPOAgent
+from swimbench.rl.ppo import PAPER, ZOO, PPOAgent
 from swimbench.rl.runs import (ACTIONS, BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS,
                                LATEST, METRICS, POLICY_FILE, action_map, run_state)
 from swimbench.vec_env import SwimmerVecEnv
 
-METHODS = ("ppo", "bgps", "phase-ddpg")
+#: The learners: PPO and BGPS at the paper's settings, phase-DDPG, and the fair fight's library
+#: learners at the RL Baselines3 Zoo's Swimmer settings: PPO and BGPS on that PPO
+#: (:data:`swimbench.rl.ppo.ZOO`), SAC and TD3 (:mod:`swimbench.rl.offpolicy`).
+METHODS = ("ppo", "bgps", "phase-ddpg", "ppo-tuned", "bgps-tuned", "sac", "td3")
+#: the PPO learners and their settings
+PPO_SETTINGS = {"ppo": PAPER, "bgps": PAPER, "ppo-tuned": ZOO, "bgps-tuned": ZOO}
+#: the learners that add a bounded residual to a baseline gait (``action_range``, ``baseline``)
+RESIDUAL = ("bgps", "bgps-tuned")
+#: SB3's off-policy learners, one swimmer each
+OFF_POLICY = ("sac", "td3")
 DEFAULT_OUT_DIR = Path("results/learn")
 #: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
 #: ``fourier-{swimmer}-{task}-h3.json`` there.
@@ -67,12 +79,13 @@ LAST_EVALUATIONS = 10
 class LearnConfig:
     """One training run; the defaults are the paper's. Invalid values raise ``ValueError``.
 
-    BGPS-only fields (``action_range``, ``baseline``) are ignored by the other methods and
-    recorded as ``None``; ``None`` for the optional fields means the default shown.
+    BGPS-only fields (``action_range``, ``baseline``; BGPS and BGPS-tuned) are ignored by the
+    other methods and recorded as ``None``; ``None`` for the optional fields means the default
+    shown.
     """
 
     method: str
-    """``ppo``, ``bgps`` or ``phase-ddpg``"""
+    """one of :data:`METHODS`"""
     swimmer: str
     """``low`` or ``high`` Reynolds number"""
     task: str
@@ -91,7 +104,8 @@ class LearnConfig:
     """swimmer-steps between checkpoints (taken at evaluation points); default ``eval_every``"""
     n_envs: int | None = None
     """swimmers stepped together; default 2 for PPO/BGPS (must divide 2048; see
-    ``swimbench.rl.ppo.N_ENVS``) and ``PhaseDDPGArgs().n_envs`` for phase-DDPG"""
+    ``swimbench.rl.ppo.N_ENVS``), 4 for the tuned ones (must divide 4096), 1 for SAC and TD3
+    (the only value) and ``PhaseDDPGArgs().n_envs`` for phase-DDPG"""
     optimum_dir: str | None = None
     """folder searched for the Fourier optimum ``fourier-{swimmer}-{task}-h3.json``; default
     ``results/optimise``"""
@@ -115,10 +129,14 @@ class LearnConfig:
             require_int("checkpoint_every", self.checkpoint_every)
         if self.n_envs is not None:
             require_int("n_envs", self.n_envs)
-            if self.method != "phase-ddpg" and 2048 % self.n_envs:
-                raise ValueError(f"n_envs must divide 2048 (the steps per PPO update), "
-                                 f"got {self.n_envs}")
-        if self.method == "bgps":
+            ppo = PPO_SETTINGS.get(self.method)
+            if ppo is not None and ppo.steps_per_update % self.n_envs:
+                raise ValueError(f"n_envs must divide {ppo.steps_per_update} (the steps per "
+                                 f"{self.method} update), got {self.n_envs}")
+            if self.method in OFF_POLICY and self.n_envs != 1:
+                raise ValueError(f"{self.method} steps one swimmer (the RL Zoo's setting), not "
+                                 f"n_envs = {self.n_envs}")
+        if self.method in RESIDUAL:
             r = self.action_range
             if not is_finite_number(r) or r <= 0:
                 raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
@@ -128,13 +146,15 @@ class LearnConfig:
     def resolved(self) -> dict:
         """The configuration as recorded in ``config.json`` and ``metrics.json``: defaults filled
         in, BGPS-only fields ``None`` for the other methods."""
-        bgps = self.method == "bgps"
+        bgps = self.method in RESIDUAL
         if self.n_envs is not None:
             n_envs = int(self.n_envs)
         elif self.method == "phase-ddpg":
             n_envs = PhaseDDPGArgs().n_envs
+        elif self.method in OFF_POLICY:
+            n_envs = 1
         else:
-            n_envs = N_ENVS
+            n_envs = PPO_SETTINGS[self.method].n_envs
         return {
             "method": self.method, "swimmer": self.swimmer, "task": self.task,
             "steps": int(self.steps), "seed": int(self.seed),
@@ -153,7 +173,7 @@ class LearnConfig:
     def run_name(self) -> str:
         """``{method}-{swimmer}-{task}[-r{range}-{baseline name}]-s{seed}``."""
         name = f"{self.method}-{self.swimmer}-{self.task}"
-        if self.method == "bgps":
+        if self.method in RESIDUAL:
             name += f"-r{self.action_range:g}-{load_baseline(self.baseline)[1]}"
         if Perturbation.make(self.perturbation).active:
             name += "-dr"
@@ -196,7 +216,7 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
     torch.set_num_threads(1)
     if not resume:
         out.mkdir(parents=True, exist_ok=True)
-        if config.method == "bgps":
+        if config.method in RESIDUAL:
             load_baseline(config.baseline)[0].save(out / BASELINE)
         write_json(out / CONFIG, settings)
     return _Session(settings, out, progress).run(resume)
@@ -255,15 +275,25 @@ class _Session:
 
     def _new_agent(self) -> Agent:
         s = self.settings
-        if s["method"] == "phase-ddpg":
+        method = s["method"]
+        if method == "phase-ddpg":
             args = dataclasses.replace(PhaseDDPGArgs(), n_envs=s["n_envs"])
             return PhaseDDPG(self._env(), args, seed=s["seed"])
-        return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"])
+        if method in OFF_POLICY:
+            return OffPolicyAgent.create(self._env(), action_map(s, self.out), s["seed"], method)
+        return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"],
+                               PPO_SETTINGS[method])
 
     def _load_agent(self, path: Path) -> Agent:
-        if self.settings["method"] == "phase-ddpg":
+        s = self.settings
+        method = s["method"]
+        if method == "phase-ddpg":
             return PhaseDDPG.load_checkpoint(path, self._env())
-        return PPOAgent.load_checkpoint(path, self._env(), action_map(self.settings, self.out))
+        if method in OFF_POLICY:
+            return OffPolicyAgent.load_checkpoint(path, self._env(), action_map(s, self.out),
+                                                  method)
+        return PPOAgent.load_checkpoint(path, self._env(), action_map(s, self.out),
+                                        PPO_SETTINGS[method])
 
     # -- the loop ----------------------------------------------------------------------------
 

@@ -106,7 +106,13 @@ CASES = {
     "optimise: --out under a file": (["optimise", "--out", "afile/sub"], "afile"),
     "optimise: corrupt warm start": (["optimise", "--ceiling", "--warm-start", "corrupt.json"],
                                      "corrupt.json"),
-    "learn: unknown method": (["learn", "--method", "sac"], "sac"),
+    "learn: unknown method": (["learn", "--method", "ddpg"], "ddpg"),
+    "learn: tuned PPO with a width not dividing its update": (
+        ["learn", "--method", "ppo-tuned", "--n-envs", "3"], "must divide 4096"),
+    "learn: SAC with several swimmers": (["learn", "--method", "sac", "--n-envs", "2"],
+                                         "steps one swimmer"),
+    "learn: TD3 with a BGPS action range": (
+        ["learn", "--method", "td3", "--action-range", "0.2"], "--action-range"),
     "learn: steps without bound": (["learn", "--method", "ppo", "--steps", "1e30"], "--steps"),
     "learn: action range beyond 0.6": (["learn", "--method", "bgps", "--action-range", "10"],
                                        "--action-range"),

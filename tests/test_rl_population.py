@@ -1,6 +1,6 @@
-"""The PPO/BGPS population: each agent is its single-agent trainer, a population of one is
-today's path, run folders, resume, divergence of one agent, and ``swimbench learn`` with several
-values."""
+"""The PPO/BGPS population: each agent is its single-agent trainer (at the paper's settings and
+at the RL Zoo's, with per-agent VecNormalize), a population of one is today's path, run folders,
+resume, divergence of one agent, and ``swimbench learn`` with several values."""
 
 import csv
 import json
@@ -15,7 +15,7 @@ from swimbench.rl.bgps import residual_actions
 from swimbench.rl.population import BatchedActions, PPOPopulation
 from swimbench.rl.population_train import train_population
 from swimbench.rl.actions import UnitActions
-from swimbench.rl.ppo import PPOAgent
+from swimbench.rl.ppo import PAPER, ZOO, PPOAgent
 from swimbench.rl.runs import load_run_policy, run_state
 from swimbench.rl.train import LearnConfig, train
 from swimbench.evaluation import run_episode
@@ -33,10 +33,11 @@ def action_maps():
     return [UnitActions(), residual_actions(bfg(), 0.15), residual_actions(GAIT, 0.6)]
 
 
-def new_agent(seed, action_map, swimmer="low", task="distance"):
+def new_agent(seed, action_map, swimmer="low", task="distance", settings=PAPER):
     """A fresh single-agent trainer and the global RNG states it leaves, which are the
     population agent's streams."""
-    agent = PPOAgent.create(SwimmerVecEnv(2, swimmer, task), action_map, seed)
+    agent = PPOAgent.create(SwimmerVecEnv(settings.n_envs, swimmer, task), action_map, seed,
+                            settings)
     return agent, (torch.get_rng_state(), np.random.get_state())
 
 
@@ -51,33 +52,64 @@ def one_thread():
     torch.set_num_threads(1)
 
 
-@pytest.mark.parametrize("swimmer, task", [("low", "distance"), ("high", "energy")])
-def test_agents_equal_their_single_agent_trainers(swimmer, task):
-    """Three agents (PPO and two BGPS, seeds 3, 4, 5) for three updates (the second crosses the
-    1000-step time limit: truncation bootstrap) equal three separate FastPPO runs."""
-    maps, seeds, updates = action_maps(), [3, 4, 5], 3
-    made = [new_agent(s, m, swimmer, task) for s, m in zip(seeds, maps)]
+def assert_same_statistics(population, i, normalizer):
+    """Agent i's VecNormalize statistics in the population equal the single trainer's, to the
+    bit (the same float64 operations in the same order)."""
+    for rms, theirs in ((population.obs_rms, normalizer.obs_rms),
+                        (population.ret_rms, normalizer.ret_rms)):
+        mine = rms.get(i)
+        for name in ("mean", "var", "count"):
+            np.testing.assert_array_equal(getattr(mine, name), getattr(theirs, name), name)
+    per = population.per_agent
+    np.testing.assert_array_equal(population.returns[per * i:per * (i + 1)], normalizer.returns)
+
+
+@pytest.mark.parametrize("swimmer, task, settings, updates", [
+    ("low", "distance", PAPER, 3), ("high", "energy", PAPER, 3), ("low", "distance", ZOO, 2)],
+    ids=["paper-low", "paper-high", "zoo-low"])
+def test_agents_equal_their_single_agent_trainers(swimmer, task, settings, updates):
+    """Three agents (PPO and two BGPS, seeds 3, 4, 5) for a few updates (crossing the 1000-step
+    time limit: truncation bootstrap) equal three separate FastPPO runs: at the paper's settings,
+    and at the Zoo's (4 swimmers each, tanh networks, each agent's own VecNormalize, whose
+    statistics must agree to the bit)."""
+    maps, seeds = action_maps(), [3, 4, 5]
+    made = [new_agent(s, m, swimmer, task, settings) for s, m in zip(seeds, maps)]
     population = PPOPopulation([a for a, _ in made], [r for _, r in made])
+    assert population.per_agent == settings.n_envs
+    assert population.step_granularity == settings.steps_per_update
     for _ in range(updates):
         population.learn_update()
     assert not population.diverged.any()
+    minibatches = 10 * settings.steps_per_update // settings.sb3["batch_size"]
     for i, (seed, action_map) in enumerate(zip(seeds, maps)):
-        reference, _ = new_agent(seed, action_map, swimmer, task)
-        reference.learn(updates * 2048)
+        reference, _ = new_agent(seed, action_map, swimmer, task, settings)
+        reference.learn(updates * settings.steps_per_update)
         model = reference.model
         np.testing.assert_allclose(population.params[i], model.policy.flat.data,
                                    rtol=1e-6, atol=1e-7)
+        if settings.normalize is not None:
+            assert_same_statistics(population, i, reference.normalizer)
+            np.testing.assert_array_equal(population.last_raw[4 * i:4 * i + 4],
+                                          reference.normalizer.old_obs)
         state = model.policy.optimizer.state[model.policy.flat.param]
-        assert population.adam_steps[i] == float(state["step"]) == updates * 320
+        assert population.adam_steps[i] == float(state["step"]) == updates * minibatches
         np.testing.assert_allclose(population.exp_avg[i], state["exp_avg"].numpy(),
                                    rtol=1e-5, atol=1e-9)
         np.testing.assert_allclose(population.exp_avg_sq[i], state["exp_avg_sq"].numpy(),
                                    rtol=1e-5, atol=1e-12)
-        np.testing.assert_allclose(population.last_obs[2 * i:2 * i + 2], model._last_obs,
+        per = settings.n_envs
+        np.testing.assert_allclose(population.last_obs[per * i:per * (i + 1)], model._last_obs,
                                    rtol=1e-6, atol=1e-9)
-        assert population.num_timesteps[i] == model.num_timesteps == updates * 2048
-        synced = population.sync(i).model
-        assert synced._n_updates == model._n_updates
+        assert population.num_timesteps[i] == model.num_timesteps == \
+            updates * settings.steps_per_update
+        synced = population.sync(i)
+        assert synced.model._n_updates == model._n_updates
+        if settings.normalize is not None:  # what sync wrote is what a checkpoint saves
+            for rms in ("obs_rms", "ret_rms"):
+                for name in ("mean", "var", "count"):
+                    np.testing.assert_array_equal(
+                        getattr(getattr(synced.normalizer, rms), name),
+                        getattr(getattr(reference.normalizer, rms), name))
 
 
 def test_numpy_path_equals_the_c_passes():
@@ -94,9 +126,12 @@ def test_numpy_path_equals_the_c_passes():
     np.testing.assert_allclose(runs[0].exp_avg_sq, runs[1].exp_avg_sq, rtol=1e-5, atol=1e-12)
 
 
-@pytest.mark.parametrize("swimmer, task", [("low", "distance"), ("high", "energy")])
-def test_batched_evaluation_is_run_episode(swimmer, task):
-    made = [new_agent(s, m, swimmer, task) for s, m in zip([0, 1, 2], action_maps())]
+@pytest.mark.parametrize("swimmer, task, settings", [
+    ("low", "distance", PAPER), ("high", "energy", PAPER), ("high", "distance", ZOO)],
+    ids=["paper-low", "paper-high", "zoo-high"])
+def test_batched_evaluation_is_run_episode(swimmer, task, settings):
+    """(At the Zoo's settings each agent normalises its observations with its own statistics.)"""
+    made = [new_agent(s, m, swimmer, task, settings) for s, m in zip([0, 1, 2], action_maps())]
     population = PPOPopulation([a for a, _ in made], [r for _, r in made])
     population.learn_update()
     results = population.evaluate([2, 0])
@@ -105,32 +140,41 @@ def test_batched_evaluation_is_run_episode(swimmer, task):
         assert result == expected  # the same numbers, exactly
 
 
-def test_population_rejects_mixed_problems():
+def test_population_rejects_mixed_problems_and_settings():
     made = [new_agent(0, UnitActions(), "low"), new_agent(1, UnitActions(), "high")]
+    with pytest.raises(ValueError, match="same settings, swimmer, task"):
+        PPOPopulation([a for a, _ in made], [r for _, r in made])
+    made = [new_agent(0, UnitActions()), new_agent(1, UnitActions(), settings=ZOO)]
     with pytest.raises(ValueError, match="same settings, swimmer, task"):
         PPOPopulation([a for a, _ in made], [r for _, r in made])
 
 
-def test_agents_resume_from_single_agent_checkpoints(tmp_path):
-    """A population built from checkpoints of single-agent runs continues each of them."""
-    made = [new_agent(s, m) for s, m in zip([0, 1], action_maps())]
+@pytest.mark.parametrize("settings", [PAPER, ZOO], ids=["paper", "zoo"])
+def test_agents_resume_from_single_agent_checkpoints(tmp_path, settings):
+    """A population built from checkpoints of single-agent runs continues each of them (with
+    their normalisation statistics, at the Zoo's settings)."""
+    made = [new_agent(s, m, settings=settings) for s, m in zip([0, 1], action_maps())]
+    update = settings.steps_per_update
     agents, rngs = [], []
     for i, (agent, _) in enumerate(made):
-        agent.learn(2048)
+        agent.learn(update)
         agent.save_checkpoint(tmp_path / f"{i}.ckpt")
         rngs.append((torch.get_rng_state(), np.random.get_state()))
-        loaded = PPOAgent.load_checkpoint(tmp_path / f"{i}.ckpt", SwimmerVecEnv(2, "low"),
-                                          agent.env.action_map)
+        loaded = PPOAgent.load_checkpoint(tmp_path / f"{i}.ckpt",
+                                          SwimmerVecEnv(settings.n_envs, "low"),
+                                          agent.env.action_map, settings)
         agents.append(loaded)
         torch.set_rng_state(rngs[-1][0])
         np.random.set_state(rngs[-1][1])
-        agent.learn(2 * 2048)  # the reference continues from the same state
+        agent.learn(2 * update)  # the reference continues from the same state
     population = PPOPopulation(agents, rngs)
     population.learn_update()
     population.learn_update()
     for i, (agent, _) in enumerate(made):
         np.testing.assert_allclose(population.params[i], agent.model.policy.flat.data,
                                    rtol=1e-6, atol=1e-7)
+        if settings.normalize is not None:
+            assert_same_statistics(population, i, agent.normalizer)
 
 
 def test_batched_actions_equal_each_agents_map():
@@ -160,6 +204,7 @@ def test_transposed_copy_is_the_same_product():
 
 
 SHORT = dict(swimmer="low", task="distance", steps=8192, eval_every=2048)
+TUNED_SHORT = dict(swimmer="low", task="distance", steps=8192, eval_every=4096)
 
 
 @pytest.fixture
@@ -185,6 +230,32 @@ def test_population_of_one_is_todays_path(tmp_path, no_optimum):
     assert run_episode(policy, swimmer, task)["return"] == metrics["final_return"]
     assert main(["evaluate", str(pop)]) == 0
     assert train_population([config], [pop], progress=False) == [metrics]  # finished: read
+
+
+def test_tuned_population_is_each_trial_alone(tmp_path, no_optimum):
+    """PPO-tuned and BGPS-tuned trained as one population give the run folders of the trials
+    alone: the same curves, final returns and saved policies, which replay (through the
+    observation statistics in policy.zip) to the final return."""
+    configs = [LearnConfig("ppo-tuned", seed=0, optimum_dir=no_optimum, **TUNED_SHORT),
+               LearnConfig("bgps-tuned", seed=1, action_range=0.3, optimum_dir=no_optimum,
+                           **TUNED_SHORT)]
+    together = train_population(configs, [tmp_path / "pop" / c.run_name() for c in configs],
+                                progress=False)
+    for config, metrics in zip(configs, together):
+        alone = train(config, tmp_path / "alone" / config.run_name(), progress=False)
+        pop = tmp_path / "pop" / config.run_name()
+        assert read_curve(pop) == read_curve(tmp_path / "alone" / config.run_name())
+        assert metrics["final_return"] == alone["final_return"]
+        assert metrics["population_size"] == 2 and metrics["steps"] == 8192
+        assert metrics["hyperparameters"] == alone["hyperparameters"]
+        assert metrics["hyperparameters"]["normalize"]["norm_reward"] is True
+        policy, swimmer, task = load_run_policy(pop)
+        assert run_episode(policy, swimmer, task)["return"] == metrics["final_return"]
+    assert [r[0] for r in read_curve(tmp_path / "pop" / configs[0].run_name())] == \
+        ["0", "4096", "8192"]
+    with pytest.raises(ValueError, match="one of them"):
+        train_population([configs[0], LearnConfig("ppo", **SHORT)],
+                         [tmp_path / "x", tmp_path / "y"], progress=False)
 
 
 def test_interrupted_population_resumes(tmp_path, no_optimum, monkeypatch):

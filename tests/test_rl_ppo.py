@@ -1,5 +1,6 @@
 """PPO and BGPS pieces: FastPPO's hand-written update against SB3's own, the NumPy views of the
-networks against SB3's torch code, and the action maps (PPO's scaling, BGPS's residual)."""
+networks against SB3's torch code, and the action maps (PPO's scaling, BGPS's residual); at the
+paper's settings and at the RL Zoo's tuned ones (tanh networks, SB3's VecNormalize)."""
 
 import copy
 import io
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
 from swimbench.protocol import DT, V_MAX
@@ -16,18 +18,21 @@ from swimbench.gaits import FourierGait
 from swimbench.rl.bgps import ACTION_RANGES, ResidualActions, TabulatedGait, residual_actions
 from swimbench.rl.actions import PhysicalActions, PhysicalPolicy, UnitActions
 from swimbench.rl.fast_ppo import FastPPO, adam_step, ppo_gradient
-from swimbench.rl.ppo import PAPER_SETTINGS, POLICY_KWARGS, make_ppo, model_bytes
+from swimbench.rl.ppo import (PAPER, ZOO, ZOO_NORMALIZE, ZOO_POLICY_KWARGS, ZOO_SETTINGS,
+                              PPOAgent, make_ppo, model_bytes)
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from swimbench.vec_env import SwimmerVecEnv
 
 N_ENVS = 16
 
 
-def collected_model(**overrides) -> FastPPO:
-    """A fresh FastPPO (seed 0) with one rollout of 2048 steps in its buffer and no update yet."""
+def collected_model(settings=PAPER, n_envs: int = N_ENVS, **overrides) -> FastPPO:
+    """A fresh FastPPO (seed 0) with one rollout (one update's steps) in its buffer and no update
+    yet."""
     torch.set_num_threads(1)
-    model = make_ppo(SwimmerVecEnv(N_ENVS, "low", "distance"), UnitActions(), seed=0, **overrides)
-    _, callback = model._setup_learn(2048)
+    model = make_ppo(SwimmerVecEnv(n_envs, "low", "distance"), UnitActions(), seed=0,
+                     settings=settings, **overrides)
+    _, callback = model._setup_learn(settings.steps_per_update)
     model.collect_rollouts(model.env, callback, model.rollout_buffer, model.n_steps)
     return model
 
@@ -37,23 +42,39 @@ def model() -> FastPPO:
     return collected_model()
 
 
+@pytest.fixture(scope="module")
+def tuned() -> FastPPO:
+    """The Zoo's settings: 4 swimmers x 1024 steps, tanh networks, behind SB3's VecNormalize."""
+    return collected_model(ZOO, 4)
+
+
+def stock_ppo(settings, n_envs: int, **overrides) -> PPO:
+    """Stock SB3 PPO at ``settings``, on SB3's VecNormalize for the Zoo's."""
+    env = PhysicalActions(SwimmerVecEnv(n_envs, "low", "distance"), UnitActions())
+    if settings.normalize is not None:
+        env = VecNormalize(env, **settings.normalize)
+    return PPO("MlpPolicy", env, n_steps=settings.steps_per_update // n_envs, seed=0,
+               device="cpu", policy_kwargs=settings.policy_kwargs,
+               **{**settings.sb3, **overrides})
+
+
 def bfg_like_observations(n: int = 200) -> np.ndarray:
     t = np.linspace(0.0, 40.0, n)
     return np.stack([0.6 * np.cos(t), 0.6 * np.cos(t + 1), 0.3 * np.sin(t), t], axis=1)
 
 
+@pytest.mark.parametrize("settings, n_envs", [(PAPER, N_ENVS), (ZOO, 4)], ids=["paper", "zoo"])
 @pytest.mark.parametrize("epochs, clip", [(2, 0.2), (10, 50.0)])
-def test_update_matches_sb3(epochs, clip):
+def test_update_matches_sb3(settings, n_envs, epochs, clip):
     """FastPPO.train and stock SB3 PPO.train (autograd, torch's Adam) on the same weights, buffer
-    and minibatch order land on the same parameters. Over the paper's 10 epochs a ratio within
-    one float32 rounding of the clip boundary makes the two take different branches for that
-    sample, after which they drift apart; so the 10-epoch comparison turns clipping off and the
-    2-epoch one (and test_gradient_matches_autograd) keeps it."""
-    fast = collected_model(n_epochs=epochs, clip_range=clip)
-    reference = PPO("MlpPolicy", PhysicalActions(SwimmerVecEnv(N_ENVS, "low", "distance"),
-                                                 UnitActions()),
-                    n_steps=2048 // N_ENVS, seed=0, device="cpu", policy_kwargs=POLICY_KWARGS,
-                    **{**PAPER_SETTINGS, "n_epochs": epochs, "clip_range": clip})
+    and minibatch order land on the same parameters, at the paper's settings and at the Zoo's
+    (minibatches of 256, Adam 6e-4, tanh networks; the buffer holds VecNormalize's normalised
+    observations and rewards). Over 10 epochs a ratio within one float32 rounding of the clip
+    boundary makes the two take different branches for that sample, after which they drift
+    apart; so the 10-epoch comparison turns clipping off and the 2-epoch one (and
+    test_gradient_matches_autograd) keeps it."""
+    fast = collected_model(settings, n_envs, n_epochs=epochs, clip_range=clip)
+    reference = stock_ppo(settings, n_envs, n_epochs=epochs, clip_range=clip)
     reference.policy.load_state_dict(fast.policy.state_dict())
     reference.rollout_buffer = copy.deepcopy(fast.rollout_buffer)
     reference.set_logger(fast.logger)
@@ -69,10 +90,12 @@ def test_update_matches_sb3(epochs, clip):
     assert gap <= 1e-5 * change
 
 
-def test_gradient_matches_autograd(model):
+@pytest.mark.parametrize("which", ["model", "tuned"])
+def test_gradient_matches_autograd(which, request):
     """ppo_gradient equals autograd's gradient of SB3's loss (via evaluate_actions) on a
     minibatch whose ratios straddle the clip range, with both advantage signs and an entropy
-    term."""
+    term; for ReLU (paper) and tanh (Zoo) networks."""
+    model = request.getfixturevalue(which)
     policy = model.policy
     buffer = model.rollout_buffer
     rng = np.random.default_rng(1)
@@ -128,19 +151,22 @@ def test_adam_step_matches_torch():
     torch.optim.Adam([ours], lr=3e-4, eps=1e-5).load_state_dict(opt_ours.state_dict())
 
 
-def test_rollout_matches_sb3_loop():
+@pytest.mark.parametrize("settings", [PAPER, ZOO], ids=["paper", "zoo"])
+def test_rollout_matches_sb3_loop(settings):
     """FastPPO.collect_rollouts fills the buffer as SB3's own loop does (driving the same policy),
-    across an episode end (steps 1000 of 1024), where truncation is bootstrapped."""
-    ours = make_ppo(SwimmerVecEnv(2, "low", "distance"), UnitActions(), seed=0)
-    theirs = make_ppo(SwimmerVecEnv(2, "low", "distance"), UnitActions(), seed=0)
+    across an episode end (steps 1000 of 1024), where truncation is bootstrapped; at the Zoo's
+    settings through SB3's VecNormalize, whose statistics end equal too."""
+    n = settings.n_envs
+    ours, theirs = (make_ppo(SwimmerVecEnv(n, "low", "distance"), UnitActions(), seed=0,
+                             settings=settings) for _ in range(2))
     for model in (ours, theirs):
-        model._setup_learn(2048)
+        model._setup_learn(settings.steps_per_update)
     torch.manual_seed(3)
     assert ours.collect_rollouts(ours.env, ours._init_callback(None), ours.rollout_buffer, 1024)
     torch.manual_seed(3)
     assert OnPolicyAlgorithm.collect_rollouts(theirs, theirs.env, theirs._init_callback(None),
                                               theirs.rollout_buffer, 1024)
-    assert ours.num_timesteps == theirs.num_timesteps == 2048
+    assert ours.num_timesteps == theirs.num_timesteps == settings.steps_per_update
     a, b = ours.rollout_buffer, theirs.rollout_buffer
     assert b.episode_starts[1000].all() and not b.episode_starts[999].any()
     for name in ("observations", "actions", "rewards", "values", "log_probs", "returns",
@@ -149,10 +175,20 @@ def test_rollout_matches_sb3_loop():
                                    err_msg=name)
     np.testing.assert_array_equal(a.episode_starts, b.episode_starts)
     np.testing.assert_allclose(ours._last_obs, theirs._last_obs, rtol=1e-6)
+    if settings.normalize is not None:  # the same raw data went through both VecNormalizes
+        mine, sb3 = ours.get_vec_normalize_env(), theirs.get_vec_normalize_env()
+        assert isinstance(sb3, VecNormalize) and sb3.gamma == 0.9999
+        for rms in ("obs_rms", "ret_rms"):
+            np.testing.assert_allclose(getattr(mine, rms).mean, getattr(sb3, rms).mean, rtol=1e-6)
+            np.testing.assert_allclose(getattr(mine, rms).var, getattr(sb3, rms).var, rtol=1e-6)
 
 
-def test_rollout_step_matches_sb3(model):
-    """FastPolicy.forward's mean, value and log-probability agree with SB3's torch code."""
+@pytest.mark.parametrize("which", ["model", "tuned"])
+def test_rollout_step_matches_sb3(which, request):
+    """FastPolicy.forward's mean, value and log-probability agree with SB3's torch code (ReLU
+    and tanh networks)."""
+    model = request.getfixturevalue(which)
+    assert model.policy.activation_fn is (nn.ReLU if which == "model" else nn.Tanh)
     policy = model.policy
     obs = torch.from_numpy(bfg_like_observations())
     actions, values, log_prob = policy(obs)
@@ -174,6 +210,56 @@ def test_physical_policy_matches_sb3_predict(model):
     np.testing.assert_allclose(policy(obs[3]), V_MAX * expected[3], rtol=1e-5, atol=1e-7)
     with pytest.raises(ValueError):
         policy.predict(obs, deterministic=False)
+
+
+def test_tuned_policy_sees_normalised_observations(tuned, tmp_path):
+    """PPO-tuned's agent plays mean(normalise(obs)) through its action map, as SB3's predict on
+    VecNormalize's normalised observation gives it; its policy file carries the statistics, so
+    the replayed policy acts the same on raw observations; the checkpoint restores them."""
+    agent = PPOAgent(tuned, ZOO)
+    normalizer = agent.normalizer
+    assert normalizer.obs_rms.count > 4096  # trained statistics, not the initial ones
+    obs = bfg_like_observations()
+    expected, _ = tuned.predict(normalizer.normalize_obs(obs), deterministic=True)
+    np.testing.assert_allclose(agent.policy.unit_action(obs), expected, rtol=1e-5, atol=1e-7)
+    raw_policy = PhysicalPolicy(tuned.policy, UnitActions())
+    assert np.abs(raw_policy.unit_action(obs) - expected).max() > 1e-3  # normalising matters
+    agent.save_policy(tmp_path / "policy.zip")
+    assert not hasattr(tuned, "obs_normalization")  # only in the file
+    replay = PPOAgent.load_policy(tmp_path / "policy.zip", UnitActions())
+    np.testing.assert_array_equal(replay(obs), agent.policy(obs))
+    np.testing.assert_array_equal(replay(obs[7]), agent.policy(obs[7]))
+    agent.save_checkpoint(tmp_path / "agent.ckpt")
+    loaded = PPOAgent.load_checkpoint(tmp_path / "agent.ckpt", SwimmerVecEnv(4, "low"),
+                                      UnitActions(), ZOO)
+    for name in ("mean", "var", "count"):
+        np.testing.assert_array_equal(getattr(loaded.normalizer.obs_rms, name),
+                                      getattr(normalizer.obs_rms, name))
+        np.testing.assert_array_equal(getattr(loaded.normalizer.ret_rms, name),
+                                      getattr(normalizer.ret_rms, name))
+    np.testing.assert_array_equal(loaded.normalizer.returns, normalizer.returns)
+    np.testing.assert_array_equal(loaded.env.last_obs, normalizer.old_obs)
+    np.testing.assert_array_equal(loaded.policy(obs), agent.policy(obs))
+    assert agent.hyperparameters()["normalize"]["gamma"] == ZOO_NORMALIZE["gamma"] == 0.9999
+    assert agent.step_granularity == 4096
+
+
+def test_zoo_settings_are_the_zoos():
+    """DLR-RM/rl-baselines3-zoo hyperparams/ppo.yml, Swimmer-v4: normalize true, gamma 0.9999,
+    4 envs x 1024 steps, batch 256, learning rate 6e-4, GAE lambda 0.98; SB3's defaults and
+    default MlpPolicy (64-64 tanh) otherwise; VecNormalize's gamma is the algorithm's."""
+    assert (ZOO.n_envs, ZOO.steps_per_update // ZOO.n_envs) == (4, 1024)
+    assert {k: ZOO_SETTINGS[k] for k in ("gamma", "batch_size", "learning_rate",
+                                         "gae_lambda")} == dict(
+        gamma=0.9999, batch_size=256, learning_rate=6e-4, gae_lambda=0.98)
+    defaults = PPO("MlpPolicy", PhysicalActions(SwimmerVecEnv(4), UnitActions()), device="cpu")
+    for key in ("n_epochs", "ent_coef", "vf_coef", "max_grad_norm", "normalize_advantage"):
+        assert ZOO_SETTINGS[key] == getattr(defaults, key), key
+    assert ZOO_SETTINGS["clip_range"] == defaults.clip_range(1.0)
+    assert defaults.policy.activation_fn is ZOO_POLICY_KWARGS["activation_fn"]
+    assert defaults.policy.net_arch == ZOO_POLICY_KWARGS["net_arch"]
+    assert ZOO_NORMALIZE == dict(norm_obs=True, norm_reward=True, clip_obs=10.0,
+                                 clip_reward=10.0, gamma=ZOO_SETTINGS["gamma"], epsilon=1e-8)
 
 
 def test_initial_policy_is_near_zero(model):

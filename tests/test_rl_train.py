@@ -225,14 +225,17 @@ def one_line_error(capsys, argv) -> str:
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--method", "sac"], "unknown method 'sac'"),
+    (["--method", "ddpg"], "unknown method 'ddpg'"),
     (["--method", "bgps", "--action-range", "0"], "must be a positive number, at most 0.6"),
     (["--method", "bgps", "--action-range", "-0.15"], "must be a positive number, at most 0.6"),
     (["--method", "ppo", "--steps", "1000"], "below one evaluation interval"),
     (["--method", "ppo", "--steps", "4096", "--eval-every", "5000"], "below one evaluation"),
     (["--method", "bgps", "--baseline", "no-such-gait.json"], "gait file not found"),
-    (["--method", "ppo", "--action-range", "0.1"], "applies to --method bgps only"),
+    (["--method", "ppo", "--action-range", "0.1"], "applies to --method bgps or bgps-tuned only"),
+    (["--method", "sac", "--baseline", "bfg"], "applies to --method bgps or bgps-tuned only"),
     (["--method", "ppo", "--n-envs", "3"], "must divide 2048"),
+    (["--method", "ppo-tuned", "--n-envs", "3"], "must divide 4096"),
+    (["--method", "td3", "--n-envs", "2"], "steps one swimmer"),
 ])
 def test_bad_input(capsys, tmp_path, argv, message):
     assert message in one_line_error(capsys, ["learn", *argv, "--out", str(tmp_path / "run")])

@@ -36,7 +36,10 @@ Schema (``configs/paper.toml`` is the paper's grid)::
 
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
-and ``bgps-optimal`` (residual on the Optimal-N gait).
+and ``bgps-optimal`` (residual on the Optimal-N gait); and the fair fight's library learners at the
+RL Baselines3 Zoo's Swimmer settings (:mod:`swimbench.rl.train`): ``ppo-tuned``, ``bgps-tuned``
+(residual on BFG on that PPO, one trial per action range), ``sac`` and ``td3``
+(``configs/fairfight.toml`` adds them to the paper's grid, in the same results directory).
 """
 
 from __future__ import annotations
@@ -49,9 +52,11 @@ from swimbench.checks import is_finite_number, is_int
 from swimbench.gaits import MAX_HARMONICS
 from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
 
-METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
+METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned",
+           "bgps-tuned", "sac", "td3")
 #: methods that learn (one trial per seed, and per action range for BGPS)
-LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
+LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned", "bgps-tuned", "sac",
+           "td3")
 
 
 class ConfigError(ValueError):

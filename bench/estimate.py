@@ -21,6 +21,7 @@ from swimbench.bench.backends import default_workers
 from swimbench.bench.plan import Job, shares_population
 from swimbench.bench.schedule import run_simple
 from swimbench.io import read_json, write_json
+from swimbench.rl.offpolicy import ZOO as OFF_POLICY_SETTINGS
 from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 
 #: Used only until this results directory has finished optimisations to time; the printed
@@ -51,10 +52,12 @@ class Estimate:
 
 
 def _learner_kind(job: Job, population_size: int = 1) -> str:
-    """The speed class of a learn job: ``ppo``, ``bgps`` or ``phase-ddpg``, with ``-population``
-    for a job that trains in a population (its speed is its share of the population's)."""
+    """The speed class of a learn job: ``bgps`` for BGPS on either baseline, else its method
+    (``ppo``, ``phase-ddpg``, ``ppo-tuned``, ``bgps-tuned``, ``sac``, ``td3``), with
+    ``-population`` for a job that trains in a population (its speed is its share of the
+    population's)."""
     method = job.params["method"]
-    kind = "bgps" if method.startswith("bgps") else method
+    kind = "bgps" if method == "bgps-optimal" else method
     together = population_size > 1 and shares_population(job) is not None
     return f"{kind}-population" if together else kind
 
@@ -97,11 +100,13 @@ def _finished_speeds(jobs: list[Job], out: Path) -> dict[str, LearnSpeed]:
 
 
 def _warm_up(kind: str) -> int:
-    """Steps before a learner's speed is representative: phase-DDPG acts at random (no gradient
-    steps) for its first ``learning_starts`` steps."""
-    if not kind.startswith("phase-ddpg"):
-        return 0
-    return PhaseDDPGArgs().learning_starts
+    """Steps before a learner's speed is representative: phase-DDPG, SAC and TD3 act at random
+    (no gradient steps) for their first ``learning_starts`` steps."""
+    if kind.startswith("phase-ddpg"):
+        return PhaseDDPGArgs().learning_starts
+    if kind in OFF_POLICY_SETTINGS:
+        return OFF_POLICY_SETTINGS[kind]["learning_starts"]
+    return 0
 
 
 def _is_short(kind: str, job: Job) -> bool:

@@ -74,9 +74,10 @@ def init_worker(parent_pid: int, out: str | None = None, counter=None) -> None:
 
 
 def learn_config(job: Job, out):
-    """The learner's config for a learn job; BGPS-optimal's baseline is the Optimal-N file."""
+    """The learner's config for a learn job; BGPS-optimal is BGPS whose baseline is the Optimal-N
+    file; every other method is the learner of its name."""
     p = job.params
-    method = "bgps" if p["method"].startswith("bgps") else p["method"]
+    method = "bgps" if p["method"] == "bgps-optimal" else p["method"]
     baseline = "bfg"
     if p["method"] == "bgps-optimal":
         baseline = str(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
@@ -182,7 +183,8 @@ def _ceiling_check(job: Job, out: Path) -> dict:
             record = read_json(actions)
             if best is None or record["return"] > best["return"]:
                 best, best_dir = record, run
-    check = {"swimmer": job.swimmer, "task": job.task, "ceiling_return": ceiling["return"],
+    check = {"swimmer": job.swimmer, "task": job.task, "methods": job.params["methods"],
+             "ceiling_return": ceiling["return"],
              "best_policy": None if best_dir is None else str(best_dir.relative_to(out)),
              "best_policy_return": None if best is None else best["return"], "refined": False}
     if best is not None and best["return"] > ceiling["return"]:

@@ -13,8 +13,9 @@ Layout (every file is written atomically, so a file that exists is complete)::
                                                   metrics.json is present
 
 A method id is ``bfg``, ``optimal``, ``ppo``, ``phase-ddpg``, ``bgps:R`` (BGPS on BFG with action
-range R) or ``bgps-optimal:R`` (BGPS on the Optimal-N gait). Its folder name replaces ``:`` by
-``-r``: ``bgps-r0.15``. This module and :mod:`swimbench.bench.config` are the results format: the
+range R), ``bgps-optimal:R`` (BGPS on the Optimal-N gait), ``ppo-tuned``, ``bgps-tuned:R`` (BGPS on
+BFG on the tuned PPO), ``sac`` or ``td3``. Its folder name replaces ``:`` by ``-r``:
+``bgps-r0.15``. This module and :mod:`swimbench.bench.config` are the results format: the
 runner writes by them and :mod:`swimbench.reports` reads by them, and they import nothing but the
 core.
 """
@@ -27,6 +28,8 @@ from pathlib import Path
 from swimbench.bench.config import BenchConfig
 
 BENCH_FILE = "bench.json"
+#: methods with one column per action range
+RANGED = ("bgps", "bgps-optimal", "bgps-tuned")
 CALIBRATION_FILE = "calibration.json"
 #: held exclusively by a running ``swimbench bench`` for its whole session
 LOCK_FILE = ".bench.lock"
@@ -52,19 +55,22 @@ def method_ids(config: BenchConfig) -> list[str]:
     """The table's columns in the paper's order, then this project's extension."""
     ids = []
     for method in config.methods:
-        if method in ("bgps", "bgps-optimal"):
+        if method in RANGED:
             ids += [f"{method}:{r:g}" for r in config.learn.action_ranges]
         else:
             ids.append(method)
-    order = {"bfg": 0, "optimal": 1, "ppo": 2, "phase-ddpg": 3, "bgps": 4, "bgps-optimal": 5}
+    order = {"bfg": 0, "optimal": 1, "ppo": 2, "phase-ddpg": 3, "bgps": 4, "bgps-optimal": 5,
+             "ppo-tuned": 6, "bgps-tuned": 7, "sac": 8, "td3": 9}
     return sorted(ids, key=lambda m: order[m.split(":")[0]])  # stable: keeps the ranges' order
 
 
 def method_label(method_id: str, harmonics: int) -> str:
-    """``BFG``, ``Optimal-3``, ``PPO``, ``phase-DDPG``, ``BGPS (0.15)``, ``BGPS-opt (0.15)``."""
+    """``BFG``, ``Optimal-3``, ``PPO``, ``phase-DDPG``, ``BGPS (0.15)``, ``BGPS-opt (0.15)``,
+    ``PPO-tuned``, ``BGPS-tuned (0.15)``, ``SAC``, ``TD3``."""
     base, _, r = method_id.partition(":")
     names = {"bfg": "BFG", "optimal": f"Optimal-{harmonics}", "ppo": "PPO",
-             "phase-ddpg": "phase-DDPG", "bgps": "BGPS", "bgps-optimal": "BGPS-opt"}
+             "phase-ddpg": "phase-DDPG", "bgps": "BGPS", "bgps-optimal": "BGPS-opt",
+             "ppo-tuned": "PPO-tuned", "bgps-tuned": "BGPS-tuned", "sac": "SAC", "td3": "TD3"}
     return f"{names[base]} ({r})" if r else names[base]
 
 

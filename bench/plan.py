@@ -7,6 +7,7 @@ from pathlib import Path
 
 from swimbench.bench import layout
 from swimbench.bench.config import BenchConfig
+from swimbench.io import read_json
 
 PRIORITY = {"fourier": 0, "ceiling": 1, "evaluate": 2, "learn": 3, "ceiling-check": 4}
 
@@ -39,24 +40,32 @@ class Job:
     def done(self, out) -> bool:
         if self.kind == "population":
             return all(m.done(out) for m in self.params["members"])
+        if self.kind == "ceiling-check" and self.output(out).exists():
+            # done for the methods it compared; a config that adds methods checks again
+            checked = read_json(self.output(out)).get("methods", [])
+            return set(self.params["methods"]) <= set(checked)
         return self.output(out).exists()
 
 
 #: Learners that train as populations (:func:`swimbench.rl.population_train.train_population`),
-#: each with the population class that trains it.
+#: each with the population that trains it (the tuned PPO's agents have other settings than the
+#: paper's, so they train apart); SAC and TD3 train alone.
 POPULATION_METHODS = {"ppo": "ppo", "bgps": "ppo", "bgps-optimal": "ppo",
-                      "phase-ddpg": "phase-ddpg"}
+                      "phase-ddpg": "phase-ddpg", "ppo-tuned": "ppo-tuned",
+                      "bgps-tuned": "ppo-tuned"}
+#: swimmers per agent of the PPO populations (a trial configured otherwise trains alone)
+POPULATION_ENVS = {"ppo": 2, "ppo-tuned": 4}
 
 
 def shares_population(job: Job) -> tuple | None:
     """The key under which learn jobs may train together in one population (one population
-    class, problem, budget and swimmers per agent; PPO/BGPS agents step two swimmers each), or
-    None for a job that trains alone."""
+    class, problem, budget and swimmers per agent; PPO/BGPS agents step two swimmers each, the
+    tuned ones four), or None for a job that trains alone."""
     p = job.params
     if job.kind != "learn" or p["method"] not in POPULATION_METHODS:
         return None
     kind = POPULATION_METHODS[p["method"]]
-    if kind == "ppo" and p["n_envs"] not in (None, 2):
+    if kind in POPULATION_ENVS and p["n_envs"] not in (None, POPULATION_ENVS[kind]):
         return None
     return (kind, job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"],
             p["n_envs"])
@@ -112,6 +121,8 @@ def plan(config: BenchConfig) -> list[Job]:
                     deps=optimal_dep if method == "bgps-optimal" else ()))
         if opt.ceiling and opt.ceiling_from_policies and learn_keys:
             jobs.append(Job(f"ceiling-check {tag}", "ceiling-check", swimmer, task,
-                            {"harmonics": list(fourier_keys)},
+                            {"harmonics": list(fourier_keys),
+                             "methods": [m for m in layout.method_ids(config)
+                                         if layout.is_learned(m)]},
                             deps=(f"ceiling {tag}", *learn_keys)))
     return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind

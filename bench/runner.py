@@ -1,4 +1,13 @@
-"""``swimbench bench`` itself: lock the results directory, check its config, plan, estimate, run."""
+"""``swimbench bench`` itself: lock the results directory, check its config, plan, estimate, run.
+
+A results directory belongs to one config (``bench.json``). Another config may use it only if it
+differs in ``methods`` alone (and in settings that change how trials run, not their results:
+``learn.population_size``): a config that *adds* methods extends the directory (its ``bench.json``
+config gains them, and the extension is recorded under ``extensions``; the finished trials are
+kept and only the new methods' jobs run; ``configs/fairfight.toml`` extends the paper's grid
+this way), and a config whose methods are already all there runs its own jobs only (as the
+paper's config does on an extended directory). Any other difference is refused.
+"""
 
 from __future__ import annotations
 
@@ -57,15 +66,28 @@ def _what(config: dict) -> dict:
     return {**config, "learn": learn}
 
 
-def open_results(config: BenchConfig, out: Path) -> dict:
-    """Create ``out/bench.json`` or check that it was made with the same config."""
+def open_results(config: BenchConfig, out: Path, extend: bool = True) -> dict:
+    """Create ``out/bench.json``, or check that it was made with the same config up to the
+    methods, and record the methods ``config`` adds (see the module docstring); with ``extend``
+    false (a dry run) the returned record has them but ``bench.json`` is left as it was."""
     path = out / layout.BENCH_FILE
     if path.exists():
         bench = read_json(path)
-        diff = _first_difference(_what(bench["config"]), _what(config.to_dict()))
+        recorded = bench["config"]
+        given = config.to_dict()
+        diff = _first_difference(_what({**recorded, "methods": None}),
+                                 _what({**given, "methods": None}))
         if diff:
-            raise ValueError(f"{out} holds results of a different config: {diff}; "
-                             f"use another --out")
+            raise ValueError(f"{out} holds results of a different config: {diff}; use another "
+                             f"--out (a config may only add methods to a results directory's)")
+        added = [m for m in given["methods"] if m not in recorded["methods"]]
+        if added:
+            recorded["methods"] = recorded["methods"] + added
+            bench.setdefault("extensions", []).append({
+                "added_methods": added, "config_file": config.source,
+                "when": time.strftime("%Y-%m-%d %H:%M:%S"), "versions": versions()})
+            if extend:
+                write_json(path, bench)
         return bench
     bench = {"config": config.to_dict(), "config_file": config.source, "machine": machine(),
              "versions": versions(), "sessions": []}
@@ -134,7 +156,7 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with ResultsLock(out):
-        bench = open_results(config, out)
+        bench = open_results(config, out, extend=not dry_run)
         jobs = plan(config)
         check_finished(jobs, out)
         print(f"{config.name} ({config.source}) -> {out}")

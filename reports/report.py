@@ -112,7 +112,10 @@ def _learner_settings(res: Results) -> list[str]:
             per_run.setdefault(method, {k: config[k] for k in
                                         ("n_envs", "eval_every", "checkpoint_every")
                                         if k in config})
-    names = {"ppo": "PPO (SB3 PPO)", "bgps": "BGPS (SB3 PPO)", "phase-ddpg": "phase-DDPG"}
+    names = {"ppo": "PPO (SB3 PPO)", "bgps": "BGPS (SB3 PPO)", "phase-ddpg": "phase-DDPG",
+             "ppo-tuned": "PPO-tuned (SB3 PPO, RL Zoo settings)",
+             "bgps-tuned": "BGPS-tuned (SB3 PPO, RL Zoo settings)",
+             "sac": "SAC (SB3, RL Zoo settings)", "td3": "TD3 (SB3, RL Zoo settings)"}
     lines = []
     for method in sorted(hyper):
         recorded = [h for h in hyper[method] if h is not None]
@@ -287,6 +290,7 @@ def page_table(res: Results, cells: list[Cell]):
     columns = [*res.methods, "ceiling"]
     x0, x1, label_w = 0.015, 0.985, 0.07
     width = (x1 - x0 - label_w) / len(columns)
+    shrink = min(1.0, 15 / len(columns))  # the paper grid's 15 columns fit at full size
     header_h, row_h, line_h = 0.055, 0.135, 0.028
     best = best_in_row(cells)
     by = {(c.swimmer, c.task, c.method): c for c in cells}
@@ -311,7 +315,7 @@ def page_table(res: Results, cells: list[Cell]):
             if "(" in label or len(label) > 9:  # two lines: "BGPS-opt\n(0.15)", "phase-\nDDPG"
                 label = label.replace(" (", "\n(") if "(" in label else label.replace("-", "-\n")
             ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2, label, ha="center",
-                    va="center", size=7.5, weight="bold")
+                    va="center", size=7.5 * shrink, weight="bold")
         y -= header_h
         rows = [top, y]
         for task in res.config.tasks:
@@ -329,6 +333,7 @@ def page_table(res: Results, cells: list[Cell]):
                     lines = _cell_lines(by.get((swimmer, task, m)),
                                         best.get((swimmer, task)) == m)
                 for j, (text, style) in enumerate(lines):
+                    style = {**style, "size": style.get("size", 8.5) * shrink}
                     ax.text(cx, y - 0.025 - j * line_h, text, ha="center", va="center", **style)
             y -= row_h
             rows.append(y)
@@ -337,11 +342,16 @@ def page_table(res: Results, cells: list[Cell]):
         ax.vlines(xs, y, top, color="k", lw=0.6)
         ax.vlines(x0 + label_w + len(res.methods) * width, y, top, color="k", lw=1.6)
         y -= 0.035
+    library = ("\nPPO-tuned, BGPS-tuned, SAC, TD3: Stable-Baselines3's learners at the RL "
+               "Baselines3 Zoo's settings for Gymnasium's Swimmer, same budget (the fair fight; "
+               "not in the paper)." if {"ppo-tuned", "bgps-tuned", "sac", "td3"}
+               & set(res.config.methods) else "")
     ax.text(x0, max(y, 0.03), "Gaits (BFG, Optimal-N) are deterministic: one exact value. "
                               "BGPS-opt: BGPS with the Optimal-N gait as its baseline (this "
                               "project's extension; not in the paper).\n'not run': no finished "
                               "trial in the results directory. The table is also written as "
-                              "JSON and CSV beside this PDF.", size=7.5, color="0.2", va="top")
+                              "JSON and CSV beside this PDF." + library, size=7.5, color="0.2",
+            va="top")
     return fig
 
 
@@ -374,10 +384,12 @@ def _reference_lines(ax, res: Results, swimmer: str, task: str) -> None:
 
 def page_curves(res: Results, cells: list[Cell]):
     cfg = res.config
+    scratch = (("ppo", "tab:gray"), ("phase-ddpg", "tab:olive"), ("ppo-tuned", "tab:blue"),
+               ("sac", "tab:cyan"), ("td3", "tab:pink"))
     rows = [(m, name) for m, name in (
         ("bgps", "BGPS on BFG"), ("bgps-optimal", f"BGPS on Optimal-{cfg.optimise.harmonics}"),
-        ("scratch", "from scratch")) if m in cfg.methods or (
-        m == "scratch" and {"ppo", "phase-ddpg"} & set(cfg.methods))]
+        ("bgps-tuned", "BGPS-tuned on BFG"), ("scratch", "from scratch")) if m in cfg.methods or (
+        m == "scratch" and {m for m, _ in scratch} & set(cfg.methods))]
     fig = _figure()
     if not rows:
         fig.text(0.5, 0.5, "Figure 3: no learning method in this config", ha="center")
@@ -385,9 +397,7 @@ def page_curves(res: Results, cells: list[Cell]):
     axes = np.atleast_2d(fig.subplots(len(rows), len(cfg.problems), squeeze=False))
     for i, (row, name) in enumerate(rows):
         if row == "scratch":
-            series = [(m, res.label(m), c) for m, c in (("ppo", "tab:gray"),
-                                                        ("phase-ddpg", "tab:olive"))
-                      if m in cfg.methods]
+            series = [(m, res.label(m), c) for m, c in scratch if m in cfg.methods]
         else:
             series = [(f"{row}:{r:g}", f"r = {r:g}", _colour(r, k))
                       for k, r in enumerate(cfg.learn.action_ranges)]
@@ -759,7 +769,7 @@ def page_aggregate(res: Results, cells: list[Cell]):
     ax_poi.tick_params(axis="x", labelsize=6)
 
     shown = [m for m in names if not m.startswith("bgps")]
-    for family in ("bgps", "bgps-optimal"):
+    for family in ("bgps", "bgps-optimal", "bgps-tuned"):
         members = [m for m in names if m.split(":")[0] == family]
         if members:
             shown.append(max(members, key=lambda m: point[m]))

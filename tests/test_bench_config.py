@@ -29,10 +29,24 @@ def test_paper_config_is_the_papers_grid():
     assert set(TABLE1["low"]["distance"]) <= set(ids)
 
 
+def test_fairfight_config_is_the_paper_grid_plus_the_library_learners():
+    paper, fair = load_config(CONFIGS / "paper.toml"), load_config(CONFIGS / "fairfight.toml")
+    assert fair.to_dict() == {**paper.to_dict(), "methods": list(fair.methods)}
+    assert fair.methods == (*paper.methods, "ppo-tuned", "bgps-tuned", "sac", "td3")
+    ids = method_ids(fair)
+    assert ids[:len(method_ids(paper))] == method_ids(paper)  # the paper's columns first
+    assert ids[len(method_ids(paper)):] == ["ppo-tuned", *[f"bgps-tuned:{r:g}"
+                                                            for r in PAPER_RANGES], "sac", "td3"]
+    learn = [j for j in plan(fair) if j.kind == "learn"]
+    assert len(learn) == 4 * 5 * (2 + 10 + 1 + 5 + 2)  # problems x seeds x learned columns
+    assert {j.params["steps"] for j in learn} == {2_500_000}
+
+
 def test_quick_config_has_the_same_shape_with_smaller_budgets():
-    paper, quick = load_config(CONFIGS / "paper.toml"), load_config(CONFIGS / "quick.toml")
+    fair, quick = load_config(CONFIGS / "fairfight.toml"), load_config(CONFIGS / "quick.toml")
+    paper = load_config(CONFIGS / "paper.toml")
     for attr in ("swimmers", "tasks", "methods"):
-        assert getattr(quick, attr) == getattr(paper, attr)
+        assert getattr(quick, attr) == getattr(fair, attr)
     assert quick.learn.action_ranges == paper.learn.action_ranges
     assert quick.optimise.harmonics == paper.optimise.harmonics
     assert quick.optimise.sweep == paper.optimise.sweep
@@ -50,8 +64,8 @@ def test_plan_puts_optimisations_first_and_bgps_optimal_after_its_gait():
         assert set(job.deps) <= keys
         if job.kind == "learn" and job.params["method"] == "bgps-optimal":
             assert job.deps == (f"fourier {job.swimmer}-{job.task} h3",)
-    # 4 problems x (2 scratch methods + 2 baselines x 5 ranges) x 2 seeds
-    assert kinds.count("learn") == 4 * 12 * 2
+    # 4 problems x (5 learners from scratch + 3 residual learners x 5 ranges) x 2 seeds
+    assert kinds.count("learn") == 4 * 20 * 2
 
 
 @pytest.mark.parametrize("text, key", [
@@ -146,3 +160,126 @@ def test_the_bench_defaults_to_the_optimisers_number_of_starts():
     from swimbench.optim import fourier
 
     assert OptimiseSettings().starts == fourier.STARTS
+
+
+def test_tuned_learners_train_in_their_own_populations_and_sac_td3_alone():
+    from swimbench.bench.config import from_dict
+    from swimbench.bench.plan import shares_population
+    from swimbench.bench.schedule import take
+
+    config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 2,
+                        "methods": ["ppo", "bgps", "ppo-tuned", "bgps-tuned", "sac", "td3"],
+                        "optimise": {"sweep": [], "ceiling": False},
+                        "learn": {"steps": 4096, "eval_every": 2048,
+                                  "action_ranges": [0.3, 0.1]}})
+    ready = [j for j in plan(config) if j.kind == "learn"]
+    assert {shares_population(j)[0] for j in ready if shares_population(j)} == {"ppo",
+                                                                                 "ppo-tuned"}
+    started, sizes = [], {}
+    while ready:
+        started.append(take(ready, 2, 32, sizes))
+    groups = sorted(sorted({m.params["method"] for m in j.params["members"]})
+                    for j in started if j.kind == "population")
+    assert groups == [["bgps", "ppo"], ["bgps-tuned", "ppo-tuned"]]
+    alone = sorted(j.params["method"] for j in started if j.kind == "learn")
+    assert alone == ["sac", "sac", "td3", "td3"]
+    learn = [j for j in plan(config) if j.kind == "learn"]
+    from swimbench.bench.jobs import learn_config
+    methods = {j.params["method_id"]: learn_config(j, "out").method for j in learn}
+    assert methods == {"ppo": "ppo", "bgps:0.3": "bgps", "bgps:0.1": "bgps",
+                       "ppo-tuned": "ppo-tuned", "bgps-tuned:0.3": "bgps-tuned",
+                       "bgps-tuned:0.1": "bgps-tuned", "sac": "sac", "td3": "td3"}
+    tuned = next(j for j in learn if j.params["method_id"] == "bgps-tuned:0.1")
+    assert learn_config(tuned, "out").action_range == 0.1
+    assert learn_config(tuned, "out").baseline == "bfg"
+
+
+def _tiny(methods, **learn):
+    from swimbench.bench.config import from_dict
+
+    return from_dict({"name": "tiny", "swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
+                      "methods": methods, "optimise": {"sweep": [], "ceiling": False},
+                      "learn": {"steps": 2048, "eval_every": 2048, **learn}},
+                     source="tiny.toml")
+
+
+def test_a_config_that_adds_methods_extends_a_results_directory(tmp_path):
+    """bench.json's config gains the added methods and records the extension; a config whose
+    methods are all there already (the original one) is accepted and changes nothing; any other
+    difference is refused, naming the key; a dry run records nothing."""
+    import json
+
+    from swimbench.bench.runner import open_results
+
+    open_results(_tiny(["bfg", "ppo"]), tmp_path)
+    before = (tmp_path / "bench.json").read_text()
+    dry = open_results(_tiny(["bfg", "ppo", "sac"]), tmp_path, extend=False)
+    assert dry["config"]["methods"] == ["bfg", "ppo", "sac"]
+    assert (tmp_path / "bench.json").read_text() == before
+    bench = open_results(_tiny(["bfg", "ppo", "ppo-tuned", "sac"]), tmp_path)
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    assert saved == bench and saved["config"]["methods"] == ["bfg", "ppo", "ppo-tuned", "sac"]
+    (record,) = saved["extensions"]
+    assert record["added_methods"] == ["ppo-tuned", "sac"] and record["config_file"] == "tiny.toml"
+    for subset in (["bfg", "ppo"], ["sac"], ["ppo", "sac", "bfg"]):
+        again = open_results(_tiny(subset), tmp_path)
+        assert again["config"]["methods"] == ["bfg", "ppo", "ppo-tuned", "sac"]
+        assert len(again["extensions"]) == 1
+    for methods, learn, key in ((["bfg", "ppo", "td3"], {"steps": 4096}, "learn.steps"),
+                                (["ppo"], {"action_ranges": [0.2]}, "learn.action_ranges")):
+        with pytest.raises(ValueError, match=f"different config: {key}"):
+            open_results(_tiny(methods, **learn), tmp_path)
+    assert json.loads((tmp_path / "bench.json").read_text()) == saved
+
+
+def test_the_ceiling_check_runs_again_for_added_methods(tmp_path):
+    import json
+
+    config = _tiny(["ppo"])
+    config = type(config)(**{**config.__dict__, "optimise": type(config.optimise)(sweep=())})
+    (check,) = [j for j in plan(config) if j.kind == "ceiling-check"]
+    path = check.output(tmp_path)
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({"methods": ["ppo"]}))
+    assert check.done(tmp_path)
+    extended = type(config)(**{**config.__dict__, "methods": ("ppo", "sac")})
+    (check,) = [j for j in plan(extended) if j.kind == "ceiling-check"]
+    assert check.params["methods"] == ["ppo", "sac"] and not check.done(tmp_path)
+    path.write_text(json.dumps({"ceiling_return": 1.0}))  # written before checks named methods
+    assert not check.done(tmp_path)
+
+
+def test_bench_extends_a_finished_grid_without_rerunning_it(tmp_path):
+    """A real bench of one PPO trial, then a config adding PPO-tuned and SAC on the same
+    directory: the PPO trial is left as it was, the new ones run, and the report's table has
+    all three."""
+    import json
+
+    from benchutil import run_bench, write_config
+
+    tiny = dict(name="tiny", swimmers=["low"], tasks=["distance"], seeds=1,
+                optimise=dict(sweep=[], starts=1, ceiling=False, ceiling_from_policies=False),
+                learn=dict(steps=2048, eval_every=2048, checkpoint_every=2048,
+                           population_size=1))  # each trial its own calibration: run once
+    first = write_config(tmp_path / "tiny.toml", methods=["ppo"], **tiny)
+    out = tmp_path / "results"
+    assert run_bench(first, out, "--workers", "1").returncode == 0
+    ppo = out / "runs" / "low-distance" / "ppo" / "seed0" / "metrics.json"
+    stamp = ppo.stat().st_mtime_ns
+    extension = tmp_path / "extension.toml"
+    extension.write_text('extends = "tiny.toml"\nmethods = ["ppo", "ppo-tuned", "sac"]\n')
+    proc = run_bench(extension, out, "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "learn 3 (1 done)" in proc.stdout
+    assert ppo.stat().st_mtime_ns == stamp
+    for method in ("ppo-tuned", "sac"):
+        metrics = json.loads((out / "runs" / "low-distance" / method / "seed0" /
+                              "metrics.json").read_text())
+        assert metrics["config"]["method"] == method
+    bench = json.loads((out / "bench.json").read_text())
+    assert bench["extensions"][0]["added_methods"] == ["ppo-tuned", "sac"]
+    from swimbench.reports.results import load_results
+    from swimbench.reports.table import build_table
+
+    cells = {c.method: c for c in build_table(load_results(out))}
+    assert set(cells) == {"ppo", "ppo-tuned", "sac"} and all(c.values for c in cells.values())

@@ -1,6 +1,7 @@
-"""The quick grid for real, trimmed to the test budget: one swimmer and task, every method, two
-action ranges, two seeds, one PPO update per trial. The run is interrupted with Ctrl-C once a few
-trials have finished, then resumed; the report is built from the result.
+"""The quick grid for real, trimmed to the test budget: one swimmer and task, every method (the
+paper's and the fair fight's library learners), two action ranges, two seeds, one PPO update per
+trial (SAC and TD3: 2048 steps of their random warm-up). The run is interrupted with Ctrl-C once a
+few trials have finished, then resumed; the report is built from the result.
 
 Trimmed from configs/quick.toml (same methods and pipeline, fewer cells) so that the whole file
 stays within about two minutes on the 2-core machine; ``swimbench bench configs/quick.toml`` is
@@ -60,7 +61,8 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert code == 130, stderr
     assert "interrupted" in stderr and "run the same command again" in stderr
     assert "estimated time" in stdout
-    total = 2 * (2 + 2 * 2)  # seeds x (PPO, phase-DDPG, BGPS and BGPS-opt at two ranges)
+    # seeds x (PPO, phase-DDPG, PPO-tuned, SAC, TD3; BGPS, BGPS-opt, BGPS-tuned at two ranges)
+    total = 2 * (5 + 3 * 2)
     assert 3 <= len(quick.before) < total, "the interrupt came too late to test resuming"
     # nothing half-done was counted: the table after the interrupt has exactly the finished runs
     learned = [c for c in quick.interrupted if c.planned > 1]
@@ -106,7 +108,7 @@ def test_report_from_the_run(quick, tmp_path):
         expected[method] = json.loads(path.read_text())["return"]
     expected["ceiling"] = json.loads(
         (quick.out / "optimise" / "ceiling-low-distance.json").read_text())["return"]
-    assert len(expected) == 2 + 2 + 4 + 1
+    assert len(expected) == 2 + 5 + 3 * 2 + 1
     for name, value in expected.items():
         assert f"{value:.2f}" in table_text, (name, value)
     assert "paper 111.05" in table_text and "paper 130.8" in table_text

@@ -68,6 +68,10 @@ def inputs(tmp_path, monkeypatch):
                                       'seeds = 1\n')
     (p / "bad-extends.toml").write_text('extends = "no-such-base.toml"\n')
     write_config(p / "tiny.toml", **TINY)
+    # the tiny grid's results directory, and a config that differs in more than its methods
+    open_results(load_config(p / "tiny.toml"), p / "tinyresults")
+    write_config(p / "tiny-longer.toml", **{**TINY, "methods": ["ppo", "sac"],
+                                            "learn": {**TINY["learn"], "steps": 8192}})
     # a results directory whose one finished trial has a damaged metrics.json
     res = p / "damaged"
     open_results(load_config(p / "tiny.toml"), res)
@@ -133,6 +137,8 @@ CASES = {
     "bench: no workers": (["bench", "tiny.toml", "--workers", "0"], "--workers"),
     "bench: damaged finished trial": (["bench", "tiny.toml", "--out", "damaged", "--dry-run"],
                                       "metrics.json"),
+    "bench: extending a results folder with other budgets": (
+        ["bench", "tiny-longer.toml", "--out", "tinyresults", "--dry-run"], "learn.steps"),
     "report: missing folder": (["report", "missing-dir"], "missing-dir"),
     "report: not a results folder": (["report", "notresults"], "bench.json"),
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),

@@ -1,6 +1,7 @@
 """What the training loop (:mod:`swimbench.rl.train`) relies on in an agent, and nothing more.
 
-Two classes satisfy it: :class:`swimbench.rl.ppo.PPOAgent` (PPO and BGPS) and
+Three classes satisfy it: :class:`swimbench.rl.ppo.PPOAgent` (PPO and BGPS, at either
+setting), :class:`swimbench.rl.offpolicy.OffPolicyAgent` (SAC, TD3) and
 :class:`swimbench.rl.phase_ddpg.PhaseDDPG`. A new learner plugs into ``swimbench learn`` and
 ``swimbench bench`` by offering these members, plus a constructor and a ``load_checkpoint``
 class method that :mod:`swimbench.rl.train` calls for its method name.

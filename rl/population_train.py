@@ -1,4 +1,5 @@
-"""Training loop for a population of runs (PPO/BGPS, or phase-DDPG): many trials, one batched
+"""Training loop for a population of runs (PPO/BGPS, their tuned versions, or phase-DDPG): many
+trials, one batched
 computation (:class:`~swimbench.rl.population.PPOPopulation`,
 :class:`~swimbench.rl.phase_ddpg_population.PhaseDDPGPopulation`).
 

@@ -1,6 +1,5 @@
 """Training loop for a population of runs (PPO/BGPS, their tuned versions, or phase-DDPG): many
-trials, one batched
-computation (:class:`~swimbench.rl.population.PPOPopulation`,
+trials, one batched computation (:class:`~swimbench.rl.population.PPOPopulation`,
 :class:`~swimbench.rl.phase_ddpg_population.PhaseDDPGPopulation`).
 
 Python API (the benchmark runner groups compatible trials and calls it in a worker)::

@@ -57,6 +57,11 @@ METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-t
 #: methods that learn (one trial per seed, and per action range for BGPS)
 LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned", "bgps-tuned", "sac",
            "td3")
+#: what ``learn.n_envs`` must divide for each method's learner (its steps per PPO update; 1: one
+#: swimmer only), as :class:`swimbench.rl.train.LearnConfig` checks it (a test holds them equal;
+#: this module may not import the learners)
+N_ENVS_DIVIDES = {"ppo": 2048, "bgps": 2048, "bgps-optimal": 2048, "ppo-tuned": 4096,
+                  "bgps-tuned": 4096, "sac": 1, "td3": 1}
 
 
 class ConfigError(ValueError):
@@ -220,6 +225,11 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536),
         population_size=check.integer(learn, "learn.population_size", d_learn.population_size,
                                       1, 256))
+    for method in methods:  # a width a learner cannot take: named now, not when its trial starts
+        divides = N_ENVS_DIVIDES.get(method)
+        if settings.n_envs is not None and divides is not None and divides % settings.n_envs:
+            check.fail("learn.n_envs", f"{method} needs a divisor of {divides} swimmers "
+                                       f"(1 = one swimmer only), got {settings.n_envs}")
     seeds = data.get("seeds", 5)
     if is_int(seeds):
         if not 1 <= seeds <= 1000:

@@ -80,6 +80,8 @@ def test_plan_puts_optimisations_first_and_bgps_optimal_after_its_gait():
     ("swimmers = ['low', 'medium']\n", "'medium'"),
     ("[learn]\neval_every = 1_000_000\nsteps = 1000\n", "learn.eval_every"),
     ("learn = 3\n", "learn"),
+    ("methods = ['bfg', 'sac']\n[learn]\nn_envs = 2\n", "learn.n_envs"),
+    ("methods = ['ppo-tuned']\n[learn]\nn_envs = 3\n", "learn.n_envs"),
     ("name = \n", "not valid TOML"),
 ])
 def test_bad_config_is_one_line_naming_file_and_key(tmp_path, capsys, text, key):
@@ -151,6 +153,30 @@ def test_scheduler_groups_compatible_learn_jobs_into_even_populations():
     # population size 1: every trial alone, as before
     ready = [j for j in plan(config) if j.kind == "learn"]
     assert all(take(ready, 2, 1, {}).kind == "learn" for _ in range(len(ready)))
+
+
+def test_the_bench_checks_n_envs_as_the_learners_do():
+    """bench/config.py may not import the learners, so its n_envs rule is written out; this holds
+    it to LearnConfig's."""
+    from swimbench.bench.config import N_ENVS_DIVIDES
+    from swimbench.bench.jobs import learn_config
+    from swimbench.bench.config import from_dict
+
+    for method, divides in N_ENVS_DIVIDES.items():
+        for n_envs in (1, 2, 3, 4, 8, 16):
+            config = {"swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
+                      "methods": [method], "optimise": {"sweep": [], "ceiling": False},
+                      "learn": {"steps": 4096, "eval_every": 4096, "n_envs": n_envs}}
+            try:
+                bench = from_dict(config)
+            except ConfigError:
+                accepted = False
+            else:
+                accepted = True
+            assert accepted == (divides % n_envs == 0), (method, n_envs)
+            if accepted and method != "bgps-optimal":  # (its baseline file is made by the bench)
+                job = next(j for j in plan(bench) if j.kind == "learn")
+                assert learn_config(job, "out").resolved()["n_envs"] == n_envs
 
 
 def test_the_bench_defaults_to_the_optimisers_number_of_starts():
@@ -283,3 +309,22 @@ def test_bench_extends_a_finished_grid_without_rerunning_it(tmp_path):
 
     cells = {c.method: c for c in build_table(load_results(out))}
     assert set(cells) == {"ppo", "ppo-tuned", "sac"} and all(c.values for c in cells.values())
+
+
+def test_the_estimate_times_each_new_learner_as_its_own_kind():
+    """Calibration kinds: BGPS-tuned is not BGPS; SAC and TD3 never count as populations and are
+    timed past their 10 000 random warm-up steps, as phase-DDPG is past its own."""
+    from swimbench.bench.estimate import CALIBRATION_STEPS, _calibration_job, _learner_kind
+
+    jobs = {j.params["method_id"]: j for j in plan(load_config(CONFIGS / "fairfight.toml"))
+            if j.kind == "learn" and j.swimmer == "low" and j.task == "distance"
+            and j.params["seed"] == 0}
+    kinds = {m: _learner_kind(jobs[m], 32) for m in ("ppo", "bgps-optimal:0.1", "ppo-tuned",
+                                                      "bgps-tuned:0.1", "sac", "td3")}
+    assert kinds == {"ppo": "ppo-population", "bgps-optimal:0.1": "bgps-population",
+                     "ppo-tuned": "ppo-tuned-population",
+                     "bgps-tuned:0.1": "bgps-tuned-population", "sac": "sac", "td3": "td3"}
+    for algo in ("sac", "td3"):
+        job = _calibration_job(algo, jobs[algo])
+        assert (job.params["steps"], job.params["eval_every"]) == (10_000 + CALIBRATION_STEPS,
+                                                                   10_000)

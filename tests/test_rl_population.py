@@ -369,7 +369,7 @@ def test_phase_ddpg_trials_train_as_a_population_equal_to_alone(tmp_path, no_opt
         actions = [np.array(json.loads((tmp_path / f"{name}{k}" / "actions.json").read_text())
                             ["actions"]) for name in ("pop", "alone")]
         np.testing.assert_allclose(actions[0], actions[1], atol=1e-6)
-    with pytest.raises(ValueError, match="not both"):
+    with pytest.raises(ValueError, match="one of them"):
         train_population([configs[0], LearnConfig("ppo", "low", "distance", steps=2048,
                                                   eval_every=2048)],
                          [tmp_path / "x", tmp_path / "y"], progress=False)

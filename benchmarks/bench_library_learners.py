@@ -73,7 +73,8 @@ def ppo_population(settings, action_map, k: int) -> dict:
     wall, cpu = timed(population.learn_update)
     steps = k * settings.steps_per_update
     return {"agents": k, "aggregate_steps_per_s_wall": steps / wall,
-            "aggregate_steps_per_s_cpu": steps / cpu, "per_agent_steps_per_s_wall": steps / wall / k}
+            "aggregate_steps_per_s_cpu": steps / cpu,
+            "per_agent_steps_per_s_wall": steps / wall / k}
 
 
 def single_ppo(settings) -> dict:

@@ -8,9 +8,9 @@ so |pi_RL| <= r, the *action range*. pi_base is a gait played by its secant velo
 (:mod:`swimbench.rl.ppo`): the paper's for ``bgps``; for ``bgps-tuned`` (the fair fight), the RL
 Baselines3 Zoo's tuned Swimmer PPO (:data:`swimbench.rl.ppo.ZOO`: gamma 0.9999, GAE lambda 0.98,
 VecNormalize, tanh networks, 4 x 1024 steps; tuned there for Gymnasium's Swimmer, not here). The
-residual is added in :meth:`ResidualActions.__call__` and nowhere else. SB3's initial policy mean is ~0 (orthogonal initialisation with gain 0.01 on the action
-layer), so training starts from the baseline: the first evaluation is the baseline's return up to
-that small residual.
+residual is added in :meth:`ResidualActions.__call__` and nowhere else. SB3's initial policy mean
+is ~0 (orthogonal initialisation with gain 0.01 on the action layer), so training starts from the
+baseline: the first evaluation is the baseline's return up to that small residual.
 """
 
 from __future__ import annotations

@@ -47,13 +47,14 @@ def add_parser(subparsers) -> None:
                    help="random seed, 0 to 2^32 - 1; several train one trial each (default: 0)")
     p.add_argument("--action-range", type=number_in(0, MAX_ACTION_RANGE), nargs="+",
                    default=None, metavar="R",
-                   help="BGPS (and bgps-tuned) only: the residual's bound r in rad/s, 0 < r <= 0.6, |pi_RL| <= r; "
-                        "the paper ran 0.6, 0.3, 0.2, 0.15 and 0.1, one per run; several train "
-                        "one trial each (default: 0.15, its best low-Re distance setting)")
+                   help="BGPS (and bgps-tuned) only: the residual's bound r in rad/s, "
+                        "0 < r <= 0.6, |pi_RL| <= r; the paper ran 0.6, 0.3, 0.2, 0.15 and 0.1, "
+                        "one per run; several train one trial each (default: 0.15, its best "
+                        "low-Re distance setting)")
     p.add_argument("--baseline", nargs="+", default=None, metavar="bfg|GAIT.json",
-                   help="BGPS (and bgps-tuned) only: the baseline gait, 'bfg' or a gait JSON file from swimbench "
-                        "optimise, e.g. fourier-low-distance-h3.json; several train one trial "
-                        "each (default: bfg)")
+                   help="BGPS (and bgps-tuned) only: the baseline gait, 'bfg' or a gait JSON "
+                        "file from swimbench optimise, e.g. fourier-low-distance-h3.json; several "
+                        "train one trial each (default: bfg)")
     p.add_argument("--population-size", type=integer_in(1, MAX_POPULATION), default=None,
                    metavar="K",
                    help="several trials (the cross product of --seed, --action-range and "

@@ -317,7 +317,8 @@ class PPOPopulation:
         if self.normalize is None:
             return raw
         if rows is None:
-            mean, var, x = self.obs_rms.mean[:, None], self.obs_rms.var[:, None], self._by_agent(raw)
+            mean, var = self.obs_rms.mean[:, None], self.obs_rms.var[:, None]
+            x = self._by_agent(raw)
         else:
             mean, var, x = self.obs_rms.mean[rows], self.obs_rms.var[rows], raw
         clip = self.normalize["clip_obs"]

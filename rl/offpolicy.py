@@ -4,8 +4,7 @@ SAC (Haarnoja et al. 2018) and TD3 (Fujimoto et al. 2018) as SB3 implements them
 entries ``Swimmer-v4`` of ``hyperparams/sac.yml`` and ``hyperparams/td3.yml``
 (DLR-RM/rl-baselines3-zoo at 22e3ff2, April 2026; the Zoo's ``benchmark.md`` scores TD3 359, SAC
 346 and PPO 282 on Swimmer-v3, the PPO row from before its entry's tuning). What each entry sets,
-and what it leaves to
-SB3's defaults (:data:`ZOO`, written out so that metrics.json records them):
+and what it leaves to SB3's defaults (:data:`ZOO`, written out so that metrics.json records them):
 
 * **SAC**: the entry's ``mujoco-defaults`` (``learning_starts: 10000``) and ``gamma: 0.999``
   (the older Swimmer-v3 entry had 0.9999). SB3's SAC defaults for the rest: Adam 3e-4, a replay

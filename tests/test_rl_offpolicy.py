@@ -103,7 +103,7 @@ def test_resume_equals_uninterrupted(algo, small, tmp_path, monkeypatch):
     assert len(set(r[1] for r in read_curve(tmp_path / "run"))) == 3  # the policy changed
 
 
-def test_off_policy_learners_train_alone(tmp_path, capsys):
+def test_off_policy_learners_train_alone(tmp_path):
     from swimbench.rl.population_train import check_population
 
     configs = [LearnConfig("sac", "low", "distance", steps=100, eval_every=100, seed=s)

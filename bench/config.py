@@ -36,7 +36,10 @@ Schema (``configs/paper.toml`` is the paper's grid)::
 
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
-and ``bgps-optimal`` (residual on the Optimal-N gait).
+and ``bgps-optimal`` (residual on the Optimal-N gait); and the fair fight's library learners at the
+RL Baselines3 Zoo's Swimmer settings (:mod:`swimbench.rl.train`): ``ppo-tuned``, ``bgps-tuned``
+(residual on BFG on that PPO, one trial per action range), ``sac`` and ``td3``
+(``configs/fairfight.toml`` adds them to the paper's grid, in the same results directory).
 
 The robustness track is an optional section (``configs/robustness.toml``; every key required when
 the section is there)::
@@ -74,9 +77,16 @@ from swimbench.gaits import MAX_HARMONICS
 from swimbench.perturbations import LEVELS, Perturbation
 from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
 
-METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
+METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned",
+           "bgps-tuned", "sac", "td3")
 #: methods that learn (one trial per seed, and per action range for BGPS)
-LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
+LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned", "bgps-tuned", "sac",
+           "td3")
+#: what ``learn.n_envs`` must divide for each method's learner (its steps per PPO update; 1: one
+#: swimmer only), as :class:`swimbench.rl.train.LearnConfig` checks it (a test holds them equal;
+#: this module may not import the learners)
+N_ENVS_DIVIDES = {"ppo": 2048, "bgps": 2048, "bgps-optimal": 2048, "ppo-tuned": 4096,
+                  "bgps-tuned": 4096, "sac": 1, "td3": 1}
 
 
 #: the robustness track's disturbances (:class:`swimbench.perturbations.Perturbation`'s fields)
@@ -298,6 +308,11 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536),
         population_size=check.integer(learn, "learn.population_size", d_learn.population_size,
                                       1, 256))
+    for method in methods:  # a width a learner cannot take: named now, not when its trial starts
+        divides = N_ENVS_DIVIDES.get(method)
+        if settings.n_envs is not None and divides is not None and divides % settings.n_envs:
+            check.fail("learn.n_envs", f"{method} needs a divisor of {divides} swimmers "
+                                       f"(1 = one swimmer only), got {settings.n_envs}")
     seeds = data.get("seeds", 5)
     if is_int(seeds):
         if not 1 <= seeds <= 1000:

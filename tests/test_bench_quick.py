@@ -1,8 +1,9 @@
-"""The quick grid for real, trimmed to the test budget: one swimmer and task, every method, two
-action ranges, two seeds, one PPO update per trial, and the robustness track (every kind of its
-jobs: domain-randomised trials, held-out episodes of every controller and of the learners trained
-either way). The run is interrupted with Ctrl-C once a few trials have finished, then resumed; the
-report is built from the result.
+"""The quick grid for real, trimmed to the test budget: one swimmer and task, every method (the
+paper's and the fair fight's library learners), two action ranges, two seeds, one PPO update per
+trial (SAC and TD3: 2048 steps of their random warm-up), and the robustness track (every kind of
+its jobs: domain-randomised trials, held-out episodes of every controller and of the learners
+trained either way). The run is interrupted with Ctrl-C once a few trials have finished, then
+resumed; the report is built from the result.
 
 Trimmed from configs/quick.toml (same methods and pipeline, fewer cells) so that the whole file
 stays within about two minutes on the 2-core machine; ``swimbench bench configs/quick.toml`` is
@@ -14,6 +15,7 @@ import os
 import shutil
 import signal
 import subprocess
+import threading
 import time
 from types import SimpleNamespace
 
@@ -58,11 +60,26 @@ def quick(tmp_path_factory):
     out = base / "results"
     proc = subprocess.Popen(bench_command(config, out, "--workers", "2"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 240
-    while proc.poll() is None and time.monotonic() < deadline and len(_metrics_files(out)) < 3:
+    # read its output as it comes: the interrupt must fall after the estimate (the calibration
+    # runs trials this short for real, so they finish before it) and after two more trials
+    lines, errors = [], []
+    readers = [threading.Thread(target=lambda f=f, into=into: into.extend(iter(f.readline, "")))
+               for f, into in ((proc.stdout, lines), (proc.stderr, errors))]
+    for reader in readers:
+        reader.start()
+    deadline = time.monotonic() + 300
+    started = None
+    while proc.poll() is None and time.monotonic() < deadline:
+        if started is None and any("estimated time" in line for line in lines):
+            started = len(_metrics_files(out))
+        if started is not None and len(_metrics_files(out)) >= max(3, started + 2):
+            break
         time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends: the whole process group
-    stdout, stderr = proc.communicate(timeout=60)
+    proc.wait(timeout=60)
+    for reader in readers:
+        reader.join()
+    stdout, stderr = "".join(lines), "".join(errors)
     before = {p: p.stat().st_mtime_ns for p in _metrics_files(out)}
     interrupted = build_table(load_results(out))
     second = run_bench(config, out, "--workers", "2")
@@ -75,9 +92,9 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert code == 130, stderr
     assert "interrupted" in stderr and "run the same command again" in stderr
     assert "estimated time" in stdout
-    # seeds x (PPO, phase-DDPG, BGPS and BGPS-opt at two ranges; PPO, BGPS and BGPS-opt with
-    # domain randomisation)
-    total = 2 * (2 + 2 * 2) + 2 * 3
+    # seeds x (PPO, phase-DDPG, PPO-tuned, SAC, TD3; BGPS, BGPS-opt, BGPS-tuned at two ranges;
+    # PPO, BGPS and BGPS-opt with domain randomisation)
+    total = 2 * (5 + 3 * 2) + 2 * 3
     assert 3 <= len(quick.before) < total, "the interrupt came too late to test resuming"
     # nothing half-done was counted: the table after the interrupt has exactly the finished runs
     learned = [c for c in quick.interrupted if c.planned > 1]
@@ -171,7 +188,7 @@ def test_report_from_the_run(quick, tmp_path):
         expected[method] = json.loads(path.read_text())["return"]
     expected["ceiling"] = json.loads(
         (quick.out / "optimise" / "ceiling-low-distance.json").read_text())["return"]
-    assert len(expected) == 2 + 2 + 4 + 1
+    assert len(expected) == 2 + 5 + 3 * 2 + 1
     for name, value in expected.items():
         assert f"{value:.2f}" in table_text, (name, value)
     assert "paper 111.05" in table_text and "paper 130.8" in table_text

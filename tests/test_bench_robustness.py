@@ -200,5 +200,7 @@ def test_the_track_is_added_to_a_finished_grid_but_not_changed(tmp_path):
     other = from_dict({**CONFIG, "robustness": {**CONFIG["robustness"], "episodes": 4}})
     with pytest.raises(ValueError, match="robustness.episodes"):
         open_results(other, tmp_path)
-    with pytest.raises(ValueError, match="robustness"):
-        open_results(grid, tmp_path)  # the grid alone is not what this directory holds now
+    # the grid alone still runs its own jobs there (as a config with fewer methods does), and the
+    # directory keeps its track
+    assert open_results(grid, tmp_path)["config"]["robustness"] == with_track.robustness.to_dict()
+    assert read_json(tmp_path / layout.BENCH_FILE)["config"] == with_track.to_dict()

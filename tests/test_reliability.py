@@ -96,6 +96,10 @@ def inputs(tmp_path, monkeypatch):
     write_config(p / "rob-bgps-range.toml", **{**TINY, "methods": ["bgps"]},
                  robustness={**ROBUST, "learners": ["bgps:0.25"]})
     write_config(p / "rob-ppo-range.toml", **TINY, robustness={**ROBUST, "learners": ["ppo:0.3"]})
+    # the tiny grid's results directory, and a config that differs in more than its methods
+    open_results(load_config(p / "tiny.toml"), p / "tinyresults")
+    write_config(p / "tiny-longer.toml", **{**TINY, "methods": ["ppo", "sac"],
+                                            "learn": {**TINY["learn"], "steps": 8192}})
     # a results directory whose one finished trial has a damaged metrics.json
     res = p / "damaged"
     open_results(load_config(p / "tiny.toml"), res)
@@ -134,7 +138,13 @@ CASES = {
     "optimise: --out under a file": (["optimise", "--out", "afile/sub"], "afile"),
     "optimise: corrupt warm start": (["optimise", "--ceiling", "--warm-start", "corrupt.json"],
                                      "corrupt.json"),
-    "learn: unknown method": (["learn", "--method", "sac"], "sac"),
+    "learn: unknown method": (["learn", "--method", "ddpg"], "ddpg"),
+    "learn: tuned PPO with a width not dividing its update": (
+        ["learn", "--method", "ppo-tuned", "--n-envs", "3"], "must divide 4096"),
+    "learn: SAC with several swimmers": (["learn", "--method", "sac", "--n-envs", "2"],
+                                         "steps one swimmer"),
+    "learn: TD3 with a BGPS action range": (
+        ["learn", "--method", "td3", "--action-range", "0.2"], "--action-range"),
     "learn: steps without bound": (["learn", "--method", "ppo", "--steps", "1e30"], "--steps"),
     "learn: action range beyond 0.6": (["learn", "--method", "bgps", "--action-range", "10"],
                                        "--action-range"),
@@ -161,6 +171,8 @@ CASES = {
         ["bench", "rob-bgps-range.toml", "--dry-run"], "'bgps:0.25'"),
     "bench: robustness PPO with a range": (["bench", "rob-ppo-range.toml", "--dry-run"],
                                            "'ppo:0.3'"),
+    "bench: extending a results folder with other budgets": (
+        ["bench", "tiny-longer.toml", "--out", "tinyresults", "--dry-run"], "learn.steps"),
     "report: missing folder": (["report", "missing-dir"], "missing-dir"),
     "report: not a results folder": (["report", "notresults"], "bench.json"),
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),

@@ -133,34 +133,39 @@ class Perturbation:
 
 
 class Disturber:
-    """A :class:`Perturbation` applied to the ``n`` swimmers of a
+    """A :class:`Perturbation` applied to the swimmers ``rows`` of a
     :class:`swimbench.dynamics.Dynamics` (built with ``per_swimmer=True`` when there is mismatch);
-    the one implementation behind both environments.
+    the one implementation behind both environments. Its draws depend only on the generator
+    passed in and on ``n``, the number of its swimmers, never on the other rows.
 
     :param perturbation: the levels.
     :param dynamics: the swimmers' dynamics, whose state and parameters it changes in place.
     :param alpha0: the protocol's start shape, rad. :param max_steps: episode length.
+    :param rows: the swimmers it disturbs, a slice of the dynamics' rows (default all).
     """
 
-    def __init__(self, perturbation: Perturbation, dynamics, alpha0, max_steps: int):
-        self.p, self.dynamics = perturbation, dynamics
+    def __init__(self, perturbation: Perturbation, dynamics, alpha0, max_steps: int,
+                 rows: slice = slice(None)):
+        self.p, self.dynamics, self.rows = perturbation, dynamics, rows
         self.alpha0, self.max_steps = np.asarray(alpha0, dtype=float), int(max_steps)
-        self.shove_at = np.full(dynamics.n, -1)  #: step after which each swimmer is shoved
+        self.n = len(range(dynamics.n)[rows])
+        self.shove_at = np.full(self.n, -1)  #: step after which each swimmer is shoved
 
     def reset(self, rng: np.random.Generator) -> None:
-        """Draw this episode's start, parameters and shove; the dynamics is reset to the start."""
-        dyn = self.dynamics
-        shape, heading = self.p.start_state(rng, dyn.n, self.alpha0, dyn.alpha_max)
-        dyn.state[:, :2] = 0.0
-        dyn.state[:, 2] = heading
-        dyn.state[:, 3:] = shape
+        """Draw this episode's start, parameters and shove; the swimmers are reset to the start."""
+        dyn, state = self.dynamics, self.dynamics.state[self.rows]
+        shape, heading = self.p.start_state(rng, self.n, self.alpha0, dyn.alpha_max)
+        state[:, :2] = 0.0
+        state[:, 2] = heading
+        state[:, 3:] = shape
         if self.p.mismatch:
-            dyn.params[...] = self.p.params(rng, dyn.swimmer, dyn.n)
-        self.shove_at = self.p.shove_steps(rng, dyn.n, self.max_steps)
+            dyn.params[self.rows] = self.p.params(rng, dyn.swimmer, self.n)
+        self.shove_at = self.p.shove_steps(rng, self.n, self.max_steps)
 
     def action(self, rng: np.random.Generator, action: np.ndarray) -> np.ndarray:
-        """The commanded joint velocities (n, 2) plus actuation noise (before the clips)."""
-        noise = self.p.noise(rng, (self.dynamics.n, 2), self.dynamics.v_max)
+        """The commanded joint velocities (n, 2) of its swimmers plus actuation noise (before the
+        clips)."""
+        noise = self.p.noise(rng, (self.n, 2), self.dynamics.v_max)
         return action if noise is None else np.reshape(action, noise.shape) + noise
 
     def after_step(self, rng: np.random.Generator, step: int) -> None:
@@ -169,7 +174,7 @@ class Disturber:
         if not due.any():
             return
         d_alpha, d_theta = self.p.shove_jump(rng, int(due.sum()), self.dynamics.alpha_max)
-        state = self.dynamics.state
+        state = self.dynamics.state[self.rows]
         state[due, 2] += d_theta
         lim = self.dynamics.alpha_max
         state[due, 3:] = np.clip(state[due, 3:] + d_alpha, -lim, lim)

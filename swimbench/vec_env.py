@@ -9,6 +9,13 @@ convention) and the swimmers are reset.
 To keep the per-step cost at array speed, the per-swimmer diagnostics are arrays on the object
 rather than N dicts: after ``step_wait``, ``last_displacement_m`` (N,), ``last_penalty`` (N,) and
 ``last_applied_action`` (N, 2) hold the same values the single environment puts in ``info``.
+
+With a perturbation, the swimmers may be split into equal consecutive *blocks* that draw their
+disturbances from generators of their own (``perturbation_seed`` a list of one seed per block):
+block b then sees exactly what a SwimmerVecEnv of its swimmers alone, seeded with the b-th seed,
+would see, in the same order of draws. This is how a population's agents
+(:class:`swimbench.rl.population.PPOPopulation`) each keep their single-agent run's
+disturbances; ``get_state`` and ``set_state`` move blocks between the two.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from swimbench import protocol
-from swimbench.checks import require_int
+from swimbench.checks import is_int, require_int
 from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.model import Swimmer, make_swimmer
 from swimbench.perturbations import Disturber, Perturbation
@@ -36,6 +43,9 @@ class SwimmerVecEnv(VecEnv):
         :class:`swimbench.env.SwimmerEnv`); every swimmer draws its own disturbances, from a
         generator seeded by ``perturbation_seed`` (and reseeded by ``seed(s)``, which SB3 calls
         with the learner's seed).
+    :param perturbation_seed: that seed; or a list of B seeds, one per block of num_envs / B
+        consecutive swimmers, each block drawing from its own generator (see the module
+        docstring; ``blocks`` is B, 1 for a single seed).
     """
 
     def __init__(self, num_envs: int, swimmer: str | Swimmer = "low", task: str = "distance", *,
@@ -51,9 +61,12 @@ class SwimmerVecEnv(VecEnv):
         self.dynamics = Dynamics(self.swimmer, num_envs, dt=dt, alpha_max=alpha_max, v_max=v_max,
                                  per_swimmer=bool(self.perturbation.mismatch))
         self.dynamics.reset(self.alpha0)
-        self._rng = np.random.default_rng(require_int("perturbation_seed", perturbation_seed, 0))
-        self._disturber = (Disturber(self.perturbation, self.dynamics, self.alpha0, max_steps)
-                           if self.perturbation.active else None)
+        seeds = _block_seeds(perturbation_seed, num_envs)
+        self.blocks, width = len(seeds), num_envs // len(seeds)
+        self._rngs = [np.random.default_rng(s) for s in seeds]  # one per block
+        self._disturbers = [Disturber(self.perturbation, self.dynamics, self.alpha0, max_steps,
+                                      slice(b * width, (b + 1) * width))
+                            for b in range(self.blocks)] if self.perturbation.active else []
         self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = None
@@ -70,8 +83,8 @@ class SwimmerVecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         self.dynamics.reset(self.alpha0)
-        if self._disturber is not None:
-            self._disturber.reset(self._rng)
+        for disturber, rng in zip(self._disturbers, self._rngs):
+            disturber.reset(rng)
         self._steps = 0
         self._reset_seeds()
         self._reset_options()
@@ -81,21 +94,26 @@ class SwimmerVecEnv(VecEnv):
         self._actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
 
     def seed(self, seed: int | None = None):
-        """Reseed the disturbances' generator (with a perturbation); SB3's seeding contract."""
+        """Reseed the disturbances' generator (with a perturbation); SB3's seeding contract. An
+        environment of several blocks is seeded per block, at construction only."""
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
+            if self.blocks > 1:
+                raise ValueError(f"this SwimmerVecEnv draws from {self.blocks} generators, "
+                                 f"seeded by its perturbation_seed list; seed() cannot reseed it")
+            self._rngs = [np.random.default_rng(seed)]
         return super().seed(seed)
 
     def step_wait(self):
         actions = self._actions
-        if self._disturber is not None:
-            actions = self._disturber.action(self._rng, actions)
+        if self._disturbers:
+            actions = np.concatenate([d.action(rng, actions[d.rows])
+                                      for d, rng in zip(self._disturbers, self._rngs)])
         applied, dx = self.dynamics.step(actions)
         penalty = protocol.energy_penalty(applied, self.beta)
         rewards = protocol.reward(dx, penalty, scale=self.scale, task=self.task)
         self._steps += 1
-        if self._disturber is not None:
-            self._disturber.after_step(self._rng, self._steps)
+        for disturber, rng in zip(self._disturbers, self._rngs):
+            disturber.after_step(rng, self._steps)
         self.last_displacement_m, self.last_penalty, self.last_applied_action = dx, penalty, applied
         obs = self._obs()
         if self._steps >= self.max_steps:
@@ -110,22 +128,49 @@ class SwimmerVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
-    def get_state(self) -> dict:
-        """The batch's full mid-episode state, for checkpoints: arrays and plain numbers only."""
-        saved = {"state": self.dynamics.state.copy(), "steps": self._steps}
-        if self._disturber is not None:
-            saved.update(rng=self._rng.bit_generator.state, params=self.dynamics.params.copy(),
-                         shove_at=self._disturber.shove_at.copy())
+    def get_state(self, blocks=None) -> dict:
+        """The batch's full mid-episode state, for checkpoints: arrays and plain numbers only.
+
+        :param blocks: indices of blocks, to save only their swimmers (in that order): the state
+            a SwimmerVecEnv of those blocks alone takes (default: every block). ``rng`` holds the
+            generator's state, or a list of them for several blocks.
+        """
+        blocks = range(self.blocks) if blocks is None else list(blocks)
+        rows = self._rows(blocks)
+        saved = {"state": self.dynamics.state[rows], "steps": self._steps}
+        if self._disturbers:
+            rngs = [self._rngs[b].bit_generator.state for b in blocks]
+            params = self.dynamics.params
+            saved.update(rng=rngs[0] if len(rngs) == 1 else rngs,
+                         params=params[rows] if params.ndim == 2 else params.copy(),
+                         shove_at=np.concatenate([self._disturbers[b].shove_at for b in blocks]))
         return saved
 
-    def set_state(self, saved: dict) -> None:
-        """Restore :meth:`get_state`'s result (same ``num_envs``)."""
-        self.dynamics.state[...] = saved["state"]
+    def set_state(self, saved: dict, blocks=None) -> None:
+        """Restore :meth:`get_state`'s result into every block (same ``num_envs``), or into the
+        blocks ``blocks`` (indices, in the order of ``saved``'s swimmers)."""
+        blocks = range(self.blocks) if blocks is None else list(blocks)
+        rows = self._rows(blocks)
+        self.dynamics.state[rows] = saved["state"]
         self._steps = int(saved["steps"])
-        if self._disturber is not None:
-            self._rng.bit_generator.state = saved["rng"]
-            self.dynamics.params[...] = saved["params"]
-            self._disturber.shove_at[...] = saved["shove_at"]
+        if self._disturbers:
+            rngs = saved["rng"] if isinstance(saved["rng"], list) else [saved["rng"]]
+            if len(rngs) != len(blocks):
+                raise ValueError(f"a state of {len(rngs)} block(s) for {len(blocks)}")
+            shoves = np.split(np.asarray(saved["shove_at"]), len(blocks))
+            for b, rng_state, shove_at in zip(blocks, rngs, shoves):
+                self._rngs[b].bit_generator.state = rng_state
+                self._disturbers[b].shove_at[...] = shove_at
+            if self.dynamics.params.ndim == 2:
+                self.dynamics.params[rows] = saved["params"]
+            else:
+                self.dynamics.params[...] = saved["params"]
+
+    def _rows(self, blocks) -> np.ndarray:
+        """The swimmers (row indices) of ``blocks``, in order."""
+        width = self.num_envs // self.blocks
+        return np.concatenate([np.arange(b * width, (b + 1) * width) for b in blocks]
+                              or [np.zeros(0, int)])
 
     # The swimmers are identical and deterministic: attributes are the batch's own.
     def get_attr(self, attr_name, indices=None):
@@ -147,3 +192,13 @@ class SwimmerVecEnv(VecEnv):
         if isinstance(indices, int):
             return [indices]
         return indices
+
+
+def _block_seeds(value, num_envs: int) -> list[int]:
+    """``perturbation_seed`` as a list of one seed per block, checked."""
+    if is_int(value):
+        return [require_int("perturbation_seed", value, 0)]
+    if not isinstance(value, (list, tuple)) or not value or num_envs % len(value):
+        raise ValueError(f"perturbation_seed must be a seed or a list of seeds splitting the "
+                         f"{num_envs} swimmers into equal blocks, got {value!r}")
+    return [require_int("perturbation_seed", s, 0) for s in value]

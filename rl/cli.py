@@ -143,7 +143,7 @@ def cmd_learn(args) -> int:
     outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
     size = args.population_size or len(configs)
-    if size == 1 or args.perturbation:  # trials with perturbations draw from their own seeds
+    if size == 1 or (args.perturbation and args.method == "phase-ddpg"):  # DR phase-DDPG: alone
         for out, state in zip(outs, was):  # bad input first, as train() would find it
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "

@@ -20,6 +20,11 @@ checkpoints) with their generators' states, and :meth:`PPOPopulation.sync` write
 back into its ``PPOAgent``, whose own code then evaluates, checkpoints and saves it; so a
 population's files are the single-agent trainer's files (:mod:`swimbench.rl.population_train`).
 
+Domain-randomised agents (a ``perturbation`` on their environments, one for the whole population)
+keep their disturbances too: agent i's two swimmers are block i of the population's environment,
+which draws from agent i's own generator, in the state its single-agent environment holds (seeded
+with its seed), exactly the draws of its single-agent run (:mod:`swimbench.vec_env`).
+
 Parameters are float32 (as SB3's), physics float64; Adam's bias corrections are computed in
 float64 and rounded once, as :func:`swimbench.rl.fast_ppo.adam_step` does.
 """
@@ -214,10 +219,10 @@ class PPOPopulation:
             venv = a.env.venv
             if (m.n_envs, m.n_steps, m.n_epochs, m.batch_size, m.num_timesteps) != (
                     N_ENVS, m0.n_steps, m0.n_epochs, m0.batch_size, m0.num_timesteps) or (
-                    venv.swimmer, venv.task, venv.get_state()["steps"]) != (
-                    venv0.swimmer, venv0.task, venv0.get_state()["steps"]):
-                raise ValueError("a population needs agents of the same settings, swimmer, task "
-                                 "and step count")
+                    venv.swimmer, venv.task, venv.perturbation, venv.get_state()["steps"]) != (
+                    venv0.swimmer, venv0.task, venv0.perturbation, venv0.get_state()["steps"]):
+                raise ValueError("a population needs agents of the same settings, swimmer, task, "
+                                 "perturbation and step count")
         self.n_steps, self.n_epochs, self.batch_size = m0.n_steps, m0.n_epochs, m0.batch_size
         self.gamma, self.gae_lambda = float(m0.gamma), float(m0.gae_lambda)
         self.clip = float(m0.clip_range(1.0))
@@ -226,10 +231,9 @@ class PPOPopulation:
         group = m0.policy.optimizer.param_groups[0]
         self.lr, (self.beta1, self.beta2), self.eps = (float(m0.learning_rate), group["betas"],
                                                         group["eps"])
-        self.env = SwimmerVecEnv(N_ENVS * len(models), venv0.swimmer, venv0.task)
-        self.env.set_state({"state": np.concatenate([a.env.venv.get_state()["state"]
-                                                     for a in self.agents]),
-                            "steps": venv0.get_state()["steps"]})
+        self.env = self._env(len(models))
+        for i, a in enumerate(self.agents):  # agent i's swimmers and disturbances: block i
+            self.env.set_state(a.env.venv.get_state(), blocks=[i])
         self._layout(m0.policy)
         k = len(models)
         self.params = np.stack([m.policy.flat.data for m in models])
@@ -264,6 +268,13 @@ class PPOPopulation:
 
     def __len__(self) -> int:
         return len(self.agents)
+
+    def _env(self, k: int) -> SwimmerVecEnv:
+        """The training swimmers of k agents: one block of N_ENVS per agent, each with its own
+        disturbance generator (its state is set from the agent's)."""
+        venv0 = self.agents[0].env.venv
+        return SwimmerVecEnv(N_ENVS * k, venv0.swimmer, venv0.task,
+                             perturbation=venv0.perturbation, perturbation_seed=[0] * k)
 
     # -- parameter layout ---------------------------------------------------------------------
 
@@ -513,8 +524,7 @@ class PPOPopulation:
         rows = slice(N_ENVS * i, N_ENVS * (i + 1))
         model._last_obs = self.last_obs[rows].copy()
         model._last_episode_starts = self.last_starts[rows].copy()
-        state = self.env.get_state()
-        agent.env.venv.set_state({"state": state["state"][rows], "steps": state["steps"]})
+        agent.env.venv.set_state(self.env.get_state(blocks=[i]))
         agent.env.last_obs = model._last_obs
         return agent
 
@@ -526,9 +536,9 @@ class PPOPopulation:
         """Continue with the agents ``indices`` only (in that order)."""
         indices = list(indices)
         rows = np.array([N_ENVS * i + j for i in indices for j in range(N_ENVS)], dtype=int)
-        state = self.env.get_state()
-        self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
-        self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
+        state = self.env.get_state(blocks=indices)
+        self.env = self._env(len(indices))
+        self.env.set_state(state)
         self.last_obs, self.last_starts = self.last_obs[rows], self.last_starts[rows]
         for name in ("params", "grad", "_adam_buffer", "exp_avg", "exp_avg_sq", "adam_steps", "num_timesteps",
                      "diverged"):

@@ -25,8 +25,10 @@ so a trial folder of a population resumes alone (``swimbench learn --resume``) o
 and vice versa. Trials that are finished are read, not retrained; partial trials (with
 ``resume``) continue from their checkpoints, grouped into populations of equal step counts (their
 swimmers must share the time t; a kill while a population commits its checkpoints can leave two
-groups); new trials form one population. A trial whose weights or actions stop being finite is
-stopped with a message on stderr; the others go on.
+groups); new trials form one population. Trials with domain randomisation (PPO/BGPS, one
+``perturbation`` for the population) each keep their own disturbances
+(:class:`~swimbench.rl.population.PPOPopulation`). A trial whose weights or actions stop being
+finite is stopped with a message on stderr; the others go on.
 """
 
 from __future__ import annotations
@@ -52,6 +54,12 @@ def _kind(method: str) -> str:
     return "phase-ddpg" if method == "phase-ddpg" else "ppo"
 
 
+def _levels(config) -> str:
+    """A trial's perturbation levels, for messages: ``start=0.25 shove=0.1`` or ``none``."""
+    levels = config.resolved().get("perturbation", {})
+    return " ".join(f"{k}={v:g}" for k, v in levels.items() if v) or "none"
+
+
 def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
     """Raise ``ValueError`` naming the culprit if the trials cannot be trained together by
     :func:`train_population`; return the run folders as paths. Reads the folders, writes
@@ -72,9 +80,12 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
         settings = c.resolved()
-        if "perturbation" in settings:
-            raise ValueError(f"{c.run_name()}: a trial trained with perturbations trains alone "
-                             f"(its swimmers draw from its own seed)")
+        if settings.get("perturbation") != first.resolved().get("perturbation"):
+            raise ValueError(f"a population's trials train under one perturbation; got "
+                             f"{_levels(first)} and {_levels(c)}")
+        if "perturbation" in settings and _kind(c.method) == "phase-ddpg":
+            raise ValueError(f"{c.run_name()}: a phase-DDPG trial trained with perturbations "
+                             f"trains alone")
         if _kind(c.method) == "ppo" and settings["n_envs"] != 2:
             raise ValueError(f"a population's PPO/BGPS agents step 2 swimmers each, not "
                              f"n_envs = {settings['n_envs']}")
@@ -95,7 +106,9 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
 
     :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, all of methods ``ppo`` and
         ``bgps`` (any mix of seeds, action ranges, baselines, steps and schedules) or all
-        ``phase-ddpg`` (any seeds, steps and schedules), one swimmer and task.
+        ``phase-ddpg`` (any seeds, steps and schedules), one swimmer and task, and one
+        ``perturbation`` (none, or domain randomisation; PPO/BGPS only): each agent's swimmers
+        draw the disturbances of its single-agent run, from its own seed.
     :param out_dirs: one run folder per trial.
     :param resume: continue partial trials from their checkpoints (new trials start afresh).
     :param progress: show a progress bar (only on a terminal): steps of all trials, aggregate

@@ -115,6 +115,52 @@ def test_vector_env_draws_per_swimmer_and_checkpoints_its_draws():
         perturbation_seed=1).reset())
 
 
+#: the robustness track's domain randomisation: every disturbance at once
+DR = {"start": 0.25, "action_noise": 0.25, "mismatch": 0.25, "shove": 0.25}
+
+
+@pytest.mark.parametrize("fluid", ["low", "high"])
+def test_blocks_of_a_vector_env_draw_what_their_own_envs_draw(fluid):
+    """Swimmers split into blocks of their own seeds (a population's agents) see, over two
+    episodes (resets, noise, shoves, mismatch), exactly what separate environments of those
+    seeds see; a state moves between the two, block by block."""
+    joint = SwimmerVecEnv(6, fluid, perturbation=DR, perturbation_seed=[3, 5, 4])
+    alone = [SwimmerVecEnv(2, fluid, perturbation=DR, perturbation_seed=s) for s in (3, 5, 4)]
+    assert joint.blocks == 3 and alone[0].blocks == 1
+    np.testing.assert_array_equal(joint.reset(), np.concatenate([e.reset() for e in alone]))
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(2100, 6, 2))
+    for step, a in enumerate(actions):
+        obs, rewards, dones, _ = joint.step(a)
+        parts = [e.step(a[2 * k:2 * k + 2]) for k, e in enumerate(alone)]
+        np.testing.assert_array_equal(obs, np.concatenate([p[0] for p in parts]), f"{step}")
+        np.testing.assert_array_equal(rewards, np.concatenate([p[1] for p in parts]))
+        if step == 1500:  # mid-episode: block 1's state is its own env's state
+            for key, value in joint.get_state(blocks=[1]).items():
+                expected = alone[1].get_state()[key]
+                assert value == expected if isinstance(value, (int, dict)) else \
+                    np.array_equal(value, expected), key
+    np.testing.assert_array_equal(joint.dynamics.params,
+                                  np.concatenate([e.dynamics.params for e in alone]))
+    # blocks 2 and 0, in that order, restored into a fresh env of two blocks: the same future
+    pair = SwimmerVecEnv(4, fluid, perturbation=DR, perturbation_seed=[0, 0])
+    pair.set_state(joint.get_state(blocks=[2, 0]))
+    for a in actions[:600]:
+        np.testing.assert_array_equal(pair.step(np.concatenate([a[4:], a[:2]]))[1],
+                                      np.concatenate([alone[2].step(a[4:])[1],
+                                                      alone[0].step(a[:2])[1]]))
+
+
+@pytest.mark.parametrize("seed", [[0, 1, 2], [], [0, -1], 1.5, "0"])
+def test_bad_block_seeds_are_refused(seed):
+    with pytest.raises(ValueError, match="perturbation_seed"):
+        SwimmerVecEnv(4, perturbation=DR, perturbation_seed=seed)
+
+
+def test_an_env_of_blocks_is_not_reseeded_as_one():
+    with pytest.raises(ValueError, match="perturbation_seed"):
+        SwimmerVecEnv(4, perturbation=DR, perturbation_seed=[0, 1]).seed(3)
+
+
 def _two_harmonic_gait() -> FourierGait:
     """A playable two-harmonic gait (alpha(0) = alpha0) that is not BFG."""
     a = np.array([[0.45, 0.1], [0.3, -0.05]])
@@ -155,7 +201,8 @@ def test_tracker_pulls_a_shoved_shape_back_onto_the_loop():
 
 def test_domain_randomised_training_draws_its_disturbances(tmp_path):
     """A learner trained with a perturbation sees disturbed swimmers (so it learns otherwise than
-    the nominal run of the same seed), records it, is named for it, and trains alone."""
+    the nominal run of the same seed), records it, is named for it, and shares a population only
+    with trials of the same perturbation (a phase-DDPG one trains alone)."""
     from swimbench.rl.population_train import train_population
     from swimbench.rl.train import LearnConfig, train
 
@@ -168,8 +215,13 @@ def test_domain_randomised_training_draws_its_disturbances(tmp_path):
     assert "perturbation" not in nominal["config"]
     assert randomised["final_return"] != nominal["final_return"]
     assert config.run_name() == "ppo-low-distance-dr-s0"
-    with pytest.raises(ValueError, match="trains alone"):
-        train_population([config], [tmp_path / "pop"], progress=False)
+    with pytest.raises(ValueError, match="one perturbation"):
+        train_population([config, LearnConfig("ppo", "low", "distance", seed=1, **kw)],
+                         [tmp_path / "pop0", tmp_path / "pop1"], progress=False)
+    with pytest.raises(ValueError, match="phase-DDPG trial trained with perturbations"):
+        train_population([LearnConfig("phase-ddpg", "low", "distance", perturbation={"start": 0.5},
+                                      **kw)], [tmp_path / "pop"], progress=False)
+    assert not (tmp_path / "pop").exists() and not (tmp_path / "pop0").exists()
     with pytest.raises(ValueError, match="perturbation"):
         LearnConfig("ppo", "low", "distance", perturbation={"gust": 0.1})
 
@@ -186,3 +238,11 @@ def test_learn_takes_perturbation_levels_on_the_command_line(tmp_path, capsys):
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["perturbation"] == {"start": 0.25, "action_noise": 0.0, "mismatch": 0.0,
                                       "shove": 0.1}
+    # several seeds: one population, each trial on its own seed's disturbances
+    assert main(["learn", "--method", "ppo", "--seed", "0", "1", "--steps", "2048",
+                 "--eval-every", "2048", "--perturbation", "start=0.25", "--out",
+                 str(tmp_path / "runs"), "--no-progress"]) == 0
+    for seed in (0, 1):
+        metrics = json.loads((tmp_path / "runs" / f"ppo-low-distance-dr-s{seed}" /
+                              "metrics.json").read_text())
+        assert metrics["population_size"] == 2 and metrics["config"]["perturbation"]["start"] == 0.25

@@ -33,11 +33,29 @@ def action_maps():
     return [UnitActions(), residual_actions(bfg(), 0.15), residual_actions(GAIT, 0.6)]
 
 
-def new_agent(seed, action_map, swimmer="low", task="distance"):
-    """A fresh single-agent trainer and the global RNG states it leaves, which are the
-    population agent's streams."""
-    agent = PPOAgent.create(SwimmerVecEnv(2, swimmer, task), action_map, seed)
+#: the robustness track's domain randomisation (configs/robustness.toml): every disturbance at once
+DR = {"start": 0.25, "action_noise": 0.25, "mismatch": 0.25, "shove": 0.25}
+
+
+def new_agent(seed, action_map, swimmer="low", task="distance", perturbation=None):
+    """A fresh single-agent trainer (its swimmers' disturbances seeded by its seed, as
+    swimbench.rl.train seeds them) and the global RNG states it leaves, which are the population
+    agent's streams."""
+    env = SwimmerVecEnv(2, swimmer, task, perturbation=perturbation, perturbation_seed=seed)
+    agent = PPOAgent.create(env, action_map, seed)
     return agent, (torch.get_rng_state(), np.random.get_state())
+
+
+def assert_same_swimmers(venv, reference):
+    """Two SwimmerVecEnv states: the same draws (generator, shoves), the same swimmers (to float
+    tolerance: the actions that moved them come from weights equal to float tolerance)."""
+    state, expected = venv.get_state(), reference.get_state()
+    assert state.keys() == expected.keys() and state["steps"] == expected["steps"]
+    if "rng" in expected:
+        assert state["rng"] == expected["rng"]
+        np.testing.assert_array_equal(state["shove_at"], expected["shove_at"])
+        np.testing.assert_array_equal(state["params"], expected["params"])
+    np.testing.assert_allclose(state["state"], expected["state"], rtol=1e-6, atol=1e-9)
 
 
 def read_curve(run):
@@ -80,6 +98,62 @@ def test_agents_equal_their_single_agent_trainers(swimmer, task):
         assert synced._n_updates == model._n_updates
 
 
+@pytest.mark.parametrize("swimmer, task", [("low", "distance"), ("high", "energy")])
+def test_domain_randomised_agents_equal_their_single_agent_trainers(swimmer, task):
+    """Under the track's domain randomisation, three agents (PPO and two BGPS, seeds 3, 4, 5) for
+    three updates (two resets, so two episodes of start, mismatch and shove draws, and noise every
+    step) equal three separate FastPPO runs on their own disturbed swimmers: the weights, the Adam
+    state, and the swimmers' generators, drawn parameters and shoves, exactly."""
+    maps, seeds, updates = action_maps(), [3, 4, 5], 3
+    made = [new_agent(s, m, swimmer, task, DR) for s, m in zip(seeds, maps)]
+    population = PPOPopulation([a for a, _ in made], [r for _, r in made])
+    for _ in range(updates):
+        population.learn_update()
+    assert not population.diverged.any()
+    for i, (seed, action_map) in enumerate(zip(seeds, maps)):
+        reference, _ = new_agent(seed, action_map, swimmer, task, DR)
+        reference.learn(updates * 2048)
+        model = reference.model
+        np.testing.assert_allclose(population.params[i], model.policy.flat.data,
+                                   rtol=1e-6, atol=1e-7)
+        state = model.policy.optimizer.state[model.policy.flat.param]
+        np.testing.assert_allclose(population.exp_avg_sq[i], state["exp_avg_sq"].numpy(),
+                                   rtol=1e-5, atol=1e-12)
+        np.testing.assert_allclose(population.last_obs[2 * i:2 * i + 2], model._last_obs,
+                                   rtol=1e-6, atol=1e-9)
+        assert_same_swimmers(population.sync(i).env.venv, reference.env.venv)
+    # and the disturbances are real: the nominal agent of seed 3 learns otherwise
+    nominal, _ = new_agent(3, maps[0], swimmer, task)
+    nominal.learn(2048)
+    assert np.abs(population.params[0] - nominal.model.policy.flat.data).max() > 1e-3
+
+
+def test_domain_randomised_agents_resume_from_single_agent_checkpoints(tmp_path):
+    """A DR population built from single-agent checkpoints continues each run's disturbances;
+    dropping an agent (keep) leaves the others' streams as they were."""
+    made = [new_agent(s, m, perturbation=DR) for s, m in zip([0, 1, 2], action_maps())]
+    agents, rngs = [], []
+    for i, (agent, _) in enumerate(made):
+        agent.learn(2048)
+        agent.save_checkpoint(tmp_path / f"{i}.ckpt")
+        rngs.append((torch.get_rng_state(), np.random.get_state()))
+        fresh = SwimmerVecEnv(2, "low", perturbation=DR, perturbation_seed=99)
+        agents.append(PPOAgent.load_checkpoint(tmp_path / f"{i}.ckpt", fresh,
+                                               agent.env.action_map))
+        torch.set_rng_state(rngs[-1][0])
+        np.random.set_state(rngs[-1][1])
+        agent.learn(2 * 2048)  # the reference continues from the same state
+    population = PPOPopulation(agents, rngs)
+    population.learn_update()
+    population.keep([2, 0])
+    population.learn_update()
+    for row, i in enumerate([2, 0]):
+        reference = made[i][0]
+        np.testing.assert_allclose(population.params[row], reference.model.policy.flat.data,
+                                   rtol=1e-6, atol=1e-7)
+        assert_same_swimmers(population.sync(row).env.venv, reference.env.venv)
+
+
 def test_numpy_path_equals_the_c_passes():
     """Without the compiled passes (no C compiler) the population computes the same numbers."""
     runs = []
@@ -108,6 +182,9 @@ def test_batched_evaluation_is_run_episode(swimmer, task):
 def test_population_rejects_mixed_problems():
     made = [new_agent(0, UnitActions(), "low"), new_agent(1, UnitActions(), "high")]
     with pytest.raises(ValueError, match="same settings, swimmer, task"):
+        PPOPopulation([a for a, _ in made], [r for _, r in made])
+    made = [new_agent(0, UnitActions(), perturbation=DR), new_agent(1, UnitActions())]
+    with pytest.raises(ValueError, match="perturbation"):
         PPOPopulation([a for a, _ in made], [r for _, r in made])
 
 
@@ -185,6 +262,27 @@ def test_population_of_one_is_todays_path(tmp_path, no_optimum):
     assert run_episode(policy, swimmer, task)["return"] == metrics["final_return"]
     assert main(["evaluate", str(pop)]) == 0
     assert train_population([config], [pop], progress=False) == [metrics]  # finished: read
+
+
+def test_domain_randomised_trials_train_as_a_population_equal_to_alone(tmp_path, no_optimum):
+    """Two DR trials (PPO and BGPS, seeds 0 and 1) trained as one population: the run folders,
+    curves (nominal evaluations of the DR-trained policies) and final actions of the same trials
+    trained alone."""
+    configs = [LearnConfig(m, seed=s, perturbation=DR, optimum_dir=no_optimum,
+                           **{**SHORT, "steps": 4096}) for m, s in (("ppo", 0), ("bgps", 1))]
+    together = train_population(configs, [tmp_path / "pop" / c.run_name() for c in configs],
+                                progress=False)
+    for config, metrics in zip(configs, together):
+        pop, single = tmp_path / "pop" / config.run_name(), tmp_path / "alone" / config.run_name()
+        alone = train(config, single, progress=False)
+        assert f"-dr-s{config.seed}" in config.run_name()
+        assert sorted(p.name for p in pop.iterdir()) == sorted(p.name for p in single.iterdir())
+        assert read_curve(pop) == read_curve(single)
+        assert metrics["config"] == alone["config"] and metrics["config"]["perturbation"] == DR
+        assert metrics["final_return"] == alone["final_return"]
+        assert metrics["population_size"] == 2 and alone["population_size"] == 1
+        assert json.loads((pop / "actions.json").read_text()) == \
+            json.loads((single / "actions.json").read_text())
 
 
 def test_interrupted_population_resumes(tmp_path, no_optimum, monkeypatch):

@@ -62,7 +62,8 @@ class Estimate:
 
 def _learner_kind(job: Job, population_size: int = 1) -> str:
     """The speed class of a learn job: ``ppo``, ``bgps`` or ``phase-ddpg``, with ``-population``
-    for a job that trains in a population (its speed is its share of the population's)."""
+    for a job that trains in a population (its speed is its share of the population's). A
+    domain-randomised trial is of its learner's class: its disturbances' own cost is not priced."""
     method = job.params["method"]
     kind = "bgps" if method.startswith("bgps") else method
     together = population_size > 1 and shares_population(job) is not None

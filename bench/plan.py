@@ -1,9 +1,10 @@
 """The plan: a config's jobs, each with the file whose presence means it is finished.
 
 With a ``[robustness]`` section the plan adds, per problem, a learn job for every robustness
-learner and seed trained with domain randomisation (``perturbation`` in its params; it trains
-alone, in a ``-dr`` run folder), and one ``robustness`` job per method (controllers; learners
-nominal and DR, per seed) and setting: its held-out episodes, in one result file."""
+learner and seed trained with domain randomisation (``perturbation`` in its params, in a ``-dr``
+run folder; PPO/BGPS ones train in populations of their own, each agent drawing its single run's
+disturbances), and one ``robustness`` job per method (controllers; learners nominal and DR, per
+seed) and setting: its held-out episodes, in one result file."""
 
 from __future__ import annotations
 
@@ -59,16 +60,17 @@ POPULATION_METHODS = {"ppo": "ppo", "bgps": "ppo", "bgps-optimal": "ppo",
 
 def shares_population(job: Job) -> tuple | None:
     """The key under which learn jobs may train together in one population (one population
-    class, problem, budget and swimmers per agent; PPO/BGPS agents step two swimmers each), or
-    None for a job that trains alone."""
+    class, problem, budget, swimmers per agent and perturbation; PPO/BGPS agents step two
+    swimmers each), or None for a job that trains alone (domain-randomised phase-DDPG too)."""
     p = job.params
-    if job.kind != "learn" or p["method"] not in POPULATION_METHODS or p.get("perturbation"):
-        return None  # trials with perturbations draw from their own seeds: they train alone
+    if job.kind != "learn" or p["method"] not in POPULATION_METHODS:
+        return None
     kind = POPULATION_METHODS[p["method"]]
-    if kind == "ppo" and p["n_envs"] not in (None, 2):
+    perturbation = p.get("perturbation") or None
+    if (kind == "ppo" and p["n_envs"] not in (None, 2)) or (kind != "ppo" and perturbation):
         return None
     return (kind, job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"],
-            p["n_envs"])
+            p["n_envs"], None if perturbation is None else tuple(sorted(perturbation.items())))
 
 
 def population(members: list[Job]) -> Job:

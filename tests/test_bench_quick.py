@@ -95,12 +95,15 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     # the interrupt came; the pairing itself: test_bench_config)
     sizes = [json.loads(p.read_text())["population_size"] for p in _metrics_files(quick.out)]
     assert set(sizes) <= {1, 2} and sizes.count(2) >= 4
-    # the domain-randomised trials trained alone, on the disturbances of the config
+    # the domain-randomised trials trained as populations of their own, on the config's
+    # disturbances (each agent on its own seed's: tests/test_rl_population.py)
+    dr_sizes = []
     for path in _metrics_files(quick.out, True):
         metrics = json.loads(path.read_text())
-        assert metrics["population_size"] == 1
+        dr_sizes.append(metrics["population_size"])
         assert metrics["config"]["perturbation"] == {"start": 0.0, "action_noise": 0.0,
                                                      "mismatch": 0.25, "shove": 0.25}
+    assert len(dr_sizes) == 6 and set(dr_sizes) <= {1, 2} and dr_sizes.count(2) >= 2
 
 
 def test_every_robustness_job_wrote_its_held_out_episodes(quick, tmp_path):

@@ -18,7 +18,7 @@ from swimbench.bench.plan import Job, plan, shares_population
 from swimbench.bench.runner import open_results
 from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy
-from swimbench.io import read_json
+from swimbench.io import read_json, write_json
 from swimbench.perturbations import LEVELS, Perturbation
 from swimbench.protocol import ALPHA0
 
@@ -55,15 +55,20 @@ def test_plan_of_the_robustness_config():
     # the paper grid's jobs are all there, unchanged
     grid = plan(load_config(CONFIGS / "paper.toml"))
     assert all(by_key[j.key] == j for j in grid)
-    # domain randomisation: one trial per problem, learner and seed, trained alone, in -dr folders
+    # domain randomisation: one trial per problem, learner and seed, in -dr folders, trained in
+    # populations of the problem's DR trials (never with nominal ones)
     dr = [j for j in jobs if j.kind == "learn" and j.params.get("perturbation")]
     assert len(dr) == 4 * 3 * 5
     for j in dr:
         assert j.params["perturbation"] == {p: 0.25 for p in track.perturbations}
-        assert shares_population(j) is None
         assert j.output("R").parent.parent.name.endswith("-dr")
         nominal = by_key[j.key.replace(" dr", "")]
         assert {**nominal.params, "perturbation": j.params["perturbation"]} == j.params
+        assert shares_population(nominal) not in (None, shares_population(j))
+        mates = [m for m in dr if shares_population(m) == shares_population(j)]
+        assert {(m.swimmer, m.task) for m in mates} == {(j.swimmer, j.task)} and len(mates) == 15
+    phase = Job("learn x", "learn", "low", "distance", {**dr[0].params, "method": "phase-ddpg"})
+    assert shares_population(phase) is None  # a DR phase-DDPG trial trains alone
     # evaluations: (4 controllers + 3 learners x {nominal, DR} x 5 seeds) x 13 settings
     evaluations = [j for j in jobs if j.kind == "robustness"]
     assert len(evaluations) == 4 * (4 + 3 * 2 * 5) * (1 + 4 * 3)
@@ -188,6 +193,28 @@ def test_estimate_of_the_robustness_jobs(results):
     other = _job(config, "optimal", "mismatch-0.25")
     assert est.seconds[other.key] == pytest.approx(per_step * 3 * 1000)
     assert any("robustness gait" in n and "finished here" in n for n in est.notes)
+
+
+def test_domain_randomised_trials_are_priced_at_population_speed(tmp_path):
+    """The track's DR trials train in populations, so the estimate prices them as the grid's
+    populations of their learner, not as trials alone."""
+    config = load_config(CONFIGS / "robustness.toml")
+    learn = [j for j in plan(config) if j.kind == "learn"]
+    speeds = {"ppo-population": 1 / 30_000, "bgps-population": 1 / 35_000}
+    write_json(tmp_path / layout.CALIBRATION_FILE, {
+        kind: {"seconds_per_step": s, "seconds_per_evaluation": 0.01, "interval_steps": 4096,
+               "workers": 2, "when": "now"} for kind, s in speeds.items()})
+    est = estimate([j for j in learn if not j.params["method"].startswith("phase")], tmp_path,
+                   SimpleNamespace(workers=2), calibrate=False,
+                   population_size=config.learn.population_size)
+    dr = [j for j in learn if j.params.get("perturbation")]
+    assert len(dr) == 60
+    evaluations = config.learn.steps // config.learn.eval_every + 1
+    for j in dr:
+        nominal = j.key.replace(" dr", "")
+        kind = "ppo-population" if j.params["method"] == "ppo" else "bgps-population"
+        assert est.seconds[j.key] == est.seconds[nominal] == pytest.approx(
+            config.learn.steps * speeds[kind] + evaluations * 0.01)
 
 
 def test_the_track_is_added_to_a_finished_grid_but_not_changed(tmp_path):

@@ -65,7 +65,8 @@ def _learner_kind(job: Job, population_size: int = 1) -> str:
     """The speed class of a learn job: ``bgps`` for BGPS on either baseline, else its method
     (``ppo``, ``phase-ddpg``, ``ppo-tuned``, ``bgps-tuned``, ``sac``, ``td3``), with
     ``-population`` for a job that trains in a population (its speed is its share of the
-    population's)."""
+    population's). A domain-randomised trial is of its learner's class: its disturbances' own
+    cost is not priced."""
     method = job.params["method"]
     kind = "bgps" if method == "bgps-optimal" else method
     together = population_size > 1 and shares_population(job) is not None

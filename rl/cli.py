@@ -151,8 +151,9 @@ def cmd_learn(args) -> int:
     outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
     size = args.population_size or len(configs)
-    # trials with perturbations draw from their own seeds; SAC and TD3 have no population
-    if size == 1 or args.perturbation or args.method in OFF_POLICY:
+    # SAC and TD3 have no population; domain-randomised trials train in one only as PPO/BGPS
+    if size == 1 or args.method in OFF_POLICY or (args.perturbation and args.method not in
+                                                   ("ppo", "bgps")):
         for out, state in zip(outs, was):  # bad input first, as train() would find it
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "

@@ -25,6 +25,11 @@ checkpoints) with their generators' states, and :meth:`PPOPopulation.sync` write
 back into its ``PPOAgent``, whose own code then evaluates, checkpoints and saves it; so a
 population's files are the single-agent trainer's files (:mod:`swimbench.rl.population_train`).
 
+Domain-randomised agents (a ``perturbation`` on their environments, one for the whole population)
+keep their disturbances too: agent i's two swimmers are block i of the population's environment,
+which draws from agent i's own generator, in the state its single-agent environment holds (seeded
+with its seed), exactly the draws of its single-agent run (:mod:`swimbench.vec_env`).
+
 Parameters are float32 (as SB3's), physics float64; Adam's bias corrections are computed in
 float64 and rounded once, as :func:`swimbench.rl.fast_ppo.adam_step` does.
 """
@@ -229,10 +234,10 @@ class PPOPopulation:
         for a, m in zip(self.agents, models):
             venv = a.env.venv
             if a.hyperparameters() != settings0 or m.num_timesteps != m0.num_timesteps or (
-                    venv.swimmer, venv.task, venv.get_state()["steps"]) != (
-                    venv0.swimmer, venv0.task, venv0.get_state()["steps"]):
-                raise ValueError("a population needs agents of the same settings, swimmer, task "
-                                 "and step count")
+                    venv.swimmer, venv.task, venv.perturbation, venv.get_state()["steps"]) != (
+                    venv0.swimmer, venv0.task, venv0.perturbation, venv0.get_state()["steps"]):
+                raise ValueError("a population needs agents of the same settings, swimmer, task, "
+                                 "perturbation and step count")
         #: swimmers per agent
         self.per_agent = int(m0.n_envs)
         self.n_steps, self.n_epochs, self.batch_size = m0.n_steps, m0.n_epochs, m0.batch_size
@@ -247,10 +252,9 @@ class PPOPopulation:
         self.lr, (self.beta1, self.beta2), self.eps = (float(m0.learning_rate), group["betas"],
                                                         group["eps"])
         k = len(models)
-        self.env = SwimmerVecEnv(self.per_agent * k, venv0.swimmer, venv0.task)
-        self.env.set_state({"state": np.concatenate([a.env.venv.get_state()["state"]
-                                                     for a in self.agents]),
-                            "steps": venv0.get_state()["steps"]})
+        self.env = self._env(k)
+        for i, a in enumerate(self.agents):  # agent i's swimmers and disturbances: block i
+            self.env.set_state(a.env.venv.get_state(), blocks=[i])
         self._layout(m0.policy)
         self.params = np.stack([m.policy.flat.data for m in models])
         self.grad = np.zeros_like(self.params)
@@ -345,6 +349,13 @@ class PPOPopulation:
         rewards = np.clip(self._by_agent(rewards) / scale[:, None], -clip, clip)
         self.returns[dones] = 0
         return obs, rewards.astype(np.float32).reshape(-1)
+
+    def _env(self, k: int) -> SwimmerVecEnv:
+        """The training swimmers of k agents: one block of ``per_agent`` swimmers per agent, each
+        with its own disturbance generator (its state is set from the agent's)."""
+        venv0 = self.agents[0].env.venv
+        return SwimmerVecEnv(self.per_agent * k, venv0.swimmer, venv0.task,
+                             perturbation=venv0.perturbation, perturbation_seed=[0] * k)
 
     # -- parameter layout ---------------------------------------------------------------------
 
@@ -607,8 +618,7 @@ class PPOPopulation:
         rows = slice(per * i, per * (i + 1))
         model._last_obs = self.last_obs[rows].copy()
         model._last_episode_starts = self.last_starts[rows].copy()
-        state = self.env.get_state()
-        agent.env.venv.set_state({"state": state["state"][rows], "steps": state["steps"]})
+        agent.env.venv.set_state(self.env.get_state(blocks=[i]))
         agent.env.last_obs = self.last_raw[rows].copy()
         if normalizer is not None:
             normalizer.ret_rms = self.ret_rms.get(i)
@@ -625,9 +635,9 @@ class PPOPopulation:
         indices = list(indices)
         per = self.per_agent
         rows = np.array([per * i + j for i in indices for j in range(per)], dtype=int)
-        state = self.env.get_state()
-        self.env = SwimmerVecEnv(len(rows), self.env.swimmer, self.env.task)
-        self.env.set_state({"state": state["state"][rows], "steps": state["steps"]})
+        state = self.env.get_state(blocks=indices)
+        self.env = self._env(len(indices))
+        self.env.set_state(state)
         self.last_obs, self.last_starts = self.last_obs[rows], self.last_starts[rows]
         self.last_raw = self.last_raw[rows]
         for name in ("params", "grad", "_adam_buffer", "exp_avg", "exp_avg_sq", "adam_steps",

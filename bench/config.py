@@ -58,7 +58,10 @@ config is refused before any work, naming the variant and the limit BFG would cr
 
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
-and ``bgps-optimal`` (residual on the Optimal-N gait).
+and ``bgps-optimal`` (residual on the Optimal-N gait); and the fair fight's library learners at the
+RL Baselines3 Zoo's Swimmer settings (:mod:`swimbench.rl.train`): ``ppo-tuned``, ``bgps-tuned``
+(residual on BFG on that PPO, one trial per action range), ``sac`` and ``td3``
+(``configs/fairfight.toml`` adds them to the paper's grid, in the same results directory).
 
 The robustness track is an optional section (``configs/robustness.toml``; every key required when
 the section is there)::
@@ -97,9 +100,16 @@ from swimbench.perturbations import LEVELS, Perturbation
 from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
 from swimbench.variants import NAME, Variant
 
-METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal")
+METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned",
+           "bgps-tuned", "sac", "td3")
 #: methods that learn (one trial per seed, and per action range for BGPS)
-LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal")
+LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned", "bgps-tuned", "sac",
+           "td3")
+#: what ``learn.n_envs`` must divide for each method's learner (its steps per PPO update; 1: one
+#: swimmer only), as :class:`swimbench.rl.train.LearnConfig` checks it (a test holds them equal;
+#: this module may not import the learners)
+N_ENVS_DIVIDES = {"ppo": 2048, "bgps": 2048, "bgps-optimal": 2048, "ppo-tuned": 4096,
+                  "bgps-tuned": 4096, "sac": 1, "td3": 1}
 
 
 #: the robustness track's disturbances (:class:`swimbench.perturbations.Perturbation`'s fields)
@@ -366,6 +376,11 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536),
         population_size=check.integer(learn, "learn.population_size", d_learn.population_size,
                                       1, 256))
+    for method in methods:  # a width a learner cannot take: named now, not when its trial starts
+        divides = N_ENVS_DIVIDES.get(method)
+        if settings.n_envs is not None and divides is not None and divides % settings.n_envs:
+            check.fail("learn.n_envs", f"{method} needs a divisor of {divides} swimmers "
+                                       f"(1 = one swimmer only), got {settings.n_envs}")
     seeds = data.get("seeds", 5)
     if is_int(seeds):
         if not 1 <= seeds <= 1000:
@@ -422,7 +437,9 @@ def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods:
         dr_level=check.level(table, "robustness.dr_level", d.dr_level))
 
 
-#: PPO-family learners: what normalised observations act on
+#: the paper's PPO-family learners: what a variant's normalised observations act on (the tuned
+#: PPO and BGPS normalise theirs with VecNormalize, which a fixed scaling would not change:
+#: swimbench.rl.ppo; phase-DDPG scales t itself; SAC and TD3 are run as the RL Zoo runs them)
 _SCALED = ("ppo", "bgps", "bgps-optimal")
 
 
@@ -468,9 +485,10 @@ def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> Sensitiv
                             "observations on PPO and BGPS)")
         others = [m for m in methods if m in LEARNED and m not in _SCALED]
         if variant.observation != "raw" and others:
-            check.fail(key, f"normalised observations are for PPO and BGPS; {', '.join(others)} "
-                            f"has its own inputs (phase-DDPG scales t itself): leave it out of "
-                            f"sensitivity.methods")
+            check.fail(key, f"normalised observations are for the paper's PPO and BGPS; "
+                            f"{', '.join(others)} has its own inputs (phase-DDPG scales t "
+                            f"itself, the tuned PPO normalises with VecNormalize): leave it out "
+                            f"of sensitivity.methods")
         variants.append((name, variant))
     return SensitivitySettings(tuple(variants), methods, ranges, ceiling)
 

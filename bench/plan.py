@@ -1,15 +1,17 @@
 """The plan: a config's jobs, each with the file whose presence means it is finished.
 
 With a ``[robustness]`` section the plan adds, per problem, a learn job for every robustness
-learner and seed trained with domain randomisation (``perturbation`` in its params; it trains
-alone, in a ``-dr`` run folder), and one ``robustness`` job per method (controllers; learners
-nominal and DR, per seed) and setting: its held-out episodes, in one result file.
+learner and seed trained with domain randomisation (``perturbation`` in its params, in a ``-dr``
+run folder; PPO/BGPS ones train in populations of their own, each agent drawing its single run's
+disturbances), and one ``robustness`` job per method (controllers; learners nominal and DR, per
+seed) and setting: its held-out episodes, in one result file.
 
 With ``[sensitivity]`` in the config, the key cells' jobs are planned again for every protocol
 variant, on the problems it changes (:meth:`swimbench.variants.Variant.acts_on`): the same jobs
 with `` [NAME]`` after their keys (and their dependencies'),
 ``params["variant"]`` (the name: their results go under ``variants/NAME/``, :meth:`Job.root`) and
-``params["protocol"]`` (the :class:`swimbench.variants.Variant` they run under)."""
+``params["protocol"]`` (the :class:`swimbench.variants.Variant` they run under). A population
+holds one protocol variant and one perturbation (:func:`shares_population`)."""
 
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from pathlib import Path
 
 from swimbench.bench import layout
 from swimbench.bench.config import BenchConfig
+from swimbench.io import read_json
 
 PRIORITY = {"fourier": 0, "ceiling": 1, "evaluate": 2, "learn": 3, "ceiling-check": 4,
             "robustness": 5}
@@ -68,27 +71,40 @@ class Job:
     def done(self, out) -> bool:
         if self.kind == "population":
             return all(m.done(out) for m in self.params["members"])
+        if self.kind == "ceiling-check" and self.output(out).exists():
+            # done for the methods it compared; a config that adds methods checks again
+            checked = read_json(self.output(out)).get("methods", [])
+            return set(self.params["methods"]) <= set(checked)
         return self.output(out).exists()
 
 
 #: Learners that train as populations (:func:`swimbench.rl.population_train.train_population`),
-#: each with the population class that trains it.
+#: each with the population that trains it (the tuned PPO's agents have other settings than the
+#: paper's, so they train apart); SAC and TD3 train alone.
 POPULATION_METHODS = {"ppo": "ppo", "bgps": "ppo", "bgps-optimal": "ppo",
-                      "phase-ddpg": "phase-ddpg"}
+                      "phase-ddpg": "phase-ddpg", "ppo-tuned": "ppo-tuned",
+                      "bgps-tuned": "ppo-tuned"}
+#: swimmers per agent of the PPO populations (a trial configured otherwise trains alone)
+POPULATION_ENVS = {"ppo": 2, "ppo-tuned": 4}
 
 
 def shares_population(job: Job) -> tuple | None:
     """The key under which learn jobs may train together in one population (one population
-    class, problem, budget and swimmers per agent; PPO/BGPS agents step two swimmers each), or
-    None for a job that trains alone."""
+    class, problem, budget, swimmers per agent, perturbation and protocol variant; PPO/BGPS
+    agents step two swimmers each, the tuned ones four), or None for a job that trains alone
+    (SAC, TD3, and domain-randomised trials of any learner but the paper's PPO/BGPS)."""
     p = job.params
-    if job.kind != "learn" or p["method"] not in POPULATION_METHODS or p.get("perturbation"):
-        return None  # trials with perturbations draw from their own seeds: they train alone
+    if job.kind != "learn" or p["method"] not in POPULATION_METHODS:
+        return None
     kind = POPULATION_METHODS[p["method"]]
-    if kind == "ppo" and p["n_envs"] not in (None, 2):
+    perturbation = p.get("perturbation") or None
+    if kind in POPULATION_ENVS and p["n_envs"] not in (None, POPULATION_ENVS[kind]):
+        return None
+    if perturbation and kind != "ppo":  # only PPO/BGPS populations draw per-agent disturbances
         return None
     return (kind, job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"],
-            p["n_envs"], p.get("variant"))
+            p["n_envs"], None if perturbation is None else tuple(sorted(perturbation.items())),
+            p.get("variant"))
 
 
 def population(members: list[Job]) -> Job:
@@ -160,7 +176,9 @@ def _grid(config: BenchConfig) -> list[Job]:
                     deps=optimal_dep if method == "bgps-optimal" else ()))
         if opt.ceiling and opt.ceiling_from_policies and learn_keys:
             jobs.append(Job(f"ceiling-check {tag}", "ceiling-check", swimmer, task,
-                            {"harmonics": list(fourier_keys)},
+                            {"harmonics": list(fourier_keys),
+                             "methods": [m for m in layout.method_ids(config)
+                                         if layout.is_learned(m)]},
                             deps=(f"ceiling {tag}", *learn_keys)))
         if config.robustness is not None:
             jobs += _robustness_jobs(config, swimmer, task, optimal_dep,

@@ -1,4 +1,16 @@
-"""``swimbench bench`` itself: lock the results directory, check its config, plan, estimate, run."""
+"""``swimbench bench`` itself: lock the results directory, check its config, plan, estimate, run.
+
+A results directory belongs to one config (``bench.json``). Another config may use it only if it
+differs in ``methods`` alone (and in settings that change how trials run, not their results:
+``learn.population_size``): a config that *adds* methods extends the directory (its ``bench.json``
+config gains them, and the extension is recorded under ``extensions``; the finished trials are
+kept and only the new methods' jobs run; ``configs/fairfight.toml`` extends the paper's grid
+this way), and a config whose methods are already all there runs its own jobs only (as the
+paper's config does on an extended directory). The same holds for the robustness track: a
+directory made without a ``[robustness]`` section takes one once (``configs/robustness.toml`` adds
+the track to the paper's grid), and a config without the section runs its own jobs there. Any
+other difference is refused.
+"""
 
 from __future__ import annotations
 
@@ -57,24 +69,39 @@ def _what(config: dict) -> dict:
     return {**config, "learn": learn}
 
 
-def open_results(config: BenchConfig, out: Path) -> dict:
-    """Create ``out/bench.json`` or check that it was made with the same config. A grid made
-    without a ``[robustness]`` section takes one (its jobs are added, the grid's are unchanged:
-    ``swimbench bench configs/robustness.toml --out results/paper`` adds the track to the paper
-    grid); once there, the section must stay the same."""
+def open_results(config: BenchConfig, out: Path, extend: bool = True) -> dict:
+    """Create ``out/bench.json``, or check that it was made with the same config up to what a
+    config may add (see the module docstring): methods, and a ``[robustness]`` section the
+    directory has not got yet (once there, a config that has the section must give the same one).
+    What a config adds is recorded under ``extensions``; with ``extend`` false (a dry run) the
+    returned record has it but ``bench.json`` is left as it was."""
     path = out / layout.BENCH_FILE
     if path.exists():
         bench = read_json(path)
-        new = config.to_dict()
-        added = "robustness" in new and "robustness" not in bench["config"]
-        old = {**bench["config"], "robustness": new["robustness"]} if added else bench["config"]
-        diff = _first_difference(_what(old), _what(new))
+        recorded = bench["config"]
+        given = config.to_dict()
+        adds_robustness = "robustness" in given and "robustness" not in recorded
+        compared = {**recorded, "methods": None}
+        if adds_robustness:
+            compared["robustness"] = given["robustness"]
+        elif "robustness" not in given:
+            compared.pop("robustness", None)  # a config without the track runs its own jobs
+        diff = _first_difference(_what(compared), _what({**given, "methods": None}))
         if diff:
-            raise ValueError(f"{out} holds results of a different config: {diff}; "
-                             f"use another --out")
-        if added:
-            bench["config"] = new
-            write_json(path, bench)
+            raise ValueError(f"{out} holds results of a different config: {diff}; use another "
+                             f"--out (a config may only add methods, or a robustness track, to a "
+                             f"results directory's)")
+        added = [m for m in given["methods"] if m not in recorded["methods"]]
+        if added or adds_robustness:
+            recorded["methods"] = recorded["methods"] + added
+            if adds_robustness:
+                recorded["robustness"] = given["robustness"]
+            bench.setdefault("extensions", []).append({
+                "added_methods": added, "added_robustness": adds_robustness,
+                "config_file": config.source, "when": time.strftime("%Y-%m-%d %H:%M:%S"),
+                "versions": versions()})
+            if extend:
+                write_json(path, bench)
         return bench
     bench = {"config": config.to_dict(), "config_file": config.source, "machine": machine(),
              "versions": versions(), "sessions": []}
@@ -143,7 +170,7 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with ResultsLock(out):
-        bench = open_results(config, out)
+        bench = open_results(config, out, extend=not dry_run)
         jobs = plan(config)
         check_finished(jobs, out)
         print(f"{config.name} ({config.source}) -> {out}")

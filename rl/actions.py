@@ -60,21 +60,30 @@ class PhysicalPolicy:
     in rad/s.
 
     The mean action comes from the policy's NumPy view of its actor (:class:`FastPolicy`, fed its
-    :meth:`~swimbench.rl.fast_ppo.FastPolicy.inputs`: normalised if it was trained so), clipped
+    :meth:`~swimbench.rl.fast_ppo.FastPolicy.inputs`: a protocol variant's fixed scaling if it was
+    trained with one), clipped
     to [-1, 1] as SB3's ``predict(obs, deterministic=True)`` clips it; it agrees with SB3's torch
     computation to float32 rounding, at a fraction of the per-call cost, which keeps a 1000-step
     evaluation episode cheap. ``predict`` follows SB3's signature.
 
     :param policy: a :class:`swimbench.rl.fast_ppo.FastPolicy`.
-    :param action_map: as for :class:`PhysicalActions`.
+    :param action_map: as for :class:`PhysicalActions`; it receives the raw observation.
+    :param normalize: for a policy trained behind VecNormalize (the tuned PPO), the map raw
+        observation -> what the policy saw (``VecNormalize.normalize_obs`` while training, the
+        frozen :class:`swimbench.rl.normalize.ObsNormalizer` of its policy file afterwards);
+        ``None``: raw observations. (Never together with a variant's fixed scaling: see
+        :mod:`swimbench.rl.ppo`.)
     """
 
-    def __init__(self, policy, action_map):
+    def __init__(self, policy, action_map, normalize=None):
         self.policy = policy
         self.action_map = action_map
+        self.normalize = normalize
 
     def unit_action(self, obs) -> np.ndarray:
-        """The deterministic action u in [-1, 1]^2 for observations (4,) or (N, 4)."""
+        """The deterministic action u in [-1, 1]^2 for raw observations (4,) or (N, 4)."""
+        if self.normalize is not None:
+            obs = self.normalize(np.asarray(obs, dtype=float))
         x = np.asarray(obs, dtype=np.float32)
         mean = self.policy.actor.forward(self.policy.inputs(x.reshape(-1, x.shape[-1])))[-1]
         return np.clip(mean, -1.0, 1.0).reshape(x.shape[:-1] + (2,))

@@ -424,8 +424,9 @@ class PhaseDDPGPopulation:
     def evaluate(self, rows) -> list[dict]:
         """One deterministic evaluation episode for each agent of ``rows``: what
         :func:`swimbench.evaluation.run_episode` returns for agent i's policy (played one after
-        another; the population loop of :mod:`swimbench.rl.population_train` calls it)."""
-        return [run_episode(self.agent_policy(i), self.env.swimmer, self.env.task) for i in rows]
+        another, under the population's protocol; the population loop of
+        :mod:`swimbench.rl.population_train` calls it)."""
+        return [run_episode(self.agent_policy(i), **self.env.settings()) for i in rows]
 
     def save_agent(self, i: int, path) -> None:
         """Agent i's policy in PhaseDDPG's policy format (``PhaseDDPG.load_policy`` reads it, so

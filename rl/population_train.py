@@ -1,5 +1,5 @@
-"""Training loop for a population of runs (PPO/BGPS, or phase-DDPG): many trials, one batched
-computation (:class:`~swimbench.rl.population.PPOPopulation`,
+"""Training loop for a population of runs (PPO/BGPS, their tuned versions, or phase-DDPG): many
+trials, one batched computation (:class:`~swimbench.rl.population.PPOPopulation`,
 :class:`~swimbench.rl.phase_ddpg_population.PhaseDDPGPopulation`).
 
 Python API (the benchmark runner groups compatible trials and calls it in a worker)::
@@ -25,8 +25,11 @@ so a trial folder of a population resumes alone (``swimbench learn --resume``) o
 and vice versa. Trials that are finished are read, not retrained; partial trials (with
 ``resume``) continue from their checkpoints, grouped into populations of equal step counts (their
 swimmers must share the time t; a kill while a population commits its checkpoints can leave two
-groups); new trials form one population. A trial whose weights or actions stop being finite is
-stopped with a message on stderr; the others go on.
+groups); new trials form one population. Trials with domain randomisation (PPO/BGPS, one
+``perturbation`` for the population) each keep their own disturbances
+(:class:`~swimbench.rl.population.PPOPopulation`). A trial whose weights or actions stop being
+finite is stopped with a message on stderr; the others go on. A population trains under one
+protocol variant (:mod:`swimbench.variants`) and one perturbation.
 """
 
 from __future__ import annotations
@@ -44,13 +47,28 @@ from swimbench.rl.bgps import load_baseline
 from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
 from swimbench.rl.population import PPOPopulation
 from swimbench.rl.runs import BASELINE, CHECKPOINT_DIR, CONFIG, LATEST, METRICS, run_state
-from swimbench.rl.train import _check_same_config, _Session, evaluation_points, rng_bytes
+from swimbench.rl.train import (RESIDUAL, _check_same_config, _Session, evaluation_points,
+                                rng_bytes)
 from swimbench.variants import Variant
 
 
-def _kind(method: str) -> str:
-    """Which population class trains ``method``: ``ppo`` (PPO and BGPS) or ``phase-ddpg``."""
-    return "phase-ddpg" if method == "phase-ddpg" else "ppo"
+#: the population each learner trains in: PPO and BGPS together, their tuned versions together
+#: (other settings), phase-DDPG apart (another population class); SAC and TD3 train alone
+KINDS = {"ppo": "ppo", "bgps": "ppo", "ppo-tuned": "ppo-tuned", "bgps-tuned": "ppo-tuned",
+         "phase-ddpg": "phase-ddpg"}
+#: swimmers per agent of a PPO population (the settings' n_envs)
+PPO_POPULATION_ENVS = {"ppo": 2, "ppo-tuned": 4}
+
+
+def _kind(method: str) -> str | None:
+    """Which population trains ``method`` (:data:`KINDS`); ``None``: it trains alone."""
+    return KINDS.get(method)
+
+
+def _levels(config) -> str:
+    """A trial's perturbation levels, for messages: ``start=0.25 shove=0.1`` or ``none``."""
+    levels = config.resolved().get("perturbation", {})
+    return " ".join(f"{k}={v:g}" for k, v in levels.items() if v) or "none"
 
 
 def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
@@ -66,9 +84,12 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         raise ValueError("two trials of the population share a run folder")
     first = configs[0]
     for c, out in zip(configs, outs):
+        if _kind(c.method) is None:
+            raise ValueError(f"{c.method} trains alone, not in a population (one trial per "
+                             f"process)")
         if _kind(c.method) != _kind(first.method):
-            raise ValueError(f"a population trains PPO/BGPS or phase-DDPG, not both; got "
-                             f"{first.method} and {c.method}")
+            raise ValueError(f"a population trains PPO/BGPS, tuned PPO/BGPS or phase-DDPG, one "
+                             f"of them; got {first.method} and {c.method}")
         if (c.swimmer, c.task) != (first.swimmer, first.task):
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
@@ -76,12 +97,17 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         if settings.get("variant") != first.resolved().get("variant"):
             raise ValueError(f"a population trains under one protocol variant; got "
                              f"{first.resolved().get('variant')} and {settings.get('variant')}")
-        if "perturbation" in settings:
-            raise ValueError(f"{c.run_name()}: a trial trained with perturbations trains alone "
-                             f"(its swimmers draw from its own seed)")
-        if _kind(c.method) == "ppo" and settings["n_envs"] != 2:
-            raise ValueError(f"a population's PPO/BGPS agents step 2 swimmers each, not "
-                             f"n_envs = {settings['n_envs']}")
+        if settings.get("perturbation") != first.resolved().get("perturbation"):
+            raise ValueError(f"a population's trials train under one perturbation; got "
+                             f"{_levels(first)} and {_levels(c)}")
+        if "perturbation" in settings and _kind(c.method) != "ppo":
+            raise ValueError(f"{c.run_name()}: a {c.method} trial trained with perturbations "
+                             f"trains alone (only PPO/BGPS populations draw each agent's own "
+                             f"disturbances)")
+        per_agent = PPO_POPULATION_ENVS.get(_kind(c.method))
+        if per_agent is not None and settings["n_envs"] != per_agent:
+            raise ValueError(f"a population's {c.method} agents step {per_agent} swimmers each, "
+                             f"not n_envs = {settings['n_envs']}")
         if settings["n_envs"] != first.resolved()["n_envs"]:
             raise ValueError(f"a population's agents step as many swimmers each; got n_envs = "
                              f"{first.resolved()['n_envs']} and {settings['n_envs']}")
@@ -98,8 +124,11 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     """Train (or continue, or read) trials on one swimmer and task together.
 
     :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, all of methods ``ppo`` and
-        ``bgps`` (any mix of seeds, action ranges, baselines, steps and schedules) or all
-        ``phase-ddpg`` (any seeds, steps and schedules), one swimmer and task.
+        ``bgps`` (any mix of seeds, action ranges, baselines, steps and schedules), or all
+        ``ppo-tuned`` and ``bgps-tuned`` (likewise), or all ``phase-ddpg`` (any seeds, steps and
+        schedules), one swimmer and task, and one ``perturbation`` (none, or domain
+        randomisation; PPO/BGPS only): each agent's swimmers draw the disturbances of its
+        single-agent run, from its own seed.
     :param out_dirs: one run folder per trial.
     :param resume: continue partial trials from their checkpoints (new trials start afresh).
     :param progress: show a progress bar (only on a terminal): steps of all trials, aggregate
@@ -121,7 +150,7 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
             continue
         if state == "new":
             out.mkdir(parents=True, exist_ok=True)
-            if config.method == "bgps":
+            if config.method in RESIDUAL:
                 limits = Variant.make(config.variant).limits()
                 load_baseline(config.baseline, **limits)[0].save(out / BASELINE)
             write_json(out / CONFIG, s)

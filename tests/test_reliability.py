@@ -33,9 +33,10 @@ from swimbench.protocol import ALPHA0
 from swimbench.reports.results import load_results
 from swimbench.optim import optimise_fourier
 from swimbench.optim.problem import Settings
+from swimbench.rl.actions import UnitActions
 from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 from swimbench.rl.population_train import check_population
-from swimbench.rl.ppo import policy_kwargs
+from swimbench.rl.ppo import ZOO, make_ppo, policy_kwargs
 from swimbench.rl.train import LearnConfig, train
 from swimbench.variants import Variant
 from swimbench.vec_env import SwimmerVecEnv
@@ -115,6 +116,10 @@ def inputs(tmp_path, monkeypatch):
     (bad_run / "policy.zip").write_text("")
     (bad_run / "config.json").write_text(json.dumps(
         {"method": "ppo", "swimmer": "low", "task": "distance", "variant": {"v_max": -1}}))
+    # the tiny grid's results directory, and a config that differs in more than its methods
+    open_results(load_config(p / "tiny.toml"), p / "tinyresults")
+    write_config(p / "tiny-longer.toml", **{**TINY, "methods": ["ppo", "sac"],
+                                            "learn": {**TINY["learn"], "steps": 8192}})
     # a results directory whose one finished trial has a damaged metrics.json
     res = p / "damaged"
     open_results(load_config(p / "tiny.toml"), res)
@@ -150,6 +155,8 @@ BAD_SENSITIVITY = {
     "sens-idle": {"sensitivity": {"variants": {"a": {"link_density": 1.0}}}},
     "sens-phase-ddpg": {"methods": ["ppo", "phase-ddpg"],
                         "sensitivity": {"variants": {"a": {"observation": "normalised"}}}},
+    "sens-ppo-tuned": {"methods": ["ppo", "ppo-tuned"],
+                       "sensitivity": {"variants": {"a": {"observation": "normalised"}}}},
 }
 
 #: (arguments, what the error line must name)
@@ -180,7 +187,13 @@ CASES = {
     "optimise: --out under a file": (["optimise", "--out", "afile/sub"], "afile"),
     "optimise: corrupt warm start": (["optimise", "--ceiling", "--warm-start", "corrupt.json"],
                                      "corrupt.json"),
-    "learn: unknown method": (["learn", "--method", "sac"], "sac"),
+    "learn: unknown method": (["learn", "--method", "ddpg"], "ddpg"),
+    "learn: tuned PPO with a width not dividing its update": (
+        ["learn", "--method", "ppo-tuned", "--n-envs", "3"], "must divide 4096"),
+    "learn: SAC with several swimmers": (["learn", "--method", "sac", "--n-envs", "2"],
+                                         "steps one swimmer"),
+    "learn: TD3 with a BGPS action range": (
+        ["learn", "--method", "td3", "--action-range", "0.2"], "--action-range"),
     "learn: steps without bound": (["learn", "--method", "ppo", "--steps", "1e30"], "--steps"),
     "learn: action range beyond 0.6": (["learn", "--method", "bgps", "--action-range", "10"],
                                        "--action-range"),
@@ -229,8 +242,11 @@ CASES = {
            ("sens-default", "the default protocol", "is the default protocol"),
            ("sens-twins", "two names for one variant", "same protocol as variant 'a'"),
            ("sens-idle", "a variant that changes nothing", "changes nothing in this grid"),
-           ("sens-phase-ddpg", "normalised with phase-DDPG", "phase-DDPG"))},
+           ("sens-phase-ddpg", "normalised with phase-DDPG", "phase-DDPG"),
+           ("sens-ppo-tuned", "normalised with the tuned PPO", "ppo-tuned has its own inputs"))},
     "evaluate: run folder with a bad variant": (["evaluate", "bad-variant-run"], "v_max"),
+    "bench: extending a results folder with other budgets": (
+        ["bench", "tiny-longer.toml", "--out", "tinyresults", "--dry-run"], "learn.steps"),
     "report: missing folder": (["report", "missing-dir"], "missing-dir"),
     "report: not a results folder": (["report", "notresults"], "bench.json"),
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),
@@ -321,6 +337,12 @@ API_CASES = {
     "phase-DDPG with normalised observations": (
         lambda p: LearnConfig("phase-ddpg", "low", "distance",
                               variant={"observation": "normalised"}), "phase-DDPG"),
+    "tuned BGPS with normalised observations": (
+        lambda p: LearnConfig("bgps-tuned", "low", "distance",
+                              variant={"observation": "normalised"}), "VecNormalize"),
+    "tuned PPO model with a variant's input scaling": (
+        lambda p: make_ppo(SwimmerVecEnv(4), UnitActions(), 0, ZOO, "normalised"),
+        "VecNormalize"),
     "population of two protocols": (
         lambda p: check_population([LearnConfig("ppo", "low", "distance"),
                                     LearnConfig("ppo", "low", "distance", seed=1,

@@ -257,3 +257,49 @@ def test_a_population_under_a_variant_computes_its_single_runs(tmp_path):
     other = LearnConfig("bgps", "low", "energy", **SHORT, seed=2, action_range=0.6)
     with pytest.raises(ValueError, match="one protocol variant"):
         check_population([configs[0], other], [tmp_path / "a", tmp_path / "b"])
+
+
+def test_the_tuned_learners_run_under_a_variants_environment(tmp_path):
+    """The fair fight's learners take a variant's environment settings (here a speed limit of 1.8
+    and the plain-norm penalty) but not its normalised observations (their own normalisation:
+    rl/ppo.py; refused in test_reliability): a BGPS-tuned population behind VecNormalize gives
+    each trial its single run's curve under the variant, and a SAC run records the variant and
+    replays under it."""
+    variant = {"v_max": 1.8, "penalty": "norm"}
+    tuned = dict(steps=4096, eval_every=4096)
+    configs = [LearnConfig("bgps-tuned", "low", "energy", **tuned, seed=s, action_range=0.6,
+                           variant=variant) for s in (0, 1)]
+    together = train_population(configs, [tmp_path / f"pop{s}" for s in (0, 1)], progress=False)
+    for s, config in enumerate(configs):
+        alone = train(config, tmp_path / f"alone{s}", progress=False)
+        assert together[s]["final_return"] == alone["final_return"]
+        curves = [read_columns(tmp_path / f"{kind}{s}" / "curve.csv") for kind in ("pop", "alone")]
+        assert np.array_equal(curves[0]["return"], curves[1]["return"])
+        assert alone["config"]["variant"] == Variant.make(variant).to_dict()
+        assert "normalize" in alone["hyperparameters"]
+        assert "input_scaling" not in alone["hyperparameters"]
+    assert action_map(_json(tmp_path / "alone0" / "config.json"), tmp_path / "alone0").v_max == 1.8
+    other = LearnConfig("bgps-tuned", "low", "energy", **tuned, seed=2, action_range=0.6)
+    with pytest.raises(ValueError, match="one protocol variant"):
+        check_population([configs[0], other], [tmp_path / "a", tmp_path / "b"])
+    sac = train(LearnConfig("sac", "low", "energy", steps=1000, eval_every=1000,
+                            variant=variant), tmp_path / "sac", progress=False)
+    assert sac["config"]["variant"] == Variant.make(variant).to_dict()
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", str(tmp_path / "sac"), "--json", str(out)]) == 0
+    assert _json(out)["return"] == sac["final_return"]
+    assert _json(out)["variant"]["penalty"] == "norm"
+
+
+def test_a_phase_ddpg_population_evaluates_under_its_variant(tmp_path):
+    """The population's own evaluation episodes (all but a trial's last) are played under the
+    trials' protocol, as a single run's are: within the random warm-up the actors are the initial
+    ones, so the curves are equal to the bit."""
+    configs = [LearnConfig("phase-ddpg", "low", "energy", steps=2048, eval_every=1024, seed=s,
+                           variant={"penalty": "norm"}) for s in (0, 1)]
+    train_population(configs, [tmp_path / f"pop{s}" for s in (0, 1)], progress=False)
+    for s, config in enumerate(configs):
+        train(config, tmp_path / f"alone{s}", progress=False)
+        curves = [read_columns(tmp_path / f"{kind}{s}" / "curve.csv") for kind in ("pop", "alone")]
+        assert len(curves[0]["return"]) == 3
+        np.testing.assert_array_equal(curves[0]["return"], curves[1]["return"])

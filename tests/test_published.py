@@ -1,0 +1,101 @@
+"""The published paper grid (``published/paper``) is what ``configs/paper.toml`` asks for, and it
+is self-consistent: every finished trial ran the full budget, the committed table and verdicts are
+the ones ``swimbench report`` computes from the folder, policies replay to the returns they
+recorded, and no policy beats the ceiling of its problem. Nothing here is recomputed beyond a few
+episodes. While the grid is still running (committed as trials finish), the report beside it is
+rebuilt with every commit of results, and the test that every job is finished is expected to fail.
+"""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import pytest
+
+from swimbench.bench.config import load_config
+from swimbench.bench.plan import plan
+from swimbench.evaluation import ActionReplay, run_episode
+from swimbench.reports.report import all_verdicts, table_paths, verdicts_path
+from swimbench.reports.results import load_results
+from swimbench.reports.table import build_table, write_table
+from swimbench.reports.verdicts import write_verdicts
+from swimbench.rl.runs import load_run_policy
+
+ROOT = Path(__file__).resolve().parents[1]
+PUBLISHED = ROOT / "published" / "paper"
+CONFIG = ROOT / "configs" / "paper.toml"
+#: cells replayed per run of the test, drawn afresh each time (the draw is in the failure message)
+REPLAYED = 3
+
+
+@pytest.fixture(scope="module")
+def results():
+    return load_results(PUBLISHED)
+
+
+def _finished_trials(res):
+    return [(key, t) for key, trials in res.trials.items() for t in trials if t.finished]
+
+
+def test_the_folder_is_the_paper_config_at_full_budget(results):
+    config = load_config(CONFIG)
+    assert results.config.to_dict() == config.to_dict(), \
+        "published/paper was run with another config than configs/paper.toml"
+    short = [str(t.path) for _, t in _finished_trials(results)
+             if t.metrics["steps"] < config.learn.steps]
+    assert not short, f"trials below the full budget of {config.learn.steps} steps: {short[:3]}"
+
+
+@pytest.mark.xfail(strict=True, reason="the paper grid is still running (issue 11): when every "
+                                       "job is finished this passes, and the mark must go")
+def test_every_job_of_the_paper_config_is_finished(results):
+    config = load_config(CONFIG)
+    unfinished = [job.key for job in plan(config) if not job.done(PUBLISHED)]
+    assert not unfinished, f"{len(unfinished)} jobs unfinished, e.g. {unfinished[:3]}"
+    assert len(_finished_trials(results)) == sum(
+        1 for job in plan(config) if job.kind == "learn")
+
+
+def test_the_committed_table_and_verdicts_are_the_ones_the_report_computes(results, tmp_path):
+    report = PUBLISHED / "report.pdf"
+    committed_json, committed_csv = table_paths(report)
+    assert report.is_file()
+    cells = build_table(results)
+    json_path, csv_path = tmp_path / "table.json", tmp_path / "table.csv"
+    write_table(cells, json_path, csv_path)
+    assert csv_path.read_text() == committed_csv.read_text()
+    assert json_path.read_text() == committed_json.read_text()
+    committed = verdicts_path(report).read_text()
+    title = committed.splitlines()[0].removeprefix("# ")
+    write_verdicts(all_verdicts(results, cells), tmp_path / "verdicts.md", title)
+    assert (tmp_path / "verdicts.md").read_text() == committed
+
+
+def test_random_cells_replay_to_their_recorded_returns(results):
+    trials = _finished_trials(results)
+    draw = random.Random().sample(range(len(trials)), REPLAYED)
+    for i in draw:
+        (swimmer, task, method_id), trial = trials[i]
+        where = f"{trial.path.relative_to(ROOT)} (trial {i} of {len(trials)})"
+        policy, policy_swimmer, policy_task = load_run_policy(trial.path)
+        assert (policy_swimmer, policy_task) == (swimmer, task), where
+        recorded = trial.metrics["final_return"]
+        assert run_episode(policy, swimmer, task)["return"] == pytest.approx(
+            recorded, rel=1e-9, abs=1e-9), where
+        replay = ActionReplay(trial.actions()["actions"])
+        assert run_episode(replay, swimmer, task)["return"] == pytest.approx(
+            recorded, rel=1e-9, abs=1e-9), where
+
+
+def test_the_ceilings_replay_and_no_policy_beats_them(results):
+    for (swimmer, task), record in results.ceiling.items():
+        assert run_episode(ActionReplay(record["actions"]), swimmer, task)["return"] == \
+            pytest.approx(record["return"], rel=1e-9, abs=1e-9)
+        fourier = [r["return"] for (s, t, _), r in results.fourier.items() if (s, t) == (swimmer,
+                                                                                     task)]
+        assert max(fourier) <= record["return"] + 1e-9, (swimmer, task)
+    above = [(str(t.path.relative_to(ROOT)), t.metrics["final_return"])
+             for (swimmer, task, _), t in _finished_trials(results)
+             if t.metrics["final_return"] > results.ceiling_return(swimmer, task)]
+    assert not above, f"policies above their ceiling (re-solve it from them): {above}"

@@ -91,7 +91,7 @@ import casadi as ca
 import numpy as np
 
 from swimbench.checks import is_int
-from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
                                      solve_ipopt)

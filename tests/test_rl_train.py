@@ -3,7 +3,6 @@ after a real kill, BGPS starting at its baseline, and bad input."""
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys

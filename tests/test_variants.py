@@ -242,18 +242,28 @@ def test_a_run_records_its_variant_and_its_policy_replays_under_it(tmp_path):
     assert _json(out)["variant"]["v_max"] == 1.8
 
 
-def test_a_population_under_a_variant_computes_its_single_runs(tmp_path):
-    """Population training under normalised inputs and another speed limit gives each trial the
-    curve of its single-agent run; trials of two protocols do not share a population."""
-    configs = [LearnConfig("bgps", "low", "energy", **SHORT, seed=s, action_range=0.6,
-                           variant=VARIANT) for s in (0, 1)]
-    together = train_population(configs, [tmp_path / f"pop{s}" for s in (0, 1)], progress=False)
+def _population_equals_alone(configs, tmp_path) -> list[dict]:
+    """Train ``configs`` as one population (``pop{i}``) and each alone (``alone{i}``); assert the
+    same final returns and curves; return the single runs' metrics."""
+    together = train_population(configs, [tmp_path / f"pop{s}" for s in range(len(configs))],
+                                progress=False)
+    alones = []
     for s, config in enumerate(configs):
         alone = train(config, tmp_path / f"alone{s}", progress=False)
         assert together[s]["final_return"] == alone["final_return"]
         curves = [read_columns(tmp_path / f"{kind}{s}" / "curve.csv") for kind in ("pop", "alone")]
         assert np.array_equal(curves[0]["return"], curves[1]["return"])
         assert together[s]["config"]["variant"] == alone["config"]["variant"]
+        alones.append(alone)
+    return alones
+
+
+def test_a_population_under_a_variant_computes_its_single_runs(tmp_path):
+    """Population training under normalised inputs and another speed limit gives each trial the
+    curve of its single-agent run; trials of two protocols do not share a population."""
+    configs = [LearnConfig("bgps", "low", "energy", **SHORT, seed=s, action_range=0.6,
+                           variant=VARIANT) for s in (0, 1)]
+    _population_equals_alone(configs, tmp_path)
     other = LearnConfig("bgps", "low", "energy", **SHORT, seed=2, action_range=0.6)
     with pytest.raises(ValueError, match="one protocol variant"):
         check_population([configs[0], other], [tmp_path / "a", tmp_path / "b"])
@@ -269,12 +279,7 @@ def test_the_tuned_learners_run_under_a_variants_environment(tmp_path):
     tuned = dict(steps=4096, eval_every=4096)
     configs = [LearnConfig("bgps-tuned", "low", "energy", **tuned, seed=s, action_range=0.6,
                            variant=variant) for s in (0, 1)]
-    together = train_population(configs, [tmp_path / f"pop{s}" for s in (0, 1)], progress=False)
-    for s, config in enumerate(configs):
-        alone = train(config, tmp_path / f"alone{s}", progress=False)
-        assert together[s]["final_return"] == alone["final_return"]
-        curves = [read_columns(tmp_path / f"{kind}{s}" / "curve.csv") for kind in ("pop", "alone")]
-        assert np.array_equal(curves[0]["return"], curves[1]["return"])
+    for alone in _population_equals_alone(configs, tmp_path):
         assert alone["config"]["variant"] == Variant.make(variant).to_dict()
         assert "normalize" in alone["hyperparameters"]
         assert "input_scaling" not in alone["hyperparameters"]

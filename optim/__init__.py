@@ -24,8 +24,9 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     all starts together, ``build_time_s``, ``formulation``), ``starts`` (``count``,
     ``reached_best``: solved starts within 1e-5 relative of the best, ``spread``: (best - worst) /
     best over solved starts, ``returns`` per solve, ``details`` per solve with its ``stage``:
-    "warm", "start" or "copy", its omega ``scan`` and, if its loop had to be shrunk into the
-    bounds, ``shrunk_by``; ``generated``, ``warm``, ``copies``, ``seed``, ``best_label`` and
+    "warm", "start", "copy" or "continuation" (omega held first, then free), its omega ``scan``
+    and, if its loop had to be shrunk into the bounds, ``shrunk_by``; ``generated``, ``warm``,
+    ``copies``, ``continuations``, ``seed``, ``best_label`` and
     ``search``: the options of the search and ``converged_starts``, the default the convergence
     study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin, and for a
     protocol variant its link_density and penalty) and ``versions``.

@@ -32,7 +32,8 @@ def add_parser(subparsers) -> None:
                    metavar="K",
                    help="generated starts per problem, structured and random alternating, each "
                         "timed by a coarse omega scan; phase-shifted copies of the best optima "
-                        f"are solved from too (default: {fourier.STARTS}, see the convergence "
+                        "and continuations in omega from them are solved from too"
+                        f" (default: {fourier.STARTS}, see the convergence "
                         "study in the README)")
     add_problem_arguments(p, many=True)
     p.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=ALPHA_MAX, metavar="RAD",

@@ -64,6 +64,20 @@ and an independent solver found gaits 7-10 % better. The search (:func:`optimise
    copies were measured and dropped: omega moved by +-1 or +-2 ripple periods ended below the
    optimum they came from in 11 of 12 cases; the mirrored loop (alpha -> -alpha) and the
    time-reversed loop with the joints swapped ended exactly at the optimum they came from.
+5. **Continuation in omega** from the ``CONTINUE`` best optima of each round not yet copied
+   (:func:`continued`): the optimum's shape solved with its frequency held at 0.85-1.15 times its
+   own, then freed from where that ended. Holding omega lets the loop's shape follow the moving
+   optimum across the ripple instead of falling back into the basin it came from. It is what
+   settled the two energy problems, which have several near-equal optima (the same loop carried
+   by the second or the third harmonic, at frequencies one ripple apart): with 32 starts, seeds
+   0, 1, 2 of the search without it ended at 102.93, 104.19, 103.72 on the high-Re energy
+   problem; with it, continuing the best optimum only, at 104.39, 104.19, 104.39, and continuing
+   the best two (``CONTINUE = 2``), 104.39 from all three; on the low-Re energy problem seeds 1
+   and 4 ended at 182.47 without it and at 183.03, the best any seed found, with it (16 starts).
+   Two cheaper ideas were measured and dropped: random perturbations of the best optimum's
+   coefficients (standard deviation 0.1 and 0.3 rad, 12 each, scanned) all fell back into it,
+   and moving the loop's dominant harmonic to another harmonic (the frequency divided
+   accordingly, the same loop in a larger space) ended below the optimum it came from.
 
 **Symmetries under the fixed initial shape.** The mirror image alpha -> -alpha is an exact
 symmetry of the dynamics (checked by rollout: the same world x, y and theta negated), and
@@ -116,6 +130,10 @@ REFINE = 3
 REFINE_PHASES = (math.pi / 2, math.pi, 3 * math.pi / 2)
 #: At most this many rounds of copies (a round runs only if the one before improved the best).
 REFINE_ROUNDS = 3
+#: Continuation in omega from the best optima of each round not yet copied: solved first with the
+#: frequency held at these multiples of their own, then free (:func:`continued`).
+CONTINUE = 2
+CONTINUE_FACTORS = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15)
 
 
 def omega_max(harmonics: int, dt: float) -> float:
@@ -194,10 +212,13 @@ class ReducedNLP:
         self.lbg = np.r_[np.full(2 * T, -s.alpha_bound), np.full(2 * T, -s.v_bound)]
         self.lbx, self.ubx = params.bounds()
 
-    def solve(self, w0):
-        """(w, stats) from the start w0 (see :func:`swimbench.optim.problem.solve_ipopt`)."""
-        return solve_ipopt(self.solver, x0=w0, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg,
-                           ubg=-self.lbg)
+    def solve(self, w0, omega=None):
+        """(w, stats) from the start w0 (see :func:`swimbench.optim.problem.solve_ipopt`); with
+        ``omega``, first with the frequency held there (:func:`continued`)."""
+        def once(w_start, lbx, ubx):
+            return solve_ipopt(self.solver, x0=w_start, lbx=lbx, ubx=ubx, lbg=self.lbg,
+                               ubg=-self.lbg)
+        return continued(once, w0, self.lbx, self.ubx, omega)
 
 
 class LiftedNLP:
@@ -216,14 +237,35 @@ class LiftedNLP:
         wl, wu = params.bounds()
         self.lbx, self.ubx = tr.bounds(wl, wu)
 
-    def solve(self, w0):
+    def solve(self, w0, omega=None):
+        """(w, stats) from the start w0; with ``omega``, first with the frequency held there
+        (:func:`continued`)."""
         tr, params = self.transcription, self.params
         s = params.problem.settings
-        alpha = params.shapes(w0)
-        actions = np.diff(alpha, axis=0) / s.dt
-        x, stats = solve_ipopt(self.solver, x0=np.r_[tr.initial(actions), w0], lbx=self.lbx,
-                               ubx=self.ubx, lbg=0, ubg=0)
-        return x[tr.n_core:], stats
+
+        def once(w_start, lbx, ubx):
+            actions = np.diff(params.shapes(w_start), axis=0) / s.dt
+            x, stats = solve_ipopt(self.solver, x0=np.r_[tr.initial(actions), w_start], lbx=lbx,
+                                   ubx=ubx, lbg=0, ubg=0)
+            return x[tr.n_core:], stats
+        return continued(once, w0, self.lbx, self.ubx, omega)
+
+
+def continued(once, w0, lbx, ubx, omega=None):
+    """One solve ``once(w_start, lbx, ubx) -> (w, stats)`` from w0 or, with ``omega``, two: the
+    first with the frequency (the last variable) held at ``omega`` and the start's shape, the
+    second free from where the first ended (continuation in omega). Two-stage stats add the
+    iterations and times and keep the last status; a failed first stage is the result."""
+    if omega is None:
+        return once(w0, lbx, ubx)
+    lb_held, ub_held = np.array(lbx, dtype=float), np.array(ubx, dtype=float)
+    lb_held[-1] = ub_held[-1] = omega
+    w1, held = once(np.r_[np.asarray(w0, dtype=float)[:-1], omega], lb_held, ub_held)
+    if not held["success"]:
+        return w1, held
+    w, stats = once(w1, lbx, ubx)
+    return w, {**stats, "iterations": held["iterations"] + stats["iterations"],
+               "wall_time_s": held["wall_time_s"] + stats["wall_time_s"]}
 
 
 FORMULATIONS = {"reduced": ReducedNLP, "lifted": LiftedNLP}
@@ -405,17 +447,17 @@ def replay(problem: Problem, gait: FourierGait) -> dict:
 _WORKER_NLP = None  # the NLP a forked worker inherits from its parent (see _solve_all)
 
 
-def _solve_in_worker(w0):
-    return _WORKER_NLP.solve(w0)
+def _solve_in_worker(task):
+    return _WORKER_NLP.solve(*task)
 
 
 def _solve_all(nlp, starts: list, jobs: int):
-    """Solve from every start, in order; with ``jobs`` > 1 in that many forked processes, which
-    inherit the built NLP (each start is independent and deterministic, so the results are the
-    same as in one process)."""
+    """Solve from every start (a pair (w0, omega held first or None)), in order; with ``jobs`` > 1
+    in that many forked processes, which inherit the built NLP (each start is independent and
+    deterministic, so the results are the same as in one process)."""
     global _WORKER_NLP
     if jobs <= 1 or len(starts) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-        yield from (nlp.solve(w0) for w0 in starts)
+        yield from (nlp.solve(*task) for task in starts)
         return
     _WORKER_NLP = nlp
     try:
@@ -461,11 +503,12 @@ class _Search:
         self.records, self.candidates = [], []
 
     def solve(self, entries: list[dict]) -> None:
-        """Solve from each entry's ``w0`` (a dict with ``label`` and ``stage``), in order."""
-        keys = [(self.key, e["w0"].tobytes()) for e in entries]
+        """Solve from each entry's ``w0`` (a dict with ``label``, ``stage`` and, for a
+        continuation, the ``omega`` held in its first stage), in order."""
+        keys = [(self.key, e["w0"].tobytes(), e.get("omega")) for e in entries]
         todo = [i for i, k in enumerate(keys) if k not in self.memo]
-        for i, solution in zip(todo, _solve_all(self.nlp, [entries[i]["w0"] for i in todo],
-                                                self.jobs)):
+        tasks = [(entries[i]["w0"], entries[i].get("omega")) for i in todo]
+        for i, solution in zip(todo, _solve_all(self.nlp, tasks, self.jobs)):
             self.memo[keys[i]] = solution
         for entry, k in zip(entries, keys):
             w, stats = self.memo[k]
@@ -582,14 +625,20 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
             search.keep(f"{entry['label']} (scanned, unsolved) kept", entry["w0"])
 
     copied, refine = set(), min(refine, starts)  # one start has one optimum to copy
+    lo, hi = params.bounds()
     for _ in range(REFINE_ROUNDS if refine else 0):
         before = search.best()
         fresh = [(v, w) for v, w in search.distinct_optima(refine) if round(v, 6) not in copied]
         copies = []
-        for value, w in fresh:
+        for rank, (value, w) in enumerate(fresh):
             copied.add(round(value, 6))
             copies += [{"label": f"copy of {value:.4f}, phase {phase:.2f}", "stage": "copy",
                         "w0": shift_phase(params, w, phase)} for phase in REFINE_PHASES]
+            if rank < CONTINUE:
+                copies += [{"label": f"copy of {value:.4f}, omega x {factor:g} first",
+                            "stage": "continuation", "w0": w,
+                            "omega": float(np.clip(factor * w[-1], lo[-1], hi[-1]))}
+                           for factor in CONTINUE_FACTORS]
         if not copies:
             break
         search.solve(copies)
@@ -619,6 +668,7 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
                   "formulation": nlp.name},
         "starts": {"count": len(records), "generated": starts, "warm": len(warm),
                    "copies": sum(r["stage"] == "copy" for r in records),
+                   "continuations": sum(r["stage"] == "continuation" for r in records),
                    "solved": len(solved),
                    "reached_best": int(sum(r >= best_return - REACHED_TOL * abs(best_return)
                                            for r in solved)),
@@ -626,7 +676,9 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
                    "returns": [r["return"] for r in records], "details": records,
                    "seed": seed, "best_label": best["label"],
                    "search": {"scan": scan, "refine": refine, "scan_phases": len(SCAN_PHASES),
-                              "scan_speeds": list(SCAN_SPEEDS), "converged_starts": STARTS}},
+                              "scan_speeds": list(SCAN_SPEEDS),
+                              "continue_factors": list(CONTINUE_FACTORS) if refine else [],
+                              "converged_starts": STARTS}},
         "settings": problem.settings.to_dict(), "versions": versions(),
     }
 

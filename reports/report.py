@@ -550,7 +550,7 @@ CONVERGENCE_STUDY = Path(__file__).resolve().parents[1] / "benchmarks" / "result
 
 def optimisation_warnings(res: Results) -> list[str]:
     """Why the optima in ``res`` may not be converged: Fourier optima from fewer starts than the
-    converged default (or from the search before it), ceilings without the box-loop warm starts.
+    converged default (or from a search before it), ceilings without the box-loop warm starts.
     Empty when every optimum was found with the converged settings (each Fourier record carries
     the converged default it was run against, ``starts.search.converged_starts``)."""
     notes = []
@@ -561,6 +561,9 @@ def optimisation_warnings(res: Results) -> list[str]:
         if "search" not in starts:
             notes.append(f"Fourier-{n} {swimmer} {task}: the plain multi-start search "
                          f"({starts.get('generated', '?')} starts), before the converged one")
+        elif "continue_factors" not in starts["search"]:
+            notes.append(f"Fourier-{n} {swimmer} {task}: the search before continuation in "
+                         f"omega, which the energy problems need to converge")
         elif starts.get("generated", 0) < starts["search"].get("converged_starts", 0):
             notes.append(f"Fourier-{n} {swimmer} {task}: {starts['generated']} starts, below the "
                          f"converged default of {starts['search']['converged_starts']}")

@@ -72,6 +72,59 @@ def test_best_is_never_below_a_warm_start_or_a_structured_start(fluid, task):
     assert replay["return"] == pytest.approx(result["return"], rel=1e-12)
 
 
+def test_continuation_holds_omega_first_then_frees_it_from_where_it_ended():
+    calls = []
+
+    def once(w, lbx, ubx):
+        calls.append((np.array(w), np.array(lbx), np.array(ubx)))
+        return np.asarray(w) + 1.0, {"success": True, "status": "ok", "iterations": 3,
+                                     "wall_time_s": 0.5}
+
+    lbx, ubx, w0 = np.zeros(4), np.full(4, 9.0), np.array([1.0, 2.0, 3.0, 4.0])
+    w, stats = fourier.continued(once, w0, lbx, ubx, omega=5.0)
+    (w_held, lb_held, ub_held), (w_free, lb_free, ub_free) = calls
+    np.testing.assert_array_equal(w_held, [1.0, 2.0, 3.0, 5.0])       # the start at omega held
+    assert lb_held[-1] == ub_held[-1] == 5.0 and np.array_equal(lb_held[:-1], lbx[:-1])
+    np.testing.assert_array_equal(w_free, w_held + 1.0)               # free from where it ended
+    np.testing.assert_array_equal(lb_free, lbx)
+    np.testing.assert_array_equal(ub_free, ubx)
+    np.testing.assert_array_equal(w, w_held + 2.0)
+    assert stats["iterations"] == 6 and stats["wall_time_s"] == 1.0
+    calls.clear()
+    assert fourier.continued(once, w0, lbx, ubx)[1]["iterations"] == 3 and len(calls) == 1
+
+
+def test_a_held_solve_keeps_its_frequency_and_the_search_records_its_continuations():
+    problem = Problem("low", "energy", SHORT)
+    params = fourier.FourierParameters(problem, 2)
+    nlp = fourier.LiftedNLP(params)
+    lo, hi = params.bounds()
+    _, w0 = fourier.initial_guesses(params, 1, 0)[0]
+    held = 0.4 * (lo[-1] + hi[-1])
+    seen = []
+
+    def first_stage_only(w_start, lbx, ubx):  # the lifted solve, recording each stage's result
+        tr = nlp.transcription
+        actions = np.diff(params.shapes(w_start), axis=0) / problem.settings.dt
+        x, stats = fourier.solve_ipopt(nlp.solver, x0=np.r_[tr.initial(actions), w_start],
+                                       lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        seen.append(x[tr.n_core:])
+        return x[tr.n_core:], stats
+
+    w, stats = fourier.continued(first_stage_only, w0, nlp.lbx, nlp.ubx, omega=held)
+    assert stats["success"] and len(seen) == 2
+    assert seen[0][-1] == held                                  # held exactly in the first stage
+    np.testing.assert_allclose(nlp.solve(w0, omega=held)[0], w, rtol=0, atol=1e-12)
+
+    result = fourier.optimise(problem, 2, starts=4, seed=3, refine=2)
+    records = result["starts"]["details"]
+    continuations = [r for r in records if r["stage"] == "continuation"]
+    assert result["starts"]["continuations"] == len(continuations)
+    assert len(continuations) >= len(fourier.CONTINUE_FACTORS)
+    assert result["return"] >= max(r["return"] for r in records if r["return"] is not None)
+    assert fourier.optimise(problem, 2, starts=4, seed=3, refine=0)["starts"]["continuations"] == 0
+
+
 def test_memo_gives_the_same_result_as_a_fresh_search():
     problem = Problem("low", "distance", Settings(steps=60))
     memo = {}
@@ -192,21 +245,26 @@ def test_report_warns_when_optima_are_below_the_converged_settings(tmp_path):
 
     from swimbench.reports.report import convergence_lines, optimisation_warnings
 
-    search = {"scan": True, "refine": 3, "converged_starts": fourier.STARTS}
+    search = {"scan": True, "refine": 3, "continue_factors": list(fourier.CONTINUE_FACTORS),
+              "converged_starts": fourier.STARTS}
     res = SimpleNamespace(
         fourier={("low", "distance", 3): {"starts": {"generated": fourier.STARTS,
                                                      "search": search}},
                  ("low", "energy", 3): {"starts": {"generated": 1, "search": search}},
                  ("high", "energy", 3): {"starts": {"generated": 8}},
+                 ("low", "distance", 2): {"starts": {"generated": fourier.STARTS,
+                                                     "search": {"scan": True, "refine": 3}}},
                  ("high", "distance", 3): None},
         ceiling={("low", "distance"): {"polished": 3}, ("low", "energy"): {"return": 1.0}})
     notes = optimisation_warnings(res)
-    assert len(notes) == 3
+    assert len(notes) == 4
+    assert any("Fourier-2 low distance" in n and "before continuation in omega" in n
+               for n in notes)
     assert any("low energy" in n and f"below the converged default of {fourier.STARTS}" in n
                for n in notes)
     assert any("high energy" in n and "plain multi-start" in n for n in notes)
     assert any("ceiling low energy" in n for n in notes)
-    res.fourier = {k: v for k, v in res.fourier.items() if k[1] == "distance"}
+    res.fourier = {k: v for k, v in res.fourier.items() if k[1] == "distance" and k[2] == 3}
     res.ceiling = {("low", "distance"): {"polished": 3}}
     assert optimisation_warnings(res) == []
 

@@ -47,8 +47,6 @@ def test_the_folder_is_the_paper_config_at_full_budget(results):
     assert not short, f"trials below the full budget of {config.learn.steps} steps: {short[:3]}"
 
 
-@pytest.mark.xfail(strict=True, reason="the paper grid is still running (issue 11): when every "
-                                       "job is finished this passes, and the mark must go")
 def test_every_job_of_the_paper_config_is_finished(results):
     config = load_config(CONFIG)
     unfinished = [job.key for job in plan(config) if not job.done(PUBLISHED)]

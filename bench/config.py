@@ -22,7 +22,7 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     [optimise]
     harmonics = 3                         # N of the Optimal-N gait (a method and a BGPS baseline)
     sweep = [1, 2, 3, 4, 5]               # harmonics for the report's optimisation page ([] none)
-    starts = 32                           # starts per Fourier solve (the optimiser's default)
+    starts = 32                           # starts per Fourier solve (default: the optimiser's, 16)
     ceiling = true                        # solve the free-form optimal-control ceiling
     ceiling_from_policies = true          # re-solve the ceiling from a policy that beats it
 
@@ -131,7 +131,7 @@ class ConfigError(ValueError):
 class OptimiseSettings:
     harmonics: int = 3
     sweep: tuple[int, ...] = (1, 2, 3, 4, 5)
-    starts: int = 32  # the optimiser's default, swimbench.optim.fourier.STARTS (a test holds it)
+    starts: int = 16  # the optimiser's default, swimbench.optim.fourier.STARTS (a test holds it)
     ceiling: bool = True
     ceiling_from_policies: bool = True
 

@@ -65,19 +65,22 @@ and an independent solver found gaits 7-10 % better. The search (:func:`optimise
    optimum they came from in 11 of 12 cases; the mirrored loop (alpha -> -alpha) and the
    time-reversed loop with the joints swapped ended exactly at the optimum they came from.
 5. **Continuation in omega** from the ``CONTINUE`` best optima of each round not yet copied
-   (:func:`continued`): the optimum's shape solved with its frequency held at 0.85-1.15 times its
-   own, then freed from where that ended. Holding omega lets the loop's shape follow the moving
-   optimum across the ripple instead of falling back into the basin it came from. It is what
-   settled the two energy problems, which have several near-equal optima (the same loop carried
-   by the second or the third harmonic, at frequencies one ripple apart): with 32 starts, seeds
-   0, 1, 2 of the search without it ended at 102.93, 104.19, 103.72 on the high-Re energy
-   problem; with it, continuing the best optimum only, at 104.39, 104.19, 104.39, and continuing
-   the best two (``CONTINUE = 2``), 104.39 from all three; on the low-Re energy problem seeds 1
-   and 4 ended at 182.47 without it and at 183.03, the best any seed found, with it (16 starts).
-   Two cheaper ideas were measured and dropped: random perturbations of the best optimum's
-   coefficients (standard deviation 0.1 and 0.3 rad, 12 each, scanned) all fell back into it,
-   and moving the loop's dominant harmonic to another harmonic (the frequency divided
-   accordingly, the same loop in a larger space) ended below the optimum it came from.
+   (:func:`continued`): the optimum's shape solved with its frequency held at 0.9, 0.95, 1.05 and
+   1.1 times its own, then freed from where that ended. Holding omega lets the loop's shape follow
+   the moving optimum across the ripple instead of falling back into the basin it came from. It is
+   what settled the two energy problems, which have several near-equal optima (the same loop
+   carried by the second or the third harmonic, at frequencies one ripple apart): with 32 starts,
+   seeds 0, 1, 2 of the search without it ended at 102.93, 104.19, 103.72 on the high-Re energy
+   problem; with it (six factors, 0.85-1.15), continuing the best optimum only, at 104.39, 104.19,
+   104.39, and continuing the best two (``CONTINUE = 2``), 104.39 from all three; on the low-Re
+   energy problem seeds 1 and 4 ended at 182.47 without it and at 183.03, the best any seed found,
+   with it (16 starts). Two cheaper ideas were measured and dropped: random perturbations of the
+   best optimum's coefficients (standard deviation 0.1 and 0.3 rad, 12 each, scanned) all fell back
+   into it, and moving the loop's dominant harmonic to another harmonic (the frequency divided
+   accordingly, the same loop in a larger space) ended below the optimum it came from. The factors
+   0.85 and 1.15 were tried too and dropped: in the convergence study's 40 searches (four problems,
+   five seeds, 16 and 32 starts) neither ever gave the best, and without them the default search
+   fits its time budget.
 
 **Symmetries under the fixed initial shape.** The mirror image alpha -> -alpha is an exact
 symmetry of the dynamics (checked by rollout: the same world x, y and theta negated), and
@@ -118,8 +121,9 @@ REACHED_TOL = 1e-5
 #: abandoned (reported unsolved): measured here, winning starts needed 40-130 iterations, and the
 #: few that ran past 200 (up to 320) all ended in poor local optima, at a third of the run time.
 MAX_ITER = 200
-#: Generated starts of the default search (see the module docstring: the convergence study).
-STARTS = 32
+#: Generated starts of the default search: the convergence study's smallest count at which five
+#: seeds agree and doubling the starts moves no best by more than 0.2 % (see the README).
+STARTS = 16
 #: Phase shifts of each start tried by the coarse scan (:class:`Scanner`), rad. Only the start's
 #: own phase: scanning eight phases too cost ten times as much and found no better optima.
 SCAN_PHASES = (0.0,)
@@ -133,7 +137,7 @@ REFINE_ROUNDS = 3
 #: Continuation in omega from the best optima of each round not yet copied: solved first with the
 #: frequency held at these multiples of their own, then free (:func:`continued`).
 CONTINUE = 2
-CONTINUE_FACTORS = (0.85, 0.9, 0.95, 1.05, 1.1, 1.15)
+CONTINUE_FACTORS = (0.9, 0.95, 1.05, 1.1)
 
 
 def omega_max(harmonics: int, dt: float) -> float:

@@ -118,18 +118,18 @@ def summarise(command: str) -> dict:
                                        for s in common}
             seeds_spread = {k: (max(v.values()) - min(v.values())) / abs(max(v.values()))
                             for k, v in best.items() if len(v) > 1}
-            # the smallest measured K from which on doubling and the seed move the best <= 0.2 %
+            # the smallest measured K from which on every doubling measured (over several seeds
+            # or one) and every seed spread move the best <= 0.2 %
             measured = [k for k in ks if k in doubling and k in seeds_spread]
 
             def within(k):
-                return max(abs(m) for m in doubling[k].values()) <= TOLERANCE and \
-                    seeds_spread[k] <= TOLERANCE and seeds_spread.get(2 * k, 0.0) <= TOLERANCE
+                return (k not in doubling or max(abs(m) for m in doubling[k].values())
+                        <= TOLERANCE) and seeds_spread.get(k, 0.0) <= TOLERANCE
 
-            converged = next((k for i, k in enumerate(measured)
-                              if all(within(j) for j in measured[i:])), None)
+            converged = next((k for k in measured if all(within(j) for j in ks if j >= k)), None)
             status = ("not measured (needs K and 2K over several seeds)" if not measured else
                       f"K = {converged}" if converged is not None else
-                      f"not within 0.2 % up to K = {2 * measured[-1]}")
+                      f"not within 0.2 % up to K = {ks[-1]}")
             problems[f"{kind} {swimmer} {task}"] = {
                 "best": {str(k): {str(s): v for s, v in sorted(best[k].items())} for k in ks},
                 "max_over_all": max(max(v.values()) for v in best.values()),

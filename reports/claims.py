@@ -118,9 +118,16 @@ def steps_to_reach(curve, target: float) -> float:
     return float(curve["steps"][hits[0]]) if hits.size else math.inf
 
 
-def speed(res: Results, problems, action_ranges) -> Verdict:
-    """Claim 6: small-range BGPS reaches AHEAD x BFG sooner than PPO and phase-DDPG."""
+#: The learners from scratch that small-range BGPS races in :func:`speed`, by name.
+RIVALS = {"PPO": ["ppo"], "phase-DDPG": ["phase-ddpg"]}
+
+
+def speed(res: Results, problems, action_ranges, rivals=("PPO", "phase-DDPG"),
+          claim: str | None = None) -> Verdict:
+    """Claim 6: small-range BGPS reaches AHEAD x BFG sooner than each of ``rivals`` (names of
+    :data:`RIVALS`; medians over trials); ``claim`` overrides the claim's wording."""
     small = [f"bgps:{r:g}" for r in action_ranges if r <= SMALL + 1e-12]
+    groups = [("BGPS r<=0.2", small)] + [(name, RIVALS[name]) for name in rivals]
     lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:
         bfg_return = res.bfg_return(s, t)
@@ -128,25 +135,24 @@ def speed(res: Results, problems, action_ranges) -> Verdict:
             unjudged.append(non_positive_bfg(s, t, bfg_return))
             continue
         medians = {}
-        for name, methods in (("BGPS r<=0.2", small), ("PPO", ["ppo"]),
-                              ("phase-DDPG", ["phase-ddpg"])):
+        for name, methods in groups:
             curves = [tr.curve() for m in methods for tr in res.trials.get((s, t, m), [])
                       if tr.finished]
             steps = [steps_to_reach(c, AHEAD * bfg_return) for c in curves
                      if c is not None] if bfg_return is not None else []
             if steps:
                 medians[name] = float(np.median(steps))
-        if bfg_return is None or len(medians) < 3:
-            missing.append(f"{s}-{t} " + ", ".join(n for n in ("BGPS r<=0.2", "PPO", "phase-DDPG")
-                                                   if n not in medians))
+        if bfg_return is None or len(medians) < len(groups):
+            missing.append(f"{s}-{t} " + ", ".join(n for n, _ in groups if n not in medians))
             continue
-        ok = medians["BGPS r<=0.2"] < min(medians["PPO"], medians["phase-DDPG"])
+        ok = medians["BGPS r<=0.2"] < min(medians[name] for name in rivals)
         held.append(ok)
         text = ", ".join(f"{n} {'never' if math.isinf(v) else f'{v:,.0f}'}"
                          for n, v in medians.items())
         lines.append(f"{s} Re {t}: median steps to {AHEAD:g} x BFG: {text}: "
                      f"{'faster' if ok else 'not faster'}")
-    claim = f"Small-range BGPS reaches {AHEAD:g} x BFG in fewer steps than PPO and phase-DDPG"
+    claim = claim or (f"Small-range BGPS reaches {AHEAD:g} x BFG in fewer steps than "
+                      + " and ".join(rivals))
     return conclude(claim, lines, held, missing, unjudged)
 
 

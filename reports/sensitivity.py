@@ -18,15 +18,12 @@ each then gets a PPO-only reading with the same rule, numbered 2' and 7'.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from swimbench.reports.claims import AHEAD, judge_further, steps_to_reach
+from swimbench.reports.claims import AHEAD, judge_further, speed
 from swimbench.reports.results import Results, load_variants
 from swimbench.reports.table import Cell, build_table, cell_dict, fmt
-from swimbench.reports.verdicts import (POOR, SMALL, Verdict, conclude, interval, judge,
+from swimbench.reports.verdicts import (POOR, Verdict, conclude, interval, judge,
                                         non_positive_bfg)
 
 DEFAULT = "default"  #: the name of the default protocol in the tables and the JSON
@@ -69,33 +66,9 @@ def _ppo_poor(cells: list[Cell], problems) -> Verdict:
 
 def _ppo_speed(res: Results, problems, action_ranges) -> Verdict:
     """Claim 7 with PPO alone: small-range BGPS reaches AHEAD x BFG in fewer steps (medians)."""
-    small = [f"bgps:{r:g}" for r in action_ranges if r <= SMALL + 1e-12]
-    lines, held, missing, unjudged = [], [], [], []
-    for s, t in problems:
-        target = res.bfg_return(s, t)
-        if target is not None and target <= 0:
-            unjudged.append(non_positive_bfg(s, t, target))
-            continue
-        medians = {}
-        for name, methods in (("BGPS r<=0.2", small), ("PPO", ["ppo"])):
-            curves = [tr.curve() for m in methods for tr in res.trials.get((s, t, m), [])
-                      if tr.finished]
-            steps = [steps_to_reach(c, AHEAD * target) for c in curves
-                     if c is not None] if target is not None else []
-            if steps:
-                medians[name] = float(np.median(steps))
-        if target is None or len(medians) < 2:
-            missing.append(f"{s}-{t} " + ", ".join(n for n in ("BGPS r<=0.2", "PPO")
-                                                   if n not in medians))
-            continue
-        ok = medians["BGPS r<=0.2"] < medians["PPO"]
-        held.append(ok)
-        text = ", ".join(f"{n} {'never' if math.isinf(v) else f'{v:,.0f}'}"
-                         for n, v in medians.items())
-        lines.append(f"{s} Re {t}: median steps to {AHEAD:g} x BFG: {text}: "
-                     f"{'faster' if ok else 'not faster'}")
-    return conclude(f"Small-range BGPS reaches {AHEAD:g} x BFG in fewer steps than PPO (PPO "
-                    f"alone)", lines, held, missing, unjudged)
+    return speed(res, problems, action_ranges, rivals=("PPO",),
+                 claim=f"Small-range BGPS reaches {AHEAD:g} x BFG in fewer steps than PPO (PPO "
+                       f"alone)")
 
 
 def numbered_verdicts(res: Results, cells: list[Cell]) -> dict[str, Verdict]:

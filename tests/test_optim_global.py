@@ -94,27 +94,30 @@ def test_continuation_holds_omega_first_then_frees_it_from_where_it_ended():
     assert fourier.continued(once, w0, lbx, ubx)[1]["iterations"] == 3 and len(calls) == 1
 
 
-def test_a_held_solve_keeps_its_frequency_and_the_search_records_its_continuations():
+def test_a_held_solve_keeps_its_frequency_and_the_search_records_its_continuations(
+        monkeypatch):
     problem = Problem("low", "energy", SHORT)
     params = fourier.FourierParameters(problem, 2)
     nlp = fourier.LiftedNLP(params)
     lo, hi = params.bounds()
     _, w0 = fourier.initial_guesses(params, 1, 0)[0]
     held = 0.4 * (lo[-1] + hi[-1])
-    seen = []
+    seen, real = [], fourier.solve_ipopt
 
-    def first_stage_only(w_start, lbx, ubx):  # the lifted solve, recording each stage's result
-        tr = nlp.transcription
-        actions = np.diff(params.shapes(w_start), axis=0) / problem.settings.dt
-        x, stats = fourier.solve_ipopt(nlp.solver, x0=np.r_[tr.initial(actions), w_start],
-                                       lbx=lbx, ubx=ubx, lbg=0, ubg=0)
-        seen.append(x[tr.n_core:])
-        return x[tr.n_core:], stats
+    def recording(solver, **args):  # the real solve, keeping each stage's result and bounds
+        x, stats = real(solver, **args)
+        seen.append((x, args["lbx"], args["ubx"]))
+        return x, stats
 
-    w, stats = fourier.continued(first_stage_only, w0, nlp.lbx, nlp.ubx, omega=held)
+    monkeypatch.setattr(fourier, "solve_ipopt", recording)
+    w, stats = nlp.solve(w0, omega=held)
+    monkeypatch.undo()
     assert stats["success"] and len(seen) == 2
-    assert seen[0][-1] == held                                  # held exactly in the first stage
-    np.testing.assert_allclose(nlp.solve(w0, omega=held)[0], w, rtol=0, atol=1e-12)
+    (x_held, lb_held, ub_held), (x_free, lb_free, ub_free) = seen
+    assert lb_held[-1] == ub_held[-1] == held and x_held[-1] == held  # held exactly at first
+    np.testing.assert_array_equal(lb_free, nlp.lbx)                   # then freed
+    np.testing.assert_array_equal(ub_free, nlp.ubx)
+    np.testing.assert_array_equal(w, x_free[nlp.transcription.n_core:])
 
     result = fourier.optimise(problem, 2, starts=4, seed=3, refine=2)
     records = result["starts"]["details"]

@@ -74,7 +74,7 @@ def run_fourier(swimmer, task, seed, starts, jobs, memo) -> dict:
     return {"kind": "fourier", "swimmer": swimmer, "task": task, "seed": seed, "starts": starts,
             "return": result["return"], "gait": result["gait"],
             "reached_best": st["reached_best"], "solves": st["count"], "copies": st["copies"],
-            "continuations": st["continuations"],
+            "sweeps": st["sweeps"], "polishes": st["polishes"],
             "best_label": st["best_label"], "replay_error": result["replay_error"],
             "seconds_with_memo": time.perf_counter() - began, "load_average": load}
 

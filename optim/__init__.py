@@ -24,9 +24,10 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     all starts together, ``build_time_s``, ``formulation``), ``starts`` (``count``,
     ``reached_best``: solved starts within 1e-5 relative of the best, ``spread``: (best - worst) /
     best over solved starts, ``returns`` per solve, ``details`` per solve with its ``stage``:
-    "warm", "start", "copy" or "continuation" (omega held first, then free), its omega ``scan``
+    "warm", "start", "copy", "sweep" (omega held, on a sweep's path) or "polish" (a sweep's
+    maximum freed), for a sweep and a polish its ``way`` ("up" or "down"), its omega ``scan``
     and, if its loop had to be shrunk into the bounds, ``shrunk_by``; ``generated``, ``warm``,
-    ``copies``, ``continuations``, ``seed``, ``best_label`` and
+    ``copies``, ``sweeps``, ``polishes``, ``seed``, ``best_label`` and
     ``search``: the options of the search and ``converged_starts``, the default the convergence
     study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin, and for a
     protocol variant its link_density and penalty) and ``versions``.

@@ -83,7 +83,8 @@ def fourier_warm_starts(record: dict, count: int | None = FOURIER_OPTIMA
     n = record.get("harmonics", best.harmonics)
     out, values = [(f"fourier optimum h{n} ({record['return']:.4f})", best)], [record["return"]]
     solved = sorted((d for d in (record.get("starts") or {}).get("details", [])
-                     if d.get("success") and d.get("gait") is not None),
+                     if d.get("success") and d.get("gait") is not None
+                     and d.get("stage") != "sweep"),  # a sweep's held points are not optima
                     key=lambda d: -d["return"])
     for d in solved:
         if count is not None and len(out) >= count:

@@ -64,23 +64,33 @@ and an independent solver found gaits 7-10 % better. The search (:func:`optimise
    copies were measured and dropped: omega moved by +-1 or +-2 ripple periods ended below the
    optimum they came from in 11 of 12 cases; the mirrored loop (alpha -> -alpha) and the
    time-reversed loop with the joints swapped ended exactly at the optimum they came from.
-5. **Continuation in omega** from the ``CONTINUE`` best optima of each round not yet copied
-   (:func:`continued`): the optimum's shape solved with its frequency held at 0.9, 0.95, 1.05 and
-   1.1 times its own, then freed from where that ended. Holding omega lets the loop's shape follow
-   the moving optimum across the ripple instead of falling back into the basin it came from. It is
-   what settled the two energy problems, which have several near-equal optima (the same loop
-   carried by the second or the third harmonic, at frequencies one ripple apart): with 32 starts,
-   seeds 0, 1, 2 of the search without it ended at 102.93, 104.19, 103.72 on the high-Re energy
-   problem; with it (six factors, 0.85-1.15), continuing the best optimum only, at 104.39, 104.19,
-   104.39, and continuing the best two (``CONTINUE = 2``), 104.39 from all three; on the low-Re
-   energy problem seeds 1 and 4 ended at 182.47 without it and at 183.03, the best any seed found,
-   with it (16 starts). Two cheaper ideas were measured and dropped: random perturbations of the
-   best optimum's coefficients (standard deviation 0.1 and 0.3 rad, 12 each, scanned) all fell back
-   into it, and moving the loop's dominant harmonic to another harmonic (the frequency divided
-   accordingly, the same loop in a larger space) ended below the optimum it came from. The factors
-   0.85 and 1.15 were tried too and dropped: in the convergence study's 40 searches (four problems,
-   five seeds, 16 and 32 starts) neither ever gave the best, and without them the default search
-   fits its time budget.
+5. **Continuation in omega** (a sweep, :func:`swept`) from the ``CONTINUE`` best optima of each
+   round not yet copied: the optimum's frequency is held at omega* (1 +- j ``SWEEP_STEP``),
+   j = 1 .. ``SWEEP_STEPS`` (1.25 % steps to +-20 %, about ten steps per ripple of the return),
+   each held solve started from the one before, so the loop's shape follows the moving optimum
+   across the ripples instead of falling back into the basin it came from; every held solution
+   is a candidate, and the local maxima of each held path are freed (polished, from the held
+   solution with IPOPT's barrier parameter started at ``WARM_MU``). An optimum a sweep found is
+   swept on in the direction it came, not back. This is what settled the two energy problems,
+   which have several near-equal optima (the same loop carried by the second or the third
+   harmonic, at frequencies one ripple apart). The low-Re energy Fourier-3 problem is the
+   measured case: every search of 16 to 64 starts of the earlier version (which held omega at
+   0.9, 0.95, 1.05 and 1.1 times its own, each from the optimum's own shape, then freed it) ended
+   at 183.03 (omega 0.334) on all five seeds, and 128 starts found 187.23 once (one random
+   start of 128, omega 0.390); swept up from 183.03, the held path rises again from the next
+   ripple on (185.4 held at 0.386, 187.2 at 0.390), and its polished maximum is 187.26, which
+   16 starts now reach from seeds 0 and 1. Measured and dropped on the way: steps of 2.5 % (eight
+   each way) ended at 187.19 on both seeds; sweeping only the best optimum, with 8 starts, ended
+   at 178.23 on seed 1; sweeping a polished optimum in neither direction missed the second
+   sweep that seed 1 needed (182.47 -> 183.03 -> 187.26); held solves started warm (with
+   ``WARM_MU``) from the neighbouring solution ran to ``MAX_ITER`` one time in three, and a
+   polish started cold (IPOPT's default barrier parameter) from the held 187.23 solution fell to
+   177.48. Earlier, cheaper ideas were measured and dropped too: random perturbations of the
+   best optimum's coefficients (standard deviation 0.1 and 0.3 rad, 12 each, scanned) all fell
+   back into it, moving the loop's dominant harmonic to another harmonic (the frequency divided
+   accordingly) ended below the optimum it came from, and neither the N + 1 optimum with its top
+   harmonic relabelled nor the ceiling's shapes projected onto the Fourier basis at 400
+   frequencies (best: 184.41) led to 187.
 
 **Symmetries under the fixed initial shape.** The mirror image alpha -> -alpha is an exact
 symmetry of the dynamics (checked by rollout: the same world x, y and theta negated), and
@@ -135,10 +145,17 @@ REFINE = 3
 REFINE_PHASES = (math.pi / 2, math.pi, 3 * math.pi / 2)
 #: At most this many rounds of copies (a round runs only if the one before improved the best).
 REFINE_ROUNDS = 3
-#: Continuation in omega from the best optima of each round not yet copied: solved first with the
-#: frequency held at these multiples of their own, then free (:func:`continued`).
+#: Continuation in omega (:func:`swept`): from the ``CONTINUE`` best optima of each round not yet
+#: copied, the frequency is held at omega* (1 + j SWEEP_STEP) and omega* (1 - j SWEEP_STEP),
+#: j = 1 .. SWEEP_STEPS (about ten steps per ripple of the return, to +-20 %), each held solve
+#: started from the one before; the local maxima along each path are then freed (polished).
 CONTINUE = 2
-CONTINUE_FACTORS = (0.9, 0.95, 1.05, 1.1)
+SWEEP_STEP = 0.0125
+SWEEP_STEPS = 16
+#: IPOPT's first barrier parameter for the polishes, which start from a converged held solution:
+#: with IPOPT's default (0.1) the first iterations push the shapes off the joint limits they sit
+#: on, and the solve can leave the basin it started in.
+WARM_MU = 1e-5
 
 
 def omega_max(harmonics: int, dt: float) -> float:
@@ -209,21 +226,23 @@ class ReducedNLP:
         ret, _, _ = problem.episode_return_expr(alpha)
         velocity = (alpha[:, 1:] - alpha[:, :-1]) / s.dt
         g = ca.vertcat(ca.vec(alpha[:, 1:]), ca.vec(velocity))
-        opts = {"print_time": False, "ipopt": {**IPOPT_OPTIONS, "max_iter": 5 * MAX_ITER,
-                                               "hessian_approximation": "limited-memory",
-                                               **(ipopt or {})}}
-        self.solver = ca.nlpsol("fourier", "ipopt", {"x": w, "f": -ret, "g": g}, opts)
+        self.solvers = {warm: ca.nlpsol("fourier", "ipopt", {"x": w, "f": -ret, "g": g}, {
+            "print_time": False, "ipopt": {
+                **IPOPT_OPTIONS, "max_iter": 5 * MAX_ITER,
+                "hessian_approximation": "limited-memory",
+                **({"mu_init": WARM_MU} if warm else {}), **(ipopt or {})}})
+            for warm in (False, True)}
         T = s.steps
         self.lbg = np.r_[np.full(2 * T, -s.alpha_bound), np.full(2 * T, -s.v_bound)]
         self.lbx, self.ubx = params.bounds()
 
-    def solve(self, w0, omega=None):
+    def solve(self, w0, omega=None, warm=False):
         """(w, stats) from the start w0 (see :func:`swimbench.optim.problem.solve_ipopt`); with
-        ``omega``, first with the frequency held there (:func:`continued`)."""
-        def once(w_start, lbx, ubx):
-            return solve_ipopt(self.solver, x0=w_start, lbx=lbx, ubx=ubx, lbg=self.lbg,
-                               ubg=-self.lbg)
-        return continued(once, w0, self.lbx, self.ubx, omega)
+        ``omega``, the frequency held there (w0's own replaced); ``warm``: w0 is a converged
+        solution, so IPOPT starts with the small barrier parameter ``WARM_MU``."""
+        lbx, ubx, w0 = _held(self.lbx, self.ubx, w0, omega)
+        return solve_ipopt(self.solvers[warm], x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg,
+                           ubg=-self.lbg)
 
 
 class LiftedNLP:
@@ -236,41 +255,64 @@ class LiftedNLP:
         w = ca.MX.sym("w", params.n)
         shapes = ca.vec(params.samples(w)[:, 1:])                         # alpha_1 .. alpha_T
         self.transcription = tr = Transcription(params.problem, shapes=(w, shapes))
-        opts = {"print_time": False, **tr.derivatives,
-                "ipopt": {**IPOPT_OPTIONS, "max_iter": MAX_ITER, **(ipopt or {})}}
-        self.solver = ca.nlpsol("fourier", "ipopt", tr.nlp, opts)
+        self.solvers = {warm: ca.nlpsol("fourier", "ipopt", tr.nlp, {
+            "print_time": False, **tr.derivatives,
+            "ipopt": {**IPOPT_OPTIONS, "max_iter": MAX_ITER,
+                      **({"mu_init": WARM_MU} if warm else {}), **(ipopt or {})}})
+            for warm in (False, True)}
         wl, wu = params.bounds()
         self.lbx, self.ubx = tr.bounds(wl, wu)
 
-    def solve(self, w0, omega=None):
-        """(w, stats) from the start w0; with ``omega``, first with the frequency held there
-        (:func:`continued`)."""
-        tr, params = self.transcription, self.params
-        s = params.problem.settings
-
-        def once(w_start, lbx, ubx):
-            actions = np.diff(params.shapes(w_start), axis=0) / s.dt
-            x, stats = solve_ipopt(self.solver, x0=np.r_[tr.initial(actions), w_start], lbx=lbx,
-                                   ubx=ubx, lbg=0, ubg=0)
-            return x[tr.n_core:], stats
-        return continued(once, w0, self.lbx, self.ubx, omega)
+    def solve(self, w0, omega=None, warm=False):
+        """(w, stats) from the start w0; ``omega`` and ``warm`` as :meth:`ReducedNLP.solve`."""
+        tr, s = self.transcription, self.params.problem.settings
+        lbx, ubx, w0 = _held(self.lbx, self.ubx, w0, omega)
+        actions = np.diff(self.params.shapes(w0), axis=0) / s.dt
+        x, stats = solve_ipopt(self.solvers[warm], x0=np.r_[tr.initial(actions), w0], lbx=lbx,
+                               ubx=ubx, lbg=0, ubg=0)
+        return x[tr.n_core:], stats
 
 
-def continued(once, w0, lbx, ubx, omega=None):
-    """One solve ``once(w_start, lbx, ubx) -> (w, stats)`` from w0 or, with ``omega``, two: the
-    first with the frequency (the last variable) held at ``omega`` and the start's shape, the
-    second free from where the first ended (continuation in omega). Two-stage stats add the
-    iterations and times and keep the last status; a failed first stage is the result."""
+def _held(lbx, ubx, w0, omega):
+    """The bounds and the start with the frequency (the last variable) held at ``omega`` (None:
+    as given)."""
+    w0 = np.asarray(w0, dtype=float)
     if omega is None:
-        return once(w0, lbx, ubx)
-    lb_held, ub_held = np.array(lbx, dtype=float), np.array(ubx, dtype=float)
-    lb_held[-1] = ub_held[-1] = omega
-    w1, held = once(np.r_[np.asarray(w0, dtype=float)[:-1], omega], lb_held, ub_held)
-    if not held["success"]:
-        return w1, held
-    w, stats = once(w1, lbx, ubx)
-    return w, {**stats, "iterations": held["iterations"] + stats["iterations"],
-               "wall_time_s": held["wall_time_s"] + stats["wall_time_s"]}
+        return lbx, ubx, w0
+    lb, ub = np.array(lbx, dtype=float), np.array(ubx, dtype=float)
+    lb[-1] = ub[-1] = omega
+    return lb, ub, np.r_[w0[:-1], omega]
+
+
+def swept(solve, w0, omegas) -> list[tuple[np.ndarray, dict]]:
+    """Continuation in omega: ``solve(w_start, omega)`` (an NLP's :meth:`LiftedNLP.solve`) with
+    the frequency held at each of ``omegas`` in turn, each started from the solution before (the
+    first from w0). The (w, stats) of every held solve, up to and including the first that fails.
+    (The held solves start cold: started warm, with ``WARM_MU``, from the neighbouring solution,
+    one in three of them ran to ``MAX_ITER``.)"""
+    path, w = [], np.asarray(w0, dtype=float)
+    for omega in omegas:
+        w_held, stats = solve(w, omega)
+        path.append((w_held, stats))
+        if not stats["success"]:
+            break
+        w = w_held
+    return path
+
+
+def sweep_omegas(omega: float, lo: float, hi: float) -> list[list[float]]:
+    """The two paths of held frequencies from an optimum at ``omega``: up and down in steps of
+    ``SWEEP_STEP`` of it, ``SWEEP_STEPS`` each, stopping at the bounds [lo, hi]."""
+    steps = np.arange(1, SWEEP_STEPS + 1) * SWEEP_STEP
+    return [[float(o) for o in omega * (1 + sign * steps) if lo <= o <= hi] for sign in (1, -1)]
+
+
+def path_maxima(start_value: float, values: list) -> list[int]:
+    """Indices of the local maxima of a path of held returns (None: failed) that begins at an
+    optimum of return ``start_value``; the path's last point counts if it is still rising."""
+    v = [start_value] + [-math.inf if x is None else x for x in values]
+    return [i - 1 for i in range(1, len(v))
+            if v[i] > -math.inf and v[i] >= v[i - 1] and (i == len(v) - 1 or v[i] >= v[i + 1])]
 
 
 FORMULATIONS = {"reduced": ReducedNLP, "lifted": LiftedNLP}
@@ -452,22 +494,31 @@ def replay(problem: Problem, gait: FourierGait) -> dict:
 _WORKER_NLP = None  # the NLP a forked worker inherits from its parent (see _solve_all)
 
 
-def _solve_in_worker(task):
-    return _WORKER_NLP.solve(*task)
+def run_task(nlp, task):
+    """One task of the search, (kind, w0, omegas): ``"solve"`` from w0 and ``"polish"`` from a
+    converged w0 return (w, stats), ``"sweep"`` the list of :func:`swept` along ``omegas``."""
+    kind, w0, omegas = task
+    if kind == "sweep":
+        return swept(nlp.solve, w0, omegas)
+    return nlp.solve(w0, None, kind == "polish")
 
 
-def _solve_all(nlp, starts: list, jobs: int):
-    """Solve from every start (a pair (w0, omega held first or None)), in order; with ``jobs`` > 1
-    in that many forked processes, which inherit the built NLP (each start is independent and
-    deterministic, so the results are the same as in one process)."""
+def _run_in_worker(task):
+    return run_task(_WORKER_NLP, task)
+
+
+def _solve_all(nlp, tasks: list, jobs: int):
+    """The results of :func:`run_task` for every task, in order; with ``jobs`` > 1 in that many
+    forked processes, which inherit the built NLP (each task is independent and deterministic,
+    so the results are the same as in one process)."""
     global _WORKER_NLP
-    if jobs <= 1 or len(starts) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-        yield from (nlp.solve(*task) for task in starts)
+    if jobs <= 1 or len(tasks) <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        yield from (run_task(nlp, task) for task in tasks)
         return
     _WORKER_NLP = nlp
     try:
-        with multiprocessing.get_context("fork").Pool(min(jobs, len(starts))) as pool:
-            yield from pool.imap(_solve_in_worker, starts, chunksize=1)
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(tasks))) as pool:
+            yield from pool.imap(_run_in_worker, tasks, chunksize=1)
     finally:
         _WORKER_NLP = None
 
@@ -507,36 +558,49 @@ class _Search:
         self.memo, self.key = ({} if memo is None else memo), key
         self.records, self.candidates = [], []
 
-    def solve(self, entries: list[dict]) -> None:
-        """Solve from each entry's ``w0`` (a dict with ``label``, ``stage`` and, for a
-        continuation, the ``omega`` held in its first stage), in order."""
-        keys = [(self.key, e["w0"].tobytes(), e.get("omega")) for e in entries]
+    def solve(self, entries: list[dict]) -> list[list[dict]]:
+        """Run each entry's task, in order: a dict with ``label``, ``stage``, ``w0`` and ``kind``
+        (:func:`run_task`; default ``"solve"``) with, for a sweep, its ``omegas``. Returns each
+        entry's records (one per solve; a sweep's, one per held frequency)."""
+        tasks = [(e.get("kind", "solve"), e["w0"], tuple(e.get("omegas", ()))) for e in entries]
+        keys = [(self.key, kind, w0.tobytes(), omegas) for kind, w0, omegas in tasks]
         todo = [i for i, k in enumerate(keys) if k not in self.memo]
-        tasks = [(entries[i]["w0"], entries[i].get("omega")) for i in todo]
-        for i, solution in zip(todo, _solve_all(self.nlp, tasks, self.jobs)):
-            self.memo[keys[i]] = solution
-        for entry, k in zip(entries, keys):
-            w, stats = self.memo[k]
-            record = {"label": entry["label"], "stage": entry["stage"], **stats, "return": None}
-            if "scan" in entry:
-                record["scan"] = entry["scan"]
-            if stats["success"]:
-                w, shrink = within_limits(self.params, w)
-                if shrink < 1.0:
-                    record["shrunk_by"] = 1.0 - shrink
-                gait = self.params.to_gait(w)
-                score = replay(self.problem, gait)
-                record.update(**{k: score[k] for k in ("return", "distance_m", "penalty",
-                                                       "clipped")}, gait=gait.to_dict())
-                if score["clipped"] == 0.0:
-                    self.candidates.append((score["return"], gait, score, record))
-                else:  # cannot happen within MARGIN; never report a gait the clips would change
-                    record.update(success=False, status="limits violated in replay")
-            self.records.append(record)
-            if self.log is not None:
-                self.log(f"  {record['label']:44s} {record['status']:26s} "
-                         f"{record['iterations']:4d} it {record['wall_time_s']:6.2f} s  return "
-                         + ("-" if record["return"] is None else f"{record['return']:.4f}"))
+        for i, result in zip(todo, _solve_all(self.nlp, [tasks[i] for i in todo], self.jobs)):
+            self.memo[keys[i]] = result
+        out = []
+        for entry, (kind, _, omegas), k in zip(entries, tasks, keys):
+            solutions = self.memo[k] if kind == "sweep" else [self.memo[k]]
+            labels = ([f"{entry['label']}, omega {o:.4f} held" for o in omegas]
+                      if kind == "sweep" else [entry["label"]])
+            out.append([self._record(entry, label, w, stats)
+                        for label, (w, stats) in zip(labels, solutions)])
+        return out
+
+    def _record(self, entry: dict, label: str, w, stats: dict) -> dict:
+        """The record of one solve (replayed, and a candidate if it succeeded), logged."""
+        record = {"label": label, "stage": entry["stage"], **stats, "return": None}
+        if "way" in entry:
+            record["way"] = entry["way"]
+        if "scan" in entry:
+            record["scan"] = entry["scan"]
+        if stats["success"]:
+            w, shrink = within_limits(self.params, w)
+            if shrink < 1.0:
+                record["shrunk_by"] = 1.0 - shrink
+            gait = self.params.to_gait(w)
+            score = replay(self.problem, gait)
+            record.update(**{k: score[k] for k in ("return", "distance_m", "penalty",
+                                                   "clipped")}, gait=gait.to_dict())
+            if score["clipped"] == 0.0:
+                self.candidates.append((score["return"], gait, score, record))
+            else:  # cannot happen within MARGIN; never report a gait the clips would change
+                record.update(success=False, status="limits violated in replay")
+        self.records.append(record)
+        if self.log is not None:
+            self.log(f"  {record['label']:44s} {record['status']:26s} "
+                     f"{record['iterations']:4d} it {record['wall_time_s']:6.2f} s  return "
+                     + ("-" if record["return"] is None else f"{record['return']:.4f}"))
+        return record
 
     def keep(self, label: str, w, status: str = "start kept") -> None:
         """Add the gait of w itself (unsolved) as a candidate, if it replays within the limits:
@@ -550,14 +614,18 @@ class _Search:
     def best(self) -> float:
         return max((c[0] for c in self.candidates), default=-math.inf)
 
-    def distinct_optima(self, count: int) -> list[tuple[float, np.ndarray]]:
-        """The ``count`` best solved optima, each more than ``REACHED_TOL`` from the others."""
-        solved = sorted(((r["return"], self.params.from_gait(FourierGait.from_dict(r["gait"])))
-                         for r in self.records if r["success"]), key=lambda c: -c[0])
+    def distinct_optima(self, count: int) -> list[tuple[float, np.ndarray, str | None]]:
+        """The ``count`` best solved optima (free solves: a sweep's held points are not optima),
+        each more than ``REACHED_TOL`` from the others, as (return, w, way): ``way`` is the
+        direction of the sweep a polished optimum was found by (else None)."""
+        solved = sorted(((r["return"], self.params.from_gait(FourierGait.from_dict(r["gait"])),
+                          r.get("way"))
+                         for r in self.records if r["success"] and r["stage"] != "sweep"),
+                        key=lambda c: -c[0])
         chosen = []
-        for value, w in solved:
-            if all(abs(value - v) > REACHED_TOL * abs(v) for v, _ in chosen):
-                chosen.append((value, w))
+        for value, w, way in solved:
+            if all(abs(value - v) > REACHED_TOL * abs(v) for v, _, _ in chosen):
+                chosen.append((value, w, way))
             if len(chosen) == count:
                 break
         return chosen
@@ -633,20 +701,27 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     lo, hi = params.bounds()
     for _ in range(REFINE_ROUNDS if refine else 0):
         before = search.best()
-        fresh = [(v, w) for v, w in search.distinct_optima(refine) if round(v, 6) not in copied]
-        copies = []
-        for rank, (value, w) in enumerate(fresh):
+        fresh = [o for o in search.distinct_optima(refine) if round(o[0], 6) not in copied]
+        copies, sweeps = [], []
+        for rank, (value, w, came) in enumerate(fresh):
             copied.add(round(value, 6))
             copies += [{"label": f"copy of {value:.4f}, phase {phase:.2f}", "stage": "copy",
                         "w0": shift_phase(params, w, phase)} for phase in REFINE_PHASES]
-            if rank < CONTINUE:
-                copies += [{"label": f"copy of {value:.4f}, omega x {factor:g} first",
-                            "stage": "continuation", "w0": w,
-                            "omega": float(np.clip(factor * w[-1], lo[-1], hi[-1]))}
-                           for factor in CONTINUE_FACTORS]
+            if rank < CONTINUE:  # an optimum a sweep found is swept on the way it came, not back
+                sweeps += [{"label": f"sweep of {value:.4f} {way}", "stage": "sweep",
+                            "kind": "sweep", "w0": w, "omegas": omegas, "from": value,
+                            "way": way}
+                           for way, omegas in zip(("up", "down"),
+                                                  sweep_omegas(w[-1], lo[-1], hi[-1]))
+                           if omegas and came in (None, way)]
         if not copies:
             break
-        search.solve(copies)
+        paths = search.solve(sweeps + copies)[:len(sweeps)]  # the long sweeps first
+        search.solve([{"label": f"polish of {path[i]['label']}", "stage": "polish",
+                       "kind": "polish", "way": entry["way"],
+                       "w0": params.from_gait(FourierGait.from_dict(path[i]["gait"]))}
+                      for entry, path in zip(sweeps, paths)
+                      for i in path_maxima(entry["from"], [r["return"] for r in path])])
         if search.best() <= before * (1 + REACHED_TOL):
             break
 
@@ -673,7 +748,8 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
                   "formulation": nlp.name},
         "starts": {"count": len(records), "generated": starts, "warm": len(warm),
                    "copies": sum(r["stage"] == "copy" for r in records),
-                   "continuations": sum(r["stage"] == "continuation" for r in records),
+                   "sweeps": sum(r["stage"] == "sweep" for r in records),
+                   "polishes": sum(r["stage"] == "polish" for r in records),
                    "solved": len(solved),
                    "reached_best": int(sum(r >= best_return - REACHED_TOL * abs(best_return)
                                            for r in solved)),
@@ -682,7 +758,9 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
                    "seed": seed, "best_label": best["label"],
                    "search": {"scan": scan, "refine": refine, "scan_phases": len(SCAN_PHASES),
                               "scan_speeds": list(SCAN_SPEEDS),
-                              "continue_factors": list(CONTINUE_FACTORS) if refine else [],
+                              "sweep": ({"continue": CONTINUE, "step": SWEEP_STEP,
+                                         "steps": SWEEP_STEPS, "warm_mu": WARM_MU}
+                                        if refine else None),
                               "converged_starts": STARTS}},
         "settings": problem.settings.to_dict(), "versions": versions(),
     }

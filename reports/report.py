@@ -561,9 +561,9 @@ def optimisation_warnings(res: Results) -> list[str]:
         if "search" not in starts:
             notes.append(f"Fourier-{n} {swimmer} {task}: the plain multi-start search "
                          f"({starts.get('generated', '?')} starts), before the converged one")
-        elif "continue_factors" not in starts["search"]:
-            notes.append(f"Fourier-{n} {swimmer} {task}: the search before continuation in "
-                         f"omega, which the energy problems need to converge")
+        elif "sweep" not in starts["search"]:
+            notes.append(f"Fourier-{n} {swimmer} {task}: the search before the sweep in omega, "
+                         f"which the energy problems need to converge")
         elif starts.get("generated", 0) < starts["search"].get("converged_starts", 0):
             notes.append(f"Fourier-{n} {swimmer} {task}: {starts['generated']} starts, below the "
                          f"converged default of {starts['search']['converged_starts']}")

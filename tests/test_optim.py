@@ -178,7 +178,7 @@ def test_a_warm_start_is_kept_when_every_solve_ends_lower(monkeypatch):
     problem = Problem("low", "distance", SHORT)
     worse = fourier.FourierParameters(problem, 2).from_gait(
         FourierGait([0.6, 0.3241813835208838], [[0.0, 0.0], [0.0, 0.0]], [[0.01, 0], [0, 0]], 1.0))
-    monkeypatch.setattr(fourier.LiftedNLP, "solve", lambda self, w0, omega=None: (
+    monkeypatch.setattr(fourier.LiftedNLP, "solve", lambda self, w0, omega=None, warm=False: (
         worse, {"status": "Solve_Succeeded", "success": True, "iterations": 1,
                 "wall_time_s": 0.0}))
     result = fourier.optimise(problem, 2, starts=1, warm_start=bfg(), scan=False, refine=0)

@@ -72,29 +72,35 @@ def test_best_is_never_below_a_warm_start_or_a_structured_start(fluid, task):
     assert replay["return"] == pytest.approx(result["return"], rel=1e-12)
 
 
-def test_continuation_holds_omega_first_then_frees_it_from_where_it_ended():
+def test_a_sweep_holds_each_frequency_in_turn_from_the_solution_before_and_stops_at_a_failure():
     calls = []
 
-    def once(w, lbx, ubx):
-        calls.append((np.array(w), np.array(lbx), np.array(ubx)))
-        return np.asarray(w) + 1.0, {"success": True, "status": "ok", "iterations": 3,
-                                     "wall_time_s": 0.5}
+    def solve(w, omega):
+        calls.append((np.array(w), omega))
+        return np.r_[np.asarray(w)[:-1] + 1.0, omega], {"success": omega < 7.0, "status": "ok",
+                                                        "iterations": 3, "wall_time_s": 0.5}
 
-    lbx, ubx, w0 = np.zeros(4), np.full(4, 9.0), np.array([1.0, 2.0, 3.0, 4.0])
-    w, stats = fourier.continued(once, w0, lbx, ubx, omega=5.0)
-    (w_held, lb_held, ub_held), (w_free, lb_free, ub_free) = calls
-    np.testing.assert_array_equal(w_held, [1.0, 2.0, 3.0, 5.0])       # the start at omega held
-    assert lb_held[-1] == ub_held[-1] == 5.0 and np.array_equal(lb_held[:-1], lbx[:-1])
-    np.testing.assert_array_equal(w_free, w_held + 1.0)               # free from where it ended
-    np.testing.assert_array_equal(lb_free, lbx)
-    np.testing.assert_array_equal(ub_free, ubx)
-    np.testing.assert_array_equal(w, w_held + 2.0)
-    assert stats["iterations"] == 6 and stats["wall_time_s"] == 1.0
-    calls.clear()
-    assert fourier.continued(once, w0, lbx, ubx)[1]["iterations"] == 3 and len(calls) == 1
+    w0 = np.array([1.0, 2.0, 3.0, 4.0])
+    path = fourier.swept(solve, w0, [5.0, 6.0, 7.0, 8.0])
+    assert [omega for _, omega in calls] == [5.0, 6.0, 7.0]           # stopped at the failure
+    np.testing.assert_array_equal(calls[0][0], w0)
+    for (w_before, _), (w_started, _) in zip(path, calls[1:]):
+        np.testing.assert_array_equal(w_started, w_before)            # each from the one before
+    assert [stats["success"] for _, stats in path] == [True, True, False]
 
 
-def test_a_held_solve_keeps_its_frequency_and_the_search_records_its_continuations(
+def test_sweep_frequencies_step_both_ways_within_the_bounds_and_maxima_are_local():
+    up, down = fourier.sweep_omegas(1.0, 0.9, 1.1)
+    step = fourier.SWEEP_STEP
+    assert up == pytest.approx([1 + j * step for j in range(1, len(up) + 1)])
+    assert down == pytest.approx([1 - j * step for j in range(1, len(down) + 1)])
+    assert max(up) <= 1.1 < max(up) + step and min(down) >= 0.9 > min(down) - step
+    assert fourier.path_maxima(5.0, [4.0, 6.0, 5.5, None, 7.0]) == [1, 4]
+    assert fourier.path_maxima(5.0, [6.0, 7.0]) == [1]                # still rising at the end
+    assert fourier.path_maxima(5.0, [4.0, 3.0]) == []
+
+
+def test_a_held_solve_keeps_its_frequency_and_the_search_records_its_sweeps_and_polishes(
         monkeypatch):
     problem = Problem("low", "energy", SHORT)
     params = fourier.FourierParameters(problem, 2)
@@ -104,28 +110,56 @@ def test_a_held_solve_keeps_its_frequency_and_the_search_records_its_continuatio
     held = 0.4 * (lo[-1] + hi[-1])
     seen, real = [], fourier.solve_ipopt
 
-    def recording(solver, **args):  # the real solve, keeping each stage's result and bounds
+    def recording(solver, **args):  # the real solve, keeping its result, bounds and solver
         x, stats = real(solver, **args)
-        seen.append((x, args["lbx"], args["ubx"]))
+        seen.append((x, args["lbx"], args["ubx"], solver))
         return x, stats
 
     monkeypatch.setattr(fourier, "solve_ipopt", recording)
-    w, stats = nlp.solve(w0, omega=held)
+    w, stats = nlp.solve(w0, held)
+    w_free, _ = nlp.solve(w, None, True)
     monkeypatch.undo()
     assert stats["success"] and len(seen) == 2
-    (x_held, lb_held, ub_held), (x_free, lb_free, ub_free) = seen
-    assert lb_held[-1] == ub_held[-1] == held and x_held[-1] == held  # held exactly at first
-    np.testing.assert_array_equal(lb_free, nlp.lbx)                   # then freed
+    (x_held, lb_held, ub_held, cold), (_, lb_free, ub_free, warm) = seen
+    assert lb_held[-1] == ub_held[-1] == held and x_held[-1] == held == w[-1]  # held exactly
+    np.testing.assert_array_equal(lb_free, nlp.lbx)                   # a polish is free
     np.testing.assert_array_equal(ub_free, nlp.ubx)
-    np.testing.assert_array_equal(w, x_free[nlp.transcription.n_core:])
+    assert cold is nlp.solvers[False] and warm is nlp.solvers[True]   # and starts warm
 
-    result = fourier.optimise(problem, 2, starts=4, seed=3, refine=2)
+    result = fourier.optimise(problem, 2, starts=4, seed=2, refine=2)  # a seed with a polish
     records = result["starts"]["details"]
-    continuations = [r for r in records if r["stage"] == "continuation"]
-    assert result["starts"]["continuations"] == len(continuations)
-    assert len(continuations) >= len(fourier.CONTINUE_FACTORS)
+    sweeps = [r for r in records if r["stage"] == "sweep"]
+    assert result["starts"]["sweeps"] == len(sweeps) >= fourier.SWEEP_STEPS
+    assert result["starts"]["polishes"] == sum(r["stage"] == "polish" for r in records) >= 1
     assert result["return"] >= max(r["return"] for r in records if r["return"] is not None)
-    assert fourier.optimise(problem, 2, starts=4, seed=3, refine=0)["starts"]["continuations"] == 0
+    none = fourier.optimise(problem, 2, starts=4, seed=2, refine=0)["starts"]
+    assert none["sweeps"] == none["polishes"] == 0
+
+
+def test_the_sweep_carries_an_optimum_across_the_ripple_to_a_better_one():
+    """The case that motivated the sweep: the low-Re energy Fourier-3 optimum at omega = 0.334
+    (183.03, where every search with the fixed continuation factors ended) swept up in omega,
+    and the held path's maxima polished, reaches the better optimum one ripple higher (above 187;
+    found before only by one random start of 128)."""
+    problem = Problem("low", "energy")
+    params = fourier.FourierParameters(problem, 3)
+    start = FourierGait(c0=[-0.0591, 0.0], a=[[-0.1247, -0.1405, 0.9252], [0.0, 0.0, 0.3241]],
+                        b=[[-0.0091, -0.0091, -0.0091], [0.0, 0.0, -0.9460]], omega=0.33415)
+    nlp = fourier.LiftedNLP(params)
+    w0, _ = nlp.solve(params.from_gait(start))
+    before = fourier.replay(problem, params.to_gait(w0))["return"]
+    assert before == pytest.approx(183.03, abs=0.01)
+    up, _ = fourier.sweep_omegas(w0[-1], *(b[-1] for b in params.bounds()))
+    path = fourier.swept(nlp.solve, w0, up)
+    held = [fourier.replay(problem, params.to_gait(w))["return"] if st["success"] else None
+            for w, st in path]
+    best = -np.inf
+    for i in fourier.path_maxima(before, held):
+        w, stats = nlp.solve(path[i][0], None, True)
+        if stats["success"]:
+            w, _ = fourier.within_limits(params, w)
+            best = max(best, fourier.replay(problem, params.to_gait(w))["return"])
+    assert best > 187.0
 
 
 def test_memo_gives_the_same_result_as_a_fresh_search():
@@ -248,7 +282,7 @@ def test_report_warns_when_optima_are_below_the_converged_settings(tmp_path):
 
     from swimbench.reports.report import convergence_lines, optimisation_warnings
 
-    search = {"scan": True, "refine": 3, "continue_factors": list(fourier.CONTINUE_FACTORS),
+    search = {"scan": True, "refine": 3, "sweep": {"step": fourier.SWEEP_STEP},
               "converged_starts": fourier.STARTS}
     res = SimpleNamespace(
         fourier={("low", "distance", 3): {"starts": {"generated": fourier.STARTS,
@@ -261,7 +295,7 @@ def test_report_warns_when_optima_are_below_the_converged_settings(tmp_path):
         ceiling={("low", "distance"): {"polished": 3}, ("low", "energy"): {"return": 1.0}})
     notes = optimisation_warnings(res)
     assert len(notes) == 4
-    assert any("Fourier-2 low distance" in n and "before continuation in omega" in n
+    assert any("Fourier-2 low distance" in n and "before the sweep in omega" in n
                for n in notes)
     assert any("low energy" in n and f"below the converged default of {fourier.STARTS}" in n
                for n in notes)
@@ -293,3 +327,7 @@ def test_a_fourier_record_gives_its_distinct_local_optima_as_ceiling_warm_starts
     result = ceiling.optimise(problem, warm, loops=False)
     assert result["return"] >= max(values)
     assert len(result["ipopt"]["solves"]) == len(warm)
+    swept = fourier.optimise(problem, 2, starts=4, seed=2, refine=2)
+    held = [d.get("gait") for d in swept["starts"]["details"] if d["stage"] == "sweep"]
+    assert held and not any(g.to_dict() in held for _, g in
+                            ceiling.fourier_warm_starts(swept, None))  # held points: not optima

@@ -23,6 +23,8 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     harmonics = 3                         # N of the Optimal-N gait (a method and a BGPS baseline)
     sweep = [1, 2, 3, 4, 5]               # harmonics for the report's optimisation page ([] none)
     starts = 32                           # starts per Fourier solve (default: the optimiser's, 16)
+    refine = 3                            # optional: best optima copied and swept in omega per
+                                          # round (default: the optimiser's, 3; 0: none)
     ceiling = true                        # solve the free-form optimal-control ceiling
     ceiling_from_policies = true          # re-solve the ceiling from a policy that beats it
 
@@ -132,6 +134,7 @@ class OptimiseSettings:
     harmonics: int = 3
     sweep: tuple[int, ...] = (1, 2, 3, 4, 5)
     starts: int = 16  # the optimiser's default, swimbench.optim.fourier.STARTS (a test holds it)
+    refine: int = 3   # the optimiser's default, swimbench.optim.fourier.REFINE (a test holds it)
     ceiling: bool = True
     ceiling_from_policies: bool = True
 
@@ -264,6 +267,7 @@ class BenchConfig:
                 "seeds": list(self.seeds), "methods": list(self.methods),
                 "optimise": {"harmonics": self.optimise.harmonics,
                              "sweep": list(self.optimise.sweep), "starts": self.optimise.starts,
+                             "refine": self.optimise.refine,
                              "ceiling": self.optimise.ceiling,
                              "ceiling_from_policies": self.optimise.ceiling_from_policies},
                 "learn": {k: v for k, v in {
@@ -350,7 +354,7 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
     check.keys(data, "", ("name", "swimmers", "tasks", "seeds", "methods", "optimise", "learn",
                           "robustness", "sensitivity"))
     opt = check.table(data, "optimise")
-    check.keys(opt, "optimise.", ("harmonics", "sweep", "starts", "ceiling",
+    check.keys(opt, "optimise.", ("harmonics", "sweep", "starts", "refine", "ceiling",
                                   "ceiling_from_policies"))
     learn = check.table(data, "learn")
     check.keys(learn, "learn.", ("steps", "eval_every", "checkpoint_every", "action_ranges",
@@ -363,6 +367,7 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         sweep=tuple(sorted(check.integers(opt, "optimise.sweep", d_opt.sweep, 1, MAX_HARMONICS,
                                              empty=True))),
         starts=check.integer(opt, "optimise.starts", d_opt.starts, 1, 1000),
+        refine=check.integer(opt, "optimise.refine", d_opt.refine, 0, 1000),
         ceiling=check.boolean(opt, "optimise.ceiling", d_opt.ceiling),
         ceiling_from_policies=check.boolean(opt, "optimise.ceiling_from_policies",
                                             d_opt.ceiling_from_policies))

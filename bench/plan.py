@@ -147,7 +147,8 @@ def _grid(config: BenchConfig) -> list[Job]:
         for n in config.harmonics_needed:
             key = f"fourier {tag} h{n}"
             jobs.append(Job(key, "fourier", swimmer, task,
-                            {"harmonics": n, "starts": opt.starts, "warm_from": previous},
+                            {"harmonics": n, "starts": opt.starts, "refine": opt.refine,
+                             "warm_from": previous},
                             deps=(fourier_keys[previous],) if previous else ()))
             fourier_keys[n], previous = key, n
         optimal_dep = (fourier_keys[opt.harmonics],) if opt.harmonics in fourier_keys else ()

@@ -567,6 +567,9 @@ def optimisation_warnings(res: Results) -> list[str]:
         elif starts.get("generated", 0) < starts["search"].get("converged_starts", 0):
             notes.append(f"Fourier-{n} {swimmer} {task}: {starts['generated']} starts, below the "
                          f"converged default of {starts['search']['converged_starts']}")
+        elif starts["search"].get("refine") == 0:
+            notes.append(f"Fourier-{n} {swimmer} {task}: without phase copies and sweeps in omega "
+                         f"(refine = 0)")
     for (swimmer, task), record in sorted(res.ceiling.items()):
         if record is not None and "polished" not in record:
             notes.append(f"ceiling {swimmer} {task}: without the box-loop warm starts")

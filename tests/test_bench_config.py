@@ -205,6 +205,7 @@ def test_the_bench_defaults_to_the_optimisers_number_of_starts():
     from swimbench.optim import fourier
 
     assert OptimiseSettings().starts == fourier.STARTS
+    assert OptimiseSettings().refine == fourier.REFINE
 
 
 def test_sensitivity_config_is_the_studys_grid():

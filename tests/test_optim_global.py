@@ -291,10 +291,13 @@ def test_report_warns_when_optima_are_below_the_converged_settings(tmp_path):
                  ("high", "energy", 3): {"starts": {"generated": 8}},
                  ("low", "distance", 2): {"starts": {"generated": fourier.STARTS,
                                                      "search": {"scan": True, "refine": 3}}},
-                 ("high", "distance", 3): None},
+                 ("high", "distance", 3): None,
+                 ("high", "distance", 2): {"starts": {"generated": fourier.STARTS,
+                                                      "search": {**search, "refine": 0}}}},
         ceiling={("low", "distance"): {"polished": 3}, ("low", "energy"): {"return": 1.0}})
     notes = optimisation_warnings(res)
-    assert len(notes) == 4
+    assert len(notes) == 5
+    assert any("Fourier-2 high distance" in n and "refine = 0" in n for n in notes)
     assert any("Fourier-2 low distance" in n and "before the sweep in omega" in n
                for n in notes)
     assert any("low energy" in n and f"below the converged default of {fourier.STARTS}" in n

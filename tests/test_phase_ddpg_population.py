@@ -266,6 +266,10 @@ def test_keep_drops_agents_and_the_others_go_on_unchanged():
     assert kept.seeds == [5, 3] and len(kept) == 2 and kept.env.num_envs == 2 * SMALL.n_envs
     for pop in (whole, kept):
         pop.learn(1600)
+    # a population of two against one of three: the batched float32 products may round
+    # differently with the batch's size (on an AMD EPYC one agent's weights moved by 6e-8), so
+    # to the float tolerance of every other cross-population comparison here
     for row, agent in ((0, 2), (1, 0)):
-        assert_close(agent_weights(kept, row), agent_weights(whole, agent), rtol=0, atol=0)
-        np.testing.assert_array_equal(kept.buffer.data[row], whole.buffer.data[agent])
+        assert_close(agent_weights(kept, row), agent_weights(whole, agent), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(kept.buffer.data[row], whole.buffer.data[agent], rtol=1e-5,
+                                   atol=1e-6)

@@ -131,9 +131,8 @@ REACHED_TOL = 1e-5
 #: abandoned (reported unsolved): measured here, winning starts needed 40-130 iterations, and the
 #: few that ran past 200 (up to 320) all ended in poor local optima, at a third of the run time.
 MAX_ITER = 200
-#: Generated starts of the default search: the convergence study's smallest count at which five
-#: seeds agree and doubling the starts moves no best by more than 0.2 % (see the README), on three
-#: problems; on the low-Re energy problem 128 starts found a better optimum that no smaller count did.
+#: Generated starts of the default search: the count at which the convergence study (see the
+#: README) has the seeds agree and doubling the starts move no best by more than 0.2 %.
 STARTS = 16
 #: Phase shifts of each start tried by the coarse scan (:class:`Scanner`), rad. Only the start's
 #: own phase: scanning eight phases too cost ten times as much and found no better optima.

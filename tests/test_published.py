@@ -79,8 +79,13 @@ def test_random_cells_replay_to_their_recorded_returns(results):
         policy, policy_swimmer, policy_task = load_run_policy(trial.path)
         assert (policy_swimmer, policy_task) == (swimmer, task), where
         recorded = trial.metrics["final_return"]
+        # a phase-DDPG run recorded its final episode through the population's batched float32
+        # actor, and replays through that agent's own: on some CPUs (this AMD EPYC) the two round
+        # differently, and the 20 published phase-DDPG trials replay within 1e-8 to 1.8e-6 of
+        # their records (the 220 PPO/BGPS trials exactly); their actions.json replays exactly
+        rel = 1e-5 if method_id == "phase-ddpg" else 1e-9
         assert run_episode(policy, swimmer, task)["return"] == pytest.approx(
-            recorded, rel=1e-9, abs=1e-9), where
+            recorded, rel=rel, abs=1e-9), where
         replay = ActionReplay(trial.actions()["actions"])
         assert run_episode(replay, swimmer, task)["return"] == pytest.approx(
             recorded, rel=1e-9, abs=1e-9), where

@@ -59,13 +59,17 @@ def test_default_variant_replays_the_published_results_bit_for_bit():
 @pytest.mark.parametrize("run", ["ppo/seed0", "bgps-r0.15/seed0", "phase-ddpg/seed0"])
 def test_published_policies_replay_their_final_return_exactly(run, tmp_path):
     """A saved policy of the default protocol plays, through ``swimbench evaluate``, exactly the
-    episode its run recorded; its config.json is what LearnConfig resolves today (no variant
+    episode its run recorded (phase-DDPG's to float32 tolerance); its config.json is what LearnConfig resolves today (no variant
     key), so such a folder still resumes."""
     folder = PUBLISHED / "runs" / "low-distance" / run
     metrics = _json(folder / "metrics.json")
     out = tmp_path / "eval.json"
     assert main(["evaluate", str(folder), "--json", str(out)]) == 0
-    assert _json(out)["return"] == metrics["final_return"]
+    if run.startswith("phase-ddpg"):  # batched actor in training, its own here: see
+        # tests/test_published.py (within 1.8e-6 on some CPUs)
+        assert _json(out)["return"] == pytest.approx(metrics["final_return"], rel=1e-5)
+    else:
+        assert _json(out)["return"] == metrics["final_return"]
     assert "variant" not in _json(out)
     saved = _json(folder / "config.json")
     keys = ("method", "swimmer", "task", "steps", "seed", "eval_every", "checkpoint_every",

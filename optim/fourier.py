@@ -79,8 +79,9 @@ and an independent solver found gaits 7-10 % better. The search (:func:`optimise
    at 183.03 (omega 0.334) on all five seeds, and 128 starts found 187.23 once (one random
    start of 128, omega 0.390); swept up from 183.03, the held path rises again from the next
    ripple on (185.4 held at 0.386, 187.2 at 0.390), and its polished maximum is 187.26, which
-   16 starts now reach from seeds 0 and 1. Measured and dropped on the way: steps of 2.5 % (eight
-   each way) ended at 187.19 on both seeds; sweeping only the best optimum, with 8 starts, ended
+   16 starts now reach from all five seeds of the convergence study. Measured and dropped on the
+   way (seeds 0 and 1, 16 starts unless said): steps of 2.5 % (eight each way, the best
+   optimum only) ended at 187.19; sweeping only the best optimum, with 8 starts, ended
    at 178.23 on seed 1; sweeping a polished optimum in neither direction missed the second
    sweep that seed 1 needed (182.47 -> 183.03 -> 187.26); held solves started warm (with
    ``WARM_MU``) from the neighbouring solution ran to ``MAX_ITER`` one time in three, and a

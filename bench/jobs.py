@@ -23,7 +23,6 @@ import numpy as np
 import torch
 
 from swimbench.bench import layout
-from swimbench.bench.config import OptimiseSettings
 from swimbench.bench.plan import Job
 from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
@@ -125,9 +124,7 @@ def _fourier(job: Job, out: Path) -> dict:
         warm = FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, p["warm_from"]))
     result = optimise_fourier(swimmer=job.swimmer, task=job.task, harmonics=p["harmonics"],
                               starts=p["starts"], seed=0, warm_start=warm,
-                              variant=p.get("protocol"),
-                              # (a job planned before the key existed: the default)
-                              refine=p.get("refine", OptimiseSettings.refine))
+                              variant=p.get("protocol"), refine=p["refine"])
     _write_optimum(result, job, out)
     return {"return": result["return"]}
 

@@ -33,6 +33,17 @@ The lifted exact form is used: for about the same time it reaches better optima.
 starts it ended at least as high as L-BFGS (on 4 of them 10-25 % higher); the eighth stopped at
 ``MAX_ITER``. Its Newton steps see the negative curvature that L-BFGS cannot.
 
+IPOPT's own settings were measured for it too (``benchmarks/optim_options/held_solves.py``,
+``benchmarks/results/optim_held_solves.json``): per iteration (the same 4 starts, process CPU
+time in one run) about half is the NLP's functions (the Hessian of the Lagrangian alone a third)
+and half IPOPT's linear algebra; MUMPS with AMD ordering is the fastest (the other MUMPS orderings
+6-14 % slower per iteration, SPRAL, the other linear solver this CasADi has, 3.7 times slower).
+For the sweep's held solves (step 5 below; iteration counts, which the machine's load does not
+change, on the 16-step path of the measured case), a looser ``tol`` saves little (1e-4: 605
+iterations against 668, the same path), and IPOPT's primal-dual warm start from the previous held
+solution costs more (1222 iterations at ``mu_init`` 1e-3) or fails within four steps (``mu_init``
+1e-4 or 1e-6, with tighter bound pushes): the held solves stay cold.
+
 **The global search, chosen by measurement.** The problem has many local optima: the end of the
 episode cuts the last period at a phase that depends on omega, so the return ripples in omega
 with a period of about 2 pi / 40 s = 0.16 rad/s, and the loop's shape has its own basins. With
@@ -289,7 +300,8 @@ def swept(solve, w0, omegas) -> list[tuple[np.ndarray, dict]]:
     the frequency held at each of ``omegas`` in turn, each started from the solution before (the
     first from w0). The (w, stats) of every held solve, up to and including the first that fails.
     (The held solves start cold: started warm, with ``WARM_MU``, from the neighbouring solution,
-    one in three of them ran to ``MAX_ITER``.)"""
+    one in three of them ran to ``MAX_ITER``, and IPOPT's primal-dual warm start is measured in the
+    module docstring.)"""
     path, w = [], np.asarray(w0, dtype=float)
     for omega in omegas:
         w_held, stats = solve(w, omega)

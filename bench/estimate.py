@@ -28,9 +28,11 @@ from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 
 #: Used only until this results directory has finished optimisations to time; the printed
 #: estimate says so. The CPU seconds of benchmarks/results/optim.json (the global search at its
-#: defaults): 198 s for the 4 x 32 Fourier-3 starts, so about 1.5 s a start, and 17-24 s a
-#: ceiling; a gait evaluation takes under a second.
-ASSUMED_SECONDS = {"fourier-start": 1.5, "ceiling": 24.0, "evaluate": 1.0}
+#: defaults, with its sweep in omega): 974 s for the 4 x 16 Fourier-3 starts, so about 15 s a
+#: start (the sweep's share does not grow with the starts, so at 32 starts this overestimates:
+#: about 8 s a start was measured there), and 38-78 s a ceiling; a gait evaluation takes under a
+#: second.
+ASSUMED_SECONDS = {"fourier-start": 15.0, "ceiling": 50.0, "evaluate": 1.0}
 #: Seconds per episode step of a robustness evaluation, until this results directory has finished
 #: ones to time (labelled as assumed). Measured on the 2-core machine under load: a gait episode of
 #: 1000 steps takes 0.04-0.07 s, a tracked one 0.1 s, a learned policy's (one small torch forward a

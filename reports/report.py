@@ -960,6 +960,25 @@ def page_robustness(res: Results, cells: list[Cell]):
 
 # --------------------------------------------------------------------------------- page 11
 
+OVERTAKES = ("Overtakes: the 95% bootstrap interval of the IQM difference (paired over the shared "
+             "held-out episodes) lies above 0; the level named is the lowest such (the unperturbed "
+             "setting is deterministic, so there the difference is exact). See "
+             "swimbench.reports.robustness.")
+
+
+def robustness_verdicts(res: Results) -> tuple[str, list[list[str]]] | None:
+    """Page 11's content: a summary sentence and, per problem and perturbation, the lines of its
+    verdict (:func:`swimbench.reports.robustness.verdict_lines`); None without the track."""
+    track = _track(res)
+    if track is None:
+        return None
+    results = [o for s, t in res.config.problems for p in res.config.robustness.perturbations
+               if (o := overtaking(track, res.config, s, t, p)) is not None]
+    if not results:
+        return "No open-loop controller was played: nothing to set closed loop against.", []
+    return summary(results, res.config), [verdict_lines(o, res.config) for o in results]
+
+
 def page_robustness_verdicts(res: Results, cells: list[Cell]):
     """Where closed loop (tracking, MPC, learners) overtakes open loop, with the numbers."""
     track = _track(res)
@@ -967,20 +986,13 @@ def page_robustness_verdicts(res: Results, cells: list[Cell]):
         return None
     fig = _figure()
     top = _robustness_header(fig, res, track, "Robustness: where closed loop overtakes open loop")
-    results = [o for s, t in res.config.problems for p in res.config.robustness.perturbations
-               if (o := overtaking(track, res.config, s, t, p)) is not None]
-    lines = [summary(results, res.config), ""] if results else [
-        "No open-loop controller was played: nothing to set closed loop against.", ""]
-    for o in results:
-        head, *rest = verdict_lines(o, res.config)
-        lines.append(head)
+    head, verdicts = robustness_verdicts(res)
+    lines = [head, ""]
+    for first, *rest in verdicts:
+        lines.append(first)
         lines += ["    " + w for r in rest for w in textwrap.wrap(r, 150,
                                                                     subsequent_indent="    ")]
-    lines += ["", *textwrap.wrap(
-        "Overtakes: the 95% bootstrap interval of the IQM difference (paired over the shared "
-        "held-out episodes) lies above 0; the level named is the lowest such (the unperturbed "
-        "setting is deterministic, so there the difference is exact). See "
-        "swimbench.reports.robustness.", 150)]
+    lines += ["", *textwrap.wrap(OVERTAKES, 150)]
     size = 7.5 if len(lines) <= 60 else max(4.5, 7.5 * 60 / len(lines))
     fig.text(0.04, top, "\n".join(lines), fontsize=size, family="monospace", va="top")
     return fig
@@ -1172,7 +1184,8 @@ def write_report(results_dir, output) -> list[Path]:
     partial = " (PARTIAL: a bench was still running)" if res.running else ""
     write_verdicts(all_verdicts(res, cells), md,
                    f"Verdicts on the paper's claims: {res.config.name}, "
-                   f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}")
+                   f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}",
+                   robustness=robustness_verdicts(res))
     study = sensitivity.summary(res, _protocols(res))
     if study is None:
         return [output, json_path, csv_path, md]

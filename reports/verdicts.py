@@ -141,11 +141,20 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
     return verdicts
 
 
-def write_verdicts(verdicts: list[Verdict], path, title: str) -> None:
+def write_verdicts(verdicts: list[Verdict], path, title: str,
+                   robustness: tuple[str, list[list[str]]] | None = None) -> None:
     """The verdicts as Markdown (numbered as on the report's pages, each with its evidence), for
-    the README and for reading beside the PDF."""
+    the README and for reading beside the PDF; with ``robustness`` (the robustness verdict page's
+    summary and its per-problem-and-perturbation lines,
+    :func:`swimbench.reports.report.robustness_verdicts`) a section for it follows."""
     text = [f"# {title}", ""]
     for k, v in enumerate(verdicts, 1):
         text += [f"{k}. **{v.claim}**: *{v.status}*", ""]
         text += [f"   - {line}" for line in v.lines] + [""]
+    if robustness is not None:
+        head, rows = robustness
+        text += ["## Robustness: where closed loop overtakes open loop", "", head, ""]
+        for first, *rest in rows:
+            text += [f"- {first}"] + [f"   - {line}" for line in rest]
+        text += [""]
     atomic_write_text(path, "\n".join(text))

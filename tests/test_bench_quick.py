@@ -31,7 +31,7 @@ from swimbench.bench.jobs import execute
 from swimbench.bench.plan import plan
 from swimbench.evaluation import run_episode
 from swimbench.gaits import GaitPolicy, load_gait
-from swimbench.reports.report import all_verdicts, write_report
+from swimbench.reports.report import all_verdicts, robustness_verdicts, write_report
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
 
@@ -199,6 +199,14 @@ def test_report_from_the_run(quick, report):
     for k, v in enumerate(verdicts, 1):
         assert f"{k}. **{v.claim}**: *{v.status}*" in markdown
         assert all(line in markdown for line in v.lines)
+    # and, after them, the robustness page's verdict on every problem and perturbation
+    res = load_results(quick.out)
+    head, rows = robustness_verdicts(res)
+    assert len(rows) == len(res.config.problems) * len(res.config.robustness.perturbations)
+    section = markdown.split("## Robustness: where closed loop overtakes open loop\n", 1)[1]
+    assert section.startswith(f"\n{head}\n") and head.startswith("Closed loop overtakes")
+    for first, *rest in rows:
+        assert f"- {first}\n" in section and all(f"   - {line}" in section for line in rest)
     assert not list(tmp_path.glob(".*part*"))
     reader = PdfReader(pdf_path)
     assert len(reader.pages) == 13  # the nine, the robustness track's two, the study's two

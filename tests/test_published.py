@@ -16,7 +16,8 @@ import pytest
 from swimbench.bench.config import load_config
 from swimbench.bench.plan import plan
 from swimbench.evaluation import ActionReplay, run_episode
-from swimbench.reports.report import all_verdicts, table_paths, verdicts_path
+from swimbench.reports.report import (all_verdicts, robustness_verdicts, table_paths,
+                                      verdicts_path)
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table, write_table
 from swimbench.reports.verdicts import write_verdicts
@@ -25,6 +26,7 @@ from swimbench.rl.runs import load_run_policy
 ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED = ROOT / "published" / "paper"
 CONFIG = ROOT / "configs" / "paper.toml"
+ROBUSTNESS = ROOT / "configs" / "robustness.toml"
 #: cells replayed per run of the test, drawn afresh each time (the draw is in the failure message)
 REPLAYED = 3
 
@@ -40,8 +42,12 @@ def _finished_trials(res):
 
 def test_the_folder_is_the_paper_config_at_full_budget(results):
     config = load_config(CONFIG)
-    assert results.config.to_dict() == config.to_dict(), \
+    recorded = results.config.to_dict()
+    track = recorded.pop("robustness", None)
+    assert recorded == config.to_dict(), \
         "published/paper was run with another config than configs/paper.toml"
+    if track is not None:  # the robustness track it may carry is configs/robustness.toml's
+        assert track == load_config(ROBUSTNESS).to_dict()["robustness"]
     short = [str(t.path) for _, t in _finished_trials(results)
              if t.metrics["steps"] < config.learn.steps]
     assert not short, f"trials below the full budget of {config.learn.steps} steps: {short[:3]}"
@@ -66,7 +72,8 @@ def test_the_committed_table_and_verdicts_are_the_ones_the_report_computes(resul
     assert json_path.read_text() == committed_json.read_text()
     committed = verdicts_path(report).read_text()
     title = committed.splitlines()[0].removeprefix("# ")
-    write_verdicts(all_verdicts(results, cells), tmp_path / "verdicts.md", title)
+    write_verdicts(all_verdicts(results, cells), tmp_path / "verdicts.md", title,
+                   robustness=robustness_verdicts(results))
     assert (tmp_path / "verdicts.md").read_text() == committed
 
 

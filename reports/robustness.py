@@ -29,6 +29,11 @@ from swimbench.reports import stats
 
 #: the open-loop methods (played by the clock); every other method closes the loop
 OPEN_LOOP = ("bfg", "optimal")
+#: A closed-loop method overtakes only by more than this fraction of the reference's IQM (at
+#: least of 1): under model mismatch the tracker plays the open-loop shapes exactly (no shape
+#: error to correct) and its returns differ from the open loop's by float rounding (5e-13 on a
+#: return of 268.5 in the published track), which must not count.
+TIE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -190,7 +195,7 @@ def overtaking(track: Track, config, swimmer: str, task: str, perturbation: str,
             if own is None:
                 continue
             diff, (low, high) = stats.iqm_difference(own.values, theirs.values, reps=reps)
-            if low > 0:
+            if low > TIE * max(1.0, abs(theirs.iqm)):
                 result.winners.append((player, level, diff, (low, high), own, theirs))
                 break
     return result

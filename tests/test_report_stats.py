@@ -224,6 +224,14 @@ def test_robustness_verdict_names_where_closed_loop_overtakes_open_loop():
     assert summary([result], config).startswith(
         "Closed loop overtakes Optimal-3 (open loop) in 1 of 1 (problem, perturbation) pairs; "
         "in 1 of them only once perturbed")
+    # a closed loop equal to the open loop but for float rounding does not overtake it
+    for setting, _ in rob.settings:
+        ref = track.score("low", "distance", Player("optimal"), setting)
+        values = ref.values * (1 + 1e-15) + 1e-13
+        centre, (low, high) = stats.iqm_interval(values, reps=300)
+        track.scores[("low", "distance", "tracking", setting)] = Score(values, centre, low, high)
+    result = overtaking(track, config, "low", "distance", "shove", reps=300)
+    assert result.winners == [] and result.best[0] == Player("tracking")
     # with the reference missing at a level nothing is judged
     del track.scores[("low", "distance", "optimal", "shove-0.5")]
     result = overtaking(track, config, "low", "distance", "shove", reps=300)

@@ -56,7 +56,7 @@ from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
 from swimbench.reports import sensitivity, stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.results import Results, load_results
-from swimbench.reports.robustness import (OPEN_LOOP, exercise_only, load_track, overtaking,
+from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_track, overtaking,
                                           summary, verdict_lines)
 from swimbench.reports.robustness import label as robustness_label
 from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, write_table
@@ -961,7 +961,8 @@ def page_robustness(res: Results, cells: list[Cell]):
 # --------------------------------------------------------------------------------- page 11
 
 OVERTAKES = ("Overtakes: the 95% bootstrap interval of the IQM difference (paired over the shared "
-             "held-out episodes) lies above 0; the level named is the lowest such (the unperturbed "
+             f"held-out episodes) lies above 0, by more than {TIE:g} of the open loop's IQM (float "
+             "rounding is a tie); the level named is the lowest such (the unperturbed "
              "setting is deterministic, so there the difference is exact). See "
              "swimbench.reports.robustness.")
 

@@ -11,7 +11,8 @@ every seed of a method finished are scored; a method with none is "not run".
 time (BFG when the Optimal-N gait was not evaluated). A closed-loop method (shape-feedback
 tracking, MPC, every learner) *overtakes* it at a level when the 95 % interval of the IQM
 difference (paired over the shared episodes, :func:`swimbench.reports.stats.iqm_difference`) lies
-above 0. For each problem and perturbation the verdict names the lowest level at which each method
+above 0, by more than ``TIE`` of the reference's IQM (float rounding is a tie). For each problem
+and perturbation the verdict names the lowest level at which each method
 overtakes (level 0: already unperturbed) with both IQMs, or says that none does and names the best
 closed-loop method at the highest level.
 """

@@ -27,12 +27,12 @@ from swimbench.rl.offpolicy import ZOO as OFF_POLICY_SETTINGS
 from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 
 #: Used only until this results directory has finished optimisations to time; the printed
-#: estimate says so. The CPU seconds of benchmarks/results/optim.json (the global search at its
-#: defaults, with its sweep in omega): 974 s for the 4 x 16 Fourier-3 starts, so about 15 s a
-#: start (the sweep's share does not grow with the starts, so at 32 starts this overestimates:
-#: about 8 s a start was measured there), and 38-78 s a ceiling; a gait evaluation takes under a
-#: second.
-ASSUMED_SECONDS = {"fourier-start": 15.0, "ceiling": 50.0, "evaluate": 1.0}
+#: estimate says so. The CPU seconds of benchmarks/results/optim.json (the multi-resolution
+#: search at its defaults): 160 s for the 4 x 16 Fourier-3 starts, so about 2.5 s a start (the
+#: sweep's share does not grow with the starts, so at 32 starts this overestimates), and 12-18 s
+#: a ceiling from one Fourier record (the grid's, from five, screen more warm starts: 30 s
+#: assumed); a gait evaluation takes under a second.
+ASSUMED_SECONDS = {"fourier-start": 2.5, "ceiling": 30.0, "evaluate": 1.0}
 #: Seconds per episode step of a robustness evaluation, until this results directory has finished
 #: ones to time (labelled as assumed). Measured on the 2-core machine under load: a gait episode of
 #: 1000 steps takes 0.04-0.07 s, a tracked one 0.1 s, a learned policy's (one small torch forward a

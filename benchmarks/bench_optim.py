@@ -1,8 +1,9 @@
 """Optimiser speed: one Fourier-3 problem, all four problems, and their ceilings, at the defaults.
 
 Run: ``.venv/bin/python benchmarks/bench_optim.py [--repeats R] [--jobs J] [--no-ceiling]
-[--study]``. Targets, with the CLI's defaults (``STARTS`` starts and the global search of
-:mod:`swimbench.optim.fourier`; the ceiling from the Fourier-3 optimum and the box loops):
+[--study] [--coarse R1 R2 ...]``. Targets, with the CLI's defaults (``STARTS`` starts and the
+global search of :mod:`swimbench.optim.fourier`; the ceiling from the Fourier-3 optimum and the
+box loops):
 
 * all four Fourier-3 problems and their four ceilings, ``--jobs 2``: <= 3 min wall (issue 9);
 * the ceiling: <= 2 min per problem.
@@ -12,7 +13,10 @@ per-step library is cached, and built once before timing), with the CPU seconds 
 process and the forked start solvers) and the machine's load average beside them: the machine is
 shared, so read the medians against the load; CPU seconds / jobs is what an idle machine would
 take.
-``--study`` adds the measurement behind the choice of formulation (swimbench.optim.fourier):
+``--coarse`` times the four problems at each coarsening of the search grid given (the first, by
+default the optimiser's ``COARSE``, is the one the ceilings start from; 1: the search on the true
+grid throughout), so that the multi-resolution search and the true-grid one are compared in one
+run. ``--study`` adds the measurement behind the choice of formulation (swimbench.optim.fourier):
 the reduced form with L-BFGS against the lifted form with the exact Hessian, on the same starts.
 """
 
@@ -25,7 +29,7 @@ import time
 
 from common import record
 from swimbench.optim import optimise_ceiling, optimise_fourier
-from swimbench.optim.fourier import STARTS
+from swimbench.optim.fourier import COARSE, STARTS
 from swimbench.optim.problem import Problem
 
 PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
@@ -79,6 +83,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--no-ceiling", action="store_true")
     parser.add_argument("--study", action="store_true")
+    parser.add_argument("--coarse", type=int, nargs="+", default=[COARSE])
     args = parser.parse_args()
 
     for swimmer in ("low", "high"):  # compile (or load) the per-step libraries first
@@ -86,22 +91,28 @@ def main() -> None:
     rows, results = {}, {}
     one, loads, cpu = [], [], []
     for _ in range(args.repeats):
-        seconds, _, load, used = timed(lambda: optimise_fourier("low", "distance", 3, STARTS,
-                                                                jobs=args.jobs))
+        seconds, _, load, used = timed(lambda: optimise_fourier(
+            "low", "distance", 3, STARTS, jobs=args.jobs, coarse=args.coarse[0]))
         one.append(seconds)
         loads.append(load)
         cpu.append(used)
     rows[f"one problem (low, distance), h=3, {STARTS} starts"] = summary(one, loads, cpu, "")
 
-    total, loads, cpu = [], [], []
-    for _ in range(max(1, args.repeats // 2)):
-        seconds, four, load, used = timed(lambda: {
-            (s, t): optimise_fourier(s, t, 3, STARTS, jobs=args.jobs) for s, t in PROBLEMS})
-        results.update(four)
-        total.append(seconds)
-        loads.append(load)
-        cpu.append(used)
-    rows[f"all four problems, h=3, {STARTS} starts"] = summary(total, loads, cpu, "")
+    fourier_returns = {}
+    for coarse in args.coarse:
+        total, loads, cpu = [], [], []
+        for _ in range(max(1, args.repeats // 2)):
+            seconds, four, load, used = timed(lambda: {
+                (s, t): optimise_fourier(s, t, 3, STARTS, jobs=args.jobs, coarse=coarse)
+                for s, t in PROBLEMS})
+            if coarse == args.coarse[0]:
+                results.update(four)
+            fourier_returns[coarse] = {f"{s}-{t}": r["return"] for (s, t), r in four.items()}
+            total.append(seconds)
+            loads.append(load)
+            cpu.append(used)
+        rows[f"all four problems, h=3, {STARTS} starts, coarse {coarse}"] = {
+            **summary(total, loads, cpu, ""), "returns": fourier_returns[coarse]}
 
     if not args.no_ceiling:
         ceilings = []
@@ -115,7 +126,7 @@ def main() -> None:
                 "reached_best": ceiling["reached_best"], "polished": ceiling["polished"],
                 "warm_start": ceiling["warm_start"]["label"],
                 "iterations": ceiling["ipopt"]["iterations"], "status": ceiling["ipopt"]["status"]}
-        four = rows[f"all four problems, h=3, {STARTS} starts"]
+        four = rows[f"all four problems, h=3, {STARTS} starts, coarse {args.coarse[0]}"]
         rows["all four problems and their ceilings"] = {
             **summary([four["samples_s"][-1] + sum(c[0] for c in ceilings)],
                       [four["load_average"][-1]], [four["cpu_s"][-1] + sum(c[1] for c in ceilings)],
@@ -130,7 +141,8 @@ def main() -> None:
         rows["study: formulation and Hessian"] = study(args.jobs)
 
     path = record("optim", f"python benchmarks/bench_optim.py --repeats {args.repeats} "
-                           f"--jobs {args.jobs}", {"jobs": args.jobs, **rows})
+                           f"--jobs {args.jobs} --coarse {' '.join(map(str, args.coarse))}",
+                  {"jobs": args.jobs, **rows})
     print(f"{'benchmark':48s} {'median s':>9s} {'min':>7s} {'max':>7s} {'cpu s':>7s}  load   "
           f"target")
     for name, row in rows.items():

@@ -22,13 +22,18 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     ``ratio_to_bfg``, ``active_constraints`` (samples at the joint limit, steps at the speed
     limit), ``ipopt`` (``status`` and ``iterations`` of the start that won, ``wall_time_s`` of
     all starts together, ``build_time_s``, ``formulation``), ``starts`` (``count``,
-    ``reached_best``: solved starts within 1e-5 relative of the best, ``spread``: (best - worst) /
-    best over solved starts, ``returns`` per solve, ``details`` per solve with its ``stage``:
-    "warm", "start", "copy", "sweep" (omega held, on a sweep's path) or "polish" (a sweep's
-    maximum freed), for a sweep and a polish its ``way`` ("up" or "down"), its omega ``scan``
-    and, if its loop had to be shrunk into the bounds, ``shrunk_by``; ``generated``, ``warm``,
+    ``reached_best``: solved starts within 1e-5 relative of the best (when the best is a polish
+    on the true grid, the search's solves that ended at the optimum it was polished from),
+    ``spread``: (best - worst) / best over solved starts, ``returns`` per solve, ``details`` per
+    solve (its gait and its return replayed on the true grid, whichever grid it was solved on)
+    with its ``stage``: "warm", "start", "copy", "sweep" (omega held, on a sweep's path),
+    "polish" (a sweep's maximum freed) or "fine" (one of the best optima of a multi-resolution
+    search polished on the true grid, with the return it was ``polished_from``), for a sweep and
+    a polish its ``way`` ("up" or "down"), its omega ``scan`` and, if its loop had to be shrunk
+    into the bounds, ``shrunk_by``; ``generated``, ``warm``,
     ``copies``, ``sweeps``, ``polishes``, ``seed``, ``best_label`` and
-    ``search``: the options of the search and ``converged_starts``, the default the convergence
+    ``search``: the options of the search (``coarse``: the coarsening R of its time grid, 1
+    for none, and ``fine_polish``) and ``converged_starts``, the default the convergence
     study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin, and for a
     protocol variant its link_density and penalty) and ``versions``.
 ``ceiling-{swimmer}-{task}.json``
@@ -92,7 +97,7 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
     :param ipopt: extra IPOPT options.
     :param jobs: processes to solve the starts in (forked; the result does not depend on it).
     :param log: optional callable for one line of progress per start.
-    :param search: further options of the search (``scan``, ``refine``, ``memo``; see
+    :param search: further options of the search (``scan``, ``refine``, ``coarse``, ``memo``; see
         :func:`swimbench.optim.fourier.optimise`).
     :return: the record written to ``fourier-{swimmer}-{task}-h{N}.json`` (see the module
         docstring).

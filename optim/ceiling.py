@@ -39,6 +39,14 @@ of where the screening stopped) are solved on to convergence, from that point; t
 given are few and good (IPOPT converges from one in tens of iterations) and are always solved to
 convergence. The record says how many of the full solves reached the best (``reached_best`` of
 ``polished``, within ``REACHED_TOL``).
+
+**Multi-resolution**, as the Fourier search (:mod:`swimbench.optim.fourier`): the screening and
+full solves run on the problem coarsened ``COARSE`` times (250 steps of 0.16 s; a warm start's
+actions averaged over each block of four steps, :func:`coarse_actions`, which keeps its shapes at
+the coarse steps and its limits), every result is replayed on the true grid with each coarse
+action held for four steps (:func:`fine_actions`), and the ``FINE_POLISH`` best distinct results
+are solved on to convergence on the true grid from there. On the high-Re energy problem, from the
+same Fourier-3 record, it reached the true-grid ceiling (116.367) in about a third of the time.
 """
 
 from __future__ import annotations
@@ -52,7 +60,7 @@ import numpy as np
 from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
-                                     solve_ipopt)
+                                     coarsened, solve_ipopt)
 
 #: IPOPT's iteration limit per ceiling solve (the slowest seen needed 1900).
 MAX_ITER = 3000
@@ -66,6 +74,11 @@ REACHED_TOL = 1e-5
 #: in both directions), their corners at this fraction of the joint limit.
 LOOP_SPEEDS = (1.0, 0.8, 0.6, 0.4)
 LOOP_EXTENT = 0.99
+#: Multi-resolution (:func:`optimise`): the screening and full solves run on a time grid this many
+#: times coarser, and the ``FINE_POLISH`` best distinct results are polished on the true grid
+#: (1: every solve on the true grid).
+COARSE = 4
+FINE_POLISH = 3
 
 
 #: Distinct local optima of a Fourier result used as warm starts, its best first: a worse Fourier
@@ -170,6 +183,19 @@ def _solve_all(solvers, lbx, ubx, tasks: list, jobs: int) -> list:
         _WORKER = None
 
 
+def coarse_actions(actions, factor: int) -> np.ndarray:
+    """An action sequence (T, 2) on the grid ``factor`` times coarser: each block of ``factor``
+    steps replaced by its mean, so the coarse shapes are the true shapes at every ``factor``-th
+    step and the limits still hold."""
+    actions = np.asarray(actions, dtype=float)
+    return actions.reshape(-1, factor, actions.shape[1]).mean(axis=1)
+
+
+def fine_actions(actions, factor: int) -> np.ndarray:
+    """A coarse action sequence held over each of its ``factor`` true steps (T, 2)."""
+    return np.repeat(np.asarray(actions, dtype=float), factor, axis=0)
+
+
 def split_fourier(records) -> tuple[list, list]:
     """Warm starts from Fourier result records: (the ``FOURIER_OPTIMA`` best distinct optima of
     each, to be solved through; all their other distinct local optima, to be screened)."""
@@ -183,7 +209,7 @@ def split_fourier(records) -> tuple[list, list]:
 
 def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=None,
              loops: bool = True, screen_iter: int = SCREEN_ITER, polish: int = POLISH,
-             jobs: int = 1, screened=()) -> dict:
+             jobs: int = 1, screened=(), coarse: int = COARSE) -> dict:
     """The ceiling of one problem from the given warm starts and the box loops.
 
     :param problem: the :class:`swimbench.optim.problem.Problem`.
@@ -200,6 +226,9 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
         warm start solved to convergence). The warm starts given are never screened.
     :param polish: screened box loops solved on to convergence, best screened first.
     :param jobs: processes to solve in (forked; the result does not depend on it).
+    :param coarse: screen and solve on a grid this many times coarser (the largest factor up to
+        it that divides the steps), then polish the ``FINE_POLISH`` best distinct results on the
+        true grid (1: every solve on the true grid). Every return recorded is the true grid's.
     :return: the result record (the keys of ``ceiling-*.json``, see :mod:`swimbench.optim`).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
@@ -215,7 +244,9 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     best_fourier = max(fourier, key=lambda w: w["return"]) if fourier else None
     starts = sorted(starts, key=lambda w: -w["return"])
 
-    tr = Transcription(problem)
+    factor = max(r for r in range(1, max(1, int(coarse)) + 1) if problem.steps % r == 0)
+    fine_tr = Transcription(problem)
+    tr = fine_tr if factor == 1 else Transcription(coarsened(problem, factor))
     options = {**IPOPT_OPTIONS, "max_iter": MAX_ITER, **(ipopt or {})}
     solvers = {"full": ca.nlpsol("ceiling", "ipopt", tr.nlp, {
         "print_time": False, **tr.derivatives, "ipopt": options})}
@@ -226,13 +257,14 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
             "print_time": False, **tr.derivatives,
             "ipopt": {**options, "max_iter": min(screen_iter, options["max_iter"])}})
     lbx, ubx = tr.bounds()
-    x0 = [tr.initial(w["actions"]) for w in starts]
+    x0 = [tr.initial(coarse_actions(w["actions"], factor)) for w in starts]
     screens = [None] * len(starts)
     chosen = list(range(len(starts)))
     if screening:
         results = _solve_all(solvers, lbx, ubx, [("screen", x0[i]) for i in loops_at], jobs)
         for i, (x, stats) in zip(loops_at, results):
-            screens[i] = {**stats, "return": problem.evaluate(tr.actions(x))["return"], "x": x}
+            screens[i] = {**stats, "x": x, "return": problem.evaluate(
+                fine_actions(tr.actions(x), factor))["return"]}
         best_loops = sorted(loops_at, key=lambda i: -screens[i]["return"])[:polish]
         chosen = [i for i in chosen if not starts[i]["screened"] or i in best_loops]
     tasks = [("full", screens[i]["x"] if screens[i] is not None else x0[i]) for i in chosen]
@@ -255,15 +287,37 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
             record["iterations"] += screens[i]["iterations"] if screens[i] else 0
             record["wall_time_s"] += spent
             if stats["success"]:
-                run = problem.evaluate(tr.actions(x))
-                record.update(**{k: run[k] for k in ("return", "clipped")},
-                              objective=-tr.exact_objective(x))
+                run = problem.evaluate(fine_actions(tr.actions(x), factor))
+                record.update(**{k: run[k] for k in ("return", "clipped")})
+                if factor == 1:
+                    record["objective"] = -tr.exact_objective(x)
                 candidates.append((run["return"], run["applied"], warm, record))
         solves.append(record)
-        if log is not None:
-            log(f"  from {warm['label']:40s} ({warm['return']:.4f}) {record['status']:22s} "
-                f"{record['iterations']:5d} it {record['wall_time_s']:7.2f} s  return "
-                + ("-" if record["return"] is None else f"{record['return']:.4f}"))
+        _log(log, warm, record)
+    if factor > 1:  # the best distinct results polished on the true grid
+        chosen, values = [], []
+        for value, actions, warm, record in sorted(candidates, key=lambda c: -c[0]):
+            if all(abs(value - v) > REACHED_TOL * abs(v) for v in values):
+                chosen.append((value, actions, warm))
+                values.append(value)
+            if len(chosen) == FINE_POLISH:
+                break
+        fine = {"full": ca.nlpsol("ceiling_fine", "ipopt", fine_tr.nlp, {
+            "print_time": False, **fine_tr.derivatives, "ipopt": options})}
+        flbx, fubx = fine_tr.bounds()
+        results = _solve_all(fine, flbx, fubx,
+                             [("full", fine_tr.initial(a)) for _, a, _ in chosen], jobs)
+        for (value, _, warm), (x, stats) in zip(chosen, results):
+            record = {"warm_start": f"fine polish of {warm['label']}", "stage": "fine",
+                      "warm_return": warm["return"], "polished_from": value, "polished": True,
+                      "return": None, **stats}
+            if stats["success"]:
+                run = problem.evaluate(fine_tr.actions(x))
+                record.update(**{k: run[k] for k in ("return", "clipped")},
+                              objective=-fine_tr.exact_objective(x))
+                candidates.append((run["return"], run["applied"], warm, record))
+            solves.append(record)
+            _log(log, warm, record)
     if not candidates:
         statuses = sorted({r["status"] for r in solves if r["status"] != "screened out"})
         raise OptimisationError(f"IPOPT failed from every warm start of the "
@@ -275,15 +329,22 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
         candidates.append((best_warm["return"], best_warm["actions"], best_warm, kept))
     value, actions, warm, record = max(candidates, key=lambda c: c[0])
     run = problem.evaluate(actions)
+    if record.get("objective") is None and "iterations" in record and record["iterations"]:
+        record["objective"] = -fine_tr.exact_objective(fine_tr.initial(actions))
     fourier_return = None if best_fourier is None else best_fourier["return"]
     polished = [r["return"] for r in solves if r.get("polished") and r["return"] is not None]
+    reached = sum(r >= value - REACHED_TOL * abs(value) for r in polished)
+    origin = record.get("polished_from")
+    if origin is not None:  # polished on the true grid: the solves that ended where it came from
+        reached = sum(abs(r["return"] - origin) <= REACHED_TOL * abs(origin) for r in solves
+                      if r.get("polished") and r["return"] is not None and "stage" not in r)
     return {
         "kind": "ceiling", "swimmer": problem.swimmer_name, "task": problem.task,
         "actions": actions.tolist(), "return": run["return"], "distance_m": run["distance_m"],
         "penalty": run["penalty"], "objective": record.get("objective"),
         "warm_start": {"label": warm["label"], "return": warm["return"]},
         "warm_starts": [{k: w[k] for k in ("label", "kind", "return")} for w in starts],
-        "reached_best": int(sum(r >= value - REACHED_TOL * abs(value) for r in polished)),
+        "reached_best": int(reached),
         "polished": len(polished),
         "fourier_return": fourier_return,
         "ratio_fourier_to_ceiling": None if fourier_return is None else fourier_return / value,
@@ -291,7 +352,17 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
         "active_constraints": problem.active_constraints(run["states"][:, 3:], actions),
         "ipopt": {"status": record["status"], "iterations": record["iterations"],
                   "wall_time_s": sum(r["wall_time_s"] for r in solves if "wall_time_s" in r),
-                  "formulation": "multiple shooting, exact sparse Hessian", "solves": solves,
-                  "screen_iter": screen_iter if screening else 0, "polish": polish},
+                  "formulation": "multiple shooting, exact sparse Hessian"
+                  + ("" if factor == 1 else f", solved on a {factor}x coarser grid"),
+                  "solves": solves, "screen_iter": screen_iter if screening else 0,
+                  "polish": polish, "coarse": factor,
+                  "fine_polish": FINE_POLISH if factor > 1 else 0},
         "settings": problem.settings.to_dict(), "versions": versions(),
     }
+
+
+def _log(log, warm: dict, record: dict) -> None:
+    if log is not None:
+        log(f"  from {warm['label']:40s} ({warm['return']:.4f}) {record['status']:22s} "
+            f"{record['iterations']:5d} it {record['wall_time_s']:7.2f} s  return "
+            + ("-" if record["return"] is None else f"{record['return']:.4f}"))

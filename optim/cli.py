@@ -32,7 +32,8 @@ def add_parser(subparsers) -> None:
                    metavar="K",
                    help="generated starts per problem, structured and random alternating, each "
                         "timed by a coarse omega scan; phase-shifted copies of the best optima "
-                        "and sweeps in omega from them are solved from too"
+                        "and sweeps in omega from them are solved from too, on a coarser time "
+                        "grid, and the best optima polished on the true one"
                         f" (default: {fourier.STARTS}, see the convergence "
                         "study in the README)")
     add_problem_arguments(p, many=True)

@@ -104,6 +104,23 @@ and an independent solver found gaits 7-10 % better. The search (:func:`optimise
    harmonic relabelled nor the ceiling's shapes projected onto the Fourier basis at 400
    frequencies (best: 184.41) led to 187.
 
+**Multi-resolution, chosen by measurement** (``benchmarks/optim_options/coarse_grid.py``,
+``benchmarks/results/optim_coarse_grid.json``). Steps 1-5 run on the problem coarsened R times
+(:func:`swimbench.optim.problem.coarsened`: R times the step, the same 40 s episode, so the ripple
+in omega stays where it is, and R times beta), R from :func:`coarse_factor` (4 for N <= 3, 2 for
+N = 4 to 6), where an IPOPT iteration costs about a quarter of one on the true grid. Every solution
+is recorded as its gait replayed on the true grid (its loop shrunk just enough to meet the limits
+at every true step, :func:`within_limits`), so the candidates, the copies and the sweeps' maxima
+are ranked by their true return; finally the ``FINE_POLISH`` best distinct optima are polished on
+the true grid, started warm (stage "fine"). The coarse returns are within about 1 % of the true
+ones, and near-equal optima can swap ranks: on the high-Re distance problem (seed 0, 16 starts)
+the best polished optimum, 262.07, came from the fourth-ranked coarse one (261.16, against
+261.64 for the first, which polished to 261.94); polishing ten ranked no better optimum on the
+two distance problems. Against the search on the true grid (same seed and starts) it ended at
+187.23 against 187.26 (low Re, energy), 329.86 against 329.88, 104.39 against 104.39, and above
+it, 262.07 against 261.94, at high-Re distance; the times are in ``benchmarks/results/optim.json``
+and the README.
+
 **Symmetries under the fixed initial shape.** The mirror image alpha -> -alpha is an exact
 symmetry of the dynamics (checked by rollout: the same world x, y and theta negated), and
 running a loop backwards reverses the net displacement of its periodic part. But the mirror maps
@@ -133,7 +150,7 @@ from swimbench.checks import is_int
 from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
-                                     solve_ipopt)
+                                     coarsened, solve_ipopt)
 
 #: Slowest frequency: a quarter of a period per episode of 40 s.
 OMEGA_MIN = 2 * math.pi / 160.0
@@ -163,10 +180,25 @@ REFINE_ROUNDS = 3
 CONTINUE = 2
 SWEEP_STEP = 0.0125
 SWEEP_STEPS = 16
+#: Multi-resolution (:func:`coarse_factor`): the search runs on a time grid this many times
+#: coarser (same episode, R times the step), and its best ``FINE_POLISH`` distinct optima are
+#: polished on the true grid. 1: the whole search on the true grid.
+COARSE = 4
+FINE_POLISH = 6
+#: The coarse grid keeps harmonics x R at most this (for the top harmonic near the speed limit,
+#: about 6 samples per period): R = 4 for N <= 3, 2 for N = 4 to 6.
+COARSE_HARMONIC_STEPS = 12
 #: IPOPT's first barrier parameter for the polishes, which start from a converged held solution:
 #: with IPOPT's default (0.1) the first iterations push the shapes off the joint limits they sit
 #: on, and the solve can leave the basin it started in.
 WARM_MU = 1e-5
+
+
+def coarse_factor(steps: int, harmonics: int, coarse: int = COARSE) -> int:
+    """The coarsening R of the search grid: the largest R <= ``coarse`` that divides the episode's
+    ``steps`` with R x harmonics <= ``COARSE_HARMONIC_STEPS`` (1: none)."""
+    return max(r for r in range(1, max(1, coarse) + 1)
+               if steps % r == 0 and (r == 1 or r * harmonics <= COARSE_HARMONIC_STEPS))
 
 
 def omega_max(harmonics: int, dt: float) -> float:
@@ -436,16 +468,17 @@ def shift_phase(params: FourierParameters, w, phase: float) -> np.ndarray:
 
 
 class Scanner:
-    """The coarse grid search that times each start before IPOPT sees it.
+    """The scan in omega that times each start before IPOPT sees it.
 
-    For a start w it evaluates the exact objective (the reduced form, one batched evaluation of
-    the episode per grid point) on a grid: every phase shift of ``SCAN_PHASES``
-    (:func:`shift_phase`) times every frequency omega = f v_max / r for f in ``SCAN_SPEEDS``, r
-    the loop's largest d alpha / d phase (so f is the fraction of the speed limit the fastest
-    joint reaches), plus w itself; it keeps the best point that stays within the limits. The return ripples in omega
-    (the episode cuts the last period at a phase set by omega) with a period of about
-    2 pi / 40 s = 0.16 rad/s; the grid is finer than that, so each start begins on the best
-    ripple the coarse grid sees rather than on the one its frequency happened to fall into.
+    For a start w it evaluates the objective of ``params``' problem (the reduced form, one
+    batched evaluation of the episode per point; in a multi-resolution search the coarse time
+    grid's) at every phase shift of ``SCAN_PHASES`` (:func:`shift_phase`) times every frequency
+    omega = f v_max / r for f in ``SCAN_SPEEDS``, r the loop's largest d alpha / d phase (so f is
+    the fraction of the speed limit the fastest joint reaches), plus w itself; it keeps the best
+    point that stays within the limits. The return ripples in omega (the episode cuts the last
+    period at a phase set by omega) with a period of about 2 pi / 40 s = 0.16 rad/s; the scan is
+    finer than that, so each start begins on the best ripple it sees rather than on the one its
+    frequency happened to fall into.
     """
 
     def __init__(self, params: FourierParameters):
@@ -563,21 +596,27 @@ def within_limits(params: FourierParameters, w) -> tuple[np.ndarray, float]:
 
 
 class _Search:
-    """The bookkeeping of one search: solves (memoised), their records, and the candidates."""
+    """The bookkeeping of one search: solves (memoised), their records, and the candidates.
 
-    def __init__(self, problem, params, nlp, jobs, log, memo, key):
+    ``nlp`` solves on the search's grid, ``fine_nlp`` (multi-resolution only) on the true one;
+    every solution is recorded as its gait replayed on the true grid (``problem``, ``params``)."""
+
+    def __init__(self, problem, params, nlp, jobs, log, memo, key, fine_nlp=None):
         self.problem, self.params, self.nlp, self.jobs, self.log = problem, params, nlp, jobs, log
+        self.fine_nlp = fine_nlp
         self.memo, self.key = ({} if memo is None else memo), key
         self.records, self.candidates = [], []
 
-    def solve(self, entries: list[dict]) -> list[list[dict]]:
+    def solve(self, entries: list[dict], fine: bool = False) -> list[list[dict]]:
         """Run each entry's task, in order: a dict with ``label``, ``stage``, ``w0`` and ``kind``
-        (:func:`run_task`; default ``"solve"``) with, for a sweep, its ``omegas``. Returns each
-        entry's records (one per solve; a sweep's, one per held frequency)."""
+        (:func:`run_task`; default ``"solve"``) with, for a sweep, its ``omegas``; on the true
+        grid if ``fine``, else on the search's. Returns each entry's records (one per solve; a
+        sweep's, one per held frequency)."""
+        nlp = self.fine_nlp if fine else self.nlp
         tasks = [(e.get("kind", "solve"), e["w0"], tuple(e.get("omegas", ()))) for e in entries]
-        keys = [(self.key, kind, w0.tobytes(), omegas) for kind, w0, omegas in tasks]
+        keys = [(self.key, fine, kind, w0.tobytes(), omegas) for kind, w0, omegas in tasks]
         todo = [i for i, k in enumerate(keys) if k not in self.memo]
-        for i, result in zip(todo, _solve_all(self.nlp, [tasks[i] for i in todo], self.jobs)):
+        for i, result in zip(todo, _solve_all(nlp, [tasks[i] for i in todo], self.jobs)):
             self.memo[keys[i]] = result
         out = []
         for entry, (kind, _, omegas), k in zip(entries, tasks, keys):
@@ -595,6 +634,8 @@ class _Search:
             record["way"] = entry["way"]
         if "scan" in entry:
             record["scan"] = entry["scan"]
+        if "from" in entry and entry["stage"] == "fine":
+            record["polished_from"] = entry["from"]
         if stats["success"]:
             w, shrink = within_limits(self.params, w)
             if shrink < 1.0:
@@ -646,7 +687,7 @@ class _Search:
 def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: int = 0,
              warm_start=None, formulation: str = "lifted", ipopt: dict | None = None,
              jobs: int = 1, log=None, scan: bool = True, refine: int = REFINE,
-             memo: dict | None = None) -> dict:
+             coarse: int = COARSE, memo: dict | None = None) -> dict:
     """The Fourier-N optimum of one problem: the global search of the module docstring.
 
     :param problem: the :class:`swimbench.optim.problem.Problem`.
@@ -666,6 +707,9 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
         the starts as generated, the search before the convergence study).
     :param refine: phase-shifted copies of this many of the best distinct optima (at most
         ``starts``) are solved from, in rounds while they improve the best (0: none).
+    :param coarse: search on a grid up to this many times coarser (:func:`coarse_factor`), then
+        polish the ``FINE_POLISH`` best distinct optima on the true grid (1: search on the true
+        grid throughout). Every record is a gait replayed on the true grid either way.
     :param memo: a dict that keeps every solve, keyed by the problem, N, the options and the
         start; a later call with the same dict reuses them (the convergence study's nested
         start counts). The result is the same with or without it.
@@ -673,21 +717,24 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     :raises OptimisationError: if IPOPT fails on every start.
     """
     for name, value, least in (("harmonics", harmonics, 1), ("starts", starts, 1),
-                               ("refine", refine, 0)):
+                               ("refine", refine, 0), ("coarse", coarse, 1)):
         if not is_int(value) or value < least:
             raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
     harmonics, starts, refine = int(harmonics), int(starts), int(refine)
     began = time.perf_counter()
-    params = FourierParameters(problem, harmonics)
+    factor = coarse_factor(problem.settings.steps, harmonics, int(coarse))
+    params = FourierParameters(problem, harmonics)                # the true grid: every record
     build = time.perf_counter()
-    nlp = FORMULATIONS[formulation](params, ipopt)
-    scanner = Scanner(params) if scan else None
+    grid = params if factor == 1 else FourierParameters(coarsened(problem, factor), harmonics)
+    nlp = FORMULATIONS[formulation](grid, ipopt)
+    fine_nlp = None if factor == 1 else FORMULATIONS[formulation](params, ipopt)
+    scanner = Scanner(grid) if scan else None
     build = time.perf_counter() - build
     warm = [] if warm_start is None else (
         [warm_start] if isinstance(warm_start, FourierGait) else list(warm_start))
     key = (problem.swimmer_name, problem.task, repr(problem.settings),
-           harmonics, formulation, repr(sorted((ipopt or {}).items())))
-    search = _Search(problem, params, nlp, jobs, log, memo, key)
+           harmonics, formulation, repr(sorted((ipopt or {}).items())), factor)
+    search = _Search(problem, params, nlp, jobs, log, memo, key, fine_nlp)
 
     entries = []
     for g in warm:
@@ -700,14 +747,12 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
             entries.append({"label": f"{label} scanned", "stage": "warm", "w0": w1, "scan": info})
     for label, w0 in initial_guesses(params, starts, seed):
         entry = {"label": label, "stage": "start", "w0": w0}
+        search.keep(f"{label} (unsolved) kept", w0)
         if scanner is not None:
             entry["w0"], entry["scan"] = scanner.scan(w0)
+            search.keep(f"{label} (scanned, unsolved) kept", entry["w0"])
         entries.append(entry)
     search.solve(entries)
-    for entry in entries:
-        if entry["stage"] == "start" and "scan" in entry and \
-                entry["scan"]["return"] > search.best():
-            search.keep(f"{entry['label']} (scanned, unsolved) kept", entry["w0"])
 
     copied, refine = set(), min(refine, starts)  # one start has one optimum to copy
     lo, hi = params.bounds()
@@ -736,6 +781,10 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
                       for i in path_maxima(entry["from"], [r["return"] for r in path])])
         if search.best() <= before * (1 + REACHED_TOL):
             break
+    if fine_nlp is not None:
+        search.solve([{"label": f"fine polish of {value:.4f}", "stage": "fine", "kind": "polish",
+                       "w0": w, "from": value}
+                      for value, w, _ in search.distinct_optima(FINE_POLISH)], fine=True)
 
     records = search.records
     if not any(r["success"] for r in records):
@@ -747,6 +796,11 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     gait = FourierGait(gait.c0, gait.a, gait.b, gait.omega,
                        name=f"optimal-{harmonics}-{problem.swimmer_name}-{problem.task}")
     objective = reduced_return(problem, params, params.from_gait(gait))
+    reached = sum(r >= best_return - REACHED_TOL * abs(best_return) for r in solved)
+    origin = best.get("polished_from")
+    if origin is not None:  # polished on the true grid: the solves that ended where it came from
+        reached = sum(abs(r["return"] - origin) <= REACHED_TOL * abs(origin) for r in records
+                      if r["success"] and r["stage"] not in ("sweep", "fine"))
     return {
         "kind": "fourier", "swimmer": problem.swimmer_name, "task": problem.task,
         "harmonics": harmonics, "gait": gait.to_dict(),
@@ -757,14 +811,14 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
         "ipopt": {"status": best["status"], "iterations": best["iterations"],
                   "wall_time_s": sum(r["wall_time_s"] for r in records), "build_time_s": build,
                   "elapsed_s": time.perf_counter() - began, "jobs": jobs,
-                  "formulation": nlp.name},
+                  "formulation": nlp.name + ("" if factor == 1 else
+                                             f", searched on a {factor}x coarser grid")},
         "starts": {"count": len(records), "generated": starts, "warm": len(warm),
                    "copies": sum(r["stage"] == "copy" for r in records),
                    "sweeps": sum(r["stage"] == "sweep" for r in records),
                    "polishes": sum(r["stage"] == "polish" for r in records),
                    "solved": len(solved),
-                   "reached_best": int(sum(r >= best_return - REACHED_TOL * abs(best_return)
-                                           for r in solved)),
+                   "reached_best": int(reached),
                    "spread": (max(solved) - min(solved)) / abs(best_return),
                    "returns": [r["return"] for r in records], "details": records,
                    "seed": seed, "best_label": best["label"],
@@ -773,6 +827,8 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
                               "sweep": ({"continue": CONTINUE, "step": SWEEP_STEP,
                                          "steps": SWEEP_STEPS, "warm_mu": WARM_MU}
                                         if refine else None),
+                              "coarse": factor,
+                              "fine_polish": FINE_POLISH if factor > 1 else 0,
                               "converged_starts": STARTS}},
         "settings": problem.settings.to_dict(), "versions": versions(),
     }

@@ -52,7 +52,7 @@ import functools
 import hashlib
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -328,6 +328,19 @@ class Problem:
 # -- the lifted form -----------------------------------------------------------------------------
 
 @functools.lru_cache(maxsize=None)
+def coarsened(problem: Problem, factor: int) -> Problem:
+    """The same swimmer and task on a time grid ``factor`` times coarser (the optimisers' search
+    grid): the step ``factor`` dt, ``steps / factor`` steps (the same episode duration, so the
+    return's ripple in omega stays where it is) and the penalty weight ``factor`` beta (the
+    penalty is summed per step). ``factor`` must divide the steps."""
+    s = problem.settings
+    if not is_int(factor) or factor < 1 or s.steps % factor:
+        raise ValueError(f"a coarsening must be an integer dividing the {s.steps} steps, "
+                         f"got {factor!r}")
+    return Problem(problem.swimmer_name, problem.task,
+                   replace(s, dt=factor * s.dt, steps=s.steps // factor, beta=factor * s.beta))
+
+
 def _smoothed_norm() -> ca.Function:
     """a (2,) -> (sqrt(|a|^2 + eps^2), its gradient (2,), its Hessian's upper triangle (3,):
     (0, 0), (0, 1), (1, 1)), with eps = ``NORM_SMOOTHING``."""

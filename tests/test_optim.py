@@ -150,7 +150,9 @@ def test_fourier_optimum_beats_bfg_within_the_limits(low_distance_h1):
     np.testing.assert_array_equal(run["applied"], GaitPolicy(gait).actions(1000))  # no clip
     starts = result["starts"]
     assert starts["generated"] == 1 and starts["warm"] == 1
-    assert starts["count"] == 3  # the warm start as given and scanned, the generated start
+    fine = sum(d["stage"] == "fine" for d in starts["details"])
+    assert 1 <= fine <= fourier.FINE_POLISH  # its best optima polished on the true grid
+    assert starts["count"] - fine == 3  # the warm start as given and scanned, the generated start
     assert 1 <= starts["reached_best"] <= starts["solved"]
     assert result["ipopt"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level",
                                          "warm start kept")
@@ -174,17 +176,23 @@ def test_parallel_starts_give_the_same_result():
 
 
 def test_a_warm_start_is_kept_when_every_solve_ends_lower(monkeypatch):
-    """The guarantee behind the monotone sweep, forced: IPOPT 'succeeds' at a worse point."""
+    """The guarantee behind the monotone sweep, forced: IPOPT 'succeeds' at a worse point. The
+    result is then the better of the warm start and the generated start, as they are."""
     problem = Problem("low", "distance", SHORT)
-    worse = fourier.FourierParameters(problem, 2).from_gait(
+    params = fourier.FourierParameters(problem, 2)
+    worse = params.from_gait(
         FourierGait([0.6, 0.3241813835208838], [[0.0, 0.0], [0.0, 0.0]], [[0.01, 0], [0, 0]], 1.0))
     monkeypatch.setattr(fourier.LiftedNLP, "solve", lambda self, w0, omega=None, warm=False: (
         worse, {"status": "Solve_Succeeded", "success": True, "iterations": 1,
                 "wall_time_s": 0.0}))
     result = fourier.optimise(problem, 2, starts=1, warm_start=bfg(), scan=False, refine=0)
-    assert result["ipopt"]["status"] == "warm start kept"
-    assert result["return"] == pytest.approx(problem.evaluate(
-        GaitPolicy(bfg()).actions(SHORT.steps))["return"], rel=1e-12)
+    kept = {"warm start kept": problem.evaluate(GaitPolicy(bfg()).actions(SHORT.steps))["return"],
+            "start kept": fourier.replay(problem, params.to_gait(
+                fourier.initial_guesses(params, 1, 0)[0][1]))["return"]}
+    assert fourier.replay(problem, params.to_gait(worse))["return"] < min(kept.values())
+    status = max(kept, key=kept.get)
+    assert result["ipopt"]["status"] == status
+    assert result["return"] == pytest.approx(kept[status], rel=1e-12)
 
 
 def test_no_start_solved_raises():

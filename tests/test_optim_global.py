@@ -14,7 +14,7 @@ import pytest
 from swimbench.cli import main
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.optim import ceiling, fourier
-from swimbench.optim.problem import Problem, Settings
+from swimbench.optim.problem import Problem, Settings, coarsened
 
 SHORT = Settings(steps=100)
 
@@ -178,10 +178,55 @@ def test_a_known_optimum_is_found_from_every_seed():
     of five seeds."""
     problem = Problem("high", "distance", Settings(steps=60))
     reference = max(fourier.optimise(problem, 1, starts=16, seed=100 + s, scan=False,
-                                     refine=0)["return"] for s in range(3))
-    for seed in range(5):
-        found = fourier.optimise(problem, 1, starts=4, seed=seed)["return"]
-        assert found == pytest.approx(reference, rel=1e-6), seed
+                                     refine=0, coarse=1)["return"] for s in range(3))
+    for seed in range(5):  # the default search: on the coarse grid, polished on the true one
+        found = fourier.optimise(problem, 1, starts=4, seed=seed)
+        assert found["starts"]["search"]["coarse"] == 4
+        assert found["return"] == pytest.approx(reference, rel=1e-6), seed
+
+
+def test_the_coarse_factor_divides_the_episode_and_keeps_the_top_harmonic_sampled():
+    assert fourier.coarse_factor(1000, 3) == 4
+    assert fourier.coarse_factor(1000, 4) == fourier.coarse_factor(1000, 6) == 2  # 3 cannot
+    assert fourier.coarse_factor(999, 4) == 3
+    assert fourier.coarse_factor(1000, 7) == fourier.coarse_factor(997, 3) == 1
+    assert fourier.coarse_factor(1000, 3, coarse=1) == 1
+
+
+def test_the_coarse_problem_is_the_same_episode_with_the_penalty_kept():
+    """R times the step, 1/R the steps, R times beta: BFG's energy return on it is within 0.5 %
+    of the true grid's (with beta unscaled it would be 24-36 % higher)."""
+    problem = Problem("low", "energy")
+    params = fourier.FourierParameters(problem, 1)
+    w = params.from_gait(bfg())
+    fine = fourier.reduced_return(problem, params, w)
+    for factor in (2, 4):
+        coarse = coarsened(problem, factor)
+        s, c = problem.settings, coarse.settings
+        assert (c.dt, c.steps, c.beta) == (factor * s.dt, s.steps // factor, factor * s.beta)
+        value = fourier.reduced_return(coarse, fourier.FourierParameters(coarse, 1), w)
+        assert value == pytest.approx(fine, rel=5e-3)
+
+
+def test_the_multi_resolution_search_records_true_grid_gaits_and_polishes_its_best():
+    problem = Problem("high", "energy", SHORT)
+    result = fourier.optimise(problem, 2, starts=6, seed=1)
+    starts = result["starts"]
+    assert starts["search"]["coarse"] == 4 and "coarser grid" in result["ipopt"]["formulation"]
+    fine = [d for d in starts["details"] if d["stage"] == "fine"]
+    assert 1 <= len(fine) <= fourier.FINE_POLISH
+    for d in starts["details"]:  # every solution is a gait of the true grid, at its true return
+        if d["return"] is not None:
+            replay = fourier.replay(problem, FourierGait.from_dict(d["gait"]))
+            assert replay["clipped"] == 0.0
+            assert replay["return"] == pytest.approx(d["return"], rel=1e-12)
+    coarse_best = max(d["return"] for d in starts["details"]
+                      if d["return"] is not None and d["stage"] != "fine")
+    assert result["return"] >= coarse_best
+    assert starts["best_label"].startswith("fine polish") and starts["reached_best"] >= 1
+    plain = fourier.optimise(problem, 2, starts=6, seed=1, coarse=1)["starts"]
+    assert plain["search"]["coarse"] == 1 and plain["search"]["fine_polish"] == 0
+    assert not any(d["stage"] == "fine" for d in plain["details"])
 
 
 # -- the ceiling ---------------------------------------------------------------------------------
@@ -206,12 +251,36 @@ def test_ceiling_is_never_below_any_fourier_optimum_of_its_problem():
     result = ceiling.optimise(problem, gaits)
     assert result["return"] >= max(r["return"] for r in optima)
     assert result["fourier_return"] == pytest.approx(max(r["return"] for r in optima), rel=1e-12)
-    assert 1 <= result["reached_best"] <= result["polished"] <= ceiling.POLISH + len(gaits)
+    assert 1 <= result["reached_best"] <= result["polished"] <= (ceiling.POLISH + len(gaits)
+                                                                 + ceiling.FINE_POLISH)
     replay = problem.evaluate(np.asarray(result["actions"]))
     assert replay["clipped"] == 0.0
     assert replay["return"] == pytest.approx(result["return"], rel=1e-12)
     labels = [w["label"] for w in result["warm_starts"]]
     assert sum(label.startswith("box loop") for label in labels) == 2 * len(ceiling.LOOP_SPEEDS)
+
+
+def test_the_coarse_ceiling_keeps_the_shapes_at_its_steps_and_polishes_on_the_true_grid():
+    problem = Problem("low", "distance", SHORT)
+    s = problem.settings
+    actions = ceiling.box_loops(problem)[0][1]
+    coarse = ceiling.coarse_actions(actions, 4)
+    alpha = np.asarray(s.alpha0) + s.dt * np.cumsum(actions, axis=0)
+    np.testing.assert_allclose(np.asarray(s.alpha0) + 4 * s.dt * np.cumsum(coarse, axis=0),
+                               alpha[3::4], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ceiling.coarse_actions(ceiling.fine_actions(coarse, 4), 4), coarse,
+                               rtol=0, atol=1e-15)
+    result = ceiling.optimise(problem, [bfg()])
+    solves = result["ipopt"]["solves"]
+    assert result["ipopt"]["coarse"] == 4 and "coarser grid" in result["ipopt"]["formulation"]
+    assert 1 <= sum(r.get("stage") == "fine" for r in solves) <= ceiling.FINE_POLISH
+    assert result["return"] >= max(r["return"] for r in solves if r["return"] is not None)
+    replay = problem.evaluate(np.asarray(result["actions"]))
+    assert replay["clipped"] == 0.0
+    assert replay["return"] == pytest.approx(result["return"], rel=1e-12)
+    assert result["objective"] == pytest.approx(result["return"], rel=1e-9)
+    plain = ceiling.optimise(problem, [bfg()], coarse=1)["ipopt"]
+    assert plain["coarse"] == 1 and not any(r.get("stage") == "fine" for r in plain["solves"])
 
 
 def test_ceiling_parallel_solves_give_the_same_result():
@@ -329,7 +398,7 @@ def test_a_fourier_record_gives_its_distinct_local_optima_as_ceiling_warm_starts
     assert values == sorted(values, reverse=True)
     result = ceiling.optimise(problem, warm, loops=False)
     assert result["return"] >= max(values)
-    assert len(result["ipopt"]["solves"]) == len(warm)
+    assert sum(r.get("stage") != "fine" for r in result["ipopt"]["solves"]) == len(warm)
     swept = fourier.optimise(problem, 2, starts=4, seed=2, refine=2)
     held = [d.get("gait") for d in swept["starts"]["details"] if d["stage"] == "sweep"]
     assert held and not any(g.to_dict() in held for _, g in

@@ -30,7 +30,7 @@ import time
 from common import record
 from swimbench.optim import optimise_ceiling, optimise_fourier
 from swimbench.optim.fourier import COARSE, STARTS
-from swimbench.optim.problem import Problem
+from swimbench.optim.problem import Problem, coarsened
 
 PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
 
@@ -87,7 +87,8 @@ def main() -> None:
     args = parser.parse_args()
 
     for swimmer in ("low", "high"):  # compile (or load) the per-step libraries first
-        Problem(swimmer, "distance")
+        for factor in {1, 2, *args.coarse}:  # every grid a search may use (2: for N = 4-6)
+            coarsened(Problem(swimmer, "distance"), factor)
     rows, results = {}, {}
     one, loads, cpu = [], [], []
     for _ in range(args.repeats):

@@ -29,7 +29,8 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     with its ``stage``: "warm", "start", "copy", "sweep" (omega held, on a sweep's path),
     "polish" (a sweep's maximum freed) or "fine" (one of the best optima of a multi-resolution
     search polished on the true grid, with the return it was ``polished_from``), for a sweep and
-    a polish its ``way`` ("up" or "down"), its omega ``scan`` and, if its loop had to be shrunk
+    a polish its ``way`` ("up" or "down"), its omega ``scan`` (with the returns of the search's
+    grid, coarse in a multi-resolution search) and, if its loop had to be shrunk
     into the bounds, ``shrunk_by``; ``generated``, ``warm``,
     ``copies``, ``sweeps``, ``polishes``, ``seed``, ``best_label`` and
     ``search``: the options of the search (``coarse``: the coarsening R of its time grid, 1

@@ -60,7 +60,7 @@ import numpy as np
 from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
-                                     coarsened, solve_ipopt)
+                                     coarsened, count_reached, solve_ipopt)
 
 #: IPOPT's iteration limit per ceiling solve (the slowest seen needed 1900).
 MAX_ITER = 3000
@@ -302,6 +302,11 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
                 values.append(value)
             if len(chosen) == FINE_POLISH:
                 break
+        best_given = max((w for w in starts if not w["screened"]), key=lambda w: w["return"],
+                         default=None)
+        if best_given is not None and best_given["return"] > max(values, default=-math.inf):
+            # every coarse result replays below it: solve on from it on the true grid too
+            chosen.append((best_given["return"], best_given["actions"], best_given))
         fine = {"full": ca.nlpsol("ceiling_fine", "ipopt", fine_tr.nlp, {
             "print_time": False, **fine_tr.derivatives, "ipopt": options})}
         flbx, fubx = fine_tr.bounds()
@@ -333,11 +338,9 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
         record["objective"] = -fine_tr.exact_objective(fine_tr.initial(actions))
     fourier_return = None if best_fourier is None else best_fourier["return"]
     polished = [r["return"] for r in solves if r.get("polished") and r["return"] is not None]
-    reached = sum(r >= value - REACHED_TOL * abs(value) for r in polished)
-    origin = record.get("polished_from")
-    if origin is not None:  # polished on the true grid: the solves that ended where it came from
-        reached = sum(abs(r["return"] - origin) <= REACHED_TOL * abs(origin) for r in solves
-                      if r.get("polished") and r["return"] is not None and "stage" not in r)
+    reached = count_reached(solves, value, REACHED_TOL,
+                            lambda r: r.get("polished") and r["return"] is not None,
+                            lambda r: "stage" not in r)
     return {
         "kind": "ceiling", "swimmer": problem.swimmer_name, "task": problem.task,
         "actions": actions.tolist(), "return": run["return"], "distance_m": run["distance_m"],

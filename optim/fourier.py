@@ -150,7 +150,7 @@ from swimbench.checks import is_int
 from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
-                                     coarsened, solve_ipopt)
+                                     coarsened, count_reached, solve_ipopt)
 
 #: Slowest frequency: a quarter of a period per episode of 40 s.
 OMEGA_MIN = 2 * math.pi / 160.0
@@ -755,7 +755,7 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     search.solve(entries)
 
     copied, refine = set(), min(refine, starts)  # one start has one optimum to copy
-    lo, hi = params.bounds()
+    lo, hi = grid.bounds()  # the sweeps' held frequencies stay within the search grid's bounds
     for _ in range(REFINE_ROUNDS if refine else 0):
         before = search.best()
         fresh = [o for o in search.distinct_optima(refine) if round(o[0], 6) not in copied]
@@ -796,11 +796,8 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     gait = FourierGait(gait.c0, gait.a, gait.b, gait.omega,
                        name=f"optimal-{harmonics}-{problem.swimmer_name}-{problem.task}")
     objective = reduced_return(problem, params, params.from_gait(gait))
-    reached = sum(r >= best_return - REACHED_TOL * abs(best_return) for r in solved)
-    origin = best.get("polished_from")
-    if origin is not None:  # polished on the true grid: the solves that ended where it came from
-        reached = sum(abs(r["return"] - origin) <= REACHED_TOL * abs(origin) for r in records
-                      if r["success"] and r["stage"] not in ("sweep", "fine"))
+    reached = count_reached(records, best_return, REACHED_TOL, lambda r: r["success"],
+                            lambda r: r["stage"] not in ("sweep", "fine"))
     return {
         "kind": "fourier", "swimmer": problem.swimmer_name, "task": problem.task,
         "harmonics": harmonics, "gait": gait.to_dict(),

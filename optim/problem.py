@@ -262,6 +262,7 @@ class Problem:
         self.beta = self.settings.beta if task == "energy" else 0.0
         #: the penalty's form: ``"squared"`` (beta ||a||^2) or ``"norm"`` (beta ||a||)
         self.penalty = self.settings.penalty
+        self.compiled = compiled
         self.functions = step_functions(self.swimmer, self.settings.dt, compiled)
 
     @property
@@ -325,9 +326,6 @@ class Problem:
                                 "max_abs_action": float(np.max(np.abs(actions)))}}
 
 
-# -- the lifted form -----------------------------------------------------------------------------
-
-@functools.lru_cache(maxsize=None)
 def coarsened(problem: Problem, factor: int) -> Problem:
     """The same swimmer and task on a time grid ``factor`` times coarser (the optimisers' search
     grid): the step ``factor`` dt, ``steps / factor`` steps (the same episode duration, so the
@@ -338,9 +336,26 @@ def coarsened(problem: Problem, factor: int) -> Problem:
         raise ValueError(f"a coarsening must be an integer dividing the {s.steps} steps, "
                          f"got {factor!r}")
     return Problem(problem.swimmer_name, problem.task,
-                   replace(s, dt=factor * s.dt, steps=s.steps // factor, beta=factor * s.beta))
+                   replace(s, dt=factor * s.dt, steps=s.steps // factor, beta=factor * s.beta),
+                   compiled=problem.compiled)
 
 
+def count_reached(records: list[dict], best: float, tol: float, solved, searched) -> int:
+    """How many solves reached the ``best`` return: those within ``tol`` (relative) of it or,
+    when it was reached by polishes on the true grid (records with ``polished_from``), the
+    ``searched`` solves that ended at any optimum such a polish came from. ``solved(r)``: record
+    r has a return; ``searched(r)``: r is a solve on the search's own grid."""
+    near = [r for r in records if solved(r) and r["return"] >= best - tol * abs(best)]
+    origins = [r["polished_from"] for r in near if r.get("polished_from") is not None]
+    if not origins:
+        return len(near)
+    return sum(any(abs(r["return"] - o) <= tol * abs(o) for o in origins)
+               for r in records if solved(r) and searched(r))
+
+
+# -- the lifted form -----------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
 def _smoothed_norm() -> ca.Function:
     """a (2,) -> (sqrt(|a|^2 + eps^2), its gradient (2,), its Hessian's upper triangle (3,):
     (0, 0), (0, 1), (1, 1)), with eps = ``NORM_SMOOTHING``."""

@@ -14,7 +14,7 @@ import pytest
 from swimbench.cli import main
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.optim import ceiling, fourier
-from swimbench.optim.problem import Problem, Settings, coarsened
+from swimbench.optim.problem import Problem, Settings, coarsened, count_reached
 
 SHORT = Settings(steps=100)
 
@@ -206,6 +206,17 @@ def test_the_coarse_problem_is_the_same_episode_with_the_penalty_kept():
         assert (c.dt, c.steps, c.beta) == (factor * s.dt, s.steps // factor, factor * s.beta)
         value = fourier.reduced_return(coarse, fourier.FourierParameters(coarse, 1), w)
         assert value == pytest.approx(fine, rel=5e-3)
+
+
+def test_reached_counts_the_solves_behind_every_polish_that_reached_the_best():
+    records = [{"return": 10.0, "polished_from": 9.0}, {"return": 10.0, "polished_from": 8.0},
+               {"return": 9.5, "polished_from": 9.5}, {"return": 9.0}, {"return": 9.0},
+               {"return": 8.0}, {"return": 9.5}, {"return": None}]
+    solved = lambda r: r["return"] is not None  # noqa: E731
+    searched = lambda r: "polished_from" not in r  # noqa: E731
+    assert count_reached(records, 10.0, 1e-5, solved, searched) == 3   # two at 9, one at 8
+    plain = [r for r in records if "polished_from" not in r]
+    assert count_reached(plain, 9.5, 1e-5, solved, searched) == 1
 
 
 def test_the_multi_resolution_search_records_true_grid_gaits_and_polishes_its_best():

@@ -22,7 +22,7 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     [optimise]
     harmonics = 3                         # N of the Optimal-N gait (a method and a BGPS baseline)
     sweep = [1, 2, 3, 4, 5]               # harmonics for the report's optimisation page ([] none)
-    starts = 32                           # starts per Fourier solve (default: the optimiser's, 16)
+    starts = 32                           # starts per Fourier solve (default: the optimiser's, 32)
     refine = 3                            # optional: best optima copied and swept in omega per
                                           # round (default: the optimiser's, 3; 0: none)
     ceiling = true                        # solve the free-form optimal-control ceiling
@@ -133,7 +133,7 @@ class ConfigError(ValueError):
 class OptimiseSettings:
     harmonics: int = 3
     sweep: tuple[int, ...] = (1, 2, 3, 4, 5)
-    starts: int = 16  # the optimiser's default, swimbench.optim.fourier.STARTS (a test holds it)
+    starts: int = 32  # the optimiser's default, swimbench.optim.fourier.STARTS (a test holds it)
     refine: int = 3   # the optimiser's default, swimbench.optim.fourier.REFINE (a test holds it)
     ceiling: bool = True
     ceiling_from_policies: bool = True

@@ -90,7 +90,8 @@ and an independent solver found gaits 7-10 % better. The search (:func:`optimise
    at 183.03 (omega 0.334) on all five seeds, and 128 starts found 187.23 once (one random
    start of 128, omega 0.390); swept up from 183.03, the held path rises again from the next
    ripple on (185.4 held at 0.386, 187.2 at 0.390), and its polished maximum is 187.26, which
-   16 starts now reach from all five seeds of the convergence study. Measured and dropped on the
+   16 starts of the search on the true grid reached from all five seeds of its convergence
+   study (``benchmarks/results/optim_convergence_true_grid.json``). Measured and dropped on the
    way (seeds 0 and 1, 16 starts unless said): steps of 2.5 % (eight each way, the best
    optimum only) ended at 187.19; sweeping only the best optimum, with 8 starts, ended
    at 178.23 on seed 1; sweeping a polished optimum in neither direction missed the second
@@ -130,8 +131,9 @@ the joints: with this model's body frame it changes the motion, checked by rollo
 only make further starts, whose loops are translated to pass through alpha0, and as such they
 were measured above.
 
-The default number of starts (``STARTS``) and what the search reaches are measured by
-``benchmarks/bench_optim_convergence.py`` (best against starts and seeds,
+The default number of starts (``STARTS``, 32: on the coarse grid 16 starts were not enough, one
+seed of five ending 1.5 % low on the low-Re energy problem) and what the search reaches are
+measured by ``benchmarks/bench_optim_convergence.py`` (best against starts and seeds,
 ``benchmarks/results/optim_convergence.json``; the README quotes it). The best replayed return
 over every solve and every start itself is kept, so the result is never below a warm start or a
 start.
@@ -162,7 +164,7 @@ REACHED_TOL = 1e-5
 MAX_ITER = 200
 #: Generated starts of the default search: the count at which the convergence study (see the
 #: README) has the seeds agree and doubling the starts move no best by more than 0.2 %.
-STARTS = 16
+STARTS = 32
 #: Phase shifts of each start tried by the coarse scan (:class:`Scanner`), rad. Only the start's
 #: own phase: scanning eight phases too cost ten times as much and found no better optima.
 SCAN_PHASES = (0.0,)

@@ -68,8 +68,10 @@ def quick(tmp_path_factory):
                           tasks=["distance"], seeds=2, learn=LEARN, optimise=OPTIMISE,
                           robustness=ROBUSTNESS, sensitivity=SENSITIVITY)
     out = base / "results"
+    # the bench must take Ctrl-C as a terminal delivers it, whatever this process inherited
     proc = subprocess.Popen(bench_command(config, out, "--workers", "2"), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # read its output as it comes: the interrupt must fall after the estimate (the calibration
     # runs trials this short for real, so they finish before it) and after two more trials
     lines, errors = [], []
@@ -101,7 +103,7 @@ def quick(tmp_path_factory):
 
 def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     code, stdout, stderr = quick.first
-    assert code == 130, stderr
+    assert code == 130, (stderr, stdout[-2000:])
     assert "interrupted" in stderr and "run the same command again" in stderr
     assert "estimated time" in stdout
     # seeds x (PPO, phase-DDPG, PPO-tuned, SAC, TD3; BGPS, BGPS-opt, BGPS-tuned at two ranges;

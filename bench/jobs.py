@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from swimbench.bench import layout
 from swimbench.bench.plan import Job
@@ -42,8 +43,13 @@ _WORKER_LOCK = None
 
 
 def init_worker(parent_pid: int, out: str | None = None, counter=None) -> None:
-    """Worker set-up: one thread for OpenMP/MKL (the workers are the parallelism; torch gets
-    ``set_num_threads(1)`` before the first learning job, see :func:`execute`); die with the
+    """Worker set-up: one thread for every BLAS and OpenMP pool (the workers are the
+    parallelism), for those already loaded with this module (numpy's OpenBLAS, torch's OpenMP:
+    ``threadpool_limits``; the environment variables come too late for them) and, through the
+    environment, for any loaded later; torch also gets ``set_num_threads(1)`` before each learning
+    job (see :func:`execute`). Without this a pinned worker kept a second BLAS thread that ran on
+    the other worker's core, and two workers training populations slowed each other down about
+    4x (``benchmarks/results/worker_threads.json``). Die with the
     parent (a killed bench must not leave trials running unseen: on Linux the kernel sends
     SIGKILL the moment the parent dies, elsewhere a thread checks every second); and hold the
     results directory's workers lock (shared) for life, so that a new bench on ``out`` waits until
@@ -51,8 +57,9 @@ def init_worker(parent_pid: int, out: str | None = None, counter=None) -> None:
     passes one when it has at most one worker per CPU) worker k is pinned to the k-th CPU: one
     process per core, none migrating."""
     global _WORKER_LOCK
-    os.environ["OMP_NUM_THREADS"] = "1"
-    os.environ["MKL_NUM_THREADS"] = "1"
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = "1"
+    threadpool_limits(1)
     if counter is not None and hasattr(os, "sched_setaffinity"):
         with counter.get_lock():
             index = counter.value

@@ -432,3 +432,23 @@ def test_the_estimate_times_each_new_learner_as_its_own_kind():
         job = _calibration_job(algo, jobs[algo])
         assert (job.params["steps"], job.params["eval_every"]) == (10_000 + CALIBRATION_STEPS,
                                                                    10_000)
+
+
+def _worker_thread_pools() -> dict:
+    from threadpoolctl import threadpool_info
+
+    return {pool["internal_api"]: pool["num_threads"] for pool in threadpool_info()}
+
+
+def test_local_workers_run_one_thread_in_every_blas_and_openmp_pool(tmp_path):
+    # numpy's OpenBLAS and torch's OpenMP are loaded with the worker's modules, before its set-up
+    # runs, so the environment variables alone leave them at one thread per CPU; a pinned worker's
+    # extra threads then run on the other workers' cores
+    from swimbench.bench.backends import LocalBackend
+
+    backend = LocalBackend(1, str(tmp_path))
+    try:
+        pools = backend.pool.submit(_worker_thread_pools).result()
+    finally:
+        backend.close()
+    assert pools and set(pools.values()) == {1}, pools

@@ -42,6 +42,15 @@ def test_fairfight_config_is_the_paper_grid_plus_the_library_learners():
     assert {j.params["steps"] for j in learn} == {2_500_000}
 
 
+
+def test_fairfight_tuned_config_is_the_paper_grid_plus_the_tuned_ppo_learners():
+    # the cheap half of the fair fight, run first into the same folder as the paper grid
+    paper = load_config(CONFIGS / "paper.toml")
+    tuned = load_config(CONFIGS / "fairfight-tuned.toml")
+    assert tuned.to_dict() == {**paper.to_dict(), "methods": list(tuned.methods)}
+    assert tuned.methods == (*paper.methods, "ppo-tuned", "bgps-tuned")
+    assert set(tuned.methods) < set(load_config(CONFIGS / "fairfight.toml").methods)
+
 def test_quick_config_has_the_same_shape_with_smaller_budgets():
     fair, quick = load_config(CONFIGS / "fairfight.toml"), load_config(CONFIGS / "quick.toml")
     paper = load_config(CONFIGS / "paper.toml")

@@ -55,6 +55,7 @@ from swimbench.model import make_swimmer
 from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
 from swimbench.reports import sensitivity, stats
 from swimbench.reports.claims import judge_further
+from swimbench.reports.fairfight import judge_fair_fight
 from swimbench.reports.results import Results, load_results
 from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_track, overtaking,
                                           summary, verdict_lines)
@@ -874,6 +875,31 @@ def page_claims(res: Results, cells: list[Cell]):
     return fig
 
 
+def fair_fight_verdicts(res: Results, cells: list[Cell]) -> list:
+    """Claims 10-12 (:mod:`swimbench.reports.fairfight`); [] without library learners."""
+    config = res.config
+    return judge_fair_fight(cells, config.problems, config.methods, config.learn.action_ranges)
+
+
+def page_fair_fight(res: Results, cells: list[Cell]):
+    """The fair fight's verdicts, numbered after the further claims (only with library
+    learners in the config)."""
+    verdicts = fair_fight_verdicts(res, cells)
+    if not verdicts:
+        return None
+    fig = _figure()
+    first = len(judge(cells, res.config.problems, res.config.learn.action_ranges)) + \
+        len(judge_further(res, cells)) + 1
+    _verdicts_header(fig, res, "Verdicts (fair fight): the conclusion against tuned learners")
+    y = _draw_verdicts(fig, verdicts, first, 0.84, 0.3)
+    fig.text(0.05, max(y, 0.04),
+             "PPO-tuned, BGPS-tuned, SAC and TD3: Stable-Baselines3's learners at the RL "
+             "Baselines3 Zoo's tuned Swimmer settings, the same budget.\n"
+             "How each claim is judged: see swimbench.reports.fairfight.", fontsize=7.5,
+             color="0.3")
+    return fig
+
+
 # --------------------------------------------------------------------------------- page 10
 
 def _track(res: Results):
@@ -1133,7 +1159,8 @@ def page_flips(res: Results, cells: list[Cell]):
 
 
 PAGES = (page_title, page_curvature, page_table, page_curves, page_trajectories,
-         page_optimisation, page_aggregate, page_verdicts, page_claims, page_robustness,
+         page_optimisation, page_aggregate, page_verdicts, page_claims, page_fair_fight,
+         page_robustness,
          page_robustness_verdicts, page_sensitivity, page_flips)
 
 
@@ -1147,9 +1174,10 @@ def verdicts_path(output: Path) -> Path:
 
 
 def all_verdicts(res: Results, cells: list[Cell]) -> list:
-    """Every verdict of the report's two verdict pages, in their order."""
+    """Every verdict of the report's verdict pages (two, three with the fair fight), in their
+    order."""
     return (judge(cells, res.config.problems, res.config.learn.action_ranges)
-            + judge_further(res, cells))
+            + judge_further(res, cells) + fair_fight_verdicts(res, cells))
 
 
 def sensitivity_path(output: Path) -> Path:

@@ -211,7 +211,9 @@ def test_report_from_the_run(quick, report):
         assert f"- {first}\n" in section and all(f"   - {line}" in section for line in rest)
     assert not list(tmp_path.glob(".*part*"))
     reader = PdfReader(pdf_path)
-    assert len(reader.pages) == 13  # the nine, the robustness track's two, the study's two
+    # the nine, the fair fight's verdicts, the robustness track's two, the study's two
+    assert len(reader.pages) == 14
+    assert "Verdicts (fair fight)" in reader.pages[9].extract_text()
     table_text = reader.pages[2].extract_text()
     # every cell ran: "not run" appears only in the footnote that explains it
     assert "Table 1" in table_text and table_text.count("not run") == 1
@@ -275,7 +277,7 @@ def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):
     cells = json.loads((tmp_path / "r-table1.json").read_text())["cells"]
     ppo = next(c for c in cells if c["method"] == "ppo")
     assert ppo["status"] == "not run" and ppo["mean"] is None and ppo["values"] == []
-    assert len(reader.pages) == 9 and len(written) == 4
+    assert len(reader.pages) == 10 and len(written) == 4  # the nine and the fair fight's
     assert not (tmp_path / "r-sensitivity.json").exists()
 
 

@@ -2,8 +2,10 @@
 is self-consistent: every finished trial ran the full budget, the committed table and verdicts are
 the ones ``swimbench report`` computes from the folder, policies replay to the returns they
 recorded, and no policy beats the ceiling of its problem. Nothing here is recomputed beyond a few
-episodes. While the grid is still running (committed as trials finish), the report beside it is
-rebuilt with every commit of results, and the test that every job is finished is expected to fail.
+episodes. The folder may carry extensions of the grid (``configs/fairfight-tuned.toml`` or
+``configs/fairfight.toml``: more methods; ``configs/robustness.toml``: the robustness track): every
+job of the paper grid is finished, and an extension's finished trials are held to the same checks
+while it runs (committed as trials finish, the report rebuilt with every commit of results).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED = ROOT / "published" / "paper"
 CONFIG = ROOT / "configs" / "paper.toml"
 ROBUSTNESS = ROOT / "configs" / "robustness.toml"
+FAIRFIGHT = ROOT / "configs" / "fairfight.toml"  #: the methods an extension may add
 #: cells replayed per run of the test, drawn afresh each time (the draw is in the failure message)
 REPLAYED = 3
 
@@ -44,8 +47,13 @@ def test_the_folder_is_the_paper_config_at_full_budget(results):
     config = load_config(CONFIG)
     recorded = results.config.to_dict()
     track = recorded.pop("robustness", None)
-    assert recorded == config.to_dict(), \
+    expected = config.to_dict()
+    methods, paper_methods = recorded.pop("methods"), expected.pop("methods")
+    assert recorded == expected, \
         "published/paper was run with another config than configs/paper.toml"
+    # the paper's methods, in order, then those of the fair fight it was extended by
+    assert methods[:len(paper_methods)] == paper_methods
+    assert set(methods[len(paper_methods):]) <= set(load_config(FAIRFIGHT).methods), methods
     if track is not None:  # the robustness track it may carry is configs/robustness.toml's
         assert track == load_config(ROBUSTNESS).to_dict()["robustness"]
     short = [str(t.path) for _, t in _finished_trials(results)
@@ -57,8 +65,9 @@ def test_every_job_of_the_paper_config_is_finished(results):
     config = load_config(CONFIG)
     unfinished = [job.key for job in plan(config) if not job.done(PUBLISHED)]
     assert not unfinished, f"{len(unfinished)} jobs unfinished, e.g. {unfinished[:3]}"
-    assert len(_finished_trials(results)) == sum(
-        1 for job in plan(config) if job.kind == "learn")
+    paper = [(key, t) for key, t in _finished_trials(results)
+             if key[2].split(":")[0] in config.methods]
+    assert len(paper) == sum(1 for job in plan(config) if job.kind == "learn")
 
 
 def test_the_committed_table_and_verdicts_are_the_ones_the_report_computes(results, tmp_path):

@@ -839,9 +839,22 @@ def _verdicts_header(fig, res: Results, title: str) -> None:
                         "problem.", fontsize=8.5, color="0.25")
 
 
+def _verdict_pages(res: Results, cells: list[Cell]) -> tuple[list, list, list]:
+    """The verdicts of the three verdict pages: claims 1-3 (:func:`judge`), 4-9
+    (:func:`judge_further`) and the fair fight's 10-12 (:func:`fair_fight_verdicts`, empty
+    without library learners); computed once per report (per table ``cells``)."""
+    cached = getattr(res, "_verdict_pages", None)
+    if cached is None or cached[0] is not cells:
+        config = res.config
+        res._verdict_pages = cached = (cells, (
+            judge(cells, config.problems, config.learn.action_ranges),
+            judge_further(res, cells), fair_fight_verdicts(res, cells)))
+    return cached[1]
+
+
 def page_verdicts(res: Results, cells: list[Cell]):
     fig = _figure()
-    verdicts = judge(cells, res.config.problems, res.config.learn.action_ranges)
+    verdicts = _verdict_pages(res, cells)[0]
     _verdicts_header(fig, res, "Verdicts: the paper's claims on our runs")
     y = _draw_verdicts(fig, verdicts, 1, 0.84, 0.3)
     beaten = [(c, c.mean) for c in cells if c.mean is not None and c.ceiling is not None
@@ -867,9 +880,9 @@ def page_verdicts(res: Results, cells: list[Cell]):
 def page_claims(res: Results, cells: list[Cell]):
     """The further claims (swimbench.reports.claims), numbered after the first page's."""
     fig = _figure()
-    first = len(judge(cells, res.config.problems, res.config.learn.action_ranges)) + 1
+    table, further, _ = _verdict_pages(res, cells)
     _verdicts_header(fig, res, "Verdicts (continued): the paper's further claims")
-    y = _draw_verdicts(fig, judge_further(res, cells), first, 0.84, 0.08)
+    y = _draw_verdicts(fig, further, len(table) + 1, 0.84, 0.08)
     fig.text(0.05, max(y, 0.04), "How each claim is judged, with its thresholds: see "
                                  "swimbench.reports.claims.", fontsize=7.5, color="0.3")
     return fig
@@ -884,14 +897,12 @@ def fair_fight_verdicts(res: Results, cells: list[Cell]) -> list:
 def page_fair_fight(res: Results, cells: list[Cell]):
     """The fair fight's verdicts, numbered after the further claims (only with library
     learners in the config)."""
-    verdicts = fair_fight_verdicts(res, cells)
+    table, further, verdicts = _verdict_pages(res, cells)
     if not verdicts:
         return None
     fig = _figure()
-    first = len(judge(cells, res.config.problems, res.config.learn.action_ranges)) + \
-        len(judge_further(res, cells)) + 1
     _verdicts_header(fig, res, "Verdicts (fair fight): the conclusion against tuned learners")
-    y = _draw_verdicts(fig, verdicts, first, 0.84, 0.3)
+    y = _draw_verdicts(fig, verdicts, len(table) + len(further) + 1, 0.84, 0.3)
     fig.text(0.05, max(y, 0.04),
              "PPO-tuned, BGPS-tuned, SAC and TD3: Stable-Baselines3's learners at the RL "
              "Baselines3 Zoo's tuned Swimmer settings, the same budget.\n"
@@ -1176,8 +1187,8 @@ def verdicts_path(output: Path) -> Path:
 def all_verdicts(res: Results, cells: list[Cell]) -> list:
     """Every verdict of the report's verdict pages (two, three with the fair fight), in their
     order."""
-    return (judge(cells, res.config.problems, res.config.learn.action_ranges)
-            + judge_further(res, cells) + fair_fight_verdicts(res, cells))
+    table, further, fair = _verdict_pages(res, cells)
+    return table + further + fair
 
 
 def sensitivity_path(output: Path) -> Path:

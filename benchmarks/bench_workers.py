@@ -19,6 +19,7 @@ and their ratio. Rounds alternate the set-ups so that both see the same machine.
 from __future__ import annotations
 
 import argparse
+import importlib
 import multiprocessing as mp
 import os
 import statistics
@@ -33,7 +34,7 @@ from common import record
 def _unlimited_init(counter) -> None:
     """The worker set-up before the fix: environment variables, set after numpy and torch were
     imported (they come with the initializer's module), and the pin."""
-    import swimbench.bench.jobs  # noqa: F401  (what importing the bench's initializer loads)
+    importlib.import_module("swimbench.bench.jobs")  # what importing the bench's initializer loads
 
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["MKL_NUM_THREADS"] = "1"

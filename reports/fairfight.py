@@ -98,8 +98,9 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
     for s, t in problems if judged else ():
         small = _small(run, s, t, "bgps-tuned", action_ranges)
         rival = run.get((s, t, "ppo-tuned"))
-        if not small or rival is None:
-            missing.append(f"{s}-{t} " + ("BGPS-tuned r<=0.2" if not small else "PPO-tuned"))
+        absent = ([] if small else ["BGPS-tuned r<=0.2"]) + ([] if rival else ["PPO-tuned"])
+        if absent:
+            missing += [f"{s}-{t} {m}" for m in absent]
             continue
         best = max(small, key=lambda c: c.mean)
         ok = interval(best)[0] > interval(rival)[1]

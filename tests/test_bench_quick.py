@@ -213,7 +213,6 @@ def test_report_from_the_run(quick, report):
     reader = PdfReader(pdf_path)
     # the nine, the fair fight's verdicts, the robustness track's two, the study's two
     assert len(reader.pages) == 14
-    assert "Verdicts (fair fight)" in reader.pages[9].extract_text()
     table_text = reader.pages[2].extract_text()
     # every cell ran: "not run" appears only in the footnote that explains it
     assert "Table 1" in table_text and table_text.count("not run") == 1
@@ -246,9 +245,14 @@ def test_report_from_the_run(quick, report):
     assert "Verdicts (continued)" in further
     assert all(f"{k}. " in further for k in range(4, 10))  # claims 4-9, numbered on
     assert further.count("REPRODUCED") + further.count("CANNOT BE JUDGED") == 6
+    # the fair fight's page: claims 10-12, numbered on, judged on the quick run's tuned learners
+    fair = reader.pages[9].extract_text()
+    assert "Verdicts (fair fight)" in fair and all(f"{k}. " in fair for k in range(10, 13))
+    statuses = ("REPRODUCED", "CANNOT BE JUDGED")  # "NOT REPRODUCED" counts once as REPRODUCED
+    assert sum(fair.count(s) for s in statuses) == 3
     # the robustness pages: a toy run, and the page says so; the verdict names the open-loop
     # optimum's unperturbed return (its file's) and judges both perturbations
-    robust, overtakes = reader.pages[9].extract_text(), reader.pages[10].extract_text()
+    robust, overtakes = reader.pages[10].extract_text(), reader.pages[11].extract_text()
     assert "held-out return under each perturbation" in robust and "NOT A RESULT" in robust
     assert "where closed loop overtakes open loop" in overtakes and "NOT A RESULT" in overtakes
     nominal = json.loads(layout.robustness_path(quick.out, "low", "distance", "optimal",
@@ -304,7 +308,7 @@ def test_sensitivity_pages_from_the_run(quick, report):
         pair = {default["verdicts"][k]["status"], variant["verdicts"][k]["status"]}
         assert pair == {"reproduced", "not reproduced"}
     reader = PdfReader(written[0])
-    table, flips = reader.pages[11].extract_text(), reader.pages[12].extract_text()
+    table, flips = reader.pages[12].extract_text(), reader.pages[13].extract_text()
     assert "Sensitivity" in table and "joint-0.8" in table
     assert f"{cells['bfg']['mean']:.2f}" in table
     assert f"{cells['bgps:0.1']['mean']:.2f}" in table

@@ -98,7 +98,7 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
     for s, t in problems if judged else ():
         small = _small(run, s, t, "bgps-tuned", action_ranges)
         rival = run.get((s, t, "ppo-tuned"))
-        absent = ([] if small else ["BGPS-tuned r<=0.2"]) + ([] if rival else ["PPO-tuned"])
+        absent = ([] if small else ["bgps-tuned r<=0.2"]) + ([] if rival else ["ppo-tuned"])
         if absent:
             missing += [f"{s}-{t} {m}" for m in absent]
             continue

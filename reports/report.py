@@ -811,20 +811,26 @@ def page_aggregate(res: Results, cells: list[Cell]):
 
 # ---------------------------------------------------------------------------------- page 8
 
+VERDICT_LINE = 150  #: characters of monospace evidence that fit across a verdict page at 7.5 pt
+
+
 def _draw_verdicts(fig, verdicts, first: int, top: float, bottom: float) -> float:
     """Verdicts numbered from ``first``, between heights ``top`` and ``bottom`` of the page, the
     line spacing shrunk to fit; returns the height below the last."""
     colours = {"reproduced": "tab:green", "not reproduced": "tab:red",
                "cannot be judged": "0.4"}
-    rows = sum(len(v.lines) for v in verdicts)
+    # an evidence line wider than the page (a long "not run" list) continues, indented, below
+    wrapped = [[part for line in v.lines for part in
+                textwrap.wrap(line, VERDICT_LINE, subsequent_indent="    ")] for v in verdicts]
+    rows = sum(len(lines) for lines in wrapped)
     step = min(0.024, (top - bottom - 0.053 * len(verdicts)) / max(rows, 1))
     y = top
-    for k, v in enumerate(verdicts, first):
+    for k, (v, lines) in enumerate(zip(verdicts, wrapped), first):
         fig.text(0.05, y, f"{k}. {v.claim}", fontsize=10.5, weight="bold")
         fig.text(0.95, y, v.status.upper(), fontsize=10.5, weight="bold", ha="right",
                  color=colours[v.status])
         y -= 0.033
-        for line in v.lines:
+        for line in lines:
             fig.text(0.08, y, line, fontsize=7.5 if step >= 0.02 else 6.5, family="monospace")
             y -= step
         y -= 0.02

@@ -60,7 +60,7 @@ import numpy as np
 from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
-                                     coarsened, count_reached, solve_ipopt)
+                                     coarsened, count_reached, exact_coarsenings, solve_ipopt)
 
 #: IPOPT's iteration limit per ceiling solve (the slowest seen needed 1900).
 MAX_ITER = 3000
@@ -244,7 +244,7 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     best_fourier = max(fourier, key=lambda w: w["return"]) if fourier else None
     starts = sorted(starts, key=lambda w: -w["return"])
 
-    factor = max(r for r in range(1, max(1, int(coarse)) + 1) if problem.steps % r == 0)
+    factor = max(exact_coarsenings(problem.steps, coarse))
     fine_tr = Transcription(problem)
     tr = fine_tr if factor == 1 else Transcription(coarsened(problem, factor))
     options = {**IPOPT_OPTIONS, "max_iter": MAX_ITER, **(ipopt or {})}

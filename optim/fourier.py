@@ -152,7 +152,7 @@ from swimbench.checks import is_int
 from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
-                                     coarsened, count_reached, solve_ipopt)
+                                     coarsened, count_reached, exact_coarsenings, solve_ipopt)
 
 #: Slowest frequency: a quarter of a period per episode of 40 s.
 OMEGA_MIN = 2 * math.pi / 160.0
@@ -199,8 +199,8 @@ WARM_MU = 1e-5
 def coarse_factor(steps: int, harmonics: int, coarse: int = COARSE) -> int:
     """The coarsening R of the search grid: the largest R <= ``coarse`` that divides the episode's
     ``steps`` with R x harmonics <= ``COARSE_HARMONIC_STEPS`` (1: none)."""
-    return max(r for r in range(1, max(1, coarse) + 1)
-               if steps % r == 0 and (r == 1 or r * harmonics <= COARSE_HARMONIC_STEPS))
+    return max(r for r in exact_coarsenings(steps, coarse)
+               if r == 1 or r * harmonics <= COARSE_HARMONIC_STEPS)
 
 
 def omega_max(harmonics: int, dt: float) -> float:

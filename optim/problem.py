@@ -326,6 +326,12 @@ class Problem:
                                 "max_abs_action": float(np.max(np.abs(actions)))}}
 
 
+def exact_coarsenings(steps: int, coarse: int) -> list[int]:
+    """The coarsening factors R = 1 .. ``coarse`` that cut an episode of ``steps`` steps into
+    whole coarse steps (R divides ``steps``); 1 is always one."""
+    return [r for r in range(1, max(1, int(coarse)) + 1) if steps % r == 0]
+
+
 def coarsened(problem: Problem, factor: int) -> Problem:
     """The same swimmer and task on a time grid ``factor`` times coarser (the optimisers' search
     grid): the step ``factor`` dt, ``steps / factor`` steps (the same episode duration, so the

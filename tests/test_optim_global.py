@@ -414,3 +414,11 @@ def test_a_fourier_record_gives_its_distinct_local_optima_as_ceiling_warm_starts
     held = [d.get("gait") for d in swept["starts"]["details"] if d["stage"] == "sweep"]
     assert held and not any(g.to_dict() in held for _, g in
                             ceiling.fourier_warm_starts(swept, None))  # held points: not optima
+
+
+def test_exact_coarsenings_divide_the_episode():
+    from swimbench.optim.problem import exact_coarsenings
+
+    assert exact_coarsenings(1000, 4) == [1, 2, 4]
+    assert exact_coarsenings(999, 4) == [1, 3]
+    assert exact_coarsenings(997, 4) == exact_coarsenings(1000, 0) == [1]

@@ -1177,8 +1177,7 @@ def page_flips(res: Results, cells: list[Cell]):
 
 PAGES = (page_title, page_curvature, page_table, page_curves, page_trajectories,
          page_optimisation, page_aggregate, page_verdicts, page_claims, page_fair_fight,
-         page_robustness,
-         page_robustness_verdicts, page_sensitivity, page_flips)
+         page_robustness, page_robustness_verdicts, page_sensitivity, page_flips)
 
 
 def table_paths(output: Path) -> tuple[Path, Path]:

@@ -42,7 +42,6 @@ def test_fairfight_config_is_the_paper_grid_plus_the_library_learners():
     assert {j.params["steps"] for j in learn} == {2_500_000}
 
 
-
 def test_fairfight_tuned_config_is_the_paper_grid_plus_the_tuned_ppo_learners():
     # the cheap half of the fair fight, run first into the same folder as the paper grid
     paper = load_config(CONFIGS / "paper.toml")

@@ -22,16 +22,12 @@ library learner in the config there is nothing to judge and no verdict.
 
 from __future__ import annotations
 
-from swimbench.reports.table import Cell, fmt
+from swimbench.reports.table import Cell, fmt, fmt_pm
 from swimbench.reports.verdicts import (POOR, SMALL, Verdict, conclude, interval,
                                         non_positive_bfg)
 
 SCRATCH = ("ppo-tuned", "sac", "td3")  #: the library learners that learn from scratch
 LIBRARY = (*SCRATCH, "bgps-tuned")  #: every method of the fair fight
-
-
-def _pm(c: Cell) -> str:
-    return fmt(c.mean) + (f" ± {fmt(c.ci95)}" if c.ci95 is not None else "")
 
 
 def _small(cells: dict, s: str, t: str, family: str, ranges) -> list[Cell]:
@@ -64,7 +60,7 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
         learners = [run[s, t, m] for m in scratch]
         ok = all(interval(c)[1] <= POOR * bfg.mean for c in learners)
         held.append(ok)
-        parts = ", ".join(f"{c.label} {_pm(c)} ({c.mean / bfg.mean:.2f} x)" for c in learners)
+        parts = ", ".join(f"{c.label} {fmt_pm(c)} ({c.mean / bfg.mean:.2f} x)" for c in learners)
         lines.append(f"{s} Re {t}: {parts} vs BFG {fmt(bfg.mean)}: "
                      f"{'all at most half' if ok else 'not all at most half'}")
     claim = f"Tuned learners from scratch ({names}) perform extremely poorly too (at most half " \
@@ -85,8 +81,8 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
         rival = max((run[s, t, m] for m in scratch), key=lambda c: c.mean)
         ok = interval(best)[0] > rival.mean
         held.append(ok)
-        lines.append(f"{s} Re {t}: {best.label} {_pm(best)} vs best from scratch {rival.label} "
-                     f"{_pm(rival)}: {'above' if ok else 'not above'}")
+        lines.append(f"{s} Re {t}: {best.label} {fmt_pm(best)} vs best from scratch {rival.label} "
+                     f"{fmt_pm(rival)}: {'above' if ok else 'not above'}")
     claim = "BGPS (the paper's settings, r <= 0.2) beats the tuned learners from scratch"
     verdicts.append(conclude(claim, lines, held, missing) if scratch else
                     Verdict(claim, "cannot be judged",
@@ -105,7 +101,7 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
         best = max(small, key=lambda c: c.mean)
         ok = interval(best)[0] > interval(rival)[1]
         held.append(ok)
-        lines.append(f"{s} Re {t}: {best.label} {_pm(best)} vs {rival.label} {_pm(rival)}: "
+        lines.append(f"{s} Re {t}: {best.label} {fmt_pm(best)} vs {rival.label} {fmt_pm(rival)}: "
                      f"{'above, no overlap' if ok else 'intervals overlap or below'}")
     claim = "Guidance helps the tuned PPO too: BGPS-tuned (r <= 0.2) above PPO-tuned"
     verdicts.append(conclude(claim, lines, held, missing) if judged else

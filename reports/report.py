@@ -60,7 +60,7 @@ from swimbench.reports.results import Results, load_results
 from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_track, overtaking,
                                           summary, verdict_lines)
 from swimbench.reports.robustness import label as robustness_label
-from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, write_table
+from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, fmt_pm, write_table
 from swimbench.reports.verdicts import judge, write_verdicts
 
 PAGE = (11.69, 8.27)  #: A4 landscape, inches
@@ -1048,9 +1048,8 @@ def _short_cell(c: Cell | None) -> str:
     """A key cell in one line: mean ± 95% half-width (% of the protocol's ceiling)."""
     if c is None or c.mean is None:
         return NOT_RUN
-    spread = f" ± {fmt(c.ci95)}" if c.ci95 is not None else ""
     pct = "" if c.pct_ceiling is None else f" ({c.pct_ceiling:.0f}%)"
-    return f"{fmt(c.mean)}{spread}{pct}"
+    return f"{fmt_pm(c)}{pct}"
 
 
 def _protocols(res: Results) -> list:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from swimbench.reports.claims import AHEAD, judge_further, speed
 from swimbench.reports.results import Results, load_variants
-from swimbench.reports.table import Cell, build_table, cell_dict, fmt
+from swimbench.reports.table import Cell, build_table, cell_dict, fmt, fmt_pm
 from swimbench.reports.verdicts import (POOR, Verdict, conclude, interval, judge,
                                         non_positive_bfg)
 
@@ -56,9 +56,8 @@ def _ppo_poor(cells: list[Cell], problems) -> Verdict:
             continue
         ok = interval(ppo)[1] <= POOR * bfg.mean
         held.append(ok)
-        lines.append(f"{s} Re {t}: PPO {fmt(ppo.mean)}"
-                     + (f" ± {fmt(ppo.ci95)}" if ppo.ci95 else "")
-                     + f" ({ppo.mean / bfg.mean:.2f} x) vs BFG {fmt(bfg.mean)}: "
+        lines.append(f"{s} Re {t}: PPO {fmt_pm(ppo)} ({ppo.mean / bfg.mean:.2f} x) vs BFG "
+                     f"{fmt(bfg.mean)}: "
                      + ("at most half" if ok else "more than half"))
     return conclude("PPO from scratch performs extremely poorly (at most half of BFG; "
                     "PPO alone)", lines, held, missing, unjudged)

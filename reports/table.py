@@ -57,6 +57,12 @@ def fmt(value: float | None, digits: int = 2) -> str:
     return NOT_RUN if value is None else f"{value:.{digits}f}"
 
 
+def fmt_pm(c: "Cell") -> str:
+    """A cell's mean and its 95 % half-width as the verdicts print them (``235.52 ± 185.39``);
+    the mean alone where there is no interval (one seed, or a gait)."""
+    return fmt(c.mean) + (f" ± {fmt(c.ci95)}" if c.ci95 is not None else "")
+
+
 def _mean_ci(values: list[float]) -> tuple[float | None, float | None]:
     if not values:
         return None, None

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swimbench.io import atomic_write_text
-from swimbench.reports.table import Cell, fmt
+from swimbench.reports.table import Cell, fmt, fmt_pm
 
 SMALL = 0.2  #: rad/s: action ranges at or below this count as small
 POOR = 0.5  #: "extremely poorly": at most this fraction of BFG's return
@@ -86,8 +86,7 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
         best = max(run, key=lambda c: c.mean)
         ok = interval(best)[0] > bfg.mean
         held.append(ok)
-        lines.append(f"{s} Re {t}: best small range {best.label} {fmt(best.mean)}"
-                     f" ± {fmt(best.ci95) if best.ci95 is not None else '-'} vs BFG "
+        lines.append(f"{s} Re {t}: best small range {best.label} {fmt_pm(best)} vs BFG "
                      f"{fmt(bfg.mean)}: {'above' if ok else 'not above'}{_seeds_note(best)}")
     claim = "BGPS with a small action range (r <= 0.2) beats BFG"
     verdicts.append(conclude(claim, lines, held, missing) if small else
@@ -107,8 +106,8 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
             continue
         ok = all(interval(c)[1] <= POOR * bfg.mean for c in scratch)
         held.append(ok)
-        parts = ", ".join(f"{c.label} {fmt(c.mean)}" + (f" ± {fmt(c.ci95)}" if c.ci95 else "")
-                          + f" ({c.mean / bfg.mean:.2f} x)" for c in scratch)
+        parts = ", ".join(f"{c.label} {fmt_pm(c)} ({c.mean / bfg.mean:.2f} x)"
+                          for c in scratch)
         lines.append(f"{s} Re {t}: {parts} vs BFG {fmt(bfg.mean)}: "
                      f"{'both at most half' if ok else 'not both at most half'}"
                      f"{_seeds_note(*scratch)}")

@@ -2,7 +2,7 @@
 known."""
 
 from swimbench.reports.fairfight import judge_fair_fight
-from swimbench.reports.table import Cell
+from swimbench.reports.table import Cell, fmt_pm
 
 PROBLEMS = [("low", "distance"), ("high", "energy")]
 RANGES = (0.3, 0.15)
@@ -77,3 +77,9 @@ def test_a_non_positive_bfg_return_is_not_judged_as_a_multiple():
     verdicts = judge_fair_fight(_grid(bfg=-5.0), PROBLEMS, METHODS, RANGES)
     assert verdicts[0].status == "cannot be judged"
     assert any(line.startswith("not judged:") for line in verdicts[0].lines)
+
+
+def test_evidence_prints_a_zero_width_interval_and_omits_a_missing_one():
+    lines = judge_fair_fight(_grid(ppo_tuned=(30.0, 0.0)), PROBLEMS, METHODS, RANGES)[0].lines
+    assert lines[0].startswith("low Re distance: ppo-tuned 30.00 ± 0.00 (0.30 x), sac 40.00 ± 5.00")
+    assert fmt_pm(_cell("low", "distance", "bfg", 100.0)) == "100.00"

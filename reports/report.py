@@ -295,6 +295,15 @@ def _cell_lines(c: Cell | None, bold: bool) -> list[tuple[str, dict]]:
             ("paper n/a" if c.paper is None else f"paper {c.paper:g}", grey), (ceiling, small)]
 
 
+def header_label(label: str) -> str:
+    """A column head of Table 1 in lines that fit its cell: the action range on a line of its
+    own, a name longer than 9 characters broken after its hyphen (``BGPS-opt\\n(0.15)``,
+    ``phase-\\nDDPG``, ``BGPS-\\ntuned\\n(0.6)``)."""
+    name, _, rest = label.partition(" (")
+    name = name.replace("-", "-\n") if len(name) > 9 else name
+    return name + (f"\n({rest}" if rest else "")
+
+
 def page_table(res: Results, cells: list[Cell]):
     fig = _figure()
     ax = fig.add_axes([0, 0, 1, 1])
@@ -325,9 +334,7 @@ def page_table(res: Results, cells: list[Cell]):
         top = y - 0.025
         y = top
         for k, m in enumerate(columns):
-            label = "Ceiling" if m == "ceiling" else res.label(m)
-            if "(" in label or len(label) > 9:  # two lines: "BGPS-opt\n(0.15)", "phase-\nDDPG"
-                label = label.replace(" (", "\n(") if "(" in label else label.replace("-", "-\n")
+            label = header_label("Ceiling" if m == "ceiling" else res.label(m))
             ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2, label, ha="center",
                     va="center", size=7.5 * shrink, weight="bold")
         y -= header_h

@@ -9,7 +9,9 @@ import pytest
 from scipy import stats as sps
 
 from swimbench.reports import stats
-from swimbench.bench.config import from_dict
+from swimbench.bench.config import from_dict, load_config
+from swimbench.bench.layout import method_ids, method_label
+from swimbench.reports.report import header_label
 from swimbench.reports.results import Results, Trial
 from swimbench.reports.table import NOT_RUN, best_in_row, build_table, write_table
 from swimbench.reports.verdicts import judge
@@ -94,6 +96,17 @@ def test_table_cells_not_run_partial_and_percentages(tmp_path):
     assert float(rows["ppo"]["mean"]) == 35.0
     data = json.loads((tmp_path / "t.json").read_text())
     assert [c["values"] for c in data["cells"] if c["method"] == "bgps:0.1"] == [[150, 130]]
+
+
+def test_table_heads_fit_their_columns_with_every_fair_fight_method():
+    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "fairfight.toml")
+    for method in method_ids(config):
+        label = method_label(method, config.optimise.harmonics)
+        lines = header_label(label).split("\n")
+        assert max(map(len, lines)) <= 9, lines
+        assert "".join(lines).replace("(", " (") == label  # nothing lost, only broken
+        if "(" in label:  # the action range on a line of its own
+            assert lines[-1].startswith("(") and lines[-1].endswith(")")
 
 
 def test_verdicts(tmp_path):

@@ -21,7 +21,8 @@ numbers it rests on (the first three, from the table alone, are :mod:`swimbench.
    differ from BFG's by more than :data:`SHIFTED` (shifted).
 8. The geometric claim that the optimal gaits span "a larger range for the low Reynolds case and a
    smaller range for the high Reynolds case": the Optimal-N loops' joint ranges (max - min of each
-   joint over a period, averaged over the two joints), low Re against high Re, per task.
+   joint over a period, or over the episode for a period longer than it; averaged over the two
+   joints), low Re against high Re, per task.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import math
 import numpy as np
 
 from swimbench.gaits import FourierGait, bfg
-from swimbench.protocol import ALPHA0, DT
+from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS
 from swimbench.reports.results import Results
 from swimbench.reports.table import Cell, fmt
 from swimbench.reports.verdicts import SMALL, Verdict, conclude, interval, non_positive_bfg
@@ -205,9 +206,15 @@ def _wrap(angle: float) -> float:
     return float((angle + math.pi) % (2 * math.pi) - math.pi)
 
 
-def loop_range(gait: FourierGait) -> float:
-    """Mean over the joints of max - min of alpha over one period, rad."""
-    alpha = gait(np.linspace(0, gait.period, 2000, endpoint=False))
+def loop_range(gait: FourierGait, horizon: float = DT * EPISODE_STEPS) -> float:
+    """Mean over the joints of max - min of alpha, rad: over one period, or over the episode
+    (``horizon``, s) when a period is longer than it. The optimiser bounds alpha only where the
+    episode plays it, so the rest of a longer period is no part of the gait (it can leave the
+    joint limit far behind)."""
+    if gait.period > horizon:
+        alpha = gait(np.linspace(0, horizon, 2000))
+    else:
+        alpha = gait(np.linspace(0, gait.period, 2000, endpoint=False))
     return float(np.mean(alpha.max(axis=0) - alpha.min(axis=0)))
 
 

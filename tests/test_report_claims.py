@@ -8,7 +8,7 @@ import pytest
 
 from swimbench.bench.config import from_dict
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
-from swimbench.protocol import ALPHA0, DT
+from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS
 from swimbench.reports import claims
 from swimbench.reports.results import Results, Trial
 from swimbench.reports.table import build_table
@@ -123,3 +123,13 @@ def test_geometric_claim_compares_the_optimal_loops(tmp_path):
     res.fourier[("low", "distance", 3)], res.fourier[("high", "distance", 3)] = (
         res.fourier[("high", "distance", 3)], res.fourier[("low", "distance", 3)])
     assert claims.geometric_range(res).status == "not reproduced"
+
+
+def test_a_loop_slower_than_the_episode_is_measured_where_the_episode_plays_it():
+    # a period of 160 s: the episode's 40 s play a quarter of it, alpha_1 = 0.8 sin(omega t)
+    # from 0 to 0.8 rad; the whole period would span 1.6 rad
+    slow = FourierGait(c0=[0.0, 0.0], a=[[0.0], [0.0]], b=[[0.8], [0.0]],
+                       omega=2 * math.pi / 160.0)
+    assert claims.loop_range(slow) == pytest.approx((0.8 + 0.0) / 2, rel=1e-9)
+    assert claims.loop_range(slow, horizon=160.0) == pytest.approx((1.6 + 0.0) / 2, rel=1e-5)
+    assert DT * EPISODE_STEPS == 40.0

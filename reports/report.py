@@ -1082,8 +1082,8 @@ def page_sensitivity(res: Results, cells: list[Cell]):
             "Optimal-N and ceiling are solved again under it). '= default': the variant does not "
             "change this problem (a link density acts at high Re only, a penalty form on the "
             "energy task), so its cells are the default's.")
-    fig.text(0.04, 0.93, "\n".join(textwrap.wrap(note, 200)), fontsize=7.5, color="0.25",
-             va="top")
+    lines = textwrap.wrap(note, 200)
+    fig.text(0.04, 0.93, "\n".join(lines), fontsize=7.5, color="0.25", va="top")
     name_w = max(len(p.name) for p in found) + len(" (= default)") + 2
     widths = [max(len(res.label(m)), 21) for m in methods] + [9]
     head = "protocol".ljust(name_w) + "".join(
@@ -1092,7 +1092,7 @@ def page_sensitivity(res: Results, cells: list[Cell]):
     rows = sum(1 + len(found) for _ in default.res.config.problems) + len(found) + 2
     step = min(0.0185, 0.82 / rows)
     size = 6.8 if step >= 0.017 else 6.0
-    y = 0.875
+    y = 0.93 - 0.018 * len(lines) - 0.012  # below the note, however many lines it wraps to
     for swimmer, task in default.res.config.problems:
         fig.text(0.04, y, _problem_title(swimmer, task), fontsize=8.5, weight="bold")
         fig.text(0.17, y, head, fontsize=size, family="monospace", color="0.3")

@@ -42,6 +42,9 @@ STEADY = 0.05  #: a converged run's last evaluations vary by at most this fracti
 AHEAD = 1.05  #: the speed claim's target: this multiple of BFG's return
 SIMILAR = 0.8  #: share of the joint angles' variance the BFG-frequency harmonic must explain
 SHIFTED = 0.05  #: relative amplitude change, or phase change in rad, that counts as shifted
+#: rad: two loops' mean joint ranges closer than this are the same (two gaits that both sweep the
+#: joint limit's whole range differ by the optimiser's shrink into the bounds, about 1e-4 rad)
+SAME_RANGE = 1e-3
 
 
 def _small(method: str) -> bool:
@@ -233,10 +236,12 @@ def geometric_range(res: Results) -> Verdict:
             missing.append(f"{task}: Optimal-{n} of " + " and ".join(
                 s for s in ("low", "high") if s not in ranges))
             continue
-        ok = ranges["low"] > ranges["high"]
+        ok = ranges["low"] > ranges["high"] + SAME_RANGE
+        same = abs(ranges["low"] - ranges["high"]) <= SAME_RANGE
         held.append(ok)
         lines.append(f"{task}: mean joint range low Re {ranges['low']:.3f} rad vs high Re "
-                     f"{ranges['high']:.3f} rad: {'larger at low Re' if ok else 'not larger'}")
+                     f"{ranges['high']:.3f} rad: " + ("larger at low Re" if ok else
+                     f"the same (within {SAME_RANGE:g} rad)" if same else "not larger"))
     return conclude(claim, lines, held, missing)
 
 

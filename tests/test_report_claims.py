@@ -123,6 +123,14 @@ def test_geometric_claim_compares_the_optimal_loops(tmp_path):
     res.fourier[("low", "distance", 3)], res.fourier[("high", "distance", 3)] = (
         res.fourier[("high", "distance", 3)], res.fourier[("low", "distance", 3)])
     assert claims.geometric_range(res).status == "not reproduced"
+    # two loops that both sweep the joint limit's range, apart by less than SAME_RANGE, are a tie
+    edge = FourierGait(c0=[0.0, 0.3242], a=[[1.0], [0.0]], b=[[0.0], [0.0]], omega=1.0)
+    res.fourier[("low", "distance", 3)] = {"gait": edge.to_dict()}
+    res.fourier[("high", "distance", 3)] = {"gait": FourierGait(
+        c0=[0.0, 0.3242], a=[[1.0 - claims.SAME_RANGE / 2], [0.0]], b=[[0.0], [0.0]],
+        omega=1.0).to_dict()}
+    v = claims.geometric_range(res)
+    assert v.status == "not reproduced" and "the same (within 0.001 rad)" in v.lines[0]
 
 
 def test_a_loop_slower_than_the_episode_is_measured_where_the_episode_plays_it():

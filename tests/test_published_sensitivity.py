@@ -15,12 +15,12 @@ import pytest
 
 from swimbench.bench.config import load_config
 from swimbench.evaluation import ActionReplay, run_episode
-from swimbench.io import write_json
+from swimbench.io import read_json, write_json
 from swimbench.reports.report import sensitivity_path, table_paths
 from swimbench.reports.results import load_results, load_variants
 from swimbench.reports.sensitivity import summary
 from swimbench.reports.table import build_table, write_table
-from swimbench.rl.runs import load_run_policy
+from swimbench.rl.runs import CONFIG as RUN_CONFIG, load_run_policy, run_variant
 from swimbench.variants import Variant
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,9 +76,9 @@ def test_random_trials_replay_under_their_protocol_to_their_recorded_returns(pro
     for i in random.Random().sample(range(len(trials)), min(REPLAYED, len(trials))):
         name, variant, (swimmer, task, _), trial = trials[i]
         where = f"{trial.path.relative_to(ROOT)} ({name}, trial {i} of {len(trials)})"
-        assert Variant.of_record(trial.metrics) == (
-            variant if variant.acts_on(swimmer, task) else Variant()), where
-        env = Variant.of_record(trial.metrics).env_kwargs(swimmer)
+        recorded_variant = run_variant(read_json(trial.path / RUN_CONFIG))
+        assert recorded_variant == (variant if variant.acts_on(swimmer, task) else Variant()), where
+        env = recorded_variant.env_kwargs(swimmer)
         policy, policy_swimmer, policy_task = load_run_policy(trial.path)
         assert (policy_swimmer, policy_task) == (swimmer, task), where
         recorded = trial.metrics["final_return"]

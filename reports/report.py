@@ -60,7 +60,8 @@ from swimbench.reports.results import Results, load_results
 from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_track, overtaking,
                                           summary, verdict_lines)
 from swimbench.reports.robustness import label as robustness_label
-from swimbench.reports.table import NOT_RUN, Cell, best_in_row, build_table, fmt, fmt_pm, write_table
+from swimbench.reports.table import (NOT_RUN, Cell, best_in_row, build_table, fmt, fmt_pm,
+                                      write_table)
 from swimbench.reports.verdicts import judge, write_verdicts
 
 PAGE = (11.69, 8.27)  #: A4 landscape, inches

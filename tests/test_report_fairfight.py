@@ -81,5 +81,6 @@ def test_a_non_positive_bfg_return_is_not_judged_as_a_multiple():
 
 def test_evidence_prints_a_zero_width_interval_and_omits_a_missing_one():
     lines = judge_fair_fight(_grid(ppo_tuned=(30.0, 0.0)), PROBLEMS, METHODS, RANGES)[0].lines
-    assert lines[0].startswith("low Re distance: ppo-tuned 30.00 ± 0.00 (0.30 x), sac 40.00 ± 5.00")
+    assert lines[0].startswith(
+        "low Re distance: ppo-tuned 30.00 ± 0.00 (0.30 x), sac 40.00 ± 5.00")
     assert fmt_pm(_cell("low", "distance", "bfg", 100.0)) == "100.00"

@@ -50,13 +50,15 @@ seeds and budgets) in its own sub-tree of the results (``variants/NAME/``,
 :mod:`swimbench.bench.layout`), with its own Optimal-N gait and ceiling: the references every score
 is divided by are solved again under each variant. It runs them on the problems it changes
 (:meth:`swimbench.variants.Variant.acts_on`: a link density only the high-Re ones, a penalty form
-only the energy task); on the others its results are the default protocol's, bit for bit, and
-are read from there. The harmonic sweep is not (it is the
-optimisation page's, not a key cell), so a variant's ceiling is warm-started from its Optimal-N
-optima and the box loops. A variant must change something in the grid (a link density needs the
-high-Re swimmer, a penalty form the energy task, normalised observations a PPO/BGPS learner) and
-must leave BFG playable (BFG is every verdict's reference and BGPS's baseline): otherwise the
-config is refused before any work, naming the variant and the limit BFG would cross.
+only the energy task), and of the learners those it changes (normalised observations: the paper's
+PPO and BGPS, whose networks take them; the other learners keep their own inputs); elsewhere its
+results are the default protocol's, bit for bit, and are read from there. The harmonic sweep is not
+run again (it is the optimisation page's, not a key cell), so a variant's ceiling is warm-started
+from its Optimal-N optima and the box loops. A variant must change something in the grid (a link
+density needs the high-Re swimmer, a penalty form the energy task, normalised observations a
+PPO/BGPS learner) and must leave BFG playable (BFG is every verdict's reference and BGPS's
+baseline): otherwise the config is refused before any work, naming the variant and the limit BFG
+would cross.
 
 Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
 ``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
@@ -100,7 +102,7 @@ from swimbench.checks import is_finite_number, is_int
 from swimbench.gaits import MAX_HARMONICS
 from swimbench.perturbations import LEVELS, Perturbation
 from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
-from swimbench.variants import NAME, Variant
+from swimbench.variants import NAME, SCALED_LEARNERS, Variant
 
 METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned",
            "bgps-tuned", "sac", "td3")
@@ -442,12 +444,6 @@ def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods:
         dr_level=check.level(table, "robustness.dr_level", d.dr_level))
 
 
-#: the paper's PPO-family learners: what a variant's normalised observations act on (the tuned
-#: PPO and BGPS normalise theirs with VecNormalize, which a fixed scaling would not change:
-#: swimbench.rl.ppo; phase-DDPG scales t itself; SAC and TD3 are run as the RL Zoo runs them)
-_SCALED = ("ppo", "bgps", "bgps-optimal")
-
-
 def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> SensitivitySettings:
     """Validate ``[sensitivity]`` (the module docstring) against the rest of the config."""
     check.keys(sens, "sensitivity.", ("methods", "action_ranges", "ceiling", "variants"))
@@ -484,16 +480,10 @@ def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> Sensitiv
             check.fail(key, f"is the same protocol as variant {twin[0]!r}")
         acts = [p for p in config.problems if variant.acts_on(*p)]
         if not acts or (set(variant.changes()) == {"observation"}
-                        and not set(_SCALED) & set(methods)):
+                        and not set(SCALED_LEARNERS) & set(methods)):
             check.fail(key, "changes nothing in this grid (a link density acts on the high-Re "
                             "swimmer only, a penalty form on the energy task, normalised "
-                            "observations on PPO and BGPS)")
-        others = [m for m in methods if m in LEARNED and m not in _SCALED]
-        if variant.observation != "raw" and others:
-            check.fail(key, f"normalised observations are for the paper's PPO and BGPS; "
-                            f"{', '.join(others)} has its own inputs (phase-DDPG scales t "
-                            f"itself, the tuned PPO normalises with VecNormalize): leave it out "
-                            f"of sensitivity.methods")
+                            "observations on the paper's PPO and BGPS)")
         variants.append((name, variant))
     return SensitivitySettings(tuple(variants), methods, ranges, ceiling)
 

@@ -7,15 +7,17 @@ disturbances), and one ``robustness`` job per method (controllers; learners nomi
 seed) and setting: its held-out episodes, in one result file.
 
 With ``[sensitivity]`` in the config, the key cells' jobs are planned again for every protocol
-variant, on the problems it changes (:meth:`swimbench.variants.Variant.acts_on`): the same jobs
-with `` [NAME]`` after their keys (and their dependencies'),
+variant, those it changes (:meth:`swimbench.variants.Variant.acts_on`: a learn job's method on its
+problem, any other job's problem; normalised observations change only the paper's PPO and BGPS
+trials, the others are the default's): the same jobs with `` [NAME]`` after their keys (and their
+dependencies', a job left out being no dependency),
 ``params["variant"]`` (the name: their results go under ``variants/NAME/``, :meth:`Job.root`) and
 ``params["protocol"]`` (the :class:`swimbench.variants.Variant` they run under). A population
 holds one protocol variant and one perturbation (:func:`shares_population`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from swimbench.bench import layout
@@ -119,10 +121,21 @@ def population(members: list[Job]) -> Job:
                deps=tuple(sorted({d for m in members for d in m.deps})))
 
 
+def _acts_on(variant, job: Job) -> bool:
+    """Whether ``variant`` changes this job of its grid: a learn job's method, any other job's
+    problem (:meth:`swimbench.variants.Variant.acts_on`)."""
+    return variant.acts_on(job.swimmer, job.task,
+                           job.params["method"] if job.kind == "learn" else None)
+
+
 def _under(job: Job, name: str, variant) -> Job:
-    """A job of a variant's grid, as the plan holds it (the module docstring)."""
-    return Job(f"{job.key} [{name}]", job.kind, job.swimmer, job.task,
-               {**job.params, "variant": name, "protocol": variant},
+    """A job of a variant's grid, as the plan holds it (the module docstring). A ceiling check
+    compares the policies under the variant's own folder: those of the methods it acts on."""
+    params = {**job.params, "variant": name, "protocol": variant}
+    if job.kind == "ceiling-check":
+        params["methods"] = [m for m in job.params["methods"]
+                             if variant.acts_on(job.swimmer, job.task, m.split(":")[0])]
+    return Job(f"{job.key} [{name}]", job.kind, job.swimmer, job.task, params,
                deps=tuple(f"{d} [{name}]" for d in job.deps))
 
 
@@ -130,9 +143,11 @@ def plan(config: BenchConfig) -> list[Job]:
     """Every job of a config, optimisations first (see the module docstring); then, kind by
     kind, those of its protocol variants."""
     jobs = _grid(config)
-    for name, variant in config.variants.items():  # on the problems it changes
-        jobs += [_under(job, name, variant) for job in _grid(config.for_variant(name))
-                 if variant.acts_on(job.swimmer, job.task)]
+    for name, variant in config.variants.items():  # the jobs it changes
+        grid = [job for job in _grid(config.for_variant(name)) if _acts_on(variant, job)]
+        kept = {job.key for job in grid}
+        jobs += [_under(replace(job, deps=tuple(d for d in job.deps if d in kept)), name,
+                        variant) for job in grid]
     return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind
 
 

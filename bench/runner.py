@@ -1,15 +1,15 @@
 """``swimbench bench`` itself: lock the results directory, check its config, plan, estimate, run.
 
 A results directory belongs to one config (``bench.json``). Another config may use it only if it
-differs in ``methods`` alone (and in settings that change how trials run, not their results:
-``learn.population_size``): a config that *adds* methods extends the directory (its ``bench.json``
-config gains them, and the extension is recorded under ``extensions``; the finished trials are
-kept and only the new methods' jobs run; ``configs/fairfight.toml`` extends the paper's grid
-this way), and a config whose methods are already all there runs its own jobs only (as the
-paper's config does on an extended directory). The same holds for the robustness track: a
-directory made without a ``[robustness]`` section takes one once (``configs/robustness.toml`` adds
-the track to the paper's grid), and a config without the section runs its own jobs there. Any
-other difference is refused.
+differs in ``methods`` alone (with the sensitivity study's key cells, ``sensitivity.methods``; and
+in settings that change how trials run, not their results: ``learn.population_size``): a config
+that *adds* methods extends the directory (its ``bench.json`` config gains them, and the extension
+is recorded under ``extensions``; the finished trials are kept and only the new methods' jobs run;
+``configs/fairfight.toml`` extends the paper's grid this way), and a config whose methods are
+already all there runs its own jobs only (as the paper's config does on an extended directory). The
+same holds for the robustness track: a directory made without a ``[robustness]`` section takes one
+once (``configs/robustness.toml`` adds the track to the paper's grid), and a config without the
+section runs its own jobs there. Any other difference is refused.
 """
 
 from __future__ import annotations
@@ -69,6 +69,15 @@ def _what(config: dict) -> dict:
     return {**config, "learn": learn}
 
 
+def _without_methods(config: dict) -> dict:
+    """A config's dict without what a config may add to a results directory's: its methods and
+    the sensitivity study's key methods."""
+    out = {**config, "methods": None}
+    if "sensitivity" in out:
+        out["sensitivity"] = {**out["sensitivity"], "methods": None}
+    return out
+
+
 def open_results(config: BenchConfig, out: Path, extend: bool = True) -> dict:
     """Create ``out/bench.json``, or check that it was made with the same config up to what a
     config may add (see the module docstring): methods, and a ``[robustness]`` section the
@@ -81,23 +90,28 @@ def open_results(config: BenchConfig, out: Path, extend: bool = True) -> dict:
         recorded = bench["config"]
         given = config.to_dict()
         adds_robustness = "robustness" in given and "robustness" not in recorded
-        compared = {**recorded, "methods": None}
+        compared = _without_methods(recorded)
         if adds_robustness:
             compared["robustness"] = given["robustness"]
         elif "robustness" not in given:
             compared.pop("robustness", None)  # a config without the track runs its own jobs
-        diff = _first_difference(_what(compared), _what({**given, "methods": None}))
+        diff = _first_difference(_what(compared), _what(_without_methods(given)))
         if diff:
             raise ValueError(f"{out} holds results of a different config: {diff}; use another "
                              f"--out (a config may only add methods, or a robustness track, to a "
                              f"results directory's)")
         added = [m for m in given["methods"] if m not in recorded["methods"]]
-        if added or adds_robustness:
+        added_key = [m for m in given.get("sensitivity", {}).get("methods", ())
+                     if m not in recorded.get("sensitivity", {}).get("methods", ())]
+        if added or added_key or adds_robustness:
             recorded["methods"] = recorded["methods"] + added
+            if added_key:
+                recorded["sensitivity"]["methods"] += added_key
             if adds_robustness:
                 recorded["robustness"] = given["robustness"]
             bench.setdefault("extensions", []).append({
-                "added_methods": added, "added_robustness": adds_robustness,
+                "added_methods": added, **({"added_key_methods": added_key} if added_key else {}),
+                "added_robustness": adds_robustness,
                 "config_file": config.source, "when": time.strftime("%Y-%m-%d %H:%M:%S"),
                 "versions": versions()})
             if extend:

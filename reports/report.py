@@ -1082,7 +1082,9 @@ def page_sensitivity(res: Results, cells: list[Cell]):
             "exact value), and in brackets the mean as % of that protocol's own ceiling (its "
             "Optimal-N and ceiling are solved again under it). '= default': the variant does not "
             "change this problem (a link density acts at high Re only, a penalty form on the "
-            "energy task), so its cells are the default's.")
+            "energy task), so its cells are the default's; a cell starting '=' is the default's "
+            "trials, of a learner the variant does not change (normalised observations act on "
+            "the paper's PPO and BGPS only).")
     lines = textwrap.wrap(note, 200)
     fig.text(0.04, 0.93, "\n".join(lines), fontsize=7.5, color="0.25", va="top")
     name_w = max(len(p.name) for p in found) + len(" (= default)") + 2
@@ -1103,8 +1105,10 @@ def page_sensitivity(res: Results, cells: list[Cell]):
             variant = p.res.config.variant
             same = variant is not None and not variant.acts_on(swimmer, task)
             ceiling = p.res.ceiling_return(swimmer, task)
+            kept = {m for m in methods if variant is not None and not same and is_learned(m)
+                    and not variant.acts_on(swimmer, task, m.split(":")[0])}
             text = (p.name + (" (= default)" if same else "")).ljust(name_w) + "".join(
-                _short_cell(by.get((swimmer, task, m))).ljust(w)
+                (("= " if m in kept else "") + _short_cell(by.get((swimmer, task, m)))).ljust(w)
                 for m, w in zip(methods, widths)) + fmt(ceiling)
             fig.text(0.17, y, text, fontsize=size, family="monospace",
                      color="0.5" if same else "k")

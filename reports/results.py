@@ -118,8 +118,8 @@ def load_results(out) -> Results:
 def load_variants(res: Results) -> tuple[Results, dict[str, Results]]:
     """The ``[sensitivity]`` key cells of a results directory read by :func:`load_results`:
     under the default protocol (from the top level, read as the key-cell grid) and under each
-    variant (from ``variants/NAME/``; a problem the variant does not change is read from the top
-    level, being the same problem). Raises ValueError without ``[sensitivity]``."""
+    variant (from ``variants/NAME/``; a problem or a learner's trials the variant does not change
+    are read from the top level, being the same). Raises ValueError without ``[sensitivity]``."""
     default = _read_grid(res.out, res.config.key_cells(), res.bench, res.running)
     variants = {name: _read_grid(variant_dir(res.out, name), res.config.for_variant(name),
                                  res.bench, res.running, top=res.out)
@@ -130,20 +130,26 @@ def load_variants(res: Results) -> tuple[Results, dict[str, Results]]:
 def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
                top: Path | None = None) -> Results:
     """Every finished file of one grid under ``out``; with ``top``, the problems that
-    ``config.variant`` does not act on are read from ``top``."""
+    ``config.variant`` does not act on, and the trials of learners it does not act on, are read
+    from ``top``."""
     res = Results(out=out, config=config, bench=bench, running=running)
+
+    def root(swimmer, task, method=None):
+        return out if top is None or config.variant.acts_on(swimmer, task, method) else top
+
     for swimmer, task in config.problems:
-        root = out if top is None or config.variant.acts_on(swimmer, task) else top
+        problem = root(swimmer, task)
         for method in ("bfg", "optimal"):
             res.evaluations[(method, swimmer, task)] = _read(
-                evaluation_path(root, method, swimmer, task))
+                evaluation_path(problem, method, swimmer, task))
         for n in config.harmonics_needed:
-            res.fourier[(swimmer, task, n)] = _read(fourier_path(root, swimmer, task, n))
-        res.ceiling[(swimmer, task)] = _read(ceiling_path(root, swimmer, task))
+            res.fourier[(swimmer, task, n)] = _read(fourier_path(problem, swimmer, task, n))
+        res.ceiling[(swimmer, task)] = _read(ceiling_path(problem, swimmer, task))
         for method_id in res.methods:
             if is_learned(method_id):
+                trials = root(swimmer, task, method_id.split(":")[0])
                 res.trials[(swimmer, task, method_id)] = [
                     Trial(seed, p, _read(p / "metrics.json"))
                     for seed in config.seeds
-                    for p in [run_dir(root, swimmer, task, method_id, seed)]]
+                    for p in [run_dir(trials, swimmer, task, method_id, seed)]]
     return res

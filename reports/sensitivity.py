@@ -5,7 +5,9 @@ A config's ``[sensitivity]`` section runs its key cells again under protocol var
 each variant) is read as its own grid of key cells (:func:`swimbench.reports.results.load_variants`),
 its table built (:func:`swimbench.reports.table.build_table`: means, 95 % intervals, % of *that
 protocol's* ceiling) and the paper's claims judged on it exactly as the verdict pages judge them
-(:func:`swimbench.reports.verdicts.judge`, :func:`swimbench.reports.claims.judge_further`). A claim
+(:func:`swimbench.reports.verdicts.judge`, :func:`swimbench.reports.claims.judge_further`, and
+with the tuned PPO among the key cells the fair fight's
+:func:`swimbench.reports.fairfight.judge_fair_fight`). A claim
 *flips* under a variant when it is judged under both protocols and the two verdicts differ
 (reproduced against not reproduced); a claim that cannot be judged under one of them does not
 flip, and says so.
@@ -20,7 +22,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from swimbench.bench.layout import is_learned
 from swimbench.reports.claims import AHEAD, judge_further, speed
+from swimbench.reports.fairfight import judge_fair_fight
 from swimbench.reports.results import Results, load_variants
 from swimbench.reports.table import Cell, build_table, cell_dict, fmt, fmt_pm
 from swimbench.reports.verdicts import (POOR, Verdict, conclude, interval, judge,
@@ -72,11 +76,13 @@ def _ppo_speed(res: Results, problems, action_ranges) -> Verdict:
 
 def numbered_verdicts(res: Results, cells: list[Cell]) -> dict[str, Verdict]:
     """Claims 1-9 as the verdict pages number them (:func:`judge`, then
-    :func:`judge_further`), and 2' and 7' when phase-DDPG is not among the methods."""
+    :func:`judge_further`), the fair fight's 10-12 when a library learner is among the methods
+    (:func:`judge_fair_fight`), and 2' and 7' when phase-DDPG is not among the methods."""
     config = res.config
     table = judge(cells, config.problems, config.learn.action_ranges)
     further = judge_further(res, cells)
-    out = {str(k): v for k, v in enumerate(table + further, 1)}
+    fair = judge_fair_fight(cells, config.problems, config.methods, config.learn.action_ranges)
+    out = {str(k): v for k, v in enumerate(table + further + fair, 1)}
     if "phase-ddpg" not in config.methods and "ppo" in config.methods:
         out["2'"] = _ppo_poor(cells, config.problems)
         out["7'"] = _ppo_speed(res, config.problems, config.learn.action_ranges)
@@ -127,6 +133,11 @@ def summary(res: Results, found: list[Protocol] | None = None) -> dict | None:
                  "variant": None if variant is None else variant.to_dict(),
                  "changes": [f"{s}-{t}" for s, t in p.res.config.problems
                              if variant is None or variant.acts_on(s, t)],
+                 # learners' trials read from the default protocol on problems it changes
+                 "default_trials": [] if variant is None else [
+                     f"{s}-{t} {m}" for s, t in p.res.config.problems for m in p.res.methods
+                     if variant.acts_on(s, t) and is_learned(m)
+                     and not variant.acts_on(s, t, m.split(":")[0])],
                  "cells": [cell_dict(c) for c in p.cells],
                  "verdicts": {k: {"claim": v.claim, "status": v.status, "lines": v.lines}
                               for k, v in p.verdicts.items()}}

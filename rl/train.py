@@ -53,7 +53,7 @@ from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
 from swimbench.rl.ppo import PAPER, ZOO, PPOAgent
 from swimbench.rl.runs import (ACTIONS, BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS,
                                LATEST, METRICS, POLICY_FILE, action_map, run_state, run_variant)
-from swimbench.variants import Variant
+from swimbench.variants import SCALED_LEARNERS, Variant
 from swimbench.vec_env import SwimmerVecEnv
 
 #: The learners: PPO and BGPS at the paper's settings, phase-DDPG, and the fair fight's library
@@ -66,11 +66,6 @@ PPO_SETTINGS = {"ppo": PAPER, "bgps": PAPER, "ppo-tuned": ZOO, "bgps-tuned": ZOO
 RESIDUAL = ("bgps", "bgps-tuned")
 #: SB3's off-policy learners, one swimmer each
 OFF_POLICY = ("sac", "td3")
-#: the learners whose networks take a protocol variant's normalised observations (FastPolicy's
-#: ScaledInputs); any other refuses such a variant rather than ignore it. The tuned PPO and
-#: BGPS normalise their observations themselves (VecNormalize's running statistics), which a
-#: fixed scaling would not change (see :mod:`swimbench.rl.ppo`)
-SCALED_INPUTS = ("ppo", "bgps")
 DEFAULT_OUT_DIR = Path("results/learn")
 #: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
 #: ``fourier-{swimmer}-{task}-h3.json`` there.
@@ -147,11 +142,13 @@ class LearnConfig:
                 raise ValueError(f"{self.method} steps one swimmer (the RL Zoo's setting), not "
                                  f"n_envs = {self.n_envs}")
         variant = Variant.make(self.variant)  # raises ValueError for a bad setting
-        if variant.observation != "raw" and self.method not in SCALED_INPUTS:
+        # the paper's PPO and BGPS take them (FastPolicy's ScaledInputs); any other learner
+        # refuses such a variant rather than ignore it (swimbench.variants.SCALED_LEARNERS)
+        if variant.observation != "raw" and self.method not in SCALED_LEARNERS:
             raise ValueError(f"{self.method} has its own inputs (phase-DDPG scales t by "
                              f"t_scale, the tuned PPO normalises them with VecNormalize); the "
-                             f"normalised observations of a protocol variant are for "
-                             f"{' and '.join(SCALED_INPUTS)}")
+                             f"normalised observations of a protocol variant are for the "
+                             f"paper's PPO and BGPS")
         if self.method in RESIDUAL:
             r = self.action_range
             if not is_finite_number(r) or r <= 0:

@@ -14,8 +14,8 @@ field              default       meaning
                                  density rho_b, kg/m^2, adds body mass and inertia
                                  (:func:`swimbench.model.make_swimmer`); 1.0, the fluid's
                                  density, is neutrally buoyant. No effect at low Re
-``observation``    ``"raw"``     what the PPO/BGPS networks see: the observation as it is, or
-                                 ``"normalised"`` into [-1, 1]
+``observation``    ``"raw"``     what the PPO/BGPS networks see (:data:`SCALED_LEARNERS`): the
+                                 observation as it is, or ``"normalised"`` into [-1, 1]
                                  (:func:`swimbench.protocol.observation_scaling`). The
                                  environment's observation is the same either way (the gaits and
                                  the BGPS baseline read the time from it)
@@ -42,6 +42,11 @@ from swimbench.protocol import ALPHA0, ALPHA_MAX, OBSERVATIONS, V_MAX, check_pen
 
 #: A variant name is a folder name: letters, digits, ``.``, ``_`` and ``-``.
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+#: The learners whose networks see the observation as ``observation`` shapes it: the paper's PPO
+#: and BGPS (on BFG or on the Optimal-N gait). The others keep their own inputs: phase-DDPG scales
+#: its time itself, the tuned PPO and BGPS normalise theirs with VecNormalize (which a fixed
+#: scaling beforehand would not change), SAC and TD3 are run as the RL Zoo runs them.
+SCALED_LEARNERS = ("ppo", "bgps", "bgps-optimal")
 
 
 @dataclass(frozen=True)
@@ -124,11 +129,15 @@ class Variant:
         default = Variant()
         return {k: v for k, v in asdict(self).items() if getattr(default, k) != v}
 
-    def acts_on(self, fluid: str, task: str) -> bool:
-        """Whether this variant changes the problem (``fluid``, ``task``): a link density acts at
-        high Re only, a penalty form on the energy task only, the other fields everywhere. A
-        problem it does not act on is the default protocol's, to the last bit."""
-        acts = {"link_density": fluid == "high", "penalty": task == "energy"}
+    def acts_on(self, fluid: str, task: str, method: str | None = None) -> bool:
+        """Whether this variant changes the problem (``fluid``, ``task``), or with ``method`` (a
+        learner's name) that learner's trials on it: a link density acts at high Re only, a
+        penalty form on the energy task only, normalised observations on the problem (for its
+        learners) but on the trials of :data:`SCALED_LEARNERS` only, the other fields
+        everywhere. A problem or trial it does not act on is the default protocol's, to the
+        last bit."""
+        acts = {"link_density": fluid == "high", "penalty": task == "energy",
+                "observation": method is None or method in SCALED_LEARNERS}
         return any(acts.get(k, True) for k in self.changes())
 
     def label(self) -> str:

@@ -74,10 +74,11 @@ def test_random_trials_replay_under_their_protocol_to_their_recorded_returns(pro
     trials = [(name, variant, key, t) for name, variant, res in protocols
               for key, t in _finished(res)]
     for i in random.Random().sample(range(len(trials)), min(REPLAYED, len(trials))):
-        name, variant, (swimmer, task, _), trial = trials[i]
+        name, variant, (swimmer, task, method_id), trial = trials[i]
         where = f"{trial.path.relative_to(ROOT)} ({name}, trial {i} of {len(trials)})"
         recorded_variant = run_variant(read_json(trial.path / RUN_CONFIG))
-        assert recorded_variant == (variant if variant.acts_on(swimmer, task) else Variant()), where
+        changed = variant.acts_on(swimmer, task, method_id.split(":")[0])
+        assert recorded_variant == (variant if changed else Variant()), where
         env = recorded_variant.env_kwargs(swimmer)
         policy, policy_swimmer, policy_task = load_run_policy(trial.path)
         assert (policy_swimmer, policy_task) == (swimmer, task), where

@@ -153,10 +153,8 @@ BAD_SENSITIVITY = {
     "sens-default": {"sensitivity": {"variants": {"a": {"alpha_max": 1.0}}}},
     "sens-twins": {"sensitivity": {"variants": {"a": {"v_max": 1.8}, "b": {"v_max": 1.8}}}},
     "sens-idle": {"sensitivity": {"variants": {"a": {"link_density": 1.0}}}},
-    "sens-phase-ddpg": {"methods": ["ppo", "phase-ddpg"],
+    "sens-own-inputs": {"methods": ["bfg", "phase-ddpg", "ppo-tuned"],
                         "sensitivity": {"variants": {"a": {"observation": "normalised"}}}},
-    "sens-ppo-tuned": {"methods": ["ppo", "ppo-tuned"],
-                       "sensitivity": {"variants": {"a": {"observation": "normalised"}}}},
 }
 
 #: (arguments, what the error line must name)
@@ -242,8 +240,8 @@ CASES = {
            ("sens-default", "the default protocol", "is the default protocol"),
            ("sens-twins", "two names for one variant", "same protocol as variant 'a'"),
            ("sens-idle", "a variant that changes nothing", "changes nothing in this grid"),
-           ("sens-phase-ddpg", "normalised with phase-DDPG", "phase-DDPG"),
-           ("sens-ppo-tuned", "normalised with the tuned PPO", "ppo-tuned has its own inputs"))},
+           ("sens-own-inputs", "normalised inputs for learners with their own",
+            "sensitivity.variants.a: changes nothing"))},
     "evaluate: run folder with a bad variant": (["evaluate", "bad-variant-run"], "v_max"),
     "bench: extending a results folder with other budgets": (
         ["bench", "tiny-longer.toml", "--out", "tinyresults", "--dry-run"], "learn.steps"),

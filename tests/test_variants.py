@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+from swimbench.bench.config import from_dict
+from swimbench.bench.runner import open_results
 from swimbench.cli import main
 from swimbench.dynamics import distance_scale, rollout
 from swimbench.env import SwimmerEnv
@@ -20,6 +22,7 @@ from swimbench.model import make_swimmer
 from swimbench.optim.ceiling import box_loops
 from swimbench.optim.problem import MARGIN, NORM_SMOOTHING, Problem, Settings, Transcription
 from swimbench.protocol import ALPHA0, BETA, DT, observation_scaling
+from swimbench.reports.results import load_results, load_variants
 from swimbench.rl.population_train import check_population, train_population
 from swimbench.rl.ppo import PPOAgent
 from swimbench.rl.runs import action_map, run_variant
@@ -160,6 +163,37 @@ def test_neutrally_buoyant_links_change_high_re_motion_and_not_low_re():
     assert replay["return"] == pytest.approx(episode["return"], rel=1e-12)
     assert replay["return"] == pytest.approx(distance_scale("high") * high, rel=1e-12)
     assert not buoyant.acts_on("low", "energy") and buoyant.acts_on("high", "distance")
+    assert buoyant.acts_on("high", "distance", "ppo-tuned")
+
+
+def test_normalised_observations_act_on_the_paper_learners_trials_only(tmp_path):
+    """A variant of normalised observations changes the trials of the paper's PPO and BGPS, not
+    those of the learners with their own inputs; so the sensitivity study reads the tuned PPO's
+    trials under it from the default protocol's folder, the PPO's from the variant's own."""
+    normalised = Variant(observation="normalised")
+    assert normalised.acts_on("low", "distance")  # the problem, through its PPO and BGPS
+    assert [m for m in ("ppo", "bgps", "bgps-optimal", "phase-ddpg", "ppo-tuned", "bgps-tuned",
+                        "sac", "td3") if normalised.acts_on("high", "energy", m)] == [
+        "ppo", "bgps", "bgps-optimal"]
+    both = Variant(observation="normalised", v_max=1.8)
+    assert both.acts_on("low", "distance", "ppo-tuned")
+    config = from_dict({"name": "s", "swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
+                        "methods": ["ppo", "ppo-tuned"], "optimise": {"sweep": [],
+                                                                      "ceiling": False},
+                        "learn": {"steps": 4096, "eval_every": 4096},
+                        "sensitivity": {"variants": {"n": {"observation": "normalised"}}}})
+    open_results(config, tmp_path)
+    for root, method, value in ((tmp_path, "ppo", 1.0), (tmp_path, "ppo-tuned", 2.0),
+                                (tmp_path / "variants" / "n", "ppo", 3.0),
+                                (tmp_path / "variants" / "n", "ppo-tuned", 4.0)):  # a stray
+        run = root / "runs" / "low-distance" / method / "seed0"
+        run.mkdir(parents=True)
+        (run / "metrics.json").write_text(json.dumps({"final_return": value}))
+    default, variants = load_variants(load_results(tmp_path))
+    read = {m: variants["n"].trials[("low", "distance", m)][0].metrics["final_return"]
+            for m in ("ppo", "ppo-tuned")}
+    assert read == {"ppo": 3.0, "ppo-tuned": 2.0}
+    assert default.trials[("low", "distance", "ppo-tuned")][0].metrics["final_return"] == 2.0
 
 
 def test_normalised_observations_are_in_the_documented_range():

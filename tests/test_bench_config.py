@@ -217,12 +217,14 @@ def test_the_bench_defaults_to_the_optimisers_number_of_starts():
 
 
 def test_sensitivity_config_is_the_studys_grid():
-    """configs/sensitivity.toml: the key cells (BFG, Optimal-3, the ceiling, PPO, BGPS at 0.6 and
-    0.15) at the paper's budget with 3 seeds, under the default protocol and seven variants; the
-    variants run exactly the config's methods, so adding a method to the study is one word."""
+    """configs/sensitivity.toml: the key cells (BFG, Optimal-3, the ceiling, PPO, PPO-tuned, BGPS
+    at 0.6 and 0.15) at the paper's budget with 3 seeds, under the default protocol and seven
+    variants; the variants run exactly the config's methods, so adding a method to the study is
+    one word, but for the learners a variant does not change (the tuned PPO under normalised
+    observations)."""
     cfg = load_config(CONFIGS / "sensitivity.toml")
     assert cfg.learn.steps == 2_500_000 and cfg.seeds == (0, 1, 2)
-    assert cfg.methods == ("bfg", "optimal", "ppo", "bgps")
+    assert cfg.methods == ("bfg", "optimal", "ppo", "bgps", "ppo-tuned")
     assert cfg.learn.action_ranges == (0.6, 0.15) and cfg.optimise.ceiling
     assert cfg.sensitivity.methods == cfg.methods and cfg.sensitivity.ceiling
     assert {name: v.changes() for name, v in cfg.variants.items()} == {
@@ -234,13 +236,17 @@ def test_sensitivity_config_is_the_studys_grid():
     by_variant = {}
     for job in jobs:
         by_variant.setdefault(job.params.get("variant"), []).append(job)
-    # every protocol solves its own Optimal-3 and ceiling and runs 3 learners x 3 seeds, on the
-    # problems it changes (buoyant links: high Re; the plain norm: the energy task)
+    # every protocol solves its own Optimal-3 and ceiling and runs 4 learners x 3 seeds, on the
+    # problems it changes (buoyant links: high Re; the plain norm: the energy task), but for the
+    # tuned PPO under normalised observations (its own VecNormalize inputs)
     for name, mine in by_variant.items():
         problems = {(j.swimmer, j.task) for j in mine}
         assert len(problems) == (2 if name in ("buoyant", "norm-penalty") else 4)
-        assert [j.kind for j in mine].count("learn") == len(problems) * 3 * 3
+        learners = 3 if name == "normalised" else 4
+        assert [j.kind for j in mine].count("learn") == len(problems) * learners * 3
         assert [j.kind for j in mine].count("ceiling") == len(problems)
+        tuned = [j for j in mine if j.params.get("method") == "ppo-tuned"]
+        assert len(tuned) == (0 if name == "normalised" else len(problems) * 3)
 
 
 def test_variant_jobs_live_in_their_own_sub_tree_and_populations():
@@ -271,9 +277,41 @@ def test_variant_jobs_live_in_their_own_sub_tree_and_populations():
     assert [j.key for j in plan(plain)] == [k for k in jobs if "[" not in k]
 
 
+def test_normalised_observations_leave_the_other_learners_trials_to_the_default():
+    """Under a variant of normalised observations alone, the paper's PPO and BGPS train again
+    and the learners with their own inputs (phase-DDPG, the tuned PPO) do not: their trials are
+    the default's. The variant's ceiling check compares the policies in its own folder, so it
+    names, and waits for, only the learners it changes; every dependency is a planned job."""
+    from swimbench.bench.config import from_dict
+
+    config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
+                        "methods": ["bfg", "optimal", "ppo", "phase-ddpg", "ppo-tuned", "bgps"],
+                        "optimise": {"sweep": [], "ceiling": True},
+                        "learn": {"steps": 4096, "eval_every": 4096, "action_ranges": [0.1]},
+                        "sensitivity": {"variants": {"n": {"observation": "normalised"},
+                                                     "s": {"v_max": 1.8}}}})
+    jobs = {j.key: j for j in plan(config)}
+    learned = {name: sorted(j.params["method_id"] for j in jobs.values()
+                            if j.kind == "learn" and j.params.get("variant") == name)
+               for name in (None, "n", "s")}
+    assert learned == {None: ["bgps:0.1", "phase-ddpg", "ppo", "ppo-tuned"],
+                       "n": ["bgps:0.1", "ppo"],
+                       "s": ["bgps:0.1", "phase-ddpg", "ppo", "ppo-tuned"]}
+    check = jobs["ceiling-check low-distance [n]"]
+    assert check.params["methods"] == ["ppo", "bgps:0.1"]
+    assert set(check.deps) == {"ceiling low-distance [n]", "learn low-distance ppo seed0 [n]",
+                               "learn low-distance bgps:0.1 seed0 [n]"}
+    assert len(jobs["ceiling-check low-distance [s]"].params["methods"]) == 4
+    assert all(d in jobs for j in jobs.values() for d in j.deps)
+    # only a variant that changes none of the key learners' inputs is refused
+    with pytest.raises(ConfigError, match="changes nothing in this grid"):
+        from_dict({**config.to_dict(), "methods": ["bfg", "phase-ddpg", "ppo-tuned"],
+                   "sensitivity": {"variants": {"n": {"observation": "normalised"}}}})
+
+
 def test_the_estimate_counts_every_variants_jobs(tmp_path):
     """With the learners' speeds known (a stored calibration), the estimate of
-    configs/sensitivity.toml is the sum over all 392 jobs, the variants' included: each trial
+    configs/sensitivity.toml is the sum over all 464 jobs, the variants' included: each trial
     its steps and evaluations at those speeds, each optimisation its assumed time."""
     import math
     from types import SimpleNamespace
@@ -285,13 +323,14 @@ def test_the_estimate_counts_every_variants_jobs(tmp_path):
     jobs = plan(cfg)
     speed = {"seconds_per_step": 1e-5, "seconds_per_evaluation": 0.01, "interval_steps": 4096,
              "workers": 2, "when": "then"}
-    write_json(tmp_path / "calibration.json", {"ppo-population": speed, "bgps-population": speed})
+    write_json(tmp_path / "calibration.json", {"ppo-population": speed, "bgps-population": speed,
+                                               "ppo-tuned-population": speed})
     est = estimate(jobs, tmp_path, SimpleNamespace(workers=2), calibrate=False, keep=False,
                    population_size=cfg.learn.population_size, log=lambda *a, **k: None)
-    assert len(est.seconds) == len(jobs) == 392
+    assert len(est.seconds) == len(jobs) == 464
     count = {kind: sum(j.kind == kind for j in jobs) for kind in
              ("learn", "fourier", "ceiling", "ceiling-check", "evaluate")}
-    assert count["learn"] == 252
+    assert count["learn"] == 324
     trial = 2_500_000 * 1e-5 + (math.ceil(2_500_000 / 25_000) + 1) * 0.01
     expected = (count["learn"] * trial
                 + count["fourier"] * 32 * ASSUMED_SECONDS["fourier-start"]
@@ -368,6 +407,31 @@ def test_a_config_that_adds_methods_extends_a_results_directory(tmp_path):
         with pytest.raises(ValueError, match=f"different config: {key}"):
             open_results(_tiny(methods, **learn), tmp_path)
     assert json.loads((tmp_path / "bench.json").read_text()) == saved
+
+
+def test_a_config_that_adds_key_cells_extends_a_sensitivity_study(tmp_path):
+    """A sensitivity study's directory takes a method added to its key cells (and to the grid),
+    recording it; other changes to the [sensitivity] section are refused, naming the key."""
+    import json
+
+    from swimbench.bench.config import from_dict
+    from swimbench.bench.runner import open_results
+
+    def study(methods, variants=None):
+        data = _tiny(methods).to_dict()
+        data["sensitivity"] = {"variants": variants or {"s": {"v_max": 1.8}}}
+        return from_dict(data, source="study.toml")
+
+    open_results(study(["bfg", "ppo"]), tmp_path)
+    bench = open_results(study(["bfg", "ppo", "ppo-tuned"]), tmp_path)
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    assert saved == bench and saved["config"]["sensitivity"]["methods"] == ["bfg", "ppo",
+                                                                            "ppo-tuned"]
+    (record,) = saved["extensions"]
+    assert record["added_methods"] == record["added_key_methods"] == ["ppo-tuned"]
+    assert open_results(study(["bfg", "ppo"]), tmp_path) == saved  # a subset runs its own jobs
+    with pytest.raises(ValueError, match="different config: sensitivity.variants.s.v_max"):
+        open_results(study(["bfg", "ppo"], {"s": {"v_max": 0.9}}), tmp_path)
 
 
 def test_the_ceiling_check_runs_again_for_added_methods(tmp_path):

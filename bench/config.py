@@ -478,9 +478,10 @@ def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> Sensitiv
         twin = [other for other, v in variants if v == variant]
         if twin:
             check.fail(key, f"is the same protocol as variant {twin[0]!r}")
-        acts = [p for p in config.problems if variant.acts_on(*p)]
-        if not acts or (set(variant.changes()) == {"observation"}
-                        and not set(SCALED_LEARNERS) & set(methods)):
+        physics = replace(variant, observation="raw")  # what acts on gaits and every learner
+        acts = [p for p in config.problems if not physics.is_default and physics.acts_on(*p)]
+        if not acts and not (variant.observation != "raw"
+                             and set(SCALED_LEARNERS) & set(methods)):
             check.fail(key, "changes nothing in this grid (a link density acts on the high-Re "
                             "swimmer only, a penalty form on the energy task, normalised "
                             "observations on the paper's PPO and BGPS)")

@@ -206,10 +206,17 @@ def _population(job: Job, out: Path) -> dict:
 
 
 def _ceiling_check(job: Job, out: Path) -> dict:
-    """Set the ceiling against the best finished policy of its problem; re-solve if beaten."""
+    """Set the ceiling against the best finished policy of its problem; re-solve if beaten. A
+    variant's check also compares the default protocol's trials of the learners it leaves to the
+    default (``default_methods``), which are scored against its ceiling."""
     ceiling = read_json(layout.ceiling_path(out, job.swimmer, job.task))
     best, best_dir = None, None
-    for run in sorted((out / "runs" / f"{job.swimmer}-{job.task}").glob("*/seed*")):
+    tag = f"{job.swimmer}-{job.task}"
+    runs = sorted((out / "runs" / tag).glob("*/seed*"))
+    for method_id in job.params.get("default_methods", ()):
+        top = layout.variant_top(out)
+        runs += sorted((top / "runs" / tag / layout.method_folder(method_id)).glob("seed*"))
+    for run in runs:
         if run.parent.name.endswith(layout.DR_SUFFIX):
             continue  # the robustness track's trials are not the grid's (and may finish later)
         actions = run / "actions.json"
@@ -219,7 +226,7 @@ def _ceiling_check(job: Job, out: Path) -> dict:
                 best, best_dir = record, run
     check = {"swimmer": job.swimmer, "task": job.task, "methods": job.params["methods"],
              "ceiling_return": ceiling["return"],
-             "best_policy": None if best_dir is None else str(best_dir.relative_to(out)),
+             "best_policy": None if best_dir is None else os.path.relpath(best_dir, out),
              "best_policy_return": None if best is None else best["return"], "refined": False}
     if best is not None and best["return"] > ceiling["return"]:
         warm = [*_fourier_records(job, out), np.asarray(ceiling["actions"]),

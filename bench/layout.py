@@ -134,3 +134,7 @@ def variant_dir(out, name: str) -> Path:
     bench.json, which stays at the top)."""
     return Path(out) / "variants" / name
 
+
+def variant_top(root) -> Path:
+    """The results directory whose variant sub-tree (:func:`variant_dir`) ``root`` is."""
+    return Path(root).parents[1]

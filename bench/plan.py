@@ -10,14 +10,14 @@ With ``[sensitivity]`` in the config, the key cells' jobs are planned again for 
 variant, those it changes (:meth:`swimbench.variants.Variant.acts_on`: a learn job's method on its
 problem, any other job's problem; normalised observations change only the paper's PPO and BGPS
 trials, the others are the default's): the same jobs with `` [NAME]`` after their keys (and their
-dependencies', a job left out being no dependency),
+dependencies', but for those on a job left out, which are on the default protocol's),
 ``params["variant"]`` (the name: their results go under ``variants/NAME/``, :meth:`Job.root`) and
 ``params["protocol"]`` (the :class:`swimbench.variants.Variant` they run under). A population
 holds one protocol variant and one perturbation (:func:`shares_population`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from swimbench.bench import layout
@@ -128,15 +128,19 @@ def _acts_on(variant, job: Job) -> bool:
                            job.params["method"] if job.kind == "learn" else None)
 
 
-def _under(job: Job, name: str, variant) -> Job:
-    """A job of a variant's grid, as the plan holds it (the module docstring). A ceiling check
-    compares the policies under the variant's own folder: those of the methods it acts on."""
-    params = {**job.params, "variant": name, "protocol": variant}
+def _under(job: Job, name: str, variant, kept: set[str]) -> Job:
+    """A job of a variant's grid, as the plan holds it (the module docstring). A learn job runs
+    under the variant as its learner takes it (:meth:`~swimbench.variants.Variant.for_learner`).
+    A dependency on a job the variant leaves out (not in ``kept``) is one on the default
+    protocol's, the same trials; the ceiling check compares their policies too
+    (``default_methods``), as they are scored against this variant's ceiling."""
+    protocol = variant.for_learner(job.params["method"]) if job.kind == "learn" else variant
+    params = {**job.params, "variant": name, "protocol": protocol}
     if job.kind == "ceiling-check":
-        params["methods"] = [m for m in job.params["methods"]
-                             if variant.acts_on(job.swimmer, job.task, m.split(":")[0])]
+        params["default_methods"] = [m for m in job.params["methods"]
+                                     if not variant.acts_on(job.swimmer, job.task, m)]
     return Job(f"{job.key} [{name}]", job.kind, job.swimmer, job.task, params,
-               deps=tuple(f"{d} [{name}]" for d in job.deps))
+               deps=tuple(f"{d} [{name}]" if d in kept else d for d in job.deps))
 
 
 def plan(config: BenchConfig) -> list[Job]:
@@ -146,8 +150,7 @@ def plan(config: BenchConfig) -> list[Job]:
     for name, variant in config.variants.items():  # the jobs it changes
         grid = [job for job in _grid(config.for_variant(name)) if _acts_on(variant, job)]
         kept = {job.key for job in grid}
-        jobs += [_under(replace(job, deps=tuple(d for d in job.deps if d in kept)), name,
-                        variant) for job in grid]
+        jobs += [_under(job, name, variant, kept) for job in grid]
     return sorted(jobs, key=lambda j: PRIORITY[j.kind])  # stable within a kind
 
 

@@ -1088,7 +1088,7 @@ def page_sensitivity(res: Results, cells: list[Cell]):
     lines = textwrap.wrap(note, 200)
     fig.text(0.04, 0.93, "\n".join(lines), fontsize=7.5, color="0.25", va="top")
     name_w = max(len(p.name) for p in found) + len(" (= default)") + 2
-    widths = [max(len(res.label(m)), 21) for m in methods] + [9]
+    widths = [max(len(res.label(m)), 21) + 2 * is_learned(m) for m in methods] + [9]  # "= "
     head = "protocol".ljust(name_w) + "".join(
         (res.label(m) if m != "ceiling" else "ceiling").ljust(w)
         for m, w in zip([*methods, "ceiling"], widths))
@@ -1106,7 +1106,7 @@ def page_sensitivity(res: Results, cells: list[Cell]):
             same = variant is not None and not variant.acts_on(swimmer, task)
             ceiling = p.res.ceiling_return(swimmer, task)
             kept = {m for m in methods if variant is not None and not same and is_learned(m)
-                    and not variant.acts_on(swimmer, task, m.split(":")[0])}
+                    and not variant.acts_on(swimmer, task, m)}
             text = (p.name + (" (= default)" if same else "")).ljust(name_w) + "".join(
                 (("= " if m in kept else "") + _short_cell(by.get((swimmer, task, m)))).ljust(w)
                 for m, w in zip(methods, widths)) + fmt(ceiling)

@@ -147,7 +147,7 @@ def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
         res.ceiling[(swimmer, task)] = _read(ceiling_path(problem, swimmer, task))
         for method_id in res.methods:
             if is_learned(method_id):
-                trials = root(swimmer, task, method_id.split(":")[0])
+                trials = root(swimmer, task, method_id)
                 res.trials[(swimmer, task, method_id)] = [
                     Trial(seed, p, _read(p / "metrics.json"))
                     for seed in config.seeds

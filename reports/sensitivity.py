@@ -137,7 +137,7 @@ def summary(res: Results, found: list[Protocol] | None = None) -> dict | None:
                  "default_trials": [] if variant is None else [
                      f"{s}-{t} {m}" for s, t in p.res.config.problems for m in p.res.methods
                      if variant.acts_on(s, t) and is_learned(m)
-                     and not variant.acts_on(s, t, m.split(":")[0])],
+                     and not variant.acts_on(s, t, m)],
                  "cells": [cell_dict(c) for c in p.cells],
                  "verdicts": {k: {"claim": v.claim, "status": v.status, "lines": v.lines}
                               for k, v in p.verdicts.items()}}

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 from swimbench.checks import is_finite_number
 from swimbench.gaits import bfg, check_playable
@@ -131,14 +131,23 @@ class Variant:
 
     def acts_on(self, fluid: str, task: str, method: str | None = None) -> bool:
         """Whether this variant changes the problem (``fluid``, ``task``), or with ``method`` (a
-        learner's name) that learner's trials on it: a link density acts at high Re only, a
-        penalty form on the energy task only, normalised observations on the problem (for its
-        learners) but on the trials of :data:`SCALED_LEARNERS` only, the other fields
-        everywhere. A problem or trial it does not act on is the default protocol's, to the
-        last bit."""
+        learner's name or a bench method id such as ``bgps:0.15``) that learner's trials on it:
+        a link density acts at high Re only, a penalty form on the energy task only, normalised
+        observations on the problem (for its learners) but on the trials of
+        :data:`SCALED_LEARNERS` only, the other fields everywhere. A problem or trial it does not
+        act on is the default protocol's, to the last bit."""
+        learner = None if method is None else method.split(":")[0]
         acts = {"link_density": fluid == "high", "penalty": task == "energy",
-                "observation": method is None or method in SCALED_LEARNERS}
+                "observation": learner is None or learner in SCALED_LEARNERS}
         return any(acts.get(k, True) for k in self.changes())
+
+    def for_learner(self, method: str) -> "Variant":
+        """The protocol a learner's trials run under: this variant, with raw observations for a
+        learner outside :data:`SCALED_LEARNERS` (which keeps its own inputs); ``method`` as in
+        :meth:`acts_on`."""
+        if method.split(":")[0] in SCALED_LEARNERS:
+            return self
+        return replace(self, observation="raw")
 
     def label(self) -> str:
         """Human-readable, e.g. ``joint limit 0.8 rad, penalty beta ||a||``; ``the default

@@ -277,36 +277,93 @@ def test_variant_jobs_live_in_their_own_sub_tree_and_populations():
     assert [j.key for j in plan(plain)] == [k for k in jobs if "[" not in k]
 
 
+def _normalised_study(variants):
+    from swimbench.bench.config import from_dict
+
+    return from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
+                      "methods": ["bfg", "optimal", "ppo", "phase-ddpg", "ppo-tuned", "bgps"],
+                      "optimise": {"sweep": [], "ceiling": True},
+                      "learn": {"steps": 4096, "eval_every": 4096, "action_ranges": [0.1]},
+                      "sensitivity": {"variants": variants}})
+
+
 def test_normalised_observations_leave_the_other_learners_trials_to_the_default():
     """Under a variant of normalised observations alone, the paper's PPO and BGPS train again
     and the learners with their own inputs (phase-DDPG, the tuned PPO) do not: their trials are
-    the default's. The variant's ceiling check compares the policies in its own folder, so it
-    names, and waits for, only the learners it changes; every dependency is a planned job."""
-    from swimbench.bench.config import from_dict
+    the default's. The variant's ceiling check compares those default trials too (they are
+    scored against its ceiling) and waits for them; every dependency is a planned job. Beside
+    another setting, the normalised observations are dropped for those learners only: they
+    train under the rest of the variant, and every planned trial's learner accepts its config."""
+    from swimbench.bench.jobs import learn_config
 
-    config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
-                        "methods": ["bfg", "optimal", "ppo", "phase-ddpg", "ppo-tuned", "bgps"],
-                        "optimise": {"sweep": [], "ceiling": True},
-                        "learn": {"steps": 4096, "eval_every": 4096, "action_ranges": [0.1]},
-                        "sensitivity": {"variants": {"n": {"observation": "normalised"},
-                                                     "s": {"v_max": 1.8}}}})
+    config = _normalised_study({"n": {"observation": "normalised"}, "s": {"v_max": 1.8},
+                                "c": {"observation": "normalised", "v_max": 1.8}})
     jobs = {j.key: j for j in plan(config)}
     learned = {name: sorted(j.params["method_id"] for j in jobs.values()
                             if j.kind == "learn" and j.params.get("variant") == name)
-               for name in (None, "n", "s")}
-    assert learned == {None: ["bgps:0.1", "phase-ddpg", "ppo", "ppo-tuned"],
-                       "n": ["bgps:0.1", "ppo"],
-                       "s": ["bgps:0.1", "phase-ddpg", "ppo", "ppo-tuned"]}
+               for name in (None, "n", "s", "c")}
+    everything = ["bgps:0.1", "phase-ddpg", "ppo", "ppo-tuned"]
+    assert learned == {None: everything, "n": ["bgps:0.1", "ppo"], "s": everything,
+                       "c": everything}
     check = jobs["ceiling-check low-distance [n]"]
-    assert check.params["methods"] == ["ppo", "bgps:0.1"]
+    assert sorted(check.params["methods"]) == everything
+    assert sorted(check.params["default_methods"]) == ["phase-ddpg", "ppo-tuned"]
     assert set(check.deps) == {"ceiling low-distance [n]", "learn low-distance ppo seed0 [n]",
-                               "learn low-distance bgps:0.1 seed0 [n]"}
-    assert len(jobs["ceiling-check low-distance [s]"].params["methods"]) == 4
+                               "learn low-distance bgps:0.1 seed0 [n]",
+                               "learn low-distance phase-ddpg seed0",
+                               "learn low-distance ppo-tuned seed0"}
+    assert jobs["ceiling-check low-distance [c]"].params["default_methods"] == []
     assert all(d in jobs for j in jobs.values() for d in j.deps)
-    # only a variant that changes none of the key learners' inputs is refused
-    with pytest.raises(ConfigError, match="changes nothing in this grid"):
-        from_dict({**config.to_dict(), "methods": ["bfg", "phase-ddpg", "ppo-tuned"],
-                   "sensitivity": {"variants": {"n": {"observation": "normalised"}}}})
+    protocols = {j.params["method"]: j.params["protocol"] for j in jobs.values()
+                 if j.kind == "learn" and j.params.get("variant") == "c"}
+    assert protocols["ppo"].observation == protocols["bgps"].observation == "normalised"
+    for method in ("phase-ddpg", "ppo-tuned"):
+        assert protocols[method].changes() == {"v_max": 1.8}
+    for job in jobs.values():
+        if job.kind == "learn":
+            learn_config(job, "out")  # raises for a variant its learner refuses
+
+
+def test_a_variant_that_changes_nothing_in_the_grid_is_refused():
+    """Normalised observations with no PPO or BGPS among the key cells, beside a link density on
+    a grid without the high-Re swimmer, change nothing: refused before any work."""
+    from swimbench.bench.config import from_dict
+
+    base = _normalised_study({"n": {"observation": "normalised"}}).to_dict()
+    for variant in ({"observation": "normalised"},
+                    {"observation": "normalised", "link_density": 1.0}):
+        with pytest.raises(ConfigError, match="sensitivity.variants.n: changes nothing"):
+            from_dict({**base, "methods": ["bfg", "phase-ddpg", "ppo-tuned"],
+                       "sensitivity": {"variants": {"n": variant}}})
+    from_dict({**base, "sensitivity": {"variants": {"n": {"observation": "normalised",
+                                                          "link_density": 1.0}}}})
+
+
+def test_a_variants_ceiling_check_compares_the_default_trials_it_scores(tmp_path):
+    """The normalised variant's ceiling check finds the best policy among its own trials and
+    the default protocol's trials of the learners it leaves to the default."""
+    import json
+
+    from swimbench.bench.jobs import execute
+
+    jobs = {j.key: j for j in plan(_normalised_study({"n": {"observation": "normalised"}}))}
+    check = jobs["ceiling-check low-distance [n]"]
+    variant = tmp_path / "variants" / "n"
+    ceiling = check.output(tmp_path).with_name("ceiling-low-distance.json")
+    ceiling.parent.mkdir(parents=True)
+    ceiling.write_text(json.dumps({"return": 10.0, "actions": [[0.0, 0.0]]}))
+    for root, method, value in ((variant, "ppo", 3.0), (tmp_path, "ppo-tuned", 5.0),
+                                (tmp_path, "ppo", 7.0)):  # the default PPO is not the variant's
+        run = root / "runs" / "low-distance" / method / "seed0"
+        run.mkdir(parents=True)
+        (run / "metrics.json").write_text("{}")
+        (run / "actions.json").write_text(json.dumps({"return": value, "actions": []}))
+    execute(check, str(tmp_path))
+    record = json.loads(check.output(tmp_path).read_text())
+    assert record["best_policy_return"] == 5.0 and not record["refined"]
+    assert (variant / record["best_policy"]).resolve() == (
+        tmp_path / "runs" / "low-distance" / "ppo-tuned" / "seed0").resolve()
+    assert check.done(tmp_path)
 
 
 def test_the_estimate_counts_every_variants_jobs(tmp_path):

@@ -77,8 +77,8 @@ def test_random_trials_replay_under_their_protocol_to_their_recorded_returns(pro
         name, variant, (swimmer, task, method_id), trial = trials[i]
         where = f"{trial.path.relative_to(ROOT)} ({name}, trial {i} of {len(trials)})"
         recorded_variant = run_variant(read_json(trial.path / RUN_CONFIG))
-        changed = variant.acts_on(swimmer, task, method_id.split(":")[0])
-        assert recorded_variant == (variant if changed else Variant()), where
+        changed = variant.acts_on(swimmer, task, method_id)
+        assert recorded_variant == (variant.for_learner(method_id) if changed else Variant()), where
         env = recorded_variant.env_kwargs(swimmer)
         policy, policy_swimmer, policy_task = load_run_policy(trial.path)
         assert (policy_swimmer, policy_task) == (swimmer, task), where

@@ -175,8 +175,11 @@ def test_normalised_observations_act_on_the_paper_learners_trials_only(tmp_path)
     assert [m for m in ("ppo", "bgps", "bgps-optimal", "phase-ddpg", "ppo-tuned", "bgps-tuned",
                         "sac", "td3") if normalised.acts_on("high", "energy", m)] == [
         "ppo", "bgps", "bgps-optimal"]
+    assert normalised.acts_on("low", "distance", "bgps:0.15")  # a bench method id
     both = Variant(observation="normalised", v_max=1.8)
-    assert both.acts_on("low", "distance", "ppo-tuned")
+    assert both.acts_on("low", "distance", "ppo-tuned")  # through its speed limit alone
+    assert both.for_learner("ppo-tuned") == Variant(v_max=1.8)
+    assert both.for_learner("bgps:0.15") == both
     config = from_dict({"name": "s", "swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
                         "methods": ["ppo", "ppo-tuned"], "optimise": {"sweep": [],
                                                                       "ceiling": False},

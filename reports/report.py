@@ -1132,11 +1132,13 @@ def page_flips(res: Results, cells: list[Cell]):
     default, variants = found[0], found[1:]
     fig.text(0.04, 0.955, "Sensitivity: which of the paper's verdicts flip under each variant",
              fontsize=14, weight="bold")
-    fig.text(0.04, 0.93, "Each claim judged as on the verdict pages, on the key cells of each "
-                         "protocol (the default on the same key cells). R: reproduced, x: not "
-                         "reproduced, ?: cannot be judged. A flip (red) is a claim judged under "
-                         "both protocols with opposite verdicts; its evidence follows, the "
-                         "default's first.", fontsize=7.5, color="0.25", va="top", wrap=True)
+    note = ("Each claim judged as on the verdict pages, on the key cells of each protocol (the "
+            "default on the same key cells). R: reproduced, x: not reproduced, ?: cannot be "
+            "judged; k/n: it holds in k of the n problems judged. A flip (red) is a claim judged "
+            "under both protocols with opposite verdicts; its evidence follows, the default's "
+            "first.")
+    fig.text(0.04, 0.93, "\n".join(textwrap.wrap(note, 200)), fontsize=7.5, color="0.25",
+             va="top")
     symbol = {"reproduced": "R", "not reproduced": "x", "cannot be judged": "?"}
     col_w = max(9, *(len(p.name) + 2 for p in found))
     char = 7 * 0.6 / (PAGE[0] * 72)  # the width of a 7 pt monospace character, in page widths
@@ -1144,7 +1146,7 @@ def page_flips(res: Results, cells: list[Cell]):
     def column(j: int) -> float:
         return 0.04 + (6 + j * col_w) * char
 
-    y = 0.885
+    y = 0.875
     fig.text(0.04, y, "claim", fontsize=7, family="monospace", weight="bold")
     for j, p in enumerate(found):
         fig.text(column(j), y, p.name, fontsize=7, family="monospace", weight="bold")
@@ -1153,12 +1155,16 @@ def page_flips(res: Results, cells: list[Cell]):
         y -= 0.021
         fig.text(0.04, y, k, fontsize=7, family="monospace")
         for j, p in enumerate(found):
-            status = p.verdicts[k].status if k in p.verdicts else "cannot be judged"
+            verdict = p.verdicts.get(k)
+            status = verdict.status if verdict else "cannot be judged"
+            held = verdict.held if verdict and verdict.held and verdict.held[1] else None
             red = p is not default and k in flipped[p.name]
-            fig.text(column(j), y, symbol[status] + (" FLIP" if red else ""), fontsize=7,
+            text = symbol[status] + (f" {held[0]}/{held[1]}" if held else "") + \
+                (" FLIP" if red else "")
+            fig.text(column(j), y, text, fontsize=7,
                      family="monospace", color="tab:red" if red else "k",
                      weight="bold" if red else "normal")
-        fig.text(column(len(found)), y, textwrap.shorten(v.claim, 110), fontsize=6.5,
+        fig.text(column(len(found)), y, textwrap.shorten(v.claim, 100), fontsize=6.5,
                  color="0.3")
     y -= 0.035
     lines = []

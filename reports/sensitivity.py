@@ -139,7 +139,9 @@ def summary(res: Results, found: list[Protocol] | None = None) -> dict | None:
                      if variant.acts_on(s, t) and is_learned(m)
                      and not variant.acts_on(s, t, m)],
                  "cells": [cell_dict(c) for c in p.cells],
-                 "verdicts": {k: {"claim": v.claim, "status": v.status, "lines": v.lines}
+                 "verdicts": {k: {"claim": v.claim, "status": v.status,
+                                  "held": None if v.held is None else list(v.held),
+                                  "lines": v.lines}
                               for k, v in p.verdicts.items()}}
         if p is not default:
             entry["flips"] = flips(default, p)

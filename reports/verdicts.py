@@ -33,6 +33,8 @@ class Verdict:
     claim: str
     status: str                        # "reproduced", "not reproduced", "cannot be judged"
     lines: list[str] = field(default_factory=list)  # the evidence, one line per problem
+    #: (problems where it holds, problems judged), for a claim judged problem by problem
+    held: tuple[int, int] | None = None
 
 
 def interval(c: Cell) -> tuple[float, float]:
@@ -55,10 +57,11 @@ def conclude(claim: str, lines: list[str], held: list[bool], missing: list[str],
     if unjudged:
         lines.append(f"not judged: {'; '.join(unjudged)}")
     lines.append(f"holds in {sum(held)} of {len(held)} problems judged")
+    count = (sum(held), len(held))
     if not all(held):
-        return Verdict(claim, "not reproduced", lines)
+        return Verdict(claim, "not reproduced", lines, count)
     return Verdict(claim, "cannot be judged" if missing or unjudged or not held else
-                   "reproduced", lines)
+                   "reproduced", lines, count)
 
 
 def non_positive_bfg(swimmer: str, task: str, bfg_return: float) -> str:

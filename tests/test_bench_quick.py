@@ -307,10 +307,17 @@ def test_sensitivity_pages_from_the_run(quick, report):
     for k in variant["flips"]:
         pair = {default["verdicts"][k]["status"], variant["verdicts"][k]["status"]}
         assert pair == {"reproduced", "not reproduced"}
+    # a claim judged problem by problem says in how many it holds, as its evidence does
+    counted = [(v["held"], v["lines"][-1]) for p in summary["protocols"]
+               for v in p["verdicts"].values() if v["held"] is not None]
+    assert counted and all(line == f"holds in {h} of {n} problems judged"
+                           for (h, n), line in counted)
     reader = PdfReader(written[0])
     table, flips = reader.pages[12].extract_text(), reader.pages[13].extract_text()
     assert "Sensitivity" in table and "joint-0.8" in table
     assert f"{cells['bfg']['mean']:.2f}" in table
     assert f"{cells['bgps:0.1']['mean']:.2f}" in table
     assert "which of the paper's verdicts flip" in flips and "joint limit 0.8 rad" in table
+    held = default["verdicts"]["1"]["held"]
+    assert held is None or f"{held[0]}/{held[1]}" in flips
 

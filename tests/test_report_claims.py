@@ -12,6 +12,7 @@ from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS
 from swimbench.reports import claims
 from swimbench.reports.results import Results, Trial
 from swimbench.reports.table import build_table
+from swimbench.reports.verdicts import conclude
 
 
 def _run(folder, returns, actions=None, final=None):
@@ -141,3 +142,15 @@ def test_a_loop_slower_than_the_episode_is_measured_where_the_episode_plays_it()
     assert claims.loop_range(slow) == pytest.approx((0.8 + 0.0) / 2, rel=1e-9)
     assert claims.loop_range(slow, horizon=160.0) == pytest.approx((1.6 + 0.0) / 2, rel=1e-5)
     assert DT * EPISODE_STEPS == 40.0
+
+
+def test_a_verdict_counts_the_problems_where_it_holds():
+    """conclude: reproduced only if it holds in every problem judged, and always says in how
+    many of them it holds (the sensitivity page's k/n)."""
+    no = conclude("c", ["a", "b"], [True, False], [])
+    assert (no.status, no.held, no.lines[-1]) == ("not reproduced", (1, 2),
+                                                   "holds in 1 of 2 problems judged")
+    partial = conclude("c", ["a"], [True], ["high-energy ppo"])
+    assert (partial.status, partial.held) == ("cannot be judged", (1, 1))
+    assert conclude("c", ["a", "b"], [True, True], []).status == "reproduced"
+

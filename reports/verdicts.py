@@ -57,7 +57,7 @@ def conclude(claim: str, lines: list[str], held: list[bool], missing: list[str],
     if unjudged:
         lines.append(f"not judged: {'; '.join(unjudged)}")
     lines.append(f"holds in {sum(held)} of {len(held)} problems judged")
-    count = (sum(held), len(held))
+    count = (int(sum(held)), len(held))  # plain ints: held may be NumPy booleans
     if not all(held):
         return Verdict(claim, "not reproduced", lines, count)
     return Verdict(claim, "cannot be judged" if missing or unjudged or not held else

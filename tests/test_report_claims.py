@@ -153,4 +153,6 @@ def test_a_verdict_counts_the_problems_where_it_holds():
     partial = conclude("c", ["a"], [True], ["high-energy ppo"])
     assert (partial.status, partial.held) == ("cannot be judged", (1, 1))
     assert conclude("c", ["a", "b"], [True, True], []).status == "reproduced"
+    numpy = conclude("c", ["a", "b"], [np.bool_(True), np.float64(3.0) > 2.0], [])
+    assert json.loads(json.dumps(numpy.held)) == [2, 2]  # the report writes it as JSON
 

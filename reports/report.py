@@ -1088,7 +1088,8 @@ def page_sensitivity(res: Results, cells: list[Cell]):
     lines = textwrap.wrap(note, 200)
     fig.text(0.04, 0.93, "\n".join(lines), fontsize=7.5, color="0.25", va="top")
     name_w = max(len(p.name) for p in found) + len(" (= default)") + 2
-    widths = [max(len(res.label(m)), 21) + 2 * is_learned(m) for m in methods] + [9]  # "= "
+    # a column holds its widest cell and a space ("= " marks a learner's cell as the default's)
+    widths = [max(len(res.label(m)), 21) + 3 * is_learned(m) for m in methods] + [9]
     head = "protocol".ljust(name_w) + "".join(
         (res.label(m) if m != "ceiling" else "ceiling").ljust(w)
         for m, w in zip([*methods, "ceiling"], widths))

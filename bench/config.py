@@ -479,7 +479,7 @@ def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> Sensitiv
         if twin:
             check.fail(key, f"is the same protocol as variant {twin[0]!r}")
         physics = replace(variant, observation="raw")  # what acts on gaits and every learner
-        acts = [p for p in config.problems if not physics.is_default and physics.acts_on(*p)]
+        acts = [p for p in config.problems if physics.acts_on(*p)]
         if not acts and not (variant.observation != "raw"
                              and set(SCALED_LEARNERS) & set(methods)):
             check.fail(key, "changes nothing in this grid (a link density acts on the high-Re "

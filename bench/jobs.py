@@ -214,8 +214,8 @@ def _ceiling_check(job: Job, out: Path) -> dict:
     tag = f"{job.swimmer}-{job.task}"
     runs = sorted((out / "runs" / tag).glob("*/seed*"))
     for method_id in job.params.get("default_methods", ()):
-        top = layout.variant_top(out)
-        runs += sorted((top / "runs" / tag / layout.method_folder(method_id)).glob("seed*"))
+        runs += sorted((layout.variant_top(out) / "runs" / tag / layout.method_folder(method_id))
+                       .glob("seed*"))
     for run in runs:
         if run.parent.name.endswith(layout.DR_SUFFIX):
             continue  # the robustness track's trials are not the grid's (and may finish later)

@@ -137,8 +137,8 @@ def _under(job: Job, name: str, variant, kept: set[str]) -> Job:
     protocol = variant.for_learner(job.params["method"]) if job.kind == "learn" else variant
     params = {**job.params, "variant": name, "protocol": protocol}
     if job.kind == "ceiling-check":
-        params["default_methods"] = [m for m in job.params["methods"]
-                                     if not variant.acts_on(job.swimmer, job.task, m)]
+        params["default_methods"] = variant.left_to_default(job.swimmer, job.task,
+                                                            job.params["methods"])
     return Job(f"{job.key} [{name}]", job.kind, job.swimmer, job.task, params,
                deps=tuple(f"{d} [{name}]" if d in kept else d for d in job.deps))
 

@@ -1106,8 +1106,8 @@ def page_sensitivity(res: Results, cells: list[Cell]):
             variant = p.res.config.variant
             same = variant is not None and not variant.acts_on(swimmer, task)
             ceiling = p.res.ceiling_return(swimmer, task)
-            kept = {m for m in methods if variant is not None and not same and is_learned(m)
-                    and not variant.acts_on(swimmer, task, m)}
+            kept = set() if variant is None else set(variant.left_to_default(
+                swimmer, task, [m for m in methods if is_learned(m)]))
             text = (p.name + (" (= default)" if same else "")).ljust(name_w) + "".join(
                 (("= " if m in kept else "") + _short_cell(by.get((swimmer, task, m)))).ljust(w)
                 for m, w in zip(methods, widths)) + fmt(ceiling)

@@ -135,9 +135,8 @@ def summary(res: Results, found: list[Protocol] | None = None) -> dict | None:
                              if variant is None or variant.acts_on(s, t)],
                  # learners' trials read from the default protocol on problems it changes
                  "default_trials": [] if variant is None else [
-                     f"{s}-{t} {m}" for s, t in p.res.config.problems for m in p.res.methods
-                     if variant.acts_on(s, t) and is_learned(m)
-                     and not variant.acts_on(s, t, m)],
+                     f"{s}-{t} {m}" for s, t in p.res.config.problems
+                     for m in variant.left_to_default(s, t, filter(is_learned, p.res.methods))],
                  "cells": [cell_dict(c) for c in p.cells],
                  "verdicts": {k: {"claim": v.claim, "status": v.status,
                                   "held": None if v.held is None else list(v.held),

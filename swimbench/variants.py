@@ -141,6 +141,15 @@ class Variant:
                 "observation": learner is None or learner in SCALED_LEARNERS}
         return any(acts.get(k, True) for k in self.changes())
 
+    def left_to_default(self, fluid: str, task: str, methods) -> list[str]:
+        """Of ``methods`` (learners, as in :meth:`acts_on`), those whose trials on a problem this
+        variant changes are nonetheless the default protocol's (normalised observations leave the
+        learners outside :data:`SCALED_LEARNERS` to the default); [] on a problem it leaves
+        alone, which is the default's as a whole."""
+        if not self.acts_on(fluid, task):
+            return []
+        return [m for m in methods if not self.acts_on(fluid, task, m)]
+
     def for_learner(self, method: str) -> "Variant":
         """The protocol a learner's trials run under: this variant, with raw observations for a
         learner outside :data:`SCALED_LEARNERS` (which keeps its own inputs); ``method`` as in

@@ -176,6 +176,9 @@ def test_normalised_observations_act_on_the_paper_learners_trials_only(tmp_path)
                         "sac", "td3") if normalised.acts_on("high", "energy", m)] == [
         "ppo", "bgps", "bgps-optimal"]
     assert normalised.acts_on("low", "distance", "bgps:0.15")  # a bench method id
+    learners = ["ppo", "phase-ddpg", "ppo-tuned", "bgps:0.15"]
+    assert normalised.left_to_default("high", "energy", learners) == ["phase-ddpg", "ppo-tuned"]
+    assert Variant(link_density=1.0).left_to_default("low", "energy", learners) == []
     both = Variant(observation="normalised", v_max=1.8)
     assert both.acts_on("low", "distance", "ppo-tuned")  # through its speed limit alone
     assert both.for_learner("ppo-tuned") == Variant(v_max=1.8)

@@ -318,6 +318,6 @@ def test_sensitivity_pages_from_the_run(quick, report):
     assert f"{cells['bfg']['mean']:.2f}" in table
     assert f"{cells['bgps:0.1']['mean']:.2f}" in table
     assert "which of the paper's verdicts flip" in flips and "joint limit 0.8 rad" in table
-    held = default["verdicts"]["1"]["held"]
-    assert held is None or f"{held[0]}/{held[1]}" in flips
+    held = default["verdicts"]["1"]["held"]  # claim 1, judged on the one problem here
+    assert held[1] == 1 and f"{held[0]}/{held[1]}" in flips
 

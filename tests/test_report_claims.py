@@ -155,4 +155,3 @@ def test_a_verdict_counts_the_problems_where_it_holds():
     assert conclude("c", ["a", "b"], [True, True], []).status == "reproduced"
     numpy = conclude("c", ["a", "b"], [np.bool_(True), np.float64(3.0) > 2.0], [])
     assert json.loads(json.dumps(numpy.held)) == [2, 2]  # the report writes it as JSON
-

@@ -35,6 +35,10 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     action_ranges = [0.6, 0.3, 0.2, 0.15, 0.1]   # BGPS residual bound |pi_RL| <= r, rad/s
     n_envs = 16                           # optional: swimmers per trial (the learner's default)
     population_size = 32                  # optional: PPO/BGPS trials trained together (1: alone)
+    budgets = { trpo = 1_000_000 }        # optional: steps per trial of these learners instead
+                                          # of `steps` (a grid too costly for the machine at the
+                                          # common budget runs at the one its settings were
+                                          # tuned for; the table's column says so)
 
     [sensitivity]                         # optional: the key cells again under protocol variants
     methods = ["bfg", "optimal", "ppo", "bgps"]   # optional: which of `methods` (default: all)
@@ -60,12 +64,13 @@ PPO/BGPS learner) and must leave BFG playable (BFG is every verdict's reference 
 baseline): otherwise the config is refused before any work, naming the variant and the limit BFG
 would cross.
 
-Methods: ``bfg`` (the paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning),
-``ppo`` and ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range)
-and ``bgps-optimal`` (residual on the Optimal-N gait); and the fair fight's library learners at the
-RL Baselines3 Zoo's Swimmer settings (:mod:`swimbench.rl.train`): ``ppo-tuned``, ``bgps-tuned``
-(residual on BFG on that PPO, one trial per action range), ``sac`` and ``td3``
-(``configs/fairfight.toml`` adds them to the paper's grid, in the same results directory).
+Methods: any id of the registry (:mod:`swimbench.methods`, plug-ins included): ``bfg`` (the
+paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning), ``ppo`` and
+``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range) and
+``bgps-optimal`` (residual on the Optimal-N gait); and the fair fight's library learners at the
+RL Baselines3 Zoo's Swimmer settings (``configs/fairfight.toml`` adds them to the paper's grid, in
+the same results directory). A ranged method (the registry's ``ranged``) has one trial and column
+per action range.
 
 The robustness track is an optional section (``configs/robustness.toml``; every key required when
 the section is there)::
@@ -98,33 +103,24 @@ import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+from swimbench import methods as registry
 from swimbench.checks import is_finite_number, is_int
 from swimbench.gaits import MAX_HARMONICS
 from swimbench.perturbations import LEVELS, Perturbation
 from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
-from swimbench.variants import NAME, SCALED_LEARNERS, Variant
-
-METHODS = ("bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned",
-           "bgps-tuned", "sac", "td3")
-#: methods that learn (one trial per seed, and per action range for BGPS)
-LEARNED = ("ppo", "phase-ddpg", "bgps", "bgps-optimal", "ppo-tuned", "bgps-tuned", "sac",
-           "td3")
-#: what ``learn.n_envs`` must divide for each method's learner (its steps per PPO update; 1: one
-#: swimmer only), as :class:`swimbench.rl.train.LearnConfig` checks it (a test holds them equal;
-#: this module may not import the learners)
-N_ENVS_DIVIDES = {"ppo": 2048, "bgps": 2048, "bgps-optimal": 2048, "ppo-tuned": 4096,
-                  "bgps-tuned": 4096, "sac": 1, "td3": 1}
+from swimbench.variants import NAME, Variant
 
 
 #: the robustness track's disturbances (:class:`swimbench.perturbations.Perturbation`'s fields)
 PERTURBATIONS = tuple(f.name for f in fields(Perturbation))
-#: the robustness track's controllers (optimisation side; see the module docstring)
-CONTROLLERS = ("bfg", "optimal", "tracking", "mpc")
+#: the robustness track's controllers (optimisation side; see the module docstring): the two
+#: replayed gaits of the registry, the shape tracker and MPC
+CONTROLLERS = (registry.BFG.id, registry.OPTIMAL.id, "tracking", "mpc")
+#: the robustness controllers that play or track the Optimal-N gait
+OPTIMAL_CONTROLLERS = CONTROLLERS[1:]
 #: the largest MPC horizon, swimbench.optim.mpc.MAX_HORIZON (written out: this module imports the
 #: core only; a test holds the two equal)
 MAX_MPC_HORIZON = 200
-#: learners whose method id names an action range (``bgps:0.15``)
-RANGED = ("bgps", "bgps-optimal")
 
 
 class ConfigError(ValueError):
@@ -149,6 +145,11 @@ class LearnSettings:
     action_ranges: tuple[float, ...] = (0.6, 0.3, 0.2, 0.15, 0.1)
     n_envs: int | None = None
     population_size: int = 32
+    budgets: tuple[tuple[str, int], ...] = ()
+
+    def steps_for(self, method: str) -> int:
+        """Steps per trial of a method (its entry of ``budgets``, else ``steps``)."""
+        return dict(self.budgets).get(registry.get(method).id, self.steps)
 
 
 @dataclass(frozen=True)
@@ -162,7 +163,8 @@ class RobustnessSettings:
     steps: int = EPISODE_STEPS
     controllers: tuple[str, ...] = CONTROLLERS
     mpc_horizon: int = 10
-    learners: tuple[str, ...] = ("ppo", "bgps:0.15", "bgps-optimal:0.15")
+    learners: tuple[str, ...] = (registry.PPO.id, registry.BGPS.column(0.15),
+                                 registry.BGPS_OPTIMAL.column(0.15))
     dr_level: float = 0.25
 
     @property
@@ -256,10 +258,11 @@ class BenchConfig:
     def harmonics_needed(self) -> tuple[int, ...]:
         """Every N for which a Fourier-N optimum is solved: the sweep plus the Optimal-N gait."""
         wanted = set(self.optimise.sweep)
-        gait_controllers = {"optimal", "tracking", "mpc"} & set(
+        gait_controllers = set(OPTIMAL_CONTROLLERS) & set(
             self.robustness.controllers if self.robustness else ())
-        if {"optimal", "bgps-optimal"} & set(self.methods) or self.optimise.ceiling \
-                or gait_controllers:
+        on_optimal = any(m == registry.OPTIMAL.id or registry.get(m).on_optimal
+                         for m in self.methods)
+        if on_optimal or self.optimise.ceiling or gait_controllers:
             wanted.add(self.optimise.harmonics)
         return tuple(sorted(wanted))
 
@@ -277,7 +280,8 @@ class BenchConfig:
                     "checkpoint_every": self.learn.checkpoint_every,
                     "action_ranges": list(self.learn.action_ranges),
                     "n_envs": self.learn.n_envs,
-                    "population_size": self.learn.population_size}.items() if v is not None},
+                    "population_size": self.learn.population_size,
+                    "budgets": dict(self.learn.budgets) or None}.items() if v is not None},
                 # only when set, so that the bench.json of a grid without it is unchanged
                 **({"robustness": self.robustness.to_dict()} if self.robustness else {}),
                 **({"sensitivity": self.sensitivity.to_dict()} if self.sensitivity else {})}
@@ -325,7 +329,7 @@ def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
 def _require_complete(data: dict, source: str) -> None:
     """An empty or truncated file must not run a default grid: every key of :data:`REQUIRED`
     is named (``[learn]`` only when a method learns)."""
-    learns = any(m in LEARNED for m in data.get("methods", ()) if isinstance(m, str))
+    learns = any(registry.get(m).learned for m in data.get("methods", ()) if isinstance(m, str))
     for table, keys in REQUIRED.items():
         if table == "learn" and not learns or table == "robustness" and table not in data:
             continue
@@ -360,10 +364,11 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
                                   "ceiling_from_policies"))
     learn = check.table(data, "learn")
     check.keys(learn, "learn.", ("steps", "eval_every", "checkpoint_every", "action_ranges",
-                                 "n_envs", "population_size"))
+                                 "n_envs", "population_size", "budgets"))
     d_opt, d_learn = OptimiseSettings(), LearnSettings()
 
-    methods = check.choices(data, "methods", METHODS, default=METHODS)
+    known = registry.ids()
+    methods = check.choices(data, "methods", known, default=known)
     optimise = OptimiseSettings(
         harmonics=check.integer(opt, "optimise.harmonics", d_opt.harmonics, 1, MAX_HARMONICS),
         sweep=tuple(sorted(check.integers(opt, "optimise.sweep", d_opt.sweep, 1, MAX_HARMONICS,
@@ -374,17 +379,19 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         ceiling_from_policies=check.boolean(opt, "optimise.ceiling_from_policies",
                                             d_opt.ceiling_from_policies))
     steps = check.integer(learn, "learn.steps", d_learn.steps, 1, 10**10)
+    eval_every = check.integer(learn, "learn.eval_every", min(d_learn.eval_every, steps), 1,
+                               steps)
     settings = LearnSettings(
         steps=steps,
-        eval_every=check.integer(learn, "learn.eval_every", min(d_learn.eval_every, steps), 1,
-                                 steps),
+        eval_every=eval_every,
         checkpoint_every=check.integer(learn, "learn.checkpoint_every", None, 1, 10**10),
         action_ranges=check.ranges(learn, "learn.action_ranges", d_learn.action_ranges),
         n_envs=check.integer(learn, "learn.n_envs", None, 1, 65536),
         population_size=check.integer(learn, "learn.population_size", d_learn.population_size,
-                                      1, 256))
+                                      1, 256),
+        budgets=check.budgets(learn, "learn.budgets", methods, eval_every))
     for method in methods:  # a width a learner cannot take: named now, not when its trial starts
-        divides = N_ENVS_DIVIDES.get(method)
+        divides = registry.get(method).n_envs_divides
         if settings.n_envs is not None and divides is not None and divides % settings.n_envs:
             check.fail("learn.n_envs", f"{method} needs a divisor of {divides} swimmers "
                                        f"(1 = one swimmer only), got {settings.n_envs}")
@@ -447,7 +454,8 @@ def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods:
 def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> SensitivitySettings:
     """Validate ``[sensitivity]`` (the module docstring) against the rest of the config."""
     check.keys(sens, "sensitivity.", ("methods", "action_ranges", "ceiling", "variants"))
-    methods = tuple(check.choices(sens, "sensitivity.methods", METHODS, default=config.methods))
+    methods = tuple(check.choices(sens, "sensitivity.methods", registry.ids(),
+                                  default=config.methods))
     for m in methods:
         if m not in config.methods:
             check.fail("sensitivity.methods", f"{m!r} is not in methods (the key cells are also "
@@ -481,7 +489,7 @@ def _sensitivity(check: "_Checker", sens: dict, config: BenchConfig) -> Sensitiv
         physics = replace(variant, observation="raw")  # what acts on gaits and every learner
         acts = [p for p in config.problems if physics.acts_on(*p)]
         if not acts and not (variant.observation != "raw"
-                             and set(SCALED_LEARNERS) & set(methods)):
+                             and any(registry.get(m).scaled_inputs for m in methods)):
             check.fail(key, "changes nothing in this grid (a link density acts on the high-Re "
                             "swimmer only, a penalty form on the energy task, normalised "
                             "observations on the paper's PPO and BGPS)")
@@ -577,20 +585,38 @@ class _Checker:
     def learners(self, data: dict, key: str, default, methods: list[str],
                  action_ranges: tuple[float, ...]) -> list[str]:
         """Method ids of the grid's learners: ``ppo``, ``phase-ddpg``, or ``bgps:R`` /
-        ``bgps-optimal:R`` with R one of the grid's action ranges."""
+        ``bgps-optimal:R`` (any ranged method) with R one of the grid's action ranges."""
         values = self._list(data, key, default, empty=True)
-        grid = [m for m in methods if m in LEARNED]
+        grid = [m for m in methods if registry.get(m).learned]
         for v in values:
             base, sep, r = v.partition(":") if isinstance(v, str) else ("", "", "")
             if base not in grid:
                 self.fail(key, f"unknown entry {v!r} (a learning method of the grid: "
                                f"{', '.join(grid) or 'none'})")
-            if base in RANGED and r not in {f"{x:g}" for x in action_ranges}:
+            ranged = registry.get(base).ranged
+            if ranged and r not in {f"{x:g}" for x in action_ranges}:
                 self.fail(key, f"{v!r}: name one of the grid's action ranges, e.g. "
                                f"{base}:{action_ranges[0]:g} (learn.action_ranges)")
-            if base not in RANGED and sep:
+            if not ranged and sep:
                 self.fail(key, f"{v!r}: {base} has no action range")
         return values
+
+    def budgets(self, data: dict, key: str, methods, eval_every: int) -> tuple:
+        """``{method = steps}`` for learners of the grid, each at least one evaluation interval,
+        in the file's order."""
+        table = data.get("budgets", {})
+        if not isinstance(table, dict):
+            self.fail(key, f"must be a table of method = steps, got {table!r}")
+        out = []
+        for method, steps in table.items():
+            if method not in methods or not registry.get(method).learned:
+                grid = ", ".join(m for m in methods if registry.get(m).learned) or "none"
+                self.fail(f"{key}.{method}", f"is not a learning method of the grid ({grid})")
+            if not is_int(steps) or not eval_every <= steps <= 10**10:
+                self.fail(f"{key}.{method}", f"must be an integer from learn.eval_every "
+                                             f"({eval_every}) to {10**10}, got {steps!r}")
+            out.append((method, steps))
+        return tuple(out)
 
     def ranges(self, data: dict, key: str, default) -> tuple[float, ...]:
         values = self._list(data, key, default)

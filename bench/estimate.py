@@ -18,13 +18,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swimbench import methods as registry
 from swimbench.bench import layout
 from swimbench.bench.backends import default_workers
 from swimbench.bench.plan import Job, shares_population
 from swimbench.bench.schedule import run_simple
 from swimbench.io import read_json, write_json
-from swimbench.rl.offpolicy import ZOO as OFF_POLICY_SETTINGS
-from swimbench.rl.phase_ddpg import PhaseDDPGArgs
 
 #: Used only until this results directory has finished optimisations to time; the printed
 #: estimate says so. The CPU seconds of benchmarks/results/optim.json (the multi-resolution
@@ -64,13 +63,11 @@ class Estimate:
 
 
 def _learner_kind(job: Job, population_size: int = 1) -> str:
-    """The speed class of a learn job: ``bgps`` for BGPS on either baseline, else its method
-    (``ppo``, ``phase-ddpg``, ``ppo-tuned``, ``bgps-tuned``, ``sac``, ``td3``), with
-    ``-population`` for a job that trains in a population (its speed is its share of the
-    population's). A domain-randomised trial is of its learner's class: its disturbances' own
-    cost is not priced."""
-    method = job.params["method"]
-    kind = "bgps" if method == "bgps-optimal" else method
+    """The speed class of a learn job: the learner it trains as (the registry's ``trains_as``:
+    ``bgps`` for BGPS on either baseline, else its method), with ``-population`` for a job that
+    trains in a population (its speed is its share of the population's). A domain-randomised
+    trial is of its learner's class: its disturbances' own cost is not priced."""
+    kind = registry.get(job.params["method"]).trains_as
     together = population_size > 1 and shares_population(job) is not None
     return f"{kind}-population" if together else kind
 
@@ -113,13 +110,10 @@ def _finished_speeds(jobs: list[Job], out: Path) -> dict[str, LearnSpeed]:
 
 
 def _warm_up(kind: str) -> int:
-    """Steps before a learner's speed is representative: phase-DDPG, SAC and TD3 act at random
-    (no gradient steps) for their first ``learning_starts`` steps."""
-    if kind.startswith("phase-ddpg"):
-        return PhaseDDPGArgs().learning_starts
-    if kind in OFF_POLICY_SETTINGS:
-        return OFF_POLICY_SETTINGS[kind]["learning_starts"]
-    return 0
+    """Steps before a learner's speed is representative: those it acts at random (no gradient
+    steps) for, its ``learning_starts`` (the registry's :meth:`~swimbench.methods.Method.warm_up`:
+    phase-DDPG, SAC and TD3)."""
+    return registry.get(kind.removesuffix("-population")).warm_up()
 
 
 def _is_short(kind: str, job: Job) -> bool:
@@ -145,7 +139,7 @@ def _calibration_job(kind: str, base: Job, population: int = 1) -> Job:
 def robustness_kind(job: Job) -> str:
     """The speed class of a robustness job: ``gait``, ``tracking``, ``mpc`` or ``policy``."""
     method = job.params["method"]
-    if method in ("bfg", "optimal"):
+    if method in (registry.BFG.id, registry.OPTIMAL.id):
         return "gait"
     return method if method in ("tracking", "mpc") else "policy"
 
@@ -208,8 +202,9 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
         template = {}
         for job in learning:  # the first job of each kind; for BGPS one on BFG (no gait needed)
             kind = kind_of(job)
-            if kind not in template or (template[kind].params["method"] == "bgps-optimal"
-                                        and job.params["method"] == "bgps"):
+            # a residual method on BFG over one on the Optimal-N gait: no optimum needed
+            if kind not in template or (registry.get(template[kind].params["method"]).on_optimal
+                                        and not registry.get(job.params["method"]).on_optimal):
                 template[kind] = job
         # a trial no longer than a calibration run is timed by running it (its result is kept),
         # except in a dry run, which only ever runs scratch calibrations

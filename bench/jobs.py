@@ -23,7 +23,9 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
+from swimbench import methods as registry
 from swimbench.bench import layout
+from swimbench.bench.config import OPTIMAL_CONTROLLERS
 from swimbench.bench.plan import Job
 from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
@@ -93,14 +95,15 @@ def _variant(job: Job) -> Variant:
 
 
 def learn_config(job: Job, out):
-    """The learner's config for a learn job; BGPS-optimal is BGPS whose baseline is the Optimal-N
-    file; every other method is the learner of its name."""
+    """The learner's config for a learn job: the learner the method trains as (the registry's
+    ``trains_as``; BGPS-optimal is BGPS), on the Optimal-N file where its ``baseline`` is the
+    Optimal-N gait."""
     p = job.params
-    method = "bgps" if p["method"] == "bgps-optimal" else p["method"]
-    baseline = "bfg"
-    if p["method"] == "bgps-optimal":
+    method = registry.get(p["method"])
+    baseline = registry.BFG.id
+    if method.on_optimal:
         baseline = str(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
-    kwargs = dict(method=method, swimmer=job.swimmer, task=job.task, steps=p["steps"],
+    kwargs = dict(method=method.trains_as, swimmer=job.swimmer, task=job.task, steps=p["steps"],
                   seed=p["seed"], baseline=baseline, eval_every=p["eval_every"],
                   optimum_dir=str(Path(out) / "optimise"))
     if p["action_range"] is not None:
@@ -163,15 +166,21 @@ def _evaluate(job: Job, out: Path) -> dict:
     """A gait replayed under the job's protocol variant; a gait the environment would not play
     as written under its limits (clipped into another policy) is refused, never scored."""
     p, variant = job.params, _variant(job)
-    if p["method"] == "bfg":
-        variant.check_bfg()
-        gait = bfg()
+    method = registry.get(p["method"])
+    if method.controller is not None:  # a plug-in controller: its own policy, no gait
+        policy = method.controller_function()(job.swimmer, job.task, variant)
+        about = {"controller": method.controller}
     else:
-        gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]),
-                         **variant.limits())
-    result = run_episode(GaitPolicy(gait), task=job.task, **variant.env_kwargs(job.swimmer))
+        if method.id == registry.BFG.id:
+            variant.check_bfg()
+            gait = bfg()
+        else:
+            gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]),
+                             **variant.limits())
+        policy, about = GaitPolicy(gait), {"gait": gait.to_dict()}
+    result = run_episode(policy, task=job.task, **variant.env_kwargs(job.swimmer))
     write_json(job.output(out), {"method": p["method"], "swimmer": job.swimmer, "task": job.task,
-                                 "gait": gait.to_dict(), **result,
+                                 **about, **result,
                                  **({"variant": variant.to_dict()}
                                     if not variant.is_default else {}),
                                  "versions": versions()})
@@ -273,12 +282,12 @@ def _robustness_policy(job: Job, out: Path):
     """The policy a robustness job plays and what its record says about it."""
     p = job.params
     method = p["method"]
-    if method == "bfg":
-        return GaitPolicy(bfg()), {"gait": "bfg"}
-    if method in ("optimal", "tracking", "mpc"):
+    if method == registry.BFG.id:
+        return GaitPolicy(bfg()), {"gait": bfg().name}
+    if method in OPTIMAL_CONTROLLERS:
         gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
         about = {"gait": gait.name}
-        if method == "optimal":
+        if method == registry.OPTIMAL.id:
             return GaitPolicy(gait), about
         if method == "tracking":
             tracker = ShapeTracker(gait)

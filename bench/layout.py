@@ -18,9 +18,10 @@ Layout (every file is written atomically, so a file that exists is complete)::
                                                   under protocol variant {name}, laid out as the
                                                   top level (its own optima, BFG, runs)
 
-A method id is ``bfg``, ``optimal``, ``ppo``, ``phase-ddpg``, ``bgps:R`` (BGPS on BFG with action
-range R), ``bgps-optimal:R`` (BGPS on the Optimal-N gait), ``ppo-tuned``, ``bgps-tuned:R`` (BGPS on
-BFG on the tuned PPO), ``sac`` or ``td3``. Its folder name replaces ``:`` by ``-r``:
+A method id is a registry id (:mod:`swimbench.methods`), with ``:R`` for a ranged one: ``bfg``,
+``optimal``, ``ppo``, ``phase-ddpg``, ``bgps:R`` (BGPS on BFG with action range R),
+``bgps-optimal:R`` (BGPS on the Optimal-N gait), ``ppo-tuned``, ``bgps-tuned:R`` and the other
+library learners, or a plug-in's. Its folder name replaces ``:`` by ``-r``:
 ``bgps-r0.15``. A robustness setting is ``nominal`` or ``{perturbation}-{level}``
 (``shove-0.25``; :attr:`swimbench.bench.config.RobustnessSettings.settings`). This module and
 :mod:`swimbench.bench.config` are the results format: the
@@ -33,13 +34,12 @@ from __future__ import annotations
 import fcntl
 from pathlib import Path
 
+from swimbench import methods as registry
 from swimbench.bench.config import BenchConfig
 
 BENCH_FILE = "bench.json"
 #: folder suffix of a learner trained with domain randomisation (the robustness track)
 DR_SUFFIX = "-dr"
-#: methods with one column per action range
-RANGED = ("bgps", "bgps-optimal", "bgps-tuned")
 CALIBRATION_FILE = "calibration.json"
 #: held exclusively by a running ``swimbench bench`` for its whole session
 LOCK_FILE = ".bench.lock"
@@ -65,27 +65,21 @@ def method_ids(config: BenchConfig) -> list[str]:
     """The table's columns in the paper's order, then this project's extension."""
     ids = []
     for method in config.methods:
-        if method in RANGED:
-            ids += [f"{method}:{r:g}" for r in config.learn.action_ranges]
+        if registry.get(method).ranged:
+            ids += [registry.get(method).column(r) for r in config.learn.action_ranges]
         else:
             ids.append(method)
-    order = {"bfg": 0, "optimal": 1, "ppo": 2, "phase-ddpg": 3, "bgps": 4, "bgps-optimal": 5,
-             "ppo-tuned": 6, "bgps-tuned": 7, "sac": 8, "td3": 9}
-    return sorted(ids, key=lambda m: order[m.split(":")[0]])  # stable: keeps the ranges' order
+    return sorted(ids, key=registry.order)  # stable: keeps the ranges' order
 
 
 def method_label(method_id: str, harmonics: int) -> str:
     """``BFG``, ``Optimal-3``, ``PPO``, ``phase-DDPG``, ``BGPS (0.15)``, ``BGPS-opt (0.15)``,
-    ``PPO-tuned``, ``BGPS-tuned (0.15)``, ``SAC``, ``TD3``."""
-    base, _, r = method_id.partition(":")
-    names = {"bfg": "BFG", "optimal": f"Optimal-{harmonics}", "ppo": "PPO",
-             "phase-ddpg": "phase-DDPG", "bgps": "BGPS", "bgps-optimal": "BGPS-opt",
-             "ppo-tuned": "PPO-tuned", "bgps-tuned": "BGPS-tuned", "sac": "SAC", "td3": "TD3"}
-    return f"{names[base]} ({r})" if r else names[base]
+    ...: the registry's label (:func:`swimbench.methods.label`)."""
+    return registry.label(method_id, harmonics)
 
 
 def is_learned(method_id: str) -> bool:
-    return method_id.split(":")[0] not in ("bfg", "optimal")
+    return registry.is_learned(method_id)
 
 
 def action_range(method_id: str) -> float | None:

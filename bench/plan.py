@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swimbench import methods as registry
 from swimbench.bench import layout
 from swimbench.bench.config import BenchConfig
 from swimbench.io import read_json
@@ -80,29 +81,22 @@ class Job:
         return self.output(out).exists()
 
 
-#: Learners that train as populations (:func:`swimbench.rl.population_train.train_population`),
-#: each with the population that trains it (the tuned PPO's agents have other settings than the
-#: paper's, so they train apart); SAC and TD3 train alone.
-POPULATION_METHODS = {"ppo": "ppo", "bgps": "ppo", "bgps-optimal": "ppo",
-                      "phase-ddpg": "phase-ddpg", "ppo-tuned": "ppo-tuned",
-                      "bgps-tuned": "ppo-tuned"}
-#: swimmers per agent of the PPO populations (a trial configured otherwise trains alone)
-POPULATION_ENVS = {"ppo": 2, "ppo-tuned": 4}
-
-
 def shares_population(job: Job) -> tuple | None:
     """The key under which learn jobs may train together in one population (one population
-    class, problem, budget, swimmers per agent, perturbation and protocol variant; PPO/BGPS
-    agents step two swimmers each, the tuned ones four), or None for a job that trains alone
-    (SAC, TD3, and domain-randomised trials of any learner but the paper's PPO/BGPS)."""
+    class and settings, problem, budget, swimmers per agent, perturbation and protocol variant:
+    the registry's ``population_group`` and ``population_envs``; PPO/BGPS agents step two
+    swimmers each, the tuned ones four), or None for a job that trains alone (a learner without
+    a population, and domain-randomised trials of a learner whose population does not draw each
+    agent's own disturbances)."""
     p = job.params
-    if job.kind != "learn" or p["method"] not in POPULATION_METHODS:
+    method = registry.get(p["method"]) if job.kind == "learn" else None
+    if method is None or method.population_group is None:
         return None
-    kind = POPULATION_METHODS[p["method"]]
+    kind = method.population_group
     perturbation = p.get("perturbation") or None
-    if kind in POPULATION_ENVS and p["n_envs"] not in (None, POPULATION_ENVS[kind]):
+    if method.population_envs is not None and p["n_envs"] not in (None, method.population_envs):
         return None
-    if perturbation and kind != "ppo":  # only PPO/BGPS populations draw per-agent disturbances
+    if perturbation and not method.perturbed_population:
         return None
     return (kind, job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"],
             p["n_envs"], None if perturbation is None else tuple(sorted(perturbation.items())),
@@ -173,26 +167,29 @@ def _grid(config: BenchConfig) -> list[Job]:
         if opt.ceiling:
             jobs.append(Job(f"ceiling {tag}", "ceiling", swimmer, task,
                             {"harmonics": list(fourier_keys)}, deps=tuple(fourier_keys.values())))
-        if "bfg" in config.methods:
-            jobs.append(Job(f"evaluate {tag} bfg", "evaluate", swimmer, task, {"method": "bfg"}))
-        if "optimal" in config.methods:
-            jobs.append(Job(f"evaluate {tag} optimal", "evaluate", swimmer, task,
-                            {"method": "optimal", "harmonics": opt.harmonics}, deps=optimal_dep))
+        for method in config.methods:  # the controllers: BFG, the Optimal-N gait, plug-ins
+            if registry.get(method).learned:
+                continue
+            on_optimal = method == registry.OPTIMAL.id
+            jobs.append(Job(f"evaluate {tag} {method}", "evaluate", swimmer, task,
+                            {"method": method, **({"harmonics": opt.harmonics} if on_optimal
+                                                  else {})},
+                            deps=optimal_dep if on_optimal else ()))
         learn_keys = []
         for method_id in layout.method_ids(config):
             if not layout.is_learned(method_id):
                 continue
-            method = method_id.split(":")[0]
+            method = registry.get(method_id).id
             for seed in config.seeds:
                 key = f"learn {tag} {method_id} seed{seed}"
                 learn_keys.append(key)
                 jobs.append(Job(key, "learn", swimmer, task, {
                     "method_id": method_id, "method": method, "seed": seed,
                     "action_range": layout.action_range(method_id),
-                    "harmonics": opt.harmonics, "steps": learn.steps,
+                    "harmonics": opt.harmonics, "steps": learn.steps_for(method),
                     "eval_every": learn.eval_every, "checkpoint_every": learn.checkpoint_every,
                     "n_envs": learn.n_envs},
-                    deps=optimal_dep if method == "bgps-optimal" else ()))
+                    deps=optimal_dep if registry.get(method).on_optimal else ()))
         if opt.ceiling and opt.ceiling_from_policies and learn_keys:
             jobs.append(Job(f"ceiling-check {tag}", "ceiling-check", swimmer, task,
                             {"harmonics": list(fourier_keys),
@@ -213,7 +210,7 @@ def _robustness_jobs(config: BenchConfig, swimmer: str, task: str,
     rob, tag = config.robustness, f"{swimmer}-{task}"
     jobs, evaluated = [], []  # evaluated: (method, seed, dr, deps)
     for method in rob.controllers:
-        evaluated.append((method, None, False, () if method == "bfg" else optimal_dep))
+        evaluated.append((method, None, False, () if method == registry.BFG.id else optimal_dep))
     for method_id in rob.learners:
         for seed in config.seeds:
             nominal = grid[f"learn {tag} {method_id} seed{seed}"]

@@ -70,9 +70,9 @@ def _what(config: dict) -> dict:
 
 
 def _without_methods(config: dict) -> dict:
-    """A config's dict without what a config may add to a results directory's: its methods and
-    the sensitivity study's key methods."""
-    out = {**config, "methods": None}
+    """A config's dict without what a config may add to a results directory's: its methods, their
+    budgets and the sensitivity study's key methods."""
+    out = {**config, "methods": None, "learn": {**config["learn"], "budgets": None}}
     if "sensitivity" in out:
         out["sensitivity"] = {**out["sensitivity"], "methods": None}
     return out
@@ -101,16 +101,26 @@ def open_results(config: BenchConfig, out: Path, extend: bool = True) -> dict:
                              f"--out (a config may only add methods, or a robustness track, to a "
                              f"results directory's)")
         added = [m for m in given["methods"] if m not in recorded["methods"]]
+        budgets = (recorded["learn"].get("budgets") or {}, given["learn"].get("budgets") or {})
+        for m in set(given["methods"]) & set(recorded["methods"]):  # the trials it has
+            if budgets[0].get(m) != budgets[1].get(m):
+                raise ValueError(f"{out} holds results of a different config: learn.budgets."
+                                 f"{m} is {budgets[0].get(m)!r} there, {budgets[1].get(m)!r} "
+                                 f"here; use another --out")
+        new_budgets = {m: budgets[1][m] for m in added if m in budgets[1]}
         added_key = [m for m in given.get("sensitivity", {}).get("methods", ())
                      if m not in recorded.get("sensitivity", {}).get("methods", ())]
         if added or added_key or adds_robustness:
             recorded["methods"] = recorded["methods"] + added
+            if new_budgets:
+                recorded["learn"]["budgets"] = {**budgets[0], **new_budgets}
             if added_key:
                 recorded["sensitivity"]["methods"] += added_key
             if adds_robustness:
                 recorded["robustness"] = given["robustness"]
             bench.setdefault("extensions", []).append({
                 "added_methods": added, **({"added_key_methods": added_key} if added_key else {}),
+                **({"added_budgets": new_budgets} if new_budgets else {}),
                 "added_robustness": adds_robustness,
                 "config_file": config.source, "when": time.strftime("%Y-%m-%d %H:%M:%S"),
                 "versions": versions()})

@@ -53,8 +53,9 @@ def timed(fn) -> tuple[float, float]:
 
 
 def off_policy(algo: str, steps: int) -> dict:
-    offpolicy.ZOO[algo]["learning_starts"] = 500
-    agent = OffPolicyAgent.create(SwimmerVecEnv(1, "low", "distance"), UnitActions(), 0, algo)
+    offpolicy.ZOO[algo.upper()]["learning_starts"] = 500
+    agent = OffPolicyAgent.create(SwimmerVecEnv(1, "low", "distance"), UnitActions(), 0,
+                                  algo.upper())
     warm_wall, _ = timed(lambda: agent.learn(500))
     wall, cpu = timed(lambda: agent.learn(steps))
     eval_wall, _ = timed(lambda: run_episode(agent, "low", "distance"))

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from swimbench import methods as registry
 from swimbench.gaits import FourierGait, bfg
 from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS
 from swimbench.reports.results import Results
@@ -49,12 +50,12 @@ SAME_RANGE = 1e-3
 
 def _small(method: str) -> bool:
     base, _, r = method.partition(":")
-    return base == "bgps" and r != "" and float(r) <= SMALL + 1e-12
+    return base == registry.BGPS.id and r != "" and float(r) <= SMALL + 1e-12
 
 
 def _large(method: str) -> bool:
     base, _, r = method.partition(":")
-    return base == "bgps" and r != "" and float(r) > SMALL + 1e-12
+    return base == registry.BGPS.id and r != "" and float(r) > SMALL + 1e-12
 
 
 def _row(cells: list[Cell], s: str, t: str) -> list[Cell]:
@@ -63,7 +64,7 @@ def _row(cells: list[Cell], s: str, t: str) -> list[Cell]:
 
 def best_among(cells: list[Cell], problems, everyone: bool) -> Verdict:
     """Claim 4: the best small-range BGPS-on-BFG cell above every other cell's mean."""
-    paper = {"bfg", "ppo", "phase-ddpg", "bgps"}
+    paper = {m.id for m in registry.all_methods() if m.paper}
     lines, held, missing = [], [], []
     for s, t in problems:
         row = [c for c in _row(cells, s, t) if everyone or c.method.split(":")[0] in paper]
@@ -90,8 +91,8 @@ def _last_window(curve) -> np.ndarray | None:
 
 def convergence(res: Results, problems, action_ranges) -> Verdict:
     """Claim 5 from the curves of BGPS on BFG."""
-    small = [f"bgps:{r:g}" for r in action_ranges if r <= SMALL + 1e-12]
-    large = [f"bgps:{r:g}" for r in action_ranges if r > SMALL + 1e-12]
+    small = [registry.BGPS.column(r) for r in action_ranges if r <= SMALL + 1e-12]
+    large = [registry.BGPS.column(r) for r in action_ranges if r > SMALL + 1e-12]
     lines, held, missing = [], [], []
     for s, t in problems:
         groups = []
@@ -123,14 +124,14 @@ def steps_to_reach(curve, target: float) -> float:
 
 
 #: The learners from scratch that small-range BGPS races in :func:`speed`, by name.
-RIVALS = {"PPO": ["ppo"], "phase-DDPG": ["phase-ddpg"]}
+RIVALS = {"PPO": [registry.PPO.id], "phase-DDPG": [registry.PHASE_DDPG.id]}
 
 
 def speed(res: Results, problems, action_ranges, rivals=("PPO", "phase-DDPG"),
           claim: str | None = None) -> Verdict:
     """Claim 6: small-range BGPS reaches AHEAD x BFG sooner than each of ``rivals`` (names of
     :data:`RIVALS`; medians over trials); ``claim`` overrides the claim's wording."""
-    small = [f"bgps:{r:g}" for r in action_ranges if r <= SMALL + 1e-12]
+    small = [registry.BGPS.column(r) for r in action_ranges if r <= SMALL + 1e-12]
     groups = [("BGPS r<=0.2", small)] + [(name, RIVALS[name]) for name in rivals]
     lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:

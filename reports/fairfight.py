@@ -2,12 +2,12 @@
 
 The paper concludes that RL from scratch "performs extremely poorly" and that guiding it with a
 baseline gait (BGPS) does much better. Its PPO ran at the PPO paper's defaults. The fair fight adds
-the library learners at the RL Zoo's tuned Swimmer settings (PPO-tuned, SAC and TD3 from scratch,
-and BGPS-tuned: BGPS on the tuned PPO), and asks whether the conclusion survives them, numbered
-after the verdict pages' claims 1-9:
+the library learners at the RL Zoo's tuned Swimmer settings (the registry's ``library`` methods:
+PPO-tuned, SAC, TD3 and the others from scratch, and BGPS-tuned: BGPS on the tuned PPO), and asks
+whether the conclusion survives them, numbered after the verdict pages' claims 1-9:
 
 10. Tuned learners from scratch perform extremely poorly too: every from-scratch library learner
-    the config ran (PPO-tuned, SAC, TD3) has its whole 95 % interval at or below
+    the config ran (:func:`scratch_learners`) has its whole 95 % interval at or below
     :data:`~swimbench.reports.verdicts.POOR` x BFG's return, as claim 2 judges the paper's PPO
     and phase-DDPG (the ratio to BFG is printed).
 11. The paper's guided learner beats the tuned ones from scratch: the best small-range (r <= 0.2)
@@ -22,35 +22,41 @@ library learner in the config there is nothing to judge and no verdict.
 
 from __future__ import annotations
 
+from swimbench import methods as registry
 from swimbench.reports.table import Cell, fmt, fmt_pm
 from swimbench.reports.verdicts import (POOR, SMALL, Verdict, conclude, interval,
                                         non_positive_bfg)
 
-SCRATCH = ("ppo-tuned", "sac", "td3")  #: the library learners that learn from scratch
-LIBRARY = (*SCRATCH, "bgps-tuned")  #: every method of the fair fight
+
+
+def scratch_learners(methods) -> list[str]:
+    """Of ``methods``, the library learners that learn from scratch (the registry's ``library``
+    and ``scratch``: PPO-tuned, SAC, TD3, TRPO, ARS, ...), in report order."""
+    return [m for m in registry.ids(library=True, scratch=True) if m in methods]
 
 
 def _small(cells: dict, s: str, t: str, family: str, ranges) -> list[Cell]:
-    found = [cells.get((s, t, f"{family}:{r:g}")) for r in ranges if r <= SMALL + 1e-12]
+    found = [cells.get((s, t, registry.get(family).column(r))) for r in ranges
+             if r <= SMALL + 1e-12]
     return [c for c in found if c is not None and c.mean is not None]
 
 
 def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> list[Verdict]:
     """Claims 10-12 (the module docstring) for the library learners in ``methods`` (the config's
     methods); [] when there are none."""
-    scratch = [m for m in SCRATCH if m in methods]
-    if not any(m in methods for m in LIBRARY):
+    scratch = scratch_learners(methods)
+    if not any(registry.get(m).library for m in methods):
         return []
     by = {(c.swimmer, c.task, c.method): c for c in cells}
     run = {key: c for key, c in by.items() if c.mean is not None}
     verdicts = []
-    names = ", ".join(m.upper() if m in ("sac", "td3") else "PPO-tuned" for m in scratch)
+    names = ", ".join(registry.label(m) for m in scratch)
 
     # 10. the tuned learners from scratch perform extremely poorly too
     lines, held, missing, unjudged = [], [], [], []
     for s, t in problems if scratch else ():
-        bfg = run.get((s, t, "bfg"))
-        absent = [m for m in ("bfg", *scratch) if (s, t, m) not in run]
+        bfg = run.get((s, t, registry.BFG.id))
+        absent = [m for m in (registry.BFG.id, *scratch) if (s, t, m) not in run]
         if absent:
             missing += [f"{s}-{t} {m}" for m in absent]
             continue
@@ -72,7 +78,7 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
     # 11. the paper's small-range BGPS beats the best tuned learner from scratch
     lines, held, missing = [], [], []
     for s, t in problems if scratch else ():
-        small = _small(run, s, t, "bgps", action_ranges)
+        small = _small(run, s, t, registry.BGPS.id, action_ranges)
         absent = ([] if small else ["BGPS r<=0.2"]) + [m for m in scratch if (s, t, m) not in run]
         if absent:
             missing += [f"{s}-{t} {m}" for m in absent]
@@ -90,11 +96,12 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
 
     # 12. guidance helps the tuned PPO too
     lines, held, missing = [], [], []
-    judged = "bgps-tuned" in methods and "ppo-tuned" in methods
+    judged = registry.BGPS_TUNED.id in methods and registry.PPO_TUNED.id in methods
     for s, t in problems if judged else ():
-        small = _small(run, s, t, "bgps-tuned", action_ranges)
-        rival = run.get((s, t, "ppo-tuned"))
-        absent = ([] if small else ["bgps-tuned r<=0.2"]) + ([] if rival else ["ppo-tuned"])
+        small = _small(run, s, t, registry.BGPS_TUNED.id, action_ranges)
+        rival = run.get((s, t, registry.PPO_TUNED.id))
+        absent = (([] if small else [f"{registry.BGPS_TUNED.id} r<=0.2"])
+                  + ([] if rival else [registry.PPO_TUNED.id]))
         if absent:
             missing += [f"{s}-{t} {m}" for m in absent]
             continue

@@ -6,8 +6,12 @@ the paper has no Optimal-N gait and no BGPS on it, so those cells are absent.
 
 from __future__ import annotations
 
-PAPER_METHODS = ("bfg", "ppo", "phase-ddpg", "bgps:0.6", "bgps:0.3", "bgps:0.2", "bgps:0.15",
-                 "bgps:0.1")
+from swimbench import methods as registry
+from swimbench.bench.config import LearnSettings
+
+#: Table 1's columns: BFG, PPO, phase-DDPG and BGPS at the paper's five action ranges
+PAPER_METHODS = (registry.BFG.id, registry.PPO.id, registry.PHASE_DDPG.id,
+                 *(registry.BGPS.column(r) for r in LearnSettings().action_ranges))
 
 #: swimmer -> task -> method id -> return. Transcribed from the paper's LaTeX table.
 TABLE1 = {

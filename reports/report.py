@@ -44,6 +44,7 @@ from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
 from swimbench import dynamics, protocol
+from swimbench import methods as registry
 from swimbench.bench.layout import action_range, is_learned
 from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
@@ -68,8 +69,8 @@ PAGE = (11.69, 8.27)  #: A4 landscape, inches
 #: action range -> colour; the paper's figure 3: red 0.1, orange 0.2, cyan 0.3, blue 0.6
 RANGE_COLOURS = {0.1: "tab:red", 0.15: "tab:purple", 0.2: "tab:orange", 0.3: "tab:cyan",
                  0.6: "tab:blue"}
-REF_STYLE = {"bfg": dict(color="tab:green", ls="--", lw=1.2),
-             "optimal": dict(color="tab:brown", ls="-.", lw=1.2),
+REF_STYLE = {registry.BFG.id: dict(color=registry.BFG.colour, ls="--", lw=1.2),
+             registry.OPTIMAL.id: dict(color=registry.OPTIMAL.colour, ls="-.", lw=1.2),
              "ceiling": dict(color="k", ls=":", lw=1.4)}
 TASK_NAMES = {"distance": "Distance", "energy": "Energy"}
 
@@ -127,10 +128,7 @@ def _learner_settings(res: Results) -> list[str]:
             per_run.setdefault(method, {k: config[k] for k in
                                         ("n_envs", "eval_every", "checkpoint_every")
                                         if k in config})
-    names = {"ppo": "PPO (SB3 PPO)", "bgps": "BGPS (SB3 PPO)", "phase-ddpg": "phase-DDPG",
-             "ppo-tuned": "PPO-tuned (SB3 PPO, RL Zoo settings)",
-             "bgps-tuned": "BGPS-tuned (SB3 PPO, RL Zoo settings)",
-             "sac": "SAC (SB3, RL Zoo settings)", "td3": "TD3 (SB3, RL Zoo settings)"}
+    names = {m.id: m.description or m.id for m in registry.all_methods()}
     lines = []
     for method in sorted(hyper):
         recorded = [h for h in hyper[method] if h is not None]
@@ -364,10 +362,10 @@ def page_table(res: Results, cells: list[Cell]):
         ax.vlines(xs, y, top, color="k", lw=0.6)
         ax.vlines(x0 + label_w + len(res.methods) * width, y, top, color="k", lw=1.6)
         y -= 0.035
-    library = ("\nPPO-tuned, BGPS-tuned, SAC, TD3: Stable-Baselines3's learners at the RL "
+    fair = [registry.get(m).display() for m in res.config.methods if registry.get(m).library]
+    library = (f"\n{', '.join(fair)}: library learners (Stable-Baselines3, sb3-contrib) at the RL "
                "Baselines3 Zoo's settings for Gymnasium's Swimmer, same budget (the fair fight; "
-               "not in the paper)." if {"ppo-tuned", "bgps-tuned", "sac", "td3"}
-               & set(res.config.methods) else "")
+               "not in the paper)." if fair else "")
     ax.text(x0, max(y, 0.03), "Gaits (BFG, Optimal-N) are deterministic: one exact value. "
                               "BGPS-opt: BGPS with the Optimal-N gait as its baseline (this "
                               "project's extension; not in the paper).\n'not run': no finished "
@@ -395,9 +393,10 @@ def _aligned_curves(trials):
 
 def _reference_lines(ax, res: Results, swimmer: str, task: str) -> None:
     n = res.config.optimise.harmonics
-    refs = (("bfg", "BFG", res.bfg_return(swimmer, task)),
-            ("optimal", f"Optimal-{n}", None if res.evaluations.get(("optimal", swimmer, task))
-             is None else res.evaluations[("optimal", swimmer, task)]["return"]),
+    optimal = res.evaluations.get((registry.OPTIMAL.id, swimmer, task))
+    refs = ((registry.BFG.id, registry.BFG.display(n), res.bfg_return(swimmer, task)),
+            (registry.OPTIMAL.id, registry.OPTIMAL.display(n),
+             None if optimal is None else optimal["return"]),
             ("ceiling", "ceiling", res.ceiling_return(swimmer, task)))
     for key, label, value in refs:
         if value is not None:
@@ -406,12 +405,12 @@ def _reference_lines(ax, res: Results, swimmer: str, task: str) -> None:
 
 def page_curves(res: Results, cells: list[Cell]):
     cfg = res.config
-    scratch = (("ppo", "tab:gray"), ("phase-ddpg", "tab:olive"), ("ppo-tuned", "tab:blue"),
-               ("sac", "tab:cyan"), ("td3", "tab:pink"))
-    rows = [(m, name) for m, name in (
-        ("bgps", "BGPS on BFG"), ("bgps-optimal", f"BGPS on Optimal-{cfg.optimise.harmonics}"),
-        ("bgps-tuned", "BGPS-tuned on BFG"), ("scratch", "from scratch")) if m in cfg.methods or (
-        m == "scratch" and {m for m, _ in scratch} & set(cfg.methods))]
+    n = cfg.optimise.harmonics
+    used = sorted(map(registry.get, cfg.methods), key=lambda m: m.order)
+    scratch = [(m.id, m.colour) for m in used if m.scratch]
+    rows = [(m.id, f"{registry.get(m.trains_as).display(n)} on "
+                   f"{registry.get(m.baseline).display(n)}") for m in used if m.ranged]
+    rows += [("scratch", "from scratch")] if scratch else []
     fig = _figure()
     if not rows:
         fig.text(0.5, 0.5, "Figure 3: no learning method in this config", ha="center")
@@ -456,8 +455,8 @@ def page_curves(res: Results, cells: list[Cell]):
 
 # ---------------------------------------------------------------------------------- page 5
 
-def best_policy(res: Results, swimmer: str, task: str, family: str = "bgps"):
-    """The finished trial of a method family (``bgps``: BGPS on BFG, any range; ``bgps-optimal``)
+def best_policy(res: Results, swimmer: str, task: str, family: str = registry.BGPS.id):
+    """The finished trial of a ranged method (``bgps``: BGPS on BFG, any range; ``bgps-optimal``)
     with the highest final return, as (method id, trial), or None."""
     best = None
     for method in res.methods:
@@ -483,9 +482,9 @@ def page_trajectories(res: Results, cells: list[Cell]):
             policies.append((f"Optimal-{cfg.optimise.harmonics}", GaitPolicy(gait, DT),
                              dict(color="tab:brown", ls="-.")))
         notes, recorded = [], {}
-        for family, colour in (("bgps", "tab:red"), ("bgps-optimal", "tab:purple")):
-            if family not in cfg.methods:
-                continue
+        # the guided learners at the paper's settings (BGPS on BFG, on the Optimal-N gait)
+        for family, colour in ((m.id, m.colour) for m in map(registry.get, cfg.methods)
+                               if m.ranged and not m.library):
             best = best_policy(res, swimmer, task, family)
             if best is None:
                 notes.append(f"{res.label(family)}: not run")
@@ -768,12 +767,13 @@ def page_aggregate(res: Results, cells: list[Cell]):
     ax_iqm.tick_params(axis="x", labelsize=6)
 
     pairs = {}
+    ppo = registry.PPO.id
     for r in res.config.learn.action_ranges:
-        a, b = f"bgps:{r:g}", f"bgps-optimal:{r:g}"
-        if a in scores and "ppo" in scores:
-            pairs[f"{res.label(a)} > PPO"] = (scores[a], scores["ppo"])
+        a = registry.BGPS.column(r)
+        if a in scores and ppo in scores:
+            pairs[f"{res.label(a)} > {res.label(ppo)}"] = (scores[a], scores[ppo])
     for r in res.config.learn.action_ranges:
-        a, b = f"bgps:{r:g}", f"bgps-optimal:{r:g}"
+        a, b = registry.BGPS.column(r), registry.BGPS_OPTIMAL.column(r)
         if a in scores and b in scores:
             pairs[f"{res.label(b)} > {res.label(a)}"] = (scores[b], scores[a])
     if pairs:
@@ -796,9 +796,9 @@ def page_aggregate(res: Results, cells: list[Cell]):
     ax_poi.set_xlabel("P(X > Y)", fontsize=7)
     ax_poi.tick_params(axis="x", labelsize=6)
 
-    shown = [m for m in names if not m.startswith("bgps")]
-    for family in ("bgps", "bgps-optimal", "bgps-tuned"):
-        members = [m for m in names if m.split(":")[0] == family]
+    shown = [m for m in names if not registry.get(m).ranged]
+    for family in dict.fromkeys(registry.get(m).id for m in names if registry.get(m).ranged):
+        members = [m for m in names if registry.get(m).id == family]
         if members:
             shown.append(max(members, key=lambda m: point[m]))
     taus = np.linspace(0.0, 1.1, 56)

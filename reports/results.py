@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swimbench import methods as registry
 from swimbench.bench.config import BenchConfig, from_dict
 from swimbench.bench.layout import (BENCH_FILE, ceiling_path, evaluation_path, fourier_path,
                                     bench_running, is_learned, method_ids, method_label, run_dir,
@@ -74,7 +75,13 @@ class Results:
         return method_ids(self.config)
 
     def label(self, method_id: str) -> str:
-        return method_label(method_id, self.config.optimise.harmonics)
+        """The column's label; a learner trained at a budget of its own says so: ``TRPO [1 M
+        steps]`` (``learn.budgets``)."""
+        label = method_label(method_id, self.config.optimise.harmonics)
+        learn = self.config.learn
+        if is_learned(method_id) and learn.steps_for(method_id) != learn.steps:
+            label += f" [{learn.steps_for(method_id) / 1e6:g} M steps]"
+        return label
 
     def scores(self, swimmer: str, task: str, method_id: str, score: str = "final") -> np.ndarray:
         """Returns of the finished trials of one cell (one per seed; one value for a gait).
@@ -99,7 +106,7 @@ class Results:
         return None if record is None else float(record["return"])
 
     def bfg_return(self, swimmer: str, task: str) -> float | None:
-        record = self.evaluations.get(("bfg", swimmer, task))
+        record = self.evaluations.get((registry.BFG.id, swimmer, task))
         return None if record is None else float(record["return"])
 
 
@@ -139,7 +146,9 @@ def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
 
     for swimmer, task in config.problems:
         problem = root(swimmer, task)
-        for method in ("bfg", "optimal"):
+        controllers = dict.fromkeys([registry.BFG.id, registry.OPTIMAL.id, *(
+            m for m in res.methods if not is_learned(m))])  # the gaits, and plug-ins in the grid
+        for method in controllers:
             res.evaluations[(method, swimmer, task)] = _read(
                 evaluation_path(problem, method, swimmer, task))
         for n in config.harmonics_needed:

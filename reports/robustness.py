@@ -23,13 +23,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swimbench import methods as registry
+from swimbench.bench.config import CONTROLLERS
 from swimbench.bench.layout import method_label, robustness_path
 from swimbench.io import read_json
 from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS
 from swimbench.reports import stats
 
 #: the open-loop methods (played by the clock); every other method closes the loop
-OPEN_LOOP = ("bfg", "optimal")
+OPEN_LOOP = (registry.BFG.id, registry.OPTIMAL.id)
 #: A closed-loop method overtakes only by more than this fraction of the reference's IQM (at
 #: least of 1): under model mismatch the tracker plays the open-loop shapes exactly (no shape
 #: error to correct) and its returns differ from the open loop's by float rounding (5e-13 on a
@@ -46,7 +48,7 @@ class Player:
 
     @property
     def learned(self) -> bool:
-        return self.method not in ("bfg", "optimal", "tracking", "mpc")
+        return self.method not in CONTROLLERS
 
     @property
     def key(self) -> str:
@@ -141,7 +143,7 @@ def exercise_only(config) -> str | None:
 
 def reference(track: Track, config) -> Player | None:
     """The open-loop reference: the Optimal-N gait, else BFG, as far as it was played."""
-    for method in ("optimal", "bfg"):
+    for method in OPEN_LOOP[::-1]:
         if method in config.robustness.controllers:
             return Player(method)
     return None

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from swimbench import methods as registry
 from swimbench.bench.layout import is_learned
 from swimbench.reports.claims import AHEAD, judge_further, speed
 from swimbench.reports.fairfight import judge_fair_fight
@@ -51,7 +52,7 @@ def _ppo_poor(cells: list[Cell], problems) -> Verdict:
     by = {(c.swimmer, c.task, c.method): c for c in cells}
     lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:
-        bfg, ppo = by.get((s, t, "bfg")), by.get((s, t, "ppo"))
+        bfg, ppo = by.get((s, t, registry.BFG.id)), by.get((s, t, registry.PPO.id))
         if bfg is None or bfg.mean is None or ppo is None or ppo.mean is None:
             missing.append(f"{s}-{t} " + ("BFG" if bfg is None or bfg.mean is None else "PPO"))
             continue
@@ -83,7 +84,7 @@ def numbered_verdicts(res: Results, cells: list[Cell]) -> dict[str, Verdict]:
     further = judge_further(res, cells)
     fair = judge_fair_fight(cells, config.problems, config.methods, config.learn.action_ranges)
     out = {str(k): v for k, v in enumerate(table + further + fair, 1)}
-    if "phase-ddpg" not in config.methods and "ppo" in config.methods:
+    if registry.PHASE_DDPG.id not in config.methods and registry.PPO.id in config.methods:
         out["2'"] = _ppo_poor(cells, config.problems)
         out["7'"] = _ppo_speed(res, config.problems, config.learn.action_ranges)
     return dict(sorted(out.items(), key=lambda kv: (int(kv[0].rstrip("'")), kv[0])))

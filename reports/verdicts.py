@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swimbench import methods as registry
 from swimbench.io import atomic_write_text
 from swimbench.reports.table import Cell, fmt, fmt_pm
 
@@ -79,8 +80,8 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
     # 1. small-range BGPS beats BFG
     lines, held, missing = [], [], []
     for s, t in problems:
-        bfg = by.get((s, t, "bfg"))
-        cands = [by.get((s, t, f"bgps:{r:g}")) for r in small]
+        bfg = by.get((s, t, registry.BFG.id))
+        cands = [by.get((s, t, registry.BGPS.column(r))) for r in small]
         run = [c for c in cands if c is not None and c.mean is not None]
         if bfg is None or bfg.mean is None or not run:
             missing += [f"{s}-{t} " + ("BFG" if bfg is None or bfg.mean is None
@@ -98,8 +99,8 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
     # 2. PPO and phase-DDPG from scratch perform extremely poorly: at most half of BFG
     lines, held, missing, unjudged = [], [], [], []
     for s, t in problems:
-        bfg = by.get((s, t, "bfg"))
-        scratch = [by.get((s, t, m)) for m in ("ppo", "phase-ddpg")]
+        bfg = by.get((s, t, registry.BFG.id))
+        scratch = [by.get((s, t, m)) for m in (registry.PPO.id, registry.PHASE_DDPG.id)]
         absent = [m for m, c in zip(("PPO", "phase-DDPG"), scratch) if c is None or c.mean is None]
         if bfg is None or bfg.mean is None or absent:
             missing += [f"{s}-{t} {m}" for m in (absent or ["BFG"])]
@@ -123,7 +124,7 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0) -> list[Ver
     for s, t in problems if small and large else ():
         groups = []
         for rs in (small, large):
-            keys = [(s, t, f"bgps:{r:g}") for r in rs]
+            keys = [(s, t, registry.BGPS.column(r)) for r in rs]
             groups.append(np.array([v for k in keys if k in by for v in by[k].values]))
         if any(g.size == 0 for g in groups):
             missing.append(f"{s}-{t} BGPS " + ("r<=0.2" if groups[0].size == 0 else "r>=0.3"))

@@ -1,11 +1,12 @@
-"""What the training loop (:mod:`swimbench.rl.train`) relies on in an agent, and nothing more.
+"""What the training loop (:mod:`swimbench.rl.train`) relies on in a learner, and nothing more.
 
-Three classes satisfy it: :class:`swimbench.rl.ppo.PPOAgent` (PPO and BGPS, at either
-setting), :class:`swimbench.rl.offpolicy.OffPolicyAgent` (SAC, TD3) and
-:class:`swimbench.rl.phase_ddpg.PhaseDDPG`. A new learner plugs into ``swimbench learn`` and
-``swimbench bench`` by offering these members, plus a constructor and a ``load_checkpoint``
-class method that :mod:`swimbench.rl.train` calls for its method name.
-"""
+An :class:`Agent` is what the loop drives; a :class:`Learner` is the class a registry record
+(:mod:`swimbench.methods`) names, whose class methods make, restore and replay its agents. The
+built-in ones are :class:`swimbench.rl.ppo.PPOAgent` (PPO and BGPS, at either setting),
+:class:`swimbench.rl.offpolicy.OffPolicyAgent` (SAC, TD3) and
+:class:`swimbench.rl.phase_ddpg.PhaseDDPG`; each record names its own. A new learner plugs into
+``swimbench learn`` and ``swimbench bench`` by being both and registering a record
+(``docs/plugins.md``)."""
 
 from __future__ import annotations
 
@@ -39,3 +40,24 @@ class Agent(Protocol):
 
     def save_policy(self, path) -> None:
         """The final policy alone, in the file :mod:`swimbench.rl.runs` replays, atomically."""
+
+
+@runtime_checkable
+class Learner(Protocol):
+    """What a registry record's ``agent`` (:mod:`swimbench.methods`) names: the class whose three
+    class methods make, restore and replay the agents of that method. ``method`` is the record
+    (its ``settings_key`` says which settings, when the class serves several); ``action_map``
+    maps the box action u in [-1, 1]^2 to rad/s (``None`` for a learner that outputs rad/s)."""
+
+    @classmethod
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> Agent:
+        """A new agent on ``env`` (a :class:`~swimbench.vec_env.SwimmerVecEnv`), seeded."""
+
+    @classmethod
+    def restore(cls, path, env, action_map, method) -> Agent:
+        """The agent :meth:`Agent.save_checkpoint` wrote, on a fresh ``env`` of the same size."""
+
+    @classmethod
+    def replay(cls, path, action_map, method):
+        """The policy :meth:`Agent.save_policy` wrote: SB3's ``predict(obs)`` and callable
+        obs -> joint velocities in rad/s."""

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swimbench.gaits import FourierGait, GaitPolicy, bfg, check_playable, load_gait
+from swimbench.gaits import BFG_NAME, FourierGait, GaitPolicy, bfg, check_playable, load_gait
 from swimbench.protocol import DT, EPISODE_STEPS, V_MAX
 
 #: The paper's five action ranges r, rad/s (Table 1). 0.15 was its best low-Re distance setting.
@@ -56,8 +56,8 @@ def load_baseline(spec: str, **limits) -> tuple[FourierGait, str]:
     :raises ValueError: for a missing file, a file that is not a gait, or a gait the environment
         would not play as written under the limits (:func:`swimbench.gaits.check_playable`).
     """
-    if spec == "bfg":
-        return check_playable(bfg(), "the BGPS baseline BFG", **limits), "bfg"
+    if spec == BFG_NAME:
+        return check_playable(bfg(), "the BGPS baseline BFG", **limits), BFG_NAME
     return load_gait(spec, **limits), Path(spec).stem
 
 

@@ -1,5 +1,6 @@
-"""``swimbench learn``: train one learner (PPO, BGPS, phase-DDPG, or the fair fight's library
-learners PPO-tuned, BGPS-tuned, SAC and TD3) on one swimmer and task (see swimbench.cli)."""
+"""``swimbench learn``: train one learner of the registry (:mod:`swimbench.methods`: PPO, BGPS,
+phase-DDPG, the fair fight's library learners, or a plug-in's) on one swimmer and task (see
+swimbench.cli)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import math
 from dataclasses import fields
 from pathlib import Path
 
+from swimbench import methods
 from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments, integer_in,
                                  number_in, output_dir, seed_int, step_count)
 from swimbench.perturbations import Perturbation
@@ -26,7 +28,7 @@ the end the policy, actions.json (the final policy's 1000 applied actions, rad/s
 metrics.json (final and best return, ratios to BFG and to the 3-harmonic Fourier optimum when
 one exists, steps/s, configuration, versions). Defaults follow Hu & Dear: 2.5 M steps; PPO at the
 PPO paper's MuJoCo settings (SB3's defaults), two hidden layers of 64 with ReLU, separate policy
-and value networks. ppo-tuned, bgps-tuned, sac and td3 are Stable-Baselines3's learners at the RL
+and value networks. The library learners are Stable-Baselines3's (and sb3-contrib's) at the RL
 Baselines3 Zoo's settings for Gymnasium's Swimmer (see the README's learners table)."""
 
 
@@ -34,12 +36,10 @@ def add_parser(subparsers) -> None:
     """Register ``learn``."""
     p = subparsers.add_parser("learn", help="train a learner (PPO, BGPS, phase-DDPG, SAC, ...) on "
                                             "a swimmer and task", description=DESCRIPTION)
-    p.add_argument("--method", required=True,
-                   metavar="{ppo,bgps,phase-ddpg,ppo-tuned,bgps-tuned,sac,td3}",
-                   help="PPO from scratch, BGPS (a residual on a baseline gait) or phase-DDPG, "
-                        "at the paper's settings; ppo-tuned and bgps-tuned (PPO and BGPS at the "
-                        "RL Zoo's tuned Swimmer settings), sac or td3 (SB3's, at the Zoo's "
-                        "Swimmer settings)")
+    p.add_argument("--method", required=True, metavar="{" + ",".join(methods.learners()) + "}",
+                   help="a learner of the registry: "
+                        + "; ".join(f"{m.id}: {m.description}" for m in methods.all_methods()
+                                    if m.id in methods.learners()))
     add_problem_arguments(p)
     p.add_argument("--steps", type=step_count, default=LEARN_STEPS,
                    help="swimmer-steps of training, at most 1e9 (default: 2.5e6, the paper's)")
@@ -117,12 +117,17 @@ def cmd_learn(args) -> int:
     # imported here: the learners bring torch and SB3, which every ``swimbench --help`` would
     # otherwise pay for
     from swimbench.rl.runs import run_state
-    from swimbench.rl.train import DEFAULT_OUT_DIR, OFF_POLICY, RESIDUAL, LearnConfig, train
+    from swimbench.rl.train import DEFAULT_OUT_DIR, LearnConfig, train
 
+    if args.method not in methods.learners():
+        raise UsageError(f"argument --method: unknown method {args.method!r}; choose one of "
+                         f"{', '.join(methods.learners())}")
+    method = methods.get(args.method)
     bgps_only = [flag for flag, value in (("--action-range", args.action_range),
                                           ("--baseline", args.baseline)) if value is not None]
-    if args.method not in RESIDUAL and bgps_only:
-        raise UsageError(f"{' and '.join(bgps_only)} applies to --method bgps or bgps-tuned only")
+    if not method.residual and bgps_only:
+        residual = " or ".join(m for m in methods.learners() if methods.get(m).residual)
+        raise UsageError(f"{' and '.join(bgps_only)} applies to --method {residual} only")
     configs = []
     for seed, r, baseline in itertools.product(args.seed, args.action_range or [None],
                                                args.baseline or [None]):
@@ -151,9 +156,10 @@ def cmd_learn(args) -> int:
     outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
     size = args.population_size or len(configs)
-    # SAC and TD3 have no population; domain-randomised trials train in one only as PPO/BGPS
-    if size == 1 or args.method in OFF_POLICY or (args.perturbation and args.method not in
-                                                   ("ppo", "bgps")):
+    # a learner without a population trains alone; domain-randomised trials train in one only
+    # where its population draws each agent's own disturbances (PPO/BGPS)
+    if size == 1 or method.population is None or (args.perturbation
+                                                  and not method.perturbed_population):
         for out, state in zip(outs, was):  # bad input first, as train() would find it
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "

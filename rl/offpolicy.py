@@ -41,14 +41,15 @@ from stable_baselines3.common.noise import NormalActionNoise
 from swimbench.io import atomic_write_bytes
 from swimbench.rl.actions import PhysicalActions
 
-ALGORITHMS = {"sac": SAC, "td3": TD3}
+#: the SB3 classes by name (the registry's ``settings_key``)
+ALGORITHMS = {cls.__name__: cls for cls in (SAC, TD3)}
 #: The Zoo's Swimmer-v4 settings by SB3's argument names (defaults written out); TD3's action
 #: noise is :data:`TD3_NOISE_STD`.
 ZOO = {
-    "sac": dict(learning_rate=3e-4, buffer_size=1_000_000, learning_starts=10_000, batch_size=256,
+    "SAC": dict(learning_rate=3e-4, buffer_size=1_000_000, learning_starts=10_000, batch_size=256,
                 tau=0.005, gamma=0.999, train_freq=1, gradient_steps=1, ent_coef="auto",
                 target_entropy="auto", policy_kwargs=dict(net_arch=[256, 256])),
-    "td3": dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=10_000, batch_size=256,
+    "TD3": dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=10_000, batch_size=256,
                 tau=0.005, gamma=0.9999, train_freq=1, gradient_steps=1, policy_delay=2,
                 target_policy_noise=0.2, target_noise_clip=0.5,
                 policy_kwargs=dict(net_arch=[400, 300])),
@@ -61,7 +62,7 @@ def make_offpolicy(algo: str, env, action_map, seed: int, **overrides):
     """SB3's SAC or TD3 at the Zoo's settings (``overrides`` replace some, for tests) on ``env``,
     a one-swimmer :class:`~swimbench.vec_env.SwimmerVecEnv`, behind the action map."""
     kwargs = {**ZOO[algo], **overrides}
-    if algo == "td3":
+    if algo == TD3.__name__:
         kwargs["action_noise"] = NormalActionNoise(np.zeros(2), np.full(2, TD3_NOISE_STD))
     return ALGORITHMS[algo]("MlpPolicy", PhysicalActions(env, action_map), seed=seed,
                             device="cpu", verbose=0, **kwargs)
@@ -91,7 +92,7 @@ class OffPolicyAgent:
     :class:`swimbench.rl.agent.Agent`).
 
     :param model: the SB3 model, whose environment is a :class:`PhysicalActions`.
-    :param algo: ``"sac"`` or ``"td3"``.
+    :param algo: ``"SAC"`` or ``"TD3"`` (:data:`ALGORITHMS`).
     """
 
     def __init__(self, model, algo: str):
@@ -123,13 +124,13 @@ class OffPolicyAgent:
     def hyperparameters(self) -> dict:
         """The settings the model runs with, by SB3's names (recorded in metrics.json)."""
         m = self.model
-        out = {"algorithm": self.algo.upper(), "learning_rate": float(m.learning_rate),
+        out = {"algorithm": self.algo, "learning_rate": float(m.learning_rate),
                "buffer_size": int(m.buffer_size), "learning_starts": int(m.learning_starts),
                "batch_size": int(m.batch_size), "tau": float(m.tau), "gamma": float(m.gamma),
                "train_freq": int(m.train_freq.frequency),
                "gradient_steps": int(m.gradient_steps), "n_envs": int(m.n_envs),
                "net_arch": m.policy.net_arch, "activation_fn": m.policy.activation_fn.__name__}
-        if self.algo == "sac":
+        if self.algo == SAC.__name__:
             out.update(ent_coef=m.ent_coef, target_entropy=float(m.target_entropy))
         else:
             out.update(policy_delay=int(m.policy_delay),
@@ -167,6 +168,20 @@ class OffPolicyAgent:
         buffer = io.BytesIO()
         self.model.save(buffer)
         atomic_write_bytes(path, buffer.getvalue())
+
+    # -- the learner interface the registry's records name (swimbench.rl.agent.Learner) -------
+
+    @classmethod
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw"):
+        return cls.create(env, action_map, seed, method.settings_key)
+
+    @classmethod
+    def restore(cls, path, env, action_map, method) -> "OffPolicyAgent":
+        return cls.load_checkpoint(path, env, action_map, method.settings_key)
+
+    @classmethod
+    def replay(cls, path, action_map, method) -> OffPolicyPolicy:
+        return cls.load_policy(path, action_map, method.settings_key)
 
     @staticmethod
     def load_policy(path, action_map, algo: str) -> OffPolicyPolicy:

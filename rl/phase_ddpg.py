@@ -33,6 +33,7 @@ replay buffer, the learner with its update.
 
 from __future__ import annotations
 
+import dataclasses
 import copy
 import io
 import math
@@ -659,6 +660,22 @@ class PhaseDDPG:
     def save_policy(self, path) -> None:
         """The actor alone, with the hyperparameters and v_max, written atomically."""
         self.policy.save(path)
+
+    # -- the learner interface the registry's records name (swimbench.rl.agent.Learner) -------
+
+    @classmethod
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> "PhaseDDPG":
+        """A new learner on ``env`` (its width is ``n_envs``); phase-DDPG outputs rad/s itself,
+        so it has no action map."""
+        return cls(env, dataclasses.replace(PhaseDDPGArgs(), n_envs=env.num_envs), seed=seed)
+
+    @classmethod
+    def restore(cls, path, env, action_map, method) -> "PhaseDDPG":
+        return cls.load_checkpoint(path, env)
+
+    @classmethod
+    def replay(cls, path, action_map, method) -> PhaseDDPGPolicy:
+        return cls.load_policy(path)
 
     @classmethod
     def load_policy(cls, path) -> PhaseDDPGPolicy:

@@ -120,7 +120,7 @@ class PhaseDDPGPopulation:
         self.agents: list[PhaseDDPG | None] = [None] * k  # the trials' learners (see sync)
 
     @classmethod
-    def from_agents(cls, agents: Sequence[PhaseDDPG]) -> "PhaseDDPGPopulation":
+    def from_agents(cls, agents: Sequence[PhaseDDPG], rng_states=None) -> "PhaseDDPGPopulation":
         """A population that continues K single agents exactly where each stands (new, or
         loaded from its checkpoint): their weights, targets, Adam states, replay buffers, random
         streams, counters and swimmers. They must share the hyperparameters, swimmer and task,

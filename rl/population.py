@@ -229,6 +229,13 @@ class PPOPopulation:
     settings), ``last_raw`` what the swimmers report (the action maps' input).
     """
 
+    @classmethod
+    def from_agents(cls, agents: list[PPOAgent], rng_states) -> "PPOPopulation":
+        """The population of ``agents`` (what the training loop calls, for every population
+        class alike); ``rng_states``: each agent's (torch, NumPy) global RNG state after its
+        creation or restore."""
+        return cls(agents, rng_states)
+
     def __init__(self, agents: list[PPOAgent], rng_states, use_kernels: bool = True):
         self.agents = list(agents)
         models = [a.model for a in self.agents]

@@ -43,26 +43,16 @@ import torch
 from tqdm import tqdm
 
 from swimbench.io import read_json, write_json
-from swimbench.rl.bgps import load_baseline
-from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
-from swimbench.rl.population import PPOPopulation
 from swimbench.rl.runs import BASELINE, CHECKPOINT_DIR, CONFIG, LATEST, METRICS, run_state
-from swimbench.rl.train import (RESIDUAL, _check_same_config, _Session, evaluation_points,
+from swimbench import methods
+from swimbench.rl.train import (_check_same_config, _Session, evaluation_points,
                                 rng_bytes)
-from swimbench.variants import Variant
 
 
-#: the population each learner trains in: PPO and BGPS together, their tuned versions together
-#: (other settings), phase-DDPG apart (another population class); SAC and TD3 train alone
-KINDS = {"ppo": "ppo", "bgps": "ppo", "ppo-tuned": "ppo-tuned", "bgps-tuned": "ppo-tuned",
-         "phase-ddpg": "phase-ddpg"}
-#: swimmers per agent of a PPO population (the settings' n_envs)
-PPO_POPULATION_ENVS = {"ppo": 2, "ppo-tuned": 4}
-
-
-def _kind(method: str) -> str | None:
-    """Which population trains ``method`` (:data:`KINDS`); ``None``: it trains alone."""
-    return KINDS.get(method)
+def _kind(method: str) -> tuple | None:
+    """Which population trains ``method`` (the registry's ``population_group``: PPO and BGPS
+    together, their tuned versions together, phase-DDPG apart); ``None``: it trains alone."""
+    return methods.get(method).population_group
 
 
 def _levels(config) -> str:
@@ -100,11 +90,11 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         if settings.get("perturbation") != first.resolved().get("perturbation"):
             raise ValueError(f"a population's trials train under one perturbation; got "
                              f"{_levels(first)} and {_levels(c)}")
-        if "perturbation" in settings and _kind(c.method) != "ppo":
+        if "perturbation" in settings and not c.spec.perturbed_population:
             raise ValueError(f"{c.run_name()}: a {c.method} trial trained with perturbations "
                              f"trains alone (only PPO/BGPS populations draw each agent's own "
                              f"disturbances)")
-        per_agent = PPO_POPULATION_ENVS.get(_kind(c.method))
+        per_agent = c.spec.population_envs
         if per_agent is not None and settings["n_envs"] != per_agent:
             raise ValueError(f"a population's {c.method} agents step {per_agent} swimmers each, "
                              f"not n_envs = {settings['n_envs']}")
@@ -150,9 +140,8 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
             continue
         if state == "new":
             out.mkdir(parents=True, exist_ok=True)
-            if config.method in RESIDUAL:
-                limits = Variant.make(config.variant).limits()
-                load_baseline(config.baseline, **limits)[0].save(out / BASELINE)
+            if config.spec.residual:
+                config.baseline_gait[0].save(out / BASELINE)
             write_json(out / CONFIG, s)
             steps = 0
         else:
@@ -180,10 +169,7 @@ class _PopulationRun:
         for session in self.sessions:  # new: seeds the global RNGs; resumed: restores them
             agents.append(session.open(self.resume))
             rngs.append((torch.get_rng_state(), np.random.get_state()))
-        if _kind(self.sessions[0].settings["method"]) == "phase-ddpg":
-            population = PhaseDDPGPopulation.from_agents(agents)
-        else:
-            population = PPOPopulation(agents, rngs)
+        population = self.sessions[0].method.population_class().from_agents(agents, rngs)
         granularity = population.step_granularity
         points = []
         for session, agent in zip(self.sessions, agents):

@@ -123,6 +123,8 @@ class PPOSettings:
 PAPER = PPOSettings("paper", PAPER_SETTINGS, N_ENVS, STEPS_PER_UPDATE, POLICY_KWARGS)
 #: The RL Zoo's tuned PPO for Swimmer (methods ``ppo-tuned``, ``bgps-tuned``): 4 envs x 1024.
 ZOO = PPOSettings("zoo", ZOO_SETTINGS, 4, 4096, ZOO_POLICY_KWARGS, ZOO_NORMALIZE)
+#: the settings by the registry's ``settings_key`` (:mod:`swimbench.methods`)
+SETTINGS = {s.name: s for s in (PAPER, ZOO)}
 
 
 def make_ppo(env, action_map, seed: int, settings: PPOSettings = PAPER, observation: str = "raw",
@@ -259,6 +261,20 @@ class PPOAgent:
             atomic_write_bytes(path, model_bytes(self.model))
         finally:
             self.model.__dict__.pop("obs_normalization", None)
+
+    # -- the learner interface the registry's records name (swimbench.rl.agent.Learner) -------
+
+    @classmethod
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> "PPOAgent":
+        return cls.create(env, action_map, seed, SETTINGS[method.settings_key], observation)
+
+    @classmethod
+    def restore(cls, path, env, action_map, method) -> "PPOAgent":
+        return cls.load_checkpoint(path, env, action_map, SETTINGS[method.settings_key])
+
+    @classmethod
+    def replay(cls, path, action_map, method) -> PhysicalPolicy:
+        return cls.load_policy(path, action_map)
 
     @staticmethod
     def load_policy(path, action_map) -> PhysicalPolicy:

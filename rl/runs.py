@@ -12,10 +12,12 @@ file               written                          content
 ``checkpoint/``    every ``checkpoint_every`` steps ``latest.json`` (the commit point: counters,
                                                     the curve so far) and the agent and RNG
                                                     files it names
-``policy.zip``     at the end (PPO, BGPS, the tuned   the SB3 model (``FastPPO.load``; the tuned
-                   ones, SAC, TD3)                  ones hold their observation statistics;
-                                                    ``SAC.load``, ``TD3.load``)
-``policy.pt``      at the end (phase-DDPG)          the actor (``PhaseDDPG.load_policy``)
+``policy.*``       at the end                       the final policy, in the file the method's
+                                                    registry record names (``policy_file``:
+                                                    the SB3 zip for the SB3 learners, the actor
+                                                    for phase-DDPG); replay it with
+                                                    :func:`load_run_policy`, which applies the
+                                                    run's action map (BGPS's residual)
 ``actions.json``   at the end                       the final policy's episode: ``actions``
                                                     (1000 x 2 applied joint velocities, rad/s)
                                                     and its ``return`` (ceiling warm start)
@@ -31,13 +33,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from swimbench import methods
 from swimbench.gaits import FourierGait
 from swimbench.io import read_json
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.bgps import residual_actions
-from swimbench.rl.offpolicy import OffPolicyAgent
-from swimbench.rl.phase_ddpg import PhaseDDPG
-from swimbench.rl.ppo import PPOAgent
 from swimbench.variants import Variant
 
 METRICS = "metrics.json"
@@ -48,10 +48,6 @@ ACTIONS = "actions.json"
 CHECKPOINT_DIR = "checkpoint"
 LATEST = "latest.json"
 CURVE_COLUMNS = ("steps", "wall_time_s", "return", "distance_m", "penalty")
-#: The final policy's file name per method.
-POLICY_FILE = {"ppo": "policy.zip", "bgps": "policy.zip", "phase-ddpg": "policy.pt",
-               "ppo-tuned": "policy.zip", "bgps-tuned": "policy.zip", "sac": "policy.zip",
-               "td3": "policy.zip"}
 
 
 def run_state(run_dir) -> str:
@@ -72,15 +68,16 @@ def run_variant(config: dict) -> Variant:
 
 
 def action_map(config: dict, run_dir):
-    """The map from the SB3 box action to rad/s that a run used (``None`` for phase-DDPG, whose
-    actor outputs the action itself), at the speed limit of the run's protocol variant:
-    a = v_max u for PPO, PPO-tuned, SAC and TD3; the residual for BGPS and BGPS-tuned, which read
-    the run's own copy of their baseline gait."""
+    """The map from the SB3 box action to rad/s that a run used, by its method's ``action``
+    (:mod:`swimbench.methods`), at the speed limit of the run's protocol variant: a = v_max u
+    (``unit``); the residual (``residual``: BGPS, which reads the run's own copy of its baseline
+    gait); ``None`` for a learner whose actor outputs the action itself (``own``)."""
     v_max = run_variant(config).v_max
-    if config["method"] in ("bgps", "bgps-tuned"):
+    action = methods.get(config["method"]).action
+    if action == "residual":
         return residual_actions(FourierGait.load(Path(run_dir) / BASELINE), config["action_range"],
                                 v_max)
-    if config["method"] == "phase-ddpg":
+    if action == "own":
         return None
     return UnitActions(v_max)
 
@@ -101,14 +98,9 @@ def load_run_policy(run_dir):
                   f"{run_dir}" if state == "partial" else "no metrics.json")
         raise ValueError(f"{run_dir} is not a finished training run ({detail})")
     config = read_json(run_dir / CONFIG)
-    method = config["method"]
-    policy_path = run_dir / POLICY_FILE[method]
+    method = methods.get(config["method"])
+    policy_path = run_dir / method.policy_file
     if not policy_path.is_file():
         raise ValueError(f"{run_dir} is not a finished training run (no {policy_path.name})")
-    if method == "phase-ddpg":
-        policy = PhaseDDPG.load_policy(policy_path)
-    elif method in ("sac", "td3"):
-        policy = OffPolicyAgent.load_policy(policy_path, action_map(config, run_dir), method)
-    else:
-        policy = PPOAgent.load_policy(policy_path, action_map(config, run_dir))
+    policy = method.agent_class().replay(policy_path, action_map(config, run_dir), method)
     return policy, config["swimmer"], config["task"]

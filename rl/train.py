@@ -1,5 +1,5 @@
-"""The training loop behind ``swimbench learn``: one learner (:data:`METHODS`) on one swimmer and
-task.
+"""The training loop behind ``swimbench learn``: one learner (a learned method of the registry,
+:mod:`swimbench.methods`) on one swimmer and task.
 
 Python API (the benchmark runner calls it from worker processes)::
 
@@ -28,12 +28,11 @@ set for the process: the networks are far too small to gain from threads.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import random
 import shutil
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -42,30 +41,18 @@ from tqdm import tqdm
 
 from swimbench.checks import is_finite_number, require_int
 from swimbench.evaluation import run_episode
-from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.gaits import BFG_NAME, FourierGait, GaitPolicy, bfg
 from swimbench.io import atomic_write_bytes, atomic_write_text, read_json, versions, write_json
 from swimbench.perturbations import Perturbation
 from swimbench.protocol import DT, LEARN_STEPS, check_swimmer, check_task
+from swimbench import methods
 from swimbench.rl.agent import Agent
 from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
-from swimbench.rl.offpolicy import OffPolicyAgent
-from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
-from swimbench.rl.ppo import PAPER, ZOO, PPOAgent
 from swimbench.rl.runs import (ACTIONS, BASELINE, CHECKPOINT_DIR, CONFIG, CURVE, CURVE_COLUMNS,
-                               LATEST, METRICS, POLICY_FILE, action_map, run_state, run_variant)
-from swimbench.variants import SCALED_LEARNERS, Variant
+                               LATEST, METRICS, action_map, run_state, run_variant)
+from swimbench.variants import Variant
 from swimbench.vec_env import SwimmerVecEnv
 
-#: The learners: PPO and BGPS at the paper's settings, phase-DDPG, and the fair fight's library
-#: learners at the RL Baselines3 Zoo's Swimmer settings: PPO and BGPS on that PPO
-#: (:data:`swimbench.rl.ppo.ZOO`), SAC and TD3 (:mod:`swimbench.rl.offpolicy`).
-METHODS = ("ppo", "bgps", "phase-ddpg", "ppo-tuned", "bgps-tuned", "sac", "td3")
-#: the PPO learners and their settings
-PPO_SETTINGS = {"ppo": PAPER, "bgps": PAPER, "ppo-tuned": ZOO, "bgps-tuned": ZOO}
-#: the learners that add a bounded residual to a baseline gait (``action_range``, ``baseline``)
-RESIDUAL = ("bgps", "bgps-tuned")
-#: SB3's off-policy learners, one swimmer each
-OFF_POLICY = ("sac", "td3")
 DEFAULT_OUT_DIR = Path("results/learn")
 #: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
 #: ``fourier-{swimmer}-{task}-h3.json`` there.
@@ -80,13 +67,16 @@ LAST_EVALUATIONS = 10
 class LearnConfig:
     """One training run; the defaults are the paper's. Invalid values raise ``ValueError``.
 
-    BGPS-only fields (``action_range``, ``baseline``; BGPS and BGPS-tuned) are ignored by the
-    other methods and recorded as ``None``; ``None`` for the optional fields means the default
-    shown.
+    Residual-only fields (``action_range``, ``baseline``; the registry's ``residual`` methods)
+    are ignored by the other methods and recorded as ``None``; ``None`` for the optional fields
+    means the default shown. The fields are parsed once, here: :attr:`spec` (the method's
+    registry record), :attr:`protocol` (the :class:`~swimbench.variants.Variant`),
+    :attr:`disturbance` (the :class:`~swimbench.perturbations.Perturbation`) and
+    :attr:`baseline_gait` (the gait and its name, residual methods only).
     """
 
     method: str
-    """one of :data:`METHODS`"""
+    """a learner of the registry (:func:`swimbench.methods.learners`)"""
     swimmer: str
     """``low`` or ``high`` Reynolds number"""
     task: str
@@ -97,16 +87,16 @@ class LearnConfig:
     """seeds the networks, the exploration and the minibatch order"""
     action_range: float = DEFAULT_ACTION_RANGE
     """BGPS residual bound r, rad/s (the paper's five: 0.6, 0.3, 0.2, 0.15, 0.1)"""
-    baseline: str = "bfg"
+    baseline: str = BFG_NAME
     """BGPS baseline: ``bfg`` or a gait JSON file from ``swimbench optimise``"""
     eval_every: int = 25_000
     """swimmer-steps between evaluations"""
     checkpoint_every: int | None = None
     """swimmer-steps between checkpoints (taken at evaluation points); default ``eval_every``"""
     n_envs: int | None = None
-    """swimmers stepped together; default 2 for PPO/BGPS (must divide 2048; see
-    ``swimbench.rl.ppo.N_ENVS``), 4 for the tuned ones (must divide 4096), 1 for SAC and TD3
-    (the only value) and ``PhaseDDPGArgs().n_envs`` for phase-DDPG"""
+    """swimmers stepped together; default and what it must divide: the method's registry record
+    (``n_envs``, ``n_envs_divides``; 2 dividing 2048 for PPO/BGPS, see ``swimbench.rl.ppo.N_ENVS``,
+    4 dividing 4096 for the tuned ones, 1 only for SAC and TD3)"""
     optimum_dir: str | None = None
     """folder searched for the Fourier optimum ``fourier-{swimmer}-{task}-h3.json``; default
     ``results/optimise``"""
@@ -118,10 +108,20 @@ class LearnConfig:
     """a protocol variant: the fields of :class:`swimbench.variants.Variant` that differ from
     the default (e.g. ``{"alpha_max": 0.8}``); training, every evaluation, the BFG and optimum
     references and the saved policy all run under it. ``None``: the default protocol"""
+    spec: methods.Method = field(init=False, repr=False, compare=False)
+    """the method's registry record"""
+    protocol: Variant = field(init=False, repr=False, compare=False)
+    """``variant``, parsed"""
+    disturbance: Perturbation = field(init=False, repr=False, compare=False)
+    """``perturbation``, parsed"""
+    baseline_gait: tuple | None = field(init=False, repr=False, compare=False)
+    """(gait, name) of ``baseline`` for a residual method (``None`` otherwise)"""
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
+        if self.method not in methods.learners():
+            raise ValueError(f"unknown method {self.method!r}; choose one of "
+                             f"{', '.join(methods.learners())}")
+        spec = methods.get(self.method)
         check_swimmer(self.swimmer)
         check_task(self.task)
         steps = require_int("steps", self.steps)
@@ -134,70 +134,64 @@ class LearnConfig:
             require_int("checkpoint_every", self.checkpoint_every)
         if self.n_envs is not None:
             require_int("n_envs", self.n_envs)
-            ppo = PPO_SETTINGS.get(self.method)
-            if ppo is not None and ppo.steps_per_update % self.n_envs:
-                raise ValueError(f"n_envs must divide {ppo.steps_per_update} (the steps per "
-                                 f"{self.method} update), got {self.n_envs}")
-            if self.method in OFF_POLICY and self.n_envs != 1:
+            divides = spec.n_envs_divides
+            if divides == 1 and self.n_envs != 1:
                 raise ValueError(f"{self.method} steps one swimmer (the RL Zoo's setting), not "
                                  f"n_envs = {self.n_envs}")
+            if divides is not None and divides % self.n_envs:
+                raise ValueError(f"n_envs must divide {divides} (the steps per "
+                                 f"{self.method} update), got {self.n_envs}")
         variant = Variant.make(self.variant)  # raises ValueError for a bad setting
-        # the paper's PPO and BGPS take them (FastPolicy's ScaledInputs); any other learner
-        # refuses such a variant rather than ignore it (swimbench.variants.SCALED_LEARNERS)
-        if variant.observation != "raw" and self.method not in SCALED_LEARNERS:
+        # the learners whose networks take them (the registry's scaled_inputs); any other
+        # learner refuses such a variant rather than ignore it
+        if variant.observation != "raw" and not spec.scaled_inputs:
             raise ValueError(f"{self.method} has its own inputs (phase-DDPG scales t by "
-                             f"t_scale, the tuned PPO normalises them with VecNormalize); the "
+                             f"t_scale, the tuned PPO normalises them with VecNormalize, the "
+                             f"other library learners run as the RL Zoo runs them); the "
                              f"normalised observations of a protocol variant are for the "
                              f"paper's PPO and BGPS")
-        if self.method in RESIDUAL:
+        gait = None
+        if spec.residual:
             r = self.action_range
             if not is_finite_number(r) or r <= 0:
                 raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
             # raises ValueError for a missing or bad gait file, or one beyond the limits
-            load_baseline(self.baseline, **variant.limits())
-        Perturbation.make(self.perturbation)  # raises ValueError for a bad level or name
+            gait = load_baseline(self.baseline, **variant.limits())
+        disturbance = Perturbation.make(self.perturbation)  # raises ValueError for a bad level
+        for name, value in (("spec", spec), ("protocol", variant), ("disturbance", disturbance),
+                            ("baseline_gait", gait)):
+            object.__setattr__(self, name, value)
 
     def resolved(self) -> dict:
         """The configuration as recorded in ``config.json`` and ``metrics.json``: defaults filled
-        in, BGPS-only fields ``None`` for the other methods."""
-        bgps = self.method in RESIDUAL
-        if self.n_envs is not None:
-            n_envs = int(self.n_envs)
-        elif self.method == "phase-ddpg":
-            n_envs = PhaseDDPGArgs().n_envs
-        elif self.method in OFF_POLICY:
-            n_envs = 1
-        else:
-            n_envs = PPO_SETTINGS[self.method].n_envs
+        in, residual-only fields ``None`` for the other methods."""
+        residual = self.spec.residual
+        n_envs = int(self.n_envs) if self.n_envs is not None else self.spec.default_n_envs()
         return {
             "method": self.method, "swimmer": self.swimmer, "task": self.task,
             "steps": int(self.steps), "seed": int(self.seed),
-            "action_range": float(self.action_range) if bgps else None,
-            "baseline": str(self.baseline) if bgps else None,
-            "baseline_name": (load_baseline(self.baseline, **Variant.make(self.variant).limits())[1]
-                              if bgps else None),
+            "action_range": float(self.action_range) if residual else None,
+            "baseline": str(self.baseline) if residual else None,
+            "baseline_name": self.baseline_gait[1] if residual else None,
             "eval_every": int(self.eval_every),
             "checkpoint_every": int(self.checkpoint_every or self.eval_every),
             "n_envs": n_envs,
             "optimum_dir": str(self.optimum_dir or DEFAULT_OPTIMUM_DIR),
             # only when set, so that the folders of runs made before it still resume
-            **({"perturbation": asdict(Perturbation.make(self.perturbation))}
-               if Perturbation.make(self.perturbation).active else {}),
-            **({"variant": Variant.make(self.variant).to_dict()}
-               if not Variant.make(self.variant).is_default else {}),
+            **({"perturbation": asdict(self.disturbance)} if self.disturbance.active else {}),
+            **({"variant": self.protocol.to_dict()} if not self.protocol.is_default else {}),
         }
 
     def run_name(self) -> str:
         """``{method}-{swimmer}-{task}[-r{range}-{baseline name}][-dr][-{variant tag}]-s{seed}``
         (the tag of a protocol variant: :meth:`swimbench.variants.Variant.tag`)."""
         name = f"{self.method}-{self.swimmer}-{self.task}"
-        variant = Variant.make(self.variant)
-        if self.method in RESIDUAL:
-            name += f"-r{self.action_range:g}-{load_baseline(self.baseline, **variant.limits())[1]}"
-        if Perturbation.make(self.perturbation).active:
+        if self.spec.residual:
+            name += f"-r{self.action_range:g}-{self.baseline_gait[1]}"
+        if self.disturbance.active:
             name += "-dr"
-        if not variant.is_default:
-            name += f"-{variant.tag()}"
+        if not self.protocol.is_default:
+            name += f"-{self.protocol.tag()}"
         return f"{name}-s{self.seed}"
 
 
@@ -237,9 +231,8 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
     torch.set_num_threads(1)
     if not resume:
         out.mkdir(parents=True, exist_ok=True)
-        if config.method in RESIDUAL:
-            limits = Variant.make(config.variant).limits()
-            load_baseline(config.baseline, **limits)[0].save(out / BASELINE)
+        if config.spec.residual:
+            config.baseline_gait[0].save(out / BASELINE)
         write_json(out / CONFIG, settings)
     return _Session(settings, out, progress).run(resume)
 
@@ -289,6 +282,8 @@ class _Session:
         self.population_size = population_size
         #: the protocol variant every episode of the run is played under
         self.variant = run_variant(settings)
+        #: the method's registry record
+        self.method = methods.get(settings["method"])
 
     # -- the agent ---------------------------------------------------------------------------
 
@@ -304,25 +299,12 @@ class _Session:
 
     def _new_agent(self) -> Agent:
         s = self.settings
-        method = s["method"]
-        if method == "phase-ddpg":
-            args = dataclasses.replace(PhaseDDPGArgs(), n_envs=s["n_envs"])
-            return PhaseDDPG(self._env(), args, seed=s["seed"])
-        if method in OFF_POLICY:
-            return OffPolicyAgent.create(self._env(), action_map(s, self.out), s["seed"], method)
-        return PPOAgent.create(self._env(), action_map(s, self.out), s["seed"],
-                               PPO_SETTINGS[method], self.variant.observation)
+        return self.method.agent_class().start(self._env(), action_map(s, self.out), s["seed"],
+                                               self.method, self.variant.observation)
 
     def _load_agent(self, path: Path) -> Agent:
-        s = self.settings
-        method = s["method"]
-        if method == "phase-ddpg":
-            return PhaseDDPG.load_checkpoint(path, self._env())
-        if method in OFF_POLICY:
-            return OffPolicyAgent.load_checkpoint(path, self._env(), action_map(s, self.out),
-                                                  method)
-        return PPOAgent.load_checkpoint(path, self._env(), action_map(s, self.out),
-                                        PPO_SETTINGS[method])
+        return self.method.agent_class().restore(path, self._env(),
+                                                 action_map(self.settings, self.out), self.method)
 
     # -- the loop ----------------------------------------------------------------------------
 
@@ -421,7 +403,7 @@ class _Session:
     def _finish(self, agent, final: dict) -> dict:
         """Policy, action sequence, then metrics.json (last), then the checkpoints go."""
         s, curve = self.settings, self.record["curve"]
-        policy_file = POLICY_FILE[s["method"]]
+        policy_file = self.method.policy_file
         agent.save_policy(self.out / policy_file)
         write_json(self.out / ACTIONS, {
             "actions": final["actions"].tolist(), "return": final["return"],

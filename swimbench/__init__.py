@@ -22,4 +22,14 @@ if "swimbench/Swimmer-v0" not in gym.registry:
     gym.register(id="swimbench/Swimmer-v0", entry_point="swimbench.env:SwimmerEnv",
                  max_episode_steps=None)
 
-__all__ = ["FourierGait", "GaitPolicy", "Swimmer", "bfg", "make_swimmer"]
+__all__ = ["FourierGait", "GaitPolicy", "Swimmer", "bfg", "make_swimmer", "score"]
+
+
+def __getattr__(name: str):
+    """``swimbench.score``, :func:`swimbench.scoring.score`, imported when first used (it sits
+    above the layers, which the core does not import)."""
+    if name == "score":
+        from swimbench.scoring import score  # the layer above the core: see the docstring
+
+        return score
+    raise AttributeError(f"module 'swimbench' has no attribute {name!r}")

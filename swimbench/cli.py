@@ -27,7 +27,7 @@ from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, Parser, UsageError, add_p
 from swimbench.bench import cli as bench_cli
 from swimbench.dynamics import distance_scale
 from swimbench.evaluation import ActionReplay, run_episode
-from swimbench.gaits import GaitPolicy, bfg, load_gait
+from swimbench.gaits import BFG_NAME, GaitPolicy, bfg, load_gait
 from swimbench.io import read_json
 from swimbench.maps import plot_connection, plot_curvature
 from swimbench.model import make_swimmer
@@ -36,6 +36,7 @@ from swimbench.optim import mpc_cli
 from swimbench.protocol import SWIMMERS
 from swimbench.reports import cli as reports_cli
 from swimbench.rl import cli as rl_cli
+from swimbench.scoring import DEFAULT_RESULTS, format_score, score
 from swimbench.variants import Variant
 
 
@@ -48,8 +49,8 @@ def load_policy(target: str, swimmer: str, task: str):
         result file's ``variant`` or ``settings``; the default protocol otherwise), under which it
         is replayed.
     """
-    if target == "bfg":
-        return GaitPolicy(bfg()), swimmer, task, "bfg", Variant()
+    if target == BFG_NAME:
+        return GaitPolicy(bfg()), swimmer, task, BFG_NAME, Variant()
     path = Path(target)
     if path.is_dir():
         from swimbench.rl.runs import load_run_policy  # torch: see the module docstring
@@ -88,6 +89,19 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_score(args) -> int:
+    if args.json not in (None, "-"):
+        output_file(args.json, "--json")
+    result = score(args.target, args.swimmer, args.task, results=args.results,
+                   robustness=args.robustness, method=args.method, baseline=args.baseline,
+                   action_range=args.action_range, references=not args.no_references)
+    if args.json is None:
+        print(format_score(result))
+    else:
+        print_json(result, args.json)
+    return 0
+
+
 def cmd_plot(args) -> int:
     import matplotlib  # pyplot: see the module docstring
 
@@ -115,7 +129,7 @@ def cmd_plot(args) -> int:
 def _panel_label(target: str) -> str:
     """A panel's default title: ``BFG``, a file's stem, or a run folder's method/seed."""
     path = Path(target)
-    if target == "bfg":
+    if target == BFG_NAME:
         return "BFG"
     return f"{path.parent.name}/{path.name}" if path.is_dir() else path.stem
 
@@ -197,6 +211,40 @@ def build_parser() -> argparse.ArgumentParser:
                     help="resolution, 20 to 300 dots per inch (default: 80)")
     an.set_defaults(func=cmd_animate)
 
+    sc = sub.add_parser(
+        "score", help="score any controller on the problems, beside the published table",
+        description="Play a controller for one deterministic episode per problem and print its "
+                    "return, x BFG, %% of the Fourier optimum, %% of the ceiling and the rank it "
+                    "would take among the published table's cells (report-table1.json of "
+                    "--results).",
+        epilog="examples:\n  swimbench score bfg\n"
+               "  swimbench score results/learn/ppo-low-distance-s0\n"
+               "  swimbench score mypackage.gaits:my_policy --swimmer low --task energy\n"
+               "  swimbench score policy.zip --method ppo --json score.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sc.add_argument("target", help="'bfg', a gait JSON file, a JSON file of recorded actions, a "
+                                   "training run folder, an SB3 policy zip (with --method), or "
+                                   "module:function (observation -> joint velocities, rad/s)")
+    sc.add_argument("--swimmer", choices=SWIMMERS, nargs="+", default=None,
+                    help="fluids (default: both; a run folder's own)")
+    sc.add_argument("--task", choices=("distance", "energy"), nargs="+", default=None,
+                    help="tasks (default: both; a run folder's own)")
+    sc.add_argument("--results", default=None, metavar="DIR",
+                    help=f"the results directory to compare with (default: {DEFAULT_RESULTS})")
+    sc.add_argument("--no-references", action="store_true",
+                    help="returns only, no comparison with a results directory")
+    sc.add_argument("--robustness", action="store_true",
+                    help="also play the results directory's robustness settings")
+    sc.add_argument("--method", default=None,
+                    help="for a policy zip: the learner whose wrapper plays it")
+    sc.add_argument("--baseline", default=None, metavar="bfg|GAIT.json",
+                    help="for a residual method's policy zip: its baseline gait")
+    sc.add_argument("--action-range", type=number_in(0, 0.6), default=None, metavar="R",
+                    help="for a residual method's policy zip: its residual bound, rad/s")
+    sc.add_argument("--json", nargs="?", const="-", metavar="FILE",
+                    help="write the result as JSON to FILE (or stdout without FILE)")
+    sc.set_defaults(func=cmd_score)
+
     optim_cli.add_parser(sub)
     mpc_cli.add_parser(sub)
     rl_cli.add_parser(sub)
@@ -211,7 +259,11 @@ def one_line(err: Exception) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()  # reads the registry, and so loads the plug-ins
+    except ValueError as err:  # a broken plug-in: named in one line
+        print(f"swimbench: error: {one_line(err)}", file=sys.stderr)
+        return 2
     try:
         args = parser.parse_args(argv)
     except SystemExit as stop:  # --help (0) or a usage error (2, its line already printed)

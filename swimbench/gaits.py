@@ -180,10 +180,15 @@ def load_gait(path, **limits) -> FourierGait:
     return check_playable(FourierGait.load(path), str(path), **limits)
 
 
+#: the paper's baseline gait's name, in gait files, run folder names and as a BGPS baseline (and
+#: the id of the method that replays it, :mod:`swimbench.methods`)
+BFG_NAME = "bfg"
+
+
 def bfg() -> FourierGait:
     """The paper's baseline from geometry: alpha_1 = 0.6 cos t, alpha_2 = 0.6 cos(t + 1)."""
     return FourierGait(c0=[0.0, 0.0], a=[[0.6], [0.6 * math.cos(1.0)]],
-                       b=[[0.0], [-0.6 * math.sin(1.0)]], omega=1.0, name="bfg")
+                       b=[[0.0], [-0.6 * math.sin(1.0)]], omega=1.0, name=BFG_NAME)
 
 
 class GaitPolicy:

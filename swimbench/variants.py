@@ -14,7 +14,7 @@ field              default       meaning
                                  density rho_b, kg/m^2, adds body mass and inertia
                                  (:func:`swimbench.model.make_swimmer`); 1.0, the fluid's
                                  density, is neutrally buoyant. No effect at low Re
-``observation``    ``"raw"``     what the PPO/BGPS networks see (:data:`SCALED_LEARNERS`): the
+``observation``    ``"raw"``     what the PPO/BGPS networks see (:func:`takes_scaled_inputs`): the
                                  observation as it is, or ``"normalised"`` into [-1, 1]
                                  (:func:`swimbench.protocol.observation_scaling`). The
                                  environment's observation is the same either way (the gaits and
@@ -37,16 +37,22 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from swimbench.checks import is_finite_number
 from swimbench.gaits import bfg, check_playable
+from swimbench import methods
 from swimbench.model import Swimmer, make_swimmer
 from swimbench.protocol import ALPHA0, ALPHA_MAX, OBSERVATIONS, V_MAX, check_penalty
 
 #: A variant name is a folder name: letters, digits, ``.``, ``_`` and ``-``.
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
-#: The learners whose networks see the observation as ``observation`` shapes it: the paper's PPO
-#: and BGPS (on BFG or on the Optimal-N gait). The others keep their own inputs: phase-DDPG scales
-#: its time itself, the tuned PPO and BGPS normalise theirs with VecNormalize (which a fixed
-#: scaling beforehand would not change), SAC and TD3 are run as the RL Zoo runs them.
-SCALED_LEARNERS = ("ppo", "bgps", "bgps-optimal")
+
+
+def takes_scaled_inputs(method: str) -> bool:
+    """Whether a learner's networks see the observation as ``observation`` shapes it (the
+    registry's ``scaled_inputs``: the paper's PPO and BGPS, on BFG or on the Optimal-N gait). The
+    others keep their own inputs: phase-DDPG scales its time itself, the tuned PPO and BGPS
+    normalise theirs with VecNormalize (which a fixed scaling beforehand would not change), the
+    other library learners are run as the RL Zoo runs them. ``method``: a learner's name or a
+    bench method id such as ``bgps:0.15``."""
+    return methods.get(method).scaled_inputs
 
 
 @dataclass(frozen=True)
@@ -134,17 +140,17 @@ class Variant:
         learner's name or a bench method id such as ``bgps:0.15``) that learner's trials on it:
         a link density acts at high Re only, a penalty form on the energy task only, normalised
         observations on the problem (for its learners) but on the trials of
-        :data:`SCALED_LEARNERS` only, the other fields everywhere. A problem or trial it does not
-        act on is the default protocol's, to the last bit."""
+        :func:`takes_scaled_inputs` only, the other fields everywhere. A problem or trial it does
+        not act on is the default protocol's, to the last bit."""
         learner = None if method is None else method.split(":")[0]
         acts = {"link_density": fluid == "high", "penalty": task == "energy",
-                "observation": learner is None or learner in SCALED_LEARNERS}
+                "observation": learner is None or takes_scaled_inputs(learner)}
         return any(acts.get(k, True) for k in self.changes())
 
     def left_to_default(self, fluid: str, task: str, methods) -> list[str]:
         """Of ``methods`` (learners, as in :meth:`acts_on`), those whose trials on a problem this
         variant changes are nonetheless the default protocol's (normalised observations leave the
-        learners outside :data:`SCALED_LEARNERS` to the default); [] on a problem it leaves
+        learners outside :func:`takes_scaled_inputs` to the default); [] on a problem it leaves
         alone, which is the default's as a whole."""
         if not self.acts_on(fluid, task):
             return []
@@ -152,9 +158,9 @@ class Variant:
 
     def for_learner(self, method: str) -> "Variant":
         """The protocol a learner's trials run under: this variant, with raw observations for a
-        learner outside :data:`SCALED_LEARNERS` (which keeps its own inputs); ``method`` as in
+        learner outside :func:`takes_scaled_inputs` (which keeps its own inputs); ``method`` as in
         :meth:`acts_on`."""
-        if method.split(":")[0] in SCALED_LEARNERS:
+        if takes_scaled_inputs(method):
             return self
         return replace(self, observation="raw")
 

@@ -31,23 +31,30 @@ def test_paper_config_is_the_papers_grid():
 
 def test_fairfight_config_is_the_paper_grid_plus_the_library_learners():
     paper, fair = load_config(CONFIGS / "paper.toml"), load_config(CONFIGS / "fairfight.toml")
-    assert fair.to_dict() == {**paper.to_dict(), "methods": list(fair.methods)}
-    assert fair.methods == (*paper.methods, "ppo-tuned", "bgps-tuned", "sac", "td3")
+    assert fair.to_dict() == {**paper.to_dict(), "methods": list(fair.methods),
+                              "learn": {**paper.to_dict()["learn"],
+                                        "budgets": {"trpo": 1_000_000}}}
+    assert fair.methods == (*paper.methods, "ppo-tuned", "bgps-tuned", "sac", "td3", "trpo",
+                            "ars")
     ids = method_ids(fair)
     assert ids[:len(method_ids(paper))] == method_ids(paper)  # the paper's columns first
     assert ids[len(method_ids(paper)):] == ["ppo-tuned", *[f"bgps-tuned:{r:g}"
-                                                            for r in PAPER_RANGES], "sac", "td3"]
+                                                            for r in PAPER_RANGES], "sac", "td3",
+                                                   "trpo", "ars"]
     learn = [j for j in plan(fair) if j.kind == "learn"]
-    assert len(learn) == 4 * 5 * (2 + 10 + 1 + 5 + 2)  # problems x seeds x learned columns
-    assert {j.params["steps"] for j in learn} == {2_500_000}
+    assert len(learn) == 4 * 5 * (2 + 10 + 1 + 5 + 4)  # problems x seeds x learned columns
+    assert {j.params["steps"] for j in learn if j.params["method"] != "trpo"} == {2_500_000}
+    assert {j.params["steps"] for j in learn if j.params["method"] == "trpo"} == {1_000_000}
 
 
 def test_fairfight_tuned_config_is_the_paper_grid_plus_the_tuned_ppo_learners():
     # the cheap half of the fair fight, run first into the same folder as the paper grid
     paper = load_config(CONFIGS / "paper.toml")
     tuned = load_config(CONFIGS / "fairfight-tuned.toml")
-    assert tuned.to_dict() == {**paper.to_dict(), "methods": list(tuned.methods)}
-    assert tuned.methods == (*paper.methods, "ppo-tuned", "bgps-tuned")
+    assert tuned.to_dict() == {**paper.to_dict(), "methods": list(tuned.methods),
+                               "learn": {**paper.to_dict()["learn"],
+                                         "budgets": {"trpo": 1_000_000}}}
+    assert tuned.methods == (*paper.methods, "ppo-tuned", "bgps-tuned", "trpo", "ars")
     assert set(tuned.methods) < set(load_config(CONFIGS / "fairfight.toml").methods)
 
 def test_quick_config_has_the_same_shape_with_smaller_budgets():
@@ -80,10 +87,10 @@ def test_plan_puts_optimisations_first_and_bgps_optimal_after_its_gait():
         if job.kind == "learn" and job.params["method"] == "bgps-optimal":
             assert job.deps == (f"fourier {job.swimmer}-{job.task} h3",)
     default = [j for j in jobs if "variant" not in j.params]
-    # 4 problems x (5 learners from scratch + 3 residual learners x 5 ranges) x 2 seeds, and the
+    # 4 problems x (7 learners from scratch + 3 residual learners x 5 ranges) x 2 seeds, and the
     # robustness track's domain-randomised PPO, BGPS and BGPS-opt, 4 problems x 3 x 2 seeds
     learn = [j for j in default if j.kind == "learn"]
-    assert sum(not j.params.get("perturbation") for j in learn) == 4 * 20 * 2
+    assert sum(not j.params.get("perturbation") for j in learn) == 4 * 22 * 2
     assert sum(bool(j.params.get("perturbation")) for j in learn) == 4 * 3 * 2
     # and the key cells (PPO, BGPS at 0.6 and 0.15) x 2 seeds under each variant, on the
     # problems it changes: a joint limit all four, the plain-norm penalty the energy task
@@ -183,13 +190,14 @@ def test_scheduler_groups_compatible_learn_jobs_into_even_populations():
 
 
 def test_the_bench_checks_n_envs_as_the_learners_do():
-    """bench/config.py may not import the learners, so its n_envs rule is written out; this holds
-    it to LearnConfig's."""
-    from swimbench.bench.config import N_ENVS_DIVIDES
+    """The bench's config and LearnConfig both read the registry's n_envs rule; a width one
+    accepts the other does, and the trial gets it."""
+    from swimbench import methods as registry
     from swimbench.bench.jobs import learn_config
     from swimbench.bench.config import from_dict
 
-    for method, divides in N_ENVS_DIVIDES.items():
+    for method in registry.ids(learned=True):
+        divides = registry.get(method).n_envs_divides
         for n_envs in (1, 2, 3, 4, 8, 16):
             config = {"swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
                       "methods": [method], "optimise": {"sweep": [], "ceiling": False},
@@ -200,7 +208,7 @@ def test_the_bench_checks_n_envs_as_the_learners_do():
                 accepted = False
             else:
                 accepted = True
-            assert accepted == (divides % n_envs == 0), (method, n_envs)
+            assert accepted == (divides is None or divides % n_envs == 0), (method, n_envs)
             if accepted and method != "bgps-optimal":  # (its baseline file is made by the bench)
                 job = next(j for j in plan(bench) if j.kind == "learn")
                 assert learn_config(job, "out").resolved()["n_envs"] == n_envs
@@ -407,8 +415,9 @@ def test_tuned_learners_train_in_their_own_populations_and_sac_td3_alone():
                         "learn": {"steps": 4096, "eval_every": 2048,
                                   "action_ranges": [0.3, 0.1]}})
     ready = [j for j in plan(config) if j.kind == "learn"]
-    assert {shares_population(j)[0] for j in ready if shares_population(j)} == {"ppo",
-                                                                                 "ppo-tuned"}
+    assert {shares_population(j)[0] for j in ready if shares_population(j)} == {
+        ("swimbench.rl.population:PPOPopulation", "paper"),
+        ("swimbench.rl.population:PPOPopulation", "zoo")}
     started, sizes = [], {}
     while ready:
         started.append(take(ready, 2, 32, sizes))

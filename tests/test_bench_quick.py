@@ -106,9 +106,9 @@ def test_interrupted_bench_resumes_without_redoing_finished_trials(quick):
     assert code == 130, (stderr, stdout[-2000:])
     assert "interrupted" in stderr and "run the same command again" in stderr
     assert "estimated time" in stdout
-    # seeds x (PPO, phase-DDPG, PPO-tuned, SAC, TD3; BGPS, BGPS-opt, BGPS-tuned at two ranges;
-    # PPO, BGPS and BGPS-opt with domain randomisation)
-    total = 2 * (5 + 3 * 2) + 2 * 3
+    # seeds x (PPO, phase-DDPG, PPO-tuned, SAC, TD3, TRPO, ARS; BGPS, BGPS-opt, BGPS-tuned at two
+    # ranges; PPO, BGPS and BGPS-opt with domain randomisation)
+    total = 2 * (7 + 3 * 2) + 2 * 3
     assert 3 <= len(quick.before) < total, "the interrupt came too late to test resuming"
     # nothing half-done was counted: the table after the interrupt has exactly the finished runs
     learned = [c for c in quick.interrupted if c.planned > 1]
@@ -228,7 +228,7 @@ def test_report_from_the_run(quick, report):
         expected[method] = json.loads(path.read_text())["return"]
     expected["ceiling"] = json.loads(
         (quick.out / "optimise" / "ceiling-low-distance.json").read_text())["return"]
-    assert len(expected) == 2 + 5 + 3 * 2 + 1
+    assert len(expected) == 2 + 7 + 3 * 2 + 1
     for name, value in expected.items():
         assert f"{value:.2f}" in table_text, (name, value)
     assert "paper 111.05" in table_text and "paper 130.8" in table_text

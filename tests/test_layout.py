@@ -25,7 +25,12 @@ DEFERRED = {("swimbench.cli", "swimbench.rl.runs"), ("swimbench.rl.cli", "swimbe
             ("swimbench.rl.cli", "swimbench.rl.train"),
             ("swimbench.rl.cli", "swimbench.rl.population_train"),
             ("swimbench.bench.cli", "swimbench.bench.runner"),
-            ("swimbench.reports.cli", "swimbench.reports.report")}
+            ("swimbench.reports.cli", "swimbench.reports.report"),
+            ("swimbench.scoring", "swimbench.rl.runs"),
+            ("swimbench.scoring", "swimbench.rl.actions"),
+            ("swimbench.scoring", "swimbench.rl.bgps"), ("swimbench", "swimbench.scoring")}
+#: the modules above every layer: the command line and ``swimbench score``
+TOP = ("swimbench.cli", "swimbench.scoring")
 
 
 @functools.lru_cache(maxsize=None)
@@ -66,7 +71,7 @@ def imports(path: Path, module: str) -> list[tuple[str, bool]]:
 
 
 def layer(module: str) -> str:
-    if module == "swimbench.cli":
+    if module in TOP:
         return "cli"
     parts = module.split(".")
     if len(parts) > 1 and parts[1] in SUBPACKAGES:
@@ -77,6 +82,8 @@ def layer(module: str) -> str:
 def allowed(source: str, target: str) -> bool:
     src, dst = layer(source), layer(target)
     if dst in (src, "core") and target != "swimbench.cli":
+        return True
+    if source == "swimbench" and target == "swimbench.scoring":  # the package's lazy score()
         return True
     if "results-format" in ALLOWED[src] and target in RESULTS_FORMAT:
         return True

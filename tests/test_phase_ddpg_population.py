@@ -13,7 +13,8 @@ from swimbench.evaluation import run_episode
 from swimbench.io import write_json
 from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
 from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
-from swimbench.rl.runs import CONFIG, METRICS, POLICY_FILE, load_run_policy
+from swimbench import methods
+from swimbench.rl.runs import CONFIG, METRICS, load_run_policy
 from swimbench.vec_env import SwimmerVecEnv
 
 # As tests/test_phase_ddpg.py: 4 swimmers per agent, one episode round of replay, quick updates.
@@ -175,7 +176,7 @@ def test_agent_policy_files_are_todays_and_replay_through_evaluate(tmp_path):
     # a run folder as swimbench learn leaves it: swimbench evaluate replays the agent exactly
     run = tmp_path / "run"
     run.mkdir()
-    pop.save_agent(1, run / POLICY_FILE["phase-ddpg"])
+    pop.save_agent(1, run / methods.PHASE_DDPG.policy_file)
     write_json(run / CONFIG, {"method": "phase-ddpg", "swimmer": "low", "task": "distance"})
     write_json(run / METRICS, {"final_return": None})
     policy, swimmer, task = load_run_policy(run)

@@ -23,7 +23,7 @@ from swimbench.vec_env import SwimmerVecEnv
 def small(monkeypatch):
     """The Zoo's settings with a short warm-up, a small buffer and small networks, so that a few
     hundred steps include gradient steps (the algorithms are SB3's either way)."""
-    for algo in ("sac", "td3"):
+    for algo in ("SAC", "TD3"):
         monkeypatch.setitem(offpolicy.ZOO, algo, {
             **ZOO[algo], "learning_starts": 60, "buffer_size": 2000, "batch_size": 32,
             "policy_kwargs": dict(net_arch=[32, 32])})
@@ -40,15 +40,15 @@ def test_zoo_settings_are_the_zoos():
     """hyperparams/sac.yml and td3.yml, Swimmer-v4: learning_starts 10000 both; SAC gamma 0.999;
     TD3 gamma 0.9999, lr 1e-3, batch 256, train_freq 1, gradient_steps 1, networks 400-300,
     normal noise 0.1. The keys the Zoo leaves alone are SB3's defaults."""
-    assert ZOO["sac"]["gamma"] == 0.999 and ZOO["td3"]["gamma"] == 0.9999
-    assert ZOO["sac"]["learning_starts"] == ZOO["td3"]["learning_starts"] == 10_000
+    assert ZOO["SAC"]["gamma"] == 0.999 and ZOO["TD3"]["gamma"] == 0.9999
+    assert ZOO["SAC"]["learning_starts"] == ZOO["TD3"]["learning_starts"] == 10_000
     assert offpolicy.TD3_NOISE_STD == 0.1
-    assert {k: ZOO["td3"][k] for k in ("learning_rate", "batch_size", "train_freq",
+    assert {k: ZOO["TD3"][k] for k in ("learning_rate", "batch_size", "train_freq",
                                        "gradient_steps", "policy_kwargs")} == dict(
         learning_rate=1e-3, batch_size=256, train_freq=1, gradient_steps=1,
         policy_kwargs=dict(net_arch=[400, 300]))
     env = PhysicalActions(SwimmerVecEnv(1), UnitActions())
-    for algo, cls in (("sac", SAC), ("td3", TD3)):
+    for algo, cls in (("SAC", SAC), ("TD3", TD3)):
         defaults = inspect.signature(cls.__init__).parameters
         for key, value in ZOO[algo].items():
             if key not in ("gamma", "learning_starts", "policy_kwargs"):
@@ -68,7 +68,7 @@ def test_run_folder_and_replay(algo, small, tmp_path, capsys):
     assert [row[0] for row in read_curve(run)] == ["0", "100", "200"]
     assert metrics["steps"] == 200 and metrics["config"]["n_envs"] == 1
     assert metrics["hyperparameters"]["algorithm"] == algo.upper()
-    assert metrics["hyperparameters"]["gamma"] == ZOO[algo]["gamma"]
+    assert metrics["hyperparameters"]["gamma"] == ZOO[algo.upper()]["gamma"]
     assert metrics["last_mean_return"] == pytest.approx(
         sum(float(r[1]) for r in read_curve(run)) / 3)
     policy, swimmer, task = load_run_policy(run)

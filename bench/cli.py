@@ -31,8 +31,9 @@ def add_parser(subparsers) -> None:
     bench.add_argument("--workers", type=job_count, default=None, metavar="N",
                        help="parallel trials (default: the CPUs available; with ray: the "
                             "cluster's CPUs)")
-    bench.add_argument("--out", metavar="DIR", default=None,
-                       help="results directory (default: results/NAME, NAME from the config)")
+    bench.add_argument("-o", "--output", "--out", dest="out", metavar="DIR", default=None,
+                       help="results directory (default: results/NAME, NAME from the "
+                            "config) (--out, the old spelling, still works for one release)")
     bench.add_argument("--backend", choices=("local", "ray"), default="local",
                        help="local worker processes (default), or Ray tasks with one CPU each")
     bench.add_argument("--address", metavar="ADDR", default=None,

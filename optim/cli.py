@@ -20,7 +20,8 @@ from swimbench.protocol import ALPHA_MAX, V_MAX
 def add_parser(subparsers) -> None:
     """Register ``optimise``."""
     p = subparsers.add_parser(
-        "optimise", help="Fourier-N optimal gaits and the optimal-control ceiling (IPOPT)",
+        "optimise", aliases=["optimize"],
+        help="Fourier-N optimal gaits and the optimal-control ceiling (IPOPT)",
         description="Solve for the Fourier-N optimal gait of each problem (swimmer x task; all "
                     "four by default) with the environment's own episode return as objective, "
                     "or with --ceiling the free-form optimal-control ceiling. Writes one JSON "
@@ -47,8 +48,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--warm-start", metavar="FILE",
                    help="extra warm start: with --ceiling an action sequence (JSON with "
                         "'actions', CSV, NPY) or a gait JSON; otherwise a gait JSON")
-    p.add_argument("--out", default="results/optimise", metavar="DIR",
-                   help="output folder (default: results/optimise)")
+    p.add_argument("-o", "--output", "--out", dest="out", default="results/optimise",
+                   metavar="DIR", help="output folder (default: results/optimise) (--out, the old spelling, still works for one release)")
     p.add_argument("--seed", type=seed_int, default=0,
                    help="seed of the random starts, an integer >= 0 (default: 0)")
     p.add_argument("--max-iter", type=integer_in(1, MAX_ITER), metavar="N",

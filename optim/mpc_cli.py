@@ -22,8 +22,11 @@ def add_parser(subparsers) -> None:
     add_problem_arguments(p)
     p.add_argument("--horizon", type=integer_in(1, MAX_HORIZON), default=HORIZON, metavar="H",
                    help=f"steps per plan, 1 to {MAX_HORIZON} (default: {HORIZON})")
-    p.add_argument("--steps", type=integer_in(1, EPISODE_STEPS), metavar="N",
-                   help=f"play only the first N steps, 1 to {EPISODE_STEPS} (default: all)")
+    p.add_argument("--max-episode-steps", "--steps", dest="steps",
+                   type=integer_in(1, EPISODE_STEPS), metavar="N",
+                   help=f"play only the first N steps, 1 to {EPISODE_STEPS} (default: all; "
+                        f"--steps, the old spelling, still works for one release: elsewhere "
+                        f"--steps counts training steps)")
     p.add_argument("--gait", metavar="FILE",
                    help="reference gait JSON, e.g. results/optimise/fourier-low-distance-h3.json "
                         "(default: BFG)")

@@ -61,3 +61,8 @@ class Learner(Protocol):
     def replay(cls, path, action_map, method):
         """The policy :meth:`Agent.save_policy` wrote: SB3's ``predict(obs)`` and callable
         obs -> joint velocities in rad/s."""
+
+    @classmethod
+    def granularity(cls, method, n_envs: int) -> int:
+        """Optional: the agent's ``step_granularity`` with ``n_envs`` swimmers, known before it
+        is made (``swimbench learn`` says how it rounds ``--steps``)."""

@@ -26,6 +26,7 @@ import torch
 from sb3_contrib import ARS
 
 from swimbench.io import atomic_write_bytes
+from swimbench.protocol import EPISODE_STEPS
 from swimbench.rl.actions import PhysicalActions
 
 #: The Zoo's Swimmer-v4 entry by sb3-contrib's argument names (its defaults written out)
@@ -78,6 +79,10 @@ class ARSAgent:
         model = ARS.load(io.BytesIO(state["model"]), env=wrapped, device="cpu")
         env.set_state(state["env"])
         return cls(model)
+
+    @classmethod
+    def granularity(cls, method, n_envs: int) -> int:
+        return 2 * ZOO["n_delta"] * ZOO["n_eval_episodes"] * EPISODE_STEPS
 
     @classmethod
     def replay(cls, path, action_map, method) -> ARSPolicy:

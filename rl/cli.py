@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import sys
 from dataclasses import fields
 from pathlib import Path
 
@@ -79,10 +80,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--optimum-dir", default=None, metavar="DIR",
                    help="where to look for fourier-{swimmer}-{task}-h3.json, the Fourier optimum "
                         "the metrics compare to (default: results/optimise)")
-    p.add_argument("--out", default=None, metavar="DIR",
+    p.add_argument("-o", "--output", "--out", dest="out", default=None, metavar="DIR",
                    help="run folder (default: results/learn/{method}-{swimmer}-{task}"
                         "[-r{range}-{baseline}]-s{seed}); with several trials, the folder "
-                        "holding their run folders, named so (default: results/learn)")
+                        "holding their run folders, named so (default: results/learn) (--out, "
+                        "the old spelling, still works for one release)")
     p.add_argument("--resume", action="store_true",
                    help="continue the partial run in --out from its last checkpoint (several "
                         "trials: continue the partial ones, start the new ones, skip the "
@@ -102,6 +104,24 @@ def level(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"{text!r} is not NAME=LEVEL with NAME one of "
                                          f"{', '.join(PERTURBATIONS)} and LEVEL in [0, 1]")
     return name, number
+
+
+def _say_rounding(method, config) -> None:
+    """One line on stderr when the learner's whole updates round the budget or the evaluation
+    points up (SB3's learners collect whole rollouts), so that the count is never a surprise."""
+    from swimbench.rl.train import evaluation_points
+
+    granularity = getattr(method.agent_class(), "granularity", None)
+    if granularity is None:  # a plug-in that does not say
+        return
+    g = granularity(method, config.resolved()["n_envs"])
+    points = evaluation_points(config.steps, config.eval_every, g)
+    wanted = [k * config.eval_every for k in range(1, config.steps // config.eval_every + 1)]
+    if points[-1] != config.steps or any(p not in points for p in wanted):
+        print(f"swimbench: note: {method.id} learns in whole updates of {g:,} steps, so it "
+              f"trains {points[-1]:,} steps (--steps {config.steps:,}) and evaluates at "
+              f"{', '.join(f'{p:,}' for p in points[:3])}{', ...' if len(points) > 3 else ''}",
+              file=sys.stderr)
 
 
 def _summary(method: str, swimmer: str, task: str, m: dict, out, was: str) -> str:
@@ -128,6 +148,10 @@ def cmd_learn(args) -> int:
     if not method.residual and bgps_only:
         residual = " or ".join(m for m in methods.learners() if methods.get(m).residual)
         raise UsageError(f"{' and '.join(bgps_only)} applies to --method {residual} only")
+    if args.steps < args.eval_every:
+        raise UsageError(f"--steps {args.steps:,} is below one evaluation interval (--eval-every "
+                         f"{args.eval_every:,}); give --eval-every {args.steps} or less, or more "
+                         f"--steps")
     configs = []
     for seed, r, baseline in itertools.product(args.seed, args.action_range or [None],
                                                args.baseline or [None]):
@@ -145,6 +169,8 @@ def cmd_learn(args) -> int:
         out = output_dir(Path(args.out) if args.out else DEFAULT_OUT_DIR / configs[0].run_name(),
                          "--out")
         was = run_state(out)
+        if (was == "partial") == bool(args.resume) and was != "finished":  # it will train
+            _say_rounding(method, configs[0])
         m = train(configs[0], out, resume=args.resume, progress=not args.no_progress)
         print(_summary(args.method, args.swimmer, args.task, m, out, was))
         return 0
@@ -164,12 +190,14 @@ def cmd_learn(args) -> int:
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "
                                  f"choose another --out")
+        _say_rounding(method, configs[0])
         results = [train(c, o, resume=args.resume and w == "partial",
                          progress=not args.no_progress) for c, o, w in zip(configs, outs, was)]
     else:
         from swimbench.rl.population_train import check_population, train_population
 
         check_population(configs, outs, resume=args.resume)  # before any work
+        _say_rounding(method, configs[0])
         results = []
         for start in range(0, len(configs), size):
             chunk = slice(start, start + size)

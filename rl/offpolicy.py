@@ -180,6 +180,10 @@ class OffPolicyAgent:
         return cls.load_checkpoint(path, env, action_map, method.settings_key)
 
     @classmethod
+    def granularity(cls, method, n_envs: int) -> int:
+        return n_envs
+
+    @classmethod
     def replay(cls, path, action_map, method) -> OffPolicyPolicy:
         return cls.load_policy(path, action_map, method.settings_key)
 

@@ -674,6 +674,10 @@ class PhaseDDPG:
         return cls.load_checkpoint(path, env)
 
     @classmethod
+    def granularity(cls, method, n_envs: int) -> int:
+        return n_envs
+
+    @classmethod
     def replay(cls, path, action_map, method) -> PhaseDDPGPolicy:
         return cls.load_policy(path)
 

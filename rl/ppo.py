@@ -273,6 +273,10 @@ class PPOAgent:
         return cls.load_checkpoint(path, env, action_map, SETTINGS[method.settings_key])
 
     @classmethod
+    def granularity(cls, method, n_envs: int) -> int:
+        return SETTINGS[method.settings_key].steps_per_update
+
+    @classmethod
     def replay(cls, path, action_map, method) -> PhysicalPolicy:
         return cls.load_policy(path, action_map)
 

@@ -98,6 +98,10 @@ class TRPOAgent:
         return cls(model)
 
     @classmethod
+    def granularity(cls, method, n_envs: int) -> int:
+        return ZOO["n_steps"] * n_envs
+
+    @classmethod
     def replay(cls, path, action_map, method) -> TRPOPolicy:
         model = TRPO.load(path, device="cpu")
         return TRPOPolicy(model.policy, action_map,

@@ -34,9 +34,28 @@ class Parser(argparse.ArgumentParser):
                      f"{' '.join(message.split())}\n")
 
 
-def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False) -> None:
-    """``--swimmer`` and ``--task``: one value each, or with ``many`` any subset (default: all)."""
-    if many:
+class HelpWithExamples(argparse.HelpFormatter):
+    """argparse's help, with an epilog starting ``examples:`` kept line for line."""
+
+    def _fill_text(self, text, width, indent):
+        if text.startswith("examples:"):
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
+def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False,
+                          recorded: bool = False) -> None:
+    """``--swimmer`` and ``--task``: one value each, or with ``many`` any subset (default: all);
+    with ``recorded`` their default is ``None``: the target's own problem when it records one
+    (a run folder, a result file), else low Re distance."""
+    if recorded:
+        parser.add_argument("--swimmer", choices=SWIMMERS, default=None,
+                            help="fluid: low or high Reynolds number (default: the target's own "
+                                 "if it records one, else low)")
+        parser.add_argument("--task", choices=TASKS, default=None,
+                            help="distance, or distance minus the energy penalty (default: the "
+                                 "target's own if it records one, else distance)")
+    elif many:
         parser.add_argument("--swimmer", nargs="+", choices=SWIMMERS, default=list(SWIMMERS),
                             help="swimmers to include (default: both)")
         parser.add_argument("--task", nargs="+", choices=TASKS, default=list(TASKS),

@@ -16,19 +16,19 @@ handler is printed as one line, ``swimbench: error: ...``, with exit code 2.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
+from swimbench import __version__ as swimbench_version
 from swimbench.animation import animate, record
-from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, Parser, UsageError, add_problem_arguments,
+from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, HelpWithExamples, Parser, UsageError,
+                                 add_problem_arguments,
                                  integer_in, number_in, output_file, print_json)
 from swimbench.bench import cli as bench_cli
 from swimbench.dynamics import distance_scale
-from swimbench.evaluation import ActionReplay, run_episode
-from swimbench.gaits import BFG_NAME, GaitPolicy, bfg, load_gait
-from swimbench.io import read_json
+from swimbench.evaluation import run_episode
+from swimbench.gaits import BFG_NAME, FourierGait, bfg, check_playable
 from swimbench.maps import plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
@@ -36,40 +36,25 @@ from swimbench.optim import mpc_cli
 from swimbench.protocol import SWIMMERS
 from swimbench.reports import cli as reports_cli
 from swimbench.rl import cli as rl_cli
-from swimbench.scoring import DEFAULT_RESULTS, format_score, score
-from swimbench.variants import Variant
+from swimbench.scoring import DEFAULT_RESULTS, format_score, problem_of, resolve, score
 
 
-def load_policy(target: str, swimmer: str, task: str):
+def load_policy(target: str, swimmer: str | None, task: str | None):
     """Resolve an ``evaluate`` or ``animate`` target: ``bfg``, a gait JSON file, a training run
-    folder, or a JSON file of recorded ``"actions"`` (a ceiling file, a run's actions.json).
+    folder, a JSON file of recorded ``"actions"`` (a ceiling file, a run's actions.json), or
+    ``module:function`` (:func:`swimbench.scoring.resolve`).
 
-    :return: (policy, swimmer, task, label, variant); a run folder fixes its own swimmer and
-        task; the variant is the protocol the target was made under (a run folder's config, a
-        result file's ``variant`` or ``settings``; the default protocol otherwise), under which it
-        is replayed.
+    :return: (policy, swimmer, task, label, variant). A run folder or a result file that records
+        its problem plays on it, and a flag naming another is refused
+        (:func:`swimbench.scoring.problem_of`); the variant is the protocol the target was made
+        under (a run folder's config, a result file's ``variant`` or ``settings``; the default
+        protocol otherwise), under which it is replayed.
     """
-    if target == BFG_NAME:
-        return GaitPolicy(bfg()), swimmer, task, BFG_NAME, Variant()
-    path = Path(target)
-    if path.is_dir():
-        from swimbench.rl.runs import load_run_policy  # torch: see the module docstring
-
-        policy, run_swimmer, run_task = load_run_policy(path)
-        return (policy, run_swimmer, run_task, str(path),
-                Variant.of_record(read_json(path / "config.json")))
-    if not path.exists():
-        raise UsageError(f"{target}: no such gait file, actions file or run folder (or use "
-                         f"'bfg')")
-    data = read_json(path)
-    variant = Variant.of_record(data) if isinstance(data, dict) else Variant()
-    if isinstance(data, dict) and "actions" in data:
-        actions = np.asarray(data["actions"], dtype=float)
-        if actions.ndim != 2 or actions.shape[1] != 2 or not np.all(np.isfinite(actions)):
-            raise UsageError(f"{target}: 'actions' must be rows of 2 finite joint velocities, "
-                             f"got shape {actions.shape}")
-        return ActionReplay(actions), swimmer, task, str(path), variant
-    return GaitPolicy(load_gait(path, **variant.limits())), swimmer, task, str(path), variant
+    policy, label, own, variant = resolve(target)
+    swimmer, task = problem_of(own, swimmer, task, label)
+    if hasattr(policy, "function"):  # a controller factory: its policy for this problem
+        policy = policy.function(swimmer, task, variant)
+    return policy, swimmer, task, label, variant
 
 
 def cmd_evaluate(args) -> int:
@@ -86,6 +71,18 @@ def cmd_evaluate(args) -> int:
               f"distance {result['distance_m']:.6g} m, energy penalty {result['penalty']:.4f}")
     else:
         print_json(record, args.json)
+    return 0
+
+
+def cmd_gait(args) -> int:
+    out = output_file(args.output, "-o", (".json",))
+    gait = FourierGait.from_phases(args.amplitude, args.phase, args.omega,
+                                   name=args.name or out.stem)
+    check_playable(gait, f"the gait (amplitudes {args.amplitude}, phases {args.phase})")
+    gait.save(out)
+    alpha0 = gait(0.0)
+    print(f"wrote {out}: alpha(0) = ({alpha0[0]:.6g}, {alpha0[1]:.6g}) rad, c0 = "
+          f"({gait.c0[0]:.6g}, {gait.c0[1]:.6g}) rad, period {2 * math.pi / gait.omega:.4g} s")
     return 0
 
 
@@ -140,20 +137,19 @@ def cmd_animate(args) -> int:
         raise UsageError(f"--labels: {len(args.labels)} label(s) for {len(args.targets)} "
                          f"target(s); give one per target")
     labels = args.labels or [_panel_label(t) for t in args.targets]
-    policies = []
+    policies, problem = [], (args.swimmer, args.task)
     for target, label in zip(args.targets, labels):
-        policy, swimmer, task, _, variant = load_policy(target, args.swimmer, args.task)
+        # every panel plays one problem: the flags', or the first target's own
+        policy, swimmer, task, _, variant = load_policy(target, *problem)
         if not variant.is_default:
             raise UsageError(f"{target} was made under {variant.label()}; animate plays the "
                              f"default protocol only (swimbench evaluate replays it under its "
                              f"own)")
-        if (swimmer, task) != (args.swimmer, args.task):
-            raise UsageError(f"{target} is a {swimmer} Re {task} run; --swimmer {args.swimmer} "
-                             f"--task {args.task} asked for another problem")
+        problem = (swimmer, task)
         policies.append((label, policy))
-    episodes = record(policies, args.swimmer, args.task)
-    animate(episodes, args.swimmer, args.task, out, every=args.every, fps=args.fps,
-            dpi=args.dpi)
+    swimmer, task = problem
+    episodes = record(policies, swimmer, task)
+    animate(episodes, swimmer, task, out, every=args.every, fps=args.fps, dpi=args.dpi)
     for ep in episodes:
         print(f"{ep['label']}: return {ep['return']:.2f}")
     print(f"wrote {out}")
@@ -165,13 +161,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="swimbench",
         description="Trajectory optimisation against reinforcement learning on three-link "
                     "swimmers (Hu & Dear's protocol).")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version",
+                        version=f"swimbench {swimbench_version}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     ev = sub.add_parser("evaluate", help="score a gait or a trained policy in the environment",
                         description="Run one deterministic episode and print the return, the "
                                     "distance in metres and the energy penalty.")
     ev.add_argument("target", help="'bfg', a gait JSON file, or a training run folder")
-    add_problem_arguments(ev)
+    add_problem_arguments(ev, recorded=True)
     ev.add_argument("--json", nargs="?", const="-", metavar="FILE",
                     help="write the result as JSON to FILE (or stdout without FILE)")
     ev.set_defaults(func=cmd_evaluate)
@@ -181,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "box and the BFG loop (curvature), or the fields of -A "
                                     "(connection).")
     pl.add_argument("kind", choices=("curvature", "connection"))
-    pl.add_argument("--swimmer", choices=SWIMMERS, default="low")
+    pl.add_argument("--swimmer", choices=SWIMMERS, default="low",
+                    help="fluid: low or high Reynolds number (default: low)")
     pl.add_argument("--component", choices=("x", "y", "theta"), default="x",
                     help="curvature component (default: x)")
     pl.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=1.0,
@@ -198,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("targets", nargs="+", metavar="TARGET",
                     help="'bfg', a gait JSON file, a training run folder, or a JSON file of "
                          "recorded actions (a ceiling file, a run's actions.json)")
-    add_problem_arguments(an)
+    add_problem_arguments(an, recorded=True)
     an.add_argument("-o", "--output", required=True, help="the GIF file")
     an.add_argument("--labels", nargs="+", metavar="LABEL", default=None,
                     help="one panel title per target (default: BFG, the file's name, or the "
@@ -211,17 +210,28 @@ def build_parser() -> argparse.ArgumentParser:
                     help="resolution, 20 to 300 dots per inch (default: 80)")
     an.set_defaults(func=cmd_animate)
 
+    ga = sub.add_parser(
+        "gait", help="write a gait file from amplitudes and phases",
+        description="Write the one-harmonic gait alpha_i(t) = c_i0 + A_i cos(omega t + phi_i) "
+                    "as a gait JSON file, with c0 chosen so that alpha(0) is the protocol's "
+                    "start; refused if the environment would not play it as written (joint and "
+                    "speed limits). docs/gaits.md describes the format for more harmonics.")
+    ga.add_argument("--amplitude", type=number_in(0, MAX_ALPHA, closed_low=True), nargs=2,
+                    required=True, metavar=("A1", "A2"), help="amplitudes, rad")
+    ga.add_argument("--phase", type=number_in(-100, 100), nargs=2, default=[0.0, 1.0],
+                    metavar=("PHI1", "PHI2"), help="phases, rad (default: 0 1, BFG's)")
+    ga.add_argument("--omega", type=number_in(0, 100), default=1.0,
+                    help="frequency, rad/s (default: 1, BFG's)")
+    ga.add_argument("--name", default=None, help="the gait's name (default: the file's stem)")
+    ga.add_argument("-o", "--output", required=True, help="the gait file (.json)")
+    ga.set_defaults(func=cmd_gait)
+
     sc = sub.add_parser(
         "score", help="score any controller on the problems, beside the published table",
         description="Play a controller for one deterministic episode per problem and print its "
-                    "return, x BFG, %% of the Fourier optimum, %% of the ceiling and the rank it "
+                    "return, x BFG, % of the Fourier optimum, % of the ceiling and the rank it "
                     "would take among the published table's cells (report-table1.json of "
-                    "--results).",
-        epilog="examples:\n  swimbench score bfg\n"
-               "  swimbench score results/learn/ppo-low-distance-s0\n"
-               "  swimbench score mypackage.gaits:my_policy --swimmer low --task energy\n"
-               "  swimbench score policy.zip --method ppo --json score.json",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+                    "--results).")
     sc.add_argument("target", help="'bfg', a gait JSON file, a JSON file of recorded actions, a "
                                    "training run folder, an SB3 policy zip (with --method), or "
                                    "module:function (observation -> joint velocities, rad/s)")
@@ -250,7 +260,37 @@ def build_parser() -> argparse.ArgumentParser:
     rl_cli.add_parser(sub)
     bench_cli.add_parser(sub)
     reports_cli.add_parser(sub)
+    for name, command in sub.choices.items():  # every --help ends with examples that run
+        if name in EXAMPLES and not command.epilog:
+            command.epilog = "examples:\n" + "\n".join(f"  {e}" for e in EXAMPLES[name])
+            command.formatter_class = HelpWithExamples
     return parser
+
+
+#: examples for each subcommand's --help, as written in the README's quick start
+EXAMPLES = {
+    "evaluate": ["swimbench evaluate bfg", "swimbench evaluate bfg --swimmer high --task energy",
+                 "swimbench evaluate results/optimise/fourier-low-distance-h3.json",
+                 "swimbench evaluate results/learn/ppo-low-distance-s0 --json result.json"],
+    "plot": ["swimbench plot curvature --swimmer low -o curvature.png",
+             "swimbench plot connection --swimmer high -o connection.pdf"],
+    "animate": ["swimbench animate bfg results/optimise/fourier-low-distance-h3.json -o swim.gif"],
+    "optimise": ["swimbench optimise --harmonics 3",
+                 "swimbench optimise --harmonics 1 2 3 --swimmer low --task distance",
+                 "swimbench optimise --ceiling --swimmer high --task energy"],
+    "mpc": ["swimbench mpc --swimmer low --task distance --horizon 10 --max-episode-steps 100"],
+    "learn": ["swimbench learn --method ppo --swimmer low --task distance",
+              "swimbench learn --method bgps --action-range 0.15 --steps 2e5 --seed 0 1 2",
+              "swimbench learn --method ars --steps 1e5 --eval-every 10000 -o results/ars",
+              "swimbench learn --method ppo --resume -o results/learn/ppo-low-distance-s0"],
+    "bench": ["swimbench bench configs/quick.toml", "swimbench bench configs/paper.toml --dry-run",
+              "swimbench bench configs/paper.toml -o results/paper --workers 2"],
+    "report": ["swimbench report results/quick -o results/report.pdf"],
+    "gait": ["swimbench gait --amplitude 0.6 0.6 --phase 0 1 -o bfg.json"],
+    "score": ["swimbench score bfg", "swimbench score results/learn/ppo-low-distance-s0",
+              "swimbench score published/paper/optimise/fourier-low-energy-h3.json",
+              "swimbench score policy.zip --method ppo --json score.json"],
+}
 
 
 def one_line(err: Exception) -> str:
@@ -268,6 +308,9 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as stop:  # --help (0) or a usage error (2, its line already printed)
         return int(stop.code or 0)
+    if args.command is None:  # bare swimbench: what it can do
+        parser.print_help()
+        return 0
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, NotADirectoryError) as err:  # bad input

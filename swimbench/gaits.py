@@ -8,13 +8,16 @@ angles in rad, t in s, omega in rad/s. A gait *policy* plays it in the environme
 secant velocity a_k = (alpha(t_{k+1}) - alpha(t_k)) / dt at step k, so the environment tracks the
 gait exactly at every step.
 
-JSON form (what ``swimbench optimise`` writes, what ``swimbench evaluate`` and BGPS read)::
+JSON form (what ``swimbench optimise`` and ``swimbench gait`` write, what ``swimbench evaluate``
+and BGPS read; ``docs/gaits.md`` has examples)::
 
-    {"type": "fourier", "omega": 1.0, "c0": [0, 0], "a": [[0.6], [0.32]], "b": [[0], [-0.5]],
-     "name": "bfg"}
+    {"type": "fourier", "omega": 1.0, "a": [[0.6], [0.32]], "b": [[0], [-0.5]], "name": "mine"}
 
-Extra keys (results, provenance) are allowed and ignored; a file may also hold the gait under a
-``"gait"`` key, as the optimiser's result files do.
+``a`` and ``b`` hold one list of N numbers per joint. ``c0`` may be given, or left out: it is then
+chosen so that alpha(0) = alpha0, the protocol's start (:func:`offsets_for`). A gait object has
+only the keys ``type``, ``name``, ``omega``, ``c0``, ``a`` and ``b`` (any other is refused, so a
+misspelt key is not silently ignored); a result file may hold it under a ``"gait"`` key beside
+its results, as the optimiser's do.
 
 A gait file is scored, or used as a BGPS baseline, only if the environment plays it as written
 (:func:`load_gait`, :func:`check_playable`): it starts at the protocol's alpha0 (a gait policy
@@ -26,14 +29,13 @@ file, the quantity, how far over and when.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from swimbench.io import write_json
+from swimbench.io import read_user_json, write_json
 from swimbench.protocol import ALPHA0, ALPHA_MAX, DT, EPISODE_STEPS, V_MAX
 
 #: The most harmonics a gait of the benchmark has (the optimiser's and the configs' bound).
@@ -112,16 +114,25 @@ class FourierGait:
 
     @classmethod
     def from_dict(cls, data) -> "FourierGait":
-        """Inverse of :meth:`to_dict`; also accepts ``{"gait": {...}, ...}``. Raises ValueError."""
+        """Inverse of :meth:`to_dict`; also accepts ``{"gait": {...}, ...}`` and a gait without
+        ``c0`` (chosen so that alpha(0) = alpha0, :func:`offsets_for`). Raises ValueError with
+        one line naming the key at fault."""
         if isinstance(data, dict) and "gait" in data and isinstance(data["gait"], dict):
             data = data["gait"]
         if not isinstance(data, dict) or data.get("type") != "fourier":
             raise ValueError('not a gait: expected a JSON object with "type": "fourier"')
+        unknown = [k for k in data if k not in GAIT_KEYS]
+        if unknown:
+            raise ValueError(f"unknown key {unknown[0]!r} (a gait has the keys "
+                             f"{', '.join(GAIT_KEYS)})")
+        missing = [k for k in ("omega", "a", "b") if k not in data]
+        if missing:
+            raise ValueError(f"not a gait: missing key {missing[0]!r}")
+        coefficients = {k: _rows(data[k], k) for k in ("a", "b")}
         try:
-            return cls(c0=data["c0"], a=data["a"], b=data["b"], omega=data["omega"],
+            c0 = data["c0"] if "c0" in data else offsets_for(coefficients["a"])
+            return cls(c0=c0, a=coefficients["a"], b=coefficients["b"], omega=data["omega"],
                        name=str(data.get("name", "gait")))
-        except KeyError as err:
-            raise ValueError(f"not a gait: missing key {err.args[0]!r}") from None
         except (TypeError, ValueError) as err:
             raise ValueError(f"not a gait: {err}") from None
 
@@ -129,19 +140,66 @@ class FourierGait:
         write_json(path, self.to_dict())
 
     @classmethod
+    def from_phases(cls, amplitude, phase, omega: float = 1.0,
+                    name: str = "gait") -> "FourierGait":
+        """The one-harmonic gait alpha_i(t) = c_i0 + A_i cos(omega t + phi_i), amplitudes A in
+        rad, phases phi in rad, with c0 chosen so that alpha(0) = alpha0 (BFG is A = (0.6, 0.6),
+        phi = (0, 1), omega = 1)."""
+        amplitude = np.asarray(amplitude, dtype=float)
+        phase = np.asarray(phase, dtype=float)
+        if amplitude.shape != phase.shape or amplitude.ndim != 1:
+            raise ValueError(f"one amplitude and one phase per joint, got {amplitude.size} "
+                             f"amplitude(s) and {phase.size} phase(s)")
+        a = (amplitude * np.cos(phase))[:, None]
+        return cls(c0=offsets_for(a), a=a, b=(-amplitude * np.sin(phase))[:, None], omega=omega,
+                   name=name)
+
+    @classmethod
     def load(cls, path) -> "FourierGait":
         """Read a gait JSON file; a missing file or a file that is not a gait raises ValueError."""
         path = Path(path)
         try:
-            data = json.loads(path.read_text())
+            data = read_user_json(path)
         except FileNotFoundError:
             raise ValueError(f"gait file not found: {path}") from None
-        except (OSError, json.JSONDecodeError) as err:
+        except OSError as err:
             raise ValueError(f"cannot read gait file {path}: {err}") from None
         try:
             return cls.from_dict(data)
         except ValueError as err:
             raise ValueError(f"gait file {path}: {err}") from None
+
+
+#: the keys of a gait object
+GAIT_KEYS = ("type", "name", "omega", "c0", "a", "b")
+
+
+def _rows(value, key: str) -> np.ndarray:
+    """Coefficients ``a`` or ``b`` as rows of equal length (one per joint); a flat list of
+    numbers is one harmonic per joint."""
+    if not isinstance(value, list) or not value:
+        raise ValueError(f"gait coefficients {key} must be a list with one list of numbers per "
+                         f"joint, got {value!r}")
+    rows = [row if isinstance(row, list) else [row] for row in value]
+    if len({len(row) for row in rows}) != 1 or any(not _numbers(row) for row in rows):
+        raise ValueError(f"gait coefficients {key} must hold one list of N numbers per joint, "
+                         f"every list as long, got {value!r}")
+    return np.array(rows, dtype=float)
+
+
+def _numbers(row) -> bool:
+    return bool(row) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                             for v in row)
+
+
+def offsets_for(a, alpha0=ALPHA0) -> np.ndarray:
+    """The offsets c0 (rad) that make a gait with cosine coefficients ``a`` (n_joints, N) start
+    at alpha(0) = ``alpha0``: c_i0 = alpha0_i - sum_k a_ik."""
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    alpha0 = np.asarray(alpha0, dtype=float)
+    if len(a) != len(alpha0):
+        raise ValueError(f"the gait has {len(a)} joints; the swimmer has {len(alpha0)}")
+    return alpha0 - a.sum(axis=1)
 
 
 def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int = EPISODE_STEPS,
@@ -158,7 +216,8 @@ def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int
     if np.max(np.abs(start - alpha0)) > tol:
         raise ValueError(f"{source}: the gait starts at alpha(0) = ({start[0]:.4g}, {start[1]:.4g}) "
                          f"rad, but every episode starts at alpha0 = ({alpha0[0]:.4g}, "
-                         f"{alpha0[1]:.4g}); choose c0 so that alpha(0) = alpha0")
+                         f"{alpha0[1]:.4g}); choose c0 so that alpha(0) = alpha0, or leave c0 "
+                         f"out to have it chosen so")
     t = np.arange(steps + 1) * dt
     alpha = gait(t)
     k, j = np.unravel_index(np.argmax(np.abs(alpha)), alpha.shape)

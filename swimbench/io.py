@@ -64,6 +64,20 @@ def read_json(path):
                          f"swimbench (or was damaged): remove it to redo its work") from None
 
 
+def read_user_json(path):
+    """A JSON file a user may have written by hand (a gait, a config): its contents, or a
+    ValueError naming the file and where its JSON is broken. A missing file raises
+    FileNotFoundError."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON: {err.msg} at line {err.lineno}, column "
+                         f"{err.colno}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text (JSON) file") from None
+
+
 def read_columns(path) -> dict[str, np.ndarray] | None:
     """A CSV file of numeric columns with a header row (e.g. a run's curve.csv) as one array per
     column, or None if the file is missing or has no rows."""

@@ -37,7 +37,7 @@ from swimbench.bench.config import from_dict
 from swimbench.bench.layout import BENCH_FILE
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import BFG_NAME, GaitPolicy, bfg, load_gait
-from swimbench.io import read_json
+from swimbench.io import read_json, read_user_json
 from swimbench.protocol import SWIMMERS, TASKS
 from swimbench.variants import Variant
 
@@ -66,8 +66,6 @@ def resolve(target: str, method: str | None = None, baseline: str | None = None,
     if target in methods.ids(learned=False) and methods.get(target).controller is not None:
         return _Factory(methods.get(target).controller_function()), target, None, Variant()
     if path.is_dir():
-        if not (path / CONFIG).is_file():
-            raise ScoreError(f"{target}: not a training run folder (no {CONFIG})")
         from swimbench.rl.runs import load_run_policy  # torch: only for a learner's policy
 
         policy, swimmer, task = load_run_policy(path)
@@ -75,16 +73,17 @@ def resolve(target: str, method: str | None = None, baseline: str | None = None,
     if path.suffix == ".zip":
         return _zip(path, method, baseline, action_range)
     if path.exists():
-        data = read_json(path)
+        data = read_user_json(path)
         variant = Variant.of_record(data) if isinstance(data, dict) else Variant()
+        own = (data["swimmer"], data["task"]) if isinstance(data, dict) and {
+            "swimmer", "task"} <= set(data) else None  # the problem a result file is for
         if isinstance(data, dict) and "actions" in data:
             actions = np.asarray(data["actions"], dtype=float)
             if actions.ndim != 2 or actions.shape[1] != 2 or not np.all(np.isfinite(actions)):
                 raise ScoreError(f"{target}: 'actions' must be rows of 2 finite joint "
                                  f"velocities, got shape {actions.shape}")
-            own = (data["swimmer"], data["task"]) if {"swimmer", "task"} <= set(data) else None
             return ActionReplay(actions), str(path), own, variant
-        return GaitPolicy(load_gait(path, **variant.limits())), str(path), None, variant
+        return GaitPolicy(load_gait(path, **variant.limits())), str(path), own, variant
     if ":" in target:
         return _callable(target), target, None, Variant()
     raise ScoreError(f"{target}: no such gait file, actions file, run folder or policy zip "
@@ -234,6 +233,17 @@ def score(target: str, swimmer: str | list | None = None, task: str | list | Non
         records.append(record)
     return {"target": label, "results": str(results) if references else None,
             "problems": records}
+
+
+def problem_of(own, swimmer: str | None, task: str | None, label: str) -> tuple[str, str]:
+    """The one problem a target plays on: its own (a run folder's, a result file's), which a
+    flag may only repeat; else the flags', by default low Re distance."""
+    if own is None:
+        return swimmer or SWIMMERS[0], task or TASKS[0]
+    if (swimmer is not None and swimmer != own[0]) or (task is not None and task != own[1]):
+        raise ScoreError(f"{label} was made for {own[0]} Re {own[1]} (its record says so); leave "
+                         f"out --swimmer and --task, or name that problem")
+    return own
 
 
 def _problems(swimmer, task, own, label) -> list[tuple[str, str]]:

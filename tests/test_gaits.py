@@ -71,7 +71,7 @@ def test_missing_or_broken_gait_file(tmp_path):
     with pytest.raises(ValueError, match="not found"):
         FourierGait.load(tmp_path / "none.json")
     (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(ValueError, match="cannot read"):
+    with pytest.raises(ValueError, match="not valid JSON"):
         FourierGait.load(tmp_path / "bad.json")
     (tmp_path / "wrapped.json").write_text(json.dumps({"return": 1.0, "gait": bfg().to_dict()}))
     assert FourierGait.load(tmp_path / "wrapped.json").name == "bfg"

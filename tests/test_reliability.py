@@ -88,6 +88,16 @@ def inputs(tmp_path, monkeypatch):
     FourierGait(c0=[0.2, 0.0], a=g.a, b=g.b, omega=g.omega).save(p / "offset-gait.json")
     _gait([0.0, 0.0, 0.0], [[0.1], [0.1], [0.1]]).save(p / "three-joint.json")
     (p / "corrupt.json").write_text('{"type": "fourier", "omega": ')
+    # hand-written gait files: a trailing comma, a misspelt key, rows of unequal length
+    (p / "trailing.json").write_text('{"type": "fourier", "omega": 1, "a": [[0.6], [0.3]], '
+                                     '"b": [[0], [0]],}')
+    (p / "misspelt.json").write_text('{"type": "fourier", "omega": 1, "c_0": [0, 0], '
+                                     '"a": [[0.6], [0.3]], "b": [[0], [0]]}')
+    (p / "ragged.json").write_text('{"type": "fourier", "omega": 1, "a": [[0.6, 0.1], [0.3]], '
+                                   '"b": [[0, 0], [0]]}')
+    # a result file that records the problem it was made for
+    (p / "high-energy-result.json").write_text(json.dumps(
+        {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))
     (p / "afile").write_text("a file, not a folder\n")
     (p / "adir").mkdir()
     (p / "adir.png").mkdir()
@@ -258,7 +268,21 @@ CASES = {
     "mpc: no horizon": (["mpc", "--horizon", "0"], "--horizon"),
     "mpc: gait beyond the joint limit": (["mpc", "--gait", "big-gait.json"], "joint limit"),
     "no such command": (["nosuch"], "nosuch"),
-    "no command": ([], "COMMAND"),
+    "evaluate: hand-written gait with a trailing comma": (
+        ["evaluate", "trailing.json"], "trailing.json: not valid JSON: Expecting property name"),
+    "evaluate: hand-written gait with a misspelt key": (["evaluate", "misspelt.json"],
+                                                        "unknown key 'c_0'"),
+    "evaluate: hand-written gait with ragged rows": (["evaluate", "ragged.json"],
+                                                     "one list of N numbers per joint"),
+    "evaluate: a result file on another problem than the flag's": (
+        ["evaluate", "high-energy-result.json", "--swimmer", "low"], "made for high Re energy"),
+    "learn: --steps below one evaluation interval": (
+        ["learn", "--method", "bgps", "--steps", "4096"],
+        "--steps 4,096 is below one evaluation interval (--eval-every 25,000)"),
+    "gait: beyond the joint limit": (
+        ["gait", "--amplitude", "0.9", "0.9", "--phase", "0", "3", "-o", "g.json"], "joint limit"),
+    "gait: output not JSON": (["gait", "--amplitude", "0.6", "0.6", "-o", "g.txt"],
+                              "ending in .json"),
 }
 
 

@@ -1,0 +1,94 @@
+"""The habits users bring from Gymnasium, SB3 and the RL Zoo: gait files written by hand, the
+command line's conventions, and files whose record a flag must not silently override (the
+refusals are in tests/test_reliability.py's table)."""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swimbench.cli import EXAMPLES, build_parser, main
+from swimbench.evaluation import run_episode
+from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
+from swimbench.protocol import ALPHA0
+
+ROOT = Path(__file__).resolve().parents[1]
+PUBLISHED = ROOT / "published" / "paper"
+
+
+def test_every_gait_example_of_the_docs_plays_as_written(tmp_path, capsys):
+    blocks = re.findall(r"```json\n(.*?)```", (ROOT / "docs" / "gaits.md").read_text(), re.S)
+    assert len(blocks) == 3
+    for k, block in enumerate(blocks):
+        path = tmp_path / f"example{k}.json"
+        path.write_text(block)
+        gait = load_gait(path)
+        assert np.allclose(gait(0.0), ALPHA0, atol=1e-12)
+        assert main(["evaluate", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "return 111.05" in out.splitlines()[0]  # the first example is BFG
+
+
+def test_a_gait_from_amplitudes_and_phases(tmp_path, capsys):
+    assert main(["gait", "--amplitude", "0.6", "0.6", "--phase", "0", "1", "-o",
+                 str(tmp_path / "g.json")]) == 0
+    gait = FourierGait.load(tmp_path / "g.json")
+    reference = bfg()
+    assert np.array_equal(gait.c0, reference.c0) and np.allclose(gait.a, reference.a)
+    assert np.allclose(gait.b, reference.b, atol=1e-15)
+    assert "c0 = (0, 0)" in capsys.readouterr().out
+
+
+def test_c0_left_out_is_chosen_to_start_at_alpha0():
+    gait = FourierGait.from_dict({"type": "fourier", "omega": 2.0, "a": [[0.1, 0.2], [0.3, 0.0]],
+                                  "b": [[0, 0], [0, 0]]})
+    assert np.allclose(gait(0.0), ALPHA0, atol=1e-15)
+
+
+def test_evaluate_plays_a_result_file_on_its_own_problem(capsys):
+    path = PUBLISHED / "optimise" / "fourier-high-energy-h3.json"
+    recorded = json.loads(path.read_text())
+    assert main(["evaluate", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "high Re, energy" in out and f"return {recorded['return']:.4f}" in out
+
+
+def test_learn_says_how_its_updates_round_the_budget(tmp_path, capsys):
+    assert main(["learn", "--method", "ppo", "--steps", "3000", "--eval-every", "3000",
+                 "--no-progress", "-o", str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err
+    assert "ppo learns in whole updates of 2,048 steps, so it trains 4,096 steps" in err
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["steps"] == 4096
+
+
+def test_bare_command_version_and_the_american_spelling(capsys):
+    assert main([]) == 0
+    assert "COMMAND" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as stop:
+        build_parser().parse_args(["--version"])
+    assert stop.value.code == 0 and capsys.readouterr().out.startswith("swimbench ")
+    assert build_parser().parse_args(["optimize", "--harmonics", "2"]).harmonics == [2]
+
+
+def test_one_output_flag_and_the_old_spelling():
+    parser = build_parser()
+    for command in (["optimise"], ["learn", "--method", "ppo"], ["bench", "c.toml"]):
+        for flag in ("-o", "--output", "--out"):
+            assert parser.parse_args([*command, flag, "somewhere"]).out == "somewhere"
+    args = parser.parse_args(["mpc", "--max-episode-steps", "7"])
+    assert args.steps == 7 and parser.parse_args(["mpc", "--steps", "7"]).steps == 7
+
+
+def test_every_help_has_examples_of_its_own_command(capsys):
+    parser = build_parser()
+    commands = parser._subparsers._group_actions[0].choices
+    for name, command in commands.items():
+        text = command.format_help()
+        assert "examples:" in text, name
+        lines = text.split("examples:", 1)[1].split("\n")
+        shown = [line.strip() for line in lines if line.strip()]
+        canonical = "optimise" if name == "optimize" else name
+        assert shown and all(line.startswith(f"swimbench {canonical}") for line in shown), name
+    assert set(EXAMPLES) == {n for n in commands if n != "optimize"}

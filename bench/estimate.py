@@ -176,7 +176,7 @@ def _optimum_seconds(record: dict) -> float | None:
 
 
 def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, keep: bool = True,
-             population_size: int = 1, log=print) -> Estimate:
+             population_size: int = 1, log=print, scratch: Path | None = None) -> Estimate:
     """Estimate every pending job's time from measured speeds (see the module docstring).
 
     :param calibrate: time the learners that nothing has measured yet.
@@ -184,6 +184,8 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
         without ``keep`` (a dry run) only scratch calibrations run.
     :param population_size: the bench's population size; compatible PPO/BGPS trials are timed
         as populations of that size (or of all of them, when fewer).
+    :param scratch: run the calibrations in this folder (with ``out``'s optima) and store
+        nothing in ``out`` (a dry run); ``None``: in ``out``, stored in its calibration file.
     """
     notes = []
     # learning: seconds per step and per evaluation, per learner kind
@@ -227,7 +229,12 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
                          + (f" x {j.params['population']} agents" if j.params["population"] > 1
                             else "") + ")" for j in cal_jobs)
         log(f"timing the learners: {what} on {backend.workers} worker(s) ...", flush=True)
-        for job, result in zip(cal_jobs, run_simple(cal_jobs, out, backend)):
+        where = out
+        if scratch is not None:
+            where = Path(scratch)
+            if (out / "optimise").is_dir():  # a BGPS-opt calibration reads its baseline there
+                (where / "optimise").symlink_to((out / "optimise").resolve())
+        for job, result in zip(cal_jobs, run_simple(cal_jobs, where, backend)):
             if job.kind == "learn":
                 speeds[kind_of(job)] = _speed_of(
                     read_json(job.output(out)), f"timed on {job.key}")
@@ -235,7 +242,7 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
             else:
                 stored[job.params["learner"]] = {**result, "workers": backend.workers,
                                                  "when": time.strftime("%Y-%m-%d %H:%M:%S")}
-        if stored:
+        if stored and scratch is None:
             write_json(cal_path, stored)
     for kind in kinds:
         if kind not in speeds and kind in stored:

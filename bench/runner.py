@@ -19,6 +19,7 @@ import math
 import os
 import platform
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -78,12 +79,14 @@ def _without_methods(config: dict) -> dict:
     return out
 
 
-def open_results(config: BenchConfig, out: Path, extend: bool = True) -> dict:
+def open_results(config: BenchConfig, out: Path, extend: bool = True,
+                 write: bool = True) -> dict:
     """Create ``out/bench.json``, or check that it was made with the same config up to what a
     config may add (see the module docstring): methods, and a ``[robustness]`` section the
     directory has not got yet (once there, a config that has the section must give the same one).
-    What a config adds is recorded under ``extensions``; with ``extend`` false (a dry run) the
-    returned record has it but ``bench.json`` is left as it was."""
+    What a config adds is recorded under ``extensions``; with ``extend`` false the returned
+    record has it but ``bench.json`` is left as it was; with ``write`` false (a dry run) no
+    ``bench.json`` is created either."""
     path = out / layout.BENCH_FILE
     if path.exists():
         bench = read_json(path)
@@ -129,7 +132,8 @@ def open_results(config: BenchConfig, out: Path, extend: bool = True) -> dict:
         return bench
     bench = {"config": config.to_dict(), "config_file": config.source, "machine": machine(),
              "versions": versions(), "sessions": []}
-    write_json(path, bench)
+    if write:
+        write_json(path, bench)
     return bench
 
 
@@ -186,15 +190,42 @@ def check_finished(jobs: list[Job], out: Path) -> None:
             read_json(job.output(out))
 
 
+def _dry_run(config: BenchConfig, out: Path, workers, backend: str, address) -> int:
+    """The plan and the estimate, with nothing written into ``out`` (it need not exist): no
+    ``bench.json``, no lock, no calibration file; learners nothing has timed yet are timed in a
+    temporary folder."""
+    if out.exists():
+        open_results(config, out, extend=False, write=False)  # refuses a different config
+    jobs = plan(config)
+    check_finished(jobs, out)
+    print(f"{config.name} ({config.source}) -> {out} (dry run: nothing is written there)")
+    print(f"jobs: {describe(jobs, out)}")
+    runner = make_backend(backend, workers, address)
+    try:
+        with tempfile.TemporaryDirectory(prefix="swimbench-dry-run-") as scratch:
+            est = estimate(jobs, out, runner, keep=False,
+                           population_size=config.learn.population_size, scratch=Path(scratch))
+    finally:
+        runner.close()
+    for note in est.notes:
+        print(f"  speed {note}")
+    print(f"estimated time: {format_duration(est.wall_s)} on {runner.workers} {runner.name} "
+          f"worker(s) ({format_duration(est.compute_s)} of compute for the {len(est.seconds)} "
+          f"unfinished jobs)", flush=True)
+    return 0
+
+
 def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: str = "local",
               address: str | None = None, dry_run: bool = False,
               progress: bool | None = None) -> int:
     """``swimbench bench``: plan, estimate, run. Returns the exit code (0 all done, 1 some failed,
     130 interrupted)."""
     out = Path(out)
+    if dry_run:
+        return _dry_run(config, out, workers, backend, address)
     out.mkdir(parents=True, exist_ok=True)
     with ResultsLock(out):
-        bench = open_results(config, out, extend=not dry_run)
+        bench = open_results(config, out)
         jobs = plan(config)
         check_finished(jobs, out)
         print(f"{config.name} ({config.source}) -> {out}")
@@ -205,16 +236,13 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
                    "workers": runner.workers}
         outcome = Outcome()
         try:
-            est = estimate(jobs, out, runner, keep=not dry_run,
-                           population_size=config.learn.population_size)
+            est = estimate(jobs, out, runner, population_size=config.learn.population_size)
             outcome.finished += est.ran  # trials run to time their learner
             for note in est.notes:
                 print(f"  speed {note}")
             print(f"estimated time: {format_duration(est.wall_s)} on {runner.workers} "
                   f"{runner.name} worker(s) ({format_duration(est.compute_s)} of compute for the "
                   f"{len(est.seconds)} unfinished jobs)", flush=True)
-            if dry_run:
-                return 0
             session["estimated_s"] = est.wall_s if math.isfinite(est.wall_s) else None
             ran = run_jobs(jobs, out, runner, est, progress=progress,
                            population_size=config.learn.population_size)
@@ -223,8 +251,6 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
         except KeyboardInterrupt:  # during the timing runs, before the bars
             outcome.interrupted = True
             stop_children(runner, {})
-            if dry_run:
-                raise
         finally:
             runner.close()
         session.update(wall_time_s=time.time() - started, jobs_run=len(outcome.finished),

@@ -92,3 +92,28 @@ def test_every_help_has_examples_of_its_own_command(capsys):
         canonical = "optimise" if name == "optimize" else name
         assert shown and all(line.startswith(f"swimbench {canonical}") for line in shown), name
     assert set(EXAMPLES) == {n for n in commands if n != "optimize"}
+
+
+def _tree(folder: Path) -> dict:
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_a_dry_run_writes_nothing_into_its_results_folder(tmp_path, capsys):
+    """bench --dry-run plans, times the learners nothing has timed (in a temporary folder) and
+    estimates; --out is neither created nor touched (no bench.json, no lock, no calibration)."""
+    config = tmp_path / "tiny.toml"
+    config.write_text('name = "tiny"\nswimmers = ["low"]\ntasks = ["distance"]\nseeds = 1\n'
+                      'methods = ["bfg", "ars"]\n[optimise]\nharmonics = 1\nsweep = []\n'
+                      'starts = 1\nceiling = false\nceiling_from_policies = false\n'
+                      '[learn]\nsteps = 40000\neval_every = 20000\naction_ranges = [0.15]\n')
+    fresh = tmp_path / "fresh"
+    assert main(["bench", str(config), "-o", str(fresh), "--dry-run", "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "estimated time" in out and "speed ars" in out and not fresh.exists()
+    assert main(["bench", str(config), "-o", str(fresh), "--workers", "1"]) == 0
+    before = _tree(fresh)
+    more = tmp_path / "more.toml"
+    more.write_text(config.read_text().replace('["bfg", "ars"]', '["bfg", "ars", "trpo"]'))
+    assert main(["bench", str(more), "-o", str(fresh), "--dry-run", "--workers", "1"]) == 0
+    assert "speed trpo" in capsys.readouterr().out
+    assert _tree(fresh) == before

@@ -49,16 +49,20 @@ def test_the_folder_is_the_paper_config_at_full_budget(results):
     track = recorded.pop("robustness", None)
     expected = config.to_dict()
     methods, paper_methods = recorded.pop("methods"), expected.pop("methods")
+    budgets = recorded["learn"].pop("budgets", {})
     assert recorded == expected, \
         "published/paper was run with another config than configs/paper.toml"
+    # a method of an extension may train at a budget of its own: the fair fight's
+    assert not set(budgets) & set(paper_methods)
+    assert budgets == {m: s for m, s in load_config(FAIRFIGHT).learn.budgets if m in methods}
     # the paper's methods, in order, then those of the fair fight it was extended by
     assert methods[:len(paper_methods)] == paper_methods
     assert set(methods[len(paper_methods):]) <= set(load_config(FAIRFIGHT).methods), methods
     if track is not None:  # the robustness track it may carry is configs/robustness.toml's
         assert track == load_config(ROBUSTNESS).to_dict()["robustness"]
-    short = [str(t.path) for _, t in _finished_trials(results)
-             if t.metrics["steps"] < config.learn.steps]
-    assert not short, f"trials below the full budget of {config.learn.steps} steps: {short[:3]}"
+    short = [str(t.path) for (_, _, method), t in _finished_trials(results)
+             if t.metrics["steps"] < results.config.learn.steps_for(method)]
+    assert not short, f"trials below their full budget: {short[:3]}"
 
 
 def test_every_job_of_the_paper_config_is_finished(results):

@@ -8,9 +8,16 @@ OUT    ?= results
 
 # constraints.txt holds the exact pins of this machine's set-up (torch's CPU wheel); the package
 # metadata only states ranges
+# the package alone: what `make demo` needs (the Ray backend is an extra that only `bench
+# --backend ray` and its tests use)
 $(BIN)/swimbench: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -c constraints.txt -e .
+	touch $@
+
+# the test and Ray extras on top, for `make test`
+$(VENV)/.test-extras: $(BIN)/swimbench
 	$(BIN)/pip install --quiet -c constraints.txt -e '.[test,ray]'
 	touch $@
 
@@ -20,7 +27,7 @@ demo: $(BIN)/swimbench
 	$(BIN)/swimbench report $(OUT)/quick -o $(OUT)/report.pdf
 	@echo "report: $(OUT)/report.pdf (optimal gaits: $(OUT)/optimise/)"
 
-test: $(BIN)/swimbench
+test: $(VENV)/.test-extras
 	$(BIN)/python -m pytest -q
 
 # the performance benchmarks (benchmarks/); `swimbench bench` is the experiment-grid runner

@@ -50,8 +50,10 @@ class Learner(Protocol):
     maps the box action u in [-1, 1]^2 to rad/s (``None`` for a learner that outputs rad/s)."""
 
     @classmethod
-    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> Agent:
-        """A new agent on ``env`` (a :class:`~swimbench.vec_env.SwimmerVecEnv`), seeded."""
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw",
+              hyperparams: dict | None = None) -> Agent:
+        """A new agent on ``env`` (a :class:`~swimbench.vec_env.SwimmerVecEnv`), seeded;
+        ``hyperparams`` (passed only when there are any) replace some of its settings."""
 
     @classmethod
     def restore(cls, path, env, action_map, method) -> Agent:

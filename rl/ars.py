@@ -65,11 +65,12 @@ class ARSAgent:
         self.policy = ARSPolicy(model.policy, self.env.action_map)
 
     @classmethod
-    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> "ARSAgent":
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw",
+              hyperparams: dict | None = None) -> "ARSAgent":
         if env.num_envs != 1:
             raise ValueError(f"ARS at the Zoo's settings steps one swimmer, not {env.num_envs}")
         return cls(ARS("LinearPolicy", PhysicalActions(env, action_map), seed=seed,
-                       device="cpu", verbose=0, **ZOO))
+                       device="cpu", verbose=0, **{**ZOO, **(hyperparams or {})}))
 
     @classmethod
     def restore(cls, path, env, action_map, method) -> "ARSAgent":

@@ -5,9 +5,12 @@ swimbench.cli)."""
 from __future__ import annotations
 
 import argparse
+import ast
 import itertools
 import math
+import re
 import sys
+import tomllib
 from dataclasses import fields
 from pathlib import Path
 
@@ -37,14 +40,14 @@ def add_parser(subparsers) -> None:
     """Register ``learn``."""
     p = subparsers.add_parser("learn", help="train a learner (PPO, BGPS, phase-DDPG, SAC, ...) on "
                                             "a swimmer and task", description=DESCRIPTION)
-    p.add_argument("--method", required=True, metavar="{" + ",".join(methods.learners()) + "}",
+    p.add_argument("--method", default=None, metavar="{" + ",".join(methods.learners()) + "}",
                    help="a learner of the registry: "
                         + "; ".join(f"{m.id}: {m.description}" for m in methods.all_methods()
                                     if m.id in methods.learners()))
     add_problem_arguments(p)
-    p.add_argument("--steps", type=step_count, default=LEARN_STEPS,
+    p.add_argument("--steps", type=step_count, default=None,
                    help="swimmer-steps of training, at most 1e9 (default: 2.5e6, the paper's)")
-    p.add_argument("--seed", type=seed_int, nargs="+", default=[0], metavar="SEED",
+    p.add_argument("--seed", type=seed_int, nargs="+", default=None, metavar="SEED",
                    help="random seed, 0 to 2^32 - 1; several train one trial each (default: 0)")
     p.add_argument("--action-range", type=number_in(0, MAX_ACTION_RANGE), nargs="+",
                    default=None, metavar="R",
@@ -67,7 +70,7 @@ def add_parser(subparsers) -> None:
                    help="domain randomisation: train on swimmers disturbed by start, "
                         "action_noise, mismatch and/or shove at levels in [0, 1], e.g. "
                         "start=0.25 mismatch=0.1 (evaluations stay unperturbed; default: none)")
-    p.add_argument("--eval-every", type=step_count, default=25_000, metavar="STEPS",
+    p.add_argument("--eval-every", type=step_count, default=None, metavar="STEPS",
                    help="steps between evaluation episodes (default: 25000)")
     p.add_argument("--checkpoint-every", type=step_count, default=None, metavar="STEPS",
                    help="steps between checkpoints, taken at evaluations (default: every "
@@ -90,7 +93,90 @@ def add_parser(subparsers) -> None:
                         "trials: continue the partial ones, start the new ones, skip the "
                         "finished ones)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_learn)
+    p.add_argument("--hyperparams", nargs="+", type=hyperparameter, default=None,
+                   metavar="KEY=VALUE",
+                   help="override the learner's own settings by name, as the RL Zoo does "
+                        "(KEY=VALUE or KEY:VALUE, VALUE a Python literal: learning_rate=1e-4 "
+                        "gamma:0.999); a trial with any trains alone; recorded in config.json")
+    p.add_argument("--config", default=None, metavar="FILE.toml",
+                   help="read the settings from a TOML file whose keys are this command's long "
+                        "options (method, swimmer, task, steps, seed, action_range, baseline, "
+                        "eval_every, checkpoint_every, n_envs, population_size, optimum_dir, "
+                        "output, tensorboard, [perturbation], [hyperparams]); a flag given too "
+                        "wins; config.json records where each setting came from (sources)")
+    p.add_argument("-tb", "--tensorboard", "--tensorboard-log", dest="tensorboard", default=None,
+                   metavar="DIR",
+                   help="write TensorBoard event files of the evaluations (eval/mean_reward, "
+                        "eval/distance_m, eval/penalty, charts/SPS) into DIR/{run folder name}")
+    p.set_defaults(func=cmd_learn, swimmer=None, task=None)
+
+
+def hyperparameter(text: str) -> tuple[str, object]:
+    """An argparse type: ``KEY=VALUE`` or ``KEY:VALUE``, VALUE a Python literal (a bare word is a
+    string)."""
+    match = re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)[=:](.+)", text)
+    if match is None:
+        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE (or KEY:VALUE)")
+    key, raw = match.groups()
+    try:
+        value = ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+        value = raw
+    return key, value
+
+
+#: what a learn --config file may hold: the long options, by their names with underscores
+CONFIG_KEYS = ("method", "swimmer", "task", "steps", "seed", "action_range", "baseline",
+               "eval_every", "checkpoint_every", "n_envs", "population_size", "optimum_dir",
+               "output", "tensorboard", "perturbation", "hyperparams")
+#: the defaults of the options whose parser default is None (so that a given flag is known)
+DEFAULTS = {"swimmer": "low", "task": "distance", "steps": LEARN_STEPS, "seed": [0],
+            "eval_every": 25_000}
+
+
+def merge_config(args) -> dict:
+    """The command's settings: each flag given, else the --config file's value, else the
+    default; and where each came from (``flag``, ``config``, ``default``). Bad keys or values
+    raise :class:`UsageError` naming the file and the key."""
+    data = {}
+    if args.config is not None:
+        path = Path(args.config)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise UsageError(f"--config {path}: no such file") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise UsageError(f"--config {path}: not valid TOML: {err}") from None
+        for key, value in data.items():
+            if key not in CONFIG_KEYS:
+                raise UsageError(f"--config {path}: unknown key {key!r} (allowed: "
+                                 f"{', '.join(CONFIG_KEYS)})")
+            if key in ("perturbation", "hyperparams") and not isinstance(value, dict):
+                raise UsageError(f"--config {path}: {key} must be a table, e.g. [{key}]")
+    flags = {"output": args.out, "perturbation": dict(args.perturbation) if args.perturbation
+             else None, "hyperparams": dict(args.hyperparams) if args.hyperparams else None}
+    settings, sources = {}, {}
+    for key in CONFIG_KEYS:
+        flag = flags[key] if key in flags else getattr(args, key)
+        if key == "hyperparams":  # per key: a flag overrides the file's value of the same name
+            merged = {**data.get(key, {}), **(flag or {})}
+            settings[key] = merged or None
+            sources.update({f"hyperparams.{k}": "flag" if k in (flag or {}) else "config"
+                            for k in merged})
+            continue
+        if flag is not None:
+            settings[key], sources[key] = flag, "flag"
+        elif key in data:
+            value = data[key]
+            if key in ("seed", "action_range", "baseline") and not isinstance(value, list):
+                value = [value]
+            settings[key], sources[key] = value, "config"
+        else:
+            settings[key], sources[key] = DEFAULTS.get(key), "default"
+    if settings["method"] is None:
+        raise UsageError("the following arguments are required: --method (or method in "
+                         "--config)")
+    return {"settings": settings, "sources": sources}
 
 
 def level(text: str) -> tuple[str, float]:
@@ -139,60 +225,70 @@ def cmd_learn(args) -> int:
     from swimbench.rl.runs import run_state
     from swimbench.rl.train import DEFAULT_OUT_DIR, LearnConfig, train
 
-    if args.method not in methods.learners():
-        raise UsageError(f"argument --method: unknown method {args.method!r}; choose one of "
+    merged = merge_config(args)
+    s, sources = merged["settings"], merged["sources"]
+    if s["method"] not in methods.learners():
+        raise UsageError(f"argument --method: unknown method {s['method']!r}; choose one of "
                          f"{', '.join(methods.learners())}")
-    method = methods.get(args.method)
-    bgps_only = [flag for flag, value in (("--action-range", args.action_range),
-                                          ("--baseline", args.baseline)) if value is not None]
+    method = methods.get(s["method"])
+    bgps_only = [flag for flag, key in (("--action-range", "action_range"),
+                                        ("--baseline", "baseline")) if s[key] is not None]
     if not method.residual and bgps_only:
         residual = " or ".join(m for m in methods.learners() if methods.get(m).residual)
         raise UsageError(f"{' and '.join(bgps_only)} applies to --method {residual} only")
-    if args.steps < args.eval_every:
-        raise UsageError(f"--steps {args.steps:,} is below one evaluation interval (--eval-every "
-                         f"{args.eval_every:,}); give --eval-every {args.steps} or less, or more "
+    if s["steps"] < s["eval_every"]:
+        raise UsageError(f"--steps {s['steps']:,} is below one evaluation interval (--eval-every "
+                         f"{s['eval_every']:,}); give --eval-every {s['steps']} or less, or more "
                          f"--steps")
+    if s["tensorboard"] is not None:
+        output_dir(Path(s["tensorboard"]), "--tensorboard")
     configs = []
-    for seed, r, baseline in itertools.product(args.seed, args.action_range or [None],
-                                               args.baseline or [None]):
+    for seed, r, baseline in itertools.product(s["seed"], s["action_range"] or [None],
+                                               s["baseline"] or [None]):
         extra = {key: value for key, value in (("action_range", r), ("baseline", baseline))
                  if value is not None}
         try:
-            configs.append(LearnConfig(args.method, args.swimmer, args.task, steps=args.steps,
-                                       seed=seed, eval_every=args.eval_every,
-                                       checkpoint_every=args.checkpoint_every,
-                                       n_envs=args.n_envs, optimum_dir=args.optimum_dir,
-                                       perturbation=dict(args.perturbation or ()), **extra))
+            configs.append(LearnConfig(s["method"], s["swimmer"], s["task"], steps=s["steps"],
+                                       seed=seed, eval_every=s["eval_every"],
+                                       checkpoint_every=s["checkpoint_every"],
+                                       n_envs=s["n_envs"], optimum_dir=s["optimum_dir"],
+                                       perturbation=dict(s["perturbation"] or {}),
+                                       hyperparams=s["hyperparams"], **extra))
         except ValueError as err:
             raise UsageError(str(err)) from None
+    logging = dict(tensorboard=s["tensorboard"], sources=sources)
+    label = (s["method"], s["swimmer"], s["task"])
     if len(configs) == 1:
-        out = output_dir(Path(args.out) if args.out else DEFAULT_OUT_DIR / configs[0].run_name(),
-                         "--out")
+        out = output_dir(Path(s["output"]) if s["output"] else
+                         DEFAULT_OUT_DIR / configs[0].run_name(), "--out")
         was = run_state(out)
         if (was == "partial") == bool(args.resume) and was != "finished":  # it will train
             _say_rounding(method, configs[0])
-        m = train(configs[0], out, resume=args.resume, progress=not args.no_progress)
-        print(_summary(args.method, args.swimmer, args.task, m, out, was))
+        m = train(configs[0], out, resume=args.resume, progress=not args.no_progress, **logging)
+        print(_summary(*label, m, out, was))
         return 0
     names = [c.run_name() for c in configs]
     if len(set(names)) < len(names):
         raise UsageError("two trials would share a run folder (a repeated --seed, "
                          "--action-range or --baseline value?)")
-    parent = output_dir(Path(args.out) if args.out else DEFAULT_OUT_DIR, "--out")
+    parent = output_dir(Path(s["output"]) if s["output"] else DEFAULT_OUT_DIR, "--out")
     outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
-    size = args.population_size or len(configs)
+    size = s["population_size"] or len(configs)
     # a learner without a population trains alone; domain-randomised trials train in one only
-    # where its population draws each agent's own disturbances (PPO/BGPS)
-    if size == 1 or method.population is None or (args.perturbation
-                                                  and not method.perturbed_population):
+    # where its population draws each agent's own disturbances (PPO/BGPS); so do trials with
+    # hyperparameters of their own
+    if size == 1 or method.population is None or (s["perturbation"]
+                                                  and not method.perturbed_population) \
+            or s["hyperparams"]:
         for out, state in zip(outs, was):  # bad input first, as train() would find it
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "
                                  f"choose another --out")
         _say_rounding(method, configs[0])
         results = [train(c, o, resume=args.resume and w == "partial",
-                         progress=not args.no_progress) for c, o, w in zip(configs, outs, was)]
+                         progress=not args.no_progress, **logging)
+                   for c, o, w in zip(configs, outs, was)]
     else:
         from swimbench.rl.population_train import check_population, train_population
 
@@ -202,12 +298,12 @@ def cmd_learn(args) -> int:
         for start in range(0, len(configs), size):
             chunk = slice(start, start + size)
             results += train_population(configs[chunk], outs[chunk], resume=args.resume,
-                                        progress=not args.no_progress)
+                                        progress=not args.no_progress, **logging)
     failed = 0
     for out, state, m in zip(outs, was, results):
         if "diverged" in m:
             failed += 1
             print(m["diverged"])
         else:
-            print(_summary(args.method, args.swimmer, args.task, m, out, state))
+            print(_summary(*label, m, out, state))
     return 1 if failed else 0

@@ -172,8 +172,10 @@ class OffPolicyAgent:
     # -- the learner interface the registry's records name (swimbench.rl.agent.Learner) -------
 
     @classmethod
-    def start(cls, env, action_map, seed: int, method, observation: str = "raw"):
-        return cls.create(env, action_map, seed, method.settings_key)
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw",
+              hyperparams: dict | None = None):
+        algo = method.settings_key
+        return cls(make_offpolicy(algo, env, action_map, seed, **(hyperparams or {})), algo)
 
     @classmethod
     def restore(cls, path, env, action_map, method) -> "OffPolicyAgent":

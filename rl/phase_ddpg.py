@@ -664,10 +664,13 @@ class PhaseDDPG:
     # -- the learner interface the registry's records name (swimbench.rl.agent.Learner) -------
 
     @classmethod
-    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> "PhaseDDPG":
-        """A new learner on ``env`` (its width is ``n_envs``); phase-DDPG outputs rad/s itself,
-        so it has no action map."""
-        return cls(env, dataclasses.replace(PhaseDDPGArgs(), n_envs=env.num_envs), seed=seed)
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw",
+              hyperparams: dict | None = None) -> "PhaseDDPG":
+        """A new learner on ``env`` (its width is ``n_envs``), with ``hyperparams`` replacing
+        :class:`PhaseDDPGArgs` fields; phase-DDPG outputs rad/s itself, so it has no action
+        map."""
+        args = dataclasses.replace(PhaseDDPGArgs(), n_envs=env.num_envs, **(hyperparams or {}))
+        return cls(env, args, seed=seed)
 
     @classmethod
     def restore(cls, path, env, action_map, method) -> "PhaseDDPG":

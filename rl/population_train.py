@@ -90,6 +90,9 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         if settings.get("perturbation") != first.resolved().get("perturbation"):
             raise ValueError(f"a population's trials train under one perturbation; got "
                              f"{_levels(first)} and {_levels(c)}")
+        if c.hyperparams:
+            raise ValueError(f"{c.run_name()}: a trial with hyperparameters of its own trains "
+                             f"alone (a population shares one set)")
         if "perturbation" in settings and not c.spec.perturbed_population:
             raise ValueError(f"{c.run_name()}: a {c.method} trial trained with perturbations "
                              f"trains alone (only PPO/BGPS populations draw each agent's own "
@@ -110,7 +113,8 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
     return outs
 
 
-def train_population(configs, out_dirs, resume: bool = False, progress: bool = True) -> list[dict]:
+def train_population(configs, out_dirs, resume: bool = False, progress: bool = True,
+                     tensorboard=None, sources: dict | None = None) -> list[dict]:
     """Train (or continue, or read) trials on one swimmer and task together.
 
     :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, all of methods ``ppo`` and
@@ -142,7 +146,7 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
             out.mkdir(parents=True, exist_ok=True)
             if config.spec.residual:
                 config.baseline_gait[0].save(out / BASELINE)
-            write_json(out / CONFIG, s)
+            write_json(out / CONFIG, {**s, **({"sources": sources} if sources else {})})
             steps = 0
         else:
             steps = int(read_json(out / CHECKPOINT_DIR / LATEST)["steps"])
@@ -150,7 +154,7 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     for steps in sorted(groups):
         members = groups[steps]
         done = _PopulationRun([settings[i] for i in members], [outs[i] for i in members],
-                              resume=steps > 0, progress=progress).run()
+                              resume=steps > 0, progress=progress, tensorboard=tensorboard).run()
         for i, result in zip(members, done):
             results[i] = result
     return results
@@ -159,9 +163,10 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
 class _PopulationRun:
     """One population: its trials' sessions, from scratch or from checkpoints at one step."""
 
-    def __init__(self, settings: list[dict], outs: list[Path], resume: bool, progress: bool):
-        self.sessions = [_Session(s, out, progress=False, population_size=len(settings))
-                         for s, out in zip(settings, outs)]
+    def __init__(self, settings: list[dict], outs: list[Path], resume: bool, progress: bool,
+                 tensorboard=None):
+        self.sessions = [_Session(s, out, progress=False, population_size=len(settings),
+                                  tensorboard=tensorboard) for s, out in zip(settings, outs)]
         self.resume, self.progress = resume, progress
 
     def run(self) -> list[dict]:

@@ -265,8 +265,11 @@ class PPOAgent:
     # -- the learner interface the registry's records name (swimbench.rl.agent.Learner) -------
 
     @classmethod
-    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> "PPOAgent":
-        return cls.create(env, action_map, seed, SETTINGS[method.settings_key], observation)
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw",
+              hyperparams: dict | None = None) -> "PPOAgent":
+        settings = SETTINGS[method.settings_key]
+        return cls(make_ppo(env, action_map, seed, settings, observation, **(hyperparams or {})),
+                   settings)
 
     @classmethod
     def restore(cls, path, env, action_map, method) -> "PPOAgent":

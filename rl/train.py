@@ -108,6 +108,10 @@ class LearnConfig:
     """a protocol variant: the fields of :class:`swimbench.variants.Variant` that differ from
     the default (e.g. ``{"alpha_max": 0.8}``); training, every evaluation, the BFG and optimum
     references and the saved policy all run under it. ``None``: the default protocol"""
+    hyperparams: dict | None = None
+    """overrides of the learner's own settings by their names (its registry record's
+    :meth:`~swimbench.methods.Method.settings`, e.g. ``{"learning_rate": 1e-4}``); a trial with
+    any trains alone, not in a population. ``None``: the learner's settings as they are"""
     spec: methods.Method = field(init=False, repr=False, compare=False)
     """the method's registry record"""
     protocol: Variant = field(init=False, repr=False, compare=False)
@@ -158,6 +162,7 @@ class LearnConfig:
             # raises ValueError for a missing or bad gait file, or one beyond the limits
             gait = load_baseline(self.baseline, **variant.limits())
         disturbance = Perturbation.make(self.perturbation)  # raises ValueError for a bad level
+        check_hyperparams(spec, self.hyperparams)
         for name, value in (("spec", spec), ("protocol", variant), ("disturbance", disturbance),
                             ("baseline_gait", gait)):
             object.__setattr__(self, name, value)
@@ -180,6 +185,7 @@ class LearnConfig:
             # only when set, so that the folders of runs made before it still resume
             **({"perturbation": asdict(self.disturbance)} if self.disturbance.active else {}),
             **({"variant": self.protocol.to_dict()} if not self.protocol.is_default else {}),
+            **({"hyperparams": dict(self.hyperparams)} if self.hyperparams else {}),
         }
 
     def run_name(self) -> str:
@@ -195,13 +201,51 @@ class LearnConfig:
         return f"{name}-s{self.seed}"
 
 
-def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = True) -> dict:
+#: settings a learner's record lists that ``hyperparams`` may not override: the swimmers and the
+#: structure they fix have options of their own (``n_envs``) or are the method itself
+NOT_OVERRIDDEN = ("n_envs", "policy", "normalize", "policy_kwargs")
+
+
+def check_hyperparams(method: methods.Method, hyperparams: dict | None) -> None:
+    """Refuse (ValueError, one line) an override a learner does not take: a name its settings do
+    not have, or a value of another type than the setting's (an integer may stand for a float;
+    a setting whose default is a word, such as SAC's ``ent_coef="auto"``, may also take a
+    number)."""
+    if not hyperparams:
+        return
+    settings = method.settings() or {}
+    allowed = {k: v for k, v in settings.items() if k not in NOT_OVERRIDDEN
+               and isinstance(v, (bool, int, float, str, tuple, list)) and v is not None}
+    for key, value in hyperparams.items():
+        if key not in allowed:
+            raise ValueError(f"{method.id} has no hyperparameter {key!r} to override (its "
+                             f"settings: {', '.join(sorted(allowed)) or 'none'})")
+        default = allowed[key]
+        numbers = (int, float)
+        ok = (isinstance(value, bool) if isinstance(default, bool) else
+              isinstance(value, numbers) and not isinstance(value, bool)
+              if isinstance(default, numbers) else
+              isinstance(value, (str, *numbers)) and not isinstance(value, bool)
+              if isinstance(default, str) else isinstance(value, (tuple, list)))
+        if isinstance(default, int) and not isinstance(default, bool) and isinstance(value, float):
+            ok = value.is_integer()
+        if not ok:
+            raise ValueError(f"hyperparameter {key} of {method.id} must be of the type of its "
+                             f"default {default!r}, got {value!r}")
+
+
+def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = True,
+          tensorboard=None, sources: dict | None = None) -> dict:
     """Run (or continue, or just read) one training run in ``out_dir``.
 
     :param config: the run.
     :param out_dir: its folder (created if needed); see :mod:`swimbench.rl.runs` for the files.
     :param resume: continue the partial run in ``out_dir`` from its last checkpoint.
     :param progress: show a progress bar (only on a terminal).
+    :param tensorboard: a folder to write TensorBoard event files into (``{run name}/``): each
+        evaluation's return, distance and penalty, and the steps per second.
+    :param sources: where each setting came from (``default``, ``config``, ``flag``), recorded
+        in ``config.json`` as ``sources``.
     :return: the metrics (the contents of ``metrics.json``): ``final_return``,
         ``final_distance_m``, ``final_penalty``, ``best_return`` (and ``best_return_steps``),
         ``bfg_return`` and ``ratio_to_bfg`` (final / BFG's return on the same problem),
@@ -233,8 +277,8 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
         out.mkdir(parents=True, exist_ok=True)
         if config.spec.residual:
             config.baseline_gait[0].save(out / BASELINE)
-        write_json(out / CONFIG, settings)
-    return _Session(settings, out, progress).run(resume)
+        write_json(out / CONFIG, {**settings, **({"sources": sources} if sources else {})})
+    return _Session(settings, out, progress, tensorboard=tensorboard).run(resume)
 
 
 def _check_same_config(out: Path, settings: dict) -> None:
@@ -274,8 +318,12 @@ def _restore_rng(path: Path) -> None:
 class _Session:
     """One process's part of a run: from scratch or from the last checkpoint to the end."""
 
-    def __init__(self, settings: dict, out: Path, progress: bool, population_size: int = 1):
+    def __init__(self, settings: dict, out: Path, progress: bool, population_size: int = 1,
+                 tensorboard=None):
         self.settings, self.out, self.progress = settings, out, progress
+        #: TensorBoard events of the evaluations (``None``: none), opened with the run
+        self.tensorboard = None if tensorboard is None else Path(tensorboard) / out.name
+        self._writer = None
         self.checkpoints = out / CHECKPOINT_DIR
         #: the trials trained together with this one (1: alone); recorded in metrics.json, as
         #: the run's wall time is shared with the others (its speed estimate divides by it)
@@ -299,8 +347,9 @@ class _Session:
 
     def _new_agent(self) -> Agent:
         s = self.settings
+        extra = {"hyperparams": s["hyperparams"]} if s.get("hyperparams") else {}
         return self.method.agent_class().start(self._env(), action_map(s, self.out), s["seed"],
-                                               self.method, self.variant.observation)
+                                               self.method, self.variant.observation, **extra)
 
     def _load_agent(self, path: Path) -> Agent:
         return self.method.agent_class().restore(path, self._env(),
@@ -372,6 +421,8 @@ class _Session:
         ``steps`` steps, which took ``seconds``, to the curve; the curve is rewritten
         atomically."""
         self.record["eval_time_s"] += seconds
+        if self.tensorboard is not None:
+            self._log_scalars(steps, result)
         self.record["curve"].append({
             "steps": int(steps), "wall_time_s": round(self._elapsed(), 3),
             "return": result["return"], "distance_m": result["distance_m"],
@@ -381,6 +432,22 @@ class _Session:
         writer.writeheader()
         writer.writerows(self.record["curve"])
         atomic_write_text(self.out / CURVE, text.getvalue())
+
+    def _log_scalars(self, steps: int, result: dict) -> None:
+        """One evaluation in TensorBoard (SB3's and CleanRL's tags: ``eval/mean_reward``,
+        ``charts/SPS``), flushed at once so that a killed run keeps what it logged."""
+        from torch.utils.tensorboard import SummaryWriter  # tensorboard: only when asked for
+
+        if self._writer is None:
+            self._writer = SummaryWriter(str(self.tensorboard))
+        w = self._writer
+        w.add_scalar("eval/mean_reward", result["return"], steps)
+        w.add_scalar("eval/distance_m", result["distance_m"], steps)
+        w.add_scalar("eval/penalty", result["penalty"], steps)
+        elapsed = self._elapsed()
+        if steps and elapsed > 0:
+            w.add_scalar("charts/SPS", steps / elapsed, steps)
+        w.flush()
 
     def _checkpoint(self, agent, rng: bytes | None = None) -> None:
         """Agent and RNG files first, then ``latest.json`` naming them (the commit), then the
@@ -442,4 +509,6 @@ class _Session:
         }
         write_json(self.out / METRICS, metrics)
         shutil.rmtree(self.checkpoints, ignore_errors=True)
+        if self._writer is not None:
+            self._writer.close()
         return metrics

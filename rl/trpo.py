@@ -81,9 +81,13 @@ class TRPOAgent:
         self.policy = TRPOPolicy(model.policy, self.env.action_map, self.normalizer.normalize_obs)
 
     @classmethod
-    def start(cls, env, action_map, seed: int, method, observation: str = "raw") -> "TRPOAgent":
-        venv = VecNormalize(PhysicalActions(env, action_map), **NORMALIZE)
-        return cls(TRPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **ZOO))
+    def start(cls, env, action_map, seed: int, method, observation: str = "raw",
+              hyperparams: dict | None = None) -> "TRPOAgent":
+        settings = {**ZOO, **(hyperparams or {})}
+        # the Zoo's normalisation discounts rewards with the algorithm's own gamma
+        venv = VecNormalize(PhysicalActions(env, action_map),
+                            **{**NORMALIZE, "gamma": settings["gamma"]})
+        return cls(TRPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **settings))
 
     @classmethod
     def restore(cls, path, env, action_map, method) -> "TRPOAgent":
@@ -93,6 +97,7 @@ class TRPOAgent:
         outer = VecNormalize(wrapped, **NORMALIZE)
         restore_normalizer(outer, state["normalizer"])
         model = TRPO.load(io.BytesIO(state["model"]), env=outer, device="cpu", force_reset=False)
+        outer.gamma = model.gamma  # the algorithm's own, an overridden one included
         env.set_state(state["env"])
         wrapped.last_obs = outer.old_obs  # the raw observation the next action answers
         return cls(model)

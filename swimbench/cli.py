@@ -26,6 +26,8 @@ from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, HelpWithExamples, Parser,
                                  add_problem_arguments,
                                  integer_in, number_in, output_file, print_json)
 from swimbench.bench import cli as bench_cli
+from swimbench.curves import draw as draw_curves
+from swimbench.curves import read_runs
 from swimbench.dynamics import distance_scale
 from swimbench.evaluation import run_episode
 from swimbench.gaits import BFG_NAME, FourierGait, bfg, check_playable
@@ -106,8 +108,16 @@ def cmd_plot(args) -> int:
     import matplotlib.pyplot as plt
 
     out = output_file(args.output, "-o", (".png", ".pdf", ".svg"))
+    if (args.kind == "curves") != bool(args.runs):
+        raise UsageError("plot curves takes one or more run folders (RUN ...); the maps take "
+                         "none" if args.kind == "curves" else
+                         f"plot {args.kind} takes no run folders; plot curves does")
     swimmer = make_swimmer(args.swimmer)
-    if args.kind == "curvature":
+    if args.kind == "curves":
+        groups = read_runs(args.runs)  # bad folders first, before any drawing
+        fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+        draw_curves(ax, groups)
+    elif args.kind == "curvature":
         fig, ax = plt.subplots(figsize=(6.4, 5.4), constrained_layout=True)
         image = plot_curvature(ax, swimmer, component=args.component,
                                loops=[(bfg(), "BFG", "C2")], alpha_max=args.alpha_max)
@@ -178,7 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Draw the dA heatmap with its zero contour, the joint-limit "
                                     "box and the BFG loop (curvature), or the fields of -A "
                                     "(connection).")
-    pl.add_argument("kind", choices=("curvature", "connection"))
+    pl.add_argument("kind", choices=("curvature", "connection", "curves"))
+    pl.add_argument("runs", nargs="*", metavar="RUN",
+                    help="for curves: training run folders; those differing only in their seed "
+                         "are one line, the mean over seeds with a lowest-to-highest band")
     pl.add_argument("--swimmer", choices=SWIMMERS, default="low",
                     help="fluid: low or high Reynolds number (default: low)")
     pl.add_argument("--component", choices=("x", "y", "theta"), default="x",
@@ -273,7 +286,9 @@ EXAMPLES = {
                  "swimbench evaluate results/optimise/fourier-low-distance-h3.json",
                  "swimbench evaluate results/learn/ppo-low-distance-s0 --json result.json"],
     "plot": ["swimbench plot curvature --swimmer low -o curvature.png",
-             "swimbench plot connection --swimmer high -o connection.pdf"],
+             "swimbench plot connection --swimmer high -o connection.pdf",
+             "swimbench plot curves results/learn/ppo-low-distance-s0 "
+             "results/learn/ppo-low-distance-s1 -o curves.png"],
     "animate": ["swimbench animate bfg results/optimise/fourier-low-distance-h3.json -o swim.gif"],
     "optimise": ["swimbench optimise --harmonics 3",
                  "swimbench optimise --harmonics 1 2 3 --swimmer low --task distance",

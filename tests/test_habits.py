@@ -117,3 +117,46 @@ def test_a_dry_run_writes_nothing_into_its_results_folder(tmp_path, capsys):
     assert main(["bench", str(more), "-o", str(fresh), "--dry-run", "--workers", "1"]) == 0
     assert "speed trpo" in capsys.readouterr().out
     assert _tree(fresh) == before
+
+
+def test_learn_takes_a_config_file_and_hyperparams_and_records_where_each_came_from(tmp_path):
+    """A --config file's values, a --hyperparams flag on top of the file's, both recorded in
+    config.json (sources) and applied to the model (metrics.json's hyperparameters); TensorBoard
+    events of every evaluation; a second trial with the same overrides trains alone."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    config = tmp_path / "learn.toml"
+    config.write_text('method = "ppo"\nsteps = 4096\neval_every = 2048\nseed = [0, 1]\n'
+                      '[hyperparams]\nlearning_rate = 1e-4\nn_epochs = 4\n')
+    out, logs = tmp_path / "runs", tmp_path / "tb"
+    assert main(["learn", "--config", str(config), "--hyperparams", "n_epochs:2", "-o", str(out),
+                 "-tb", str(logs), "--no-progress"]) == 0
+    for seed in (0, 1):
+        run = out / f"ppo-low-distance-s{seed}"
+        recorded = json.loads((run / "config.json").read_text())
+        assert recorded["hyperparams"] == {"learning_rate": 1e-4, "n_epochs": 2}
+        assert recorded["sources"]["steps"] == "config" and recorded["sources"]["task"] == \
+            "default" and recorded["sources"]["hyperparams.n_epochs"] == "flag"
+        metrics = json.loads((run / "metrics.json").read_text())
+        assert metrics["hyperparameters"]["learning_rate"] == 1e-4
+        assert metrics["hyperparameters"]["n_epochs"] == 2
+        assert metrics["population_size"] == 1  # trained alone
+        events = EventAccumulator(str(logs / run.name))
+        events.Reload()
+        rewards = [e.value for e in events.Scalars("eval/mean_reward")]
+        curve = [float(line.split(",")[2]) for line in
+                 (run / "curve.csv").read_text().splitlines()[1:]]
+        assert rewards == pytest.approx(curve, rel=1e-6)
+
+
+def test_plot_curves_draws_runs_with_seeds_as_a_band(tmp_path):
+    from swimbench.curves import band, read_runs
+
+    runs = sorted((PUBLISHED / "runs" / "low-distance" / "ppo").glob("seed*"))
+    groups = read_runs(runs)
+    (name,) = groups
+    assert name == "PPO, low Re distance" and len(groups[name]) == len(runs)
+    steps, mean, low, high = band(groups[name])
+    assert np.all(low <= mean) and np.all(mean <= high) and steps[0] == 0
+    assert main(["plot", "curves", *map(str, runs), "-o", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 10_000

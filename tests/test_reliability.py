@@ -95,6 +95,7 @@ def inputs(tmp_path, monkeypatch):
                                      '"a": [[0.6], [0.3]], "b": [[0], [0]]}')
     (p / "ragged.json").write_text('{"type": "fourier", "omega": 1, "a": [[0.6, 0.1], [0.3]], '
                                    '"b": [[0, 0], [0]]}')
+    (p / "learn-bad.toml").write_text('methd = "ppo"\n')
     # a result file that records the problem it was made for
     (p / "high-energy-result.json").write_text(json.dumps(
         {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))
@@ -283,6 +284,19 @@ CASES = {
         ["gait", "--amplitude", "0.9", "0.9", "--phase", "0", "3", "-o", "g.json"], "joint limit"),
     "gait: output not JSON": (["gait", "--amplitude", "0.6", "0.6", "-o", "g.txt"],
                               "ending in .json"),
+    "learn: an unknown hyperparameter": (["learn", "--method", "ppo", "--hyperparams", "lr=3"],
+                                         "ppo has no hyperparameter 'lr'"),
+    "learn: a hyperparameter of the wrong type": (
+        ["learn", "--method", "ars", "--hyperparams", "n_delta=2.5"], "n_delta of ars must be"),
+    "learn: a hyperparameter not KEY=VALUE": (["learn", "--method", "ppo", "--hyperparams", "x"],
+                                              "is not KEY=VALUE"),
+    "learn: a config file with an unknown key": (["learn", "--config", "learn-bad.toml"],
+                                                 "unknown key 'methd'"),
+    "learn: a missing config file": (["learn", "--config", "none.toml"], "none.toml"),
+    "learn: no method anywhere": (["learn", "--steps", "5000"], "--method"),
+    "plot: curves without a run": (["plot", "curves", "-o", "c.png"], "one or more run folders"),
+    "plot: curves of a folder that is no run": (["plot", "curves", "adir", "-o", "c.png"],
+                                                "adir: not a training run folder"),
 }
 
 

@@ -5,18 +5,18 @@ swimbench.cli)."""
 from __future__ import annotations
 
 import argparse
-import ast
 import itertools
 import math
-import re
 import sys
 import tomllib
 from dataclasses import fields
 from pathlib import Path
 
 from swimbench import methods
-from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments, integer_in,
+from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments,
+                                 add_protocol_argument, integer_in, key_value,
                                  number_in, output_dir, seed_int, step_count)
+from swimbench.io import read_json
 from swimbench.perturbations import Perturbation
 from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE
 
@@ -93,7 +93,8 @@ def add_parser(subparsers) -> None:
                         "trials: continue the partial ones, start the new ones, skip the "
                         "finished ones)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--hyperparams", nargs="+", type=hyperparameter, default=None,
+    add_protocol_argument(p)
+    p.add_argument("--hyperparams", nargs="+", type=key_value, default=None,
                    metavar="KEY=VALUE",
                    help="override the learner's own settings by name, as the RL Zoo does "
                         "(KEY=VALUE or KEY:VALUE, VALUE a Python literal: learning_rate=1e-4 "
@@ -111,33 +112,40 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=cmd_learn, swimmer=None, task=None)
 
 
-def hyperparameter(text: str) -> tuple[str, object]:
-    """An argparse type: ``KEY=VALUE`` or ``KEY:VALUE``, VALUE a Python literal (a bare word is a
-    string)."""
-    match = re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)[=:](.+)", text)
-    if match is None:
-        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE (or KEY:VALUE)")
-    key, raw = match.groups()
-    try:
-        value = ast.literal_eval(raw)
-    except (ValueError, SyntaxError):
-        value = raw
-    return key, value
-
-
 #: what a learn --config file may hold: the long options, by their names with underscores
 CONFIG_KEYS = ("method", "swimmer", "task", "steps", "seed", "action_range", "baseline",
                "eval_every", "checkpoint_every", "n_envs", "population_size", "optimum_dir",
-               "output", "tensorboard", "perturbation", "hyperparams")
+               "output", "tensorboard", "perturbation", "protocol", "hyperparams")
 #: the defaults of the options whose parser default is None (so that a given flag is known)
 DEFAULTS = {"swimmer": "low", "task": "distance", "steps": LEARN_STEPS, "seed": [0],
             "eval_every": 25_000}
 
 
+def run_record(args) -> dict:
+    """With ``--resume`` and ``-o`` naming one run folder: its recorded settings by the option
+    names, which stand for the flags left out (the run's own record wins over a config file and
+    the defaults); else {}."""
+    folder = Path(args.out) if args.resume and args.out else None
+    if folder is None or not (folder / "config.json").is_file():
+        return {}
+    saved = read_json(folder / "config.json")
+    record = {"method": saved.get("method"), "swimmer": saved.get("swimmer"),
+              "task": saved.get("task"), "steps": saved.get("steps"),
+              "seed": [saved["seed"]] if "seed" in saved else None,
+              "eval_every": saved.get("eval_every"),
+              "checkpoint_every": saved.get("checkpoint_every"), "n_envs": saved.get("n_envs"),
+              "optimum_dir": saved.get("optimum_dir"), "perturbation": saved.get("perturbation"),
+              "protocol": saved.get("variant"), "hyperparams": saved.get("hyperparams")}
+    if saved.get("action_range") is not None:
+        record.update(action_range=[saved["action_range"]], baseline=[saved["baseline"]])
+    return {k: v for k, v in record.items() if v is not None}
+
+
 def merge_config(args) -> dict:
-    """The command's settings: each flag given, else the --config file's value, else the
-    default; and where each came from (``flag``, ``config``, ``default``). Bad keys or values
-    raise :class:`UsageError` naming the file and the key."""
+    """The command's settings: each flag given, else (with ``--resume``) the run folder's
+    record, else the --config file's value, else the default; and where each came from
+    (``flag``, ``run``, ``config``, ``default``). Bad keys or values raise :class:`UsageError`
+    naming the file and the key."""
     data = {}
     if args.config is not None:
         path = Path(args.config)
@@ -151,21 +159,25 @@ def merge_config(args) -> dict:
             if key not in CONFIG_KEYS:
                 raise UsageError(f"--config {path}: unknown key {key!r} (allowed: "
                                  f"{', '.join(CONFIG_KEYS)})")
-            if key in ("perturbation", "hyperparams") and not isinstance(value, dict):
+            if key in ("perturbation", "protocol", "hyperparams") and not isinstance(value, dict):
                 raise UsageError(f"--config {path}: {key} must be a table, e.g. [{key}]")
     flags = {"output": args.out, "perturbation": dict(args.perturbation) if args.perturbation
-             else None, "hyperparams": dict(args.hyperparams) if args.hyperparams else None}
+             else None, "hyperparams": dict(args.hyperparams) if args.hyperparams else None,
+             "protocol": args.protocol}
     settings, sources = {}, {}
+    run = run_record(args)
     for key in CONFIG_KEYS:
         flag = flags[key] if key in flags else getattr(args, key)
         if key == "hyperparams":  # per key: a flag overrides the file's value of the same name
-            merged = {**data.get(key, {}), **(flag or {})}
+            merged = {**data.get(key, {}), **run.get(key, {}), **(flag or {})}
             settings[key] = merged or None
-            sources.update({f"hyperparams.{k}": "flag" if k in (flag or {}) else "config"
-                            for k in merged})
+            sources.update({f"hyperparams.{k}": "flag" if k in (flag or {}) else
+                            "run" if k in run.get(key, {}) else "config" for k in merged})
             continue
         if flag is not None:
             settings[key], sources[key] = flag, "flag"
+        elif key in run:
+            settings[key], sources[key] = run[key], "run"
         elif key in data:
             value = data[key]
             if key in ("seed", "action_range", "baseline") and not isinstance(value, list):
@@ -253,10 +265,12 @@ def cmd_learn(args) -> int:
                                        checkpoint_every=s["checkpoint_every"],
                                        n_envs=s["n_envs"], optimum_dir=s["optimum_dir"],
                                        perturbation=dict(s["perturbation"] or {}),
-                                       hyperparams=s["hyperparams"], **extra))
+                                       hyperparams=s["hyperparams"], variant=s["protocol"],
+                                       **extra))
         except ValueError as err:
             raise UsageError(str(err)) from None
-    logging = dict(tensorboard=s["tensorboard"], sources=sources)
+    # the final checkpoint is kept, so that a finished run can be extended (--resume --steps N)
+    logging = dict(tensorboard=s["tensorboard"], sources=sources, keep_final=True)
     label = (s["method"], s["swimmer"], s["task"])
     if len(configs) == 1:
         out = output_dir(Path(s["output"]) if s["output"] else
@@ -280,7 +294,7 @@ def cmd_learn(args) -> int:
     # hyperparameters of their own
     if size == 1 or method.population is None or (s["perturbation"]
                                                   and not method.perturbed_population) \
-            or s["hyperparams"]:
+            or s["hyperparams"] or (args.resume and "finished" in was):  # (extensions: alone)
         for out, state in zip(outs, was):  # bad input first, as train() would find it
             if state == "partial" and not args.resume:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "

@@ -114,7 +114,8 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
 
 
 def train_population(configs, out_dirs, resume: bool = False, progress: bool = True,
-                     tensorboard=None, sources: dict | None = None) -> list[dict]:
+                     tensorboard=None, sources: dict | None = None,
+                     keep_final: bool = False) -> list[dict]:
     """Train (or continue, or read) trials on one swimmer and task together.
 
     :param configs: :class:`~swimbench.rl.train.LearnConfig` objects, all of methods ``ppo`` and
@@ -154,7 +155,8 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     for steps in sorted(groups):
         members = groups[steps]
         done = _PopulationRun([settings[i] for i in members], [outs[i] for i in members],
-                              resume=steps > 0, progress=progress, tensorboard=tensorboard).run()
+                              resume=steps > 0, progress=progress, tensorboard=tensorboard,
+                              keep_final=keep_final).run()
         for i, result in zip(members, done):
             results[i] = result
     return results
@@ -164,9 +166,11 @@ class _PopulationRun:
     """One population: its trials' sessions, from scratch or from checkpoints at one step."""
 
     def __init__(self, settings: list[dict], outs: list[Path], resume: bool, progress: bool,
-                 tensorboard=None):
+                 tensorboard=None, keep_final: bool = False):
         self.sessions = [_Session(s, out, progress=False, population_size=len(settings),
                                   tensorboard=tensorboard) for s, out in zip(settings, outs)]
+        for session in self.sessions:
+            session.keep_final = keep_final
         self.resume, self.progress = resume, progress
 
     def run(self) -> list[dict]:
@@ -215,7 +219,9 @@ class _PopulationRun:
                         if not points[trial]:  # the last: recorded, then the run's files
                             agent = population.sync(row)
                             final = session._evaluate(agent, record=True)
-                            results[trial] = session._finish(agent, final)
+                            torch_state, numpy_state = population.rng_state(row)
+                            results[trial] = session._finish(
+                                agent, final, rng_bytes(numpy_state, torch_state))
                             continue
                         session.add_evaluation(steps, *evaluations[row])
                         due |= (steps - session.record["checkpoint_steps"]

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import random
 import shutil
 import time
@@ -235,7 +236,7 @@ def check_hyperparams(method: methods.Method, hyperparams: dict | None) -> None:
 
 
 def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = True,
-          tensorboard=None, sources: dict | None = None) -> dict:
+          tensorboard=None, sources: dict | None = None, keep_final: bool = False) -> dict:
     """Run (or continue, or just read) one training run in ``out_dir``.
 
     :param config: the run.
@@ -246,6 +247,16 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
         evaluation's return, distance and penalty, and the steps per second.
     :param sources: where each setting came from (``default``, ``config``, ``flag``), recorded
         in ``config.json`` as ``sources``.
+    :param keep_final: keep the final checkpoint in the finished run folder, so that the run can
+        be extended (``swimbench learn`` keeps it; the bench, whose folders are published,
+        does not).
+
+    A finished run whose final checkpoint was kept is *extended* by ``resume`` with a larger
+    ``steps`` and otherwise the same configuration: its config.json takes the new budget, its
+    metrics.json becomes ``metrics-{steps}.json`` (the record of the shorter run) and training
+    continues from the final checkpoint, so the run equals one trained with the larger budget
+    from the start (up to an extra evaluation at the old final step, when it was not on the
+    ``eval_every`` grid).
     :return: the metrics (the contents of ``metrics.json``): ``final_return``,
         ``final_distance_m``, ``final_penalty``, ``best_return`` (and ``best_return_steps``),
         ``bfg_return`` and ``ratio_to_bfg`` (final / BFG's return on the same problem),
@@ -262,6 +273,10 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
     out = Path(out_dir)
     settings = config.resolved()
     state = run_state(out)
+    if state == "finished" and resume and (out / CONFIG).is_file() \
+            and read_json(out / CONFIG).get("steps", settings["steps"]) < settings["steps"]:
+        _check_same_config(out, {k: v for k, v in settings.items() if k != "steps"})
+        state = _extend(out, settings)
     if state != "new":
         _check_same_config(out, settings)
     if state == "finished":
@@ -278,7 +293,24 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
         if config.spec.residual:
             config.baseline_gait[0].save(out / BASELINE)
         write_json(out / CONFIG, {**settings, **({"sources": sources} if sources else {})})
-    return _Session(settings, out, progress, tensorboard=tensorboard).run(resume)
+    session = _Session(settings, out, progress, tensorboard=tensorboard)
+    session.keep_final = keep_final
+    return session.run(resume)
+
+
+def _extend(out: Path, settings: dict) -> str:
+    """Turn a finished run with a kept final checkpoint into a partial one of the larger budget
+    ``settings["steps"]`` (config.json first, then metrics.json renamed: a kill in between
+    leaves a partial run that ``--resume`` continues); the new state, ``"partial"``."""
+    if not (out / CHECKPOINT_DIR / LATEST).is_file():
+        raise ValueError(f"{out} is finished and kept no final checkpoint (runs of swimbench "
+                         f"bench, and runs made before runs could be extended, keep none): it "
+                         f"cannot be extended; train a new run with the larger --steps")
+    saved = read_json(out / CONFIG)
+    old = saved["steps"]
+    write_json(out / CONFIG, {**saved, "steps": settings["steps"]})
+    os.replace(out / METRICS, out / f"metrics-{old}.json")
+    return "partial"
 
 
 def _check_same_config(out: Path, settings: dict) -> None:
@@ -467,8 +499,13 @@ class _Session:
             if path.name not in (LATEST, *names.values()):
                 shutil.rmtree(path) if path.is_dir() else path.unlink()
 
-    def _finish(self, agent, final: dict) -> dict:
-        """Policy, action sequence, then metrics.json (last), then the checkpoints go."""
+    #: keep the final checkpoint (the run can be extended) instead of removing the checkpoints
+    keep_final = False
+
+    def _finish(self, agent, final: dict, rng: bytes | None = None) -> dict:
+        """Policy, action sequence, the final checkpoint when kept (``rng``: its RNG file, if
+        not the global RNGs', as for :meth:`_checkpoint`), then metrics.json (last), then the
+        checkpoints go (unless kept)."""
         s, curve = self.settings, self.record["curve"]
         policy_file = self.method.policy_file
         agent.save_policy(self.out / policy_file)
@@ -507,8 +544,11 @@ class _Session:
             "population_size": self.population_size,
             "config": s, "hyperparameters": agent.hyperparameters(), "versions": versions(),
         }
+        if self.keep_final:  # before metrics.json: a finished run always has its checkpoint
+            self._checkpoint(agent, rng)
         write_json(self.out / METRICS, metrics)
-        shutil.rmtree(self.checkpoints, ignore_errors=True)
+        if not self.keep_final:
+            shutil.rmtree(self.checkpoints, ignore_errors=True)
         if self._writer is not None:
             self._writer.close()
         return metrics

@@ -10,9 +10,11 @@ top-level parser (:mod:`swimbench.cli`) turns a :class:`UsageError` or ``ValueEr
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -41,6 +43,38 @@ class HelpWithExamples(argparse.HelpFormatter):
         if text.startswith("examples:"):
             return "".join(indent + line for line in text.splitlines(keepends=True))
         return super()._fill_text(text, width, indent)
+
+
+def key_value(text: str) -> tuple[str, object]:
+    """An argparse type: ``KEY=VALUE`` or ``KEY:VALUE`` (the RL Zoo's form), VALUE a Python
+    literal (a bare word is a string)."""
+    match = re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)[=:](.+)", text)
+    if match is None:
+        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE (or KEY:VALUE)")
+    key, raw = match.groups()
+    try:
+        value = ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+        value = raw
+    return key, value
+
+
+def add_protocol_argument(parser: argparse.ArgumentParser) -> None:
+    """``--protocol KEY=VALUE ...``: a protocol variant's settings (the fields of
+    :class:`swimbench.variants.Variant`), as a dict in ``args.protocol`` (``None``: the paper's
+    protocol, or the one a target records)."""
+    parser.add_argument("--protocol", nargs="+", type=key_value, default=None,
+                        metavar="KEY=VALUE",
+                        action=_DictAction,
+                        help="a protocol variant: alpha_max (joint limit, rad), v_max (speed "
+                             "limit, rad/s), link_density (high-Re links, kg/m^2), observation "
+                             "(raw|normalised), penalty (squared|norm), e.g. alpha_max=0.8 "
+                             "(default: the paper's protocol, or the one the target records)")
+
+
+class _DictAction(argparse.Action):
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, dict(values))
 
 
 def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False,

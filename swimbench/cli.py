@@ -23,7 +23,7 @@ from pathlib import Path
 from swimbench import __version__ as swimbench_version
 from swimbench.animation import animate, record
 from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, HelpWithExamples, Parser, UsageError,
-                                 add_problem_arguments,
+                                 add_problem_arguments, add_protocol_argument,
                                  integer_in, number_in, output_file, print_json)
 from swimbench.bench import cli as bench_cli
 from swimbench.curves import draw as draw_curves
@@ -41,7 +41,8 @@ from swimbench.rl import cli as rl_cli
 from swimbench.scoring import DEFAULT_RESULTS, format_score, problem_of, resolve, score
 
 
-def load_policy(target: str, swimmer: str | None, task: str | None):
+def load_policy(target: str, swimmer: str | None, task: str | None,
+                protocol: dict | None = None):
     """Resolve an ``evaluate`` or ``animate`` target: ``bfg``, a gait JSON file, a training run
     folder, a JSON file of recorded ``"actions"`` (a ceiling file, a run's actions.json), or
     ``module:function`` (:func:`swimbench.scoring.resolve`).
@@ -52,7 +53,7 @@ def load_policy(target: str, swimmer: str | None, task: str | None):
         under (a run folder's config, a result file's ``variant`` or ``settings``; the default
         protocol otherwise), under which it is replayed.
     """
-    policy, label, own, variant = resolve(target)
+    policy, label, own, variant = resolve(target, protocol=protocol)
     swimmer, task = problem_of(own, swimmer, task, label)
     if hasattr(policy, "function"):  # a controller factory: its policy for this problem
         policy = policy.function(swimmer, task, variant)
@@ -62,7 +63,8 @@ def load_policy(target: str, swimmer: str | None, task: str | None):
 def cmd_evaluate(args) -> int:
     if args.json not in (None, "-"):
         output_file(args.json, "--json")
-    policy, swimmer, task, label, variant = load_policy(args.target, args.swimmer, args.task)
+    policy, swimmer, task, label, variant = load_policy(args.target, args.swimmer, args.task,
+                                                        args.protocol)
     result = run_episode(policy, task=task, **variant.env_kwargs(swimmer))
     record = {"policy": label, "swimmer": swimmer, "task": task, **result,
               "distance_scale": distance_scale(swimmer),
@@ -93,7 +95,8 @@ def cmd_score(args) -> int:
         output_file(args.json, "--json")
     result = score(args.target, args.swimmer, args.task, results=args.results,
                    robustness=args.robustness, method=args.method, baseline=args.baseline,
-                   action_range=args.action_range, references=not args.no_references)
+                   action_range=args.action_range, references=not args.no_references,
+                   protocol=args.protocol)
     if args.json is None:
         print(format_score(result))
     else:
@@ -180,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "distance in metres and the energy penalty.")
     ev.add_argument("target", help="'bfg', a gait JSON file, or a training run folder")
     add_problem_arguments(ev, recorded=True)
+    add_protocol_argument(ev)
     ev.add_argument("--json", nargs="?", const="-", metavar="FILE",
                     help="write the result as JSON to FILE (or stdout without FILE)")
     ev.set_defaults(func=cmd_evaluate)
@@ -264,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="for a residual method's policy zip: its baseline gait")
     sc.add_argument("--action-range", type=number_in(0, 0.6), default=None, metavar="R",
                     help="for a residual method's policy zip: its residual bound, rad/s")
+    add_protocol_argument(sc)
     sc.add_argument("--json", nargs="?", const="-", metavar="FILE",
                     help="write the result as JSON to FILE (or stdout without FILE)")
     sc.set_defaults(func=cmd_score)

@@ -53,28 +53,33 @@ class ScoreError(ValueError):
 
 
 def resolve(target: str, method: str | None = None, baseline: str | None = None,
-            action_range: float | None = None):
+            action_range: float | None = None, protocol: dict | None = None):
     """The policy a target names, its label, its own (swimmer, task) or ``None`` when it plays on
-    any problem, and its protocol variant."""
+    any problem, and the protocol variant it plays under (:func:`protocol_of`: the one it
+    records, else ``protocol``, by default the paper's); a gait is checked playable under it."""
     path = Path(target)
     zip_only = [flag for flag, v in (("method", method), ("baseline", baseline),
                                      ("action_range", action_range)) if v is not None]
     if zip_only and path.suffix != ".zip":
         raise ScoreError(f"{', '.join(zip_only)} applies to an SB3 policy zip only, not {target}")
+    given = Variant.make(protocol)
     if target == BFG_NAME:
-        return GaitPolicy(bfg()), BFG_NAME, None, Variant()
+        return GaitPolicy(bfg()), BFG_NAME, None, given.check_bfg()
     if target in methods.ids(learned=False) and methods.get(target).controller is not None:
-        return _Factory(methods.get(target).controller_function()), target, None, Variant()
+        return _Factory(methods.get(target).controller_function()), target, None, given
     if path.is_dir():
         from swimbench.rl.runs import load_run_policy  # torch: only for a learner's policy
 
         policy, swimmer, task = load_run_policy(path)
-        return policy, str(path), (swimmer, task), Variant.of_record(read_json(path / CONFIG))
+        return policy, str(path), (swimmer, task), protocol_of(
+            Variant.of_record(read_json(path / CONFIG)), protocol, str(path))
     if path.suffix == ".zip":
-        return _zip(path, method, baseline, action_range)
+        return (*_zip(path, method, baseline, action_range, given), given)
     if path.exists():
         data = read_user_json(path)
-        variant = Variant.of_record(data) if isinstance(data, dict) else Variant()
+        # the protocol a result file records (None: a gait alone, which plays under any)
+        records = isinstance(data, dict) and bool({"variant", "settings", "swimmer"} & set(data))
+        variant = protocol_of(Variant.of_record(data) if records else None, protocol, target)
         own = (data["swimmer"], data["task"]) if isinstance(data, dict) and {
             "swimmer", "task"} <= set(data) else None  # the problem a result file is for
         if isinstance(data, dict) and "actions" in data:
@@ -85,12 +90,12 @@ def resolve(target: str, method: str | None = None, baseline: str | None = None,
             return ActionReplay(actions), str(path), own, variant
         return GaitPolicy(load_gait(path, **variant.limits())), str(path), own, variant
     if ":" in target:
-        return _callable(target), target, None, Variant()
+        return _callable(target), target, None, given
     raise ScoreError(f"{target}: no such gait file, actions file, run folder or policy zip "
                      f"(or use 'bfg', or module:function)")
 
 
-def _zip(path: Path, method, baseline, action_range):
+def _zip(path: Path, method, baseline, action_range, variant: Variant):
     folder = path.parent
     if (folder / CONFIG).is_file():
         raise ScoreError(f"{path} belongs to the run folder {folder}: score the folder, which "
@@ -109,19 +114,20 @@ def _zip(path: Path, method, baseline, action_range):
         if baseline is None or action_range is None:
             raise ScoreError(f"{path}: a {method} policy is a residual on a baseline gait: give "
                              f"its --baseline and --action-range, or score its run folder")
-        action_map = residual_actions(load_baseline(baseline)[0], action_range)
+        action_map = residual_actions(load_baseline(baseline, **variant.limits())[0],
+                                      action_range, variant.v_max)
     else:
         if baseline is not None or action_range is not None:
             raise ScoreError(f"--baseline and --action-range apply to a residual method, not "
                              f"{method}")
-        action_map = None if spec.action == "own" else UnitActions()
+        action_map = None if spec.action == "own" else UnitActions(variant.v_max)
     if spec.policy_file != path.name and path.suffix != Path(spec.policy_file).suffix:
         raise ScoreError(f"{path}: a {method} policy is a {spec.policy_file} file")
     try:
         policy = spec.agent_class().replay(path, action_map, spec)
     except (OSError, KeyError, RuntimeError, ValueError) as err:
         raise ScoreError(f"{path}: not a {method} policy ({type(err).__name__})") from None
-    return policy, str(path), None, Variant()
+    return policy, str(path), None
 
 
 def _callable(target: str):
@@ -177,7 +183,7 @@ def _ratio(value: float, reference: float | None) -> float | None:
 def score(target: str, swimmer: str | list | None = None, task: str | list | None = None,
           results=None, robustness: bool = False, method: str | None = None,
           baseline: str | None = None, action_range: float | None = None,
-          references: bool = True) -> dict:
+          references: bool = True, protocol: dict | None = None) -> dict:
     """Score a controller (the module docstring) on problems of the benchmark.
 
     :param target: what to score (the module docstring).
@@ -188,6 +194,8 @@ def score(target: str, swimmer: str | list | None = None, task: str | list | Non
     :param robustness: also play that directory's robustness settings.
     :param method, baseline, action_range: the wrapper an SB3 policy zip needs.
     :param references: compare with the table (``False``: returns only).
+    :param protocol: a protocol variant's settings (:class:`~swimbench.variants.Variant`) for a
+        target that records none (a target that does plays under its own).
     :return: ``{"target", "problems": [...]}``, one record per problem with ``return``,
         ``distance_m``, ``penalty``, ``bfg_return``, ``x_bfg``, ``optimal_return`` (and its
         ``optimal_label``), ``pct_optimal``, ``ceiling_return``, ``pct_ceiling``, ``rank`` (1 =
@@ -196,7 +204,7 @@ def score(target: str, swimmer: str | list | None = None, task: str | list | Non
         ``robustness`` a ``robustness`` list of (setting, mean return, IQM).
     :raises ScoreError: one line, before any episode is played, for bad input.
     """
-    policy, label, own, variant = resolve(target, method, baseline, action_range)
+    policy, label, own, variant = resolve(target, method, baseline, action_range, protocol)
     problems = _problems(swimmer, task, own, label)
     results = Path(results) if results is not None else DEFAULT_RESULTS
     table = _table(results) if references else {}
@@ -233,6 +241,18 @@ def score(target: str, swimmer: str | list | None = None, task: str | list | Non
         records.append(record)
     return {"target": label, "results": str(results) if references else None,
             "problems": records}
+
+
+def protocol_of(recorded: Variant | None, given: dict | None, label: str) -> Variant:
+    """The protocol a target plays under: the one it records (a run folder's, a result
+    file's), which ``given`` (the ``--protocol`` settings) may only repeat; else ``given``, by
+    default the paper's."""
+    if recorded is None:
+        return Variant.make(given)
+    if given is not None and Variant.make(given) != recorded:
+        raise ScoreError(f"{label} was made under {recorded.label()} (its record says so), not "
+                         f"{Variant.make(given).label()}; leave out --protocol")
+    return recorded
 
 
 def problem_of(own, swimmer: str | None, task: str | None, label: str) -> tuple[str, str]:

@@ -160,3 +160,31 @@ def test_plot_curves_draws_runs_with_seeds_as_a_band(tmp_path):
     assert np.all(low <= mean) and np.all(mean <= high) and steps[0] == 0
     assert main(["plot", "curves", *map(str, runs), "-o", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("method,steps,more", [("ppo", 2048, 4096), ("ars", 2000, 4000)])
+def test_a_finished_run_is_extended_as_if_trained_longer(method, steps, more, tmp_path):
+    """learn keeps the final checkpoint; --resume with a larger --steps extends the run, and the
+    result equals a run trained with the larger budget from the start; a run without a kept
+    checkpoint (the bench's) is refused with one line."""
+    from swimbench.rl.train import LearnConfig, train
+
+    common = ["learn", "--method", method, "--eval-every", str(steps), "--no-progress"]
+    assert main([*common, "--steps", str(steps), "-o", str(tmp_path / "run")]) == 0
+    assert (tmp_path / "run" / "checkpoint" / "latest.json").is_file()
+    # --resume takes what the flags leave out from the run's own record
+    assert main(["learn", "--resume", "--steps", str(more), "--no-progress", "-o",
+                 str(tmp_path / "run")]) == 0
+    assert main([*common, "--steps", str(more), "-o", str(tmp_path / "long")]) == 0
+    read = lambda p: [r.split(",")[0::2] for r in (p / "curve.csv").read_text().splitlines()]
+    assert read(tmp_path / "run") == read(tmp_path / "long")
+    assert (tmp_path / "run" / f"metrics-{steps}.json").is_file()
+    extended = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert extended["steps"] == more and extended["final_return"] == json.loads(
+        (tmp_path / "long" / "metrics.json").read_text())["final_return"]
+    bench_like = tmp_path / "bench-like"
+    train(LearnConfig(method, "low", "distance", steps=steps, eval_every=steps), bench_like,
+          progress=False)
+    with pytest.raises(ValueError, match="kept no final checkpoint"):
+        train(LearnConfig(method, "low", "distance", steps=more, eval_every=steps), bench_like,
+              resume=True, progress=False)

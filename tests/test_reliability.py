@@ -96,6 +96,9 @@ def inputs(tmp_path, monkeypatch):
     (p / "ragged.json").write_text('{"type": "fourier", "omega": 1, "a": [[0.6, 0.1], [0.3]], '
                                    '"b": [[0, 0], [0]]}')
     (p / "learn-bad.toml").write_text('methd = "ppo"\n')
+    # a finished 4096-step PPO run made as the bench makes them (no final checkpoint kept)
+    train(LearnConfig("ppo", "low", "distance", steps=2048, eval_every=2048), p / "finished-run",
+          progress=False)
     # a result file that records the problem it was made for
     (p / "high-energy-result.json").write_text(json.dumps(
         {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))
@@ -295,6 +298,16 @@ CASES = {
     "learn: a missing config file": (["learn", "--config", "none.toml"], "none.toml"),
     "learn: no method anywhere": (["learn", "--steps", "5000"], "--method"),
     "plot: curves without a run": (["plot", "curves", "-o", "c.png"], "one or more run folders"),
+    "evaluate: a protocol under which BFG crosses the speed limit": (
+        ["evaluate", "bfg", "--protocol", "v_max=0.5"], "beyond the speed limit 0.5"),
+    "evaluate: a protocol other than the file's record": (
+        ["evaluate", "high-energy-result.json", "--protocol", "v_max=1.8"],
+        "was made under the default protocol"),
+    "evaluate: an unknown protocol setting": (["evaluate", "bfg", "--protocol", "alpha=0.8"],
+                                              "unknown protocol setting 'alpha'"),
+    "learn: extending a run that kept no checkpoint": (
+        ["learn", "--method", "ppo", "--resume", "--steps", "8192", "-o", "finished-run"],
+        "kept no final checkpoint"),
     "plot: curves of a folder that is no run": (["plot", "curves", "adir", "-o", "c.png"],
                                                 "adir: not a training run folder"),
 }

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import os
 import time
+from collections import Counter
 from pathlib import Path
+
+from tqdm import tqdm
 
 from swimbench.arguments import (MAX_ALPHA, MAX_ITER, MAX_STARTS, MAX_V, UsageError,
                                  add_problem_arguments, integer_in, job_count, number_in,
@@ -97,6 +100,39 @@ def _row(result: dict, seconds: float) -> list[str]:
             spread, f"{seconds:.1f}", *extra]
 
 
+def solves_line(result: dict) -> str:
+    """What a Fourier search's solves were: its starts and what it solved from them (so that
+    ``--starts 2`` and '109 solves' are not read as a contradiction)."""
+    st = result["starts"]
+    stages = Counter(r["stage"] for r in st["details"])
+    names = {"start": "start(s)", "warm": "from warm starts", "copy": "phase copies",
+             "sweep": "in the sweeps in omega", "polish": "polishes", "fine": "fine polishes"}
+    order = [*names, *(s for s in stages if s not in names)]
+    parts = ", ".join(f"{stages[s]} {names.get(s, s)}" for s in order if stages[s])
+    return (f"{result['swimmer']} {result['task']} N = {result['harmonics']}: {st['count']} "
+            f"solves = {parts}; {st['solved']} converged")
+
+
+class Progress:
+    """A progress bar over the solves of a search (on a terminal only, as ``learn``'s), fed the
+    per-solve lines the search logs; with ``--verbose`` those lines are printed instead."""
+
+    def __init__(self, desc: str):
+        self.bar = tqdm(desc=desc, unit=" solves", dynamic_ncols=True, disable=None, leave=False)
+        self.best = None
+
+    def __call__(self, line: str) -> None:
+        value = line.rsplit("return ", 1)[-1].strip()
+        if value not in ("", "-"):
+            number = float(value)
+            self.best = number if self.best is None else max(self.best, number)
+            self.bar.set_postfix(best=f"{self.best:.2f}")
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def print_table(rows: list[list[str]], ceiling: bool) -> None:
     head = ["swimmer", "task", "N", "return", "distance m", "penalty", "BFG", "x BFG",
             "solved", "reached", "spread", "time s"] + (["Fourier/ceiling"] if ceiling else [])
@@ -122,7 +158,7 @@ def cmd_optimise(args) -> int:
     ipopt = None if args.max_iter is None else {"max_iter": args.max_iter}
     out = Path(args.out)
     log = print if args.verbose else None
-    rows, written, failures = [], [], []
+    rows, written, failures, notes = [], [], [], []
 
     def fourier_sweep(problem, warm):
         results = []
@@ -130,8 +166,15 @@ def cmd_optimise(args) -> int:
             start = time.perf_counter()
             print(f"{problem.swimmer_name} Re, {problem.task}: Fourier-{n}, "
                   f"{args.starts} starts ...", flush=True)
-            result = fourier.optimise(problem, n, starts=args.starts, seed=args.seed,
-                                      warm_start=warm, ipopt=ipopt, jobs=args.jobs, log=log)
+            progress = None if log is not None else Progress(f"Fourier-{n}")
+            try:
+                result = fourier.optimise(problem, n, starts=args.starts, seed=args.seed,
+                                          warm_start=warm, ipopt=ipopt, jobs=args.jobs,
+                                          log=log or progress)
+            finally:
+                if progress is not None:
+                    progress.close()
+            notes.append(solves_line(result))
             written.append(write_result(result, out))
             if not args.ceiling:
                 rows.append(_row(result, time.perf_counter() - start))
@@ -165,6 +208,10 @@ def cmd_optimise(args) -> int:
     if rows:
         print()
         print_table(rows, args.ceiling)
+        if not args.ceiling:  # what 'solved' counts
+            print("solved, reached: of all solves of the search, which are")
+            for note in notes:
+                print(f"  {note}")
     if written:
         print(f"\nwrote {len(written)} result(s) with figures to {out}/: "
               + ", ".join(p.name for p in written))

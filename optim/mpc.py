@@ -70,6 +70,7 @@ import hashlib
 import math
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -162,7 +163,12 @@ def _solver(fluid: str, task: str, horizon: int, ipopt_items: tuple):
             os.chdir(cwd)
     gen = ca.CodeGenerator(f"mpc{tag}_model.c", {"with_header": False})
     gen.add(model)
-    library = kernels.compile_shared_library(code)
+    def announce():  # the first solver of a (swimmer, task, horizon) takes a while to compile
+        print(f"swimbench: compiling the MPC solver for {fluid} Re {task}, horizon {horizon} "
+              f"(once: it is cached in {kernels.cache_dir()}); this takes a few seconds ...",
+              file=sys.stderr, flush=True)
+
+    library = kernels.compile_shared_library(code, on_compile=announce)
     model_library = kernels.compile_shared_library(gen.dump())
     if library is not None:
         solver = ca.nlpsol(f"mpc{tag}", "ipopt", str(library), opts)

@@ -82,24 +82,30 @@ def _source(funcs: dict[str, ca.Function]) -> str:
     return code
 
 
-def _cache_dir() -> Path:
+def cache_dir() -> Path:
+    """Where compiled kernels are cached (``$SWIMBENCH_CACHE``, else ~/.cache/swimbench)."""
     return Path(os.environ.get("SWIMBENCH_CACHE", Path.home() / ".cache" / "swimbench"))
 
 
-def compile_shared_library(code: str, flags: tuple[str, ...] = ()) -> Path | None:
+
+def compile_shared_library(code: str, flags: tuple[str, ...] = (),
+                           on_compile=None) -> Path | None:
     """Compile C ``code`` to a shared library in the cache (keyed by a hash of the source and
     ``flags``, extra compiler flags; written to a temporary name and renamed); ``None`` if no
-    compiler works. Used for the kernels here, for the optimiser's step derivatives
-    (:mod:`swimbench.optim.problem`) and for the population's Adam step."""
+    compiler works. ``on_compile()`` is called first when the library is not cached yet (to
+    say that a wait follows). Used for the kernels here, for the optimiser's step derivatives
+    (:mod:`swimbench.optim.problem`), MPC and the population's Adam step."""
     key = code if not flags else " ".join((code, *flags))  # flag-free keys as before
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    target = _cache_dir() / f"kernels-{digest}.so"
+    target = cache_dir() / f"kernels-{digest}.so"
     if target.exists():
         return target
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None
     target.parent.mkdir(parents=True, exist_ok=True)
+    if on_compile is not None:
+        on_compile()
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         src = Path(tmp) / "kernels.c"
         src.write_text(code)

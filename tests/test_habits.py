@@ -188,3 +188,28 @@ def test_a_finished_run_is_extended_as_if_trained_longer(method, steps, more, tm
     with pytest.raises(ValueError, match="kept no final checkpoint"):
         train(LearnConfig(method, "low", "distance", steps=more, eval_every=steps), bench_like,
               resume=True, progress=False)
+
+
+def test_optimise_says_what_its_solves_are():
+    """'--starts 2' and '109 solves' are not a contradiction: the table's note says what the
+    search solved from its starts."""
+    from swimbench.optim.cli import solves_line
+
+    result = json.loads((PUBLISHED / "optimise" / "fourier-low-distance-h3.json").read_text())
+    line = solves_line(result)
+    st = result["starts"]
+    assert f"{st['count']} solves = {st['generated']} start(s)" in line
+    parts = line.split(" solves = ", 1)[1].split(";")[0]
+    counts = [int(n) for n in re.findall(r"(\d+) [a-z]", parts)]
+    assert sum(counts) == st["count"] and f"{st['solved']} converged" in line
+
+
+def test_a_compile_says_so_first_and_only_once(tmp_path, monkeypatch):
+    from swimbench import kernels
+
+    monkeypatch.setenv("SWIMBENCH_CACHE", str(tmp_path))
+    said = []
+    code = "double twice(double x) { return 2 * x; }\n"
+    assert kernels.compile_shared_library(code, on_compile=lambda: said.append(1)) is not None
+    assert kernels.compile_shared_library(code, on_compile=lambda: said.append(2)) is not None
+    assert said == [1]

@@ -115,6 +115,21 @@ class SwimmerEnv(gym.Env):
     >>> obs.round(3)
     array([0.6  , 0.324, 0.   , 0.   ])
 
+    ## Notes for users of Gymnasium and SB3
+
+    * Gymnasium's and SB3's environment checkers warn that the action space is not
+      ``Box(-1, 1)`` and that observations are unbounded. Both are deliberate: actions are
+      joint velocities in rad/s (the physical quantity the paper's gaits and the optimiser
+      speak), and an RL algorithm acts through a ``Box(-1, 1)`` wrapper that scales them
+      (:class:`swimbench.rl.actions.PhysicalActions`); theta, the heading, is an angle that
+      accumulates as the swimmer turns, so it has no bound.
+    * Set torch to one thread before training on this environment (``torch.set_num_threads(1)``):
+      the networks are far too small to gain from threads, and stock SB3 PPO runs many times
+      slower at torch's default thread count on a small machine. ``swimbench learn`` and the
+      bench do this themselves.
+    * Episodes are truncated by the environment itself after ``max_steps`` (the protocol's
+      1000); ``gym.make(..., max_episode_steps=N)`` cannot lengthen them (pass ``max_steps=N``).
+
     ## Version History
 
     * v0: first version, the paper protocol; the optional ``perturbation`` (default off) adds the

@@ -9,6 +9,8 @@ rate (evaluations and checkpoints excluded) and the cost of one evaluation. The 
 trial of 2.5 M steps (the fair fight's budget) and of the Zoo's own budget (TRPO 1 M, ARS 2 M),
 and the grid of 4 problems x 5 seeds, in core-hours and in wall hours on the 2 cores. The load
 average before and after is recorded. Results: ``benchmarks/results/contrib_learners.json``.
+With ``--published RESULTS``: the wall time per trial of the finished TRPO and ARS trials there
+(``benchmarks/results/contrib_learners_trials.json``).
 """
 
 from __future__ import annotations
@@ -16,9 +18,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
 from common import record
 
@@ -59,11 +63,37 @@ def measure(method: str, steps: int, cpu: int) -> dict:
             "grid_core_hours_at_zoo_budget": TRIALS * trial(ZOO_STEPS[method]) / 3600}
 
 
+def published(folder: Path) -> dict:
+    """The finished TRPO and ARS trials of a results directory: per method, how many, their
+    steps and the median, lowest and highest wall time per trial (each trial alone on a worker;
+    the bench's two workers shared the machine with other work, whose load the record gives)."""
+    out = {}
+    for method in ("trpo", "ars"):
+        walls, steps = [], set()
+        for metrics in sorted(folder.glob(f"runs/*/{method}/seed*/metrics.json")):
+            m = json.loads(metrics.read_text())
+            walls.append(m["wall_time_s"])
+            steps.add(m["steps"])
+        if walls:
+            out[method] = {"trials": len(walls), "steps": sorted(steps),
+                           "median_trial_s": statistics.median(walls), "min_trial_s": min(walls),
+                           "max_trial_s": max(walls)}
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=50_000)
     parser.add_argument("--cpu", type=int, default=0, help="the core to pin to (default: 0)")
+    parser.add_argument("--published", type=Path, default=None, metavar="RESULTS",
+                        help="instead: the time per trial of the finished TRPO/ARS trials of a "
+                             "results directory (written to contrib_learners_trials.json)")
     opts = parser.parse_args()
+    if opts.published is not None:
+        rows = {"load_average": os.getloadavg()[0], **published(opts.published)}
+        path = record("contrib_learners_trials", " ".join(["python", *sys.argv]), rows)
+        print(rows, f"written {path}", sep="\n")
+        return
     rows = {"load_average_before": os.getloadavg()[0]}
     for method in ("trpo", "ars"):
         rows[method] = measure(method, opts.steps, opts.cpu)

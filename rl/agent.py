@@ -68,3 +68,31 @@ class Learner(Protocol):
     def granularity(cls, method, n_envs: int) -> int:
         """Optional: the agent's ``step_granularity`` with ``n_envs`` swimmers, known before it
         is made (``swimbench learn`` says how it rounds ``--steps``)."""
+
+
+class SB3Agent:
+    """The :class:`Agent` members an agent around one SB3 model shares (``model``, the SB3
+    algorithm, and ``policy``, its physical-units player, are set by the subclass; ``name``
+    is the algorithm's, for messages). On-policy learners learn in whole updates of
+    ``n_steps`` steps of every swimmer; a subclass whose updates are counted otherwise
+    overrides :attr:`step_granularity`."""
+
+    name = "the learner"
+
+    @property
+    def step_granularity(self) -> int:
+        return int(self.model.n_steps * self.model.n_envs)
+
+    @property
+    def num_timesteps(self) -> int:
+        return self.model.num_timesteps
+
+    def learn(self, steps: int) -> None:
+        """Train for ``steps`` more environment steps (a multiple of ``step_granularity``)."""
+        if steps % self.step_granularity:
+            raise ValueError(f"{self.name} learns in whole updates of {self.step_granularity} "
+                             f"steps")
+        self.model.learn(steps, reset_num_timesteps=False)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.policy.predict(obs, state, episode_start, deterministic)

@@ -28,6 +28,7 @@ from sb3_contrib import ARS
 from swimbench.io import atomic_write_bytes
 from swimbench.protocol import EPISODE_STEPS
 from swimbench.rl.actions import PhysicalActions
+from swimbench.rl.agent import SB3Agent
 
 #: The Zoo's Swimmer-v4 entry by sb3-contrib's argument names (its defaults written out)
 ZOO = dict(n_delta=1, n_top=1, learning_rate=0.02, delta_std=0.01, alive_bonus_offset=0,
@@ -52,12 +53,14 @@ class ARSPolicy:
         return self(obs), state
 
 
-class ARSAgent:
+class ARSAgent(SB3Agent):
     """The training loop's handle on an sb3-contrib ARS model (:mod:`swimbench.rl.agent`).
 
     :param model: the ARS model, whose environment is a :class:`PhysicalActions` around one
         swimmer.
     """
+
+    name = "ARS"
 
     def __init__(self, model: ARS):
         self.model = model
@@ -93,18 +96,6 @@ class ARSAgent:
     def step_granularity(self) -> int:
         """One update: an episode for each of the 2 n_delta candidates."""
         return 2 * self.model.n_delta * self.model.n_eval_episodes * self.env.venv.max_steps
-
-    @property
-    def num_timesteps(self) -> int:
-        return self.model.num_timesteps
-
-    def learn(self, steps: int) -> None:
-        if steps % self.step_granularity:
-            raise ValueError(f"ARS learns in whole updates of {self.step_granularity} steps")
-        self.model.learn(steps, reset_num_timesteps=False)
-
-    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        return self.policy.predict(obs, state, episode_start, deterministic)
 
     def hyperparameters(self) -> dict:
         """The settings the model runs with, by sb3-contrib's names (recorded in metrics.json)."""

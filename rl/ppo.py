@@ -64,6 +64,7 @@ from torch import nn
 from swimbench.io import atomic_write_bytes
 from swimbench.protocol import OBSERVATIONS, observation_scaling
 from swimbench.rl.actions import PhysicalActions, PhysicalPolicy
+from swimbench.rl.agent import SB3Agent
 from swimbench.rl.fast_ppo import FastPolicy, FastPPO, ScaledInputs
 from swimbench.rl.normalize import ObsNormalizer, normalizer_state, restore_normalizer
 
@@ -157,7 +158,7 @@ def model_bytes(model: FastPPO) -> bytes:
     return buffer.getvalue()
 
 
-class PPOAgent:
+class PPOAgent(SB3Agent):
     """The training loop's handle on a PPO (or BGPS) model; phase-DDPG offers the same methods.
 
     ``learn`` advances in whole updates (``step_granularity``: 2048 environment steps at the
@@ -172,6 +173,8 @@ class PPOAgent:
     :param settings: the settings it was made with (how a checkpoint is rebuilt).
     """
 
+    name = "PPO"
+
     def __init__(self, model: FastPPO, settings: PPOSettings = PAPER):
         self.model, self.settings = model, settings
         self.normalizer: VecNormalize | None = model.get_vec_normalize_env()
@@ -185,23 +188,6 @@ class PPOAgent:
     def create(cls, env, action_map, seed: int, settings: PPOSettings = PAPER,
                observation: str = "raw") -> "PPOAgent":
         return cls(make_ppo(env, action_map, seed, settings, observation), settings)
-
-    @property
-    def step_granularity(self) -> int:
-        return int(self.model.n_steps * self.model.n_envs)
-
-    @property
-    def num_timesteps(self) -> int:
-        return self.model.num_timesteps
-
-    def learn(self, steps: int) -> None:
-        """Train for ``steps`` more environment steps (a multiple of ``step_granularity``)."""
-        if steps % self.step_granularity:
-            raise ValueError(f"PPO learns in whole updates of {self.step_granularity} steps")
-        self.model.learn(steps, reset_num_timesteps=False)
-
-    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        return self.policy.predict(obs, state, episode_start, deterministic)
 
     def hyperparameters(self) -> dict:
         """The settings this model actually runs with, by SB3's names (recorded in

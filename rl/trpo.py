@@ -32,6 +32,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from swimbench.io import atomic_write_bytes
 from swimbench.rl.actions import PhysicalActions
+from swimbench.rl.agent import SB3Agent
 from swimbench.rl.normalize import ObsNormalizer, normalizer_state, restore_normalizer
 
 #: The Zoo's Swimmer-v4 entry by sb3-contrib's argument names (its defaults written out)
@@ -67,12 +68,14 @@ class TRPOPolicy:
         return self(obs), state
 
 
-class TRPOAgent:
+class TRPOAgent(SB3Agent):
     """The training loop's handle on an sb3-contrib TRPO model (:mod:`swimbench.rl.agent`).
 
     :param model: the TRPO model, whose environment is SB3's ``VecNormalize`` around a
         :class:`PhysicalActions`.
     """
+
+    name = "TRPO"
 
     def __init__(self, model: TRPO):
         self.model = model
@@ -111,23 +114,6 @@ class TRPOAgent:
         model = TRPO.load(path, device="cpu")
         return TRPOPolicy(model.policy, action_map,
                           ObsNormalizer.from_dict(model.obs_normalization))
-
-    @property
-    def step_granularity(self) -> int:
-        """One update: ``n_steps`` steps of every swimmer."""
-        return int(self.model.n_steps * self.model.n_envs)
-
-    @property
-    def num_timesteps(self) -> int:
-        return self.model.num_timesteps
-
-    def learn(self, steps: int) -> None:
-        if steps % self.step_granularity:
-            raise ValueError(f"TRPO learns in whole updates of {self.step_granularity} steps")
-        self.model.learn(steps, reset_num_timesteps=False)
-
-    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        return self.policy.predict(obs, state, episode_start, deterministic)
 
     def hyperparameters(self) -> dict:
         """The settings the model runs with, by sb3-contrib's names (recorded in metrics.json)."""

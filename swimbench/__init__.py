@@ -20,6 +20,7 @@ except metadata.PackageNotFoundError:  # running from a source tree without inst
 
 if "swimbench/Swimmer-v0" not in gym.registry:
     gym.register(id="swimbench/Swimmer-v0", entry_point="swimbench.env:SwimmerEnv",
+                 vector_entry_point="swimbench.vector:SwimmerVectorEnv",
                  max_episode_steps=None)
 
 __all__ = ["FourierGait", "GaitPolicy", "Swimmer", "bfg", "make_swimmer", "score"]

@@ -129,6 +129,9 @@ class SwimmerEnv(gym.Env):
       bench do this themselves.
     * Episodes are truncated by the environment itself after ``max_steps`` (the protocol's
       1000); ``gym.make(..., max_episode_steps=N)`` cannot lengthen them (pass ``max_steps=N``).
+    * ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` gives N swimmers stepped
+      together by one kernel call (:class:`swimbench.vector.SwimmerVectorEnv`); ``"sync"`` and
+      ``"async"`` wrap this class as usual.
 
     ## Version History
 

@@ -213,3 +213,22 @@ def test_a_compile_says_so_first_and_only_once(tmp_path, monkeypatch):
     assert kernels.compile_shared_library(code, on_compile=lambda: said.append(1)) is not None
     assert kernels.compile_shared_library(code, on_compile=lambda: said.append(2)) is not None
     assert said == [1]
+
+
+def test_gym_make_vec_gives_the_batched_swimmers_as_a_gymnasium_vector_env():
+    import gymnasium as gym
+
+    from swimbench.vector import SwimmerVectorEnv
+
+    env = gym.make_vec("swimbench/Swimmer-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                       task="energy")
+    assert isinstance(env, SwimmerVectorEnv) and env.observation_space.shape == (3, 4)
+    obs, _ = env.reset(seed=0)
+    policy, total = GaitPolicy(bfg()), np.zeros(3)
+    for k in range(1000):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        total += reward
+        assert not terminated.any() and truncated.all() == (k == 999)
+    assert info["_final_obs"].all() and info["final_obs"][0][3] == pytest.approx(40.0)
+    assert np.allclose(obs, obs[0]) and obs[0][3] == 0.0  # the next episode's start
+    assert total == pytest.approx([run_episode(policy, "low", "energy")["return"]] * 3, rel=1e-12)

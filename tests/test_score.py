@@ -90,3 +90,27 @@ def test_refusals_are_one_line(case, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and culprit in err, err
     assert not (tmp_path / "out.json").exists()
+
+
+def test_robustness_plays_the_results_directory_track(tmp_path):
+    """--robustness: the controller plays every setting of the directory's robustness track on
+    its held-out seeds (the nominal setting once), as the track's own jobs play them."""
+    from swimbench.bench.config import from_dict
+    from swimbench.bench.runner import open_results
+
+    config = from_dict({"name": "t", "swimmers": ["low"], "tasks": ["distance"], "seeds": 1,
+                        "methods": ["bfg"], "optimise": {"sweep": [], "ceiling": False},
+                        "learn": {"steps": 2048, "eval_every": 2048},
+                        "robustness": {"perturbations": ["shove"], "levels": [0.5],
+                                       "episodes": 2, "first_seed": 100, "steps": 50,
+                                       "controllers": ["bfg"], "mpc_horizon": 2, "learners": [],
+                                       "dr_level": 0.25}})
+    open_results(config, tmp_path)
+    result = swimbench.score("bfg", "low", "distance", results=tmp_path, robustness=True,
+                             references=False)
+    (row,) = result["problems"]
+    settings = {s["setting"]: s for s in row["robustness"]}
+    assert set(settings) == {"nominal", "shove-0.5"} and settings["nominal"]["episodes"] == 1
+    expected = [run_episode(GaitPolicy(bfg()), "low", "distance", seed=s, max_steps=50,
+                            perturbation={"shove": 0.5})["return"] for s in (100, 101)]
+    assert settings["shove-0.5"]["mean"] == pytest.approx(sum(expected) / 2)

@@ -24,7 +24,8 @@ $(VENV)/.test-extras: $(BIN)/swimbench
 demo: $(BIN)/swimbench
 	$(BIN)/swimbench optimise --harmonics 3 --out $(OUT)/optimise
 	$(BIN)/swimbench bench configs/quick.toml --out $(OUT)/quick
-	$(BIN)/swimbench report $(OUT)/quick -o $(OUT)/report.pdf
+	$(BIN)/swimbench report $(OUT)/quick -o $(OUT)/report.pdf \
+	    --convergence benchmarks/results/optim_convergence.json
 	@echo "report: $(OUT)/report.pdf (optimal gaits: $(OUT)/optimise/)"
 
 test: $(VENV)/.test-extras

@@ -18,7 +18,9 @@ def cmd_report(args) -> int:
     if not results.is_dir():
         raise ValueError(f"{results}: no such results directory")
     output = output_file(args.output or results / "report.pdf", "-o", (".pdf",))
-    written = write_report(results, output)
+    if args.convergence is not None and not Path(args.convergence).is_file():
+        raise ValueError(f"--convergence {args.convergence}: no such file")
+    written = write_report(results, output, convergence=args.convergence)
     if bench_running(results):
         print(f"swimbench: warning: a bench is still writing {results}; the report is partial "
               f"(the trials finished so far)", file=sys.stderr)
@@ -38,4 +40,8 @@ def add_parser(subparsers) -> None:
                         help="a directory made by swimbench bench")
     report.add_argument("-o", "--output", metavar="PDF", default=None,
                         help="output file (default: RESULTS_DIR/report.pdf)")
+    report.add_argument("--convergence", metavar="FILE", default=None,
+                        help="the convergence study of the reference optima to show beside them "
+                             "(benchmarks/results/optim_convergence.json in the repository; "
+                             "default: not shown)")
     report.set_defaults(func=cmd_report)

@@ -550,12 +550,6 @@ def page_trajectories(res: Results, cells: list[Cell]):
 
 # ---------------------------------------------------------------------------------- page 6
 
-#: The convergence study of the reference optima (benchmarks/bench_optim_convergence.py), in the
-#: repository beside the package; absent from an installed copy, and then not shown.
-CONVERGENCE_STUDY = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / \
-    "optim_convergence.json"
-
-
 def optimisation_warnings(res: Results) -> list[str]:
     """Why the optima in ``res`` may not be converged: Fourier optima from fewer starts than the
     converged default (or from a search before it), ceilings without the box-loop warm starts.
@@ -584,11 +578,13 @@ def optimisation_warnings(res: Results) -> list[str]:
     return notes
 
 
-def convergence_lines(path: Path = CONVERGENCE_STUDY) -> list[str]:
-    """The convergence study as text lines: per problem, the best return at each number of
-    starts K (the best over the seeds run) with the spread over seeds ((best - worst) / best),
-    and the K at which doubling the starts and changing the seed both move it by <= 0.2 %."""
-    if not path.is_file():
+def convergence_lines(path: Path | None) -> list[str]:
+    """The convergence study (``benchmarks/bench_optim_convergence.py``'s record, given to
+    ``swimbench report --convergence``; ``None``: none) as text lines: per problem, the best
+    return at each number of starts K (the best over the seeds run) with the spread over seeds
+    ((best - worst) / best), and the K at which doubling the starts and changing the seed both
+    move it by <= 0.2 %."""
+    if path is None or not Path(path).is_file():
         return []
     study = read_json(path)
     problems = study.get("problems", {})
@@ -621,7 +617,7 @@ def _draw_optimisation_notes(fig, res: Results) -> None:
             f"; and {len(warnings) - 4} more" if len(warnings) > 4 else "")
         fig.text(0.06, y, textwrap.fill(text, 190), fontsize=6.5, color="tab:red", va="top")
         y -= 0.035
-    lines = convergence_lines()
+    lines = convergence_lines(res.convergence)
     if lines:
         fig.text(0.06, y, "Convergence of the reference optima (benchmarks/bench_optim_"
                  "convergence.py): best return over seeds at K starts (spread over seeds, "
@@ -1218,12 +1214,16 @@ def sensitivity_path(output: Path) -> Path:
     return output.with_name(f"{output.stem}-sensitivity.json")
 
 
-def write_report(results_dir, output) -> list[Path]:
+def write_report(results_dir, output, convergence=None) -> list[Path]:
     """Build the PDF (and beside it the table as JSON and CSV, the verdicts as Markdown and, with
-    ``[sensitivity]``, the sensitivity pages' content as JSON). Returns the paths written."""
+    ``[sensitivity]``, the sensitivity pages' content as JSON). ``convergence``: the record of
+    the reference optima's convergence study, shown on the optimisation page (``None``: not
+    shown). Returns the paths written."""
     matplotlib.use("Agg")
 
     res = load_results(results_dir)
+    if convergence is not None:
+        res.convergence = Path(convergence)
     cells = build_table(res)
     output = Path(output)
     if output.suffix.lower() != ".pdf":

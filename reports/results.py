@@ -69,6 +69,7 @@ class Results:
     ceiling: dict = field(default_factory=dict)       # (swimmer, task) -> dict | None
     trials: dict = field(default_factory=dict)        # (swimmer, task, method_id) -> [Trial]
     running: bool = False  # a bench was still writing the directory when it was read
+    convergence: Path | None = None  # the convergence study to show beside the optima
 
     @property
     def methods(self) -> list[str]:

@@ -15,128 +15,13 @@ at least four samples per period of the highest harmonic. (The NLP actually solv
 form below, whose variables include the 2000 shapes and actions; the Fourier rows tie them to w,
 and the limits become simple bounds on them.)
 
-**Formulation and Hessian, chosen by measurement** (``benchmarks/bench_optim.py --study``: low
-Re, distance, N = 3, the same 8 starts, one process, on this shared 2-core machine at a load
-average of about 2.5):
-
-* reduced form (:class:`ReducedNLP`: variables w only, every shape sample and secant velocity a
-  constraint row) with L-BFGS: 54-227 iterations per start, 17 ms per iteration (11 of them
-  IPOPT's own linear algebra on the 4000 dense constraint rows), 15.1 s in all, best 304.1;
-* reduced form with the exact Hessian: 52-92 iterations, but its 13 x 13 Hessian needs 13
-  forward-over-reverse sweeps through the 1000 steps, 100-140 ms per iteration: 5-13 s a start;
-* lifted form (:class:`LiftedNLP`: the multiple-shooting transcription of
-  :class:`swimbench.optim.problem.Transcription` plus the rows alpha_k = F_k(w)) with the exact
-  sparse Hessian: 37-107 iterations (one start stopped at ``MAX_ITER``), 26 ms per iteration
-  (13 of them IPOPT's, 6 the compiled per-step Hessians), 17.9 s in all, best 322.1.
-
-The lifted exact form is used: for about the same time it reaches better optima. On 7 of the 8
-starts it ended at least as high as L-BFGS (on 4 of them 10-25 % higher); the eighth stopped at
-``MAX_ITER``. Its Newton steps see the negative curvature that L-BFGS cannot.
-
-IPOPT's own settings were measured for it too (``benchmarks/optim_options/held_solves.py``,
-``benchmarks/results/optim_held_solves.json``): per iteration (the same 4 starts, process CPU
-time in one run) about half is the NLP's functions (the Hessian of the Lagrangian alone a third)
-and half IPOPT's linear algebra; MUMPS with AMD ordering is the fastest (the other MUMPS orderings
-6-14 % slower per iteration, SPRAL, the other linear solver this CasADi has, 3.7 times slower).
-For the sweep's held solves (step 5 below; iteration counts, which the machine's load does not
-change, on the 16-step path of the measured case), a looser ``tol`` saves little (1e-4: 605
-iterations against 668, the same path), and IPOPT's primal-dual warm start from the previous held
-solution costs more (1222 iterations at ``mu_init`` 1e-3) or fails within four steps (``mu_init``
-1e-4 or 1e-6, with tighter bound pushes): the held solves stay cold.
-
-**The global search, chosen by measurement.** The problem has many local optima: the end of the
-episode cuts the last period at a phase that depends on omega, so the return ripples in omega
-with a period of about 2 pi / 40 s = 0.16 rad/s, and the loop's shape has its own basins. With
-the eight plain starts of the first version every problem's best came from one start of eight,
-and an independent solver found gaits 7-10 % better. The search (:func:`optimise`) is:
-
-1. **Starts** (:func:`initial_guesses`): structured BFG-like loops and random loops,
-   alternating, from ``seed``; the starts of a smaller count are the first of a larger one, so a
-   study over counts is nested. Warm starts (e.g. the N - 1 optimum, zero-padded: continuation
-   in N, :func:`sweep`) are added, as given and scanned.
-2. **Coarse scan in omega** (:class:`Scanner`): each start's shape is kept and its frequency
-   chosen on a grid of speeds (30-100 % of the speed limit, finer than the ripple) by the exact
-   objective, a small fraction of one solve's cost. Measured on the same 32 starts (seed 0),
-   the scanned starts ended at 183.0 on the low-Re energy problem against 178.2 unscanned, with
-   more starts reaching the top basins; scanning eight phase shifts of each start as well cost
-   ten times as much and found no better optimum (103.7 against 104.2 on the high-Re energy
-   problem, 64 starts).
-3. **Full solves from every start.** Screening by a cheap solve was measured and rejected: a
-   10- or 25-iteration IPOPT solve costs about two thirds of a full one (most starts converge
-   in 30-80 iterations), and it ranks the starts badly: the starts that reached the best ranked
-   11th-32nd of 32 after 10 iterations and 19th-27th after 25 on the low-Re energy and high-Re
-   distance problems (Spearman 0.6-0.9 after 25 iterations, -0.1-0.6 after 10), so keeping the
-   best quarter would have lost the optimum in two of four problems. The scanned return does not
-   rank them either (Spearman about -0.2).
-4. **Copies of the best optima** (continuation in phase): the loops of the ``refine`` best
-   distinct optima, entered a quarter, a half and three quarters of a period later
-   (:func:`shift_phase`, translated to pass through alpha0), are solved from, in rounds while a
-   round improves the best. On the high-Re energy problem this lifted 101.3 to 103.0. Other
-   copies were measured and dropped: omega moved by +-1 or +-2 ripple periods ended below the
-   optimum they came from in 11 of 12 cases; the mirrored loop (alpha -> -alpha) and the
-   time-reversed loop with the joints swapped ended exactly at the optimum they came from.
-5. **Continuation in omega** (a sweep, :func:`swept`) from the ``CONTINUE`` best optima of each
-   round not yet copied: the optimum's frequency is held at omega* (1 +- j ``SWEEP_STEP``),
-   j = 1 .. ``SWEEP_STEPS`` (1.25 % steps to +-20 %, about ten steps per ripple of the return),
-   each held solve started from the one before, so the loop's shape follows the moving optimum
-   across the ripples instead of falling back into the basin it came from; every held solution
-   is a candidate, and the local maxima of each held path are freed (polished, from the held
-   solution with IPOPT's barrier parameter started at ``WARM_MU``). An optimum a sweep found is
-   swept on in the direction it came, not back. This is what settled the two energy problems,
-   which have several near-equal optima (the same loop carried by the second or the third
-   harmonic, at frequencies one ripple apart). The low-Re energy Fourier-3 problem is the
-   measured case: every search of 16 to 64 starts of the earlier version (which held omega at
-   0.9, 0.95, 1.05 and 1.1 times its own, each from the optimum's own shape, then freed it) ended
-   at 183.03 (omega 0.334) on all five seeds, and 128 starts found 187.23 once (one random
-   start of 128, omega 0.390); swept up from 183.03, the held path rises again from the next
-   ripple on (185.4 held at 0.386, 187.2 at 0.390), and its polished maximum is 187.26, which
-   16 starts of the search on the true grid reached from all five seeds of its convergence
-   study (``benchmarks/results/optim_convergence_true_grid.json``). Measured and dropped on the
-   way (seeds 0 and 1, 16 starts unless said): steps of 2.5 % (eight each way, the best
-   optimum only) ended at 187.19; sweeping only the best optimum, with 8 starts, ended
-   at 178.23 on seed 1; sweeping a polished optimum in neither direction missed the second
-   sweep that seed 1 needed (182.47 -> 183.03 -> 187.26); held solves started warm (with
-   ``WARM_MU``) from the neighbouring solution ran to ``MAX_ITER`` one time in three, and a
-   polish started cold (IPOPT's default barrier parameter) from the held 187.23 solution fell to
-   177.48. Earlier, cheaper ideas were measured and dropped too: random perturbations of the
-   best optimum's coefficients (standard deviation 0.1 and 0.3 rad, 12 each, scanned) all fell
-   back into it, moving the loop's dominant harmonic to another harmonic (the frequency divided
-   accordingly) ended below the optimum it came from, and neither the N + 1 optimum with its top
-   harmonic relabelled nor the ceiling's shapes projected onto the Fourier basis at 400
-   frequencies (best: 184.41) led to 187.
-
-**Multi-resolution, chosen by measurement** (``benchmarks/optim_options/coarse_grid.py``,
-``benchmarks/results/optim_coarse_grid.json``). Steps 1-5 run on the problem coarsened R times
-(:func:`swimbench.optim.problem.coarsened`: R times the step, the same 40 s episode, so the ripple
-in omega stays where it is, and R times beta), R from :func:`coarse_factor` (4 for N <= 3, 2 for
-N = 4 to 6), where an IPOPT iteration costs about a quarter of one on the true grid. Every solution
-is recorded as its gait replayed on the true grid (its loop shrunk just enough to meet the limits
-at every true step, :func:`within_limits`), so the candidates, the copies and the sweeps' maxima
-are ranked by their true return; finally the ``FINE_POLISH`` best distinct optima are polished on
-the true grid, started warm (stage "fine"). The coarse returns are within about 1 % of the true
-ones, and near-equal optima can swap ranks: on the high-Re distance problem (seed 0, 16 starts)
-the best polished optimum, 262.07, came from the fourth-ranked coarse one (261.16, against
-261.64 for the first, which polished to 261.94); polishing ten ranked no better optimum on the
-two distance problems. Against the search on the true grid (same seed and starts) it ended at
-187.23 against 187.26 (low Re, energy), 329.86 against 329.88, 104.39 against 104.39, and above
-it, 262.07 against 261.94, at high-Re distance; the times are in ``benchmarks/results/optim.json``
-and the README.
-
-**Symmetries under the fixed initial shape.** The mirror image alpha -> -alpha is an exact
-symmetry of the dynamics (checked by rollout: the same world x, y and theta negated), and
-running a loop backwards reverses the net displacement of its periodic part. But the mirror maps
-alpha0 = (0.6, 0.32) to -alpha0, and time reversal swaps the episode's start and end, so with
-alpha(0) = alpha0 and theta(0) = 0 fixed neither maps the problem to itself (nor does swapping
-the joints: with this model's body frame it changes the motion, checked by rollout). They can
-only make further starts, whose loops are translated to pass through alpha0, and as such they
-were measured above.
-
-The default number of starts (``STARTS``, 32: on the coarse grid 16 starts were not enough, one
-seed of five ending 1.5 % low on the low-Re energy problem) and what the search reaches are
-measured by ``benchmarks/bench_optim_convergence.py`` (best against starts and seeds,
-``benchmarks/results/optim_convergence.json``; the README quotes it). The best replayed return
-over every solve and every start itself is kept, so the result is never below a warm start or a
-start.
+The search (:func:`optimise`): structured and random starts, each timed by a coarse scan in
+omega and solved; copies of the best optima entered a quarter, a half and three quarters of a
+period later; sweeps in omega from the best (each held solve started from the one before, the
+maxima of each held path freed); all on a coarser time grid (:func:`coarse_factor`), the best
+polished on the true one. The return ripples in omega and the loop's shape has many basins, so
+each part is there because a measurement showed the optimum missed without it:
+``docs/optimisation.md`` says which, with the numbers and the searches tried and dropped.
 """
 
 from __future__ import annotations

@@ -69,10 +69,9 @@ class PhaseDDPGArgs:
     """transitions per gradient step, each uniformly distributed over the buffer"""
     phase_groups: int = 8
     """the minibatch comes as this many groups of batch_size / phase_groups transitions that share
-    an episode step, hence a phase and one blended weight set per layer (see ReplayBuffer). For
-    speed: 8 groups of 32 make an update about 4x cheaper than 256 per-sample phases (and 7 %
-    cheaper than 16 of 16); each transition is still uniform over the buffer (phase_groups =
-    batch_size is DDPG's i.i.d. sampling)"""
+    an episode step, hence a phase and one blended weight set per layer (see ReplayBuffer), for
+    speed (``docs/learning.md``); each transition is still uniform over the buffer
+    (phase_groups = batch_size is DDPG's i.i.d. sampling)"""
     buffer_size: int = 1_000_000
     """replay capacity in transitions, rounded down to whole episodes of all n_envs swimmers;
     FIFO: the oldest episode round is overwritten first"""
@@ -88,11 +87,10 @@ class PhaseDDPGArgs:
     """the actor and the targets are updated once every this many critic updates (as CleanRL)"""
     update_every: int = 8
     """swimmer-steps per gradient step: an update-to-data ratio of 1/8 instead of DDPG's 1, for
-    speed. The updates dominate the run time (the environment is a small fraction of it); at 1 a
-    2.5 M-step run would take eight times as long (``benchmarks/bench_phase_ddpg.py``)"""
+    speed: the updates dominate the run time (``docs/learning.md``)"""
     n_envs: int = 40
-    """swimmers stepped together (the caller builds the vector env with this width). 40 makes
-    acting cheap beside the updates (5 gradient steps per vector step) and divides the 25 000-step
+    """swimmers stepped together (the caller builds the vector env with this width): acting is
+    cheap beside the updates (5 gradient steps per vector step), and 40 divides the 25 000-step
     evaluation interval, the 2.5 M budget and the 10^6 buffer (25 episode rounds) exactly"""
     period: float = 2 * math.pi
     """phase period T in s: phi = (t mod T) / T; 2 pi s is the BFG baseline's period"""

@@ -41,7 +41,7 @@ def test_results_of_another_config_are_refused(tmp_path):
     config = write_config(tmp_path / "a.toml", name="a", methods=["bfg"], seeds=1,
                           swimmers=["low"], tasks=["distance"],
                           optimise={"sweep": [], "ceiling": False})
-    assert run_bench(config, out, "--dry-run").returncode == 0
+    assert run_bench(config, out).returncode == 0  # (a dry run writes nothing to refuse by)
     other = write_config(tmp_path / "b.toml", name="a", methods=["bfg"], seeds=1,
                          swimmers=["low", "high"], tasks=["distance"],
                          optimise={"sweep": [], "ceiling": False})

@@ -105,7 +105,7 @@ def test_a_dry_run_writes_nothing_into_its_results_folder(tmp_path, capsys):
     config.write_text('name = "tiny"\nswimmers = ["low"]\ntasks = ["distance"]\nseeds = 1\n'
                       'methods = ["bfg", "ars"]\n[optimise]\nharmonics = 1\nsweep = []\n'
                       'starts = 1\nceiling = false\nceiling_from_policies = false\n'
-                      '[learn]\nsteps = 40000\neval_every = 20000\naction_ranges = [0.15]\n')
+                      '[learn]\nsteps = 4000\neval_every = 2000\naction_ranges = [0.15]\n')
     fresh = tmp_path / "fresh"
     assert main(["bench", str(config), "-o", str(fresh), "--dry-run", "--workers", "1"]) == 0
     out = capsys.readouterr().out

@@ -96,9 +96,12 @@ def inputs(tmp_path, monkeypatch):
     (p / "ragged.json").write_text('{"type": "fourier", "omega": 1, "a": [[0.6, 0.1], [0.3]], '
                                    '"b": [[0, 0], [0]]}')
     (p / "learn-bad.toml").write_text('methd = "ppo"\n')
-    # a finished 4096-step PPO run made as the bench makes them (no final checkpoint kept)
-    train(LearnConfig("ppo", "low", "distance", steps=2048, eval_every=2048), p / "finished-run",
-          progress=False)
+    # a finished 2048-step PPO run as the bench leaves them: no final checkpoint kept (its
+    # record alone: what an extension reads before it refuses)
+    (p / "finished-run").mkdir()
+    (p / "finished-run" / "config.json").write_text(json.dumps(
+        LearnConfig("ppo", "low", "distance", steps=2048, eval_every=2048).resolved()))
+    (p / "finished-run" / "metrics.json").write_text("{}")
     # a result file that records the problem it was made for
     (p / "high-energy-result.json").write_text(json.dumps(
         {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))

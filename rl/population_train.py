@@ -14,7 +14,7 @@ Every trial gets exactly the run folder that :func:`swimbench.rl.train.train` wr
 baseline.json, curve.csv, checkpoint/, policy.zip, actions.json, metrics.json; see
 :mod:`swimbench.rl.runs`), with the same curve: each agent of the
 :class:`~swimbench.rl.population.PPOPopulation` is that trial's single-agent trainer, and the
-trial's own :class:`swimbench.rl.train._Session` records, checkpoints and finishes it, through
+trial's own :class:`swimbench.rl.train.Session` records, checkpoints and finishes it, through
 the trial's :class:`~swimbench.rl.ppo.PPOAgent` into which the population writes the agent's state
 first. The evaluation episodes due at one step are played together
 (:meth:`~swimbench.rl.population.PPOPopulation.evaluate`, equal to
@@ -45,8 +45,7 @@ from tqdm import tqdm
 from swimbench.io import read_json, write_json
 from swimbench.rl.runs import BASELINE, CHECKPOINT_DIR, CONFIG, LATEST, METRICS, run_state
 from swimbench import methods
-from swimbench.rl.train import (_check_same_config, _Session, evaluation_points,
-                                rng_bytes)
+from swimbench.rl.train import Session, check_same_config, evaluation_points, rng_bytes
 
 
 def _kind(method: str) -> tuple | None:
@@ -106,7 +105,7 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
                              f"{first.resolved()['n_envs']} and {settings['n_envs']}")
         state = run_state(out)
         if state != "new":
-            _check_same_config(out, settings)
+            check_same_config(out, settings)
         if state == "partial" and not resume:
             raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or "
                              f"choose another --out")
@@ -167,7 +166,7 @@ class _PopulationRun:
 
     def __init__(self, settings: list[dict], outs: list[Path], resume: bool, progress: bool,
                  tensorboard=None, keep_final: bool = False):
-        self.sessions = [_Session(s, out, progress=False, population_size=len(settings),
+        self.sessions = [Session(s, out, progress=False, population_size=len(settings),
                                   tensorboard=tensorboard) for s, out in zip(settings, outs)]
         for session in self.sessions:
             session.keep_final = keep_final

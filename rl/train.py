@@ -275,10 +275,10 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
     state = run_state(out)
     if state == "finished" and resume and (out / CONFIG).is_file() \
             and read_json(out / CONFIG).get("steps", settings["steps"]) < settings["steps"]:
-        _check_same_config(out, {k: v for k, v in settings.items() if k != "steps"})
+        check_same_config(out, {k: v for k, v in settings.items() if k != "steps"})
         state = _extend(out, settings)
     if state != "new":
-        _check_same_config(out, settings)
+        check_same_config(out, settings)
     if state == "finished":
         return read_json(out / METRICS)
     if resume and state != "partial":
@@ -293,7 +293,7 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
         if config.spec.residual:
             config.baseline_gait[0].save(out / BASELINE)
         write_json(out / CONFIG, {**settings, **({"sources": sources} if sources else {})})
-    session = _Session(settings, out, progress, tensorboard=tensorboard)
+    session = Session(settings, out, progress, tensorboard=tensorboard)
     session.keep_final = keep_final
     return session.run(resume)
 
@@ -313,7 +313,9 @@ def _extend(out: Path, settings: dict) -> str:
     return "partial"
 
 
-def _check_same_config(out: Path, settings: dict) -> None:
+def check_same_config(out: Path, settings: dict) -> None:
+    """Refuse (ValueError) a run folder whose config.json differs from ``settings`` in any of
+    their keys (the population's training loop checks its trials with it too)."""
     if not (out / CONFIG).is_file():
         raise ValueError(f"{out} has a checkpoint or metrics but no {CONFIG}; not a run folder")
     saved = read_json(out / CONFIG)
@@ -347,8 +349,9 @@ def _restore_rng(path: Path) -> None:
     torch.set_rng_state(saved["torch"])
 
 
-class _Session:
-    """One process's part of a run: from scratch or from the last checkpoint to the end."""
+class Session:
+    """One process's part of a run: from scratch or from the last checkpoint to the end. A
+    population's training loop (:mod:`swimbench.rl.population_train`) drives one per trial."""
 
     def __init__(self, settings: dict, out: Path, progress: bool, population_size: int = 1,
                  tensorboard=None):

@@ -122,3 +122,43 @@ def test_the_ceilings_replay_and_no_policy_beats_them(results):
              for (swimmer, task, _), t in _finished_trials(results)
              if t.metrics["final_return"] > results.ceiling_return(swimmer, task)]
     assert not above, f"policies above their ceiling (re-solve it from them): {above}"
+
+
+#: the paper grid's trials that today's code does not reproduce: their step-0 evaluation (the
+#: untrained policy, from the seed alone) differs from today's in the sixth or seventh digit, so
+#: an earlier state of the code trained them (issue 28, item 8: retrain them, then empty this)
+KNOWN_DRIFT = ("ppo", "bgps", "bgps-optimal", "phase-ddpg")
+
+
+def test_step_zero_evaluations_are_todays_code(results):
+    """Every published learner's seed-0 trial (low-Re distance) starts where today's code
+    starts it: its untrained policy, rebuilt from its config, plays its curve's step-0 return to
+    the bit. A family trained by an earlier state of the code shows here, not by accident; the
+    known ones (:data:`KNOWN_DRIFT`) must still differ, so the list stays true."""
+    import torch
+
+    from swimbench import methods
+    from swimbench.io import read_columns, read_json
+    from swimbench.rl.train import Session
+
+    torch.set_num_threads(1)  # as every trial trained (another count sums in another order)
+    seen = {}
+    for (swimmer, task, method_id), trials in sorted(results.trials.items()):
+        if (swimmer, task) != ("low", "distance") or methods.get(method_id).id in seen:
+            continue  # one problem, one column of each method (its first action range)
+        for dr in (False, True):
+            run = next((t.path for t in trials if t.seed == 0 and t.finished), None)
+            if dr:
+                run = run.parents[1] / f"{run.parent.name}-dr" / run.name if run else None
+            if run is None or not (run / "metrics.json").is_file():
+                continue
+            session = Session(read_json(run / "config.json"), run, progress=False)
+            today = session._episode(session._new_agent())["return"]
+            recorded = read_columns(run / "curve.csv")["return"][0]
+            family = methods.get(method_id).id + ("-dr" if dr else "")
+            seen[family] = today == recorded
+    drifted = {f for f, same in seen.items() if not same}
+    assert drifted == set(KNOWN_DRIFT), (
+        f"trials whose step-0 evaluation differs from today's code: {sorted(drifted)}; known: "
+        f"{sorted(KNOWN_DRIFT)}")
+    assert {"ppo-dr", "ppo-tuned", "bgps-tuned"} <= set(seen)  # trained by today's code

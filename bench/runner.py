@@ -29,21 +29,14 @@ from swimbench.bench.config import BenchConfig
 from swimbench.bench.estimate import estimate
 from swimbench.bench.schedule import Outcome, format_duration, run_jobs
 from swimbench.bench.plan import Job, plan
-from swimbench.io import read_json, versions, write_json
+from swimbench.io import cpu_model, read_json, versions, write_json
 
 #: how long a new bench waits for the workers of a killed one to be gone, s
 WORKER_GRACE_S = 10.0
 
 def machine() -> dict:
     """Where the results were made: CPU model, cores, memory, OS."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     memory = None
     try:
         memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30

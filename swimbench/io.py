@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-PACKAGES = ("swimbench", "casadi", "numpy", "scipy", "gymnasium", "stable-baselines3", "torch",
-            "matplotlib")
+PACKAGES = ("swimbench", "casadi", "numpy", "scipy", "gymnasium", "stable-baselines3",
+            "sb3-contrib", "torch", "matplotlib")
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
@@ -91,9 +91,23 @@ def read_columns(path) -> dict[str, np.ndarray] | None:
     return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
 
 
+def cpu_model() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one): float results can differ
+    in their last digits between CPU models, so every result records it."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def versions() -> dict[str, str]:
-    """Versions of the packages that determine a result, plus Python and the platform."""
-    found = {"python": platform.python_version(), "platform": platform.platform()}
+    """Versions of the packages that determine a result, plus Python, the platform and the CPU
+    model."""
+    found = {"python": platform.python_version(), "platform": platform.platform(),
+             "cpu": cpu_model()}
     for name in PACKAGES:
         try:
             found[name] = metadata.version(name)

@@ -124,9 +124,11 @@ def test_the_ceilings_replay_and_no_policy_beats_them(results):
     assert not above, f"policies above their ceiling (re-solve it from them): {above}"
 
 
-#: the paper grid's trials that today's code does not reproduce: their step-0 evaluation (the
-#: untrained policy, from the seed alone) differs from today's in the sixth or seventh digit, so
-#: an earlier state of the code trained them (issue 28, item 8: retrain them, then empty this)
+#: the paper grid's trials that this machine does not reproduce: their step-0 evaluation (the
+#: untrained policy, from the seed alone) differs from today's in the sixth or seventh digit.
+#: The code of the commits they were trained at gives today's value here too, and bench.json
+#: records another CPU model for them (docs/reproducibility.md): the CPU, not the code, is the
+#: likely cause. Issue 28, item 8 retrains them; then this list empties.
 KNOWN_DRIFT = ("ppo", "bgps", "bgps-optimal", "phase-ddpg")
 
 

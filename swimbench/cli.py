@@ -31,7 +31,7 @@ from swimbench.curves import read_runs
 from swimbench.dynamics import distance_scale
 from swimbench.evaluation import run_episode
 from swimbench.gaits import BFG_NAME, FourierGait, bfg, check_playable
-from swimbench.maps import plot_connection, plot_curvature
+from swimbench.maps import TEX, plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
 from swimbench.optim import mpc_cli
@@ -124,13 +124,13 @@ def cmd_plot(args) -> int:
         fig, ax = plt.subplots(figsize=(6.4, 5.4), constrained_layout=True)
         image = plot_curvature(ax, swimmer, component=args.component,
                                loops=[(bfg(), "BFG", "C2")], alpha_max=args.alpha_max)
-        fig.colorbar(image, ax=ax, label=f"dA_{args.component}")
+        fig.colorbar(image, ax=ax, label=f"$dA_{{{TEX[args.component]}}}$")
     else:
         fig, axes = plt.subplots(1, 3, figsize=(15, 5), constrained_layout=True)
         plot_connection(axes, swimmer, alpha_max=args.alpha_max)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.part{out.suffix}")
-    fig.savefig(tmp, dpi=args.dpi)
+    fig.savefig(tmp, dpi=args.dpi, bbox_inches="tight", pad_inches=0.1)  # nothing clipped
     tmp.replace(out)
     print(f"wrote {out}")
     return 0

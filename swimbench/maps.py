@@ -13,6 +13,8 @@ import numpy as np
 from swimbench.geometry import shape_grid, tabulate_connection, tabulate_curvature
 
 COMPONENTS = {"x": 0, "y": 1, "theta": 2}
+#: each component's name as mathtext (theta as the Greek letter, not the word)
+TEX = {"x": "x", "y": "y", "theta": r"\theta"}
 
 
 def draw_loop(ax, gait, label: str, color: str, samples: int = 400) -> None:
@@ -45,7 +47,8 @@ def plot_curvature(ax, swimmer, *, component: str = "x", loops=(), alpha_max: fl
     ax.set_xlabel(r"$\alpha_1$ (rad)")
     ax.set_ylabel(r"$\alpha_2$ (rad)")
     ax.set_aspect("equal")
-    ax.set_title(f"{swimmer.fluid} Re: curvature dA$_{component}$ (zero contour in black)")
+    ax.set_title(f"{swimmer.fluid} Re: curvature $dA_{{{TEX[component]}}}$\n(zero contour in "
+                 f"black)", fontsize=10)
     if loops:
         ax.legend(loc="lower left", fontsize=8)
     return image
@@ -60,7 +63,7 @@ def plot_connection(axes, swimmer, *, alpha_max: float = 1.0, extent: float = np
     for ax, (name, row) in zip(axes, COMPONENTS.items()):
         ax.quiver(a1, a2, conn[..., row, 0], conn[..., row, 1], color="C0")
         draw_limit_box(ax, alpha_max)
-        ax.set_title(f"{swimmer.fluid} Re: $-A_{{{name}}}$")
+        ax.set_title(f"{swimmer.fluid} Re: $-A_{{{TEX[name]}}}$", fontsize=11)
         ax.set_xlabel(r"$\alpha_1$ (rad)")
         ax.set_ylabel(r"$\alpha_2$ (rad)")
         ax.set_aspect("equal")

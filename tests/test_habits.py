@@ -232,3 +232,20 @@ def test_gym_make_vec_gives_the_batched_swimmers_as_a_gymnasium_vector_env():
     assert info["_final_obs"].all() and info["final_obs"][0][3] == pytest.approx(40.0)
     assert np.allclose(obs, obs[0]) and obs[0][3] == 0.0  # the next episode's start
     assert total == pytest.approx([run_episode(policy, "low", "energy")["return"]] * 3, rel=1e-12)
+
+
+def test_the_connection_map_names_theta_as_a_letter():
+    """The connection map's titles are mathtext: -A_theta as the Greek letter, not the word."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from swimbench.maps import plot_connection
+    from swimbench.model import make_swimmer
+
+    fig, axes = plt.subplots(1, 3)
+    plot_connection(axes, make_swimmer("low"), resolution=5)
+    assert [ax.get_title() for ax in axes] == ["low Re: $-A_{x}$", "low Re: $-A_{y}$",
+                                               "low Re: $-A_{\\theta}$"]
+    plt.close(fig)

@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= results
 
-.PHONY: demo test perf clean-venv
+.PHONY: demo test perf docs clean-venv
 
 # constraints.txt holds the exact pins of this machine's set-up (torch's CPU wheel); the package
 # metadata only states ranges
@@ -30,6 +30,10 @@ demo: $(BIN)/swimbench
 
 test: $(VENV)/.test-extras
 	$(BIN)/python -m pytest -q
+
+# the docs site (mkdocs-material) into site/
+docs: $(VENV)/.test-extras
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 # the performance benchmarks (benchmarks/); `swimbench bench` is the experiment-grid runner
 perf: $(BIN)/swimbench

@@ -253,12 +253,12 @@ _BUILT_IN = (
            agent="swimbench.rl.trpo:TRPOAgent", n_envs=None, scratch=True,
            library=True, hyperparameters="swimbench.rl.trpo:SETTINGS",
            source=_ZOO.format(file="hyperparams/trpo.yml", entry="Swimmer-v4", commit="22e3ff2"),
-           colour="tab:brown"),
+           colour="darkgoldenrod"),
     Method("ars", "ARS", 11, "ARS (sb3-contrib, RL Zoo settings)",
            agent="swimbench.rl.ars:ARSAgent", n_envs_divides=1, scratch=True, library=True,
            hyperparameters="swimbench.rl.ars:SETTINGS",
            source=_ZOO.format(file="hyperparams/ars.yml", entry="Swimmer-v4", commit="22e3ff2"),
-           colour="tab:olive"),
+           colour="teal"),
 )
 
 _REGISTRY: dict[str, Method] = {}

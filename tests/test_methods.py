@@ -162,3 +162,11 @@ def test_a_learner_may_train_at_a_budget_of_its_own(tmp_path):
     with pytest.raises(ValueError, match="learn.budgets.ars is 8000 there, 6000 here"):
         open_results(changed, tmp_path)
     open_results(base, tmp_path)  # a subset without the budget runs its own jobs
+
+
+def test_the_curves_of_one_figure_row_have_distinct_colours():
+    """Figure 3 draws every learner from scratch in one panel beside the BFG and Optimal-N
+    reference lines: no two of them share a colour."""
+    scratch = [m.colour for m in methods.all_methods() if m.scratch]
+    references = [methods.BFG.colour, methods.OPTIMAL.colour]
+    assert len(set(scratch + references)) == len(scratch) + len(references)

@@ -17,6 +17,7 @@ from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments,
                                  add_protocol_argument, integer_in, key_value,
                                  number_in, output_dir, seed_int, step_count)
 from swimbench.io import read_json
+from swimbench.run_folder import CONFIG
 from swimbench.perturbations import Perturbation
 from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE
 
@@ -126,9 +127,9 @@ def run_record(args) -> dict:
     names, which stand for the flags left out (the run's own record wins over a config file and
     the defaults); else {}."""
     folder = Path(args.out) if args.resume and args.out else None
-    if folder is None or not (folder / "config.json").is_file():
+    if folder is None or not (folder / CONFIG).is_file():
         return {}
-    saved = read_json(folder / "config.json")
+    saved = read_json(folder / CONFIG)
     record = {"method": saved.get("method"), "swimmer": saved.get("swimmer"),
               "task": saved.get("task"), "steps": saved.get("steps"),
               "seed": [saved["seed"]] if "seed" in saved else None,

@@ -38,16 +38,11 @@ from swimbench.gaits import FourierGait
 from swimbench.io import read_json
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.bgps import residual_actions
+# the file names, defined in the core and read by the learners from here too
+from swimbench.run_folder import (ACTIONS, BASELINE, CHECKPOINT_DIR, CONFIG, CURVE,
+                                  CURVE_COLUMNS, LATEST, METRICS)
 from swimbench.variants import Variant
 
-METRICS = "metrics.json"
-CONFIG = "config.json"
-CURVE = "curve.csv"
-BASELINE = "baseline.json"
-ACTIONS = "actions.json"
-CHECKPOINT_DIR = "checkpoint"
-LATEST = "latest.json"
-CURVE_COLUMNS = ("steps", "wall_time_s", "return", "distance_m", "penalty")
 
 
 def run_state(run_dir) -> str:

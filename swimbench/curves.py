@@ -14,9 +14,7 @@ import numpy as np
 
 from swimbench import methods
 from swimbench.io import read_columns, read_json
-
-#: a run folder's files that this reads (swimbench.rl.runs writes them)
-CONFIG, CURVE = "config.json", "curve.csv"
+from swimbench.run_folder import CONFIG, CURVE
 
 
 def read_runs(folders) -> dict[str, list[dict]]:

@@ -39,13 +39,12 @@ from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import BFG_NAME, GaitPolicy, bfg, load_gait
 from swimbench.io import read_json, read_user_json
 from swimbench.protocol import SWIMMERS, TASKS
+from swimbench.run_folder import CONFIG
 from swimbench.variants import Variant
 
 #: where the published study's results lie in a checkout of the repository
 DEFAULT_RESULTS = Path("published/paper")
 TABLE_FILE = "report-table1.json"
-#: a training run folder's configuration file (:mod:`swimbench.rl.runs`)
-CONFIG = "config.json"
 
 
 class ScoreError(ValueError):

@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= results
 
-.PHONY: demo test perf docs clean-venv
+.PHONY: demo test perf docs pages clean-venv
 
 # constraints.txt holds the exact pins of this machine's set-up (torch's CPU wheel); the package
 # metadata only states ranges
@@ -34,6 +34,16 @@ test: $(VENV)/.test-extras
 # the docs site (mkdocs-material) into site/
 docs: $(VENV)/.test-extras
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
+# the generated pages: the results pages of the docs site and the README's headline block, from
+# the committed results folders, and the performance page from benchmarks/results/ (the tests
+# regenerate them and fail on a difference)
+pages: $(BIN)/swimbench
+	$(BIN)/swimbench report published/paper --no-pdf --markdown docs/results/paper.md \
+	    --convergence benchmarks/results/optim_convergence.json \
+	    --headline README.md --headline-image docs/images/headline.png
+	$(BIN)/swimbench report published/sensitivity --no-pdf --markdown docs/results/sensitivity.md
+	$(BIN)/python benchmarks/performance_page.py
 
 # the performance benchmarks (benchmarks/); `swimbench bench` is the experiment-grid runner
 perf: $(BIN)/swimbench

@@ -17,13 +17,27 @@ markdown_extensions:
       permalink: true
 nav:
   - Home: index.md
+  - Results:
+      - The paper grid: results/paper.md
+      - The sensitivity study: results/sensitivity.md
+      - Findings: findings.md
+      - Performance records: results/performance.md
   - Using swimbench:
+      - The swimmer and the environment: environment.md
+      - The command line: command-line.md
+      - Optimal gaits and MPC: optimal-gaits.md
+      - Learning: learning.md
+      - The bench and its configs: bench.md
+      - The sensitivity study: sensitivity.md
+      - The robustness track: robustness.md
       - Gait files: gaits.md
       - Your own learner or controller: plugins.md
   - Why it is built so:
       - Design: design.md
       - The Fourier search: optimisation.md
-      - Learning settings: learning.md
+      - Reliability: reliability.md
+      - Tests: tests.md
+      - Performance: performance.md
       - Reproducibility: reproducibility.md
   - Examples:
       - BGPS, low Re, distance: examples/bgps-low-distance-r0.15/README.md

@@ -12,15 +12,35 @@ from swimbench.bench.layout import bench_running
 def cmd_report(args) -> int:
     # imported here: matplotlib and the report's modules take about a second, which every
     # ``swimbench --help`` would otherwise pay
+    from swimbench.reports.markdown import check_block
     from swimbench.reports.report import write_report
 
     results = Path(args.results)
     if not results.is_dir():
         raise ValueError(f"{results}: no such results directory")
-    output = output_file(args.output or results / "report.pdf", "-o", (".pdf",))
+    output = None if args.no_pdf else output_file(args.output or results / "report.pdf", "-o",
+                                                   (".pdf",))
+    if args.no_pdf and args.markdown is None and args.headline is None:
+        raise ValueError("--no-pdf: nothing left to write; give --markdown or --headline too")
+    if args.no_pdf and args.output is not None:
+        raise ValueError(f"-o {args.output} and --no-pdf: choose one")
     if args.convergence is not None and not Path(args.convergence).is_file():
         raise ValueError(f"--convergence {args.convergence}: no such file")
-    written = write_report(results, output, convergence=args.convergence)
+    markdown = None if args.markdown is None else output_file(args.markdown, "--markdown",
+                                                              (".md",))
+    headline = image = None
+    if args.headline is not None:
+        headline = Path(args.headline)
+        if not headline.is_file():
+            raise ValueError(f"--headline {headline}: no such file (the block is replaced "
+                             f"inside an existing Markdown file)")
+        check_block(headline, "headline")
+        image = output_file(args.headline_image or headline.with_name("headline.png"),
+                            "--headline-image", (".png",))
+    elif args.headline_image is not None:
+        raise ValueError(f"--headline-image {args.headline_image}: needs --headline")
+    written = write_report(results, output, convergence=args.convergence, markdown=markdown,
+                           headline=headline, headline_image=image)
     if bench_running(results):
         print(f"swimbench: warning: a bench is still writing {results}; the report is partial "
               f"(the trials finished so far)", file=sys.stderr)
@@ -44,4 +64,16 @@ def add_parser(subparsers) -> None:
                         help="the convergence study of the reference optima to show beside them "
                              "(benchmarks/results/optim_convergence.json in the repository; "
                              "default: not shown)")
+    report.add_argument("--markdown", metavar="MD", default=None,
+                        help="also write the results page (Table 1 per problem, the verdicts "
+                             "with their evidence, the robustness track, the sensitivity study) "
+                             "as Markdown, e.g. docs/results/paper.md")
+    report.add_argument("--headline", metavar="MD", default=None,
+                        help="also replace the generated headline block (between its two "
+                             "marker comments) inside this Markdown file, e.g. README.md")
+    report.add_argument("--headline-image", metavar="PNG", default=None,
+                        help="where the headline's figure goes (default: headline.png beside "
+                             "--headline's file)")
+    report.add_argument("--no-pdf", action="store_true",
+                        help="write only --markdown/--headline (no PDF, no table files)")
     report.set_defaults(func=cmd_report)

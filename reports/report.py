@@ -54,6 +54,7 @@ from swimbench.io import read_json, write_json
 from swimbench.maps import draw_limit_box, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
+from swimbench.reports import markdown as pages
 from swimbench.reports import sensitivity, stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.fairfight import judge_fair_fight
@@ -1214,18 +1215,34 @@ def sensitivity_path(output: Path) -> Path:
     return output.with_name(f"{output.stem}-sensitivity.json")
 
 
-def write_report(results_dir, output, convergence=None) -> list[Path]:
+def write_report(results_dir, output, convergence=None, markdown=None, headline=None,
+                 headline_image=None) -> list[Path]:
     """Build the PDF (and beside it the table as JSON and CSV, the verdicts as Markdown and, with
     ``[sensitivity]``, the sensitivity pages' content as JSON). ``convergence``: the record of
     the reference optima's convergence study, shown on the optimisation page (``None``: not
-    shown). Returns the paths written."""
+    shown). ``output=None``: no PDF and none of the files beside it. ``markdown``: also write
+    the results page there (:func:`swimbench.reports.markdown.results_page`); ``headline``:
+    also replace the headline block of that Markdown file, its figure going to
+    ``headline_image``. Returns the paths written."""
     matplotlib.use("Agg")
 
     res = load_results(results_dir)
     if convergence is not None:
         res.convergence = Path(convergence)
     cells = build_table(res)
-    output = Path(output)
+    written = [] if output is None else _write_pdf(res, cells, Path(output))
+    if markdown is not None or headline is not None:
+        verdicts = all_verdicts(res, cells)
+        if markdown is not None:
+            study = sensitivity.summary(res, _protocols(res))
+            written.append(pages.write_markdown(res, cells, verdicts, robustness_verdicts(res),
+                                                study, markdown))
+        if headline is not None:
+            written += pages.write_headline(res, cells, verdicts, headline, headline_image)
+    return written
+
+
+def _write_pdf(res: Results, cells: list[Cell], output: Path) -> list[Path]:
     if output.suffix.lower() != ".pdf":
         raise ValueError(f"{output}: the report is a PDF; give a file name ending in .pdf")
     output.parent.mkdir(parents=True, exist_ok=True)

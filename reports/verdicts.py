@@ -23,6 +23,7 @@ import numpy as np
 
 from swimbench import methods as registry
 from swimbench.io import atomic_write_text
+from swimbench.reports.markdown import robustness_markdown, verdicts_markdown
 from swimbench.reports.table import Cell, fmt, fmt_pm
 
 SMALL = 0.2  #: rad/s: action ranges at or below this count as small
@@ -150,14 +151,8 @@ def write_verdicts(verdicts: list[Verdict], path, title: str,
     the README and for reading beside the PDF; with ``robustness`` (the robustness verdict page's
     summary and its per-problem-and-perturbation lines,
     :func:`swimbench.reports.report.robustness_verdicts`) a section for it follows."""
-    text = [f"# {title}", ""]
-    for k, v in enumerate(verdicts, 1):
-        text += [f"{k}. **{v.claim}**: *{v.status}*", ""]
-        text += [f"   - {line}" for line in v.lines] + [""]
+    text = [f"# {title}", "", verdicts_markdown(verdicts)]
     if robustness is not None:
-        head, rows = robustness
-        text += ["## Robustness: where closed loop overtakes open loop", "", head, ""]
-        for first, *rest in rows:
-            text += [f"- {first}"] + [f"   - {line}" for line in rest]
-        text += [""]
+        text += ["## Robustness: where closed loop overtakes open loop", "",
+                 robustness_markdown(robustness)]
     atomic_write_text(path, "\n".join(text))

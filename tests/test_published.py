@@ -18,6 +18,7 @@ import pytest
 from swimbench.bench.config import load_config
 from swimbench.bench.plan import plan
 from swimbench.evaluation import ActionReplay, run_episode
+from swimbench.reports import markdown as pages
 from swimbench.reports.report import (all_verdicts, robustness_verdicts, table_paths,
                                       verdicts_path)
 from swimbench.reports.results import load_results
@@ -30,13 +31,26 @@ PUBLISHED = ROOT / "published" / "paper"
 CONFIG = ROOT / "configs" / "paper.toml"
 ROBUSTNESS = ROOT / "configs" / "robustness.toml"
 FAIRFIGHT = ROOT / "configs" / "fairfight.toml"  #: the methods an extension may add
+PAGE = ROOT / "docs" / "results" / "paper.md"
+CONVERGENCE = ROOT / "benchmarks" / "results" / "optim_convergence.json"
+README = ROOT / "README.md"
+HEADLINE_IMAGE = ROOT / "docs" / "images" / "headline.png"
 #: cells replayed per run of the test, drawn afresh each time (the draw is in the failure message)
 REPLAYED = 3
 
 
 @pytest.fixture(scope="module")
 def results():
-    return load_results(PUBLISHED)
+    res = load_results(PUBLISHED)
+    res.convergence = CONVERGENCE  # as make pages gives it to the results page
+    return res
+
+
+@pytest.fixture(scope="module")
+def judged(results):
+    """The folder's table, its verdicts and its robustness verdicts, computed once."""
+    cells = build_table(results)
+    return cells, all_verdicts(results, cells), robustness_verdicts(results)
 
 
 def _finished_trials(res):
@@ -74,20 +88,36 @@ def test_every_job_of_the_paper_config_is_finished(results):
     assert len(paper) == sum(1 for job in plan(config) if job.kind == "learn")
 
 
-def test_the_committed_table_and_verdicts_are_the_ones_the_report_computes(results, tmp_path):
+def test_the_committed_table_and_verdicts_are_the_ones_the_report_computes(results, judged,
+                                                                           tmp_path):
     report = PUBLISHED / "report.pdf"
     committed_json, committed_csv = table_paths(report)
     assert report.is_file()
-    cells = build_table(results)
+    cells, verdicts, robustness = judged
     json_path, csv_path = tmp_path / "table.json", tmp_path / "table.csv"
     write_table(cells, json_path, csv_path)
     assert csv_path.read_text() == committed_csv.read_text()
     assert json_path.read_text() == committed_json.read_text()
     committed = verdicts_path(report).read_text()
     title = committed.splitlines()[0].removeprefix("# ")
-    write_verdicts(all_verdicts(results, cells), tmp_path / "verdicts.md", title,
-                   robustness=robustness_verdicts(results))
+    write_verdicts(verdicts, tmp_path / "verdicts.md", title, robustness=robustness)
     assert (tmp_path / "verdicts.md").read_text() == committed
+
+
+def test_the_results_page_and_the_readme_headline_are_generated_from_the_folder(results, judged,
+                                                                               tmp_path):
+    """docs/results/paper.md and the README's headline block (with its figure, byte for byte)
+    are what ``make pages`` writes from the committed folder: no figure in them is copied."""
+    cells, verdicts, robustness = judged
+    assert pages.results_page(results, cells, verdicts, robustness) == PAGE.read_text(), \
+        "docs/results/paper.md is stale: run make pages"
+    readme, image = tmp_path / "README.md", tmp_path / HEADLINE_IMAGE.relative_to(ROOT)
+    readme.write_text(README.read_text())
+    pages.write_headline(results, cells, verdicts, readme, image)
+    assert readme.read_text() == README.read_text(), \
+        "the README's headline block is stale: run make pages"
+    assert image.read_bytes() == HEADLINE_IMAGE.read_bytes(), \
+        "docs/images/headline.png is stale: run make pages"
 
 
 def test_random_cells_replay_to_their_recorded_returns(results):

@@ -16,7 +16,9 @@ import pytest
 from swimbench.bench.config import load_config
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.io import read_json, write_json
-from swimbench.reports.report import sensitivity_path, table_paths
+from swimbench.reports import markdown as pages
+from swimbench.reports.report import (all_verdicts, robustness_verdicts, sensitivity_path,
+                                      table_paths)
 from swimbench.reports.results import load_results, load_variants
 from swimbench.reports.sensitivity import summary
 from swimbench.reports.table import build_table, write_table
@@ -25,6 +27,7 @@ from swimbench.variants import Variant
 
 ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED = ROOT / "published" / "sensitivity"
+PAGE = ROOT / "docs" / "results" / "sensitivity.md"
 CONFIG = ROOT / "configs" / "sensitivity.toml"
 #: trials replayed per run of the test, drawn afresh each time (the draw is in the failure message)
 REPLAYED = 3
@@ -63,11 +66,17 @@ def test_the_committed_table_and_sensitivity_pages_are_the_ones_the_report_compu
     committed_json, committed_csv = table_paths(report)
     assert report.is_file()
     json_path, csv_path = tmp_path / "table.json", tmp_path / "table.csv"
-    write_table(build_table(results), json_path, csv_path)
+    cells = build_table(results)
+    write_table(cells, json_path, csv_path)
     assert csv_path.read_text() == committed_csv.read_text()
     assert json_path.read_text() == committed_json.read_text()
-    write_json(tmp_path / "sensitivity.json", summary(results))
+    study = summary(results)
+    write_json(tmp_path / "sensitivity.json", study)
     assert (tmp_path / "sensitivity.json").read_text() == sensitivity_path(report).read_text()
+    # the docs site's page of the study is generated from the same folder (make pages)
+    page = pages.results_page(results, cells, all_verdicts(results, cells),
+                              robustness_verdicts(results), study)
+    assert page == PAGE.read_text(), "docs/results/sensitivity.md is stale: run make pages"
 
 
 def test_random_trials_replay_under_their_protocol_to_their_recorded_returns(protocols):

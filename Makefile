@@ -42,7 +42,8 @@ pages: $(BIN)/swimbench
 	$(BIN)/swimbench report published/paper --no-pdf --markdown docs/results/paper.md \
 	    --convergence benchmarks/results/optim_convergence.json \
 	    --headline README.md --headline-image docs/images/headline.png
-	$(BIN)/swimbench report published/sensitivity --no-pdf --markdown docs/results/sensitivity.md
+	$(BIN)/swimbench report published/sensitivity --no-pdf --markdown docs/results/sensitivity.md \
+	    --reference published/paper
 	$(BIN)/python benchmarks/performance_page.py
 
 # the performance benchmarks (benchmarks/); `swimbench bench` is the experiment-grid runner

@@ -39,8 +39,11 @@ def cmd_report(args) -> int:
                             "--headline-image", (".png",))
     elif args.headline_image is not None:
         raise ValueError(f"--headline-image {args.headline_image}: needs --headline")
+    if args.reference is not None and not Path(args.reference, "bench.json").is_file():
+        raise ValueError(f"--reference {args.reference}: not a results directory of swimbench "
+                         "bench (no bench.json)")
     written = write_report(results, output, convergence=args.convergence, markdown=markdown,
-                           headline=headline, headline_image=image)
+                           headline=headline, headline_image=image, reference=args.reference)
     if bench_running(results):
         print(f"swimbench: warning: a bench is still writing {results}; the report is partial "
               f"(the trials finished so far)", file=sys.stderr)
@@ -64,6 +67,10 @@ def add_parser(subparsers) -> None:
                         help="the convergence study of the reference optima to show beside them "
                              "(benchmarks/results/optim_convergence.json in the repository; "
                              "default: not shown)")
+    report.add_argument("--reference", metavar="DIR", default=None,
+                        help="for a sensitivity study: the results directory its default rerun "
+                             "is measured against (e.g. published/paper); a flip must move a "
+                             "verdict's probability by more than that rerun moves it")
     report.add_argument("--markdown", metavar="MD", default=None,
                         help="also write the results page (Table 1 per problem, the verdicts "
                              "with their evidence, the robustness track, the sensitivity study) "

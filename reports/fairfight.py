@@ -8,13 +8,16 @@ whether the conclusion survives them, numbered after the verdict pages' claims 1
 
 10. Tuned learners from scratch perform extremely poorly too: every from-scratch library learner
     the config ran (:func:`scratch_learners`) has its whole 95 % interval at or below
-    :data:`~swimbench.reports.verdicts.POOR` x BFG's return, as claim 2 judges the paper's PPO
-    and phase-DDPG (the ratio to BFG is printed).
+    :data:`~swimbench.reports.verdicts.POOR` x BFG's return, as claims 2a and 2b judge the
+    paper's PPO and phase-DDPG (the ratio to BFG is printed).
 11. The paper's guided learner beats the tuned ones from scratch: the best small-range (r <= 0.2)
-    BGPS-on-BFG cell, at the paper's settings, has its whole interval above the mean of the best
-    from-scratch library learner, as claim 4 judges a rival.
+    BGPS-on-BFG cell, at the paper's settings, has its whole interval (Holm-corrected for the
+    choice of the range) above the mean of the best from-scratch library learner, as claim 4
+    judges a rival.
 12. Guidance also helps the tuned learner: the best small-range BGPS-tuned cell has its whole
-    interval above PPO-tuned's whole interval (the two intervals do not overlap).
+    interval (Holm-corrected) above PPO-tuned's whole interval (the two intervals do not overlap).
+
+Each is read with its probability under resampled seeds (:mod:`swimbench.reports.verdicts`).
 
 A problem is judged when its cells have run; missing ones are named (``not run``). Without any
 library learner in the config there is nothing to judge and no verdict.
@@ -22,10 +25,12 @@ library learner in the config there is nothing to judge and no verdict.
 
 from __future__ import annotations
 
+import numpy as np
+
 from swimbench import methods as registry
 from swimbench.reports.table import Cell, fmt, fmt_pm
-from swimbench.reports.verdicts import (POOR, SMALL, Verdict, conclude, interval,
-                                        non_positive_bfg)
+from swimbench.reports.verdicts import (SMALL, Check, Draws, Verdict, best_of, conclude, high,
+                                        holm_note, mean, poor, unjudgeable)
 
 
 
@@ -41,61 +46,49 @@ def _small(cells: dict, s: str, t: str, family: str, ranges) -> list[Cell]:
     return [c for c in found if c is not None and c.mean is not None]
 
 
-def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> list[Verdict]:
+def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges,
+                     draws: Draws | None = None) -> list[Verdict]:
     """Claims 10-12 (the module docstring) for the library learners in ``methods`` (the config's
     methods); [] when there are none."""
     scratch = scratch_learners(methods)
     if not any(registry.get(m).library for m in methods):
         return []
+    draws = draws or Draws()
     by = {(c.swimmer, c.task, c.method): c for c in cells}
     run = {key: c for key, c in by.items() if c.mean is not None}
     verdicts = []
     names = ", ".join(registry.label(m) for m in scratch)
 
     # 10. the tuned learners from scratch perform extremely poorly too
-    lines, held, missing, unjudged = [], [], [], []
-    for s, t in problems if scratch else ():
-        bfg = run.get((s, t, registry.BFG.id))
-        absent = [m for m in (registry.BFG.id, *scratch) if (s, t, m) not in run]
-        if absent:
-            missing += [f"{s}-{t} {m}" for m in absent]
-            continue
-        if bfg.mean <= 0:
-            unjudged.append(non_positive_bfg(s, t, bfg.mean))
-            continue
-        learners = [run[s, t, m] for m in scratch]
-        ok = all(interval(c)[1] <= POOR * bfg.mean for c in learners)
-        held.append(ok)
-        parts = ", ".join(f"{c.label} {fmt_pm(c)} ({c.mean / bfg.mean:.2f} x)" for c in learners)
-        lines.append(f"{s} Re {t}: {parts} vs BFG {fmt(bfg.mean)}: "
-                     f"{'all at most half' if ok else 'not all at most half'}")
     claim = f"Tuned learners from scratch ({names}) perform extremely poorly too (at most half " \
             "of BFG)"
-    verdicts.append(conclude(claim, lines, held, missing, unjudged) if scratch else
-                    Verdict("Tuned learners from scratch perform extremely poorly too",
-                            "cannot be judged", ["no from-scratch library learner in the config"]))
+    verdicts.append(poor(run, draws, problems, scratch, names, "10", claim) if scratch else
+                    unjudgeable("Tuned learners from scratch perform extremely poorly too",
+                                "no from-scratch library learner in the config", "10"))
 
     # 11. the paper's small-range BGPS beats the best tuned learner from scratch
-    lines, held, missing = [], [], []
+    claim = "BGPS (the paper's settings, r <= 0.2) beats the tuned learners from scratch"
+    checks, missing = [], []
     for s, t in problems if scratch else ():
         small = _small(run, s, t, registry.BGPS.id, action_ranges)
         absent = ([] if small else ["BGPS r<=0.2"]) + [m for m in scratch if (s, t, m) not in run]
         if absent:
             missing += [f"{s}-{t} {m}" for m in absent]
             continue
+        _, lows = best_of(draws, small)
+        rivals = np.max([mean(draws.of(run[s, t, m])) for m in scratch], axis=0)
+        holds = lows > rivals
         best = max(small, key=lambda c: c.mean)
         rival = max((run[s, t, m] for m in scratch), key=lambda c: c.mean)
-        ok = interval(best)[0] > rival.mean
-        held.append(ok)
-        lines.append(f"{s} Re {t}: {best.label} {fmt_pm(best)} vs best from scratch {rival.label} "
-                     f"{fmt_pm(rival)}: {'above' if ok else 'not above'}")
-    claim = "BGPS (the paper's settings, r <= 0.2) beats the tuned learners from scratch"
-    verdicts.append(conclude(claim, lines, held, missing) if scratch else
-                    Verdict(claim, "cannot be judged",
-                            ["no from-scratch library learner in the config"]))
+        checks.append(Check(f"{s}-{t}", f"{s} Re {t}: {best.label} {fmt_pm(best)}"
+                            f"{holm_note(small)} vs best from scratch {rival.label} "
+                            f"{fmt_pm(rival)}: {'above' if holds[0] else 'not above'}", holds))
+    verdicts.append(conclude(claim, checks, missing, key="11") if scratch else
+                    unjudgeable(claim, "no from-scratch library learner in the config", "11"))
 
     # 12. guidance helps the tuned PPO too
-    lines, held, missing = [], [], []
+    claim = "Guidance helps the tuned PPO too: BGPS-tuned (r <= 0.2) above PPO-tuned"
+    checks, missing = [], []
     judged = registry.BGPS_TUNED.id in methods and registry.PPO_TUNED.id in methods
     for s, t in problems if judged else ():
         small = _small(run, s, t, registry.BGPS_TUNED.id, action_ranges)
@@ -105,13 +98,13 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges) -> lis
         if absent:
             missing += [f"{s}-{t} {m}" for m in absent]
             continue
+        _, lows = best_of(draws, small)
+        holds = lows > high(draws.of(rival))
         best = max(small, key=lambda c: c.mean)
-        ok = interval(best)[0] > interval(rival)[1]
-        held.append(ok)
-        lines.append(f"{s} Re {t}: {best.label} {fmt_pm(best)} vs {rival.label} {fmt_pm(rival)}: "
-                     f"{'above, no overlap' if ok else 'intervals overlap or below'}")
-    claim = "Guidance helps the tuned PPO too: BGPS-tuned (r <= 0.2) above PPO-tuned"
-    verdicts.append(conclude(claim, lines, held, missing) if judged else
-                    Verdict(claim, "cannot be judged",
-                            ["needs both ppo-tuned and bgps-tuned in the config"]))
+        checks.append(Check(f"{s}-{t}", f"{s} Re {t}: {best.label} {fmt_pm(best)}"
+                            f"{holm_note(small)} vs {rival.label} {fmt_pm(rival)}: "
+                            f"{'above, no overlap' if holds[0] else 'intervals overlap or below'}",
+                            holds))
+    verdicts.append(conclude(claim, checks, missing, key="12") if judged else
+                    unjudgeable(claim, "needs both ppo-tuned and bgps-tuned in the config", "12"))
     return verdicts

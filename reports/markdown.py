@@ -21,10 +21,13 @@ from swimbench import methods as registry
 from typing import TYPE_CHECKING
 
 from swimbench.bench.layout import is_learned
+from swimbench.reports.claims import FIGURE4_RANGE
+from swimbench.reports.stats import REPS
+from swimbench.reports.verdicts import FAILS, HOLDS
 from swimbench.io import atomic_write_text
 from swimbench.reports.table import NOT_RUN, Cell, fmt, fmt_pm
 
-if TYPE_CHECKING:  # verdicts.py writes its Markdown with this module's functions
+if TYPE_CHECKING:
     from swimbench.reports.results import Results
     from swimbench.reports.verdicts import Verdict
 
@@ -32,7 +35,7 @@ FLUIDS = {"low": "Low Reynolds number (viscous)", "high": "High Reynolds number 
 #: The headline shows ranged methods at this one action range (rad/s): the range of the paper's
 #: own figure-4 run, fixed in advance so that the headline does not pick the best of several
 #: cells after the fact (every range is in the full table).
-HEADLINE_RANGE = 0.15
+HEADLINE_RANGE = FIGURE4_RANGE
 #: The methods of the headline, in its order; ranged ones at HEADLINE_RANGE.
 HEADLINE_METHODS = (registry.BFG.id, registry.OPTIMAL.id, registry.PPO.id, registry.PHASE_DDPG.id,
                     registry.BGPS.id, registry.BGPS_OPTIMAL.id, registry.PPO_TUNED.id,
@@ -123,12 +126,12 @@ def _md_table(head: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def verdicts_markdown(verdicts: list[Verdict], first: int = 1) -> str:
-    """The verdicts as a numbered Markdown list, each with its status and its evidence lines."""
+def verdicts_markdown(verdicts: list[Verdict]) -> str:
+    """The verdicts, each under its number with its status and its evidence lines."""
     text = []
-    for k, v in enumerate(verdicts, first):
-        text += [f"{k}. **{v.claim}**: *{v.status}*", ""]
-        text += [f"   - {line}" for line in v.lines] + [""]
+    for v in verdicts:
+        text += [f"**{v.key}. {v.claim}**: *{v.status}*", ""]
+        text += [f"- {line}" for line in v.lines] + [""]
     return "\n".join(text)
 
 
@@ -161,8 +164,13 @@ def results_page(res: Results, cells: list[Cell], verdicts: list[Verdict],
              "the ratio to the geometric baseline gait.", "",
              "## Table 1", "", table_markdown(res, cells),
              "## Verdicts on the paper's claims", "",
-             "Each claim is judged problem by problem; *reproduced* means it holds in every "
-             "problem.", "", verdicts_markdown(verdicts)]
+             "Each claim is judged problem by problem, on the observed seeds and on "
+             f"{REPS:,} bootstrap resamples of them (every cell's seeds drawn with replacement); "
+             "P(holds) is the share of resamples in which it holds. A problem's reading is "
+             f"*holds* at P >= {HOLDS:g}, *fails* at P <= {FAILS:g}, *undecided* between; the claim is *reproduced* when "
+             "it holds in every problem, *not reproduced* when it fails in one. A claim about the "
+             "best of several cells uses a Holm-corrected interval for that cell.", "",
+             verdicts_markdown(verdicts)]
     text += [optimisation_markdown(res)]
     if robustness is not None:
         text += ["## Robustness: where closed loop overtakes open loop", "",
@@ -247,7 +255,8 @@ def convergence_markdown(path) -> str:
 
 def sensitivity_markdown(study: dict) -> str:
     """The sensitivity study (:func:`swimbench.reports.sensitivity.summary`): each claim's
-    verdict under every protocol (held in how many problems), and what flips."""
+    verdict under every protocol (held in how many problems, and the probability that it holds
+    in all), and what flips beyond the noise."""
     protocols = study["protocols"]
     head = ["claim"] + [p["label"] for p in protocols]
     rows = []
@@ -262,15 +271,29 @@ def sensitivity_markdown(study: dict) -> str:
             flip = " **flips**" if key in p.get("flips", ()) else ""
             row.append(f"{v['status']}{held}{flip}")
         rows.append(row)
+    noise = study.get("noise")
+    yardstick = ("A flip is a problem where the claim holds under one protocol and fails under "
+                 "the other, by more in probability than the default protocol's rerun differs "
+                 "from the reference grid there (the noise of rerunning the same protocol with "
+                 "other seeds); a move into or out of *undecided* is listed apart."
+                 if noise is not None else
+                 "No reference grid was given, so every reversal (holds against fails) counts as "
+                 "a flip.")
     text = ["## Sensitivity: the claims under every protocol", "",
             f"Key methods: {', '.join(study['key_methods'])}; action ranges "
             f"{', '.join(f'{r:g}' for r in study['key_action_ranges'])} rad/s. "
-            "(held/judged): problems where the claim holds. *flips*: the verdict differs from "
-            "the default protocol's.", "", _md_table(head, rows), ""]
+            "(held/judged): problems where the claim holds. " + yardstick, "",
+            _md_table(head, rows), ""]
     for p in protocols[1:]:
         changes = ", ".join(p["changes"])
         flips = ", ".join(p.get("flips", ())) or "none"
-        text.append(f"- **{p['label']}** (changes {changes}): flips {flips}")
+        quiet = "; ".join(f"{k} at {', '.join(v)}" for k, v in p.get("within_noise", {}).items())
+        text.append(f"- **{p['label']}** (changes {changes}): flips {flips}"
+                    + (f"; other changes (to or from undecided, or within the noise): {quiet}"
+                       if quiet else ""))
+    if noise:
+        text += ["", "The noise, per claim and problem (|P(default rerun) - P(reference)|): "
+                 + ", ".join(f"{k} {v:.2f}" for k, v in noise.items()) + "."]
     return "\n".join(text) + "\n"
 
 
@@ -326,10 +349,11 @@ def headline(res: Results, cells: list[Cell], verdicts: list[Verdict], image: st
             f"{best.pct_ceiling:.0f} % of the ceiling; in {len(beats)} of the {len(problems)} "
             f"problems some learned cell's mean is above {res.label(registry.OPTIMAL.id)}'s.")
     count = {s: sum(v.status == s for v in verdicts) for s in
-             ("reproduced", "not reproduced", "cannot be judged")}
+             ("reproduced", "not reproduced", "undecided", "cannot be judged")}
     sentences.append(
-        f"Of the {len(verdicts)} claims judged, {count['reproduced']} are reproduced, "
-        f"{count['not reproduced']} are not and {count['cannot be judged']} cannot be judged "
+        f"Of the paper's {len(verdicts)} claims (each judged problem by problem, with seeds "
+        f"resampled), {count['reproduced']} are reproduced, {count['not reproduced']} are not, "
+        f"{count['undecided']} are undecided and {count['cannot be judged']} cannot be judged "
         f"on this grid.")
     text = [f"![Every method's mean return as % of the ceiling, per problem]({image})", "",
             f"*{grid_line(res)} Cells: × BFG · % of the ceiling; ranged methods at r = "

@@ -823,7 +823,7 @@ def _draw_verdicts(fig, verdicts, first: int, top: float, bottom: float) -> floa
     """Verdicts numbered from ``first``, between heights ``top`` and ``bottom`` of the page, the
     line spacing shrunk to fit; returns the height below the last."""
     colours = {"reproduced": "tab:green", "not reproduced": "tab:red",
-               "cannot be judged": "0.4"}
+               "undecided": "tab:orange", "cannot be judged": "0.4"}
     # an evidence line wider than the page (a long "not run" list) continues, indented, below
     wrapped = [[part for line in v.lines for part in
                 textwrap.wrap(line, VERDICT_LINE, subsequent_indent="    ")] for v in verdicts]
@@ -831,7 +831,7 @@ def _draw_verdicts(fig, verdicts, first: int, top: float, bottom: float) -> floa
     step = min(0.024, (top - bottom - 0.053 * len(verdicts)) / max(rows, 1))
     y = top
     for k, (v, lines) in enumerate(zip(verdicts, wrapped), first):
-        fig.text(0.05, y, f"{k}. {v.claim}", fontsize=10.5, weight="bold")
+        fig.text(0.05, y, f"{v.key or k}. {v.claim}", fontsize=10.5, weight="bold")
         fig.text(0.95, y, v.status.upper(), fontsize=10.5, weight="bold", ha="right",
                  color=colours[v.status])
         y -= 0.033
@@ -851,7 +851,7 @@ def _verdicts_header(fig, res: Results, title: str) -> None:
 
 
 def _verdict_pages(res: Results, cells: list[Cell]) -> tuple[list, list, list]:
-    """The verdicts of the three verdict pages: claims 1-3 (:func:`judge`), 4-9
+    """The verdicts of the three verdict pages: claims 1, 2a, 2b and 3 (:func:`judge`), 4-9
     (:func:`judge_further`) and the fair fight's 10-12 (:func:`fair_fight_verdicts`, empty
     without library learners); computed once per report (per table ``cells``)."""
     cached = getattr(res, "_verdict_pages", None)
@@ -1131,13 +1131,16 @@ def page_flips(res: Results, cells: list[Cell]):
     fig.text(0.04, 0.955, "Sensitivity: which of the paper's verdicts flip under each variant",
              fontsize=14, weight="bold")
     note = ("Each claim judged as on the verdict pages, on the key cells of each protocol (the "
-            "default on the same key cells). R: reproduced, x: not reproduced, ?: cannot be "
-            "judged; k/n: it holds in k of the n problems judged. A flip (red) is a claim judged "
-            "under both protocols with opposite verdicts; its evidence follows, the default's "
-            "first.")
+            "default on the same key cells). R: reproduced, x: not reproduced, ~: undecided, ?: "
+            "cannot be judged; k/n: it holds in k of the n problems judged. A flip (red) is a "
+            "problem whose reading (holds, fails, undecided) differs between the protocols by "
+            "more in probability than the default rerun differs from the reference grid "
+            + ("(given)" if res.reference else "(none given: every change counts)")
+            + "; its evidence follows, the default's first.")
     fig.text(0.04, 0.93, "\n".join(textwrap.wrap(note, 200)), fontsize=7.5, color="0.25",
              va="top")
-    symbol = {"reproduced": "R", "not reproduced": "x", "cannot be judged": "?"}
+    symbol = {"reproduced": "R", "not reproduced": "x", "undecided": "~",
+              "cannot be judged": "?"}
     col_w = max(9, *(len(p.name) + 2 for p in found))
     char = 7 * 0.6 / (PAGE[0] * 72)  # the width of a 7 pt monospace character, in page widths
 
@@ -1148,7 +1151,8 @@ def page_flips(res: Results, cells: list[Cell]):
     fig.text(0.04, y, "claim", fontsize=7, family="monospace", weight="bold")
     for j, p in enumerate(found):
         fig.text(column(j), y, p.name, fontsize=7, family="monospace", weight="bold")
-    flipped = {p.name: sensitivity.flips(default, p) for p in variants}
+    yardstick = sensitivity.noise(default, res.reference) or None
+    flipped = {p.name: sensitivity.flips(default, p, yardstick) for p in variants}
     for k, v in default.verdicts.items():
         y -= 0.021
         fig.text(0.04, y, k, fontsize=7, family="monospace")
@@ -1211,16 +1215,25 @@ def all_verdicts(res: Results, cells: list[Cell]) -> list:
     return table + further + fair
 
 
+def reference_verdicts(results_dir) -> dict:
+    """The verdicts, by number, of a results directory (a sensitivity study's reference grid)."""
+    ref = load_results(results_dir)
+    cells = build_table(ref)
+    return {v.key: v for v in all_verdicts(ref, cells)}
+
+
 def sensitivity_path(output: Path) -> Path:
     return output.with_name(f"{output.stem}-sensitivity.json")
 
 
 def write_report(results_dir, output, convergence=None, markdown=None, headline=None,
-                 headline_image=None) -> list[Path]:
+                 headline_image=None, reference=None) -> list[Path]:
     """Build the PDF (and beside it the table as JSON and CSV, the verdicts as Markdown and, with
     ``[sensitivity]``, the sensitivity pages' content as JSON). ``convergence``: the record of
     the reference optima's convergence study, shown on the optimisation page (``None``: not
-    shown). ``output=None``: no PDF and none of the files beside it. ``markdown``: also write
+    shown). ``reference``: the results directory a sensitivity study's default rerun is measured
+    against (the paper grid), whose verdicts set the noise a flip must beat.
+    ``output=None``: no PDF and none of the files beside it. ``markdown``: also write
     the results page there (:func:`swimbench.reports.markdown.results_page`); ``headline``:
     also replace the headline block of that Markdown file, its figure going to
     ``headline_image``. Returns the paths written."""
@@ -1229,12 +1242,14 @@ def write_report(results_dir, output, convergence=None, markdown=None, headline=
     res = load_results(results_dir)
     if convergence is not None:
         res.convergence = Path(convergence)
+    if reference is not None:
+        res.reference = reference_verdicts(reference)
     cells = build_table(res)
     written = [] if output is None else _write_pdf(res, cells, Path(output))
     if markdown is not None or headline is not None:
         verdicts = all_verdicts(res, cells)
         if markdown is not None:
-            study = sensitivity.summary(res, _protocols(res))
+            study = sensitivity.summary(res, _protocols(res), res.reference)
             written.append(pages.write_markdown(res, cells, verdicts, robustness_verdicts(res),
                                                 study, markdown))
         if headline is not None:
@@ -1266,7 +1281,7 @@ def _write_pdf(res: Results, cells: list[Cell], output: Path) -> list[Path]:
                    f"Verdicts on the paper's claims: {res.config.name}, "
                    f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}",
                    robustness=robustness_verdicts(res))
-    study = sensitivity.summary(res, _protocols(res))
+    study = sensitivity.summary(res, _protocols(res), res.reference)
     if study is None:
         return [output, json_path, csv_path, md]
     write_json(sensitivity_path(output), study)

@@ -70,6 +70,9 @@ class Results:
     trials: dict = field(default_factory=dict)        # (swimmer, task, method_id) -> [Trial]
     running: bool = False  # a bench was still writing the directory when it was read
     convergence: Path | None = None  # the convergence study to show beside the optima
+    #: the verdicts (by number) of the grid a sensitivity study's default rerun is measured
+    #: against, for its noise yardstick (:func:`swimbench.reports.sensitivity.noise`)
+    reference: dict | None = None
 
     @property
     def methods(self) -> list[str]:

@@ -17,8 +17,8 @@ from swimbench.bench.config import load_config
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.io import read_json, write_json
 from swimbench.reports import markdown as pages
-from swimbench.reports.report import (all_verdicts, robustness_verdicts, sensitivity_path,
-                                      table_paths)
+from swimbench.reports.report import (all_verdicts, reference_verdicts, robustness_verdicts,
+                                      sensitivity_path, table_paths)
 from swimbench.reports.results import load_results, load_variants
 from swimbench.reports.sensitivity import summary
 from swimbench.reports.table import build_table, write_table
@@ -70,7 +70,8 @@ def test_the_committed_table_and_sensitivity_pages_are_the_ones_the_report_compu
     write_table(cells, json_path, csv_path)
     assert csv_path.read_text() == committed_csv.read_text()
     assert json_path.read_text() == committed_json.read_text()
-    study = summary(results)
+    # flips are measured against the paper grid's verdicts, as make pages and the report do
+    study = summary(results, reference=reference_verdicts(ROOT / "published" / "paper"))
     write_json(tmp_path / "sensitivity.json", study)
     assert (tmp_path / "sensitivity.json").read_text() == sensitivity_path(report).read_text()
     # the docs site's page of the study is generated from the same folder (make pages)

@@ -11,8 +11,8 @@ from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS
 from swimbench.reports import claims
 from swimbench.reports.results import Results, Trial
-from swimbench.reports.table import build_table
-from swimbench.reports.verdicts import conclude
+from swimbench.reports.table import Cell, build_table
+from swimbench.reports.verdicts import Check, Draws, conclude
 
 
 def _run(folder, returns, actions=None, final=None):
@@ -27,15 +27,16 @@ def _run(folder, returns, actions=None, final=None):
     return {"final_return": float(returns[-1] if final is None else final)}
 
 
-def _results(tmp_path, curves: dict, optimal: float = 290.0) -> Results:
-    """low-Re distance; BFG 100; Optimal-3 ``optimal``; ``curves``: method -> list of returns per
-    seed (the last is the final return)."""
+def _results(tmp_path, curves: dict, optimal: float = 290.0, ranges=(0.3, 0.1)) -> Results:
+    """low-Re distance; BFG 100; Optimal-3 ``optimal``; the ceiling 200; ``curves``: method ->
+    list of returns per seed (the last is the final return)."""
     config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 2,
                         "methods": ["bfg", "optimal", "ppo", "phase-ddpg", "bgps"],
-                        "learn": {"action_ranges": [0.3, 0.1]}})
+                        "learn": {"action_ranges": list(ranges)}})
     res = Results(out=tmp_path, config=config, bench={})
     res.evaluations[("bfg", "low", "distance")] = {"return": 100.0}
     res.evaluations[("optimal", "low", "distance")] = {"return": optimal}
+    res.ceiling[("low", "distance")] = {"return": 200.0}
     for method, per_seed in curves.items():
         res.trials[("low", "distance", method)] = [
             Trial(seed, tmp_path / method / f"seed{seed}",
@@ -71,15 +72,32 @@ def test_convergence_claim_reads_the_curves(tmp_path):
     assert reversed_.status == "not reproduced"
 
 
-def test_speed_counts_steps_to_beat_bfg_and_never(tmp_path):
+def test_speed_counts_steps_to_close_half_the_gap_and_never(tmp_path):
+    # BGPS from 100 to 150 closes half of its gap to the ceiling (200) at the sixth evaluation;
+    # phase-DDPG passes 1.05 x BFG (the earlier reading) but never closes half of its gap
     res = _results(tmp_path, {"bgps:0.1": [STEADY, STEADY], "ppo": [NEVER, NEVER],
                               "phase-ddpg": [[100.0] * 10 + [106.0] * 7] * 2})
     v = claims.speed(res, res.config.problems, (0.3, 0.1))
-    assert v.status == "reproduced"
-    assert "BGPS r<=0.2 10,240" in v.lines[0] and "PPO never" in v.lines[0]
-    assert "phase-DDPG 20,480" in v.lines[0]
+    assert v.status == "reproduced", v.lines
+    closing, earlier = v.lines[0].split("the earlier reading")
+    assert "BGPS r<=0.2 10,240" in closing and "PPO never" in closing
+    assert "phase-DDPG never" in closing and "phase-DDPG 20,480" in earlier
     assert claims.steps_to_reach({"steps": np.array([0, 5]), "return": np.array([1.0, 2.0])},
                                  3.0) == math.inf
+
+
+def test_a_head_start_alone_does_not_win_the_speed_claim(tmp_path):
+    # BGPS starts above 1.05 x BFG and learns nothing; PPO learns from 20 to 150 (past half of
+    # its gap to the ceiling): the earlier reading calls BGPS faster, the claim does not
+    flat = [106.0] * 17
+    climbing = [20.0] * 3 + [150.0] * 14
+    res = _results(tmp_path, {"bgps:0.1": [flat, flat], "ppo": [climbing, climbing],
+                              "phase-ddpg": [climbing, climbing]})
+    v = claims.speed(res, res.config.problems, (0.3, 0.1))
+    assert v.status == "not reproduced"
+    closing, earlier = v.lines[0].split("the earlier reading")
+    assert "BGPS r<=0.2 never" in closing and "PPO 6,144" in closing
+    assert "BGPS r<=0.2 0" in earlier
 
 
 def test_first_harmonic_recovers_bfg():
@@ -91,24 +109,39 @@ def test_first_harmonic_recovers_bfg():
     assert explained == pytest.approx(1.0)
 
 
-def _bgps_run(tmp_path, gait: FourierGait) -> Results:
-    res = _results(tmp_path, {})
-    folder = tmp_path / "bgps" / "seed0"
-    metrics = _run(folder, STEADY, actions=GaitPolicy(gait).actions(1000))
-    res.trials[("low", "distance", "bgps:0.1")] = [Trial(0, folder, metrics)]
+FIGURE4 = f"bgps:{claims.FIGURE4_RANGE:g}"
+
+
+def _bgps_run(tmp_path, gaits: list[FourierGait], finals: list[float]) -> Results:
+    """BGPS trials at the paper's figure-4 range, each playing one gait, with these finals."""
+    res = _results(tmp_path, {}, ranges=(0.3, claims.FIGURE4_RANGE))
+    trials = []
+    for seed, (gait, final) in enumerate(zip(gaits, finals)):
+        folder = tmp_path / "bgps" / f"seed{seed}"
+        metrics = _run(folder, STEADY, actions=GaitPolicy(gait).actions(1000), final=final)
+        trials.append(Trial(seed, folder, metrics))
+    res.trials[("low", "distance", FIGURE4)] = trials
     return res
 
 
-def test_figure4_claim_measures_the_best_runs_gait(tmp_path):
+def test_figure4_claim_measures_the_best_trial_of_the_papers_range(tmp_path):
     g = bfg()
     bigger = FourierGait(c0=np.array(ALPHA0) - 1.1 * g.a[:, 0], a=1.1 * g.a, b=1.1 * g.b,
                          omega=g.omega)
-    res = _bgps_run(tmp_path / "shifted", bigger)
+    res = _bgps_run(tmp_path / "shifted", [bigger], [150.0])
     v = claims.figure4(res, build_table(res))
-    assert v.status == "reproduced" and "0.660, 0.660" in v.lines[1]
-    same = _bgps_run(tmp_path / "same", g)
+    assert v.status == "reproduced" and "0.660, 0.660" in v.lines[0]
+    assert v.problems == {"low-distance": 1.0}
+    same = _bgps_run(tmp_path / "same", [g], [150.0])
     v = claims.figure4(same, build_table(same))
-    assert v.status == "not reproduced" and "not shifted" in v.lines[1]
+    assert v.status == "not reproduced" and "not shifted" in v.lines[0]
+    # two seeds: the best (by final return) is shifted, the other is BFG itself; resampling the
+    # seeds leaves out the best in about a quarter of the resamples (both picks the other one)
+    both = _bgps_run(tmp_path / "both", [bigger, g], [150.0, 120.0])
+    v = claims.figure4(both, build_table(both))
+    assert "seed 0" in v.lines[0] and v.status == "undecided"
+    assert v.problems["low-distance"] == pytest.approx(0.75, abs=0.03)
+    assert "(2 trials)" in v.lines[1] and "50% of them similar" not in v.lines[1]
 
 
 def test_geometric_claim_compares_the_optimal_loops(tmp_path):
@@ -132,6 +165,14 @@ def test_geometric_claim_compares_the_optimal_loops(tmp_path):
         omega=1.0).to_dict()}
     v = claims.geometric_range(res)
     assert v.status == "not reproduced" and "the same (within 0.001 rad)" in v.lines[0]
+    # both optima on the joint limit: the box decides, not the fluid, and the task is not judged
+    box = {"active_constraints": {"joint_limit": {"samples": 3}}}
+    res.fourier[("low", "distance", 3)].update(box)
+    res.fourier[("high", "distance", 3)].update(box)
+    v = claims.geometric_range(res)
+    assert v.status == "cannot be judged" and "decided by the joint box" in v.lines[0]
+    res.fourier[("high", "distance", 3)]["active_constraints"]["joint_limit"]["samples"] = 0
+    assert claims.geometric_range(res).status == "not reproduced"
 
 
 def test_a_loop_slower_than_the_episode_is_measured_where_the_episode_plays_it():
@@ -144,14 +185,43 @@ def test_a_loop_slower_than_the_episode_is_measured_where_the_episode_plays_it()
     assert DT * EPISODE_STEPS == 40.0
 
 
-def test_a_verdict_counts_the_problems_where_it_holds():
-    """conclude: reproduced only if it holds in every problem judged, and always says in how
-    many of them it holds (the sensitivity page's k/n)."""
-    no = conclude("c", ["a", "b"], [True, False], [])
-    assert (no.status, no.held, no.lines[-1]) == ("not reproduced", (1, 2),
-                                                   "holds in 1 of 2 problems judged")
-    partial = conclude("c", ["a"], [True], ["high-energy ppo"])
+def _check(problem: str, observed: bool, share: float, rows: int = 2001) -> Check:
+    """A check observed as ``observed`` that holds in ``share`` of the resamples."""
+    draws = np.zeros(rows, dtype=bool)
+    draws[0] = observed
+    draws[1:1 + round(share * (rows - 1))] = True
+    return Check(problem, f"{problem}: evidence", draws)
+
+
+def test_a_verdict_reads_each_problem_by_its_probability_and_counts_them():
+    """conclude: a problem holds at P >= 0.9, fails at P <= 0.1, is undecided between; the
+    claim is reproduced only if it holds everywhere, not reproduced as soon as it fails once,
+    undecided otherwise, and always says how many problems read which way."""
+    no = conclude("c", [_check("a", True, 1.0), _check("b", True, 0.05)], [])
+    assert (no.status, no.held, no.readings) == ("not reproduced", (1, 2), (1, 1, 0))
+    assert no.lines[0].endswith("P(holds) = 1.00: holds")
+    assert no.lines[1].endswith("P(holds) = 0.05: fails")  # observed holds, but rarely
+    maybe = conclude("c", [_check("a", True, 1.0), _check("b", True, 0.5)], [])
+    assert (maybe.status, maybe.readings) == ("undecided", (1, 0, 1))
+    assert maybe.probability == pytest.approx(0.5, abs=1e-3)  # holds in both: b's share
+    assert conclude("c", [_check("a", False, 0.95)], []).status == "reproduced"
+    partial = conclude("c", [_check("a", True, 1.0)], ["high-energy ppo"])
     assert (partial.status, partial.held) == ("cannot be judged", (1, 1))
-    assert conclude("c", ["a", "b"], [True, True], []).status == "reproduced"
-    numpy = conclude("c", ["a", "b"], [np.bool_(True), np.float64(3.0) > 2.0], [])
+    numpy = conclude("c", [_check("a", True, 1.0), _check("b", True, 1.0)], [])
     assert json.loads(json.dumps(numpy.held)) == [2, 2]  # the report writes it as JSON
+    assert json.loads(json.dumps(numpy.problems)) == {"a": 1.0, "b": 1.0}
+
+
+def test_draws_resample_each_cells_seeds_the_same_way_for_every_claim():
+    cell = Cell("low", "distance", "ppo", "PPO", [1.0, 2.0, 3.0], 3, 2.0, None, [], None, None,
+                None, None, None, None)
+    first, again = Draws(reps=500).of(cell), Draws(reps=500).of(cell)
+    assert first.shape == (501, 3) and (first == again).all()
+    assert (first[0] == [1.0, 2.0, 3.0]).all()  # row 0: the observed seeds
+    assert len({tuple(row) for row in first[1:]}) > 5  # drawn with replacement
+    other = Draws(reps=500).of(Cell("low", "energy", "ppo", "PPO", [1.0, 2.0, 3.0], 3, 2.0,
+                                    None, [], None, None, None, None, None, None))
+    assert not (other == first).all()  # another cell, other draws
+    gait = Draws(reps=500).of(Cell("low", "distance", "bfg", "BFG", [7.0], 1, 7.0, None, [],
+                                   None, None, None, None, None, None))
+    assert (gait == 7.0).all()  # a gait is the same in every resample

@@ -1,6 +1,9 @@
 """The fair fight's verdicts (swimbench.reports.fairfight) on constructed cells whose answer is
 known."""
 
+import numpy as np
+from scipy import stats as sps
+
 from swimbench.reports.fairfight import judge_fair_fight
 from swimbench.reports.table import Cell, fmt_pm
 
@@ -10,7 +13,14 @@ METHODS = ("bfg", "ppo", "bgps", "ppo-tuned", "bgps-tuned", "sac")
 
 
 def _cell(swimmer, task, method, mean, ci95=None) -> Cell:
-    return Cell(swimmer, task, method, method, [mean], 5, mean, ci95, [mean], mean, ci95, None,
+    """A cell of five seeds whose mean and 95 % Student-t half-width are ``mean`` and ``ci95``
+    (one seed without ``ci95``)."""
+    if ci95 is None:
+        values = [mean]
+    else:
+        sd = ci95 * np.sqrt(5) / sps.t.ppf(0.975, 4)
+        values = list(mean + sd * np.array([-2.0, -1.0, 0.0, 1.0, 2.0]) / np.sqrt(2.5))
+    return Cell(swimmer, task, method, method, values, 5, mean, ci95, values, mean, ci95, None,
                 None, None, None)
 
 
@@ -46,15 +56,17 @@ def test_the_papers_conclusion_survives_weak_tuned_learners():
 
 
 def test_a_tuned_learner_above_half_of_bfg_or_above_bgps_breaks_the_conclusion():
-    # SAC's interval reaches past half of BFG: claim 10 fails; the paper's BGPS is still ahead
-    assert _statuses(_grid(sac=(48.0, 5.0))) == ["not reproduced", "reproduced", "reproduced"]
-    # SAC learns a better gait than the paper's BGPS (whose interval is also wide)
-    assert _statuses(_grid(sac=(125.0, 5.0), bgps=(130.0, 10.0)))[:2] == ["not reproduced"] * 2
+    # SAC's mean is past half of BFG: claim 10 fails; the paper's BGPS is still ahead
+    assert _statuses(_grid(sac=(58.0, 5.0))) == ["not reproduced", "reproduced", "reproduced"]
+    # its interval only just reaches past half of BFG: inside the seed noise, undecided
+    assert _statuses(_grid(sac=(47.0, 5.0)))[0] == "undecided"
+    # SAC learns a better gait than the paper's BGPS
+    assert _statuses(_grid(sac=(135.0, 5.0), bgps=(130.0, 10.0)))[:2] == ["not reproduced"] * 2
 
 
 def test_guidance_for_the_tuned_ppo_needs_intervals_apart():
-    # BGPS-tuned's mean is above PPO-tuned's, but the intervals overlap
-    assert _statuses(_grid(bgps_tuned=(40.0, 6.0)))[2] == "not reproduced"
+    # BGPS-tuned's mean is above PPO-tuned's, but the intervals overlap widely
+    assert _statuses(_grid(bgps_tuned=(33.0, 6.0)))[2] == "not reproduced"
     # only the small ranges count: BGPS-tuned at r = 0.3 far ahead does not help
     cells = [c for c in _grid(bgps_tuned=(20.0, 1.0))]
     cells = [_cell(c.swimmer, c.task, c.method, 500.0, 1.0) if c.method == "bgps-tuned:0.3" else c

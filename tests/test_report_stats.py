@@ -113,23 +113,56 @@ def test_verdicts(tmp_path):
     good = _results(tmp_path, {"ppo": [30.0, 31.0], "phase-ddpg": [5.0, 6.0],
                                "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
     v = judge(build_table(good), good.config.problems, good.config.learn.action_ranges)
-    assert [x.status for x in v] == ["reproduced"] * 3
+    assert [x.key for x in v] == ["1", "2a", "2b", "3"]
+    assert [x.status for x in v] == ["reproduced"] * 4
     assert "152" not in v[0].lines[0] and "151.00" in v[0].lines[0]  # the mean, printed
     # BGPS at r = 0.1 no better than BFG; PPO above BFG; larger range better
     bad = _results(tmp_path, {"ppo": [130.0, 140.0], "phase-ddpg": [5.0, 6.0],
                               "bgps:0.3": [160.0, 170.0], "bgps:0.1": [90.0, 95.0]})
     v = judge(build_table(bad), bad.config.problems, bad.config.learn.action_ranges)
-    assert [x.status for x in v] == ["not reproduced"] * 3
-    missing = _results(tmp_path, {"ppo": [30.0, 40.0], "bgps:0.3": [60.0, 70.0]})
+    assert [x.status for x in v] == ["not reproduced", "not reproduced", "reproduced",
+                                     "not reproduced"]
+    missing = _results(tmp_path, {"ppo": [30.0, 31.0], "bgps:0.3": [60.0, 70.0]})
     v = judge(build_table(missing), missing.config.problems, missing.config.learn.action_ranges)
-    assert [x.status for x in v] == ["cannot be judged"] * 3
-    assert any("phase-DDPG" in line for line in v[1].lines)
+    assert [x.status for x in v] == ["cannot be judged", "reproduced", "cannot be judged",
+                                     "cannot be judged"]
+    assert any("phase-ddpg" in line for line in v[2].lines)
     # strictly "extremely poorly": PPO below BFG but above half of it does not count
     middling = _results(tmp_path, {"ppo": [60.0, 61.0], "phase-ddpg": [5.0, 6.0],
                                    "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
     v = judge(build_table(middling), middling.config.problems,
               middling.config.learn.action_ranges)
     assert v[1].status == "not reproduced" and "(0.60 x)" in v[1].lines[0]
+
+
+def test_a_verdict_inside_the_seed_noise_is_undecided(tmp_path):
+    # BGPS at r = 0.1 beats BFG (100) on its two seeds' interval only just: resampling the seeds
+    # (a resample of two equal seeds has no spread) puts it above in about half of the draws
+    edge = _results(tmp_path, {"ppo": [30.0, 31.0], "phase-ddpg": [5.0, 6.0],
+                               "bgps:0.3": [60.0, 70.0], "bgps:0.1": [99.5, 140.0]})
+    claim = judge(build_table(edge), edge.config.problems, edge.config.learn.action_ranges)[0]
+    assert claim.status == "undecided", claim.lines
+    assert 0.1 < claim.problems["low-distance"] < 0.9
+
+
+def test_the_best_of_several_ranges_is_held_to_a_holm_corrected_interval(tmp_path):
+    # two small ranges; the better one's plain 95 % interval clears BFG, its 97.5 % one does not
+    res = _results(tmp_path, {})
+    res.config = from_dict({"swimmers": ["low"], "tasks": ["distance"], "seeds": 5,
+                            "methods": ["bfg", "bgps"], "learn": {"action_ranges": [0.2, 0.1]}})
+    spread = np.array([-2.0, -1.0, 0.0, 1.0, 2.0]) / np.sqrt(2.5)  # mean 0, sd 1
+    cells = build_table(res)
+    by = {c.method: c for c in cells}
+    for method, centre in (("bgps:0.1", 104.0), ("bgps:0.2", 50.0)):
+        c = by[method]
+        c.values = list(centre + 3.0 * spread)
+        c.mean = centre
+    plain_low = 104.0 - sps.t.ppf(0.975, 4) * 3.0 / np.sqrt(5)
+    holm_low = 104.0 - sps.t.ppf(1 - 0.025 / 2, 4) * 3.0 / np.sqrt(5)
+    assert holm_low < 100.0 < plain_low
+    v = judge(cells, res.config.problems, res.config.learn.action_ranges)[0]
+    assert "best of 2" in v.lines[0] and "97.5 % low end" in v.lines[0]
+    assert "not above" in v.lines[0]
 
 
 def test_setup_page_prints_the_hyperparameters_the_runs_recorded(tmp_path):

@@ -14,11 +14,11 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swimbench import methods as registry
-from typing import TYPE_CHECKING
 
 from swimbench.bench.layout import is_learned
 from swimbench.reports.claims import FIGURE4_RANGE
@@ -424,3 +424,16 @@ def numbers_in(text: str) -> set[str]:
     """Every decimal number with two or more decimals in ``text`` (as written), for the test that
     hand-written pages quote no published figure."""
     return set(re.findall(r"(?<![\w.])-?\d+\.\d{2,}(?![\w.])", text))
+
+
+def write_verdicts(verdicts: list[Verdict], path, title: str,
+                   robustness: tuple[str, list[list[str]]] | None = None) -> None:
+    """The verdicts as Markdown (numbered as on the report's pages, each with its evidence), for
+    the README and for reading beside the PDF; with ``robustness`` (the robustness verdict page's
+    summary and its per-problem-and-perturbation lines,
+    :func:`swimbench.reports.report.robustness_verdicts`) a section for it follows."""
+    text = [f"# {title}", "", verdicts_markdown(verdicts)]
+    if robustness is not None:
+        text += ["## Robustness: where closed loop overtakes open loop", "",
+                 robustness_markdown(robustness)]
+    atomic_write_text(path, "\n".join(text))

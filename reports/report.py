@@ -64,7 +64,7 @@ from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_tr
 from swimbench.reports.robustness import label as robustness_label
 from swimbench.reports.table import (NOT_RUN, Cell, best_in_row, build_table, fmt, fmt_pm,
                                       write_table)
-from swimbench.reports.verdicts import judge, write_verdicts
+from swimbench.reports.verdicts import judge
 
 PAGE = (11.69, 8.27)  #: A4 landscape, inches
 #: action range -> colour; the paper's figure 3: red 0.1, orange 0.2, cyan 0.3, blue 0.6
@@ -1277,7 +1277,7 @@ def _write_pdf(res: Results, cells: list[Cell], output: Path) -> list[Path]:
     write_table(cells, json_path, csv_path)
     md = verdicts_path(output)
     partial = " (PARTIAL: a bench was still running)" if res.running else ""
-    write_verdicts(all_verdicts(res, cells), md,
+    pages.write_verdicts(all_verdicts(res, cells), md,
                    f"Verdicts on the paper's claims: {res.config.name}, "
                    f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}",
                    robustness=robustness_verdicts(res))

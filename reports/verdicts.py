@@ -9,7 +9,9 @@ verdict holds when the seeds are resampled.
    close to the baseline": judged strictly as its whole 95 % interval at or below half the BFG
    return (the ratio to BFG is printed).
 2b. phase-DDPG from scratch, the same: the paper makes the claim of both learners, and each is
-   judged on its own.
+   judged on its own. Its phase clock runs at BFG's period, knowledge a learner from scratch
+   should not have; 2b' judges the same learner given no period (its clock runs once per
+   episode), when the grid has it.
 3. A smaller action range helps: the BGPS-on-BFG returns at r <= 0.2 exceed those at r >= 0.3,
    with the 95 % Welch interval of the difference of the pooled means above 0.
 
@@ -43,7 +45,6 @@ import numpy as np
 from scipy import stats as sps
 
 from swimbench import methods as registry
-from swimbench.io import atomic_write_text
 from swimbench.reports.stats import CONFIDENCE, REPS
 from swimbench.reports.table import Cell, fmt, fmt_pm
 
@@ -280,8 +281,12 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0,
     verdicts.append(conclude(claim, checks, missing, key="1") if small else
                     unjudgeable(claim, "no action range <= 0.2 in the config", "1"))
 
-    # 2a and 2b. PPO and phase-DDPG from scratch perform extremely poorly: at most half of BFG
-    for key, method in (("2a", registry.PPO), ("2b", registry.PHASE_DDPG)):
+    # 2a and 2b. PPO and phase-DDPG from scratch perform extremely poorly: at most half of BFG;
+    # 2b' the same for phase-DDPG given no period (when the grid has it)
+    readings = [("2a", registry.PPO), ("2b", registry.PHASE_DDPG)]
+    if any(c.method == registry.PHASE_DDPG_FREE.id for c in cells):
+        readings.append(("2b'", registry.PHASE_DDPG_FREE))
+    for key, method in readings:
         verdicts.append(poor(by, draws, problems, [method.id], method.label, key,
                              f"{method.label} from scratch performs extremely poorly (at most "
                              "half of BFG)"))
@@ -324,18 +329,3 @@ def welch_low(a: np.ndarray, b: np.ndarray, confidence: float = CONFIDENCE) -> n
         dof = (va + vb) ** 2 / (va ** 2 / (a.shape[1] - 1) + vb ** 2 / (b.shape[1] - 1))
     dof = np.where(np.isfinite(dof), dof, a.shape[1] + b.shape[1] - 2)
     return mean(a) - mean(b) - sps.t.ppf(0.5 + confidence / 2, dof) * se
-
-
-def write_verdicts(verdicts: list[Verdict], path, title: str,
-                   robustness: tuple[str, list[list[str]]] | None = None) -> None:
-    """The verdicts as Markdown (numbered as on the report's pages, each with its evidence), for
-    the README and for reading beside the PDF; with ``robustness`` (the robustness verdict page's
-    summary and its per-problem-and-perturbation lines,
-    :func:`swimbench.reports.report.robustness_verdicts`) a section for it follows."""
-    from swimbench.reports.markdown import robustness_markdown, verdicts_markdown
-
-    text = [f"# {title}", "", verdicts_markdown(verdicts)]
-    if robustness is not None:
-        text += ["## Robustness: where closed loop overtakes open loop", "",
-                 robustness_markdown(robustness)]
-    atomic_write_text(path, "\n".join(text))

@@ -47,6 +47,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from swimbench.checks import is_int
+from swimbench.protocol import DT, EPISODE_STEPS
 from swimbench.io import atomic_write_bytes
 
 N_SETS = 4  #: weight sets per layer: the knots of the cyclic spline sit at phi = 0, 1/4, 1/2, 3/4
@@ -125,6 +126,12 @@ class PhaseDDPGArgs:
 # ---------------------------------------------------------------------------------------------
 # The cyclic Catmull-Rom spline over the 4 weight sets
 # ---------------------------------------------------------------------------------------------
+
+#: the settings by the registry's ``settings_key``: the paper's reading (the phase period BFG's,
+#: 2 pi s) and the same learner given no period (its phase clock runs once per episode)
+SETTINGS = {"bfg-period": PhaseDDPGArgs(),
+            "episode": PhaseDDPGArgs(period=DT * EPISODE_STEPS)}
+
 
 def catmull_rom(sets: torch.Tensor, phase: torch.Tensor) -> torch.Tensor:
     """The cyclic cubic Catmull-Rom blend of 4 sets at each phase (Holden et al. 2017, eq. 2).
@@ -667,7 +674,8 @@ class PhaseDDPG:
         """A new learner on ``env`` (its width is ``n_envs``), with ``hyperparams`` replacing
         :class:`PhaseDDPGArgs` fields; phase-DDPG outputs rad/s itself, so it has no action
         map."""
-        args = dataclasses.replace(PhaseDDPGArgs(), n_envs=env.num_envs, **(hyperparams or {}))
+        base = SETTINGS[method.settings_key] if method.settings_key else PhaseDDPGArgs()
+        args = dataclasses.replace(base, n_envs=env.num_envs, **(hyperparams or {}))
         return cls(env, args, seed=seed)
 
     @classmethod

@@ -7,9 +7,13 @@ interrupted run never leaves a half-written file under a finished name.
 from __future__ import annotations
 
 import csv
+import functools
+import hashlib
+import importlib.util
 import json
 import os
 import platform
+import subprocess
 import tempfile
 from importlib import metadata
 from pathlib import Path
@@ -103,11 +107,59 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+#: the swimbench packages whose source decides a result: the core and its four layers
+SOURCE_PACKAGES = ("swimbench", "swimbench.optim", "swimbench.rl", "swimbench.bench",
+                   "swimbench.reports")
+
+
+@functools.lru_cache(maxsize=1)
+def source_fingerprint() -> str:
+    """SHA-256 (hex, first 16 digits) of swimbench's own source as installed: every ``.py`` and
+    ``.c`` file of its packages, by relative path and content. Two results with the same
+    fingerprint were computed by the same code, whether or not it came from a git checkout."""
+    digest = hashlib.sha256()
+    for name in SOURCE_PACKAGES:
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.submodule_search_locations:
+            continue
+        root = Path(next(iter(spec.submodule_search_locations)))
+        for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".c")
+                           and "__pycache__" not in p.parts):
+            if name == "swimbench" and path.relative_to(root).parts[0] in (
+                    "optim", "rl", "bench", "reports"):
+                continue  # a layer's own entry covers it (an installed copy nests them here)
+            digest.update(f"{name}/{path.relative_to(root).as_posix()}\0".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def source_commit() -> str | None:
+    """The git commit of the checkout swimbench runs from, with ``+dirty`` when its tracked
+    files differ from it; None for an installed copy (no git checkout around it)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"],
+                             capture_output=True, text=True, timeout=10)
+        if top.returncode != 0 or Path(top.stdout.strip()).resolve() != root:
+            return None  # not a checkout of swimbench (e.g. an install inside someone's repo)
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=10)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no", "--", "swimbench", "optim", "rl",
+                                "bench", "reports"], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def versions() -> dict[str, str]:
-    """Versions of the packages that determine a result, plus Python, the platform and the CPU
-    model."""
+    """Versions of the packages that determine a result, plus Python, the platform, the CPU
+    model and swimbench's own source (its fingerprint, and the git commit where there is one)."""
     found = {"python": platform.python_version(), "platform": platform.platform(),
-             "cpu": cpu_model()}
+             "cpu": cpu_model(), "source": source_fingerprint(), "commit": source_commit()}
     for name in PACKAGES:
         try:
             found[name] = metadata.version(name)

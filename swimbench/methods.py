@@ -190,6 +190,8 @@ class Method:
         value = _load(self.hyperparameters)
         if isinstance(value, type) and dataclasses.is_dataclass(value):  # an arguments class
             value = dataclasses.asdict(value())
+        elif dataclasses.is_dataclass(value):  # an arguments instance
+            value = dataclasses.asdict(value)
         return dict(value)
 
 
@@ -208,12 +210,22 @@ _BUILT_IN = (
            hyperparameters="swimbench.rl.ppo:PAPER_SETTINGS",
            source="Schulman et al. 2017, Table 3 (MuJoCo); SB3's PPO defaults",
            colour="tab:gray"),
-    Method("phase-ddpg", "phase-DDPG", 3, "phase-DDPG", agent="swimbench.rl.phase_ddpg:PhaseDDPG",
+    Method("phase-ddpg", "phase-DDPG", 3, "phase-DDPG (its phase period BFG's)",
+           agent="swimbench.rl.phase_ddpg:PhaseDDPG", settings_key="bfg-period",
            action="own", population="swimbench.rl.phase_ddpg_population:PhaseDDPGPopulation",
            n_envs=None, policy_file="policy.pt",
            scratch=True, paper=True,
-           hyperparameters="swimbench.rl.phase_ddpg:PhaseDDPGArgs",
+           hyperparameters="swimbench.rl.phase_ddpg:SETTINGS.bfg-period",
            source="Sharma & Kitani 2018; Lillicrap et al. 2016", colour="tab:olive"),
+    # the same learner given no period: its phase clock runs once per episode, so it learns
+    # from scratch without BFG's period (issue 28: the paper's phase-DDPG is given no settings)
+    Method("phase-ddpg-free", "phase-DDPG (T = episode)", 3,
+           "phase-DDPG, its phase period the episode's length (no period taken from BFG)",
+           agent="swimbench.rl.phase_ddpg:PhaseDDPG", settings_key="episode",
+           action="own", population="swimbench.rl.phase_ddpg_population:PhaseDDPGPopulation",
+           n_envs=None, policy_file="policy.pt", scratch=True,
+           hyperparameters="swimbench.rl.phase_ddpg:SETTINGS.episode",
+           source="Sharma & Kitani 2018; Lillicrap et al. 2016", colour="darkolivegreen"),
     Method("bgps", "BGPS", 4, "BGPS (SB3 PPO)", agent=_PPO, settings_key="paper",
            ranged=True, residual=True, action="residual", population=_PPO_POPULATION,
            population_envs=2,
@@ -375,6 +387,6 @@ def order(method_id: str) -> int:
 
 # the records the paper's claims are about, by name (the verdict pages judge these methods)
 # (read from the built-in table, not through get(): plug-ins load on first use, not on import)
-BFG, OPTIMAL, PPO, PHASE_DDPG, BGPS, BGPS_OPTIMAL, PPO_TUNED, BGPS_TUNED = (
-    _REGISTRY[m] for m in (BFG_NAME, OPTIMAL_ID, "ppo", "phase-ddpg", "bgps", "bgps-optimal",
-                           "ppo-tuned", "bgps-tuned"))
+BFG, OPTIMAL, PPO, PHASE_DDPG, PHASE_DDPG_FREE, BGPS, BGPS_OPTIMAL, PPO_TUNED, BGPS_TUNED = (
+    _REGISTRY[m] for m in (BFG_NAME, OPTIMAL_ID, "ppo", "phase-ddpg", "phase-ddpg-free", "bgps",
+                           "bgps-optimal", "ppo-tuned", "bgps-tuned"))

@@ -590,3 +590,10 @@ def test_local_workers_run_one_thread_in_every_blas_and_openmp_pool(tmp_path):
     finally:
         backend.close()
     assert pools and set(pools.values()) == {1}, pools
+
+
+def test_every_shipped_config_loads_and_plans():
+    """Each config in configs/ is valid as shipped, so the commands the docs give for it run."""
+    for path in sorted(CONFIGS.glob("*.toml")):
+        config = load_config(path)
+        assert plan(config), path.name

@@ -34,6 +34,7 @@ from swimbench.gaits import GaitPolicy, load_gait
 from swimbench.reports.report import all_verdicts, robustness_verdicts, write_report
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
+from swimbench.reports.verdicts import reading
 
 #: populations of two: a population's trials finish together, and larger ones would finish the
 #: grid in a few bursts, too few to interrupt between
@@ -198,8 +199,8 @@ def test_report_from_the_run(quick, report):
     # the Markdown verdicts are the report's, one numbered claim each, with their status
     verdicts = all_verdicts(load_results(quick.out), build_table(load_results(quick.out)))
     markdown = written[3].read_text()
-    for k, v in enumerate(verdicts, 1):
-        assert f"{k}. **{v.claim}**: *{v.status}*" in markdown
+    for v in verdicts:
+        assert f"**{v.key}. {v.claim}**: *{v.status}*" in markdown
         assert all(line in markdown for line in v.lines)
     # and, after them, the robustness page's verdict on every problem and perturbation
     res = load_results(quick.out)
@@ -239,16 +240,18 @@ def test_report_from_the_run(quick, report):
             assert by_method[name]["mean"] == pytest.approx(value)
     # the quick config's single start is below the converged default: the page says so
     assert "NOT converged" in reader.pages[5].extract_text()
+    # one status per claim ("NOT REPRODUCED" counts once, as REPRODUCED)
+    statuses = ("REPRODUCED", "UNDECIDED", "CANNOT BE JUDGED")
     verdict_text = reader.pages[7].extract_text()
-    assert verdict_text.count("REPRODUCED") + verdict_text.count("CANNOT BE JUDGED") == 3
+    assert all(f"{k}. " in verdict_text for k in ("1", "2a", "2b", "3"))
+    assert sum(verdict_text.count(s) for s in statuses) == 4
     further = reader.pages[8].extract_text()
     assert "Verdicts (continued)" in further
     assert all(f"{k}. " in further for k in range(4, 10))  # claims 4-9, numbered on
-    assert further.count("REPRODUCED") + further.count("CANNOT BE JUDGED") == 6
+    assert sum(further.count(s) for s in statuses) == 6
     # the fair fight's page: claims 10-12, numbered on, judged on the quick run's tuned learners
     fair = reader.pages[9].extract_text()
     assert "Verdicts (fair fight)" in fair and all(f"{k}. " in fair for k in range(10, 13))
-    statuses = ("REPRODUCED", "CANNOT BE JUDGED")  # "NOT REPRODUCED" counts once as REPRODUCED
     assert sum(fair.count(s) for s in statuses) == 3
     # the robustness pages: a toy run, and the page says so; the verdict names the open-loop
     # optimum's unperturbed return (its file's) and judges both perturbations
@@ -303,14 +306,15 @@ def test_sensitivity_pages_from_the_run(quick, report):
             sorted((root / "runs" / "low-distance" / "ppo").glob("seed*/metrics.json"))]
     assert cells["ppo"]["values"] == runs
     assert cells["bfg"]["pct_ceiling"] is None  # no ceiling under the variant in this config
-    # a flip is a claim judged under both protocols with opposite verdicts
+    # a flip is a claim that holds in some problem under one protocol and fails under the other
     for k in variant["flips"]:
-        pair = {default["verdicts"][k]["status"], variant["verdicts"][k]["status"]}
-        assert pair == {"reproduced", "not reproduced"}
+        d, v = default["verdicts"][k]["problems"], variant["verdicts"][k]["problems"]
+        assert any({reading(d[p]), reading(q)} == {"holds", "fails"}
+                   for p, q in v.items() if p in d), k
     # a claim judged problem by problem says in how many it holds, as its evidence does
     counted = [(v["held"], v["lines"][-1]) for p in summary["protocols"]
                for v in p["verdicts"].values() if v["held"] is not None]
-    assert counted and all(line == f"holds in {h} of {n} problems judged"
+    assert counted and all(line.startswith(f"holds in {h} of {n} problems judged")
                            for (h, n), line in counted)
     reader = PdfReader(written[0])
     table, flips = reader.pages[12].extract_text(), reader.pages[13].extract_text()

@@ -26,6 +26,7 @@ DEFERRED = {("swimbench.cli", "swimbench.rl.runs"), ("swimbench.rl.cli", "swimbe
             ("swimbench.rl.cli", "swimbench.rl.population_train"),
             ("swimbench.bench.cli", "swimbench.bench.runner"),
             ("swimbench.reports.cli", "swimbench.reports.report"),
+            ("swimbench.reports.cli", "swimbench.reports.markdown"),
             ("swimbench.scoring", "swimbench.rl.runs"),
             ("swimbench.scoring", "swimbench.rl.actions"),
             ("swimbench.scoring", "swimbench.rl.bgps"), ("swimbench", "swimbench.scoring")}

@@ -27,3 +27,36 @@ def test_wheel_holds_the_subpackages_under_swimbench(tmp_path):
     for package in ("swimbench", "swimbench/optim", "swimbench/rl", "swimbench/reports"):
         assert f"{package}/__init__.py" in names
     assert not any(n.startswith(("optim/", "rl/", "reports/")) for n in names)
+
+
+def test_every_result_records_the_source_that_computed_it(tmp_path):
+    """versions() carries swimbench's source fingerprint (and its commit from a checkout): an
+    installed copy of the same files (the layers nested in the package, as a wheel has them)
+    shares it, and a change to one file changes it."""
+    import shutil
+
+    from swimbench.io import source_fingerprint, versions
+
+    record = versions()
+    assert record["source"] == source_fingerprint() and len(record["source"]) == 16
+    assert record["commit"] is None or len(record["commit"].split("+")[0]) == 40
+    root = Path(__file__).resolve().parents[1]
+    copy = tmp_path / "site"
+    shutil.copytree(root / "swimbench", copy / "swimbench",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    for layer in ("optim", "rl", "bench", "reports"):
+        shutil.copytree(root / layer, copy / "swimbench" / layer,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import swimbench.io as io; "
+            "import swimbench.rl as rl; print(io.__file__, rl.__file__, io.source_fingerprint())")
+
+    def fingerprint_of(tree):
+        done = subprocess.run([sys.executable, "-c", code, str(tree)], capture_output=True,
+                              text=True, check=True)
+        *where, value = done.stdout.split()
+        assert all(w.startswith(str(tree)) for w in where)  # the copy's own package was read
+        return value
+    assert fingerprint_of(copy) == source_fingerprint()
+    ppo = copy / "swimbench" / "rl" / "ppo.py"
+    ppo.write_text(ppo.read_text() + "\n# changed\n")
+    assert fingerprint_of(copy) != source_fingerprint()

@@ -23,7 +23,6 @@ from swimbench.reports.report import (all_verdicts, robustness_verdicts, table_p
                                       verdicts_path)
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table, write_table
-from swimbench.reports.verdicts import write_verdicts
 from swimbench.rl.runs import load_run_policy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +30,7 @@ PUBLISHED = ROOT / "published" / "paper"
 CONFIG = ROOT / "configs" / "paper.toml"
 ROBUSTNESS = ROOT / "configs" / "robustness.toml"
 FAIRFIGHT = ROOT / "configs" / "fairfight.toml"  #: the methods an extension may add
+PHASE_PERIOD = ROOT / "configs" / "phase-period.toml"  #: ... and phase-DDPG without BFG's period
 PAGE = ROOT / "docs" / "results" / "paper.md"
 CONVERGENCE = ROOT / "benchmarks" / "results" / "optim_convergence.json"
 README = ROOT / "README.md"
@@ -71,7 +71,8 @@ def test_the_folder_is_the_paper_config_at_full_budget(results):
     assert budgets == {m: s for m, s in load_config(FAIRFIGHT).learn.budgets if m in methods}
     # the paper's methods, in order, then those of the fair fight it was extended by
     assert methods[:len(paper_methods)] == paper_methods
-    assert set(methods[len(paper_methods):]) <= set(load_config(FAIRFIGHT).methods), methods
+    extensions = set(load_config(FAIRFIGHT).methods) | set(load_config(PHASE_PERIOD).methods)
+    assert set(methods[len(paper_methods):]) <= extensions, methods
     if track is not None:  # the robustness track it may carry is configs/robustness.toml's
         assert track == load_config(ROBUSTNESS).to_dict()["robustness"]
     short = [str(t.path) for (_, _, method), t in _finished_trials(results)
@@ -100,7 +101,7 @@ def test_the_committed_table_and_verdicts_are_the_ones_the_report_computes(resul
     assert json_path.read_text() == committed_json.read_text()
     committed = verdicts_path(report).read_text()
     title = committed.splitlines()[0].removeprefix("# ")
-    write_verdicts(verdicts, tmp_path / "verdicts.md", title, robustness=robustness)
+    pages.write_verdicts(verdicts, tmp_path / "verdicts.md", title, robustness=robustness)
     assert (tmp_path / "verdicts.md").read_text() == committed
 
 
@@ -170,11 +171,11 @@ def test_step_zero_evaluations_are_todays_code(results):
     import torch
 
     from swimbench import methods
-    from swimbench.io import read_columns, read_json
+    from swimbench.io import read_columns, read_json, source_fingerprint
     from swimbench.rl.train import Session
 
     torch.set_num_threads(1)  # as every trial trained (another count sums in another order)
-    seen = {}
+    seen, trained_by = {}, {}
     for (swimmer, task, method_id), trials in sorted(results.trials.items()):
         if (swimmer, task) != ("low", "distance") or methods.get(method_id).id in seen:
             continue  # one problem, one column of each method (its first action range)
@@ -184,13 +185,18 @@ def test_step_zero_evaluations_are_todays_code(results):
                 run = run.parents[1] / f"{run.parent.name}-dr" / run.name if run else None
             if run is None or not (run / "metrics.json").is_file():
                 continue
-            session = Session(read_json(run / "config.json"), run, progress=False)
+            config = read_json(run / "config.json")
+            session = Session(config, run, progress=False)
             today = session._episode(session._new_agent())["return"]
             recorded = read_columns(run / "curve.csv")["return"][0]
             family = methods.get(method_id).id + ("-dr" if dr else "")
             seen[family] = today == recorded
+            trained_by[family] = (config.get("versions") or {}).get("source")
     drifted = {f for f, same in seen.items() if not same}
     assert drifted == set(KNOWN_DRIFT), (
-        f"trials whose step-0 evaluation differs from today's code: {sorted(drifted)}; known: "
+        f"trials whose step-0 evaluation differs from today's code: "
+        f"{ {f: trained_by[f] or 'source not recorded' for f in sorted(drifted)} }; known: "
         f"{sorted(KNOWN_DRIFT)}")
+    # a trial that records today's source fingerprint must start where today's code starts it
+    assert not {f for f in drifted if trained_by[f] == source_fingerprint()}
     assert {"ppo-dr", "ppo-tuned", "bgps-tuned"} <= set(seen)  # trained by today's code

@@ -74,11 +74,13 @@ def _cells(cells: list[Cell]) -> dict[tuple[str, str, str], Cell]:
     return {(c.swimmer, c.task, c.method): c for c in cells}
 
 
-def _ratio(c: Cell | None) -> str:
+def times_bfg(c: Cell | None) -> str:
+    """A cell's mean as a multiple of BFG's return (``1.09 ×``; empty without one)."""
     return "" if c is None or c.pct_bfg is None else f"{c.pct_bfg / 100:.2f} ×"
 
 
-def _pct(c: Cell | None) -> str:
+def pct_of_ceiling(c: Cell | None) -> str:
+    """A cell's mean as a percentage of the ceiling (``45 %``; empty without one)."""
     return "" if c is None or c.pct_ceiling is None else f"{c.pct_ceiling:.0f} %"
 
 
@@ -111,8 +113,8 @@ def table_markdown(res: Results, cells: list[Cell]) -> str:
         for m in res.methods:
             c = by.get((swimmer, task, m))
             rows.append([res.label(m), _cell(c),
-                         "" if c is None or c.paper is None else fmt(c.paper), _pct(c),
-                         _ratio(c)])
+                         "" if c is None or c.paper is None else fmt(c.paper), pct_of_ceiling(c),
+                         times_bfg(c)])
         rows.append(["ceiling", fmt(res.ceiling_return(swimmer, task)), "", "100 %", ""])
         out += [f"### {FLUIDS.get(swimmer, swimmer)}: {task}", "",
                 _md_table(["method", "ours", "paper", "% ceiling", "× BFG"], rows), ""]
@@ -325,8 +327,23 @@ def headline(res: Results, cells: list[Cell], verdicts: list[Verdict], image: st
     head = ["method"] + [f"{s}-Re {t}" for s, t in problems]
     body = [[res.label(m)] + [
         NOT_RUN if (c := by.get((s, t, m))) is None or c.mean is None else
-        f"{_ratio(c)} · {_pct(c)}" + ("" if c.status == "complete" else " (partial)")
+        f"{times_bfg(c)} · {pct_of_ceiling(c)}" + ("" if c.status == "complete" else " (partial)")
         for s, t in problems] for m in rows]
+    text = [f"![Every method's mean return as % of the ceiling, per problem]({image})", "",
+            f"*{grid_line(res)} Cells: × BFG · % of the ceiling; ranged methods at r = "
+            f"{HEADLINE_RANGE:g} rad/s (every range is in the full table).*", ""]
+    if res.running:
+        text += [PARTIAL, ""]
+    text += [_md_table(head, body), "", " ".join(answer(res, cells, verdicts)), ""]
+    return "\n".join(text)
+
+
+def answer(res: Results, cells: list[Cell], verdicts: list[Verdict]) -> list[str]:
+    """The headline's answer in (up to) three sentences: how close the open-loop optimum gets to
+    the ceiling, the best learned cell and where learning beats the optimum, and the count of
+    claims reproduced; the README and the PDF's first page both print them."""
+    by = _cells(cells)
+    problems = res.config.problems
     learned = [c for c in cells if is_learned(c.method) and c.mean is not None]
     optimal = [by.get((s, t, registry.OPTIMAL.id)) for s, t in problems]
     optimal = [c for c in optimal if c is not None and c.pct_ceiling is not None]
@@ -338,12 +355,13 @@ def headline(res: Results, cells: list[Cell], verdicts: list[Verdict], image: st
             f" % of the ceiling and {min(c.pct_bfg for c in optimal) / 100:.2f}-"
             f"{max(c.pct_bfg for c in optimal) / 100:.2f} × the baseline gait BFG on the "
             f"{len(problems)} problems.")
-    if learned:
+    ranked = [c for c in learned if c.pct_ceiling is not None]
+    if ranked:
         beats = {(s, t) for s, t in problems
                  if any(c.swimmer == s and c.task == t and c.pct_ceiling is not None
                         and o.pct_ceiling is not None and c.mean > o.mean
                         for c in learned for o in optimal if (o.swimmer, o.task) == (s, t))}
-        best = max(learned, key=lambda c: c.pct_ceiling or -np.inf)
+        best = max(ranked, key=lambda c: c.pct_ceiling)
         sentences.append(
             f"The best learned cell, {best.label} on {best.swimmer}-Re {best.task}, averages "
             f"{best.pct_ceiling:.0f} % of the ceiling; in {len(beats)} of the {len(problems)} "
@@ -355,13 +373,7 @@ def headline(res: Results, cells: list[Cell], verdicts: list[Verdict], image: st
         f"resampled), {count['reproduced']} are reproduced, {count['not reproduced']} are not, "
         f"{count['undecided']} are undecided and {count['cannot be judged']} cannot be judged "
         f"on this grid.")
-    text = [f"![Every method's mean return as % of the ceiling, per problem]({image})", "",
-            f"*{grid_line(res)} Cells: × BFG · % of the ceiling; ranged methods at r = "
-            f"{HEADLINE_RANGE:g} rad/s (every range is in the full table).*", ""]
-    if res.running:
-        text += [PARTIAL, ""]
-    text += [_md_table(head, body), "", " ".join(sentences), ""]
-    return "\n".join(text)
+    return sentences
 
 
 def headline_figure(res: Results, cells: list[Cell], path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 
 from swimbench.arguments import output_file
@@ -13,7 +14,7 @@ def cmd_report(args) -> int:
     # imported here: matplotlib and the report's modules take about a second, which every
     # ``swimbench --help`` would otherwise pay
     from swimbench.reports.markdown import check_block
-    from swimbench.reports.report import write_report
+    from swimbench.reports.report import LayoutWarning, write_report
 
     results = Path(args.results)
     if not results.is_dir():
@@ -42,8 +43,17 @@ def cmd_report(args) -> int:
     if args.reference is not None and not Path(args.reference, "bench.json").is_file():
         raise ValueError(f"--reference {args.reference}: not a results directory of swimbench "
                          "bench (no bench.json)")
-    written = write_report(results, output, convergence=args.convergence, markdown=markdown,
-                           headline=headline, headline_image=image, reference=args.reference)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LayoutWarning)
+        written = write_report(results, output, convergence=args.convergence,
+                               markdown=markdown, headline=headline, headline_image=image,
+                               reference=args.reference)
+    for warning in caught:
+        if issubclass(warning.category, LayoutWarning):
+            print(f"swimbench: warning: {warning.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(warning.message, warning.category, warning.filename,
+                                 warning.lineno)
     if bench_running(results):
         print(f"swimbench: warning: a bench is still writing {results}; the report is partial "
               f"(the trials finished so far)", file=sys.stderr)

@@ -1,34 +1,40 @@
 """``swimbench report``: the PDF built from a ``swimbench bench`` results directory.
 
-Pages (A4 landscape), in order:
+Pages (A4 landscape), in order; a part marked "pages" runs over as many as it needs:
 
-1. title and set-up: the protocol as used, the grid, versions, machine, compute time;
+1. the answer: the key methods of the README's headline on every problem as × BFG and % of the
+   ceiling, the answer in three sentences, every claim in one line with its verdict, and where
+   each part of the evidence is;
 2. the paper's figure 2: dA_x maps of both swimmers with the BFG and Optimal-N loops;
-3. the paper's Table 1 from our runs (:mod:`swimbench.reports.table`);
+3. the paper's Table 1 from our runs, a page per fluid (:mod:`swimbench.reports.table`);
 4. the paper's figure 3: training curves per action range, IQM over seeds with a bootstrap band;
 5. the paper's figure 4: joint angles and the path in the plane, best BGPS policy against BFG and
    Optimal-N, replayed in the environment;
-6. optimisation: return against the number of harmonics, and the ceiling;
+6. the optima: return against the number of harmonics, the shape-space loops, the ceiling and
+   the convergence study;
 7. aggregate statistics with rliable, on returns as fractions of the ceiling;
-8. verdicts on the paper's claims from the table (:mod:`swimbench.reports.verdicts`);
-9. verdicts on its further claims, from the curves, the gaits and the optima
-   (:mod:`swimbench.reports.claims`);
-10. the robustness track: every method's held-out return under every perturbation level, IQM
-    with 95 % bootstrap intervals (:mod:`swimbench.reports.robustness`);
-11. where closed loop overtakes open loop, problem by problem and perturbation by perturbation.
+8. verdicts, with their evidence, on the paper's claims from the table
+   (:mod:`swimbench.reports.verdicts`), on its further claims from the curves, the gaits and the
+   optima (:mod:`swimbench.reports.claims`), and, with library learners, the fair fight's
+   (:mod:`swimbench.reports.fairfight`): a page each;
+9. the robustness track: every method's held-out return under every perturbation level, IQM
+   with 95 % bootstrap intervals, and where closed loop overtakes open loop (pages;
+   :mod:`swimbench.reports.robustness`);
+10. only for a config with ``[sensitivity]``: the key cells under every protocol variant, and
+    which verdicts flip, with the evidence (pages; :mod:`swimbench.reports.sensitivity`);
+11. the appendix: the protocol as used, the swimmers, the grid, its provenance (machine,
+    versions, compute time) and every method's settings in full (pages).
 
-12. and 13., only for a config with ``[sensitivity]``: the key cells under every protocol variant,
-    and which verdicts flip (:mod:`swimbench.reports.sensitivity`).
+A page function returns a Figure, a list of them, or None for a part it leaves out (the fair
+fight without library learners, robustness without its results, sensitivity without its
+variants). Every page is checked as drawn (:mod:`swimbench.reports.pagecheck`) and each text
+that runs off it, overlaps or is too small to read is warned about (:class:`LayoutWarning`).
 
-Pages 10 and 11 are left out when the results hold no robustness result, 12 and 13 without
-``[sensitivity]`` (a page function returns None for a page it skips).
-
-One function per page, in page order, over a few shared drawing helpers at the top: the file reads
-top to bottom like the PDF, which is why it runs past the project's usual length. The PDF is
-written to a temporary file and renamed into place; the table goes beside it as
-``{stem}-table1.json`` and ``{stem}-table1.csv`` (and, with ``[sensitivity]``, everything of its
-pages as ``{stem}-sensitivity.json``). Nothing is invented for a missing trial: it is printed
-"not run".
+One function per part, in page order, over a few shared drawing helpers: the file reads top to
+bottom like the PDF, which is why it runs past the project's usual length. The PDF is written to
+a temporary file and renamed into place; the table goes beside it as ``{stem}-table1.json`` and
+``{stem}-table1.csv`` (and, with ``[sensitivity]``, everything of its pages as
+``{stem}-sensitivity.json``). Nothing is invented for a missing trial: it is printed "not run".
 """
 
 from __future__ import annotations
@@ -36,12 +42,16 @@ from __future__ import annotations
 import os
 import textwrap
 import time
+import warnings
 from pathlib import Path
 
 import matplotlib
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 
 from swimbench import dynamics, protocol
 from swimbench import methods as registry
@@ -58,6 +68,7 @@ from swimbench.reports import markdown as pages
 from swimbench.reports import sensitivity, stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.fairfight import judge_fair_fight
+from swimbench.reports.pagecheck import MIN_POINTS, LayoutWarning, measured, page_problems
 from swimbench.reports.results import Results, load_results
 from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_track, overtaking,
                                           summary, verdict_lines)
@@ -94,150 +105,213 @@ def _gait(res: Results, swimmer: str, task: str):
     return None if record is None else FourierGait.from_dict(record)
 
 
-# ---------------------------------------------------------------------------------- page 1
+# --------------------------------------------------------------------------------------- the answer
 
-def _compute_time(res: Results) -> dict:
-    learn = [t.metrics.get("wall_time_s") or 0.0 for ts in res.trials.values() for t in ts
-             if t.finished]
-    optim = [(r.get("ipopt") or {}).get("wall_time_s") or 0.0
-             for r in [*res.fourier.values(), *res.ceiling.values()] if r]
-    sessions = [s.get("wall_time_s") or 0.0 for s in res.bench.get("sessions", [])]
-    return {"learn_s": sum(learn), "learn_n": len(learn), "optim_s": sum(optim),
-            "optim_n": len(optim), "wall_s": sum(sessions), "sessions": len(sessions)}
+STATUS_COLOURS = {"reproduced": "tab:green", "not reproduced": "tab:red",
+                  "undecided": "tab:orange", "cannot be judged": "0.4"}
+LINE = 1 / (PAGE[1] * 72)  #: one point as a fraction of the page's height
 
 
-def _hours(seconds: float) -> str:
-    return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds / 60:.1f} min"
+def _renderer(fig):
+    """A renderer that measures text as the PDF is set (attaching an Agg canvas if need be)."""
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)
+    return fig.canvas.get_renderer()
 
 
-def _fmt_setting(key: str, value) -> str:
-    return f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
+def _fit(fig, text, right: float) -> None:
+    """Shrink a figure text, down to MIN_POINTS, until it ends left of ``right`` (a fraction of
+    the page's width): a long claim or label keeps its words and its line."""
+    renderer, limit = _renderer(fig), right * fig.bbox.width
+    with measured():
+        while text.get_fontsize() > MIN_POINTS and text.get_window_extent(renderer).x1 > limit:
+            text.set_fontsize(max(MIN_POINTS, text.get_fontsize() - 0.25))
 
 
-def _learner_settings(res: Results) -> list[str]:
-    """The learners' settings as the finished runs recorded them in metrics.json: per learner,
-    the hyperparameters of its runs (marked where runs disagree) and the per-run settings."""
-    hyper: dict[str, list[dict]] = {}
-    per_run: dict[str, dict] = {}
-    for trials in res.trials.values():
-        for t in trials:
-            if not t.finished:
+def _wrap(fig, text: str, x: float, right: float, **style) -> list[str]:
+    """``text`` broken into lines that fit between ``x`` and ``right`` (fractions of the page's
+    width) when set in ``style``, by its own measured width per character."""
+    probe = fig.text(0, 0, text, **style)
+    with measured():
+        width = probe.get_window_extent(_renderer(fig)).width / fig.bbox.width
+    probe.remove()
+    chars = int(len(text) * (right - x) / max(width, 1e-9) * 0.95)
+    return textwrap.wrap(text, max(20, chars))
+
+
+def _paragraph(fig, x: float, y: float, text: str, right: float = 0.96, **style) -> float:
+    """``text`` set from height ``y`` down, wrapped to end left of ``right``; returns the height
+    of the next line below it."""
+    size = style.get("fontsize", 8)
+    for line in _wrap(fig, text, x, right, **style):
+        fig.text(x, y, line, **style)
+        y -= 1.45 * size * LINE
+    return y
+
+
+def _rule(fig, y: float, x0: float = 0.04, x1: float = 0.96, lw: float = 0.6) -> None:
+    fig.add_artist(Line2D([x0, x1], [y, y], transform=fig.transFigure, color="k", lw=lw))
+
+
+def _band(fig, y: float, height: float, x0: float = 0.04, x1: float = 0.96) -> None:
+    """A light grey band behind a table row (every other row), centred on ``y``."""
+    fig.add_artist(Rectangle((x0, y - height / 2), x1 - x0, height, transform=fig.transFigure,
+                             color="0.93", lw=0, zorder=-1))
+
+
+def _headline_table(fig, res: Results, cells: list[Cell], top: float) -> float:
+    """The key methods of the README's headline (:func:`markdown.headline_rows`) on every problem
+    as x BFG and % of the ceiling, from ``top`` down; returns the height below it."""
+    by = {(c.swimmer, c.task, c.method): c for c in cells}
+    rows = pages.headline_rows(res)
+    problems = res.config.problems
+    width = min(0.19, 0.74 / max(1, len(problems)))
+    x0 = 0.22
+    step = min(0.024, 0.3 / (len(rows) + 3))
+    best = {}
+    for s, t in problems:
+        ranked = [(c.mean, m) for m in rows if (c := by.get((s, t, m))) and c.mean is not None]
+        best[(s, t)] = max(ranked)[1] if ranked else None
+    y = top
+    fig.text(0.04, y, "method", fontsize=9, weight="bold", va="center")
+    for j, (s, t) in enumerate(problems):
+        centre = x0 + (j + 0.5) * width
+        fig.text(centre, y, _problem_title(s, t), fontsize=9, weight="bold", ha="center",
+                 va="center")
+        fig.text(centre - 0.015, y - 0.95 * step, "× BFG", fontsize=7.5, color="0.3",
+                 ha="right", va="center")
+        fig.text(centre + 0.075, y - 0.95 * step, "% ceiling", fontsize=7.5, color="0.3",
+                 ha="right", va="center")
+    y -= 2.1 * step
+    _rule(fig, y + 0.55 * step, x1=x0 + len(problems) * width)
+    partial = False
+    for i, m in enumerate(rows):
+        if i % 2:
+            _band(fig, y, step, x1=x0 + len(problems) * width)
+        fig.text(0.04, y, res.label(m), fontsize=9, va="center")
+        for j, (s, t) in enumerate(problems):
+            c = by.get((s, t, m))
+            centre = x0 + (j + 0.5) * width
+            if c is None or c.mean is None:
+                fig.text(centre, y, NOT_RUN, fontsize=8.5, style="italic", color="0.3",
+                         ha="center", va="center")
                 continue
-            config = t.metrics.get("config") or {}
-            method = config.get("method", t.metrics.get("method"))
-            hyper.setdefault(method, []).append(t.metrics.get("hyperparameters"))
-            per_run.setdefault(method, {k: config[k] for k in
-                                        ("n_envs", "eval_every", "checkpoint_every")
-                                        if k in config})
-    names = {m.id: m.description or m.id for m in registry.all_methods()}
+            bold = "bold" if best[(s, t)] == m else "normal"
+            mark = "" if c.status == "complete" else "*"
+            partial |= bool(mark)
+            fig.text(centre - 0.015, y, pages.times_bfg(c) or "-", fontsize=9, weight=bold,
+                     ha="right", va="center")
+            fig.text(centre + 0.075, y, (pages.pct_of_ceiling(c) or "-") + mark, fontsize=9,
+                     weight=bold, ha="right", va="center")
+        y -= step
+    _rule(fig, y + 0.5 * step, x1=x0 + len(problems) * width)
+    fig.text(0.04, y, "the ceiling's return", fontsize=8.5, color="0.3", va="center")
+    for j, (s, t) in enumerate(problems):
+        fig.text(x0 + (j + 0.5) * width + 0.075, y, fmt(res.ceiling_return(s, t)), fontsize=8.5,
+                 color="0.3", ha="right", va="center")
+    y -= step
+    note = (f"Ranged methods at r = {pages.HEADLINE_RANGE:g} rad/s, fixed in advance (every range "
+            "is in Table 1). Bold: the best mean of the column. '% ceiling': of the free-form "
+            "open-loop optimum (last row).")
+    if partial:
+        note += " *: not every seed has finished (the cell's mean is over those that have)."
+    return _paragraph(fig, 0.04, y - 0.2 * step, note, fontsize=7.5, color="0.3",
+                      va="center") - 0.5 * step
+
+
+def _claim_lines(fig, verdicts, first: int, top: float, step: float) -> float:
+    """Each verdict in one line: its number and claim, its status, where it holds."""
+    y = top
+    for k, v in enumerate(verdicts, first):
+        claim = fig.text(0.04, y, f"{v.key or k:>2}. {v.claim}", fontsize=8.5, va="center")
+        _fit(fig, claim, 0.755)
+        fig.text(0.765, y, v.status.upper(), fontsize=8.5, weight="bold", va="center",
+                 color=STATUS_COLOURS[v.status])
+        if v.held is not None and v.held[1]:
+            fig.text(0.96, y, f"holds in {v.held[0]} of {v.held[1]}", fontsize=8, ha="right",
+                     va="center", color="0.3")
+        y -= step
+    return y
+
+
+def _beyond_lines(res: Results) -> list[str]:
+    """One line each for the robustness track and the sensitivity study (if the folder has
+    them)."""
     lines = []
-    for method in sorted(hyper):
-        recorded = [h for h in hyper[method] if h is not None]
-        if not recorded:
-            lines.append(f"{names.get(method, method)}: hyperparameters not recorded by its runs")
-            continue
-        first = recorded[0]
-        differ = sorted({k for h in recorded for k in set(h) | set(first)
-                         if h.get(k) != first.get(k)})
-        text = ", ".join(_fmt_setting(k, v) for k, v in first.items())
-        note = (f" [runs differ in: {', '.join(differ)}]" if differ else "") + (
-            f" [{len(hyper[method]) - len(recorded)} run(s) recorded none]"
-            if len(recorded) < len(hyper[method]) else "")
-        lines.append(f"{names.get(method, method)}, as its {len(hyper[method])} run(s) recorded: "
-                     f"{text}{note}")
-    for method, settings in sorted(per_run.items()):
-        lines.append(f"{method} runs: " + ", ".join(f"{k}={v}" for k, v in settings.items()))
+    robustness = robustness_verdicts(res)
+    if robustness is not None:
+        why = exercise_only(res.config)
+        lines.append("Robustness: " + robustness[0] + (f" (NOT A RESULT: {why})" if why else ""))
+    found = _protocols(res)
+    if found:
+        default, variants = found[0], found[1:]
+        yardstick = sensitivity.noise(default, res.reference) or None
+        flipped = {p.name: sensitivity.flips(default, p, yardstick) for p in variants}
+        changed = [f"{name} flips claim{'s' if len(ks) > 1 else ''} {', '.join(ks)}"
+                   for name, ks in flipped.items() if ks]
+        lines.append(f"Sensitivity: of {len(variants)} protocol variants, " + (
+            "; ".join(changed) if changed else "none flips a verdict") +
+            (f"; the other {len(variants) - len(changed)} flip none." if changed and
+             len(changed) < len(variants) else "."))
     return lines
 
 
-def page_title(res: Results, cells: list[Cell]):
+def page_summary(res: Results, cells: list[Cell]):
+    """The answer first: what was run, the answer in sentences, the key methods on every problem
+    as x BFG and % of the ceiling, and every claim in one line with its verdict. The page's
+    last line, where each part of the evidence is, is drawn by :func:`_draw_contents`."""
     cfg = res.config
     fig = _figure()
-    fig.text(0.05, 0.94, f"swimbench report: {cfg.name}", fontsize=20, weight="bold")
-    fig.text(0.05, 0.905, "Hu & Dear, \"Guided Deep Reinforcement Learning for Articulated "
-                          "Swimming Robots\": Table 1 and figures 2-4 regenerated\nfrom runs "
-                          "made by swimbench bench, with several seeds per cell, confidence "
-                          "intervals, and every score set against the optimum.", fontsize=10,
-             va="top")
-    fig.text(0.05, 0.835, f"results: {res.out}    config: {res.bench.get('config_file', '?')}"
-                         f"    built {time.strftime('%Y-%m-%d %H:%M')}", fontsize=8, color="0.3")
+    fig.text(0.04, 0.945, f"swimbench report: {cfg.name}", fontsize=17, weight="bold")
+    y = _paragraph(fig, 0.04, 0.912, "Hu & Dear, \"Guided Deep Reinforcement Learning for "
+                   "Articulated Swimming Robots\", regenerated: trajectory optimisation against "
+                   "reinforcement learning on three-link swimmers.", fontsize=9)
+    y = _paragraph(fig, 0.04, y, pages.grid_line(res).replace("`", "") + f" Results: {res.out}; "
+                   f"built {time.strftime('%Y-%m-%d %H:%M')}.", fontsize=7.5, color="0.3")
     if res.running:
-        fig.text(0.05, 0.815, "PARTIAL: a swimbench bench was still writing these results when "
-                              "the report was built; it shows the trials finished by then.",
-                 fontsize=9, color="tab:red", weight="bold")
-    low, high = make_swimmer("low"), make_swimmer("high")
-    rules = [
-        "PROTOCOL (the paper protocol, docs/design.md)",
-        f"step dt = {protocol.DT} s, action held over the step, RK4",
-        f"episode {protocol.EPISODE_STEPS} steps ({protocol.EPISODE_STEPS * protocol.DT:g} s), "
-        "truncation only",
-        f"initial g = 0, t = 0, alpha0 = ({protocol.ALPHA0[0]:.3f}, {protocol.ALPHA0[1]:.3f}) rad",
-        "observation (alpha1, alpha2, theta, t); action alpha_dot, rad/s",
-        f"|alpha_dot| <= v_max = {protocol.V_MAX} rad/s, |alpha| <= alpha_max = "
-        f"{protocol.ALPHA_MAX} rad (cut at the limit)",
-        "distance task  R = s (x[t+1] - x[t])",
-        f"energy task    R = s (x[t+1] - x[t]) - beta |a|^2, beta = {protocol.BETA}",
-        f"scale s = {dynamics.distance_scale('low'):.2f} /m (low), "
-        f"{dynamics.distance_scale('high'):.3f} /m (high): BFG distance = paper's",
-    ]
-    swimmers = [
-        "SWIMMERS (three links, body frame at the centre of link 1)",
-        f"low Re: slender rods, l = {low.link_length} m, k = {low.settings['drag_coefficient']}, "
-        f"drag ratio r = {low.settings['drag_ratio']}",
-        f"   K = diag({', '.join(f'{v:.4g}' for v in low.tensor)})",
-        f"high Re: ellipses a = {high.settings['semi_major']} m, b = "
-        f"{high.settings['semi_minor']} m, rho = {high.settings['fluid_density']} kg/m^3, "
-        "added mass only",
-        f"   K = diag({', '.join(f'{v:.4g}' for v in high.tensor)}), l = 2a = "
-        f"{high.link_length} m",
-        "BFG gait: alpha1 = 0.6 cos t, alpha2 = 0.6 cos(t + 1)",
-    ]
-    learn, opt = cfg.learn, cfg.optimise
-    grid = [
-        "EXPERIMENT (as run)",
-        f"swimmers {', '.join(cfg.swimmers)}; tasks {', '.join(cfg.tasks)}; seeds "
-        f"{', '.join(map(str, cfg.seeds))}",
-        f"methods: {', '.join(res.label(m) for m in res.methods)}",
-        f"learning: {learn.steps:,} steps per trial, evaluation every {learn.eval_every:,}, "
-        f"checkpoint every {learn.checkpoint_every or 'learner default'}",
-        f"BGPS action ranges r = {', '.join(f'{r:g}' for r in learn.action_ranges)} rad/s",
-        f"optimisation: Optimal-{opt.harmonics}; sweep N = "
-        f"{', '.join(map(str, opt.sweep)) or 'none'}; {opt.starts} random starts per solve; "
-        f"ceiling {'yes' if opt.ceiling else 'no'}",
-    ]
-    grid += _learner_settings(res)
-    sample = next((t.metrics for ts in res.trials.values() for t in ts if t.finished), None)
-    ct = _compute_time(res)
-    planned = sum(c.planned for c in cells)
-    finished = sum(len(c.values) for c in cells)
-    machine = res.bench.get("machine", {})
-    vers = dict(res.bench.get("versions", {}))
-    if sample:
-        vers.update({k: v for k, v in (sample.get("versions") or {}).items() if k not in vers})
-    provenance = [
-        "PROVENANCE",
-        f"machine: {machine.get('cpu', '?')}, {machine.get('cpus', '?')} CPUs, "
-        f"{machine.get('memory_gib', '?')} GiB; {machine.get('os', '?')}",
-        f"compute: learning {_hours(ct['learn_s'])} ({ct['learn_n']} runs), optimisation "
-        f"{_hours(ct['optim_s'])} ({ct['optim_n']} solves); bench wall time "
-        f"{_hours(ct['wall_s'])} over {ct['sessions']} session(s)",
-        f"table cells: {finished} of {planned} trials finished"
-        + ("" if finished == planned else f" ({planned - finished} not run)"),
-        "versions: " + ", ".join(f"{k} {v}" for k, v in vers.items() if k != "platform"),
-    ]
-    for x, blocks in ((0.04, (rules, swimmers)), (0.52, (grid, provenance))):
-        y = 0.79
-        for block in blocks:
-            for k, line in enumerate(block):
-                for part in textwrap.wrap(line, 78, subsequent_indent="   ") or [""]:
-                    fig.text(x, y, part, fontsize=8 if k else 9, family="monospace",
-                             weight="bold" if k == 0 else "normal")
-                    y -= 0.026
-            y -= 0.02
+        y = _paragraph(fig, 0.04, y - 0.005, "PARTIAL: a swimbench bench was still writing these "
+                       "results when the report was built; it shows the trials finished by "
+                       "then.", fontsize=9, color="tab:red", weight="bold")
+    table, further, fair = _verdict_pages(res, cells)
+    verdicts = [*table, *further, *fair]
+    y = _paragraph(fig, 0.04, y - 0.01, " ".join(pages.answer(res, cells, verdicts)),
+                   fontsize=9.5, weight="bold")
+    y = _headline_table(fig, res, cells, y - 0.02)
+    beyond = _beyond_lines(res)
+    heads = 2 if fair else 1
+    step = min(0.026, max(0.0165, (y - 0.075 - 0.022 * len(beyond)) /
+                          (len(verdicts) + 1.6 * heads)))
+    fig.text(0.04, y, "The paper's claims on these runs (judged problem by problem, seeds "
+                      "resampled; reproduced: it holds in every problem)", fontsize=9.5,
+             weight="bold", va="center")
+    y = _claim_lines(fig, [*table, *further], 1, y - step * 1.2, step)
+    if fair:
+        fig.text(0.04, y - 0.4 * step, "The fair fight: the paper's conclusion against library "
+                                       "learners at the RL Zoo's tuned settings (not in the "
+                                       "paper)", fontsize=9.5, weight="bold", va="center")
+        y = _claim_lines(fig, fair, len(table) + len(further) + 1, y - step * 1.6, step)
+    y -= 0.2 * step
+    for line in beyond:
+        y = _paragraph(fig, 0.04, y, line, fontsize=8, color="0.2", va="center")
     return fig
 
 
-# ---------------------------------------------------------------------------------- page 2
+def _draw_contents(fig, numbered: list[tuple[str, int]]) -> None:
+    """Where each part of the evidence is: ``numbered`` is (section, page number) per page, in
+    page order; a section over several pages is given as a range."""
+    runs: list[list] = []
+    for section, number in numbered:
+        if runs and runs[-1][0] == section:
+            runs[-1][2] = number
+        else:
+            runs.append([section, number, number])
+    text = "Pages: " + " · ".join(f"{first}{'' if last == first else f'-{last}'} {section}"
+                                   for section, first, last in runs if section)
+    for k, line in enumerate(reversed(textwrap.wrap(text, 190))):
+        fig.text(0.04, 0.025 + 0.02 * k, line, fontsize=8, color="0.2")
+
+
+# ------------------------------------------------------------------------------ figure 2: curvature
 
 def page_curvature(res: Results, cells: list[Cell]):
     fig = _figure()
@@ -273,110 +347,103 @@ def page_curvature(res: Results, cells: list[Cell]):
     return fig
 
 
-# ---------------------------------------------------------------------------------- page 3
+# ------------------------------------------------------------------------------- Table 1, per fluid
 
-def _cell_lines(c: Cell | None, bold: bool) -> list[tuple[str, dict]]:
-    """The four lines of a table cell: our mean, its interval, the paper's value, % of ceiling."""
-    grey = dict(size=6.8, color="0.35")
-    small = dict(size=6.8)
+#: a task's columns: (heading, right edge as a fraction of the task's group width)
+TABLE_COLUMNS = (("ours: mean ± 95 %", 0.42), ("seeds", 0.53), ("paper", 0.68),
+                 ("% ceiling", 0.84), ("× BFG", 0.97))
+
+
+def _table_row(c: Cell | None, bold: bool) -> list[tuple[str, dict]]:
+    """A method's entries under one task, in TABLE_COLUMNS' order."""
+    paper = ("" if c is None or c.paper is None else fmt(c.paper), {"color": "0.3"})
     if c is None or c.mean is None:
-        paper = "paper n/a" if c is None or c.paper is None else f"paper {c.paper:g}"
-        return [(NOT_RUN, dict(size=8.5, style="italic", color="0.3")), ("", small),
-                (paper, grey), ("", small)]
-    if not is_learned(c.method):
-        spread = "exact (gait)"
-    elif c.ci95 is None:
-        spread = f"{len(c.values)} of {c.planned} seeds"
-    else:
-        spread = f"± {fmt(c.ci95)}" + (f" ({len(c.values)}/{c.planned})"
-                                       if c.status == "partial" else "")
-    ceiling = "ceiling not run" if c.pct_ceiling is None else f"ceiling {c.pct_ceiling:.1f}%"
-    return [(fmt(c.mean), dict(size=8.5, weight="bold" if bold else "normal")), (spread, small),
-            ("paper n/a" if c.paper is None else f"paper {c.paper:g}", grey), (ceiling, small)]
+        seeds = "" if c is None or not is_learned(c.method) else f"0/{c.planned}"
+        return [(NOT_RUN, {"style": "italic", "color": "0.3"}), (seeds, {"color": "tab:red"}),
+                paper, ("", {}), ("", {})]
+    seeds = "gait" if not is_learned(c.method) else f"{len(c.values)}/{c.planned}"
+    return [(fmt_pm(c), {"weight": "bold" if bold else "normal"}),
+            (seeds, {"color": "0.3" if c.status == "complete" else "tab:red"}), paper,
+            (pages.pct_of_ceiling(c), {}), (pages.times_bfg(c), {})]
 
 
-def header_label(label: str) -> str:
-    """A column head of Table 1 in lines that fit its cell: the action range on a line of its
-    own, a name longer than 9 characters broken after its hyphen (``BGPS-opt\\n(0.15)``,
-    ``phase-\\nDDPG``, ``BGPS-\\ntuned\\n(0.6)``)."""
-    name, _, rest = label.partition(" (")
-    name = name.replace("-", "-\n") if len(name) > 9 else name
-    return name + (f"\n({rest}" if rest else "")
-
-
-def page_table(res: Results, cells: list[Cell]):
+def _table_page(res: Results, cells: list[Cell], swimmer: str):
     fig = _figure()
-    ax = fig.add_axes([0, 0, 1, 1])
-    ax.set_axis_off()
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    columns = [*res.methods, "ceiling"]
-    x0, x1, label_w = 0.015, 0.985, 0.07
-    width = (x1 - x0 - label_w) / len(columns)
-    shrink = min(1.0, 15 / len(columns))  # the paper grid's 15 columns fit at full size
-    header_h, row_h, line_h = 0.055, 0.135, 0.028
-    best = best_in_row(cells)
+    tasks = res.config.tasks
     by = {(c.swimmer, c.task, c.method): c for c in cells}
-    ax.text(x0, 0.965, "Table 1: return of the learned policy after training (its final "
-                       "deterministic episode), mean over seeds ± 95% Student-t interval", size=11,
-            weight="bold")
-    ax.text(x0, 0.953, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
-                      f"{res.config.learn.steps:,} steps per trial. Bold: best mean in the row. "
-                      "'paper': Hu & Dear's Table 1 (one trial per cell). 'ceiling': the mean as a "
-                      "percentage of the free-form optimal-control return (last column).\nThe "
-                      "mean of each run's last 10 evaluations, the other way to score a run, is "
-                      "in the table's CSV and JSON.",
-            size=7.5, color="0.2", va="top")
-    y = 0.91
-    for swimmer in res.config.swimmers:
-        ax.text(x0, y - 0.012, f"{swimmer} Reynolds number swimmer", size=9.5, weight="bold",
-                va="center")
-        top = y - 0.025
-        y = top
-        for k, m in enumerate(columns):
-            label = header_label("Ceiling" if m == "ceiling" else res.label(m))
-            ax.text(x0 + label_w + (k + 0.5) * width, y - header_h / 2, label, ha="center",
-                    va="center", size=7.5 * shrink, weight="bold")
-        y -= header_h
-        rows = [top, y]
-        for task in res.config.tasks:
-            ax.text(x0 + 0.006, y - row_h / 2, TASK_NAMES[task], va="center", size=8.5,
-                    weight="bold")
-            for k, m in enumerate(columns):
-                cx = x0 + label_w + (k + 0.5) * width
-                if m == "ceiling":
-                    value = res.ceiling_return(swimmer, task)
-                    lines = [(fmt(value), dict(size=8.5)) if value is not None else
-                             (NOT_RUN, dict(size=8.5, style="italic", color="0.3")),
-                             ("open-loop", dict(size=6.8, color="0.35")),
-                             ("optimum", dict(size=6.8, color="0.35")), ("", {})]
-                else:
-                    lines = _cell_lines(by.get((swimmer, task, m)),
-                                        best.get((swimmer, task)) == m)
-                for j, (text, style) in enumerate(lines):
-                    style = {**style, "size": style.get("size", 8.5) * shrink}
-                    ax.text(cx, y - 0.025 - j * line_h, text, ha="center", va="center", **style)
-            y -= row_h
-            rows.append(y)
-        ax.hlines(rows, x0, x1, color="k", lw=0.6)
-        xs = [x0, x0 + label_w] + [x0 + label_w + (k + 1) * width for k in range(len(columns))]
-        ax.vlines(xs, y, top, color="k", lw=0.6)
-        ax.vlines(x0 + label_w + len(res.methods) * width, y, top, color="k", lw=1.6)
-        y -= 0.035
+    best = best_in_row(cells)
+    fluid = pages.FLUIDS.get(swimmer, swimmer)
+    fig.text(0.03, 0.95, f"Table 1, {fluid}: return of the learned policy after training",
+             fontsize=13, weight="bold")
+    _paragraph(fig, 0.03, 0.925, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
+               f"{res.config.learn.steps:,} steps per trial. Each learned cell: the mean over "
+               "seeds of each trial's final deterministic episode, ± the half-width of its 95 % "
+               "Student-t interval. Bold: the best mean of the task.", right=0.97, fontsize=8,
+               color="0.25")
+    label_w, group_w = 0.16, min(0.39, 0.78 / max(1, len(tasks)))
+    x_end = 0.03 + label_w + group_w * len(tasks)
+    rows = [*res.methods, "ceiling"]
+    top = 0.875
+    step = min(0.03, (top - 0.15) / (len(rows) + 2))
+    for i, task in enumerate(tasks):
+        g = 0.03 + label_w + i * group_w
+        fig.text(g + group_w / 2, top, f"{TASK_NAMES[task]} task", fontsize=10, weight="bold",
+                 ha="center", va="center")
+        for name, right in TABLE_COLUMNS:
+            fig.text(g + right * group_w, top - step, name, fontsize=8, color="0.3", ha="right",
+                     va="center")
+    fig.text(0.03, top - step, "method", fontsize=8.5, weight="bold", va="center")
+    y = top - 2 * step
+    _rule(fig, y + 0.5 * step, 0.03, x_end)
+    for k, m in enumerate(rows):
+        if m == "ceiling":
+            _rule(fig, y + 0.5 * step, 0.03, x_end, lw=0.4)
+        elif k % 2:
+            _band(fig, y, step, 0.03, x_end)
+        fig.text(0.03, y, "ceiling (open-loop optimum)" if m == "ceiling" else res.label(m),
+                 fontsize=8.5, va="center")
+        for i, task in enumerate(tasks):
+            g = 0.03 + label_w + i * group_w
+            if m == "ceiling":
+                value = res.ceiling_return(swimmer, task)
+                bfg = res.bfg_return(swimmer, task)
+                entries = [(fmt(value), {}), ("", {}), ("", {}),
+                           ("100 %" if value is not None else "", {}),
+                           (f"{value / bfg:.2f} ×" if value is not None and bfg else "", {})]
+            else:
+                entries = _table_row(by.get((swimmer, task, m)), best.get((swimmer, task)) == m)
+            for (text, style), (_, right) in zip(entries, TABLE_COLUMNS):
+                if text:
+                    fig.text(g + right * group_w, y, text, fontsize=8.5, ha="right",
+                             va="center", **style)
+        y -= step
+    _rule(fig, y + 0.5 * step, 0.03, x_end)
     fair = [registry.get(m).display() for m in res.config.methods if registry.get(m).library]
-    library = (f"\n{', '.join(fair)}: library learners (Stable-Baselines3, sb3-contrib) at the RL "
-               "Baselines3 Zoo's settings for Gymnasium's Swimmer, same budget (the fair fight; "
-               "not in the paper)." if fair else "")
-    ax.text(x0, max(y, 0.03), "Gaits (BFG, Optimal-N) are deterministic: one exact value. "
-                              "BGPS-opt: BGPS with the Optimal-N gait as its baseline (this "
-                              "project's extension; not in the paper).\n'not run': no finished "
-                              "trial in the results directory. The table is also written as "
-                              "JSON and CSV beside this PDF." + library, size=7.5, color="0.2",
-            va="top")
+    notes = ["'seeds': finished trials of those planned (red: not all finished; the mean is "
+             "over those that have); 'gait': BFG and Optimal-N are deterministic, one exact "
+             "value. 'paper': Hu & Dear's Table 1 (one trial per cell). '% ceiling' and '× BFG': "
+             "the mean against the free-form optimal-control return and the baseline gait's.",
+             "BGPS-opt: BGPS with the Optimal-N gait as its baseline (this project's extension; "
+             "not in the paper). 'not run': no finished trial in the results directory. The "
+             "table is also written as JSON and CSV beside this PDF, with the mean of each "
+             "run's last 10 evaluations, the other way to score a run."]
+    if fair:
+        notes.append(f"{', '.join(fair)}: library learners (Stable-Baselines3, sb3-contrib) at "
+                     "the RL Baselines3 Zoo's settings for Gymnasium's Swimmer, on the same "
+                     "budget unless its label says otherwise (the fair fight; not in the paper).")
+    y -= 0.6 * step
+    for note in notes:
+        y = _paragraph(fig, 0.03, y, note, right=0.97, fontsize=7.5, color="0.25", va="top")
     return fig
 
 
-# ---------------------------------------------------------------------------------- page 4
+def page_table(res: Results, cells: list[Cell]):
+    """Table 1, a page per fluid: a row per method; per task its mean ± 95 % half-width over
+    seeds, the seeds finished, the paper's value, % of the ceiling and x BFG."""
+    return [_table_page(res, cells, swimmer) for swimmer in res.config.swimmers]
+
+
+# ------------------------------------------------------------------------ figure 3: training curves
 
 def _aligned_curves(trials):
     """(steps, returns (seeds, points)) on the evaluation steps every finished seed has."""
@@ -454,7 +521,7 @@ def page_curves(res: Results, cells: list[Cell]):
     return fig
 
 
-# ---------------------------------------------------------------------------------- page 5
+# ------------------------------------------------------------------------ figure 4: gaits and paths
 
 def best_policy(res: Results, swimmer: str, task: str, family: str = registry.BGPS.id):
     """The finished trial of a ranged method (``bgps``: BGPS on BFG, any range; ``bgps-optimal``)
@@ -549,7 +616,7 @@ def page_trajectories(res: Results, cells: list[Cell]):
     return fig
 
 
-# ---------------------------------------------------------------------------------- page 6
+# --------------------------------------------------------------------------------------- the optima
 
 def optimisation_warnings(res: Results) -> list[str]:
     """Why the optima in ``res`` may not be converged: Fourier optima from fewer starts than the
@@ -699,7 +766,7 @@ def page_optimisation(res: Results, cells: list[Cell]):
     return fig
 
 
-# ---------------------------------------------------------------------------------- page 7
+# ----------------------------------------------------------------------------- aggregate statistics
 
 def normalised_scores(res: Results) -> tuple[dict[str, np.ndarray], list[str]]:
     """method -> returns / ceiling, shape (runs, problems), using the seeds finished in every
@@ -814,7 +881,7 @@ def page_aggregate(res: Results, cells: list[Cell]):
     return fig
 
 
-# ---------------------------------------------------------------------------------- page 8
+# ----------------------------------------------------------------------------------------- verdicts
 
 VERDICT_LINE = 150  #: characters of monospace evidence that fit across a verdict page at 7.5 pt
 
@@ -922,7 +989,7 @@ def page_fair_fight(res: Results, cells: list[Cell]):
     return fig
 
 
-# --------------------------------------------------------------------------------- page 10
+# --------------------------------------------------------------------------------------- robustness
 
 def _track(res: Results):
     """The robustness track's scores (computed once per report), or None without results."""
@@ -1006,7 +1073,7 @@ def page_robustness(res: Results, cells: list[Cell]):
     return fig
 
 
-# --------------------------------------------------------------------------------- page 11
+# ------------------------------------------------------------------------------ robustness verdicts
 
 OVERTAKES = ("Overtakes: the 95% bootstrap interval of the IQM difference (paired over the shared "
              f"held-out episodes) lies above 0, by more than {TIE:g} of the open loop's IQM (float "
@@ -1179,24 +1246,301 @@ def page_flips(res: Results, cells: list[Cell]):
     if not lines:
         lines = [("No verdict flips: under every variant each claim judged under both protocols "
                   "keeps its verdict.", True)]
-    step = min(0.017, max(y - 0.05, 0.1) / max(len(lines), 1))
-    shown = 0
-    for text, bold in lines:
+    # the evidence, wrapped, continues on as many pages as it needs
+    rows = [(part, bold) for text, bold in lines for part in
+            (textwrap.wrap(text, 150) if bold else
+             textwrap.wrap(text, 195, subsequent_indent="      "))]
+    figures, step = [fig], 0.0165
+    for text, bold in rows:
         if y < 0.04:
-            break
-        fig.text(0.04, y, text[:190], fontsize=7 if bold else 6, weight="bold" if bold else
+            fig = _figure()
+            fig.text(0.04, 0.955, "Sensitivity: the evidence of the flips (continued)",
+                     fontsize=14, weight="bold")
+            figures.append(fig)
+            y = 0.9
+        fig.text(0.04, y, text, fontsize=7 if bold else 6.5, weight="bold" if bold else
                  "normal", family=None if bold else "monospace")
         y -= step
-        shown += 1
-    if shown < len(lines):
-        fig.text(0.04, 0.02, f"... {len(lines) - shown} more line(s) in the report's "
-                             "-sensitivity.json", fontsize=7, color="tab:red")
-    return fig
+    return figures
 
 
-PAGES = (page_title, page_curvature, page_table, page_curves, page_trajectories,
+# --------------------------------------------------------------- appendix: set-up and every setting
+
+FLOW_WIDTH = 84  #: characters of 7.5 pt monospace that fit in one of an appendix page's columns
+
+
+def _compute_time(res: Results) -> dict:
+    learn = [t.metrics.get("wall_time_s") or 0.0 for ts in res.trials.values() for t in ts
+             if t.finished]
+    optim = [(r.get("ipopt") or {}).get("wall_time_s") or 0.0
+             for r in [*res.fourier.values(), *res.ceiling.values()] if r]
+    sessions = [s.get("wall_time_s") or 0.0 for s in res.bench.get("sessions", [])]
+    return {"learn_s": sum(learn), "learn_n": len(learn), "optim_s": sum(optim),
+            "optim_n": len(optim), "wall_s": sum(sessions), "sessions": len(sessions)}
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds / 60:.1f} min"
+
+
+def _fmt_setting(key: str, value) -> str:
+    return f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
+
+
+def _numbers(values) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in np.ravel(values)) + "]"
+
+
+def setup_blocks(res: Results, cells: list[Cell]) -> list[tuple[str, list[str]]]:
+    """The protocol as used, the swimmers, the grid as run and its provenance, as (heading,
+    lines) blocks."""
+    cfg = res.config
+    low, high = make_swimmer("low"), make_swimmer("high")
+    rules = [
+        f"step dt = {protocol.DT} s, action held over the step, RK4",
+        f"episode {protocol.EPISODE_STEPS} steps ({protocol.EPISODE_STEPS * protocol.DT:g} s), "
+        "truncation only",
+        f"initial g = 0, t = 0, alpha0 = ({protocol.ALPHA0[0]:.3f}, {protocol.ALPHA0[1]:.3f}) rad",
+        "observation (alpha1, alpha2, theta, t); action alpha_dot, rad/s",
+        f"|alpha_dot| <= v_max = {protocol.V_MAX} rad/s, |alpha| <= alpha_max = "
+        f"{protocol.ALPHA_MAX} rad (cut at the limit)",
+        "distance task  R = s (x[t+1] - x[t])",
+        f"energy task    R = s (x[t+1] - x[t]) - beta |a|^2, beta = {protocol.BETA}",
+        f"scale s = {dynamics.distance_scale('low'):.2f} /m (low), "
+        f"{dynamics.distance_scale('high'):.3f} /m (high): BFG distance = paper's",
+    ]
+    swimmers = [
+        f"low Re: slender rods, l = {low.link_length} m, k = {low.settings['drag_coefficient']}, "
+        f"drag ratio r = {low.settings['drag_ratio']}",
+        f"   K = diag({', '.join(f'{v:.4g}' for v in low.tensor)})",
+        f"high Re: ellipses a = {high.settings['semi_major']} m, b = "
+        f"{high.settings['semi_minor']} m, rho = {high.settings['fluid_density']} kg/m^3, "
+        "added mass only",
+        f"   K = diag({', '.join(f'{v:.4g}' for v in high.tensor)}), l = 2a = "
+        f"{high.link_length} m",
+        "BFG gait: alpha1 = 0.6 cos t, alpha2 = 0.6 cos(t + 1)",
+    ]
+    learn, opt = cfg.learn, cfg.optimise
+    grid = [
+        f"results: {res.out}",
+        f"config: {res.bench.get('config_file', '?')}",
+        f"swimmers {', '.join(cfg.swimmers)}; tasks {', '.join(cfg.tasks)}; seeds "
+        f"{', '.join(map(str, cfg.seeds))}",
+        f"methods: {', '.join(res.label(m) for m in res.methods)}",
+        f"learning: {learn.steps:,} steps per trial, evaluation every {learn.eval_every:,}, "
+        f"checkpoint every {learn.checkpoint_every or 'learner default'}",
+        f"BGPS action ranges r = {', '.join(f'{r:g}' for r in learn.action_ranges)} rad/s",
+        f"optimisation: Optimal-{opt.harmonics}; sweep N = "
+        f"{', '.join(map(str, opt.sweep)) or 'none'}; {opt.starts} random starts per solve; "
+        f"ceiling {'yes' if opt.ceiling else 'no'}",
+    ]
+    sample = next((t.metrics for ts in res.trials.values() for t in ts if t.finished), None)
+    ct = _compute_time(res)
+    planned = sum(c.planned for c in cells)
+    finished = sum(len(c.values) for c in cells)
+    machine = res.bench.get("machine", {})
+    vers = dict(res.bench.get("versions", {}))
+    if sample:
+        vers.update({k: v for k, v in (sample.get("versions") or {}).items() if k not in vers})
+    provenance = [
+        f"machine: {machine.get('cpu', '?')}, {machine.get('cpus', '?')} CPUs, "
+        f"{machine.get('memory_gib', '?')} GiB; {machine.get('os', '?')}",
+        f"compute: learning {_hours(ct['learn_s'])} ({ct['learn_n']} runs), optimisation "
+        f"{_hours(ct['optim_s'])} ({ct['optim_n']} solves); bench wall time "
+        f"{_hours(ct['wall_s'])} over {ct['sessions']} session(s)",
+        f"table cells: {finished} of {planned} trials finished"
+        + ("" if finished == planned else f" ({planned - finished} not run)"),
+        "versions: " + ", ".join(f"{k} {v}" for k, v in vers.items() if k != "platform"),
+    ]
+    return [("Protocol (the paper protocol, docs/design.md)", rules),
+            ("Swimmers (three links, body frame at the centre of link 1)", swimmers),
+            ("Experiment (as run)", grid), ("Provenance", provenance)]
+
+
+def _recorded(res: Results) -> tuple[dict[str, list], dict[str, dict]]:
+    """Per method of the grid (its family id): the hyperparameters each finished run recorded
+    in metrics.json, and the first run's per-run settings."""
+    hyper: dict[str, list] = {}
+    per_run: dict[str, dict] = {}
+    for (_, _, column), trials in res.trials.items():
+        family = registry.split(column)[0].id
+        for t in trials:
+            if not t.finished:
+                continue
+            config = t.metrics.get("config") or {}
+            hyper.setdefault(family, []).append(t.metrics.get("hyperparameters"))
+            per_run.setdefault(family, {k: config[k] for k in
+                                        ("n_envs", "eval_every", "checkpoint_every")
+                                        if k in config})
+    return hyper, per_run
+
+
+def _learner_settings(res: Results) -> dict[str, list[str]]:
+    """Every learner of the grid (family id) -> the lines of its settings in full: where they
+    come from, its budget, baseline and ranges, the hyperparameters as its finished runs
+    recorded them (marked where runs disagree; the registry's while none has finished) and the
+    per-run settings."""
+    hyper, per_run = _recorded(res)
+    learn, n = res.config.learn, res.config.optimise.harmonics
+    out = {}
+    for family in res.config.methods:
+        m = registry.get(family)
+        if not m.learned:
+            continue
+        base = registry.get(m.trains_as)
+        lines = [f"settings from: {m.source or base.source or 'this project'}",
+                 f"budget: {learn.steps_for(family):,} steps per trial, seeds "
+                 f"{', '.join(map(str, res.config.seeds))}"]
+        if m.residual:
+            baseline = "BFG" if m.baseline == registry.BFG.id else \
+                f"the {registry.OPTIMAL.display(n)} gait of each problem"
+            lines.append(f"residual on {baseline}; action ranges r = "
+                         f"{', '.join(f'{r:g}' for r in learn.action_ranges)} rad/s")
+        runs = hyper.get(family, [])
+        recorded = [h for h in runs if h is not None]
+        if recorded:
+            first = recorded[0]
+            differ = sorted({k for h in recorded for k in set(h) | set(first)
+                             if h.get(k) != first.get(k)})
+            note = (f" [runs differ in: {', '.join(differ)}]" if differ else "") + (
+                f" [{len(runs) - len(recorded)} run(s) recorded none]"
+                if len(recorded) < len(runs) else "")
+            lines.append(f"hyperparameters, as its {len(runs)} finished run(s) recorded them: "
+                         + ", ".join(_fmt_setting(k, v) for k, v in first.items()) + note)
+        else:
+            defaults = m.settings() or base.settings() or {}
+            why = (f"not recorded by its {len(runs)} finished run(s)" if runs else
+                   "no finished run yet to record them")
+            lines.append(f"hyperparameters: {why}" + (
+                "; the registry's now: " + ", ".join(_fmt_setting(k, v)
+                                                     for k, v in defaults.items())
+                if defaults else ""))
+        if family in per_run:
+            lines.append("per run: " + ", ".join(f"{k}={v}" for k, v in per_run[family].items()))
+        out[family] = lines
+    return out
+
+
+def _gait_settings(res: Results, family: str) -> list[str]:
+    """The lines of a controller's settings: BFG's formula, each problem's Optimal-N gait in
+    full, a plug-in's controller function."""
+    m, cfg = registry.get(family), res.config
+    if m.id == registry.BFG.id:
+        return ["alpha1(t) = 0.6 cos t, alpha2(t) = 0.6 cos(t + 1) rad (period 2 pi s); "
+                "nothing learned or searched"]
+    if m.id != registry.OPTIMAL.id:
+        return [f"controller: {m.controller or 'built in'}"]
+    opt = cfg.optimise
+    lines = [f"alpha(t) = c0 + sum over k = 1..{opt.harmonics} of a_k cos(k w t) + b_k sin(k w t), "
+             "w free, alpha(0) = alpha0, every limit of the environment imposed at every step; "
+             "objective: the episode's return",
+             f"search: {opt.starts} random starts per solve, warm starts from N - 1 harmonics "
+             f"(sweep N = {', '.join(map(str, opt.sweep)) or 'none'})"]
+    for swimmer, task in cfg.problems:
+        record = res.fourier.get((swimmer, task, opt.harmonics))
+        if record is None:
+            lines.append(f"{swimmer}-{task}: not run")
+            continue
+        gait = record["gait"]
+        lines.append(f"{swimmer}-{task}: return {fmt(record['return'])}, w = "
+                     f"{gait['omega']:.6g} rad/s (period {2 * np.pi / gait['omega']:.4g} s), "
+                     f"c0 = {_numbers(gait['c0'])}, a = {_numbers(gait['a'])}, "
+                     f"b = {_numbers(gait['b'])} (a, b: joint 1's harmonics, then joint 2's)")
+    return lines
+
+
+def settings_blocks(res: Results) -> list[tuple[str, list[str]]]:
+    """Every method of the grid, in column order, as (heading, lines of its settings)."""
+    learners = _learner_settings(res)
+    n = res.config.optimise.harmonics
+    blocks = []
+    for family in sorted(res.config.methods, key=registry.order):
+        m = registry.get(family)
+        name, about = m.display(n), m.description
+        heading = about if about.startswith(name) else name + (f": {about}" if about else "")
+        blocks.append((heading, learners.get(family) or _gait_settings(res, family)))
+    return blocks
+
+
+def _flow(title: str, blocks: list[tuple[str, list[str] | None]]) -> list:
+    """Blocks of text flowed down two columns a page, over as many pages as they need: a bold
+    heading, then its lines in monospace, wrapped, nothing cut (lines ``None``: the heading of a
+    part, larger). A short block that would be split moves to the next column whole; a long
+    one continues there under its heading, marked continued."""
+    top, bottom, step = 0.89, 0.04, 0.0168
+    per_column = int((top - bottom) / step)
+    columns: list[list] = [[]]
+
+    def room() -> int:
+        return per_column - len(columns[-1])
+
+    for heading, lines in blocks:
+        if lines is None:  # a part: in the column if a good part of it is left
+            if room() < per_column // 4:
+                columns.append([])
+            columns[-1] += [(heading, "part"), ("", "")]
+            continue
+        rows = [part for line in lines for part in
+                textwrap.wrap(line, FLOW_WIDTH, subsequent_indent="    ",
+                              break_long_words=False, break_on_hyphens=False) or [""]]
+        if room() < 3 or (room() < len(rows) + 1 and len(rows) + 1 <= per_column // 3):
+            columns.append([])
+        columns[-1].append((heading, "heading"))
+        for row in rows:
+            if not room():
+                columns.append([(f"{heading} (continued)", "heading")])
+            columns[-1].append((row, ""))
+        if room():
+            columns[-1].append(("", ""))
+    styles = {"part": dict(fontsize=10.5, weight="bold"), "heading": dict(fontsize=8.5,
+                                                                         weight="bold"),
+              "": dict(fontsize=7.5, family="monospace")}
+    figures = []
+    for i in range(0, len(columns), 2):
+        fig = _figure()
+        fig.text(0.04, 0.945, title + (" (continued)" if i else ""), fontsize=13,
+                 weight="bold")
+        for x, column in zip((0.04, 0.52), columns[i:i + 2]):
+            for k, (text, kind) in enumerate(column):
+                if text:
+                    fig.text(x, top - k * step, text, va="top", **styles[kind])
+        figures.append(fig)
+    return figures
+
+
+def page_appendix(res: Results, cells: list[Cell]):
+    """The appendix: the protocol as used, the swimmers, the grid as run and its provenance,
+    then every method's settings in full, over as many pages as they need."""
+    return _flow("Appendix: the protocol, the experiment and every method's settings",
+                 [*setup_blocks(res, cells), ("The settings of every method", None),
+                  *settings_blocks(res)])
+
+
+PAGES = (page_summary, page_curvature, page_table, page_curves, page_trajectories,
          page_optimisation, page_aggregate, page_verdicts, page_claims, page_fair_fight,
-         page_robustness, page_robustness_verdicts, page_sensitivity, page_flips)
+         page_robustness, page_robustness_verdicts, page_sensitivity, page_flips, page_appendix)
+#: what the first page's contents line calls each page's part of the report
+SECTIONS = {page_curvature: "figure 2", page_table: "Table 1", page_curves: "figure 3",
+            page_trajectories: "figure 4", page_optimisation: "the optima",
+            page_aggregate: "rliable statistics", page_verdicts: "verdicts with evidence",
+            page_claims: "verdicts with evidence", page_fair_fight: "verdicts with evidence",
+            page_robustness: "robustness", page_robustness_verdicts: "robustness",
+            page_sensitivity: "sensitivity", page_flips: "sensitivity",
+            page_appendix: "appendix: protocol, experiment, every method's settings"}
+
+
+def build_pages(res: Results, cells: list[Cell]) -> list:
+    """Every page of the report as a Figure, in order: a page function returns one, a list
+    (a part over several pages) or None (nothing to show: the page is left out); the first
+    page's contents line is drawn once the page numbers are known."""
+    built = []
+    for page in PAGES:
+        out = page(res, cells)
+        built += [(page, fig) for fig in ([] if out is None else
+                                          out if isinstance(out, list) else [out])]
+    _draw_contents(built[0][1], [(SECTIONS.get(page, ""), k)
+                                 for k, (page, _) in enumerate(built, 1)])
+    return [fig for _, fig in built]
 
 
 def table_paths(output: Path) -> tuple[Path, Path]:
@@ -1264,12 +1608,14 @@ def _write_pdf(res: Results, cells: list[Cell], output: Path) -> list[Path]:
     tmp = output.with_name(f".{output.name}.part")
     try:
         with matplotlib.rc_context({"pdf.fonttype": 42, "font.size": 8}):
+            figures = build_pages(res, cells)
             with PdfPages(tmp, metadata={"Title": f"swimbench report: {res.config.name}",
                                          "Creator": "swimbench report"}) as pdf:
-                for page in PAGES:
-                    fig = page(res, cells)
-                    if fig is not None:  # a page with nothing to show is left out
-                        pdf.savefig(fig)
+                for k, fig in enumerate(figures, 1):
+                    pdf.savefig(fig)
+                    for problem in page_problems(fig, saved=True):
+                        warnings.warn(f"{output.name}, page {k}: {problem}", LayoutWarning,
+                                      stacklevel=2)
         os.replace(tmp, output)
     finally:
         tmp.unlink(missing_ok=True)

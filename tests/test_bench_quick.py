@@ -11,6 +11,7 @@ stays within about two minutes on the 2-core machine; ``swimbench bench configs/
 the full demo.
 """
 
+import functools
 import json
 import os
 import shutil
@@ -18,6 +19,7 @@ import signal
 import subprocess
 import threading
 import time
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -31,7 +33,9 @@ from swimbench.bench.jobs import execute
 from swimbench.bench.plan import plan
 from swimbench.evaluation import run_episode
 from swimbench.gaits import GaitPolicy, load_gait
-from swimbench.reports.report import all_verdicts, robustness_verdicts, write_report
+from swimbench.reports.pagecheck import LayoutWarning
+from swimbench.reports.report import (all_verdicts, robustness_verdicts, settings_blocks,
+                                      write_report)
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
 from swimbench.reports.verdicts import reading
@@ -186,13 +190,50 @@ def test_rerun_of_a_finished_bench_does_nothing(quick):
 
 @pytest.fixture(scope="module")
 def report(quick, tmp_path_factory):
-    """The report of the run (built once): the paths written."""
+    """The report of the run (built once): the paths written, and the warnings about text a
+    reader could not read on its pages."""
     folder = tmp_path_factory.mktemp("report")
-    return folder, write_report(quick.out, folder / "report.pdf")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LayoutWarning)
+        written = write_report(quick.out, folder / "report.pdf")
+    return folder, written, [str(w.message) for w in caught if w.category is LayoutWarning]
 
 
-def test_report_from_the_run(quick, report):
-    tmp_path, written = report
+@pytest.fixture(scope="module")
+def reader(report):
+    """The report's PDF, read once."""
+    return PdfReader(report[1][0])
+
+
+#: the title each part of the report opens its pages with, in page order
+TITLES = ("swimbench report: ", "Figure 2: ", "Table 1, ", "Figure 3: ", "Figure 4: ",
+          "Optimisation: ", "Aggregate statistics", "Verdicts: ", "Verdicts (continued)",
+          "Verdicts (fair fight)", "Robustness: held-out", "Robustness: where closed loop",
+          "Sensitivity: the key cells", "Sensitivity: which", "Appendix: ")
+
+
+@functools.lru_cache(maxsize=None)
+def _texts(reader) -> tuple[str, ...]:
+    """Every page's text (extracted once: pypdf takes a while over a page)."""
+    return tuple(page.extract_text() for page in reader.pages)
+
+
+def _titles(reader) -> list[str]:
+    """Each page's title (of TITLES: the first a line of its text starts with)."""
+    found = []
+    for text in _texts(reader):
+        lines = [line.strip() for line in text.splitlines()]
+        found.append(next(t for t in TITLES if any(line.startswith(t) for line in lines)))
+    return found
+
+
+def _page(reader, title: str) -> str:
+    """The text of the first page of the part titled ``title``."""
+    return _texts(reader)[_titles(reader).index(title)]
+
+
+def test_report_from_the_run(quick, report, reader):
+    tmp_path, written, _ = report
     pdf_path = tmp_path / "report.pdf"
     assert written == [pdf_path, tmp_path / "report-table1.json", tmp_path / "report-table1.csv",
                        tmp_path / "report-verdicts.md", tmp_path / "report-sensitivity.json"]
@@ -211,12 +252,13 @@ def test_report_from_the_run(quick, report):
     for first, *rest in rows:
         assert f"- {first}\n" in section and all(f"   - {line}" in section for line in rest)
     assert not list(tmp_path.glob(".*part*"))
-    reader = PdfReader(pdf_path)
-    # the nine, the fair fight's verdicts, the robustness track's two, the study's two
-    assert len(reader.pages) == 14
-    table_text = reader.pages[2].extract_text()
+    # the answer first, then the paper's Table 1 and figures, the optima and the statistics, the
+    # verdicts (the fair fight's too), the robustness track's two, the study's two, the appendix
+    assert list(dict.fromkeys(_titles(reader))) == list(TITLES)
+    assert _texts(reader)[0].startswith("swimbench report: quick-test")
+    table_text = _page(reader, "Table 1, ")
     # every cell ran: "not run" appears only in the footnote that explains it
-    assert "Table 1" in table_text and table_text.count("not run") == 1
+    assert table_text.count("not run") == 1
     # every mean in the table, recomputed from the result files themselves
     expected = {}
     for run in quick.out.glob("runs/low-distance/*"):
@@ -232,30 +274,30 @@ def test_report_from_the_run(quick, report):
     assert len(expected) == 2 + 7 + 3 * 2 + 1
     for name, value in expected.items():
         assert f"{value:.2f}" in table_text, (name, value)
-    assert "paper 111.05" in table_text and "paper 130.8" in table_text
+    assert "111.05" in table_text and "130.80" in table_text  # the paper's BFG, BGPS (0.1)
     cells = json.loads((tmp_path / "report-table1.json").read_text())["cells"]
     by_method = {c["method"].replace(":", "-r"): c for c in cells}
     for name, value in expected.items():
         if name != "ceiling":
             assert by_method[name]["mean"] == pytest.approx(value)
     # the quick config's single start is below the converged default: the page says so
-    assert "NOT converged" in reader.pages[5].extract_text()
+    assert "NOT converged" in _page(reader, "Optimisation: ")
     # one status per claim ("NOT REPRODUCED" counts once, as REPRODUCED)
     statuses = ("REPRODUCED", "UNDECIDED", "CANNOT BE JUDGED")
-    verdict_text = reader.pages[7].extract_text()
+    verdict_text = _page(reader, "Verdicts: ")
     assert all(f"{k}. " in verdict_text for k in ("1", "2a", "2b", "3"))
     assert sum(verdict_text.count(s) for s in statuses) == 4
-    further = reader.pages[8].extract_text()
-    assert "Verdicts (continued)" in further
+    further = _page(reader, "Verdicts (continued)")
     assert all(f"{k}. " in further for k in range(4, 10))  # claims 4-9, numbered on
     assert sum(further.count(s) for s in statuses) == 6
     # the fair fight's page: claims 10-12, numbered on, judged on the quick run's tuned learners
-    fair = reader.pages[9].extract_text()
-    assert "Verdicts (fair fight)" in fair and all(f"{k}. " in fair for k in range(10, 13))
+    fair = _page(reader, "Verdicts (fair fight)")
+    assert all(f"{k}. " in fair for k in range(10, 13))
     assert sum(fair.count(s) for s in statuses) == 3
     # the robustness pages: a toy run, and the page says so; the verdict names the open-loop
     # optimum's unperturbed return (its file's) and judges both perturbations
-    robust, overtakes = reader.pages[10].extract_text(), reader.pages[11].extract_text()
+    robust = _page(reader, "Robustness: held-out")
+    overtakes = _page(reader, "Robustness: where closed loop")
     assert "held-out return under each perturbation" in robust and "NOT A RESULT" in robust
     assert "where closed loop overtakes open loop" in overtakes and "NOT A RESULT" in overtakes
     nominal = json.loads(layout.robustness_path(quick.out, "low", "distance", "optimal",
@@ -263,6 +305,36 @@ def test_report_from_the_run(quick, report):
     for perturbation in ("mismatch", "shove"):
         assert f"low-distance, {perturbation}: Optimal-3 (open loop) {nominal:.1f} unperturbed" \
             in overtakes
+
+
+def test_the_report_opens_on_its_answer_and_ends_on_every_setting(quick, reader):
+    """Page 1 names every claim with its verdict and the key methods; the appendix holds every
+    hyperparameter each learner's runs recorded, nothing cut off."""
+    first = _texts(reader)[0]
+    squeeze = "".join  # pypdf's spacing aside
+
+    def flat(text):
+        return squeeze(text.split())
+
+    res = load_results(quick.out)
+    verdicts = all_verdicts(res, build_table(res))
+    for v in verdicts:
+        assert flat(f"{v.key}. {v.claim}{v.status.upper()}") in flat(first), v.claim
+    assert "The paper's claims on these runs" in first and "Pages:" in first
+    appendix = flat("".join(text for text, title in zip(_texts(reader), _titles(reader))
+                            if title == "Appendix: "))
+    recorded = {}
+    for path in _metrics_files(quick.out, dr=False):
+        metrics = json.loads(path.read_text())
+        recorded.setdefault(path.parent.parent.name, metrics["hyperparameters"])
+    assert "ppo-tuned" in recorded and len(recorded) == 2 * 3 + 7
+    for run, settings in recorded.items():
+        for key, value in settings.items():
+            shown = f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
+            assert flat(shown) in appendix, (run, shown)
+    assert "learning_rate=0.0006" in appendix  # PPO-tuned's, the RL Zoo's
+    for heading, _ in settings_blocks(res):
+        assert flat(heading) in appendix
 
 
 def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):
@@ -279,19 +351,21 @@ def test_report_prints_not_run_for_a_missing_cell(quick, tmp_path):
     shutil.rmtree(copy / "robustness")  # and the robustness track had not started
     written = write_report(copy, tmp_path / "r.pdf")
     reader = PdfReader(tmp_path / "r.pdf")
-    text = reader.pages[2].extract_text()
+    text = _page(reader, "Table 1, ")
     assert text.count("not run") == 2  # the PPO cell and the footnote
     cells = json.loads((tmp_path / "r-table1.json").read_text())["cells"]
     ppo = next(c for c in cells if c["method"] == "ppo")
     assert ppo["status"] == "not run" and ppo["mean"] is None and ppo["values"] == []
-    assert len(reader.pages) == 10 and len(written) == 4  # the nine and the fair fight's
-    assert not (tmp_path / "r-sensitivity.json").exists()
+    titles = _titles(reader)
+    assert not [t for t in titles if t.startswith(("Robustness", "Sensitivity"))], titles
+    assert "Verdicts (fair fight)" in titles and titles[-1] == "Appendix: "
+    assert len(written) == 4 and not (tmp_path / "r-sensitivity.json").exists()
 
 
-def test_sensitivity_pages_from_the_run(quick, report):
+def test_sensitivity_pages_from_the_run(quick, report, reader):
     """The variant's key cells come from its own sub-tree (its own BFG episode and trials, under
     its joint limit), and the pages name them and the verdicts' flips."""
-    _, written = report
+    _, written, _ = report
     summary = json.loads(written[-1].read_text())
     assert [p["name"] for p in summary["protocols"]] == ["default", "joint-0.8"]
     default, variant = summary["protocols"]
@@ -316,8 +390,8 @@ def test_sensitivity_pages_from_the_run(quick, report):
                for v in p["verdicts"].values() if v["held"] is not None]
     assert counted and all(line.startswith(f"holds in {h} of {n} problems judged")
                            for (h, n), line in counted)
-    reader = PdfReader(written[0])
-    table, flips = reader.pages[12].extract_text(), reader.pages[13].extract_text()
+    table = _page(reader, "Sensitivity: the key cells")
+    flips = _page(reader, "Sensitivity: which")
     assert "Sensitivity" in table and "joint-0.8" in table
     assert f"{cells['bfg']['mean']:.2f}" in table
     assert f"{cells['bgps:0.1']['mean']:.2f}" in table

@@ -525,7 +525,7 @@ def test_a_new_bench_waits_for_the_workers_of_an_old_one(tmp_path, monkeypatch):
 
 
 def test_a_report_of_a_running_bench_says_it_is_partial(inputs):
-    from swimbench.reports.report import page_title
+    from swimbench.reports.report import page_summary
 
     results = inputs / "notresults"
     open_results(load_config(inputs / "tiny.toml"), results)
@@ -533,5 +533,5 @@ def test_a_report_of_a_running_bench_says_it_is_partial(inputs):
     with ResultsLock(results):
         res = load_results(results)
         assert res.running
-        texts = [t.get_text() for t in page_title(res, []).texts]
+        texts = [t.get_text() for t in page_summary(res, []).texts]
         assert any(t.startswith("PARTIAL") for t in texts)

@@ -9,9 +9,7 @@ import pytest
 from scipy import stats as sps
 
 from swimbench.reports import stats
-from swimbench.bench.config import from_dict, load_config
-from swimbench.bench.layout import method_ids, method_label
-from swimbench.reports.report import header_label
+from swimbench.bench.config import from_dict
 from swimbench.reports.results import Results, Trial
 from swimbench.reports.table import NOT_RUN, best_in_row, build_table, write_table
 from swimbench.reports.verdicts import judge
@@ -98,17 +96,6 @@ def test_table_cells_not_run_partial_and_percentages(tmp_path):
     assert [c["values"] for c in data["cells"] if c["method"] == "bgps:0.1"] == [[150, 130]]
 
 
-def test_table_heads_fit_their_columns_with_every_fair_fight_method():
-    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "fairfight.toml")
-    for method in method_ids(config):
-        label = method_label(method, config.optimise.harmonics)
-        lines = header_label(label).split("\n")
-        assert max(map(len, lines)) <= 9, lines
-        assert "".join(lines).replace("(", " (") == label  # nothing lost, only broken
-        if "(" in label:  # the action range on a line of its own
-            assert lines[-1].startswith("(") and lines[-1].endswith(")")
-
-
 def test_verdicts(tmp_path):
     good = _results(tmp_path, {"ppo": [30.0, 31.0], "phase-ddpg": [5.0, 6.0],
                                "bgps:0.3": [60.0, 70.0], "bgps:0.1": [150.0, 152.0]})
@@ -165,10 +152,11 @@ def test_the_best_of_several_ranges_is_held_to_a_holm_corrected_interval(tmp_pat
     assert "not above" in v.lines[0]
 
 
-def test_setup_page_prints_the_hyperparameters_the_runs_recorded(tmp_path):
-    """The set-up page reads the learners' settings from the runs' own metrics.json, not from the
+def test_the_appendix_prints_the_hyperparameters_the_runs_recorded(tmp_path):
+    """The appendix reads the learners' settings from the runs' own metrics.json, not from the
     code installed now: a recorded value the code does not have is what it prints, a run that
-    disagrees with the others is flagged, and a run that recorded nothing is said so."""
+    disagrees with the others is flagged, and a run that recorded nothing is said so (with the
+    registry's settings of now beside it)."""
     from swimbench.reports.report import _learner_settings
 
     res = _results(tmp_path, {})
@@ -179,11 +167,14 @@ def test_setup_page_prints_the_hyperparameters_the_runs_recorded(tmp_path):
         Trial(1, tmp_path, {**ppo, "hyperparameters": {"learning_rate": 1.25e-4, "n_epochs": 9}})]
     res.trials[("low", "distance", "phase-ddpg")] = [
         Trial(0, tmp_path, {"config": {"method": "phase-ddpg"}, "final_return": 1.0})]
-    lines = _learner_settings(res)
-    ppo_line = next(line for line in lines if line.startswith("PPO"))
+    settings = _learner_settings(res)
+    assert list(settings) == ["ppo", "phase-ddpg", "bgps"]  # every learner of the grid
+    ppo_line = next(line for line in settings["ppo"] if line.startswith("hyperparameters"))
     assert "learning_rate=0.000125" in ppo_line and "n_epochs=7" in ppo_line
-    assert "runs differ in: n_epochs" in ppo_line and "2 run(s)" in ppo_line
-    assert any(line.startswith("phase-DDPG") and "not recorded" in line for line in lines)
+    assert "runs differ in: n_epochs" in ppo_line and "2 finished run(s)" in ppo_line
+    assert any("not recorded by its 1 finished run(s)" in line and "the registry's now" in line
+               for line in settings["phase-ddpg"])
+    assert any("no finished run yet" in line for line in settings["bgps"])
 
 
 def test_cells_carry_the_second_score_the_mean_of_the_last_evaluations(tmp_path):

@@ -503,10 +503,9 @@ def page_curves(res: Results, cells: list[Cell]):
                 ax.plot(steps, centre, color=colour, lw=1.3, label=f"{label} (n={len(returns)})")
                 ax.fill_between(steps, low, high, color=colour, alpha=0.2, lw=0)
             _reference_lines(ax, res, swimmer, task)
-            if missing:
-                ax.text(0.02, 0.02, "not run: " + ", ".join(missing), transform=ax.transAxes,
-                        fontsize=6, color="0.3")
-            ax.set_title(f"{name}: {_problem_title(swimmer, task)}", fontsize=8)
+            # what is missing goes under the title: inside the panel a curve would cross it
+            ax.set_title(f"{name}: {_problem_title(swimmer, task)}" + (
+                "\nnot run: " + ", ".join(missing) if missing else ""), fontsize=8)
             ax.tick_params(labelsize=6)
             ax.xaxis.get_offset_text().set_fontsize(6)
             if i == len(rows) - 1:
@@ -514,10 +513,10 @@ def page_curves(res: Results, cells: list[Cell]):
             if j == 0:
                 ax.set_ylabel("return (IQM over seeds)", fontsize=7)
             if j == len(cfg.problems) - 1:
-                ax.legend(fontsize=5.5, loc="center left", bbox_to_anchor=(1.01, 0.5))
+                ax.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.suptitle("Figure 3: training curves, IQM over seeds of the deterministic evaluation "
                  "return, with a 95% bootstrap band (seeds resampled)", fontsize=10)
-    fig.subplots_adjust(left=0.06, right=0.89, top=0.91, bottom=0.08, hspace=0.45, wspace=0.3)
+    fig.subplots_adjust(left=0.06, right=0.87, top=0.91, bottom=0.08, hspace=0.55, wspace=0.3)
     return fig
 
 
@@ -583,35 +582,52 @@ def page_trajectories(res: Results, cells: list[Cell]):
             ax.set_title(f"{swimmer} Re, {task}: joint angle $\\alpha_{j + 1}$", fontsize=8)
             ax.set_xlabel("t (s)", fontsize=7)
             ax.set_ylabel("rad", fontsize=7)
-            ax.tick_params(labelsize=6)
-        axes[i, 0].legend(fontsize=6, loc="lower left", title="return", title_fontsize=6)
+            ax.tick_params(labelsize=6.5)
+            # the joints never pass the limit: the legend goes in the headroom above it
+            ax.axhline(ALPHA_MAX, color="0.6", lw=0.6, ls=":")
+            ax.axhline(-ALPHA_MAX, color="0.6", lw=0.6, ls=":")
+            ax.set_ylim(-1.12 * ALPHA_MAX, 1.85 * ALPHA_MAX)
+            ax.set_yticks([-1, -0.5, 0, 0.5, 1])
+        axes[i, 0].legend(fontsize=6.5, loc="upper center", ncol=2, title="return (dotted: "
+                          "joint limits)", title_fontsize=6.5, borderaxespad=0.3)
         ax = axes[i, 2]
         for label, ep, style in runs:
-            ax.plot(ep["poses"][:, 0], ep["poses"][:, 1], lw=1.0, label=label, **style)
-        paths = np.vstack([ep["poses"][:, :2] for _, ep, _ in runs])
-        pad = 0.6 * model.link_length  # frame the paths; the links may run past the frame
-        (x_lo, y_lo), (x_hi, y_hi) = paths.min(axis=0) - pad, paths.max(axis=0) + pad
+            ax.plot(ep["poses"][:, 0], ep["poses"][:, 1], lw=1.0, label=label, zorder=2, **style)
         label, ep, style = next((r for r in runs if r[0].startswith("best BGPS")), runs[-1])
         states = np.hstack([ep["poses"], ep["observations"][:, :2]])
-        for k, idx in enumerate(np.linspace(0, len(states) - 1, 4).astype(int)):
-            for seg in link_segments(model, states[idx]):
-                ax.plot(seg[:, 0], seg[:, 1], color=style["color"], lw=1.0,
-                        alpha=0.3 + 0.2 * k, solid_capstyle="round")
+        # the swimmer drawn as its chain of links at a few times, under the paths; where it is
+        # longer than half its path (low Re) only at the start and the end, so the paths show
+        travel = np.ptp(ep["poses"][:, :2], axis=0).max()
+        times = 2 if model.n_links * model.link_length > 0.5 * travel else 4
+        chains = []
+        for k, idx in enumerate(np.linspace(0, len(states) - 1, times).astype(int)):
+            segs = link_segments(model, states[idx])
+            chain = np.vstack([segs[0], segs[1:, 1]])
+            chains.append(chain)
+            ax.plot(chain[:, 0], chain[:, 1], "o-", color=style["color"], lw=1.2, ms=2.5,
+                    alpha=0.35 + 0.5 * k / (times - 1), solid_capstyle="round", zorder=1)
+        drawn = np.vstack([*(ep["poses"][:, :2] for _, ep, _ in runs), *chains])
+        pad = 0.05 * (drawn.max(axis=0) - drawn.min(axis=0)).max()
+        (x_lo, y_lo), (x_hi, y_hi) = drawn.min(axis=0) - pad, drawn.max(axis=0) + pad
         ax.set_xlim(x_lo, x_hi)
         ax.set_ylim(y_lo, y_hi)
         ax.set_aspect("equal", adjustable="box")
-        ax.set_title(f"{swimmer} Re: path of link 1's centre\n(links: {label}, t = 0, 13, 27, "
-                     "40 s)", fontsize=8)
+        at = ", ".join(f"{t:.0f}" for t in np.linspace(0, len(states) * DT, times))
+        ax.set_title(f"{swimmer} Re: path of link 1's centre\n(the swimmer: {label}, t = {at} "
+                     "s)", fontsize=8)
         ax.set_xlabel("x (m)", fontsize=7)
         ax.set_ylabel("y (m)", fontsize=7)
         ax.tick_params(labelsize=6)
         if notes:
             ax.text(0.02, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize=6.5,
                     color="0.2")
-    fig.suptitle(f"Figure 4: joint angles and path in the plane, {task} task. The best BGPS "
-                 f"policy (on BFG, as in the paper) and the best BGPS-opt (on Optimal-"
-                 f"{cfg.optimise.harmonics})\nagainst BFG and Optimal-{cfg.optimise.harmonics}; "
-                 "each policy's recorded actions replayed in the environment", fontsize=10)
+    n = cfg.optimise.harmonics
+    guided = [f"{m.display(n)} (on {registry.get(m.baseline).display(n)})"
+              for m in map(registry.get, cfg.methods) if m.ranged and not m.library]
+    fig.suptitle(f"Figure 4: joint angles and path in the plane, {task} task. The best policy "
+                 f"of {' and of '.join(guided) or 'no guided learner'}\nagainst BFG and "
+                 f"Optimal-{n}; each policy's recorded actions replayed in the environment",
+                 fontsize=10)
     fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.08, hspace=0.4, wspace=0.28)
     return fig
 
@@ -675,6 +691,27 @@ def convergence_lines(path: Path | None) -> list[str]:
     return lines
 
 
+#: a loop's colour by its number of harmonics: far apart in hue, so N = 1-5 tell apart
+HARMONIC_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:olive",
+                    "tab:cyan", "tab:pink")
+
+
+def _harmonic_colour(n: int) -> str:
+    return HARMONIC_COLOURS[(n - 1) % len(HARMONIC_COLOURS)]
+
+
+def _row_legend(fig, row, **kwargs) -> None:
+    """One legend for a row of panels, every label once, to the right of the row."""
+    handles = {}
+    for ax in row:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, handle)
+    if handles:
+        top = max(ax.get_position().y1 for ax in row)
+        fig.legend(list(handles.values()), list(handles), loc="upper left",
+                   bbox_to_anchor=(row[-1].get_position().x1 + 0.015, top), **kwargs)
+
+
 def _draw_optimisation_notes(fig, res: Results) -> None:
     """The convergence study and, in red, the warnings of :func:`optimisation_warnings`, in the
     bottom strip of the optimisation page."""
@@ -690,7 +727,7 @@ def _draw_optimisation_notes(fig, res: Results) -> None:
         fig.text(0.06, y, "Convergence of the reference optima (benchmarks/bench_optim_"
                  "convergence.py): best return over seeds at K starts (spread over seeds, "
                  "seeds run)", fontsize=6.5, va="top")
-        fig.text(0.06, y - 0.018, "\n".join(lines), fontsize=5.8, family="monospace", va="top")
+        fig.text(0.06, y - 0.018, "\n".join(lines), fontsize=6.5, family="monospace", va="top")
 
 
 def page_optimisation(res: Results, cells: list[Cell]):
@@ -727,22 +764,19 @@ def page_optimisation(res: Results, cells: list[Cell]):
                     color="0.3")
         _reference_lines(ax, res, swimmer, task)
         ax.set_xticks(list(harmonics) or [1])
+        ax.set_xlim(min(harmonics or [1]) - 0.5, max(harmonics or [1]) + 0.5)
         ax.set_title(_problem_title(swimmer, task), fontsize=8)
         ax.set_xlabel("harmonics N", fontsize=7)
         ax.tick_params(labelsize=6)
         if j == 0:
             ax.set_ylabel("episode return", fontsize=7)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=5.5, loc="lower right")
         ax = axes[1, j]
         model = make_swimmer(swimmer)
-        cmap = matplotlib.colormaps["copper"]
-        for k, (n, r) in enumerate(solved):
+        for n, r in solved:
             gait = FourierGait.from_dict(r)
             t = np.linspace(0, gait.period, 300)
             loop = gait(t)
-            ax.plot(loop[:, 0], loop[:, 1], color=cmap(k / max(1, len(solved) - 1)), lw=1,
-                    label=f"N = {n}")
+            ax.plot(loop[:, 0], loop[:, 1], color=_harmonic_colour(n), lw=1, label=f"N = {n}")
         record = res.ceiling.get((swimmer, task))
         if record is not None:
             shape = rollout(model, np.asarray(record["actions"]))["states"][:, 3:]
@@ -756,12 +790,13 @@ def page_optimisation(res: Results, cells: list[Cell]):
         ax.tick_params(labelsize=6)
         if j == 0:
             ax.set_ylabel(r"$\alpha_2$ (rad)", fontsize=7)
-        ax.legend(fontsize=5, loc="upper left", ncol=2)
     fig.suptitle("Optimisation: return of the Fourier-N optimum against N (each N warm-started "
                  "from N-1; grey: each start's and copy's solve; labels: % of the free-form "
                  "ceiling)",
                  fontsize=9.5)
-    fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.27, hspace=0.35, wspace=0.3)
+    fig.subplots_adjust(left=0.06, right=0.87, top=0.9, bottom=0.27, hspace=0.35, wspace=0.3)
+    for row in axes:  # one legend per row, beside it: inside a panel it would cover the curves
+        _row_legend(fig, row, fontsize=6.5)
     _draw_optimisation_notes(fig, res)
     return fig
 
@@ -820,15 +855,16 @@ def page_aggregate(res: Results, cells: list[Cell]):
         colour = _colour(action_range(m), 0) if action_range(m) else "0.3"
         ax_iqm.plot([low, high], [y, y], color=colour, lw=5, alpha=0.5, solid_capstyle="butt")
         ax_iqm.plot([point[m]], [y], "|", color="k", ms=10, clip_on=False)
-        ax_iqm.text(1.02, y, f"{point[m]:.3f}", transform=ax_iqm.get_yaxis_transform(),
-                    va="center", fontsize=6)
+        ax_iqm.text(1.04, y, f"{point[m]:.3f}", va="center", fontsize=6.5)
     ax_iqm.set_yticks(ys, [f"{res.label(m)} (n={scores[m].shape[0]})" for m in names],
                       fontsize=6.5)
     ax_iqm.axvline(1.0, **REF_STYLE["ceiling"])
-    ax_iqm.set_xlim(min(0.0, min(lo for lo, _ in interval.values()) - 0.05), 1.05)
+    # the values stand right of the ceiling's line, inside the panel
+    ax_iqm.set_xlim(min(0.0, min(lo for lo, _ in interval.values()) - 0.05),
+                    max(1.0, max(hi for _, hi in interval.values())) + 0.22)
     ax_iqm.set_xlabel("IQM of return / ceiling", fontsize=7)
     ax_iqm.set_title("interquartile mean", fontsize=9)
-    ax_iqm.tick_params(axis="x", labelsize=6)
+    ax_iqm.tick_params(axis="x", labelsize=6.5)
 
     pairs = {}
     ppo = registry.PPO.id
@@ -848,17 +884,17 @@ def page_aggregate(res: Results, cells: list[Cell]):
             ax_poi.plot([low, high], [y, y], color="tab:blue", lw=5, alpha=0.5,
                         solid_capstyle="butt")
             ax_poi.plot([p_point[name]], [y], "|", color="k", ms=10, clip_on=False)
-            ax_poi.text(1.02, y, f"{p_point[name]:.2f}", transform=ax_poi.get_yaxis_transform(),
-                        va="center", fontsize=6)
+            ax_poi.text(1.04, y, f"{p_point[name]:.2f}", va="center", fontsize=6.5)
         ax_poi.set_yticks(ys, list(pairs), fontsize=6.5)
         ax_poi.axvline(0.5, color="0.5", ls="--", lw=0.8)
-        ax_poi.set_xlim(-0.02, 1.02)
+        ax_poi.set_xlim(-0.02, 1.2)
+        ax_poi.set_xticks([0, 0.25, 0.5, 0.75, 1])
     else:
         ax_poi.text(0.5, 0.5, "needs BGPS with PPO, or BGPS on both baselines\n(not run)",
                     ha="center", va="center", fontsize=8, transform=ax_poi.transAxes)
     ax_poi.set_title("probability of improvement P(X > Y)", fontsize=9)
     ax_poi.set_xlabel("P(X > Y)", fontsize=7)
-    ax_poi.tick_params(axis="x", labelsize=6)
+    ax_poi.tick_params(axis="x", labelsize=6.5)
 
     shown = [m for m in names if not registry.get(m).ranged]
     for family in dict.fromkeys(registry.get(m).id for m in names if registry.get(m).ranged):
@@ -867,17 +903,20 @@ def page_aggregate(res: Results, cells: list[Cell]):
             shown.append(max(members, key=lambda m: point[m]))
     taus = np.linspace(0.0, 1.1, 56)
     profiles, bands = stats.performance_profiles({m: scores[m] for m in shown}, taus)
-    for k, m in enumerate(shown):
-        ax_prof.plot(taus, profiles[m], color=f"C{k}", lw=1.3, label=res.label(m))
-        ax_prof.fill_between(taus, bands[m][0], bands[m][1], color=f"C{k}", alpha=0.15, lw=0)
+    for m in shown:
+        colour = registry.get(m).colour  # the method's colour, as in every figure
+        ax_prof.plot(taus, profiles[m], color=colour, lw=1.3, label=res.label(m))
+        ax_prof.fill_between(taus, bands[m][0], bands[m][1], color=colour, alpha=0.15, lw=0)
     ax_prof.set_xlabel(r"normalised score $\tau$ (return / ceiling)", fontsize=7)
     ax_prof.set_ylabel(r"fraction of runs with score > $\tau$", fontsize=7)
     ax_prof.set_title("performance profiles\n(BGPS: the best range by IQM)", fontsize=9)
-    ax_prof.legend(fontsize=6)
-    ax_prof.tick_params(labelsize=6)
+    ax_prof.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
+    ax_prof.tick_params(labelsize=6.5)
     if notes:
-        fig.text(0.02, 0.02, "; ".join(notes), fontsize=6.5, color="0.3", wrap=True)
-    fig.subplots_adjust(left=0.11, right=0.98, top=0.88, bottom=0.12, wspace=0.75)
+        fig.text(0.02, 0.012, "\n".join(textwrap.wrap("; ".join(notes), 200)), fontsize=6.5,
+                 color="0.3")
+    # the layout makes room for each panel's labels, however long (the pairs' names are)
+    fig.set_layout_engine("constrained", rect=(0, 0.05, 1, 0.95), w_pad=0.08)
     return fig
 
 
@@ -889,8 +928,6 @@ VERDICT_LINE = 150  #: characters of monospace evidence that fit across a verdic
 def _draw_verdicts(fig, verdicts, first: int, top: float, bottom: float) -> float:
     """Verdicts numbered from ``first``, between heights ``top`` and ``bottom`` of the page, the
     line spacing shrunk to fit; returns the height below the last."""
-    colours = {"reproduced": "tab:green", "not reproduced": "tab:red",
-               "undecided": "tab:orange", "cannot be judged": "0.4"}
     # an evidence line wider than the page (a long "not run" list) continues, indented, below
     wrapped = [[part for line in v.lines for part in
                 textwrap.wrap(line, VERDICT_LINE, subsequent_indent="    ")] for v in verdicts]
@@ -898,9 +935,12 @@ def _draw_verdicts(fig, verdicts, first: int, top: float, bottom: float) -> floa
     step = min(0.024, (top - bottom - 0.053 * len(verdicts)) / max(rows, 1))
     y = top
     for k, (v, lines) in enumerate(zip(verdicts, wrapped), first):
-        fig.text(0.05, y, f"{v.key or k}. {v.claim}", fontsize=10.5, weight="bold")
-        fig.text(0.95, y, v.status.upper(), fontsize=10.5, weight="bold", ha="right",
-                 color=colours[v.status])
+        status = fig.text(0.95, y, v.status.upper(), fontsize=10.5, weight="bold", ha="right",
+                          color=STATUS_COLOURS[v.status])
+        claim = fig.text(0.05, y, f"{v.key or k}. {v.claim}", fontsize=10.5, weight="bold")
+        with measured():
+            left = status.get_window_extent(_renderer(fig)).x0 / fig.bbox.width
+        _fit(fig, claim, left - 0.01)
         y -= 0.033
         for line in lines:
             fig.text(0.08, y, line, fontsize=7.5 if step >= 0.02 else 6.5, family="monospace")
@@ -982,8 +1022,9 @@ def page_fair_fight(res: Results, cells: list[Cell]):
     _verdicts_header(fig, res, "Verdicts (fair fight): the conclusion against tuned learners")
     y = _draw_verdicts(fig, verdicts, len(table) + len(further) + 1, 0.84, 0.3)
     fig.text(0.05, max(y, 0.04),
-             "PPO-tuned, BGPS-tuned, SAC and TD3: Stable-Baselines3's learners at the RL "
-             "Baselines3 Zoo's tuned Swimmer settings, the same budget.\n"
+             f"{', '.join(res.label(m) for m in res.config.methods if registry.get(m).library)}"
+             ": library learners (Stable-Baselines3, sb3-contrib) at the RL Baselines3 Zoo's "
+             "tuned Swimmer settings, on the same budget unless the label says otherwise.\n"
              "How each claim is judged: see swimbench.reports.fairfight.", fontsize=7.5,
              color="0.3")
     return fig
@@ -1096,25 +1137,41 @@ def robustness_verdicts(res: Results) -> tuple[str, list[list[str]]] | None:
 
 
 def page_robustness_verdicts(res: Results, cells: list[Cell]):
-    """Where closed loop (tracking, MPC, learners) overtakes open loop, with the numbers."""
+    """Where closed loop (tracking, MPC, learners) overtakes open loop, with the numbers, over
+    as many pages as the lines need."""
     track = _track(res)
     if track is None:
         return None
-    fig = _figure()
-    top = _robustness_header(fig, res, track, "Robustness: where closed loop overtakes open loop")
     head, verdicts = robustness_verdicts(res)
-    lines = [head, ""]
+    lines = [*textwrap.wrap(head, 150), ""]
     for first, *rest in verdicts:
-        lines.append(first)
-        lines += ["    " + w for r in rest for w in textwrap.wrap(r, 150,
+        lines += textwrap.wrap(first, 150, subsequent_indent="    ")
+        lines += ["    " + w for r in rest for w in textwrap.wrap(r, 146,
                                                                     subsequent_indent="    ")]
     lines += ["", *textwrap.wrap(OVERTAKES, 150)]
-    size = 7.5 if len(lines) <= 60 else max(4.5, 7.5 * 60 / len(lines))
-    fig.text(0.04, top, "\n".join(lines), fontsize=size, family="monospace", va="top")
-    return fig
+    size = 7.0
+    figures = []
+    while lines:
+        fig = _figure()
+        top = _robustness_header(fig, res, track, "Robustness: where closed loop overtakes "
+                                                  "open loop" + (" (continued)" if figures
+                                                                 else ""))
+        fit = len(lines)
+        while True:  # as many lines as end above the page's bottom margin, measured
+            text = fig.text(0.04, top, "\n".join(lines[:fit]), fontsize=size,
+                            family="monospace", va="top", linespacing=1.15)
+            with measured():
+                bottom = text.get_window_extent(_renderer(fig)).y0 / fig.bbox.height
+            if bottom >= 0.03 or fit == 1:
+                break
+            text.remove()
+            fit = min(fit - 1, int(fit * (top - 0.03) / (top - bottom)))
+        lines = lines[fit:]
+        figures.append(fig)
+    return figures
 
 
-# -------------------------------------------------------------------------- pages 12 and 13
+# -------------------------------------------------------------------------------------- sensitivity
 
 def _short_cell(c: Cell | None) -> str:
     """A key cell in one line: mean ± 95% half-width (% of the protocol's ceiling)."""
@@ -1159,7 +1216,9 @@ def page_sensitivity(res: Results, cells: list[Cell]):
         for m, w in zip([*methods, "ceiling"], widths))
     rows = sum(1 + len(found) for _ in default.res.config.problems) + len(found) + 2
     step = min(0.0185, 0.82 / rows)
-    size = 6.8 if step >= 0.017 else 6.0
+    # the rows' monospace font: as large as fits the page's width (a character is 0.602 em)
+    chars = len(head) + 2
+    size = min(6.8 if step >= 0.017 else 6.0, 0.81 * PAGE[0] * 72 / (0.602 * chars))
     y = 0.93 - 0.018 * len(lines) - 0.012  # below the note, however many lines it wraps to
     for swimmer, task in default.res.config.problems:
         fig.text(0.04, y, _problem_title(swimmer, task), fontsize=8.5, weight="bold")
@@ -1233,8 +1292,8 @@ def page_flips(res: Results, cells: list[Cell]):
             fig.text(column(j), y, text, fontsize=7,
                      family="monospace", color="tab:red" if red else "k",
                      weight="bold" if red else "normal")
-        fig.text(column(len(found)), y, textwrap.shorten(v.claim, 100), fontsize=6.5,
-                 color="0.3")
+        claim = fig.text(column(len(found)), y, v.claim, fontsize=6.5, color="0.3")
+        _fit(fig, claim, 0.975)
     y -= 0.035
     lines = []
     for p in variants:

@@ -307,6 +307,12 @@ def test_report_from_the_run(quick, report, reader):
             in overtakes
 
 
+def test_every_page_of_the_report_can_be_read(report):
+    """No text runs off a page, overlaps another, is crossed by a line or covered by a legend,
+    or is set below 6 pt (swimbench.reports.pagecheck, run on every page as it is written)."""
+    assert report[2] == []
+
+
 def test_the_report_opens_on_its_answer_and_ends_on_every_setting(quick, reader):
     """Page 1 names every claim with its verdict and the key methods; the appendix holds every
     hyperparameter each learner's runs recorded, nothing cut off."""

@@ -17,14 +17,15 @@ import numpy as np
 from swimbench import kernels
 from swimbench.gaits import GaitPolicy, bfg
 from swimbench.model import make_swimmer
-from swimbench.protocol import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, PAPER_BFG, V_MAX,
+from swimbench.protocol import (ALPHA_MAX, BETA, DT, EPISODE_STEPS, PAPER_BFG, V_MAX, alpha0_for,
                                 check_swimmer, check_task, energy_penalty, reward)
 
 
 class Dynamics:
     """State and step of ``n`` swimmers under the paper protocol.
 
-    :param swimmer: a :class:`swimbench.model.Swimmer` (two joints).
+    :param swimmer: a :class:`swimbench.model.Swimmer` (two joints for the benchmark's three
+        links; any number).
     :param n: number of swimmers stepped together.
     :param dt: step length, s.
     :param alpha_max: joint angle limit, rad.
@@ -32,7 +33,8 @@ class Dynamics:
     :param per_swimmer: give every swimmer its own parameter vector (``params`` is then (n, 4),
         filled with ``swimmer.params``; a perturbed environment redraws it at reset).
 
-    ``state`` is (n, 5): x (m), y (m), theta (rad), alpha_1, alpha_2 (rad). ``params`` is the
+    ``state`` is (n, 3 + n_joints): x (m), y (m), theta (rad), alpha_1 .. alpha_{n_joints} (rad)
+    (n, 5) for three links. ``params`` is the
     mechanism's parameter vector (l, K_xx, K_yy, K_thetatheta) the kernel reads, (4,) or (n, 4);
     change it in place.
     """
@@ -56,9 +58,11 @@ class Dynamics:
         self._advance = k.bind(self.state, self._action, self._limits, self.params, n=self.n,
                                out=self._out)
 
-    def reset(self, alpha0=ALPHA0) -> None:
-        """g = 0 and alpha = alpha0 for every swimmer."""
-        alpha0 = np.asarray(alpha0, dtype=float)
+    def reset(self, alpha0=None) -> None:
+        """g = 0 and alpha = alpha0 for every swimmer (``None``: the protocol's start of this
+        swimmer, :func:`swimbench.protocol.alpha0_for`)."""
+        alpha0 = np.asarray(alpha0_for(self.swimmer.n_links) if alpha0 is None else alpha0,
+                            dtype=float)
         if np.any(np.abs(alpha0) > self.alpha_max):
             raise ValueError(f"initial shape {alpha0.tolist()} lies outside the joint limit "
                              f"|alpha| <= {self.alpha_max}")
@@ -87,10 +91,11 @@ class Dynamics:
         return self._out[:, nx:].copy(), self.state[:, 0] - x_before
 
 
-def rollout(swimmer, actions, *, alpha0=ALPHA0, **limits) -> dict[str, np.ndarray]:
-    """Run one open-loop action sequence (steps, n_joints) from g = 0, alpha = alpha0.
+def rollout(swimmer, actions, *, alpha0=None, **limits) -> dict[str, np.ndarray]:
+    """Run one open-loop action sequence (steps, n_joints) from g = 0, alpha = alpha0 (``None``:
+    the protocol's start of ``swimmer``).
 
-    :return: dict with ``states`` (steps + 1, 5), ``applied`` (steps, n_joints) and
+    :return: dict with ``states`` (steps + 1, 3 + n_joints), ``applied`` (steps, n_joints) and
         ``dx`` (steps,) world-x displacement per step in m.
     """
     actions = np.asarray(actions, dtype=float)

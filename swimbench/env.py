@@ -1,4 +1,4 @@
-"""The three-link swimmer as a Gymnasium environment, under Hu & Dear's protocol."""
+"""The three-link (or N-link) swimmer as a Gymnasium environment, under Hu & Dear's protocol."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from swimbench.drawing import draw_swimmer
 from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.model import Swimmer, make_swimmer
 from swimbench.perturbations import Disturber, Perturbation
-from swimbench.protocol import ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
+from swimbench.protocol import ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
 
 
 class SwimmerEnv(gym.Env):
@@ -25,10 +25,15 @@ class SwimmerEnv(gym.Env):
     along the world +x axis. The protocol is the paper's (:mod:`swimbench.protocol`, and
     ``docs/design.md`` for the choices the paper leaves open).
 
+    A swimmer of N links (``swimmer=make_swimmer(fluid, n_links=N)``, N = 3 to 6) has N - 1
+    joints under the same protocol, joint by joint: the tables below then run over alpha_1 ..
+    alpha_{N-1}, with theta and t last, and the start is the serpenoid baseline's shape at t = 0
+    (:func:`swimbench.protocol.alpha0_for`). The three-link swimmer is the benchmark.
+
     ## Action Space
 
     ``Box(-v_max, v_max, (2,), float64)``: joint velocities in rad/s, counter-clockwise positive,
-    held over the step.
+    held over the step (``(N - 1,)`` for N links).
 
     | Num | Action              | Min    | Max    |
     |-----|---------------------|--------|--------|
@@ -41,7 +46,7 @@ class SwimmerEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box((4,), float64)``, as in the paper:
+    ``Box((4,), float64)``, as in the paper (``Box((N + 1,), float64)`` for N links):
 
     | Num | Observation                      | Min        | Max       |
     |-----|----------------------------------|------------|-----------|
@@ -67,7 +72,7 @@ class SwimmerEnv(gym.Env):
     ## Starting State
 
     g = (0, 0, 0), t = 0 and alpha = (0.6, 0.6 cos 1), the BFG gait's shape at t = 0, so every
-    method starts from the same state. The environment is deterministic; ``seed`` only seeds the
+    method starts from the same state (N links: alpha_j = 0.6 cos(j - 1), the serpenoid's). The environment is deterministic; ``seed`` only seeds the
     action space, unless a perturbation is given.
 
     ## Perturbations (the robustness track; off by default)
@@ -93,11 +98,13 @@ class SwimmerEnv(gym.Env):
 
     ## Arguments
 
-    * ``swimmer``: ``"low"`` or ``"high"``, or a :class:`swimbench.model.Swimmer`.
+    * ``swimmer``: ``"low"`` or ``"high"`` (three links), or a :class:`swimbench.model.Swimmer`
+      (any link count: ``make_swimmer("low", n_links=5)``).
     * ``task``: ``"distance"`` or ``"energy"``.
     * ``dt`` (0.04 s), ``max_steps`` (1000), ``alpha_max`` (1.0 rad), ``v_max`` (1.2 rad/s),
       ``beta`` (0.1), ``penalty`` (``"squared"``: beta ||a||^2, or ``"norm"``: beta ||a||),
-      ``alpha0`` ((0.6, 0.6 cos 1) rad). A :class:`swimbench.variants.Variant` states the
+      ``alpha0`` (``None``: the protocol's start, (0.6, 0.6 cos 1) rad for three links, one angle
+      per joint). A :class:`swimbench.variants.Variant` states the
       paper's unstated choices among these (``**variant.env_kwargs(fluid)``).
     * ``perturbation``: ``None`` (the paper's protocol) or levels as above.
     * ``render_mode``: ``None`` or ``"rgb_array"`` (the links and the path of link 1's centre).
@@ -144,16 +151,17 @@ class SwimmerEnv(gym.Env):
     def __init__(self, swimmer: str | Swimmer = "low", task: str = "distance", *, dt: float = DT,
                  max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
                  v_max: float = V_MAX, beta: float = BETA, penalty: str = "squared",
-                 alpha0=ALPHA0, perturbation: Perturbation | dict | None = None,
+                 alpha0=None, perturbation: Perturbation | dict | None = None,
                  render_mode: str | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use None or 'rgb_array'")
         self.task = protocol.check_task(task)
+        self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
+        nj = self.swimmer.n_joints
         self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
-                                              v_max=v_max, beta=beta, alpha0=alpha0)
+                                              v_max=v_max, beta=beta, alpha0=alpha0, n_joints=nj)
         self.penalty = protocol.check_penalty(penalty)
         self.perturbation = Perturbation.make(perturbation)
-        self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
         self.dynamics = Dynamics(self.swimmer, 1, dt=dt, alpha_max=alpha_max, v_max=v_max,
                                  per_swimmer=bool(self.perturbation.mismatch))
         self.dynamics.reset(self.alpha0)
@@ -162,8 +170,9 @@ class SwimmerEnv(gym.Env):
         self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = render_mode
-        self.action_space = protocol.action_space(v_max)
-        self.observation_space = protocol.observation_space(alpha_max, self.max_steps * self.dt)
+        self.action_space = protocol.action_space(v_max, nj)
+        self.observation_space = protocol.observation_space(alpha_max, self.max_steps * self.dt,
+                                                            nj)
         self._steps = 0
         self._distance = 0.0
         self._path: list[tuple[float, float]] = []

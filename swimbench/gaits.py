@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from swimbench.io import read_user_json, write_json
-from swimbench.protocol import ALPHA0, ALPHA_MAX, DT, EPISODE_STEPS, V_MAX
+from swimbench.protocol import (ALPHA_MAX, BFG_AMPLITUDE, BFG_LAG, BFG_OMEGA, DT, EPISODE_STEPS,
+                                LINKS, V_MAX, alpha0_for)
 
 #: The most harmonics a gait of the benchmark has (the optimiser's and the configs' bound).
 MAX_HARMONICS = 10
@@ -192,32 +193,33 @@ def _numbers(row) -> bool:
                              for v in row)
 
 
-def offsets_for(a, alpha0=ALPHA0) -> np.ndarray:
+def offsets_for(a, alpha0=None) -> np.ndarray:
     """The offsets c0 (rad) that make a gait with cosine coefficients ``a`` (n_joints, N) start
-    at alpha(0) = ``alpha0``: c_i0 = alpha0_i - sum_k a_ik."""
+    at alpha(0) = ``alpha0`` (``None``: the protocol's start of a swimmer with n_joints joints,
+    :func:`swimbench.protocol.alpha0_for`): c_i0 = alpha0_i - sum_k a_ik."""
     a = np.atleast_2d(np.asarray(a, dtype=float))
-    alpha0 = np.asarray(alpha0, dtype=float)
+    alpha0 = np.asarray(alpha0_for(len(a) + 1) if alpha0 is None else alpha0, dtype=float)
     if len(a) != len(alpha0):
         raise ValueError(f"the gait has {len(a)} joints; the swimmer has {len(alpha0)}")
     return alpha0 - a.sum(axis=1)
 
 
 def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int = EPISODE_STEPS,
-                   alpha0=ALPHA0, alpha_max: float = ALPHA_MAX, v_max: float = V_MAX,
+                   alpha0=None, alpha_max: float = ALPHA_MAX, v_max: float = V_MAX,
                    tol: float = 1e-6) -> FourierGait:
     """``gait`` if the environment plays it exactly as written over ``steps`` steps, else a
-    ValueError naming ``source``: two joints, alpha(0) = alpha0 (rad), |alpha(t_k)| <= alpha_max
-    (rad) and secant speeds |a_k| <= v_max (rad/s), each to ``tol``."""
-    alpha0 = np.asarray(alpha0, dtype=float)
+    ValueError naming ``source``: one angle per joint of alpha0, alpha(0) = alpha0 (rad; ``None``:
+    the protocol's start of a swimmer with the gait's joints), |alpha(t_k)| <= alpha_max (rad) and
+    secant speeds |a_k| <= v_max (rad/s), each to ``tol``."""
+    alpha0 = np.asarray(alpha0_for(gait.n_joints + 1) if alpha0 is None else alpha0, dtype=float)
     if gait.n_joints != len(alpha0):
         raise ValueError(f"{source}: the gait has {gait.n_joints} joints; the swimmer has "
                          f"{len(alpha0)}")
     start = gait(0.0)
     if np.max(np.abs(start - alpha0)) > tol:
-        raise ValueError(f"{source}: the gait starts at alpha(0) = ({start[0]:.4g}, {start[1]:.4g}) "
-                         f"rad, but every episode starts at alpha0 = ({alpha0[0]:.4g}, "
-                         f"{alpha0[1]:.4g}); choose c0 so that alpha(0) = alpha0, or leave c0 "
-                         f"out to have it chosen so")
+        raise ValueError(f"{source}: the gait starts at alpha(0) = ({_angles(start)}) rad, but "
+                         f"every episode starts at alpha0 = ({_angles(alpha0)}); choose c0 so "
+                         f"that alpha(0) = alpha0, or leave c0 out to have it chosen so")
     t = np.arange(steps + 1) * dt
     alpha = gait(t)
     k, j = np.unravel_index(np.argmax(np.abs(alpha)), alpha.shape)
@@ -232,6 +234,10 @@ def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int
     return gait
 
 
+def _angles(values) -> str:
+    return ", ".join(f"{v:.4g}" for v in values)
+
+
 def load_gait(path, **limits) -> FourierGait:
     """A gait file that the environment plays as written (:func:`check_playable`, with
     ``limits``: ``alpha_max``, ``v_max``, a protocol variant's); raises ValueError with one line
@@ -244,10 +250,27 @@ def load_gait(path, **limits) -> FourierGait:
 BFG_NAME = "bfg"
 
 
-def bfg() -> FourierGait:
-    """The paper's baseline from geometry: alpha_1 = 0.6 cos t, alpha_2 = 0.6 cos(t + 1)."""
-    return FourierGait(c0=[0.0, 0.0], a=[[0.6], [0.6 * math.cos(1.0)]],
-                       b=[[0.0], [-0.6 * math.sin(1.0)]], omega=1.0, name=BFG_NAME)
+def serpenoid(links: int = LINKS, amplitude: float = BFG_AMPLITUDE, lag: float = BFG_LAG,
+              omega: float = BFG_OMEGA, name: str | None = None) -> FourierGait:
+    """The travelling wave of a ``links``-link swimmer: alpha_j(t) = amplitude cos(omega t +
+    (j - 1) lag) for its joints j = 1 .. links - 1, each leading the one before it by ``lag``
+    (rad), so the wave runs from link N toward link 1, backward along the swimming direction +x.
+    Amplitude in rad, omega in rad/s; c0 = 0, and with the defaults alpha(0) is the protocol's
+    start (:func:`swimbench.protocol.alpha0_for`). For three links it is BFG."""
+    if not isinstance(links, int) or isinstance(links, bool) or links < 2:
+        raise ValueError(f"a serpenoid needs at least 2 links, got {links!r}")
+    phases = [lag * j for j in range(links - 1)]
+    # 0.0 - x, not -x: the first joint's sine coefficient is +0.0, as BFG writes it
+    return FourierGait(c0=[0.0] * (links - 1), a=[[amplitude * math.cos(p)] for p in phases],
+                       b=[[0.0 - amplitude * math.sin(p)] for p in phases], omega=omega,
+                       name=name or f"serpenoid-{links}")
+
+
+def bfg(links: int = LINKS) -> FourierGait:
+    """The paper's baseline from geometry, alpha_1 = 0.6 cos t, alpha_2 = 0.6 cos(t + 1); for
+    ``links`` links its serpenoid extension, the same amplitude, frequency and lag between
+    neighbouring joints (:func:`serpenoid`: alpha_j = 0.6 cos(t + (j - 1)))."""
+    return serpenoid(links, name=BFG_NAME)
 
 
 class GaitPolicy:
@@ -255,7 +278,8 @@ class GaitPolicy:
     (alpha(t_{k+1}) - alpha(t_k)) / dt, with t_k = k dt read from the observation's time.
 
     ``predict`` follows Stable-Baselines3's signature, so a gait can be evaluated like a policy.
-    Observations are (alpha_1, alpha_2, theta, t), single (4,) or batched (N, 4).
+    Observations are (alpha_1, .., alpha_{n-1}, theta, t), single or batched; only t, the last
+    entry, is read.
 
     :param gait: the gait to play.
     :param dt: the environment step, s.

@@ -28,7 +28,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from swimbench.mechanism import N_PARAMS, connection_expr, curvature_expr, protocol_step_expr
+from swimbench.mechanism import (N_PARAMS, connection_expr, curvature_expr, joint_pairs,
+                                 protocol_step_expr)
 
 
 def _functions(n_joints: int) -> dict[str, ca.Function]:
@@ -47,9 +48,9 @@ def _functions(n_joints: int) -> dict[str, ca.Function]:
         "step": ca.Function("sb_step", [state, action, limits, params],
                             [ca.cse(ca.vertcat(next_state, applied))]),
     }
-    if n_joints == 2:
+    if n_joints >= 2:  # one (3,) block per joint pair, pair by pair
         funcs["curvature"] = ca.Function("sb_curvature", [alpha, params],
-                                         [ca.cse(curvature_expr(alpha, params))])
+                                         [ca.cse(ca.vec(curvature_expr(alpha, params)))])
     return funcs
 
 
@@ -232,10 +233,24 @@ class SwimmerKernels:
     def connection(self, alpha) -> np.ndarray:
         return self._eval("connection", alpha, (3, self.n_joints))
 
-    def curvature(self, alpha) -> np.ndarray:
+    def curvature(self, alpha, pair=None) -> np.ndarray:
+        """dA of the 2-D slice ``pair`` = (j, k) of the joints (0-based; ``None``: (0, 1), the
+        only one of a three-link swimmer), (..., 3); (k, j) gives -dA^{jk}."""
         if "curvature" not in self.k.kernels:
-            raise ValueError("curvature is defined for two-joint (three-link) swimmers only")
-        return self._eval("curvature", alpha, (3,))
+            raise ValueError("curvature needs at least two joints (three links)")
+        pairs = joint_pairs(self.n_joints)
+        if pair is None:
+            if len(pairs) > 1:
+                raise ValueError(f"a swimmer of {self.n_joints} joints has a curvature per 2-D "
+                                 f"slice of its shape space: name the joints, pair=(j, k)")
+            pair = pairs[0]
+        j, k = (int(i) for i in pair)
+        if (min(j, k), max(j, k)) not in pairs:
+            raise ValueError(f"pair must be two different joints from 0 to {self.n_joints - 1}, "
+                             f"got {tuple(pair)!r}")
+        values = self._eval("curvature", alpha, (len(pairs), 3))
+        column = values[..., pairs.index((min(j, k), max(j, k))), :]
+        return column if j < k else -column
 
 
 def for_swimmer(swimmer) -> SwimmerKernels:

@@ -14,7 +14,9 @@ Conventions (``docs/design.md``):
 * Body velocity xi = (xi_x, xi_y, xi_theta); g_dot = T_e L_g xi, i.e.
   x_dot = cos(theta) xi_x - sin(theta) xi_y, y_dot = sin(theta) xi_x + cos(theta) xi_y,
   theta_dot = xi_theta; local connection xi = -A(alpha) alpha_dot.
-* Curvature dA_i = dA_{i,2}/d alpha_1 - dA_{i,1}/d alpha_2, by automatic differentiation.
+* Curvature dA_i = dA_{i,2}/d alpha_1 - dA_{i,1}/d alpha_2, by automatic differentiation; with
+  more joints, that of each 2-D slice of the shape space, joints (j, k) with j < k (the other
+  joints held): dA^{jk}_i = dA_{i,k}/d alpha_j - dA_{i,j}/d alpha_k (:func:`joint_pairs`).
 
 Each link i has a constant 3x3 tensor K_i in its own frame and a Jacobian J_i(alpha) that maps
 (xi, alpha_dot) to the link's own body velocity. Zero net drag (low Re) or zero momentum from rest
@@ -89,18 +91,29 @@ def _build_connection(alpha, params):
     return ca.solve(omega1, omega2)
 
 
+def joint_pairs(n_joints: int) -> list[tuple[int, int]]:
+    """The 2-D coordinate slices of an ``n_joints``-dimensional shape space, as pairs (j, k) of
+    joint indices (0-based, j < k), in the order of :func:`curvature_expr`'s columns; one pair,
+    (0, 1), for the three-link swimmer."""
+    return [(j, k) for j in range(n_joints) for k in range(j + 1, n_joints)]
+
+
 @functools.lru_cache(maxsize=None)
 def _symbolic(n_joints: int) -> dict[str, ca.Function]:
-    """Connection, curvature and total curvature as SX functions of (alpha, params)."""
+    """Connection, curvature (one column per joint pair) and, for two joints, total curvature as
+    SX functions of (alpha, params)."""
     alpha = ca.SX.sym("alpha", n_joints)
     params = ca.SX.sym("params", N_PARAMS)
     conn = _build_connection(alpha, params)
     funcs = {"connection": ca.Function("connection", [alpha, params], [conn])}
+    if n_joints >= 2:
+        d_conn = ca.horzcat(*[ca.jacobian(conn[:, k], alpha)[:, j]
+                              - ca.jacobian(conn[:, j], alpha)[:, k]
+                              for j, k in joint_pairs(n_joints)])
+        funcs["curvature"] = ca.Function("curvature", [alpha, params], [d_conn])
     if n_joints == 2:
-        d_conn = ca.jacobian(conn[:, 1], alpha)[:, 0] - ca.jacobian(conn[:, 0], alpha)[:, 1]
         u, v = -conn[:, 0], -conn[:, 1]
         bracket = ca.vertcat(u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], 0)
-        funcs["curvature"] = ca.Function("curvature", [alpha, params], [d_conn])
         funcs["total_curvature"] = ca.Function("total_curvature", [alpha, params],
                                                [-d_conn + bracket])
     return funcs
@@ -117,9 +130,10 @@ def connection_expr(alpha, params):
 
 
 def curvature_expr(alpha, params):
-    """Exterior derivative dA (3,) of a two-joint connection, by automatic differentiation:
-    dA_i = dA_{i,2}/d alpha_1 - dA_{i,1}/d alpha_2."""
-    return _symbolic(2)["curvature"](alpha, params)
+    """Exterior derivative of the connection, by automatic differentiation: for two joints dA
+    (3 x 1), dA_i = dA_{i,2}/d alpha_1 - dA_{i,1}/d alpha_2; for n joints one column per 2-D
+    slice (j, k) of :func:`joint_pairs`, dA_{i,k}/d alpha_j - dA_{i,j}/d alpha_k (3 x pairs)."""
+    return _symbolic(alpha.shape[0])["curvature"](alpha, params)
 
 
 def total_curvature_expr(alpha, params):

@@ -61,19 +61,23 @@ class Swimmer:
         return ca.Function("connection", [alpha], [self.connection_sx(alpha)], ["alpha"], ["A"])
 
     def curvature_function(self) -> ca.Function:
-        """``casadi.Function('curvature', [alpha], [dA])``, dA of shape (3, 1)."""
+        """``casadi.Function('curvature', [alpha], [dA])``, dA of shape (3, 1); with more joints
+        (3, pairs), one column per 2-D slice of :func:`swimbench.mechanism.joint_pairs`."""
         alpha = ca.SX.sym("alpha", self.n_joints)
         return ca.Function("curvature", [alpha], [curvature_expr(alpha, ca.DM(self.params))],
                            ["alpha"], ["dA"])
 
     # -- numeric: compiled from the same expressions ---------------------------------------------
     def connection(self, alpha) -> np.ndarray:
-        """A(alpha): (2,) -> (3, 2); a leading batch shape is kept, (N, 2) -> (N, 3, 2)."""
+        """A(alpha): (2,) -> (3, 2); a leading batch shape is kept, (N, 2) -> (N, 3, 2); with
+        n_joints joints (n_joints,) -> (3, n_joints)."""
         return kernels.for_swimmer(self).connection(alpha)
 
-    def curvature(self, alpha) -> np.ndarray:
-        """dA(alpha) per body direction: (2,) -> (3,), (N, 2) -> (N, 3)."""
-        return kernels.for_swimmer(self).curvature(alpha)
+    def curvature(self, alpha, pair=None) -> np.ndarray:
+        """dA(alpha) per body direction: (2,) -> (3,), (N, 2) -> (N, 3). With more joints,
+        that of the 2-D slice ``pair`` = (j, k) of joints j and k (0-based, the others held):
+        dA_{:,k}/d alpha_j - dA_{:,j}/d alpha_k, (n_joints,) -> (3,)."""
+        return kernels.for_swimmer(self).curvature(alpha, pair)
 
 
 def _positive(name: str, value) -> float:
@@ -106,7 +110,7 @@ def make_swimmer(fluid: str = "low", *, n_links: int = 3, link_length: float = 0
     :param fluid_density: rho in kg/m^3.
     :param link_density: optional rho_b in kg/m^2 (planar); adds m = rho_b pi a b and
         I = m (a^2 + b^2) / 4. ``None`` (default): massless links, added mass only.
-    :param n_links: number of links; the benchmark uses 3 (curvature needs exactly 2 joints).
+    :param n_links: number of links; the benchmark uses 3 (the protocol takes 3 to 6).
     """
     check_swimmer(fluid)
     if not is_int(n_links) or n_links < 2:

@@ -16,7 +16,7 @@ in [0, 1] (0 is the paper's protocol; :data:`LEVELS` are the levels the robustne
                           density); the reward's distance scale stays the nominal fluid's
 ``shove``                 once per episode, at a step drawn uniformly from the middle half of the
                           episode, the heading jumps by level * pi/2 rad (random sign) and the
-                          shape by level * alpha_max * u, u uniform in [-1, 1]^2 (clipped to the
+                          shape by level * alpha_max * u, u uniform in [-1, 1]^(N-1) (clipped to the
                           joint box)
 ========================  =====================================================================
 
@@ -84,11 +84,12 @@ class Perturbation:
     # -- the draws, for n swimmers at once -------------------------------------------------------
 
     def start_state(self, rng: np.random.Generator, n: int, alpha0, alpha_max: float):
-        """Initial shapes (n, 2) rad and headings (n,) rad."""
-        alpha0 = np.broadcast_to(np.asarray(alpha0, dtype=float), (n, 2))
+        """Initial shapes (n, n_joints) rad and headings (n,) rad."""
+        alpha0 = np.asarray(alpha0, dtype=float)
+        alpha0 = np.broadcast_to(alpha0, (n, alpha0.size))
         if not self.start:
             return alpha0.copy(), np.zeros(n)
-        corner = rng.uniform(-alpha_max, alpha_max, size=(n, 2))
+        corner = rng.uniform(-alpha_max, alpha_max, size=alpha0.shape)
         shape = alpha0 + self.start * (corner - alpha0)
         heading = rng.uniform(-self.start * math.pi, self.start * math.pi, size=n)
         return shape, heading
@@ -125,9 +126,9 @@ class Perturbation:
             return np.full(n, -1)
         return rng.integers(max_steps // 4, max(max_steps // 4 + 1, 3 * max_steps // 4), size=n)
 
-    def shove_jump(self, rng: np.random.Generator, n: int, alpha_max: float):
-        """The jumps (n, 2) of the shape (rad) and (n,) of the heading (rad)."""
-        d_alpha = self.shove * alpha_max * rng.uniform(-1.0, 1.0, size=(n, 2))
+    def shove_jump(self, rng: np.random.Generator, n: int, alpha_max: float, n_joints: int):
+        """The jumps (n, n_joints) of the shape (rad) and (n,) of the heading (rad)."""
+        d_alpha = self.shove * alpha_max * rng.uniform(-1.0, 1.0, size=(n, n_joints))
         d_theta = self.shove * (math.pi / 2) * rng.choice((-1.0, 1.0), size=n)
         return d_alpha, d_theta
 
@@ -163,9 +164,9 @@ class Disturber:
         self.shove_at = self.p.shove_steps(rng, self.n, self.max_steps)
 
     def action(self, rng: np.random.Generator, action: np.ndarray) -> np.ndarray:
-        """The commanded joint velocities (n, 2) of its swimmers plus actuation noise (before the
-        clips)."""
-        noise = self.p.noise(rng, (self.n, 2), self.dynamics.v_max)
+        """The commanded joint velocities (n, n_joints) of its swimmers plus actuation noise
+        (before the clips)."""
+        noise = self.p.noise(rng, (self.n, self.alpha0.size), self.dynamics.v_max)
         return action if noise is None else np.reshape(action, noise.shape) + noise
 
     def after_step(self, rng: np.random.Generator, step: int) -> None:
@@ -173,7 +174,8 @@ class Disturber:
         due = self.shove_at == step
         if not due.any():
             return
-        d_alpha, d_theta = self.p.shove_jump(rng, int(due.sum()), self.dynamics.alpha_max)
+        d_alpha, d_theta = self.p.shove_jump(rng, int(due.sum()), self.dynamics.alpha_max,
+                                             self.alpha0.size)
         state = self.dynamics.state[self.rows]
         state[due, 2] += d_theta
         lim = self.dynamics.alpha_max

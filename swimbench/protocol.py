@@ -12,6 +12,10 @@ Protocol (Hu & Dear; ``docs/design.md`` in the repository explains each choice):
 * start g = 0, t = 0, alpha = (0.6, 0.6 cos 1) rad, the BFG gait's shape at t = 0;
 * observation (alpha_1, alpha_2, theta, t): rad, rad, rad, s;
 * action alpha_dot in [-1.2, 1.2]^2 rad/s; joint limits |alpha_i| <= 1 rad, cut before integrating;
+* an N-link swimmer (:data:`LINK_COUNTS`; three is the benchmark) has N - 1 joints, each with
+  the same limits: its observation is (alpha_1 .. alpha_{N-1}, theta, t), its action the N - 1
+  joint velocities, and it starts at the serpenoid baseline's shape at t = 0, alpha0_j =
+  0.6 cos((j - 1) 1 rad) (:func:`alpha0_for`; for N = 3 the BFG start above, to the bit);
 * reward R_t = s (x_{t+1} - x_t), minus beta ||a_t||^2 (beta = 0.1, a_t the *applied* action) for
   the energy task; s is calibrated per fluid (:func:`swimbench.dynamics.distance_scale`).
 
@@ -36,7 +40,29 @@ EPISODE_STEPS = 1000  #: steps per episode (40 s)
 V_MAX = 1.2  #: joint speed limit, rad/s
 ALPHA_MAX = 1.0  #: joint angle limit, rad
 BETA = 0.1  #: energy-penalty weight, per (rad/s)^2
-ALPHA0 = (0.6, 0.6 * math.cos(1.0))  #: initial shape: the BFG gait at t = 0, rad
+
+#: The baseline gait's travelling wave (BFG for three links, the serpenoid for N): joint j is
+#: BFG_AMPLITUDE cos(BFG_OMEGA t + (j - 1) BFG_LAG), so each joint leads the one before it by
+#: BFG_LAG and the wave runs from link N back toward link 1 as the swimmer swims toward +x
+#: (:func:`swimbench.gaits.serpenoid`; ``docs/design.md``, "N links", says why one wave for all N).
+BFG_AMPLITUDE = 0.6  #: rad
+BFG_LAG = 1.0  #: rad, between neighbouring joints
+BFG_OMEGA = 1.0  #: rad/s
+
+LINKS = 3  #: links of the benchmark's swimmer (the paper's); a swimmer parameter like the fluid
+LINK_COUNTS = range(3, 7)  #: the link counts the command line and the configs take, 3 to 6
+
+
+def alpha0_for(links: int = LINKS) -> tuple[float, ...]:
+    """The protocol's initial shape of a ``links``-link swimmer, rad: the baseline gait's shape at
+    t = 0, alpha0_j = BFG_AMPLITUDE cos((j - 1) BFG_LAG) for its ``links`` - 1 joints, so every
+    method starts from the same state. For three links, (0.6, 0.6 cos 1)."""
+    if not is_int(links) or links < 2:
+        raise ValueError(f"a swimmer has at least 2 links, got {links!r}")
+    return tuple(BFG_AMPLITUDE * math.cos(BFG_LAG * j) for j in range(int(links) - 1))
+
+
+ALPHA0 = alpha0_for(LINKS)  #: initial shape of the three-link swimmer: BFG at t = 0, rad
 
 SWIMMERS = ("low", "high")  #: the two fluids: low Reynolds (viscous) and high Reynolds (ideal)
 TASKS = ("distance", "energy")
@@ -69,11 +95,21 @@ def check_task(task: str) -> str:
     return task
 
 
-def check_settings(*, dt, max_steps, alpha_max, v_max, beta, alpha0) -> np.ndarray:
+def check_links(links) -> int:
+    """``links`` if it is one of :data:`LINK_COUNTS`, else a ValueError naming the range."""
+    if not is_int(links) or links not in LINK_COUNTS:
+        raise ValueError(f"links must be an integer from {LINK_COUNTS[0]} to {LINK_COUNTS[-1]}, "
+                         f"got {links!r}")
+    return int(links)
+
+
+def check_settings(*, dt, max_steps, alpha_max, v_max, beta, alpha0,
+                   n_joints: int = LINKS - 1) -> np.ndarray:
     """Validate an environment's protocol arguments; returns alpha0 as a float array (n_joints,).
 
     The one argument check shared by :class:`swimbench.env.SwimmerEnv` and
-    :class:`swimbench.vec_env.SwimmerVecEnv`.
+    :class:`swimbench.vec_env.SwimmerVecEnv`. ``alpha0=None`` is the protocol's start of a swimmer
+    with ``n_joints`` joints (:func:`alpha0_for`).
     """
     for name, value in (("dt", dt), ("alpha_max", alpha_max), ("v_max", v_max)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
@@ -84,33 +120,37 @@ def check_settings(*, dt, max_steps, alpha_max, v_max, beta, alpha0) -> np.ndarr
     if isinstance(beta, bool) or not isinstance(beta, (int, float)) \
             or not (math.isfinite(beta) and beta >= 0):
         raise ValueError(f"beta must be a non-negative finite number, got {beta!r}")
-    alpha0 = np.asarray(alpha0, dtype=float)
-    if alpha0.shape != (2,) or not np.all(np.isfinite(alpha0)):
-        raise ValueError(f"alpha0 must be two finite joint angles (rad), got {alpha0.tolist()}")
+    alpha0 = np.asarray(alpha0_for(n_joints + 1) if alpha0 is None else alpha0, dtype=float)
+    if alpha0.shape != (n_joints,) or not np.all(np.isfinite(alpha0)):
+        raise ValueError(f"alpha0 must be {n_joints} finite joint angles (rad), one per joint of "
+                         f"the {n_joints + 1}-link swimmer, got {alpha0.tolist()}")
     if np.any(np.abs(alpha0) > alpha_max):
         raise ValueError(f"initial shape {alpha0.tolist()} lies outside the joint limit "
                          f"|alpha| <= {alpha_max}")
     return alpha0
 
 
-def observation_space(alpha_max: float, horizon: float) -> spaces.Box:
-    """Box of (alpha_1, alpha_2, theta, t): rad, rad, rad, s; t runs from 0 to ``horizon``."""
-    return spaces.Box(low=np.array([-alpha_max, -alpha_max, -np.inf, 0.0]),
-                      high=np.array([alpha_max, alpha_max, np.inf, horizon]), dtype=np.float64)
+def observation_space(alpha_max: float, horizon: float,
+                      n_joints: int = LINKS - 1) -> spaces.Box:
+    """Box of (alpha_1 .. alpha_{n_joints}, theta, t): rad, ..., rad, rad, s; t runs from 0 to
+    ``horizon``. Three links: (alpha_1, alpha_2, theta, t)."""
+    return spaces.Box(low=np.array([-alpha_max] * n_joints + [-np.inf, 0.0]),
+                      high=np.array([alpha_max] * n_joints + [np.inf, horizon]), dtype=np.float64)
 
 
-def action_space(v_max: float) -> spaces.Box:
-    """Box of the joint velocities (alpha_1 dot, alpha_2 dot), rad/s."""
-    return spaces.Box(-v_max, v_max, shape=(2,), dtype=np.float64)
+def action_space(v_max: float, n_joints: int = LINKS - 1) -> spaces.Box:
+    """Box of the joint velocities (alpha_1 dot .. alpha_{n_joints} dot), rad/s."""
+    return spaces.Box(-v_max, v_max, shape=(n_joints,), dtype=np.float64)
 
 
 def observation(state: np.ndarray, time_s: float) -> np.ndarray:
-    """Observations (n, 4) = (alpha_1, alpha_2, theta, t) of swimmer states (n, 5) =
-    (x, y, theta, alpha_1, alpha_2) at time ``time_s`` (s)."""
-    obs = np.empty((state.shape[0], 4))
-    obs[:, 0:2] = state[:, 3:5]
-    obs[:, 2] = state[:, 2]
-    obs[:, 3] = time_s
+    """Observations (n, n_joints + 2) = (alpha_1 .. alpha_{n_joints}, theta, t) of swimmer states
+    (n, 3 + n_joints) = (x, y, theta, alpha_1 .. alpha_{n_joints}) at time ``time_s`` (s)."""
+    n_joints = state.shape[1] - 3
+    obs = np.empty((state.shape[0], n_joints + 2))
+    obs[:, 0:n_joints] = state[:, 3:]
+    obs[:, n_joints] = state[:, 2]
+    obs[:, n_joints + 1] = time_s
     return obs
 
 
@@ -133,16 +173,17 @@ def energy_penalty(applied, beta: float, penalty: str = "squared"):
     return beta * ca.sum2(ca.sqrt(ca.sum1(applied * applied)))
 
 
-def observation_scaling(alpha_max: float, horizon: float) -> tuple[np.ndarray, np.ndarray]:
-    """(offset, gain), each (4,), of the normalised observation (obs - offset) * gain =
-    (alpha_1 / alpha_max, alpha_2 / alpha_max, theta / pi, 2 t / horizon - 1).
+def observation_scaling(alpha_max: float, horizon: float,
+                        n_joints: int = LINKS - 1) -> tuple[np.ndarray, np.ndarray]:
+    """(offset, gain), each (n_joints + 2,), of the normalised observation (obs - offset) * gain =
+    (alpha_1 / alpha_max, .., alpha_{n_joints} / alpha_max, theta / pi, 2 t / horizon - 1).
 
     The joint angles and t lie in [-1, 1] (the joint limit and the episode, ``horizon`` s);
     theta / pi lies in [-1, 1] while the heading stays within half a turn of the start (it is not
     wrapped: the heading is integrated, and a wrap would put a jump into the input).
     """
-    offset = np.array([0.0, 0.0, 0.0, horizon / 2])
-    gain = np.array([1 / alpha_max, 1 / alpha_max, 1 / math.pi, 2 / horizon])
+    offset = np.array([0.0] * n_joints + [0.0, horizon / 2])
+    gain = np.array([1 / alpha_max] * n_joints + [1 / math.pi, 2 / horizon])
     return offset, gain
 
 

@@ -39,7 +39,7 @@ from swimbench.checks import is_finite_number
 from swimbench.gaits import bfg, check_playable
 from swimbench import methods
 from swimbench.model import Swimmer, make_swimmer
-from swimbench.protocol import ALPHA0, ALPHA_MAX, OBSERVATIONS, V_MAX, check_penalty
+from swimbench.protocol import ALPHA0, ALPHA_MAX, LINKS, OBSERVATIONS, V_MAX, check_penalty
 
 #: A variant name is a folder name: letters, digits, ``.``, ``_`` and ``-``.
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
@@ -72,7 +72,7 @@ class Variant:
     """``squared`` (beta ||a||^2) or ``norm`` (beta ||a||)"""
 
     def __post_init__(self):
-        reach = max(abs(a) for a in ALPHA0)
+        reach = max(abs(a) for a in ALPHA0)  # the serpenoid's first joint: the same for N links
         for name in ("alpha_max", "v_max"):
             value = getattr(self, name)
             if not is_finite_number(value) or value <= 0:
@@ -185,22 +185,24 @@ class Variant:
 
     # -- what must agree ---------------------------------------------------------------------
 
-    def swimmer(self, fluid: str) -> Swimmer:
-        """The swimmer of ``fluid`` under this variant (the link density acts at high Re only)."""
-        return make_swimmer(fluid, link_density=self.link_density)
+    def swimmer(self, fluid: str, links: int = LINKS) -> Swimmer:
+        """The ``links``-link swimmer of ``fluid`` under this variant (the link density acts at
+        high Re only)."""
+        return make_swimmer(fluid, n_links=links, link_density=self.link_density)
 
-    def env_kwargs(self, fluid: str) -> dict:
+    def env_kwargs(self, fluid: str, links: int = LINKS) -> dict:
         """The arguments of :class:`swimbench.env.SwimmerEnv` and
         :class:`swimbench.vec_env.SwimmerVecEnv` (and :func:`swimbench.evaluation.run_episode`)
-        for ``fluid`` under this variant: ``swimmer``, ``alpha_max``, ``v_max``, ``penalty``."""
-        return {"swimmer": self.swimmer(fluid), "alpha_max": self.alpha_max, "v_max": self.v_max,
-                "penalty": self.penalty}
+        for ``fluid`` (with ``links`` links) under this variant: ``swimmer``, ``alpha_max``,
+        ``v_max``, ``penalty``."""
+        return {"swimmer": self.swimmer(fluid, links), "alpha_max": self.alpha_max,
+                "v_max": self.v_max, "penalty": self.penalty}
 
-    def check_bfg(self) -> "Variant":
-        """This variant, if the environment plays BFG under it as written (BFG is the baseline
-        every score is compared with, and BGPS's baseline); else a ValueError saying which limit
-        BFG crosses, how far and when."""
-        check_playable(bfg(), f"BFG under {self.label()}", **self.limits())
+    def check_bfg(self, links: int = LINKS) -> "Variant":
+        """This variant, if the environment plays BFG (for ``links`` links, its serpenoid) under
+        it as written (BFG is the baseline every score is compared with, and BGPS's baseline);
+        else a ValueError saying which limit BFG crosses, how far and when."""
+        check_playable(bfg(links), f"BFG under {self.label()}", **self.limits())
         return self
 
     def limits(self) -> dict:

@@ -8,7 +8,7 @@ convention) and the swimmers are reset.
 
 To keep the per-step cost at array speed, the per-swimmer diagnostics are arrays on the object
 rather than N dicts: after ``step_wait``, ``last_displacement_m`` (N,), ``last_penalty`` (N,) and
-``last_applied_action`` (N, 2) hold the same values the single environment puts in ``info``.
+``last_applied_action`` (N, n_joints) hold the same values the single environment puts in ``info``.
 
 With a perturbation, the swimmers may be split into equal consecutive *blocks* that draw their
 disturbances from generators of their own (``perturbation_seed`` a list of one seed per block):
@@ -28,18 +28,20 @@ from swimbench.checks import is_int, require_int
 from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.model import Swimmer, make_swimmer
 from swimbench.perturbations import Disturber, Perturbation
-from swimbench.protocol import ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
+from swimbench.protocol import ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX
 
 
 class SwimmerVecEnv(VecEnv):
     """A batch of ``num_envs`` identical swimmers (see :class:`swimbench.env.SwimmerEnv`).
 
     :param num_envs: number of swimmers N.
-    :param swimmer: ``"low"``, ``"high"`` or a :class:`swimbench.model.Swimmer`.
+    :param swimmer: ``"low"``, ``"high"`` or a :class:`swimbench.model.Swimmer` (any link count;
+        observations and actions then have its joints, as in :class:`swimbench.env.SwimmerEnv`).
     :param task: ``"distance"`` or ``"energy"``.
     :param dt: step, s. :param max_steps: episode length. :param alpha_max: joint limit, rad.
     :param v_max: joint speed limit, rad/s. :param beta: energy weight. :param penalty: its form,
-        ``"squared"`` (beta ||a||^2) or ``"norm"`` (beta ||a||). :param alpha0: start shape.
+        ``"squared"`` (beta ||a||^2) or ``"norm"`` (beta ||a||). :param alpha0: start shape
+        (``None``: the protocol's, :func:`swimbench.protocol.alpha0_for`).
     :param perturbation: ``None`` or the robustness track's levels (see
         :class:`swimbench.env.SwimmerEnv`); every swimmer draws its own disturbances, from a
         generator seeded by ``perturbation_seed`` (and reseeded by ``seed(s)``, which SB3 calls
@@ -52,14 +54,15 @@ class SwimmerVecEnv(VecEnv):
     def __init__(self, num_envs: int, swimmer: str | Swimmer = "low", task: str = "distance", *,
                  dt: float = DT, max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
                  v_max: float = V_MAX, beta: float = BETA, penalty: str = "squared",
-                 alpha0=ALPHA0, perturbation: Perturbation | dict | None = None,
+                 alpha0=None, perturbation: Perturbation | dict | None = None,
                  perturbation_seed: int = 0):
         num_envs = require_int("num_envs", num_envs)
         self.task = protocol.check_task(task)
-        self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
-                                              v_max=v_max, beta=beta, alpha0=alpha0)
-        self.penalty = protocol.check_penalty(penalty)
         self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
+        nj = self.swimmer.n_joints
+        self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
+                                              v_max=v_max, beta=beta, alpha0=alpha0, n_joints=nj)
+        self.penalty = protocol.check_penalty(penalty)
         self.perturbation = Perturbation.make(perturbation)
         self.dynamics = Dynamics(self.swimmer, num_envs, dt=dt, alpha_max=alpha_max, v_max=v_max,
                                  per_swimmer=bool(self.perturbation.mismatch))
@@ -73,13 +76,14 @@ class SwimmerVecEnv(VecEnv):
         self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = None
-        super().__init__(num_envs, protocol.observation_space(alpha_max, self.max_steps * self.dt),
-                         protocol.action_space(v_max))
+        super().__init__(num_envs,
+                         protocol.observation_space(alpha_max, self.max_steps * self.dt, nj),
+                         protocol.action_space(v_max, nj))
         self._steps = 0
-        self._actions = np.zeros((num_envs, 2))
+        self._actions = np.zeros((num_envs, nj))
         self.last_displacement_m = np.zeros(num_envs)
         self.last_penalty = np.zeros(num_envs)
-        self.last_applied_action = np.zeros((num_envs, 2))
+        self.last_applied_action = np.zeros((num_envs, nj))
 
     def _obs(self) -> np.ndarray:
         return protocol.observation(self.dynamics.state, self._steps * self.dt)
@@ -94,7 +98,7 @@ class SwimmerVecEnv(VecEnv):
         return self._obs()
 
     def step_async(self, actions) -> None:
-        self._actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
+        self._actions = np.asarray(actions, dtype=float).reshape(self._actions.shape)
 
     def seed(self, seed: int | None = None):
         """Reseed the disturbances' generator (with a perturbation); SB3's seeding contract. An

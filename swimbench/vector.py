@@ -38,14 +38,14 @@ class SwimmerVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """The first observations (N, 4); ``seed`` reseeds the disturbances (the unperturbed
+        """The first observations (N, n_joints + 2); ``seed`` reseeds the disturbances (the unperturbed
         protocol is deterministic)."""
         if seed is not None:
             self.batch.seed(seed)
         return self.batch.reset(), {}
 
     def step(self, actions):
-        """Joint velocities (N, 2) in rad/s -> observations, rewards, terminations (never),
+        """Joint velocities (N, n_joints) in rad/s -> observations, rewards, terminations (never),
         truncations (all together at the episode's end) and infos (per swimmer arrays:
         ``displacement_m``, ``energy_penalty``, ``applied_action``)."""
         self.batch.step_async(np.asarray(actions, dtype=float))

@@ -13,8 +13,9 @@
 
 Result files (``swimbench optimise`` writes them to ``results/optimise/`` by default):
 
-``fourier-{swimmer}-{task}-h{N}.json``
-    ``kind`` ("fourier"), ``swimmer``, ``task``, ``harmonics``, ``gait`` (a
+``fourier-{swimmer}-{task}-h{N}.json`` (``fourier-{swimmer}-{task}-links{L}-h{N}.json`` for a
+swimmer of L links other than three)
+    ``kind`` ("fourier"), ``swimmer``, ``task``, ``links`` (the link count L), ``harmonics``, ``gait`` (a
     :class:`swimbench.gaits.FourierGait` dict: the file itself loads with ``FourierGait.load``
     and runs with ``swimbench evaluate FILE``), ``return`` (the gait replayed in the protocol),
     ``distance_m``, ``penalty`` (beta sum ||a||^2, both tasks), ``objective`` (the optimiser's
@@ -35,10 +36,11 @@ Result files (``swimbench optimise`` writes them to ``results/optimise/`` by def
     ``copies``, ``sweeps``, ``polishes``, ``seed``, ``best_label`` and
     ``search``: the options of the search (``coarse``: the coarsening R of its time grid, 1
     for none, and ``fine_polish``) and ``converged_starts``, the default the convergence
-    study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin, and for a
-    protocol variant its link_density and penalty) and ``versions``.
-``ceiling-{swimmer}-{task}.json``
-    ``kind`` ("ceiling"), ``swimmer``, ``task``, ``actions`` (1000 x 2, rad/s: what the
+    study chose), ``settings`` (alpha_max, v_max, dt, steps, beta, alpha0, margin, for a
+    protocol variant its link_density and penalty, and links if not three) and ``versions``.
+``ceiling-{swimmer}-{task}.json`` (``ceiling-{swimmer}-{task}-links{L}.json``)
+    ``kind`` ("ceiling"), ``swimmer``, ``task``, ``links``, ``actions`` (1000 x 2, or 1000 x
+    (L - 1), rad/s: what the
     environment applies; replaying them gives ``return``), ``return``, ``distance_m``,
     ``penalty``, ``objective``, ``warm_start`` (the start that won: label and return),
     ``warm_starts`` (all given, and the box loops), ``reached_best`` (polished solves within
@@ -61,29 +63,32 @@ from swimbench.gaits import FourierGait
 from swimbench.io import write_json
 from swimbench.optim import ceiling, fourier
 from swimbench.optim.figure import save_optimum_figure
-from swimbench.optim.problem import OptimisationError, Problem, Settings
-from swimbench.protocol import ALPHA_MAX, EPISODE_STEPS, V_MAX
+from swimbench.optim.problem import OptimisationError, Problem, Settings, links_tag
+from swimbench.protocol import ALPHA_MAX, EPISODE_STEPS, LINKS, V_MAX
 
 __all__ = ["OptimisationError", "load_warm_start", "optimise_ceiling", "optimise_fourier",
            "result_path", "sweep_harmonics", "write_result"]
 
 
-def _problem(swimmer: str, task: str, alpha_max: float, v_max: float, variant) -> Problem:
+def _problem(swimmer: str, task: str, alpha_max: float, v_max: float, variant,
+             links: int = LINKS) -> Problem:
     if variant is None:
-        return Problem(swimmer, task, Settings(alpha_max=alpha_max, v_max=v_max))
+        return Problem(swimmer, task, Settings(alpha_max=alpha_max, v_max=v_max, links=links))
     if (alpha_max, v_max) != (ALPHA_MAX, V_MAX):
         raise ValueError("give the limits either as alpha_max and v_max or in the variant")
-    return Problem(swimmer, task, Settings.of(variant))
+    return Problem(swimmer, task, Settings.of(variant, links))
 
 
 def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: int = 3,
                      starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, variant=None,
-                     ipopt: dict | None = None, jobs: int = 1, log=None, **search) -> dict:
+                     links: int = LINKS, ipopt: dict | None = None, jobs: int = 1, log=None,
+                     **search) -> dict:
     """The Fourier-N optimal gait of one problem.
 
     :param swimmer: ``"low"`` or ``"high"``.
     :param task: ``"distance"`` or ``"energy"``.
+    :param links: the swimmer's link count (3, the benchmark's; every joint gets N harmonics).
     :param harmonics: N >= 1.
     :param starts: generated starts (structured and random from ``seed``, alternating); the
         default is where the convergence study (``benchmarks/bench_optim_convergence.py``) found
@@ -104,7 +109,7 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
         docstring).
     :raises OptimisationError: if IPOPT fails on every start.
     """
-    return fourier.optimise(_problem(swimmer, task, alpha_max, v_max, variant), harmonics,
+    return fourier.optimise(_problem(swimmer, task, alpha_max, v_max, variant, links), harmonics,
                             starts=starts,
                             seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
                             **search)
@@ -113,10 +118,11 @@ def optimise_fourier(swimmer: str = "low", task: str = "distance", harmonics: in
 def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 2, 3, 4, 5),
                     starts: int = fourier.STARTS, seed: int = 0, warm_start=None, *,
                     alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, variant=None,
-                    ipopt: dict | None = None, jobs: int = 1, log=None, **search) -> list[dict]:
+                    links: int = LINKS, ipopt: dict | None = None, jobs: int = 1, log=None,
+                    **search) -> list[dict]:
     """Fourier optima for every N in ``harmonics`` (ascending), N seeded by the N - 1 optimum
     (zero-padded): the return never decreases with N. Arguments as :func:`optimise_fourier`."""
-    return fourier.sweep(_problem(swimmer, task, alpha_max, v_max, variant), harmonics,
+    return fourier.sweep(_problem(swimmer, task, alpha_max, v_max, variant, links), harmonics,
                          starts=starts,
                          seed=seed, warm_start=warm_start, ipopt=ipopt, jobs=jobs, log=log,
                          **search)
@@ -124,8 +130,8 @@ def sweep_harmonics(swimmer: str = "low", task: str = "distance", harmonics=(1, 
 
 def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(), *,
                      alpha_max: float = ALPHA_MAX, v_max: float = V_MAX, variant=None,
-                     harmonics: int = 3, starts: int = fourier.STARTS, ipopt: dict | None = None,
-                     log=None, jobs: int = 1, **search) -> dict:
+                     links: int = LINKS, harmonics: int = 3, starts: int = fourier.STARTS,
+                     ipopt: dict | None = None, log=None, jobs: int = 1, **search) -> dict:
     """The free-form ceiling of one problem.
 
     :param warm_starts: :class:`FourierGait` objects, result records (a Fourier record gives its
@@ -136,13 +142,14 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
         Fourier-``harmonics`` optimum (``starts`` starts) is computed first and used. The
         bang-bang box loops (:func:`swimbench.optim.ceiling.box_loops`) are added to them.
     :param variant: a protocol variant, as for :func:`optimise_fourier`.
+    :param links: the swimmer's link count, as for :func:`optimise_fourier`.
     :param jobs: processes to solve the warm starts in (forked; the result does not depend on it).
     :param search: further options (``loops``, ``screen_iter``, ``polish``; see
         :func:`swimbench.optim.ceiling.optimise`).
     :return: the record written to ``ceiling-{swimmer}-{task}.json`` (see the module docstring).
     :raises OptimisationError: if IPOPT fails from every warm start.
     """
-    problem = _problem(swimmer, task, alpha_max, v_max, variant)
+    problem = _problem(swimmer, task, alpha_max, v_max, variant, links)
     warm, records = [], []
     for w in warm_starts:
         if not isinstance(w, dict):
@@ -159,15 +166,17 @@ def optimise_ceiling(swimmer: str = "low", task: str = "distance", warm_starts=(
     if not warm:
         warm = [FourierGait.from_dict(optimise_fourier(swimmer, task, harmonics, starts,
                                                        alpha_max=alpha_max, v_max=v_max,
-                                                       variant=variant, ipopt=ipopt, log=log,
-                                                       jobs=jobs)["gait"])]
+                                                       variant=variant, links=links, ipopt=ipopt,
+                                                       log=log, jobs=jobs)["gait"])]
     return ceiling.optimise(problem, warm, ipopt=ipopt, log=log, jobs=jobs, **search)
 
 
 def result_path(out_dir, result: dict) -> Path:
-    """Where :func:`write_result` puts the JSON of ``result``."""
-    stem = (f"fourier-{result['swimmer']}-{result['task']}-h{result['harmonics']}"
-            if result["kind"] == "fourier" else f"ceiling-{result['swimmer']}-{result['task']}")
+    """Where :func:`write_result` puts the JSON of ``result`` (a record without ``links`` is a
+    three-link swimmer's)."""
+    problem = f"{result['swimmer']}-{result['task']}{links_tag(result.get('links', LINKS))}"
+    stem = (f"fourier-{problem}-h{result['harmonics']}" if result["kind"] == "fourier"
+            else f"ceiling-{problem}")
     return Path(out_dir) / f"{stem}.json"
 
 
@@ -192,12 +201,13 @@ def _numbers(line: str) -> bool:
     return True
 
 
-def load_warm_start(path, steps: int = EPISODE_STEPS, joints: int = 2):
+def load_warm_start(path, steps: int = EPISODE_STEPS, joints: int = LINKS - 1):
     """An action sequence or a gait from a file, for ``--warm-start``.
 
     Accepted: a JSON object with ``"actions"`` (a list of [a1, a2] rows, as the learners'
-    ``actions.json`` and the ceiling files hold), a gait JSON (``FourierGait``, or a result file
-    with a ``"gait"``), a CSV of two columns (a header line is allowed), or a ``.npy`` array.
+    ``actions.json`` and the ceiling files hold; one column per joint), a gait JSON
+    (``FourierGait``, or a result file with a ``"gait"``), a CSV of one column per joint (a header
+    line is allowed), or a ``.npy`` array.
 
     :param steps: rows an action sequence must have (one per environment step).
     :param joints: joints of the swimmer: columns of an action sequence, rows of a gait's c0, a, b.

@@ -1,4 +1,5 @@
-"""The optimal-control ceiling: all 2 x 1000 actions free, same limits, same objective.
+"""The optimal-control ceiling: all 2 x 1000 actions free (N - 1 per step for N links), same
+limits, same objective.
 
 No policy can beat the best open-loop action sequence, since the environment is deterministic
 from a fixed state (docs/design.md, "Reference optima"). This solves for it locally with IPOPT, from
@@ -109,28 +110,48 @@ def fourier_warm_starts(record: dict, count: int | None = FOURIER_OPTIMA
     return out
 
 
+def corner_cycle(n_joints: int, extent: float, direction: str) -> np.ndarray:
+    """The corners (2 n_joints, n_joints) of the joint box that a box loop visits, in order: from
+    (+extent, ..., +extent), joints 1, 2, ..., n flip sign one at a time, twice round
+    (``"counter-clockwise"``; ``"clockwise"``: joints n, ..., 1), a square travelling wave. For
+    two joints the four corners, counter-clockwise or clockwise."""
+    signs, order, cycle = np.ones(n_joints), list(range(n_joints)), []
+    if direction == "clockwise":
+        order.reverse()
+    for m in range(2 * n_joints):
+        cycle.append(extent * signs)
+        signs = signs.copy()
+        signs[order[m % n_joints]] *= -1
+    return np.array(cycle)
+
+
 def box_loops(problem: Problem) -> list[tuple[str, np.ndarray]]:
     """Bang-bang action sequences that go round the joint box: from alpha0 to the next corner,
-    then corner to corner, each joint at +-v or at rest, for every speed in ``LOOP_SPEEDS`` and
-    both directions. They are feasible by construction (labelled ``(label, (T, 2) actions)``)."""
+    then corner to corner (:func:`corner_cycle`), each joint at +-v or at rest, for every speed in
+    ``LOOP_SPEEDS`` and both directions. The next corner is the first one ahead of alpha0 in angle
+    for two joints, the nearest one for more. They are feasible by construction (labelled
+    ``(label, (T, n_joints) actions)``)."""
     s = problem.settings
     A = LOOP_EXTENT * s.alpha_max
-    corners = np.array([[A, A], [-A, A], [-A, -A], [A, -A]])            # counter-clockwise
-    angles = np.arctan2(corners[:, 1], corners[:, 0]) % (2 * np.pi)
+    nj = len(s.alpha0)
     start = math.atan2(s.alpha0[1], s.alpha0[0]) % (2 * np.pi)
     loops = []
     for direction in ("counter-clockwise", "clockwise"):
-        ahead = (angles - start) % (2 * np.pi) if direction == "counter-clockwise" else \
-            (start - angles) % (2 * np.pi)
+        corners = corner_cycle(nj, A, direction)
+        if nj == 2:
+            angles = np.arctan2(corners[:, 1], corners[:, 0]) % (2 * np.pi)
+            ahead = (angles - start) % (2 * np.pi) if direction == "counter-clockwise" else \
+                (start - angles) % (2 * np.pi)
+        else:
+            ahead = np.linalg.norm(corners - np.asarray(s.alpha0), axis=1)
         first = int(np.argmin(ahead))
-        step = 1 if direction == "counter-clockwise" else -1
         for fraction in LOOP_SPEEDS:
             v = fraction * s.v_max
             alpha, target = np.array(s.alpha0, dtype=float), first
-            actions = np.empty((s.steps, 2))
+            actions = np.empty((s.steps, nj))
             for k in range(s.steps):
                 if np.allclose(alpha, corners[target], rtol=0, atol=1e-12):
-                    target = (target + step) % 4
+                    target = (target + 1) % len(corners)
                 a = np.clip((corners[target] - alpha) / s.dt, -v, v)
                 actions[k] = a
                 alpha = alpha + s.dt * a
@@ -151,9 +172,10 @@ def _warm_starts(problem: Problem, warm_starts) -> list[dict]:
         else:
             actions = np.asarray(item, dtype=float)
             label, kind = label or f"actions #{i}", "actions"
-            if actions.shape != (problem.steps, 2) or not np.all(np.isfinite(actions)):
-                raise ValueError(f"a warm start must be {problem.steps} x 2 finite actions, got "
-                                 f"shape {actions.shape}")
+            if actions.shape != (problem.steps, problem.n_joints) or \
+                    not np.all(np.isfinite(actions)):
+                raise ValueError(f"a warm start must be {problem.steps} x {problem.n_joints} "
+                                 f"finite actions, got shape {actions.shape}")
         run = problem.evaluate(actions)
         out.append({"label": label, "kind": kind, "actions": run["applied"],
                     "return": run["return"]})
@@ -184,7 +206,7 @@ def _solve_all(solvers, lbx, ubx, tasks: list, jobs: int) -> list:
 
 
 def coarse_actions(actions, factor: int) -> np.ndarray:
-    """An action sequence (T, 2) on the grid ``factor`` times coarser: each block of ``factor``
+    """An action sequence (T, n_joints) on the grid ``factor`` times coarser: each block of ``factor``
     steps replaced by its mean, so the coarse shapes are the true shapes at every ``factor``-th
     step and the limits still hold."""
     actions = np.asarray(actions, dtype=float)
@@ -192,7 +214,7 @@ def coarse_actions(actions, factor: int) -> np.ndarray:
 
 
 def fine_actions(actions, factor: int) -> np.ndarray:
-    """A coarse action sequence held over each of its ``factor`` true steps (T, 2)."""
+    """A coarse action sequence held over each of its ``factor`` true steps (T, n_joints)."""
     return np.repeat(np.asarray(actions, dtype=float), factor, axis=0)
 
 
@@ -213,7 +235,7 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
     """The ceiling of one problem from the given warm starts and the box loops.
 
     :param problem: the :class:`swimbench.optim.problem.Problem`.
-    :param warm_starts: list of :class:`FourierGait` and (T, 2) action arrays (rad/s), each
+    :param warm_starts: list of :class:`FourierGait` and (T, n_joints) action arrays (rad/s), each
         optionally as a ``(label, item)`` pair; actions outside the limits are replaced by
         what the environment would apply. May be empty when ``loops`` is on.
     :param ipopt: extra IPOPT options (a ``max_iter`` here limits the full solves).
@@ -343,7 +365,7 @@ def optimise(problem: Problem, warm_starts, *, ipopt: dict | None = None, log=No
                             lambda r: "stage" not in r)
     return {
         "kind": "ceiling", "swimmer": problem.swimmer_name, "task": problem.task,
-        "actions": actions.tolist(), "return": run["return"], "distance_m": run["distance_m"],
+        "links": problem.links, "actions": actions.tolist(), "return": run["return"], "distance_m": run["distance_m"],
         "penalty": run["penalty"], "objective": record.get("objective"),
         "warm_start": {"label": warm["label"], "return": warm["return"]},
         "warm_starts": [{k: w[k] for k in ("label", "kind", "return")} for w in starts],

@@ -1,8 +1,9 @@
 """The figure of one reference optimum (a Fourier gait or the ceiling), beside its JSON.
 
 Three panels: the shape-space loop over the dA_x curvature map with the BFG loop and the joint
-limits; the joint angles against time over the episode; the path of link 1's centre in the plane,
-with the swimmer drawn at a few instants.
+limits (with more than two joints: the loop in each plane of neighbouring joints (alpha_j,
+alpha_{j+1}), in the joint box, beside the serpenoid's); the joint angles against time over the
+episode; the path of link 1's centre in the plane, with the swimmer drawn at a few instants.
 """
 
 from __future__ import annotations
@@ -17,12 +18,14 @@ from swimbench.dynamics import rollout
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.model import make_swimmer
 from swimbench.maps import plot_curvature
+from swimbench.protocol import LINKS
 
 
 def _trajectory(result: dict):
-    """(label, gait or None, states (T + 1, 5)) of a result, replayed in the protocol."""
+    """(swimmer, label, gait or None, states (T + 1, 3 + n_joints)) of a result, replayed in the
+    protocol (a record without ``links`` is a three-link swimmer's)."""
     s = result["settings"]
-    swimmer = make_swimmer(result["swimmer"])
+    swimmer = make_swimmer(result["swimmer"], n_links=result.get("links", LINKS))
     if result["kind"] == "fourier":
         gait = FourierGait.from_dict(result["gait"])
         actions = GaitPolicy(gait, s["dt"]).actions(s["steps"])
@@ -40,16 +43,20 @@ def plot_optimum(fig, result: dict) -> None:
     s = result["settings"]
     amax = s["alpha_max"]
     ax_map, ax_t, ax_xy = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.1, 1.3, 1.3]})
-    loops = [(bfg(), "BFG", "C2")] + ([(gait, label, "C1")] if gait is not None else [])
-    plot_curvature(ax_map, swimmer, loops=loops, alpha_max=amax, extent=1.3 * amax,
-                   resolution=121)
-    if gait is None:
-        ax_map.plot(states[:, 3], states[:, 4], color="C1", lw=1.2, label=label)
-        ax_map.legend(loc="lower left", fontsize=8)
+    nj = swimmer.n_joints
+    if nj == 2:
+        loops = [(bfg(), "BFG", "C2")] + ([(gait, label, "C1")] if gait is not None else [])
+        plot_curvature(ax_map, swimmer, loops=loops, alpha_max=amax, extent=1.3 * amax,
+                       resolution=121)
+        if gait is None:
+            ax_map.plot(states[:, 3], states[:, 4], color="C1", lw=1.2, label=label)
+            ax_map.legend(loc="lower left", fontsize=8)
+    else:
+        _plot_joint_planes(ax_map, swimmer, states, label, amax)
 
     t = np.arange(len(states)) * s["dt"]
-    ax_t.plot(t, states[:, 3], label=r"$\alpha_1$")
-    ax_t.plot(t, states[:, 4], label=r"$\alpha_2$")
+    for j in range(nj):
+        ax_t.plot(t, states[:, 3 + j], label=rf"$\alpha_{j + 1}$")
     for sign in (1, -1):
         ax_t.axhline(sign * amax, color="k", ls="--", lw=0.8)
     ax_t.set_xlabel("t (s)")
@@ -69,7 +76,30 @@ def plot_optimum(fig, result: dict) -> None:
     ax_xy.set_xlabel("x (m)")
     ax_xy.set_ylabel("y (m)")
     ax_xy.set_title(f"path: {result['distance_m']:.4g} m along x in {t[-1]:g} s")
-    fig.suptitle(f"{result['swimmer']} Re, {result['task']} task")
+    links = "" if swimmer.n_links == LINKS else f", {swimmer.n_links} links"
+    fig.suptitle(f"{result['swimmer']} Re, {result['task']} task{links}")
+
+
+def _plot_joint_planes(ax, swimmer, states, label: str, amax: float) -> None:
+    """The shape loop of a swimmer of more than two joints, in each plane of neighbouring joints
+    (alpha_j, alpha_{j+1}), with the serpenoid's loop (the same in every such plane: one lag) and
+    the joint box."""
+    wave = bfg(swimmer.n_links)
+    serpenoid = wave(np.linspace(0, wave.period, 200))
+    ax.plot(serpenoid[:, 0], serpenoid[:, 1], color="0.4", lw=1, ls="--",
+            label="serpenoid (every plane)")
+    for j in range(swimmer.n_joints - 1):
+        ax.plot(states[:, 3 + j], states[:, 4 + j], color=f"C{j}", lw=1.2,
+                label=rf"$(\alpha_{j + 1}, \alpha_{j + 2})$")
+    ax.plot([-amax, amax, amax, -amax, -amax], [-amax, -amax, amax, amax, -amax], color="k",
+            lw=0.8, ls=":")
+    ax.set_xlim(-1.3 * amax, 1.3 * amax)
+    ax.set_ylim(-1.3 * amax, 1.3 * amax)
+    ax.set_aspect("equal")
+    ax.set_xlabel(r"$\alpha_j$ (rad)")
+    ax.set_ylabel(r"$\alpha_{j+1}$ (rad)")
+    ax.set_title(f"{label} in the planes of neighbouring joints", fontsize=9)
+    ax.legend(loc="lower left", fontsize=7)
 
 
 def save_optimum_figure(result: dict, path) -> Path:

@@ -4,7 +4,8 @@ The gait (:class:`swimbench.gaits.FourierGait`) is
 
     alpha_i(t) = c_i0 + sum_{k=1..N} (a_ik cos(k omega t) + b_ik sin(k omega t)),
 
-and the decision variables are w = (a, b, omega), 4N + 1 numbers; the offsets follow from
+and the decision variables are w = (a, b, omega), 4N + 1 numbers (2 n N + 1 for a swimmer of n
+joints); the offsets follow from
 alpha(0) = alpha0, c_i0 = alpha0_i - sum_k a_ik, so that equality holds exactly rather than to
 IPOPT's tolerance. The objective is the environment's episode return of the gait played by
 :class:`swimbench.gaits.GaitPolicy` (secant velocities a_k = (alpha(t_{k+1}) - alpha(t_k)) / dt),
@@ -37,7 +38,8 @@ from swimbench.checks import is_int
 from swimbench.gaits import FourierGait, GaitPolicy
 from swimbench.io import versions
 from swimbench.optim.problem import (IPOPT_OPTIONS, OptimisationError, Problem, Transcription,
-                                     coarsened, count_reached, exact_coarsenings, solve_ipopt)
+                                     coarsened, count_reached, exact_coarsenings, links_tag,
+                                     solve_ipopt)
 
 #: Slowest frequency: a quarter of a period per episode of 40 s.
 OMEGA_MIN = 2 * math.pi / 160.0
@@ -100,46 +102,54 @@ class FourierParameters:
     def __init__(self, problem: Problem, harmonics: int):
         self.problem = problem
         self.harmonics = harmonics
-        self.n = 4 * harmonics + 1
+        self.n_joints = problem.n_joints
+        self.n_coefficients = 2 * self.n_joints * harmonics      # a and b: 4N for three links
+        self.n = self.n_coefficients + 1
         w = ca.MX.sym("w", self.n)
         self.samples_fn = ca.Function("samples", [w], [self.samples(w)])
 
     def samples(self, w):
-        """alpha(t_0) .. alpha(t_T), 2 x (T + 1), as a CasADi expression of w (SX or MX; MX
-        keeps it to a few matrix operations, which its AD differentiates cheaply)."""
-        s, N = self.problem.settings, self.harmonics
-        a = ca.reshape(w[:2 * N], N, 2).T
-        b = ca.reshape(w[2 * N:4 * N], N, 2).T
+        """alpha(t_0) .. alpha(t_T), n_joints x (T + 1), as a CasADi expression of w (SX or MX;
+        MX keeps it to a few matrix operations, which its AD differentiates cheaply)."""
+        s, N, nj = self.problem.settings, self.harmonics, self.n_joints
+        a = ca.reshape(w[:nj * N], N, nj).T
+        b = ca.reshape(w[nj * N:2 * nj * N], N, nj).T
         c0 = ca.DM(s.alpha0) - ca.sum2(a)
         phase = w[-1] * ca.DM(np.outer(np.arange(1, N + 1), np.arange(s.steps + 1) * s.dt))
         return ca.repmat(c0, 1, s.steps + 1) + a @ ca.cos(phase) + b @ ca.sin(phase)
 
     def bounds(self):
         s = self.problem.settings
-        lb = np.r_[np.full(4 * self.harmonics, -np.inf), OMEGA_MIN]
-        ub = np.r_[np.full(4 * self.harmonics, np.inf), omega_max(self.harmonics, s.dt)]
+        lb = np.r_[np.full(self.n_coefficients, -np.inf), OMEGA_MIN]
+        ub = np.r_[np.full(self.n_coefficients, np.inf), omega_max(self.harmonics, s.dt)]
         return lb, ub
 
     def to_gait(self, w, name: str = "gait") -> FourierGait:
         w = np.asarray(w, dtype=float).ravel()
-        N = self.harmonics
-        a = w[:2 * N].reshape(2, N)
-        b = w[2 * N:4 * N].reshape(2, N)
+        a, b = self.coefficients(w)
         return FourierGait(c0=np.asarray(self.problem.settings.alpha0) - a.sum(axis=1), a=a, b=b,
                            omega=w[-1], name=name)
 
     def from_gait(self, gait: FourierGait) -> np.ndarray:
         """w of a gait with at most N harmonics (zero-padded). Its offsets are recomputed from
         alpha(0) = alpha0, so a gait that does not start at alpha0 is shifted to do so."""
-        N = self.harmonics
+        N, nj = self.harmonics, self.n_joints
         if gait.harmonics > N:
             raise ValueError(f"a gait with {gait.harmonics} harmonics cannot seed N = {N}")
-        a, b = np.zeros((2, N)), np.zeros((2, N))
+        if gait.n_joints != nj:
+            raise ValueError(f"a gait of {gait.n_joints} joints cannot seed a swimmer of {nj}")
+        a, b = np.zeros((nj, N)), np.zeros((nj, N))
         a[:, :gait.harmonics], b[:, :gait.harmonics] = gait.a, gait.b
         return np.r_[a.ravel(), b.ravel(), gait.omega]
 
+    def coefficients(self, w) -> tuple[np.ndarray, np.ndarray]:
+        """(a, b) of w, each (n_joints, N) rad."""
+        w = np.asarray(w, dtype=float)
+        N, nj = self.harmonics, self.n_joints
+        return w[:nj * N].reshape(nj, N), w[nj * N:2 * nj * N].reshape(nj, N)
+
     def shapes(self, w) -> np.ndarray:
-        """alpha(t_k), (T + 1, 2)."""
+        """alpha(t_k), (T + 1, n_joints)."""
         return np.asarray(self.samples_fn(w)).T
 
 
@@ -162,8 +172,8 @@ class ReducedNLP:
                 "hessian_approximation": "limited-memory",
                 **({"mu_init": WARM_MU} if warm else {}), **(ipopt or {})}})
             for warm in (False, True)}
-        T = s.steps
-        self.lbg = np.r_[np.full(2 * T, -s.alpha_bound), np.full(2 * T, -s.v_bound)]
+        T, nj = s.steps, params.n_joints
+        self.lbg = np.r_[np.full(nj * T, -s.alpha_bound), np.full(nj * T, -s.v_bound)]
         self.lbx, self.ubx = params.bounds()
 
     def solve(self, w0, omega=None, warm=False):
@@ -252,8 +262,8 @@ FORMULATIONS = {"reduced": ReducedNLP, "lifted": LiftedNLP}
 # -- initial guesses -----------------------------------------------------------------------------
 
 def _fit(params: FourierParameters, a, b, speed: float) -> np.ndarray:
-    """w of a loop given by unit-frequency coefficients (a, b) (2 x N) centred on 0: shifted in
-    phase to start at its point nearest alpha0 (the offsets c0 then take up the small
+    """w of a loop given by unit-frequency coefficients (a, b) (n_joints x N) centred on 0: shifted
+    in phase to start at its point nearest alpha0 (the offsets c0 then take up the small
     difference), shrunk about alpha0 until it stays within 90 % of the joint limit, and timed so
     that its fastest joint moves at ``speed`` times the speed limit."""
     s = params.problem.settings
@@ -264,7 +274,7 @@ def _fit(params: FourierParameters, a, b, speed: float) -> np.ndarray:
     x0 = phase[np.argmin(np.sum((cos @ a.T + sin @ b.T - alpha0) ** 2, axis=1))]
     # loop(x + x0): a_k cos k(x + x0) + b_k sin k(x + x0)
     a, b = a * np.cos(k * x0) + b * np.sin(k * x0), b * np.cos(k * x0) - a * np.sin(k * x0)
-    move = cos @ a.T + sin @ b.T - a.sum(axis=1)            # alpha(phase) - alpha0, (phases, 2)
+    move = cos @ a.T + sin @ b.T - a.sum(axis=1)            # alpha(phase) - alpha0, (phases, nj)
     # the largest r <= 1 with |alpha0 + r move| <= 0.9 alpha_max everywhere (linear in r)
     limit = 0.9 * s.alpha_max
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -310,13 +320,15 @@ def initial_guesses(params: FourierParameters, count: int,
     smaller ``count`` are the first starts of a larger one. Structured: BFG-like loops centred on
     0, alpha_1 = A cos(x), alpha_2 = A cos(x + lag) with joint 2 leading by a lag in (pi/2, pi/3,
     2 pi/3), amplitudes 0.9 and 0.6 of the limit, the second joint's amplitude equal or 0.7 of the
-    first and, for N >= 3, squarer loops (a third harmonic of -1/6). Random: coefficients with
-    standard deviation 0.5 / k for harmonic k. Each is started at its point nearest alpha0,
-    fitted into the box and timed (:func:`_fit`): near the speed limit (90 %, or 60 % in
-    alternate structured ones, which the energy task may prefer; a random 70-95 % for the random
-    ones).
+    first and, for N >= 3, squarer loops (a third harmonic of -1/6); with more joints, the
+    travelling wave alpha_j = A_j cos(x + (j - 1) lag), every joint after the first at the second
+    one's amplitude (the serpenoid's form, :func:`swimbench.gaits.serpenoid`). Random:
+    coefficients with standard deviation 0.5 / k for harmonic k. Each is started at its point
+    nearest alpha0, fitted into the box and timed (:func:`_fit`): near the speed limit (90 %, or
+    60 % in alternate structured ones, which the energy task may prefer; a random 70-95 % for the
+    random ones).
     """
-    N = params.harmonics
+    N, nj = params.harmonics, params.n_joints
     amax = params.problem.settings.alpha_max
     structured = _structured_options(N)
     rng = np.random.default_rng(seed)
@@ -325,8 +337,9 @@ def initial_guesses(params: FourierParameters, count: int,
     for j in range(count):
         if j % 2 == 0 and n_struct < len(structured):
             amp, lag, ratio, square = structured[n_struct]
-            a, b = np.zeros((2, N)), np.zeros((2, N))
-            for i, (A, phi) in enumerate(((amp * amax, 0.0), (ratio * amp * amax, lag))):
+            a, b = np.zeros((nj, N)), np.zeros((nj, N))
+            waves = [(amp * amax, 0.0)] + [(ratio * amp * amax, i * lag) for i in range(1, nj)]
+            for i, (A, phi) in enumerate(waves):
                 # A cos(x + phi) = A cos(phi) cos(x) - A sin(phi) sin(x), and -A/6 cos 3(x + phi)
                 a[i, 0], b[i, 0] = A * math.cos(phi), -A * math.sin(phi)
                 if square:
@@ -335,7 +348,7 @@ def initial_guesses(params: FourierParameters, count: int,
             guesses.append((label, _fit(params, a, b, 0.9 if n_struct % 2 == 0 else 0.6)))
             n_struct += 1
         else:
-            a, b = rng.normal(size=(2, N)) * scale, rng.normal(size=(2, N)) * scale
+            a, b = rng.normal(size=(nj, N)) * scale, rng.normal(size=(nj, N)) * scale
             guesses.append((f"random {n_random}", _fit(params, a, b, rng.uniform(0.7, 0.95))))
             n_random += 1
     return guesses
@@ -347,7 +360,7 @@ def shift_phase(params: FourierParameters, w, phase: float) -> np.ndarray:
     through alpha0 at t = 0."""
     N = params.harmonics
     w = np.asarray(w, dtype=float)
-    a, b = w[:2 * N].reshape(2, N), w[2 * N:4 * N].reshape(2, N)
+    a, b = params.coefficients(w)
     k = np.arange(1, N + 1)
     a2 = a * np.cos(k * phase) + b * np.sin(k * phase)
     b2 = b * np.cos(k * phase) - a * np.sin(k * phase)
@@ -398,7 +411,7 @@ class Scanner:
         points, labels = [w], [(0.0, None)]
         for phase in SCAN_PHASES:
             shifted = shift_phase(params, w, phase)
-            a, b = shifted[:2 * N].reshape(2, N), shifted[2 * N:4 * N].reshape(2, N)
+            a, b = params.coefficients(shifted)
             rate = np.max(np.abs(np.sin(np.outer(x, k)) @ (-k * a).T
                                  + np.cos(np.outer(x, k)) @ (k * b).T))
             for speed in SCAN_SPEEDS:
@@ -478,8 +491,7 @@ def within_limits(params: FourierParameters, w) -> tuple[np.ndarray, float]:
         speed_room = s.v_bound / np.abs(velocity)
     r = min(1.0, float(np.nanmin(room[excursion != 0], initial=np.inf)),
             float(np.nanmin(speed_room[velocity != 0], initial=np.inf))) * (1 - 1e-12)
-    N = params.harmonics
-    return np.r_[r * w[:4 * N], w[-1]], r
+    return np.r_[r * w[:params.n_coefficients], w[-1]], r
 
 
 class _Search:
@@ -681,13 +693,14 @@ def optimise(problem: Problem, harmonics: int, *, starts: int = STARTS, seed: in
     best_return, gait, score, best = max(search.candidates, key=lambda c: c[0])
     solved = [r["return"] for r in records if r["success"]]
     gait = FourierGait(gait.c0, gait.a, gait.b, gait.omega,
-                       name=f"optimal-{harmonics}-{problem.swimmer_name}-{problem.task}")
+                       name=f"optimal-{harmonics}-{problem.swimmer_name}-{problem.task}"
+                       + links_tag(problem.links))
     objective = reduced_return(problem, params, params.from_gait(gait))
     reached = count_reached(records, best_return, REACHED_TOL, lambda r: r["success"],
                             lambda r: r["stage"] not in ("sweep", "fine"))
     return {
         "kind": "fourier", "swimmer": problem.swimmer_name, "task": problem.task,
-        "harmonics": harmonics, "gait": gait.to_dict(),
+        "links": problem.links, "harmonics": harmonics, "gait": gait.to_dict(),
         "return": best_return, "distance_m": score["distance_m"], "penalty": score["penalty"],
         "objective": objective, "replay_error": abs(objective - best_return) / abs(best_return),
         "bfg_return": problem.bfg_return, "ratio_to_bfg": best_return / problem.bfg_return,

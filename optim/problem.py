@@ -1,7 +1,8 @@
 """The optimal-control problem behind the reference optima: the environment's episode, as CasADi.
 
 One problem is a swimmer ("low" or "high"), a task ("distance" or "energy") and the protocol's
-:class:`Settings` (a protocol variant's, :meth:`Settings.of`). Its objective is **the environment's
+:class:`Settings` (a protocol variant's, :meth:`Settings.of`), which also hold the swimmer's link
+count N (3, the benchmark's, by default; the shapes and actions below then have N - 1 rows). Its objective is **the environment's
 own episode return**: for an action sequence a_0 .. a_{T-1} (rad/s) applied from g = 0,
 alpha = alpha0,
 
@@ -34,10 +35,10 @@ environment. Two forms are built on it:
 * the **lifted form** (:class:`Transcription`): multiple shooting in which the actions, the shapes
   and the headings theta_k are all variables, tied by alpha_{k+1} = alpha_k + dt a_k and
   theta_{k+1} = theta_k + delta_theta(alpha_k, a_k). Every term then involves one step's five
-  numbers z_k = (theta_k, alpha_k, a_k), so the Jacobian and the Hessian of the Lagrangian are
-  block-sparse with 5 x 5 blocks; they are assembled here from per-step derivative functions
-  (:func:`step_functions`) and handed to IPOPT. With the rows alpha_k = F_k(w) added it is the
-  Fourier optimiser's NLP; without them, the free-form ceiling's.
+  numbers z_k = (theta_k, alpha_k, a_k) (2N - 1 for N links), so the Jacobian and the Hessian of
+  the Lagrangian are block-sparse with 5 x 5 blocks; they are assembled here from per-step
+  derivative functions (:func:`step_functions`) and handed to IPOPT. With the rows alpha_k =
+  F_k(w) added it is the Fourier optimiser's NLP; without them, the free-form ceiling's.
 
 The per-step functions are SX, turned into C once per swimmer and cached (the same cache and
 compiler as :mod:`swimbench.kernels`; the first build takes a while, every later one is a cache
@@ -63,8 +64,8 @@ from swimbench.dynamics import distance_scale, episode_return, rollout
 from swimbench.gaits import GaitPolicy, bfg
 from swimbench.mechanism import step_expr
 from swimbench.model import make_swimmer
-from swimbench.protocol import (ALPHA0, ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_penalty,
-                                check_task, energy_penalty, reward)
+from swimbench.protocol import (ALPHA_MAX, BETA, DT, EPISODE_STEPS, LINKS, V_MAX, alpha0_for,
+                                check_penalty, check_task, energy_penalty, reward)
 from swimbench.variants import Variant
 
 #: Relative margin by which the optimiser's bounds sit inside the environment's limits, so that
@@ -119,10 +120,13 @@ class Settings:
     :param dt: step, s.
     :param steps: steps per episode.
     :param beta: energy-penalty weight (energy task only).
-    :param alpha0: initial shape, rad.
+    :param alpha0: initial shape, rad, one angle per joint (``None``: the protocol's start of a
+        ``links``-link swimmer, :func:`swimbench.protocol.alpha0_for`).
     :param link_density: high-Re link density, kg/m^2 (``None``: massless links; see
         :func:`swimbench.model.make_swimmer`).
     :param penalty: the energy penalty's form, ``"squared"`` (beta ||a||^2) or ``"norm"``.
+    :param links: the swimmer's link count N (N - 1 joints), a swimmer parameter as the link
+        density is.
     """
 
     alpha_max: float = ALPHA_MAX
@@ -130,17 +134,19 @@ class Settings:
     dt: float = DT
     steps: int = EPISODE_STEPS
     beta: float = BETA
-    alpha0: tuple[float, float] = ALPHA0
+    alpha0: tuple[float, ...] | None = None
     link_density: float | None = None
     penalty: str = "squared"
+    links: int = LINKS
 
     @classmethod
-    def of(cls, variant: Variant | None) -> "Settings":
+    def of(cls, variant: Variant | None, links: int = LINKS) -> "Settings":
         """The settings of a protocol variant (:class:`swimbench.variants.Variant`; ``None``: the
-        default protocol). Its observation setting concerns the learners only."""
+        default protocol) for a ``links``-link swimmer. Its observation setting concerns the
+        learners only."""
         v = Variant.make(variant)
         return cls(alpha_max=v.alpha_max, v_max=v.v_max, link_density=v.link_density,
-                   penalty=v.penalty)
+                   penalty=v.penalty, links=links)
 
     def __post_init__(self):
         for name in ("alpha_max", "v_max", "dt"):
@@ -154,7 +160,13 @@ class Settings:
         check_penalty(self.penalty)
         if self.link_density is not None:
             Variant(link_density=self.link_density)  # a positive number, or a ValueError
-        object.__setattr__(self, "alpha0", tuple(float(a) for a in self.alpha0))
+        if not is_int(self.links) or self.links < 2:
+            raise ValueError(f"links must be an integer >= 2, got {self.links!r}")
+        alpha0 = alpha0_for(self.links) if self.alpha0 is None else self.alpha0
+        object.__setattr__(self, "alpha0", tuple(float(a) for a in alpha0))
+        if len(self.alpha0) != self.links - 1:
+            raise ValueError(f"alpha0 must hold one angle per joint of the {self.links}-link "
+                             f"swimmer ({self.links - 1}), got {len(self.alpha0)}")
         reach = max(abs(a) for a in self.alpha0)
         if self.alpha_max * (1 - MARGIN) <= reach:
             raise ValueError(f"joint limit {self.alpha_max:g} rad does not exceed |alpha0| = "
@@ -170,11 +182,16 @@ class Settings:
         """The speed limit as imposed by the optimiser (``MARGIN`` inside), rad/s."""
         return self.v_max * (1 - MARGIN)
 
+    @property
+    def n_joints(self) -> int:
+        return self.links - 1
+
     def to_dict(self) -> dict:
-        """As recorded in the result files; ``link_density`` and ``penalty`` only when they are
-        not the default protocol's (so the files of the default protocol read as before)."""
+        """As recorded in the result files; ``link_density``, ``penalty`` and ``links`` only when
+        they are not the default protocol's (so the files of the default protocol read as
+        before; every result record also names its ``links`` at the top)."""
         data = {**asdict(self), "alpha0": list(self.alpha0), "margin": MARGIN}
-        for key in ("link_density", "penalty"):
+        for key in ("link_density", "penalty", "links"):
             if data[key] == getattr(Settings, key):
                 del data[key]
         return data
@@ -191,17 +208,19 @@ def _tag(swimmer, dt: float) -> str:
 def _step_functions(params: tuple, n_links: int, fluid: str, dt: float,
                     compiled: bool, link_density: float | None = None) -> dict[str, ca.Function]:
     # only for its connection; the parameters are checked below
-    swimmer = make_swimmer(fluid, link_density=link_density)
+    swimmer = make_swimmer(fluid, n_links=n_links, link_density=link_density)
     if tuple(swimmer.params.tolist()) != params or swimmer.n_links != n_links:
         raise ValueError("the optimiser supports the swimmers of make_swimmer(fluid, "
-                         "link_density=...) only")
+                         "n_links=..., link_density=...) only")
     tag = _tag(swimmer, dt)
-    alpha, action = ca.SX.sym("alpha", 2), ca.SX.sym("action", 2)
+    nj = swimmer.n_joints
+    alpha, action = ca.SX.sym("alpha", nj), ca.SX.sym("action", nj)
     delta = step_expr(swimmer.connection_sx, ca.vertcat(0, 0, 0, alpha), action, dt)[:3]
     increment = ca.Function(f"sb{tag}_increment", [alpha, action], [delta])
-    # one step of the lifted form: z = (theta, alpha_1, alpha_2, a_1, a_2) -> (world dx, dtheta)
-    z = ca.SX.sym("z", 5)
-    d = step_expr(swimmer.connection_sx, ca.vertcat(0, 0, 0, z[1:3]), z[3:5], dt)
+    # one step of the lifted form: z = (theta, alpha_1 .. alpha_nj, a_1 .. a_nj) -> (world dx,
+    # dtheta); (theta, alpha_1, alpha_2, a_1, a_2) for three links
+    z = ca.SX.sym("z", 1 + 2 * nj)
+    d = step_expr(swimmer.connection_sx, ca.vertcat(0, 0, 0, z[1:1 + nj]), z[1 + nj:], dt)
     phi = ca.vertcat(ca.cos(z[0]) * d[0] - ca.sin(z[0]) * d[1], d[2])
     weights = ca.SX.sym("weights", 2)
     stage = ca.Function(f"sb{tag}_stage", [z], [phi])
@@ -234,7 +253,8 @@ def step_functions(swimmer, dt: float = DT, compiled: bool = True) -> dict[str, 
       frame at the start of the step (m, m, rad); with its reverse derivative, so that the reduced
       form has an exact gradient;
     * ``stage(z) -> (world dx, dtheta)`` for z = (theta, alpha, a), and its Jacobian ``stage_jac``
-      (2 x 5) and weighted Hessian ``stage_hess(z, w)`` = Hessian of w . stage(z) (5 x 5).
+      (2 x 5) and weighted Hessian ``stage_hess(z, w)`` = Hessian of w . stage(z) (5 x 5); for N
+      links z has 2N - 1 numbers and the blocks are that wide.
     """
     return _step_functions(tuple(swimmer.params.tolist()), swimmer.n_links, swimmer.fluid,
                            float(dt), bool(compiled), swimmer.settings.get("link_density"))
@@ -247,7 +267,7 @@ class Problem:
 
     :param swimmer: ``"low"`` or ``"high"``.
     :param task: ``"distance"`` or ``"energy"``.
-    :param settings: limits and episode.
+    :param settings: limits, episode and link count.
     :param compiled: use the compiled per-step functions (``False``: the SX ones, for tests).
     """
 
@@ -256,7 +276,8 @@ class Problem:
         self.swimmer_name = swimmer
         self.task = check_task(task)
         self.settings = settings or Settings()
-        self.swimmer = make_swimmer(swimmer, link_density=self.settings.link_density)
+        self.swimmer = make_swimmer(swimmer, n_links=self.settings.links,
+                                    link_density=self.settings.link_density)
         self.scale = distance_scale(swimmer)
         #: the penalty weight inside the objective: beta for the energy task, 0 for distance
         self.beta = self.settings.beta if task == "energy" else 0.0
@@ -269,10 +290,20 @@ class Problem:
     def steps(self) -> int:
         return self.settings.steps
 
+    @property
+    def links(self) -> int:
+        """The swimmer's link count N."""
+        return self.settings.links
+
+    @property
+    def n_joints(self) -> int:
+        return self.settings.n_joints
+
     def episode_return_expr(self, alpha):
         """The return as a CasADi expression of the shape samples (reduced form).
 
-        :param alpha: 2 x (T + 1) expression, alpha_k at t_k = k dt (column 0 must be alpha0).
+        :param alpha: n_joints x (T + 1) expression, alpha_k at t_k = k dt (column 0 must be
+            alpha0).
         :return: (return, distance in m, sum of ||a_k||^2), with a_k the secant velocities (the
             return's penalty in the settings' form).
         """
@@ -288,16 +319,18 @@ class Problem:
 
     @functools.cached_property
     def bfg_return(self) -> float:
-        """The BFG gait's return on this problem (the paper's baseline)."""
-        return self.evaluate(GaitPolicy(bfg(), self.settings.dt).actions(self.steps))["return"]
+        """The BFG gait's return on this problem (the paper's baseline; for N links its serpenoid,
+        :func:`swimbench.gaits.bfg`)."""
+        return self.evaluate(GaitPolicy(bfg(self.links), self.settings.dt)
+                             .actions(self.steps))["return"]
 
     def evaluate(self, actions) -> dict:
-        """Replay an action sequence (T, 2) in the protocol, clips and all (the environment's
-        :class:`swimbench.dynamics.Dynamics`).
+        """Replay an action sequence (T, n_joints) in the protocol, clips and all (the
+        environment's :class:`swimbench.dynamics.Dynamics`).
 
         :return: ``return``, ``distance_m``, ``penalty`` (beta sum ||a||^2 of the applied actions,
-            or beta sum ||a||, reported for both tasks), ``states`` (T + 1, 5), ``applied``
-            (T, 2) and ``clipped``
+            or beta sum ||a||, reported for both tasks), ``states`` (T + 1, 3 + n_joints),
+            ``applied`` (T, n_joints) and ``clipped``
             (largest |applied - requested| action, rad/s: 0 when no clip acted).
         """
         s = self.settings
@@ -312,7 +345,7 @@ class Problem:
     def active_constraints(self, alpha, actions) -> dict:
         """Which limits a trajectory touches: samples within ``ACTIVE_TOL`` (relative) of a limit.
 
-        :param alpha: (T + 1, 2) shapes, rad; :param actions: (T, 2) rad/s.
+        :param alpha: (T + 1, n_joints) shapes, rad; :param actions: (T, n_joints) rad/s.
         """
         s = self.settings
         joint = np.abs(alpha) >= s.alpha_max * (1 - ACTIVE_TOL)
@@ -324,6 +357,12 @@ class Problem:
                 "speed_limit": {"steps": int(speed.sum()), "of": int(speed.size),
                                 "per_joint": speed.sum(axis=0).tolist(),
                                 "max_abs_action": float(np.max(np.abs(actions)))}}
+
+
+def links_tag(links: int) -> str:
+    """The suffix that names a result of a ``links``-link swimmer (file names, gait names):
+    empty for the benchmark's three links, so their names are as before; ``-links5`` for five."""
+    return "" if links == LINKS else f"-links{links}"
 
 
 def exact_coarsenings(steps: int, coarse: int) -> list[int]:
@@ -361,15 +400,21 @@ def count_reached(records: list[dict], best: float, tol: float, solved, searched
 
 # -- the lifted form -----------------------------------------------------------------------------
 
+def _triangle(n: int) -> list[tuple[int, int]]:
+    """The upper triangle of an n x n matrix, column by column: (0, 0), (0, 1), (1, 1), ..."""
+    return [(i, j) for j in range(n) for i in range(j + 1)]
+
+
 @functools.lru_cache(maxsize=None)
-def _smoothed_norm() -> ca.Function:
-    """a (2,) -> (sqrt(|a|^2 + eps^2), its gradient (2,), its Hessian's upper triangle (3,):
-    (0, 0), (0, 1), (1, 1)), with eps = ``NORM_SMOOTHING``."""
-    a = ca.SX.sym("a", 2)
+def _smoothed_norm(n: int = LINKS - 1) -> ca.Function:
+    """a (n,) -> (sqrt(|a|^2 + eps^2), its gradient (n,), its Hessian's upper triangle
+    (n (n + 1) / 2,) in the order of :func:`_triangle`: (0, 0), (0, 1), (1, 1) for two joints),
+    with eps = ``NORM_SMOOTHING``."""
+    a = ca.SX.sym("a", n)
     value = ca.sqrt(ca.dot(a, a) + NORM_SMOOTHING**2)
     hess = ca.hessian(value, a)[0]
     return ca.Function("smoothed_norm", [a], [value, ca.gradient(value, a),
-                                              ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1])])
+                                              ca.vertcat(*[hess[i, j] for i, j in _triangle(n)])])
 
 def _sparse(rows, cols, values, shape):
     """A sparse MX from unique (row, col) triplets; ``values`` is an MX column, one per triplet."""
@@ -387,6 +432,7 @@ class Transcription:
     Variables, in this order: the actions V = a_0 .. a_{T-1} (2T, rad/s), the shapes
     A = alpha_1 .. alpha_T (2T, rad) and the headings Theta = theta_1 .. theta_{T-1} (T - 1, rad);
     alpha_0 = alpha0 and theta_0 = 0 are constants. Then the variables w of ``shapes``, if given.
+    (Three links; with n joints read nT for 2T, and each step's z_k has 1 + 2n numbers.)
 
     Constraints (all equalities): alpha_{k+1} - alpha_k - dt a_k = 0 (2T rows, linear),
     theta_{k+1} - theta_k - delta_theta(z_k) = 0 (T - 1 rows), then the 2T rows of ``shapes``.
@@ -398,7 +444,7 @@ class Transcription:
 
     :param problem: the :class:`Problem`.
     :param shapes: optional ``(w, F)``: a symbolic column w of extra variables and an
-        expression F(w) of the 2T shapes (alpha_1 .. alpha_T, in the order of A); adds the rows
+        expression F(w) of the nT shapes (alpha_1 .. alpha_T, in the order of A); adds the rows
         A - F(w) = 0 (the Fourier gait). Their derivatives come from CasADi's AD on this small
         graph; those of the steps from :func:`step_functions`.
     """
@@ -408,30 +454,32 @@ class Transcription:
         s = problem.settings
         T = s.steps
         self.steps = T
-        self.n_core = 4 * T + (T - 1)
+        nj = self.n_joints = problem.n_joints        # 2 for three links
+        nz = 1 + 2 * nj                               # numbers of one step's z_k: 5
+        self.n_core = 2 * nj * T + (T - 1)
         f = problem.functions
         # index of each variable of step k's z_k in X (-1: a constant)
         k = np.arange(T)
-        idx = np.empty((5, T), dtype=np.int64)
-        idx[0] = np.where(k > 0, 4 * T + k - 1, -1)                     # theta_k
-        for i in range(2):
-            idx[1 + i] = np.where(k > 0, 2 * T + 2 * (k - 1) + i, -1)    # alpha_k
-            idx[3 + i] = 2 * k + i                                       # a_k
+        idx = np.empty((nz, T), dtype=np.int64)
+        idx[0] = np.where(k > 0, 2 * nj * T + k - 1, -1)                    # theta_k
+        for i in range(nj):
+            idx[1 + i] = np.where(k > 0, nj * T + nj * (k - 1) + i, -1)      # alpha_k
+            idx[1 + nj + i] = nj * k + i                                     # a_k
         self.index = idx
 
         n_extra = 0 if shapes is None else shapes[0].numel()
         self.n = self.n_core + n_extra
         X = ca.MX.sym("X", self.n)
-        V = ca.reshape(X[:2 * T], 2, T)
-        A = ca.reshape(X[2 * T:4 * T], 2, T)
-        Th = X[4 * T:self.n_core].T
+        V = ca.reshape(X[:nj * T], nj, T)
+        A = ca.reshape(X[nj * T:2 * nj * T], nj, T)
+        Th = X[2 * nj * T:self.n_core].T
         Z = ca.vertcat(ca.horzcat(0, Th), ca.horzcat(ca.DM(s.alpha0), A[:, :-1]), V)
         scale, beta = problem.scale, problem.beta
 
         phi = f["stage"].map(T)(Z)                                      # 2 x T
         norm = problem.penalty == "norm"
         if norm:  # per step: sqrt(|a|^2 + eps^2), its gradient and its Hessian's upper triangle
-            effort, effort_grad, effort_hess = _smoothed_norm().map(T)(V)   # 1, 2 and 3 x T
+            effort, effort_grad, effort_hess = _smoothed_norm(nj).map(T)(V)  # 1, nj, tri x T
             objective = -scale * ca.sum2(phi[0, :]) + beta * ca.sum2(effort)
         else:
             objective = -scale * ca.sum2(phi[0, :]) + beta * ca.sumsqr(V)
@@ -442,90 +490,90 @@ class Transcription:
         g_shape = ca.vec(alpha_all[:, 1:] - alpha_all[:, :-1] - s.dt * V)
         g_heading = (Th - theta_all[:, :-1] - phi[1, :-1]).T
         constraints = [g_shape, g_heading]
-        self.n_rows_core = 2 * T + (T - 1)
+        self.n_rows_core = nj * T + (T - 1)
 
         # gradient of the objective: each variable belongs to at most one step
-        jac = f["stage_jac"].map(T)(Z)                                  # 2 x 5T, [k-th 2x5 block]
-        jac_obj = ca.reshape(jac[0, :], 5, T)                           # d world_dx / d z_k
-        jac_con = ca.reshape(jac[1, :], 5, T)                           # d dtheta / d z_k
+        jac = f["stage_jac"].map(T)(Z)                                  # 2 x nz T, [k-th 2 x nz]
+        jac_obj = ca.reshape(jac[0, :], nz, T)                          # d world_dx / d z_k
+        jac_con = ca.reshape(jac[1, :], nz, T)                          # d dtheta / d z_k
         valid = idx >= 0
-        flat = np.flatnonzero(valid.ravel(order="F"))                   # entries of vec(5 x T)
+        flat = np.flatnonzero(valid.ravel(order="F"))                   # entries of vec(nz x T)
         target = idx.ravel(order="F")[flat]
         grad = ca.MX(self.n, 1)
         grad[target.tolist()] = -scale * ca.vec(jac_obj)[flat.tolist()]
-        grad[:2 * T] += beta * ca.vec(effort_grad) if norm else 2 * beta * ca.vec(V)
+        grad[:nj * T] += beta * ca.vec(effort_grad) if norm else 2 * beta * ca.vec(V)
         grad = ca.densify(grad)
 
         # Jacobian of the constraints: constant part (shape rows, +-1 of the heading rows) plus
         # the per-step derivative of dtheta
         rows, cols, vals = [], [], []
-        r = np.arange(2 * T)
-        kk, ii = r // 2, r % 2
+        r = np.arange(nj * T)
+        kk, ii = r // nj, r % nj
         rows += [r, r]
-        cols += [2 * T + 2 * kk + ii, 2 * kk + ii]                          # alpha_{k+1}, a_k
-        vals += [np.ones(2 * T), -s.dt * np.ones(2 * T)]
+        cols += [nj * T + nj * kk + ii, nj * kk + ii]                       # alpha_{k+1}, a_k
+        vals += [np.ones(nj * T), -s.dt * np.ones(nj * T)]
         later = kk > 0
         rows.append(r[later])
-        cols.append(2 * T + 2 * (kk[later] - 1) + ii[later])                # alpha_k
+        cols.append(nj * T + nj * (kk[later] - 1) + ii[later])              # alpha_k
         vals.append(-np.ones(later.sum()))
         h = np.arange(T - 1)                                                # heading row of step h
-        rows.append(2 * T + h)
-        cols.append(4 * T + h)                                              # theta_{h+1}
+        rows.append(nj * T + h)
+        cols.append(2 * nj * T + h)                                         # theta_{h+1}
         vals.append(np.ones(T - 1))
         jac_const = ca.DM.triplet(np.concatenate(rows).tolist(), np.concatenate(cols).tolist(),
                                   np.concatenate(vals), self.n_rows_core, self.n)
-        # varying part: row 2T + k, columns idx[:, k] (theta_k's -1 is folded in below)
-        step_of = np.repeat(np.arange(T - 1), 5).reshape(T - 1, 5).T       # 5 x (T-1)
+        # varying part: row nT + k, columns idx[:, k] (theta_k's -1 is folded in below)
+        step_of = np.repeat(np.arange(T - 1), nz).reshape(T - 1, nz).T     # nz x (T-1)
         var_valid = valid[:, :T - 1]
         entry = np.flatnonzero(var_valid.ravel(order="F"))
-        var_rows = 2 * T + step_of.ravel(order="F")[entry]
+        var_rows = nj * T + step_of.ravel(order="F")[entry]
         var_cols = idx[:, :T - 1].ravel(order="F")[entry]
         var_vals = -ca.vec(jac_con[:, :T - 1])[entry.tolist()]
-        theta_entry = (np.arange(5 * (T - 1)) % 5 == 0)[entry]              # d/d theta_k: -1 - 0
+        theta_entry = (np.arange(nz * (T - 1)) % nz == 0)[entry]            # d/d theta_k: -1 - 0
         var_vals = var_vals - ca.DM(theta_entry.astype(float))
         jac_var = _sparse(var_rows, var_cols, var_vals, (self.n_rows_core, self.n))
         jac_g = jac_const + jac_var
 
         # Hessian of the Lagrangian (upper triangle): sigma f + lambda^T g
         sigma = ca.MX.sym("sigma")
-        lam = ca.MX.sym("lam", self.n_rows_core + (0 if shapes is None else 2 * T))
-        lam_heading = ca.horzcat(lam[2 * T:self.n_rows_core].T, 0)          # step T-1: no row
+        lam = ca.MX.sym("lam", self.n_rows_core + (0 if shapes is None else nj * T))
+        lam_heading = ca.horzcat(lam[nj * T:self.n_rows_core].T, 0)         # step T-1: no row
         weights = ca.vertcat(-scale * sigma * ca.DM.ones(1, T), -lam_heading)
-        blocks = f["stage_hess"].map(T)(Z, weights)                         # 5 x 5T
-        pairs = [(a, b) for a in range(5) for b in range(5)]
+        blocks = f["stage_hess"].map(T)(Z, weights)                         # nz x nz T
+        pairs = [(a, b) for a in range(nz) for b in range(nz)]
         hr, hc, hsrc = [], [], []
         for a, b in pairs:
             ia, ib = idx[a], idx[b]
             keep = (ia >= 0) & (ib >= 0) & (ia <= ib)
             hr.append(ia[keep])
             hc.append(ib[keep])
-            hsrc.append(5 * (5 * np.arange(T)[keep] + b) + a)              # vec(5 x 5T) entry
+            hsrc.append(nz * (nz * np.arange(T)[keep] + b) + a)            # vec(nz x nz T) entry
         hsrc = np.concatenate(hsrc)
         hess = _sparse(np.concatenate(hr), np.concatenate(hc), ca.vec(blocks)[hsrc.tolist()],
                        (self.n, self.n))
-        if norm:  # step k's 2 x 2 block on (a_k1, a_k2): entries (0, 0), (0, 1), (1, 1)
-            k2 = 2 * np.arange(T)
-            rows_e = np.stack([k2, k2, k2 + 1], axis=1).ravel()
-            cols_e = np.stack([k2, k2 + 1, k2 + 1], axis=1).ravel()
+        if norm:  # step k's nj x nj block on a_k, its upper triangle (0, 0), (0, 1), (1, 1), ..
+            kn = nj * np.arange(T)
+            rows_e = np.stack([kn + i for i, _ in _triangle(nj)], axis=1).ravel()
+            cols_e = np.stack([kn + j for _, j in _triangle(nj)], axis=1).ravel()
             hess = hess + _sparse(rows_e, cols_e, beta * sigma * ca.vec(effort_hess),
                                   (self.n, self.n))
         else:
-            v_diag = np.arange(2 * T)
+            v_diag = np.arange(nj * T)
             hess = hess + ca.DM.triplet(v_diag.tolist(), v_diag.tolist(),
-                                        2 * beta * np.ones(2 * T), self.n, self.n) * sigma
+                                        2 * beta * np.ones(nj * T), self.n, self.n) * sigma
 
         if shapes is not None:
             w_sym, f_sym = shapes                   # rows A - F(w) = 0, vec order of A
             jac_w = ca.Function("shapes_jac", [w_sym], [f_sym, ca.jacobian(f_sym, w_sym)])
-            lam_w = type(w_sym).sym("lam_w", 2 * T)
+            lam_w = type(w_sym).sym("lam_w", nj * T)
             hess_w = ca.Function("shapes_hess", [w_sym, lam_w],
                                  [ca.triu(ca.hessian(-ca.dot(lam_w, f_sym), w_sym)[0])])
             W = X[self.n_core:]
             f_val, f_jac = jac_w(W)
-            constraints.append(X[2 * T:4 * T] - f_val)
-            eye = ca.DM.eye(2 * T)
-            jac_g = ca.vertcat(jac_g, ca.horzcat(ca.MX(2 * T, 2 * T), eye, ca.MX(2 * T, T - 1),
-                                                 -f_jac))
+            constraints.append(X[nj * T:2 * nj * T] - f_val)
+            eye = ca.DM.eye(nj * T)
+            jac_g = ca.vertcat(jac_g, ca.horzcat(ca.MX(nj * T, nj * T), eye,
+                                                 ca.MX(nj * T, T - 1), -f_jac))
             hess = hess + ca.diagcat(ca.MX(self.n_core, self.n_core),
                                      hess_w(W, lam[self.n_rows_core:]))
         g = ca.vertcat(*constraints)
@@ -550,15 +598,15 @@ class Transcription:
 
     def bounds(self, extra_lb=(), extra_ub=()):
         """(lbx, ubx) with the limits as simple bounds (``MARGIN`` inside) and free headings."""
-        s, T = self.problem.settings, self.steps
-        ub = np.concatenate([np.full(2 * T, s.v_bound), np.full(2 * T, s.alpha_bound),
+        s, T, nj = self.problem.settings, self.steps, self.n_joints
+        ub = np.concatenate([np.full(nj * T, s.v_bound), np.full(nj * T, s.alpha_bound),
                              np.full(T - 1, np.inf), np.asarray(extra_ub, dtype=float)])
         lb = np.concatenate([-ub[:self.n_core], np.asarray(extra_lb, dtype=float)])
         return lb, ub
 
     def initial(self, actions) -> np.ndarray:
-        """The core variables of an action sequence (T, 2), from the exact rollout of its shapes
-        and headings (no clipping: the caller passes feasible actions)."""
+        """The core variables of an action sequence (T, n_joints), from the exact rollout of its
+        shapes and headings (no clipping: the caller passes feasible actions)."""
         actions = np.asarray(actions, dtype=float)
         s = self.problem.settings
         alpha = np.asarray(s.alpha0) + s.dt * np.cumsum(actions, axis=0)   # alpha_1 .. alpha_T
@@ -568,5 +616,6 @@ class Transcription:
         return np.concatenate([actions.ravel(), alpha.ravel(), theta])
 
     def actions(self, x) -> np.ndarray:
-        """The action sequence (T, 2) of a variable vector."""
-        return np.asarray(x, dtype=float).ravel()[:2 * self.steps].reshape(self.steps, 2)
+        """The action sequence (T, n_joints) of a variable vector."""
+        nj = self.n_joints
+        return np.asarray(x, dtype=float).ravel()[:nj * self.steps].reshape(self.steps, nj)

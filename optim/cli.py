@@ -10,14 +10,14 @@ from pathlib import Path
 from tqdm import tqdm
 
 from swimbench.arguments import (MAX_ALPHA, MAX_ITER, MAX_STARTS, MAX_V, UsageError,
-                                 add_problem_arguments, integer_in, job_count, number_in,
-                                 output_dir, seed_int)
+                                 add_links_argument, add_problem_arguments, integer_in,
+                                 job_count, number_in, output_dir, seed_int)
 from swimbench.gaits import MAX_HARMONICS
 from swimbench.gaits import FourierGait
 from swimbench.io import read_json
-from swimbench.optim import ceiling, fourier, load_warm_start, write_result
+from swimbench.optim import ceiling, fourier, load_warm_start, result_path, write_result
 from swimbench.optim.problem import OptimisationError, Problem, Settings
-from swimbench.protocol import ALPHA_MAX, V_MAX
+from swimbench.protocol import ALPHA_MAX, LINKS, V_MAX
 
 
 def add_parser(subparsers) -> None:
@@ -41,6 +41,7 @@ def add_parser(subparsers) -> None:
                         f" (default: {fourier.STARTS}, see the convergence "
                         "study in the README)")
     add_problem_arguments(p, many=True)
+    add_links_argument(p)
     p.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=ALPHA_MAX, metavar="RAD",
                    help=f"joint limit, rad; must exceed |alpha0| = 0.6 (default: {ALPHA_MAX:g})")
     p.add_argument("--v-max", type=number_in(0, MAX_V), default=V_MAX, metavar="RAD_S",
@@ -66,9 +67,12 @@ def add_parser(subparsers) -> None:
 
 
 def _fourier_on_disk(out: Path, swimmer: str, task: str, settings) -> list:
-    """The Fourier gaits already in ``out`` for this problem under the same settings."""
+    """The Fourier gaits already in ``out`` for this problem (and link count) under the same
+    settings."""
     gaits = []
-    for path in sorted(out.glob(f"fourier-{swimmer}-{task}-h*.json")):
+    stem = result_path(out, {"kind": "fourier", "swimmer": swimmer, "task": task,
+                             "links": settings.links, "harmonics": 0}).name
+    for path in sorted(out.glob(stem.replace("-h0.json", "-h*.json"))):
         try:
             record = read_json(path)
             if record.get("settings") == settings.to_dict():
@@ -94,7 +98,8 @@ def _row(result: dict, seconds: float) -> list[str]:
         spread, label = "-", "ceiling"
         ratio = result["ratio_fourier_to_ceiling"]
         extra = ["-" if ratio is None else f"{ratio:.3f}"]
-    return [result["swimmer"], result["task"], label, f"{result['return']:.2f}",
+    return [result["swimmer"], result["task"], str(result.get("links", LINKS)), label,
+            f"{result['return']:.2f}",
             f"{result['distance_m']:.4f}", f"{result['penalty']:.2f}",
             f"{result['bfg_return']:.2f}", f"{result['ratio_to_bfg']:.3f}", solved, reached,
             spread, f"{seconds:.1f}", *extra]
@@ -134,7 +139,7 @@ class Progress:
 
 
 def print_table(rows: list[list[str]], ceiling: bool) -> None:
-    head = ["swimmer", "task", "N", "return", "distance m", "penalty", "BFG", "x BFG",
+    head = ["swimmer", "task", "links", "N", "return", "distance m", "penalty", "BFG", "x BFG",
             "solved", "reached", "spread", "time s"] + (["Fourier/ceiling"] if ceiling else [])
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     print("  ".join(h.rjust(w) for h, w in zip(head, widths)))
@@ -142,12 +147,19 @@ def print_table(rows: list[list[str]], ceiling: bool) -> None:
         print("  ".join(c.rjust(w) for c, w in zip(r, widths)))
 
 
+def _problem_name(problem) -> str:
+    """``low Re, distance`` (with ``, 5 links`` for a swimmer other than the benchmark's)."""
+    links = "" if problem.links == LINKS else f", {problem.links} links"
+    return f"{problem.swimmer_name} Re, {problem.task}{links}"
+
+
 def cmd_optimise(args) -> int:
-    settings = Settings(alpha_max=args.alpha_max, v_max=args.v_max)  # ValueError -> exit 2
+    # ValueError -> exit 2
+    settings = Settings(alpha_max=args.alpha_max, v_max=args.v_max, links=args.links)
     output_dir(args.out, "--out")
     extra = None
     if args.warm_start is not None:
-        extra = load_warm_start(args.warm_start, settings.steps)
+        extra = load_warm_start(args.warm_start, settings.steps, settings.n_joints)
         if not args.ceiling and not isinstance(extra, FourierGait):
             raise UsageError("--warm-start without --ceiling must be a gait file (an action "
                              "sequence can only warm-start the ceiling)")
@@ -164,8 +176,7 @@ def cmd_optimise(args) -> int:
         results = []
         for n in sorted(set(args.harmonics)):
             start = time.perf_counter()
-            print(f"{problem.swimmer_name} Re, {problem.task}: Fourier-{n}, "
-                  f"{args.starts} starts ...", flush=True)
+            print(f"{_problem_name(problem)}: Fourier-{n}, {args.starts} starts ...", flush=True)
             progress = None if log is not None else Progress(f"Fourier-{n}")
             try:
                 result = fourier.optimise(problem, n, starts=args.starts, seed=args.seed,
@@ -193,8 +204,8 @@ def cmd_optimise(args) -> int:
                     fourier_sweep(problem, None)
                 gaits, screened = ceiling.split_fourier(records)
                 start = time.perf_counter()
-                print(f"{swimmer} Re, {task}: ceiling from {len(gaits)} Fourier optima, the box "
-                      f"loops" + (" and --warm-start" if extra is not None else "") + " ...",
+                print(f"{_problem_name(problem)}: ceiling from {len(gaits)} Fourier optima, the "
+                      f"box loops" + (" and --warm-start" if extra is not None else "") + " ...",
                       flush=True)
                 warm = gaits + ([(f"--warm-start {args.warm_start}", extra)]
                                 if extra is not None else [])

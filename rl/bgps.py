@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from swimbench.gaits import BFG_NAME, FourierGait, GaitPolicy, bfg, check_playable, load_gait
-from swimbench.protocol import DT, EPISODE_STEPS, V_MAX
+from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS, V_MAX
 
 #: The paper's five action ranges r, rad/s (Table 1). 0.15 was its best low-Re distance setting.
 ACTION_RANGES = (0.6, 0.3, 0.2, 0.15, 0.1)
@@ -49,7 +49,8 @@ class ResidualActions:
 
 def load_baseline(spec: str, **limits) -> tuple[FourierGait, str]:
     """The baseline gait named by ``spec``: ``"bfg"`` or a gait JSON file (``swimbench optimise``
-    output such as ``fourier-low-distance-h3.json``, or any file :meth:`FourierGait.load` reads).
+    output such as ``fourier-low-distance-h3.json``, or any file :meth:`FourierGait.load` reads),
+    for the three-link swimmer (the learners' swimmer).
 
     :param limits: ``alpha_max``, ``v_max`` of a protocol variant (default: the protocol's).
     :return: (gait, name), the name being ``"bfg"`` or the file's stem, for run folder names.
@@ -58,7 +59,7 @@ def load_baseline(spec: str, **limits) -> tuple[FourierGait, str]:
     """
     if spec == BFG_NAME:
         return check_playable(bfg(), "the BGPS baseline BFG", **limits), BFG_NAME
-    return load_gait(spec, **limits), Path(spec).stem
+    return load_gait(spec, alpha0=ALPHA0, **limits), Path(spec).stem
 
 
 class TabulatedGait:

@@ -2,7 +2,8 @@
 
 Each policy is played for one episode (:func:`swimbench.evaluation.run_episode` with ``record``),
 and every ``every``-th step becomes a frame: per policy, the links in the plane with the path of
-link 1's centre so far, and below it the shape in the joint-limit box with its trace. The GIF is
+link 1's centre so far, and below it the shape in the joint-limit box with its trace (for more
+than three links, its first two joints). The GIF is
 written by matplotlib's Pillow writer to a temporary name and renamed into place.
 """
 
@@ -15,24 +16,27 @@ import numpy as np
 from swimbench.drawing import link_segments
 from swimbench.evaluation import run_episode
 from swimbench.model import make_swimmer
-from swimbench.protocol import ALPHA_MAX, DT
+from swimbench.protocol import ALPHA_MAX, DT, LINKS
 
 COLOURS = ("tab:green", "tab:brown", "tab:red", "tab:blue", "tab:purple", "tab:orange")
 
 
-def record(policies, swimmer: str, task: str) -> list[dict]:
-    """One recorded episode per (label, policy): label, return, poses (T+1, 3), shapes (T+1, 2)."""
+def record(policies, swimmer: str, task: str, links: int = LINKS) -> list[dict]:
+    """One recorded episode per (label, policy) of the ``links``-link swimmer: label, return,
+    poses (T+1, 3), shapes (T+1, links - 1)."""
+    model = make_swimmer(swimmer, n_links=links)
     episodes = []
     for label, policy in policies:
-        ep = run_episode(policy, swimmer, task, record=True)
+        ep = run_episode(policy, model, task, record=True)
         episodes.append({"label": label, "return": ep["return"], "poses": ep["poses"],
-                         "shapes": ep["observations"][:, :2]})
+                         "shapes": ep["observations"][:, :model.n_joints]})
     return episodes
 
 
 def animate(episodes: list[dict], swimmer: str, task: str, path, *, every: int = 5,
-            fps: int = 25, dpi: int = 80) -> Path:
-    """Write the GIF of ``episodes`` (from :func:`record`) to ``path``; returns the path.
+            fps: int = 25, dpi: int = 80, links: int = LINKS) -> Path:
+    """Write the GIF of ``episodes`` (from :func:`record`, of ``links``-link swimmers) to
+    ``path``; returns the path.
 
     :param every: steps per frame (5: 200 frames for the 1000-step episode, 8 s at 25 fps).
     """
@@ -42,7 +46,7 @@ def animate(episodes: list[dict], swimmer: str, task: str, path, *, every: int =
     from matplotlib.animation import PillowWriter
     from matplotlib.figure import Figure
 
-    model = make_swimmer(swimmer)
+    model = make_swimmer(swimmer, n_links=links)
     n = len(episodes)
     fig = Figure(figsize=(3.2 * n, 5.4), dpi=dpi)
     grid = fig.add_gridspec(2, n, height_ratios=(1.4, 1))
@@ -93,7 +97,8 @@ def animate(episodes: list[dict], swimmer: str, task: str, path, *, every: int =
                         line.set_data(seg[:, 0], seg[:, 1])
                     shape_trail.set_data(ep["shapes"][:k_ep + 1, 0], ep["shapes"][:k_ep + 1, 1])
                     point.set_data([ep["shapes"][k_ep, 0]], [ep["shapes"][k_ep, 1]])
-                title.set_text(f"{swimmer} Re, {task} task: t = {k * DT:4.1f} s")
+                body = "" if links == LINKS else f", {links} links"
+                title.set_text(f"{swimmer} Re{body}, {task} task: t = {k * DT:4.1f} s")
                 writer.grab_frame()
         tmp.replace(path)
     finally:

@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 from swimbench.io import write_json
-from swimbench.protocol import SWIMMERS, TASKS
+from swimbench.protocol import LINK_COUNTS, LINKS, SWIMMERS, TASKS
 
 
 class UsageError(ValueError):
@@ -99,6 +99,18 @@ def add_problem_arguments(parser: argparse.ArgumentParser, *, many: bool = False
                             help="fluid: low or high Reynolds number (default: low)")
         parser.add_argument("--task", choices=TASKS, default="distance",
                             help="distance, or distance minus the energy penalty (default: distance)")
+
+
+def add_links_argument(parser: argparse.ArgumentParser, *, recorded: bool = False) -> None:
+    """``--links N``: the swimmer's link count, a swimmer parameter like the fluid (3 to 6; the
+    benchmark's is 3). With ``recorded`` its default is ``None``: the target's own when it
+    records one (a result file, a gait's joints, a run folder), else three."""
+    low, high = LINK_COUNTS[0], LINK_COUNTS[-1]
+    parser.add_argument(
+        "--links", type=integer_in(low, high), default=None if recorded else LINKS, metavar="N",
+        help=f"links of the swimmer, {low} to {high} (N - 1 joints, each with the protocol's "
+             f"limits; default: " + ("the target's own if it records one, else "
+                                     f"{LINKS})" if recorded else f"{LINKS}, the benchmark's)"))
 
 
 #: Ranges of the numeric options (inclusive), in one place so that help texts and checks agree.

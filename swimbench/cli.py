@@ -23,8 +23,9 @@ from pathlib import Path
 from swimbench import __version__ as swimbench_version
 from swimbench.animation import animate, record
 from swimbench.arguments import (DPI_RANGE, MAX_ALPHA, HelpWithExamples, Parser, UsageError,
-                                 add_problem_arguments, add_protocol_argument,
-                                 integer_in, number_in, output_file, print_json)
+                                 add_links_argument, add_problem_arguments,
+                                 add_protocol_argument, integer_in, number_in, output_file,
+                                 print_json)
 from swimbench.bench import cli as bench_cli
 from swimbench.curves import draw as draw_curves
 from swimbench.curves import read_runs
@@ -35,44 +36,48 @@ from swimbench.maps import TEX, plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
 from swimbench.optim import mpc_cli
-from swimbench.protocol import SWIMMERS
+from swimbench.protocol import LINKS, SWIMMERS
 from swimbench.reports import cli as reports_cli
 from swimbench.rl import cli as rl_cli
 from swimbench.scoring import DEFAULT_RESULTS, format_score, problem_of, resolve, score
 
 
 def load_policy(target: str, swimmer: str | None, task: str | None,
-                protocol: dict | None = None):
+                protocol: dict | None = None, links: int | None = None):
     """Resolve an ``evaluate`` or ``animate`` target: ``bfg``, a gait JSON file, a training run
     folder, a JSON file of recorded ``"actions"`` (a ceiling file, a run's actions.json), or
     ``module:function`` (:func:`swimbench.scoring.resolve`).
 
-    :return: (policy, swimmer, task, label, variant). A run folder or a result file that records
-        its problem plays on it, and a flag naming another is refused
-        (:func:`swimbench.scoring.problem_of`); the variant is the protocol the target was made
+    :return: (policy, swimmer, task, label, variant, links). A run folder or a result file that
+        records its problem plays on it, and a flag naming another is refused
+        (:func:`swimbench.scoring.problem_of`); so with its link count (a result file's
+        ``links``, a gait's joints, an action sequence's columns;
+        :func:`swimbench.scoring.links_of`); the variant is the protocol the target was made
         under (a run folder's config, a result file's ``variant`` or ``settings``; the default
         protocol otherwise), under which it is replayed.
     """
-    policy, label, own, variant = resolve(target, protocol=protocol)
+    policy, label, own, variant, links = resolve(target, protocol=protocol, links=links)
     swimmer, task = problem_of(own, swimmer, task, label)
     if hasattr(policy, "function"):  # a controller factory: its policy for this problem
         policy = policy.function(swimmer, task, variant)
-    return policy, swimmer, task, label, variant
+    return policy, swimmer, task, label, variant, links
 
 
 def cmd_evaluate(args) -> int:
     if args.json not in (None, "-"):
         output_file(args.json, "--json")
-    policy, swimmer, task, label, variant = load_policy(args.target, args.swimmer, args.task,
-                                                        args.protocol)
-    result = run_episode(policy, task=task, **variant.env_kwargs(swimmer))
-    record = {"policy": label, "swimmer": swimmer, "task": task, **result,
+    policy, swimmer, task, label, variant, links = load_policy(
+        args.target, args.swimmer, args.task, args.protocol, args.links)
+    result = run_episode(policy, task=task, **variant.env_kwargs(swimmer, links))
+    record = {"policy": label, "swimmer": swimmer, "task": task, "links": links, **result,
               "distance_scale": distance_scale(swimmer),
               **({"variant": variant.to_dict()} if not variant.is_default else {})}
     if args.json is None:
         under = "" if variant.is_default else f" under {variant.label()}"
-        print(f"{label} on {swimmer} Re, {task} task{under}: return {result['return']:.4f}, "
-              f"distance {result['distance_m']:.6g} m, energy penalty {result['penalty']:.4f}")
+        body = "" if links == LINKS else f", {links} links"
+        print(f"{label} on {swimmer} Re{body}, {task} task{under}: return "
+              f"{result['return']:.4f}, distance {result['distance_m']:.6g} m, energy penalty "
+              f"{result['penalty']:.4f}")
     else:
         print_json(record, args.json)
     return 0
@@ -150,10 +155,10 @@ def cmd_animate(args) -> int:
         raise UsageError(f"--labels: {len(args.labels)} label(s) for {len(args.targets)} "
                          f"target(s); give one per target")
     labels = args.labels or [_panel_label(t) for t in args.targets]
-    policies, problem = [], (args.swimmer, args.task)
+    policies, problem, links = [], (args.swimmer, args.task), args.links
     for target, label in zip(args.targets, labels):
-        # every panel plays one problem: the flags', or the first target's own
-        policy, swimmer, task, _, variant = load_policy(target, *problem)
+        # every panel plays one problem and one swimmer: the flags', or the first target's own
+        policy, swimmer, task, _, variant, links = load_policy(target, *problem, links=links)
         if not variant.is_default:
             raise UsageError(f"{target} was made under {variant.label()}; animate plays the "
                              f"default protocol only (swimbench evaluate replays it under its "
@@ -161,8 +166,9 @@ def cmd_animate(args) -> int:
         problem = (swimmer, task)
         policies.append((label, policy))
     swimmer, task = problem
-    episodes = record(policies, swimmer, task)
-    animate(episodes, swimmer, task, out, every=args.every, fps=args.fps, dpi=args.dpi)
+    episodes = record(policies, swimmer, task, links)
+    animate(episodes, swimmer, task, out, every=args.every, fps=args.fps, dpi=args.dpi,
+            links=links)
     for ep in episodes:
         print(f"{ep['label']}: return {ep['return']:.2f}")
     print(f"wrote {out}")
@@ -181,8 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="score a gait or a trained policy in the environment",
                         description="Run one deterministic episode and print the return, the "
                                     "distance in metres and the energy penalty.")
-    ev.add_argument("target", help="'bfg', a gait JSON file, or a training run folder")
+    ev.add_argument("target", help="'bfg' (for N links its serpenoid), a gait JSON file, or a "
+                                   "training run folder")
     add_problem_arguments(ev, recorded=True)
+    add_links_argument(ev, recorded=True)
     add_protocol_argument(ev)
     ev.add_argument("--json", nargs="?", const="-", metavar="FILE",
                     help="write the result as JSON to FILE (or stdout without FILE)")
@@ -215,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="'bfg', a gait JSON file, a training run folder, or a JSON file of "
                          "recorded actions (a ceiling file, a run's actions.json)")
     add_problem_arguments(an, recorded=True)
+    add_links_argument(an, recorded=True)
     an.add_argument("-o", "--output", required=True, help="the GIF file")
     an.add_argument("--labels", nargs="+", metavar="LABEL", default=None,
                     help="one panel title per target (default: BFG, the file's name, or the "
@@ -288,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
 #: examples for each subcommand's --help, as written in the README's quick start
 EXAMPLES = {
     "evaluate": ["swimbench evaluate bfg", "swimbench evaluate bfg --swimmer high --task energy",
+                 "swimbench evaluate bfg --links 5",
                  "swimbench evaluate results/optimise/fourier-low-distance-h3.json",
                  "swimbench evaluate results/learn/ppo-low-distance-s0 --json result.json"],
     "plot": ["swimbench plot curvature --swimmer low -o curvature.png",
@@ -296,6 +306,7 @@ EXAMPLES = {
              "results/learn/ppo-low-distance-s1 -o curves.png"],
     "animate": ["swimbench animate bfg results/optimise/fourier-low-distance-h3.json -o swim.gif"],
     "optimise": ["swimbench optimise --harmonics 3",
+                 "swimbench optimise --links 5 --harmonics 3 --swimmer low --task distance",
                  "swimbench optimise --harmonics 1 2 3 --swimmer low --task distance",
                  "swimbench optimise --ceiling --swimmer high --task energy"],
     "mpc": ["swimbench mpc --swimmer low --task distance --horizon 10 --max-episode-steps 100"],

@@ -218,8 +218,9 @@ def check_playable(gait: FourierGait, source: str, *, dt: float = DT, steps: int
     start = gait(0.0)
     if np.max(np.abs(start - alpha0)) > tol:
         raise ValueError(f"{source}: the gait starts at alpha(0) = ({_angles(start)}) rad, but "
-                         f"every episode starts at alpha0 = ({_angles(alpha0)}); choose c0 so "
-                         f"that alpha(0) = alpha0, or leave c0 out to have it chosen so")
+                         f"every episode of the {len(alpha0) + 1}-link swimmer starts at alpha0 = "
+                         f"({_angles(alpha0)}); choose c0 so that alpha(0) = alpha0, or leave c0 "
+                         f"out to have it chosen so")
     t = np.arange(steps + 1) * dt
     alpha = gait(t)
     k, j = np.unravel_index(np.argmax(np.abs(alpha)), alpha.shape)

@@ -14,6 +14,10 @@ A controller is named by a string:
   (a function of three parameters, as a plug-in controller's record names it);
 * the id of a registered plug-in controller (:mod:`swimbench.methods`).
 
+A target also fixes the swimmer's link count when it has one (:func:`links_of`): a result file's
+``links``, a gait's joints, an action sequence's columns, a run folder's config (three links when
+it names none); ``bfg`` is the serpenoid of whatever count is asked for (BFG for three).
+
 Each problem's score is its deterministic return, the return as a multiple of BFG's, as a share
 of the Fourier-N optimum's and of the ceiling's, and the rank it would take among the published
 table's cells of that problem (``report-table1.json`` of a results directory; the references
@@ -36,9 +40,9 @@ from swimbench import methods
 from swimbench.bench.config import from_dict
 from swimbench.bench.layout import BENCH_FILE
 from swimbench.evaluation import ActionReplay, run_episode
-from swimbench.gaits import BFG_NAME, GaitPolicy, bfg, load_gait
+from swimbench.gaits import BFG_NAME, FourierGait, GaitPolicy, bfg, check_playable
 from swimbench.io import read_json, read_user_json
-from swimbench.protocol import SWIMMERS, TASKS
+from swimbench.protocol import LINKS, SWIMMERS, TASKS, check_links
 from swimbench.run_folder import CONFIG
 from swimbench.variants import Variant
 
@@ -52,10 +56,12 @@ class ScoreError(ValueError):
 
 
 def resolve(target: str, method: str | None = None, baseline: str | None = None,
-            action_range: float | None = None, protocol: dict | None = None):
+            action_range: float | None = None, protocol: dict | None = None,
+            links: int | None = None):
     """The policy a target names, its label, its own (swimmer, task) or ``None`` when it plays on
-    any problem, and the protocol variant it plays under (:func:`protocol_of`: the one it
-    records, else ``protocol``, by default the paper's); a gait is checked playable under it."""
+    any problem, the protocol variant it plays under (:func:`protocol_of`: the one it records,
+    else ``protocol``, by default the paper's; a gait is checked playable under it) and the link
+    count of the swimmer it plays (:func:`links_of`: its own, else ``links``, by default three)."""
     path = Path(target)
     zip_only = [flag for flag, v in (("method", method), ("baseline", baseline),
                                      ("action_range", action_range)) if v is not None]
@@ -63,17 +69,22 @@ def resolve(target: str, method: str | None = None, baseline: str | None = None,
         raise ScoreError(f"{', '.join(zip_only)} applies to an SB3 policy zip only, not {target}")
     given = Variant.make(protocol)
     if target == BFG_NAME:
-        return GaitPolicy(bfg()), BFG_NAME, None, given.check_bfg()
+        n = links_of(None, links, target)
+        return GaitPolicy(bfg(n)), BFG_NAME, None, given.check_bfg(n), n
     if target in methods.ids(learned=False) and methods.get(target).controller is not None:
-        return _Factory(methods.get(target).controller_function()), target, None, given
+        n = links_of(LINKS, links, target, "a plug-in controller's factory takes no link count")
+        return _Factory(methods.get(target).controller_function()), target, None, given, n
     if path.is_dir():
         from swimbench.rl.runs import load_run_policy  # torch: only for a learner's policy
 
         policy, swimmer, task = load_run_policy(path)
+        config = read_json(path / CONFIG)
         return policy, str(path), (swimmer, task), protocol_of(
-            Variant.of_record(read_json(path / CONFIG)), protocol, str(path))
+            Variant.of_record(config), protocol, str(path)), links_of(
+            config.get("links", LINKS), links, str(path))
     if path.suffix == ".zip":
-        return (*_zip(path, method, baseline, action_range, given), given)
+        return (*_zip(path, method, baseline, action_range, given), given,
+                links_of(LINKS, links, str(path), "the learners' policies are three-link"))
     if path.exists():
         data = read_user_json(path)
         # the protocol a result file records (None: a gait alone, which plays under any)
@@ -83,15 +94,45 @@ def resolve(target: str, method: str | None = None, baseline: str | None = None,
             "swimmer", "task"} <= set(data) else None  # the problem a result file is for
         if isinstance(data, dict) and "actions" in data:
             actions = np.asarray(data["actions"], dtype=float)
-            if actions.ndim != 2 or actions.shape[1] != 2 or not np.all(np.isfinite(actions)):
-                raise ScoreError(f"{target}: 'actions' must be rows of 2 finite joint "
-                                 f"velocities, got shape {actions.shape}")
-            return ActionReplay(actions), str(path), own, variant
-        return GaitPolicy(load_gait(path, **variant.limits())), str(path), own, variant
+            if actions.ndim != 2 or actions.shape[1] < 2 or not np.all(np.isfinite(actions)):
+                raise ScoreError(f"{target}: 'actions' must be rows of finite joint velocities, "
+                                 f"one per joint, got shape {actions.shape}")
+            n = links_of(_recorded_links(data, actions.shape[1] + 1, target), links, target)
+            return ActionReplay(actions), str(path), own, variant, n
+        gait = FourierGait.load(path)
+        n = links_of(_recorded_links(data, gait.n_joints + 1, target), links, target)
+        gait = check_playable(gait, str(path), **variant.limits())
+        return GaitPolicy(gait), str(path), own, variant, n
     if ":" in target:
-        return _callable(target), target, None, given
+        return _callable(target), target, None, given, links_of(None, links, target)
     raise ScoreError(f"{target}: no such gait file, actions file, run folder or policy zip "
                      f"(or use 'bfg', or module:function)")
+
+
+def _recorded_links(data, from_content: int, target: str) -> int:
+    """The link count a file is for: its ``links``, which must be what its gait's joints or its
+    actions' columns say (``from_content``), or that alone."""
+    recorded = data.get("links", from_content) if isinstance(data, dict) else from_content
+    if recorded != from_content:
+        raise ScoreError(f"{target}: it says links = {recorded!r}, but its gait or actions are "
+                         f"for a swimmer of {from_content} links")
+    try:
+        return check_links(recorded)
+    except ValueError as err:
+        raise ScoreError(f"{target}: {err}") from None
+
+
+def links_of(recorded: int | None, given: int | None, label: str, why: str = "") -> int:
+    """The link count a target plays with: the one it records (a result file's, a gait's, a run
+    folder's), which ``given`` (``--links``) may only repeat; else ``given``, by default three.
+    A refusal is one line naming both (``why`` says where a fixed count comes from)."""
+    if recorded is None:
+        return LINKS if given is None else check_links(given)
+    if given is not None and given != recorded:
+        reason = why or "its record says so"
+        raise ScoreError(f"{label} is for a {recorded}-link swimmer ({reason}), not {given} "
+                         f"links; leave out --links, or name {recorded}")
+    return recorded
 
 
 def _zip(path: Path, method, baseline, action_range, variant: Variant):
@@ -203,9 +244,13 @@ def score(target: str, swimmer: str | list | None = None, task: str | list | Non
         ``robustness`` a ``robustness`` list of (setting, mean return, IQM).
     :raises ScoreError: one line, before any episode is played, for bad input.
     """
-    policy, label, own, variant = resolve(target, method, baseline, action_range, protocol)
+    policy, label, own, variant, links = resolve(target, method, baseline, action_range, protocol)
     problems = _problems(swimmer, task, own, label)
     results = Path(results) if results is not None else DEFAULT_RESULTS
+    if links != LINKS and (references or robustness):
+        raise ScoreError(f"{label} is for a {links}-link swimmer; the table's references and "
+                         f"robustness settings are the three-link benchmark's (pass no "
+                         f"references)")
     table = _table(results) if references else {}
     settings = _robustness_settings(results) if robustness else []
     if references and not variant.is_default:
@@ -214,7 +259,7 @@ def score(target: str, swimmer: str | list | None = None, task: str | list | Non
     records = []
     for s, t in problems:
         play = policy.function(s, t, variant) if isinstance(policy, _Factory) else policy
-        episode = run_episode(play, task=t, **variant.env_kwargs(s))
+        episode = run_episode(play, task=t, **variant.env_kwargs(s, links))
         record = {"swimmer": s, "task": t, "return": episode["return"],
                   "distance_m": episode["distance_m"], "penalty": episode["penalty"]}
         if references:
@@ -238,7 +283,7 @@ def score(target: str, swimmer: str | list | None = None, task: str | list | Non
             record["robustness"] = [_play_setting(play, s, t, name, p, seeds, steps)
                                     for name, p, seeds, steps in settings]
         records.append(record)
-    return {"target": label, "results": str(results) if references else None,
+    return {"target": label, "links": links, "results": str(results) if references else None,
             "problems": records}
 
 

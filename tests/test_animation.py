@@ -26,9 +26,9 @@ def test_animate_writes_one_frame_per_stride_and_replays_actions(tmp_path, capsy
 
 def test_animate_refuses_bad_actions_and_a_non_gif(tmp_path, capsys):
     bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"actions": np.zeros((10, 3)).tolist()}))
+    bad.write_text(json.dumps({"actions": np.zeros((10, 1)).tolist()}))  # a one-joint swimmer
     assert main(["animate", str(bad), "-o", str(tmp_path / "x.gif")]) == 2
-    assert "rows of 2" in capsys.readouterr().err
+    assert "one per joint" in capsys.readouterr().err
     assert main(["animate", "bfg", "-o", str(tmp_path / "x.png")]) == 2
     assert "ending in .gif" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.gif"))

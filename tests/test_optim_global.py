@@ -341,15 +341,19 @@ def test_bad_warm_start_is_one_line_naming_the_file_and_exit_2(name, ceiling_fla
     assert not out.exists()
 
 
-@pytest.mark.parametrize("gait, message", [
-    (_gait(3), "has 3 joints"),
-    ({**_gait(2), "a": [[0.1], [0.1], [0.1]]}, "do not fit the 2 joints"),
-    ({**_gait(2), "omega": float("nan")}, "omega must be positive and finite"),
+@pytest.mark.parametrize("gait, flags, message", [
+    # three joints are a four-link swimmer's: played on four links, refused on three
+    ({k: v for k, v in _gait(3).items() if k != "c0"}, ["--links", "3"],
+     "is for a 4-link swimmer"),
+    (_gait(3), [], "every episode of the 4-link swimmer starts at alpha0 = (0.6, 0.3242, -0.2497)"),
+    ({**_gait(2), "a": [[0.1], [0.1], [0.1]]}, [], "do not fit the 2 joints"),
+    ({**_gait(2), "omega": float("nan")}, [], "omega must be positive and finite"),
 ])
-def test_bad_gait_file_for_evaluate_is_one_line_and_exit_2(gait, message, tmp_path, capsys):
+def test_bad_gait_file_for_evaluate_is_one_line_and_exit_2(gait, flags, message, tmp_path,
+                                                            capsys):
     path = tmp_path / "gait.json"
     path.write_text(json.dumps(gait))
-    assert main(["evaluate", str(path)]) == 2
+    assert main(["evaluate", str(path), *flags]) == 2
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and str(path) in lines[0] and message in lines[0]

@@ -180,7 +180,11 @@ CASES = {
     "evaluate: gait beyond the joint limit": (["evaluate", "big-gait.json"], "joint limit"),
     "evaluate: gait beyond the speed limit": (["evaluate", "fast-gait.json"], "speed limit"),
     "evaluate: gait not starting at alpha0": (["evaluate", "offset-gait.json"], "alpha0"),
-    "evaluate: gait with three joints": (["evaluate", "three-joint.json"], "3 joints"),
+    # three joints are a four-link swimmer's, and this gait does not start at its alpha0
+    "evaluate: gait with three joints": (["evaluate", "three-joint.json"],
+                                         "every episode of the 4-link swimmer starts at"),
+    "evaluate: gait with three joints on three links": (
+        ["evaluate", "three-joint.json", "--links", "3"], "is for a 4-link swimmer"),
     "evaluate: corrupt gait file": (["evaluate", "corrupt.json"], "corrupt.json"),
     "evaluate: unknown swimmer": (["evaluate", "bfg", "--swimmer", "medium"], "--swimmer"),
     "evaluate: --json under a file": (["evaluate", "bfg", "--json", "afile/out.json"], "afile"),

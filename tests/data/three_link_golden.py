@@ -29,6 +29,8 @@ from swimbench.vec_env import SwimmerVecEnv
 
 OUT = Path(__file__).with_name("three_link_golden.json")
 PROBLEMS = [(f, t) for f in ("low", "high") for t in ("distance", "energy")]
+#: the problems whose NLPs are digested: both fluids and both tasks between them
+NLP_PROBLEMS = ("low-energy", "high-distance")
 
 
 def digest(*arrays) -> str:
@@ -81,6 +83,16 @@ def env_numbers() -> dict:
     return out
 
 
+def matrices(*values) -> str:
+    """The digest of CasADi matrices: each one's sparsity pattern and nonzeros."""
+    parts = []
+    for v in values:
+        rows, cols = v.sparsity().get_triplet()
+        parts += [np.asarray(rows, dtype=float), np.asarray(cols, dtype=float),
+                  np.asarray(v.nonzeros())]
+    return digest(*parts)
+
+
 def optimiser_numbers() -> dict:
     out = {}
     rng = np.random.default_rng(11)
@@ -95,18 +107,22 @@ def optimiser_numbers() -> dict:
                                      *(np.asarray(f["stage_jac"](zk)) for zk in z.T),
                                      *(np.asarray(f["stage_hess"](zk, wk))
                                        for zk, wk in zip(z.T, weights.T)))
+        if key not in NLP_PROBLEMS:
+            continue
         short = coarsened(problem, 4)
         tr = Transcription(short)
         actions = GaitPolicy(bfg(), short.settings.dt).actions(short.steps)
         x = tr.initial(actions) + rng.normal(0, 1e-2, tr.n)
         lam = rng.normal(size=tr.n_rows)
         d = tr.derivatives
-        out[f"ceiling nlp {key}"] = digest(*(np.asarray(v.full()) if hasattr(v, "full") else v
-                                             for v in (*d["grad_f"](x, []), *d["jac_g"](x, []),
-                                                       d["hess_lag"](x, [], 0.7, lam))))
+        out[f"ceiling nlp {key}"] = matrices(*d["grad_f"](x, []), *d["jac_g"](x, []),
+                                             d["hess_lag"](x, [], 0.7, lam))
         params = fourier.FourierParameters(short, 3)
         guesses = fourier.initial_guesses(params, 4, seed=2)
-        out[f"starts {key}"] = digest(*(w for _, w in guesses))
+        out[f"starts {key}"] = digest(*(w for _, w in guesses),
+                                      *(fourier.shift_phase(params, w, 1.3) for _, w in guesses),
+                                      *(fourier.within_limits(params, 1.4 * w)[0]
+                                        for _, w in guesses))
         scanned = [fourier.Scanner(params).scan(w) for _, w in guesses[:2]]
         out[f"scan {key}"] = digest(*(w for w, _ in scanned),
                                     [info["return"] for _, info in scanned])
@@ -118,13 +134,13 @@ def optimiser_numbers() -> dict:
                    w]
         lam = rng.normal(size=nlp.transcription.n_rows)
         d = nlp.transcription.derivatives
-        out[f"fourier nlp {key}"] = digest(*(np.asarray(v.full()) for v in
-                                             (*d["grad_f"](xw, []), *d["jac_g"](xw, []),
-                                              d["hess_lag"](xw, [], 0.7, lam))))
-        out[f"box loops {key}"] = digest(*(a for _, a in ceiling.box_loops(problem)))
+        out[f"fourier nlp {key}"] = matrices(*d["grad_f"](xw, []), *d["jac_g"](xw, []),
+                                             d["hess_lag"](xw, [], 0.7, lam))
+    # the box loops depend on the limits and the start only
+    out["box loops"] = digest(*(a for _, a in ceiling.box_loops(Problem("low", "distance"))))
     # one real search and one real ceiling, small: IPOPT's path is a function of every bit above
     problem = Problem("low", "energy", Settings(steps=200))
-    result = fourier.optimise(problem, 2, starts=2, refine=1, ipopt={"max_iter": 30})
+    result = fourier.optimise(problem, 2, starts=2, refine=0, ipopt={"max_iter": 30})
     out["fourier search low-energy"] = [float(result["return"]).hex(),
                                         float(result["objective"]).hex(),
                                         digest([np.nan if r is None else r

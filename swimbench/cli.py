@@ -156,6 +156,11 @@ def cmd_animate(args) -> int:
                          f"target(s); give one per target")
     labels = args.labels or [_panel_label(t) for t in args.targets]
     policies, problem, links = [], (args.swimmer, args.task), args.links
+    # every panel plays one swimmer: the flag's link count, or the first file's or folder's own
+    # (``bfg`` and a function take any)
+    recording = [t for t in args.targets if Path(t).exists()]
+    if recording:
+        links = load_policy(recording[0], *problem, links=links)[5]
     for target, label in zip(args.targets, labels):
         # every panel plays one problem and one swimmer: the flags', or the first target's own
         policy, swimmer, task, _, variant, links = load_policy(target, *problem, links=links)

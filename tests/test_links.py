@@ -432,7 +432,11 @@ def test_a_bad_link_count_is_one_line_and_exit_2_before_any_work(args, message, 
     assert [p.name for p in tmp_path.iterdir()] == ["bfg3.json"]
 
 
-def test_animate_draws_an_n_link_swimmer(tmp_path, capsys):
+def test_animate_plays_every_panel_on_the_link_count_of_its_files(tmp_path, capsys):
+    """``bfg`` beside a four-link result file is the four-link serpenoid."""
+    result = tmp_path / "four.json"
+    result.write_text(json.dumps({"kind": "fourier", "swimmer": "low", "task": "distance",
+                                  "links": 4, "gait": bfg(4).to_dict()}))
     out = tmp_path / "swim.gif"
-    assert main(["animate", "bfg", "--links", "4", "--every", "100", "-o", str(out)]) == 0
-    assert out.stat().st_size > 0 and "return 336.87" in capsys.readouterr().out
+    assert main(["animate", "bfg", str(result), "--every", "100", "-o", str(out)]) == 0
+    assert out.stat().st_size > 0 and capsys.readouterr().out.count("return 336.87") == 2

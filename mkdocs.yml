@@ -26,6 +26,7 @@ nav:
       - The swimmer and the environment: environment.md
       - The command line: command-line.md
       - Optimal gaits and MPC: optimal-gaits.md
+      - N-link swimmers: links.md
       - Learning: learning.md
       - The bench and its configs: bench.md
       - The sensitivity study: sensitivity.md

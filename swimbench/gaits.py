@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swimbench.checks import is_int
 from swimbench.io import read_user_json, write_json
 from swimbench.protocol import (ALPHA_MAX, BFG_AMPLITUDE, BFG_LAG, BFG_OMEGA, DT, EPISODE_STEPS,
                                 LINKS, V_MAX, alpha0_for)
@@ -258,11 +259,11 @@ def serpenoid(links: int = LINKS, amplitude: float = BFG_AMPLITUDE, lag: float =
     (rad), so the wave runs from link N toward link 1, backward along the swimming direction +x.
     Amplitude in rad, omega in rad/s; c0 = 0, and with the defaults alpha(0) is the protocol's
     start (:func:`swimbench.protocol.alpha0_for`). For three links it is BFG."""
-    if not isinstance(links, int) or isinstance(links, bool) or links < 2:
+    if not is_int(links) or links < 2:
         raise ValueError(f"a serpenoid needs at least 2 links, got {links!r}")
-    phases = [lag * j for j in range(links - 1)]
+    phases = [lag * j for j in range(int(links) - 1)]
     # 0.0 - x, not -x: the first joint's sine coefficient is +0.0, as BFG writes it
-    return FourierGait(c0=[0.0] * (links - 1), a=[[amplitude * math.cos(p)] for p in phases],
+    return FourierGait(c0=[0.0] * len(phases), a=[[amplitude * math.cos(p)] for p in phases],
                        b=[[0.0 - amplitude * math.sin(p)] for p in phases], omega=omega,
                        name=name or f"serpenoid-{links}")
 

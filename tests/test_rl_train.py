@@ -17,9 +17,12 @@ from swimbench.cli import main
 from swimbench.dynamics import episode_return, rollout
 from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.io import cpu_model
 from swimbench.model import make_swimmer
 from swimbench.rl.runs import load_run_policy, run_state
 from swimbench.rl.train import LearnConfig, evaluation_points, train
+
+import single_runs
 
 #: The short PPO run shared by several tests: 4 updates, an evaluation after each. Its Fourier
 #: optimum folder is set per session to an empty one, whatever results/ holds.
@@ -206,6 +209,20 @@ def test_phase_ddpg_run(tmp_path, monkeypatch):
         return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in read_curve(run)]
 
     assert without_times(tmp_path / "cut") == without_times(tmp_path / "whole")
+
+
+@pytest.mark.parametrize("name", list(single_runs.TRIALS))
+def test_single_trials_train_as_recorded(name, tmp_path):
+    """A short single trial (tests/single_runs.py: PPO and BGPS at both settings, other widths,
+    every PPO override, domain randomisation, variants, phase-DDPG) gives the curve, final return
+    and final actions that the code of commit f0821ac gave it, where a lone trial trained through
+    FastPPO's own update or PhaseDDPG's own learn loop, not through a population of one: to the
+    bit, on a CPU of the model that made the record."""
+    record = json.loads(single_runs.RECORD.read_text())
+    if cpu_model() != record["cpu"]:
+        pytest.skip(f"recorded on {record['cpu']}; float sums may round otherwise on "
+                    f"{cpu_model()} (docs/reproducibility.md)")
+    assert single_runs.train_trial(name, tmp_path) == record["trials"][name]
 
 
 def test_evaluation_points():

@@ -1,32 +1,41 @@
-"""K independent PPO/BGPS agents trained at once: weights stacked on a leading agent axis.
+"""PPO's rollout and update, for K independent PPO/BGPS agents at once (K = 1: a single trial).
 
-Each agent is exactly the single-agent :class:`swimbench.rl.fast_ppo.FastPPO` trainer, at one of
-the two settings of :mod:`swimbench.rl.ppo` (all agents of a population at the same one): the
-paper's (2048 steps per update over its own two swimmers, 10 epochs of minibatches of 64, Adam
-3e-4, gamma 0.99, GAE lambda 0.95, clip 0.2, gradient-norm clip 0.5, advantages normalised per
-minibatch, ReLU networks) or the RL Zoo's tuned one (4 swimmers x 1024 steps, minibatches of 256,
-Adam 6e-4, gamma 0.9999, GAE lambda 0.98, tanh networks, and SB3's ``VecNormalize`` of
-observations and rewards, per agent: :class:`~swimbench.rl.normalize.BatchedRunningMeanStd`). The
-population does every step of it for all K agents in one NumPy call instead of K: one
+This is the one implementation of PPO's training in swimbench: a trial trained alone is a
+population of one, as PureJaxRL's ``make_train`` treats a seed (``swimbench.rl.train``; the
+agent's own :meth:`swimbench.rl.ppo.PPOAgent.learn` builds one too). Every agent is at one of the
+two settings of :mod:`swimbench.rl.ppo` (all agents of a population at the same one, with the same
+overrides): the paper's (2048 steps per update over its own two swimmers, 10 epochs of
+minibatches of 64, Adam 3e-4, gamma 0.99, GAE lambda 0.95, clip 0.2, gradient-norm clip 0.5,
+advantages normalised per minibatch, ReLU networks) or the RL Zoo's tuned one (4 swimmers x 1024
+steps, minibatches of 256, Adam 6e-4, gamma 0.9999, GAE lambda 0.98, tanh networks, and SB3's
+``VecNormalize`` of observations and rewards, per agent:
+:class:`~swimbench.rl.normalize.BatchedRunningMeanStd`). Each setting is read from the agent's
+SB3 model, so a trial's ``hyperparams`` overrides act here. The algorithm is SB3 2.x's
+``OnPolicyAlgorithm.collect_rollouts`` and ``PPO.train`` for these settings (no value clipping,
+no target KL, no gSDE), with the minibatch loss's gradient written out by hand
+(:meth:`PPOPopulation._gradient`) and Adam's step in NumPy (:meth:`PPOPopulation._clip_and_step`);
+``tests/test_rl_ppo.py`` holds the rollout and the update of a population of one to SB3's own
+code, and the gradient to autograd's.
+
+All K agents take every step in one NumPy call instead of K: one
 :class:`~swimbench.vec_env.SwimmerVecEnv` of nK swimmers (n per agent), batched networks
-(:class:`BatchedMlp`, matrices (K, out, in)), SB3's GAE on (steps, nK) arrays, the hand-written
-minibatch gradient of :func:`swimbench.rl.fast_ppo.ppo_gradient` with an agent axis, and Adam on the
-(K, P) parameter array. Nothing mixes agents: each has its own loss (not averaged over agents),
-its own gradient-norm clip over its own P parameters, its own Adam state and its own random
-streams, a torch generator for the exploration noise and a NumPy ``RandomState`` for the minibatch
-order, holding exactly the states that torch's and NumPy's global generators hold in a
-single-agent run of the same seed. So agent i computes the numbers of its single-agent run
-(``tests/test_rl_population.py`` compares the weights and the normalisation statistics after
-several updates). Small networks make the single-agent trainer pay a fixed
+(:class:`BatchedMlp`, matrices (K, out, in)), SB3's GAE on (steps, nK) arrays, the minibatch
+gradient with an agent axis, and Adam on the (K, P) parameter array. Nothing mixes agents: each
+has its own loss (not averaged over agents), its own gradient-norm clip over its own P
+parameters, its own Adam state and its own random streams, a torch generator for the exploration
+noise and a NumPy ``RandomState`` for the minibatch order, holding exactly the states that
+torch's and NumPy's global generators hold in a single trial of the same seed. So agent i
+computes the numbers of its trial alone (``tests/test_rl_population.py`` compares agents of a
+population of three with populations of one). Small networks make a single agent pay a fixed
 per-call cost a hundred times per minibatch; batching pays it once for all K agents.
 
-Agents enter as today's :class:`swimbench.rl.ppo.PPOAgent` objects (new, or loaded from their
+Agents enter as :class:`swimbench.rl.ppo.PPOAgent` objects (new, or loaded from their
 checkpoints) with their generators' states, and :meth:`PPOPopulation.sync` writes agent i's state
 back into its ``PPOAgent``, whose own code then evaluates, checkpoints and saves it; so a
-population's files are the single-agent trainer's files (:mod:`swimbench.rl.population_train`).
+population's files are a single trial's files (:func:`swimbench.rl.train.train_population`).
 
 Domain-randomised agents (a ``perturbation`` on their environments, one for the whole population)
-keep their disturbances too: agent i's two swimmers are block i of the population's environment,
+keep their disturbances too: agent i's swimmers are block i of the population's environment,
 which draws from agent i's own generator, in the state its single-agent environment holds (seeded
 with its seed), exactly the draws of its single-agent run (:mod:`swimbench.vec_env`).
 
@@ -35,23 +44,40 @@ penalty form are the environment's settings, its fixed input scaling, for the pa
 only, the networks') and one perturbation: agents that differ in either train apart.
 
 Parameters are float32 (as SB3's), physics float64; Adam's bias corrections are computed in
-float64 and rounded once, as :func:`swimbench.rl.fast_ppo.adam_step` does.
+float64 and rounded once.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.bgps import ResidualActions, TabulatedGait
-from swimbench.rl.fast_ppo import ACTIVATIONS, activate, derivative
+from swimbench.rl.fast_ppo import ACTIVATIONS, activate
 from swimbench.rl.normalize import BatchedRunningMeanStd
 from swimbench.rl.population_kernels import compiled
-from swimbench.rl.ppo import N_ENVS, PPOAgent
 from swimbench.vec_env import SwimmerVecEnv
+
+
+class Rollout(NamedTuple):
+    """One rollout of every agent, (steps, nK, ...) arrays as SB3's rollout buffer holds them:
+    ``observations`` (the networks' observations, float64), ``actions`` (u before clipping),
+    ``log_probs``, ``advantages``, ``returns`` (advantages + values), ``rewards`` (truncations
+    bootstrapped; normalised with the Zoo's settings), ``values`` and ``episode_starts``, float32.
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    log_probs: np.ndarray
+    advantages: np.ndarray
+    returns: np.ndarray
+    rewards: np.ndarray
+    values: np.ndarray
+    episode_starts: np.ndarray
 
 
 class BatchedMlp:
@@ -144,6 +170,12 @@ class BatchedMlp:
                 mask_and_sum(g, acts[k], self.grad_b[k - 1])
 
 
+def derivative(h: np.ndarray, activation: str) -> np.ndarray:
+    """d act / d pre-activation, from the activation's output h: 1[h > 0] for ReLU (a boolean
+    array), 1 - h^2 for tanh."""
+    return h > 0 if activation == "relu" else 1 - h * h
+
+
 def _gaussian_log_prob(actions, mean, log_std):
     """:func:`swimbench.rl.fast_ppo.gaussian_log_prob` per agent: actions, mean (K, B, d), log_std
     (K, d) -> (log-probabilities (K, B), z (K, B, d))."""
@@ -168,7 +200,7 @@ class BatchedActions:
     :param maps: one action map per agent; :param per_agent: swimmers per agent.
     """
 
-    def __init__(self, maps, per_agent: int = N_ENVS):
+    def __init__(self, maps, per_agent: int):
         self.maps, self.per_agent = list(maps), per_agent
         self.tabulated = all(isinstance(m, UnitActions) or (
             isinstance(m, ResidualActions) and isinstance(m.baseline, TabulatedGait))
@@ -218,8 +250,10 @@ class PPOPopulation:
     """K PPO/BGPS agents on one swimmer and task, trained together.
 
     :param agents: :class:`~swimbench.rl.ppo.PPOAgent` objects at one of the settings of
-        :mod:`swimbench.rl.ppo` (all the same hyperparameters), all at the same step count, each
-        with its own swimmers' state (new agents: all fresh).
+        :mod:`swimbench.rl.ppo` (all the same hyperparameters, overrides included, and the same
+        number of swimmers), all at the same step count, each with its own swimmers' state (new
+        agents: all fresh). Every setting a trial may override is read from the agents' model
+        (``tests/test_rl_population.py`` checks that none is left out).
     :param rng_states: per agent, (torch generator state, NumPy ``RandomState`` state): what the
         global generators would hold in that agent's single-agent run at this point.
     :param use_kernels: do the elementwise passes in C (:mod:`swimbench.rl.population_kernels`)
@@ -230,13 +264,13 @@ class PPOPopulation:
     """
 
     @classmethod
-    def from_agents(cls, agents: list[PPOAgent], rng_states) -> "PPOPopulation":
+    def from_agents(cls, agents: list, rng_states) -> "PPOPopulation":
         """The population of ``agents`` (what the training loop calls, for every population
         class alike); ``rng_states``: each agent's (torch, NumPy) global RNG state after its
         creation or restore."""
         return cls(agents, rng_states)
 
-    def __init__(self, agents: list[PPOAgent], rng_states, use_kernels: bool = True):
+    def __init__(self, agents: list, rng_states, use_kernels: bool = True):
         self.agents = list(agents)
         models = [a.model for a in self.agents]
         m0 = models[0]
@@ -265,6 +299,7 @@ class PPOPopulation:
         self.clip = float(m0.clip_range(1.0))
         self.vf_coef, self.ent_coef = float(m0.vf_coef), float(m0.ent_coef)
         self.max_grad_norm = float(m0.max_grad_norm)
+        self.normalize_advantage = bool(m0.normalize_advantage)
         self.activation = ACTIVATIONS[m0.policy.activation_fn]
         group = m0.policy.optimizer.param_groups[0]
         self.lr, (self.beta1, self.beta2), self.eps = (float(m0.learning_rate), group["betas"],
@@ -421,13 +456,13 @@ class PPOPopulation:
         """One rollout of ``n_steps`` per swimmer (``step_granularity`` steps per agent) and one
         PPO update, for every agent; an agent whose actions or weights stop being finite is
         flagged in ``diverged`` (and acts 0 until the caller removes it)."""
-        buffer = self._collect_rollout()
-        self._train(*buffer)
+        r = self._collect_rollout()
+        self._train(r.observations, r.actions, r.log_probs, r.advantages, r.returns)
         self.diverged |= ~np.isfinite(self.params).all(axis=1)
 
     def _values(self, obs: np.ndarray, rowwise: bool = False) -> np.ndarray:
         """V(s) per swimmer, float32 (nK,), for network observations (nK, 4). ``rowwise``: one
-        swimmer at a time, as FastPPO values a terminal observation (a one-row product may
+        swimmer at a time, as SB3's loop values a terminal observation (a one-row product may
         round differently from a two-row one)."""
         x = self.inputs(obs).reshape(len(self), self.per_agent, -1)
         if rowwise:
@@ -435,8 +470,12 @@ class PPOPopulation:
                              for j in range(self.per_agent)], axis=1).reshape(-1)
         return self.critic.forward(x)[-1][..., 0].reshape(-1)
 
-    def _collect_rollout(self):
-        """FastPPO.collect_rollouts for every agent: the buffers, (steps, nK, ...), and GAE."""
+    def _collect_rollout(self) -> "Rollout":
+        """SB3's ``OnPolicyAlgorithm.collect_rollouts`` (a box action space, no gSDE) for every
+        agent: ``n_steps`` steps of each swimmer, the action u = mean + std * noise clipped to
+        [-1, 1] before the action map, time-limit truncations bootstrapped with gamma V(terminal
+        observation) (SB3 issue #633); then SB3's GAE. The buffers are (steps, nK, ...), as
+        SB3's rollout buffer holds them with nK environments."""
         k, t_steps, per = len(self), self.n_steps, self.per_agent
         n = per * k
         if self.last_obs is None:  # SB3's _setup_learn on the first learn()
@@ -487,7 +526,8 @@ class PPOPopulation:
         self.last_obs, self.last_raw, self.last_starts = obs, raw, starts
         self.num_timesteps += t_steps * per
         advantages = self._gae(rew_buf, start_buf, val_buf, self._values(obs), dones)
-        return obs_buf, act_buf, logp_buf, advantages, advantages + val_buf
+        return Rollout(obs_buf, act_buf, logp_buf, advantages, advantages + val_buf, rew_buf,
+                       val_buf, start_buf)
 
     def _gae(self, rewards, episode_starts, values, last_values, dones):
         """SB3's RolloutBuffer.compute_returns_and_advantage on (steps, nK) float32 arrays."""
@@ -506,9 +546,12 @@ class PPOPopulation:
         return advantages
 
     def _train(self, obs, actions, old_log_prob, advantages, returns) -> None:
-        """FastPPO.train for every agent: ``n_epochs`` passes over its rows in its own shuffled
-        minibatches; per minibatch its advantages normalised, its gradient, its gradient-norm
-        clip and its Adam step."""
+        """SB3's ``PPO.train`` for every agent, on the buffers of :meth:`_collect_rollout`
+        ((steps, nK, ...) each): ``n_epochs`` passes over the agent's rows in its own shuffled
+        minibatches (its ``RandomState``'s permutation, as SB3's ``RolloutBuffer.get`` draws
+        it from NumPy's global one); per minibatch its advantages normalised (if
+        ``normalize_advantage``), its gradient (:meth:`_gradient`), its gradient-norm clip and
+        its Adam step (:meth:`_clip_and_step`)."""
         k, per = len(self), self.per_agent
         n = self.n_steps * per
 
@@ -517,7 +560,7 @@ class PPOPopulation:
             return np.ascontiguousarray(np.moveaxis(a, 0, 2)).reshape(k, n, *array.shape[2:])
 
         data = [rows(a) for a in (obs, actions, old_log_prob, advantages, returns)]
-        data[0] = self.inputs(data[0])  # the networks' inputs (as FastPPO.train feeds them)
+        data[0] = self.inputs(data[0])  # the networks' inputs (FastPolicy.inputs)
         agent = np.arange(k)[:, None]
         for _ in range(self.n_epochs):
             order = np.stack([rs.permutation(n) for rs in self.orders])
@@ -528,10 +571,26 @@ class PPOPopulation:
                 self._clip_and_step()
 
     def _gradient(self, obs, actions, old_log_prob, adv, returns) -> None:
-        """:func:`swimbench.rl.fast_ppo.ppo_gradient` per agent into ``grad``, advantages normalised
-        first as FastPPO.train does (per agent, over its minibatch)."""
+        """Write the gradient of each agent's SB3 PPO minibatch loss into ``grad``, by hand; the
+        arguments are (K, B, ...) minibatches, the advantages normalised first per agent over
+        its minibatch, (A - mean) / (sample std + 1e-8), when ``normalize_advantage`` and B > 1.
+
+        With r = exp(log pi(a|s) - log pi_old(a|s)), A the advantages, R the returns and B the
+        minibatch size, SB3's loss is
+
+            L = -mean(min(A r, A clip(r, 1 - eps, 1 + eps))) + c_v mean((V(s) - R)^2) - c_e H,
+
+        log pi(a|s) = -|z|^2 / 2 - sum(log sigma) - log(2 pi), z = (a - mu(s)) / sigma, and the
+        entropy H = sum(log sigma) + const is the same for every state. Its gradient: dL/dr =
+        -A / B where the unclipped term is the minimum (ties included: there clip(r) = r;
+        autograd splits the tie in halves that add up to the same), 0 elsewhere; dL/dlog pi =
+        r dL/dr; dlog pi/dmu = z / sigma; dlog pi/dlog sigma = z^2 - 1; dL/dV = 2 c_v (V - R) / B;
+        then back through the two networks (:meth:`BatchedMlp.backward`). Autograd through SB3's
+        own loss would cost about a hundred torch calls per minibatch, each dwarfing its
+        arithmetic at this size; ``tests/test_rl_ppo.py`` holds this to autograd's gradient.
+        """
         batch = obs.shape[1]
-        if batch > 1:
+        if self.normalize_advantage and batch > 1:
             adv = adv - adv.mean(axis=1, keepdims=True)
             sq = _dots(adv).astype(np.float64)
             adv /= (np.sqrt(sq / (batch - 1)) + 1e-8).astype(np.float32)[:, None]
@@ -549,15 +608,22 @@ class PPOPopulation:
         self.critic.backward(critic, (2 * self.vf_coef / batch) * error[..., None])
 
     def _clip_and_step(self) -> None:
-        """clip_grad_norm_ over each agent's own parameters, then
-        :func:`swimbench.rl.fast_ppo.adam_step` per agent (the bias corrections 1 - beta^t in
-        float64, rounded to float32 once), fused into one pass by :mod:`~swimbench.rl.population_kernels` when a C
+        """``clip_grad_norm_`` over each agent's own parameters (g <- g min(1, c / (|g| +
+        1e-6))), then torch's single-tensor Adam step per agent (no weight decay, AMSGrad or
+        maximize), on the (K, P) arrays:
+
+            m <- m + (1 - b1) (g - m),  v <- b2 v + (1 - b2) g^2,
+            p <- p - lr / (1 - b1^t) m / (sqrt(v) / sqrt(1 - b2^t) + eps),
+
+        the bias corrections 1 - beta^t in float64, rounded to float32 once; equal to torch's
+        to float32 rounding (torch fuses some multiply-adds; ``tests/test_rl_ppo.py``
+        compares). Fused into one pass by :mod:`~swimbench.rl.population_kernels` when a C
         compiler is available (the same float32 operations in the same order; ``tests/``
         compares it with the NumPy path below)."""
         norm = np.sqrt(_dots(self.grad).astype(np.float64))
         scale = np.minimum(self.max_grad_norm / (norm + 1e-6), 1.0).astype(np.float32)
         self.adam_steps += 1
-        # Python's float power, as adam_step computes it (np.power may differ in the last bit)
+        # Python's float power (np.power may differ in the last bit)
         steps = self.adam_steps.tolist()
         root = np.array([math.sqrt(1 - self.beta2 ** t) for t in steps], np.float32)
         step = np.array([-self.lr / (1 - self.beta1 ** t) for t in steps], np.float32)
@@ -613,7 +679,7 @@ class PPOPopulation:
 
     # -- agents in and out --------------------------------------------------------------------
 
-    def sync(self, i: int, full: bool = True) -> PPOAgent:
+    def sync(self, i: int, full: bool = True):
         """Write agent i's weights and observation statistics (what an evaluation needs) and, if
         ``full``, its Adam state, counters, reward statistics, last observations and swimmers'
         state (what a checkpoint holds) into its ``PPOAgent``, and return it."""
@@ -634,7 +700,8 @@ class PPOPopulation:
                 "exp_avg": torch.from_numpy(self.exp_avg[i].copy()),
                 "exp_avg_sq": torch.from_numpy(self.exp_avg_sq[i].copy())}
         per = self.per_agent
-        model._n_updates = int(self.adam_steps[i]) // (self.n_steps * per // self.batch_size)
+        minibatches = -(-self.n_steps * per // self.batch_size)  # a last one may be short
+        model._n_updates = int(self.adam_steps[i]) // minibatches  # epochs, as SB3 counts
         rows = slice(per * i, per * (i + 1))
         model._last_obs = self.last_obs[rows].copy()
         model._last_episode_starts = self.last_starts[rows].copy()

@@ -37,8 +37,10 @@ variant's scaling is for the paper's settings only: :func:`make_ppo` refuses it 
 The variant's other settings (limits, link density, penalty form) are the environment's and act
 on every learner alike.
 
-The algorithm is :class:`swimbench.rl.fast_ppo.FastPPO` (SB3's PPO, the hot loops in NumPy); actions
-go through an action map (:mod:`swimbench.rl.actions`).
+An agent's model is a :class:`swimbench.rl.fast_ppo.FastPPO` (SB3's PPO: its settings, policy,
+optimiser state and files); it is trained by :class:`swimbench.rl.population.PPOPopulation`, the
+one implementation of PPO's rollout and update, a single agent as a population of one
+(:meth:`PPOAgent.learn`). Actions go through an action map (:mod:`swimbench.rl.actions`).
 
 Swimmers per rollout: ``N_ENVS = 2``, 1024 steps each (2048 per update, as the paper's one actor
 with horizon 2048). The swimmers of a :class:`~swimbench.vec_env.SwimmerVecEnv` all start from the
@@ -57,6 +59,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
@@ -67,6 +70,7 @@ from swimbench.rl.actions import PhysicalActions, PhysicalPolicy
 from swimbench.rl.agent import SB3Agent
 from swimbench.rl.fast_ppo import FastPolicy, FastPPO, ScaledInputs
 from swimbench.rl.normalize import ObsNormalizer, normalizer_state, restore_normalizer
+from swimbench.rl.population import PPOPopulation
 
 #: The PPO paper's MuJoCo hyperparameters (SB3's defaults), by SB3's argument names.
 PAPER_SETTINGS = dict(learning_rate=3e-4, n_epochs=10, batch_size=64, gamma=0.99, gae_lambda=0.95,
@@ -188,6 +192,19 @@ class PPOAgent(SB3Agent):
     def create(cls, env, action_map, seed: int, settings: PPOSettings = PAPER,
                observation: str = "raw") -> "PPOAgent":
         return cls(make_ppo(env, action_map, seed, settings, observation), settings)
+
+    def learn(self, steps: int) -> None:
+        """Train for ``steps`` more environment steps (a multiple of ``step_granularity``) as a
+        population of one (:class:`~swimbench.rl.population.PPOPopulation`): the exploration
+        noise and the minibatch order come from torch's and NumPy's global generators, which
+        hold the population's generator states afterwards, so consecutive calls, and a call
+        after a checkpoint's RNG states are restored, continue one run."""
+        population = PPOPopulation([self], [(torch.get_rng_state(), np.random.get_state())])
+        population.learn(steps)
+        population.sync(0)
+        torch_state, numpy_state = population.rng_state(0)
+        torch.set_rng_state(torch_state)
+        np.random.set_state(numpy_state)
 
     def hyperparameters(self) -> dict:
         """The settings this model actually runs with, by SB3's names (recorded in

@@ -257,7 +257,7 @@ def test_agents_resume_from_single_agent_checkpoints(tmp_path, settings):
 
 def test_batched_actions_equal_each_agents_map():
     maps = action_maps()
-    batched = BatchedActions(maps)
+    batched = BatchedActions(maps, per_agent=2)
     rng = np.random.default_rng(0)
     for t in (0.0, 0.04 * 17, 0.04 * 999, 0.04 * 1000.3):  # the last is off the tables
         obs = np.column_stack([rng.uniform(-1, 1, (6, 3)), np.full(6, t)])
@@ -265,7 +265,7 @@ def test_batched_actions_equal_each_agents_map():
         expected = np.concatenate([m(obs[2 * i:2 * i + 2], u[2 * i:2 * i + 2])
                                    for i, m in enumerate(maps)])
         np.testing.assert_array_equal(batched(obs, u), expected)
-    only_ppo = BatchedActions([UnitActions(), UnitActions()])
+    only_ppo = BatchedActions([UnitActions(), UnitActions()], per_agent=2)
     obs = np.zeros((4, 4))
     u = rng.uniform(-1.5, 1.5, (4, 2)).astype(np.float32)
     np.testing.assert_array_equal(only_ppo(obs, u), UnitActions()(obs, u))

@@ -1,14 +1,17 @@
-"""PPO and BGPS pieces: FastPPO's hand-written update against SB3's own, the NumPy views of the
-networks against SB3's torch code, and the action maps (PPO's scaling, BGPS's residual); at the
-paper's settings and at the RL Zoo's tuned ones (tanh networks, SB3's VecNormalize)."""
+"""PPO and BGPS pieces: the population's rollout, update, hand-written gradient and Adam step
+(PPOPopulation, the one implementation of PPO's training; a single trial is a population of one)
+against SB3's and torch's own code, the NumPy views of the networks against SB3's torch code, and
+the action maps (PPO's scaling, BGPS's residual); at the paper's settings and at the RL Zoo's tuned
+ones (tanh networks, SB3's VecNormalize)."""
 
-import copy
 import io
+from typing import NamedTuple
 
 import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
@@ -17,7 +20,8 @@ from swimbench.gaits import GaitPolicy, bfg
 from swimbench.gaits import FourierGait
 from swimbench.rl.bgps import ACTION_RANGES, ResidualActions, TabulatedGait, residual_actions
 from swimbench.rl.actions import PhysicalActions, PhysicalPolicy, UnitActions
-from swimbench.rl.fast_ppo import FastPPO, adam_step, ppo_gradient
+from swimbench.rl.fast_ppo import FastPPO
+from swimbench.rl.population import PPOPopulation, Rollout
 from swimbench.rl.ppo import (PAPER, ZOO, ZOO_NORMALIZE, ZOO_POLICY_KWARGS, ZOO_SETTINGS,
                               PPOAgent, make_ppo, model_bytes)
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
@@ -26,26 +30,53 @@ from swimbench.vec_env import SwimmerVecEnv
 N_ENVS = 16
 
 
-def collected_model(settings=PAPER, n_envs: int = N_ENVS, **overrides) -> FastPPO:
-    """A fresh FastPPO (seed 0) with one rollout (one update's steps) in its buffer and no update
-    yet."""
+class Collected(NamedTuple):
+    """A population of one, the agent it trains (its weights and statistics written back) and the
+    rollout it collected."""
+
+    population: PPOPopulation
+    agent: PPOAgent
+    rollout: Rollout
+
+
+def population_of_one(settings=PAPER, n_envs: int = N_ENVS, use_kernels: bool = True,
+                      **overrides) -> PPOPopulation:
+    """A fresh agent (seed 0) as a population of one, as a single trial trains, with the global
+    RNG states its creation leaves as the population's streams."""
     torch.set_num_threads(1)
-    model = make_ppo(SwimmerVecEnv(n_envs, "low", "distance"), UnitActions(), seed=0,
-                     settings=settings, **overrides)
-    _, callback = model._setup_learn(settings.steps_per_update)
-    model.collect_rollouts(model.env, callback, model.rollout_buffer, model.n_steps)
-    return model
+    agent = PPOAgent(make_ppo(SwimmerVecEnv(n_envs, "low", "distance"), UnitActions(), seed=0,
+                              settings=settings, **overrides), settings)
+    return PPOPopulation([agent], [(torch.get_rng_state(), np.random.get_state())],
+                         use_kernels=use_kernels)
+
+
+def collected(settings=PAPER, n_envs: int = N_ENVS, **overrides) -> Collected:
+    """A population of one with one rollout (one update's steps) collected and no update yet;
+    the agent holds its weights, counters and (Zoo) normalisation statistics."""
+    population = population_of_one(settings, n_envs, **overrides)
+    rollout = population._collect_rollout()
+    return Collected(population, population.sync(0), rollout)
 
 
 @pytest.fixture(scope="module")
-def model() -> FastPPO:
-    return collected_model()
+def collected_paper() -> Collected:
+    return collected()
 
 
 @pytest.fixture(scope="module")
-def tuned() -> FastPPO:
+def collected_zoo() -> Collected:
     """The Zoo's settings: 4 swimmers x 1024 steps, tanh networks, behind SB3's VecNormalize."""
-    return collected_model(ZOO, 4)
+    return collected(ZOO, 4)
+
+
+@pytest.fixture(scope="module")
+def model(collected_paper) -> FastPPO:
+    return collected_paper.agent.model
+
+
+@pytest.fixture(scope="module")
+def tuned(collected_zoo) -> FastPPO:
+    return collected_zoo.agent.model
 
 
 def stock_ppo(settings, n_envs: int, **overrides) -> PPO:
@@ -58,6 +89,18 @@ def stock_ppo(settings, n_envs: int, **overrides) -> PPO:
                **{**settings.sb3, **overrides})
 
 
+def fill_buffer(buffer, rollout: Rollout) -> None:
+    """SB3's rollout buffer holding the population's rollout of its one agent, as SB3's loop
+    leaves it (full, returns and advantages computed)."""
+    buffer.reset()
+    for name, field in (("observations", "observations"), ("actions", "actions"),
+                        ("rewards", "rewards"), ("returns", "returns"),
+                        ("episode_starts", "episode_starts"), ("values", "values"),
+                        ("log_probs", "log_probs"), ("advantages", "advantages")):
+        getattr(buffer, name)[...] = getattr(rollout, field).reshape(getattr(buffer, name).shape)
+    buffer.pos, buffer.full = buffer.buffer_size, True
+
+
 def bfg_like_observations(n: int = 200) -> np.ndarray:
     t = np.linspace(0.0, 40.0, n)
     return np.stack([0.6 * np.cos(t), 0.6 * np.cos(t + 1), 0.3 * np.sin(t), t], axis=1)
@@ -66,46 +109,49 @@ def bfg_like_observations(n: int = 200) -> np.ndarray:
 @pytest.mark.parametrize("settings, n_envs", [(PAPER, N_ENVS), (ZOO, 4)], ids=["paper", "zoo"])
 @pytest.mark.parametrize("epochs, clip", [(2, 0.2), (10, 50.0)])
 def test_update_matches_sb3(settings, n_envs, epochs, clip):
-    """FastPPO.train and stock SB3 PPO.train (autograd, torch's Adam) on the same weights, buffer
-    and minibatch order land on the same parameters, at the paper's settings and at the Zoo's
-    (minibatches of 256, Adam 6e-4, tanh networks; the buffer holds VecNormalize's normalised
-    observations and rewards). Over 10 epochs a ratio within one float32 rounding of the clip
-    boundary makes the two take different branches for that sample, after which they drift
-    apart; so the 10-epoch comparison turns clipping off and the 2-epoch one (and
-    test_gradient_matches_autograd) keeps it."""
-    fast = collected_model(settings, n_envs, n_epochs=epochs, clip_range=clip)
+    """The population's update of its one agent (PPOPopulation._train) and stock SB3
+    PPO.train (autograd, torch's Adam) on the same weights, buffer and minibatch order land on
+    the same parameters, at the paper's settings and at the Zoo's (minibatches of 256, Adam 6e-4,
+    tanh networks; the buffer holds VecNormalize's normalised observations and rewards). Over 10
+    epochs a ratio within one float32 rounding of the clip boundary makes the two take different
+    branches for that sample, after which they drift apart; so the 10-epoch comparison turns
+    clipping off and the 2-epoch one (and test_gradient_matches_autograd) keeps it."""
+    population, agent, rollout = collected(settings, n_envs, n_epochs=epochs, clip_range=clip)
     reference = stock_ppo(settings, n_envs, n_epochs=epochs, clip_range=clip)
-    reference.policy.load_state_dict(fast.policy.state_dict())
-    reference.rollout_buffer = copy.deepcopy(fast.rollout_buffer)
-    reference.set_logger(fast.logger)
-    before = {k: v.clone() for k, v in fast.policy.state_dict().items()}
-    np.random.seed(5)
-    fast.train()
+    reference.policy.load_state_dict(agent.model.policy.state_dict())  # the rollout's weights
+    fill_buffer(reference.rollout_buffer, rollout)
+    reference.set_logger(configure(None, []))
+    before = {k: v.clone() for k, v in agent.model.policy.state_dict().items()}
+    population.orders[0].seed(5)  # the agent's minibatch order: NumPy's global RandomState's
+    population._train(rollout.observations, rollout.actions, rollout.log_probs,
+                      rollout.advantages, rollout.returns)
     np.random.seed(5)
     reference.train()
-    after, expected = fast.policy.state_dict(), reference.policy.state_dict()
+    after = population.sync(0).model.policy.state_dict()
+    expected = reference.policy.state_dict()
     change = max(float((expected[k] - before[k]).abs().max()) for k in before)
     gap = max(float((after[k] - expected[k]).abs().max()) for k in before)
     assert change > 1e-3  # the update did move the weights
     assert gap <= 1e-5 * change
 
 
-@pytest.mark.parametrize("which", ["model", "tuned"])
+@pytest.mark.parametrize("which", ["paper", "zoo"])
 def test_gradient_matches_autograd(which, request):
-    """ppo_gradient equals autograd's gradient of SB3's loss (via evaluate_actions) on a
-    minibatch whose ratios straddle the clip range, with both advantage signs and an entropy
-    term; for ReLU (paper) and tanh (Zoo) networks."""
-    model = request.getfixturevalue(which)
-    policy = model.policy
-    buffer = model.rollout_buffer
+    """The population's hand-written minibatch gradient (PPOPopulation._gradient) equals
+    autograd's gradient of SB3's loss (via evaluate_actions) on a minibatch whose ratios straddle
+    the clip range, with both advantage signs and an entropy term; for ReLU (paper) and tanh
+    (Zoo) networks."""
+    population, agent, rollout = request.getfixturevalue(f"collected_{which}")
+    policy = agent.model.policy
+    n = rollout.rewards.size
     rng = np.random.default_rng(1)
-    idx = rng.choice(buffer.buffer_size * buffer.n_envs, 64, replace=False)
+    idx = rng.choice(n, 64, replace=False)
 
-    def rows(array):
-        return buffer.swap_and_flatten(array).astype(np.float32).reshape(-1, *array.shape[2:])[idx]
+    def rows(array):  # (steps, envs, ...) -> (envs * steps, ...) in SB3's order, float32
+        return np.swapaxes(array, 0, 1).astype(np.float32).reshape(n, *array.shape[2:])[idx]
 
-    obs, actions, returns = rows(buffer.observations), rows(buffer.actions), rows(buffer.returns)
-    old_log_prob = rows(buffer.log_probs) + rng.normal(0.0, 0.3, 64).astype(np.float32)
+    obs, actions, returns = rows(rollout.observations), rows(rollout.actions), rows(rollout.returns)
+    old_log_prob = rows(rollout.log_probs) + rng.normal(0.0, 0.3, 64).astype(np.float32)
     adv = rng.normal(0.0, 1.0, 64).astype(np.float32)
     clip, vf_coef, ent_coef = 0.2, 0.5, 0.01
 
@@ -120,67 +166,107 @@ def test_gradient_matches_autograd(which, request):
     policy.flat.grad[:] = 0
     loss.backward()
     expected = policy.flat.grad.copy()
-    policy.flat.grad[:] = np.nan  # ppo_gradient must overwrite every entry
-    ppo_gradient(policy, obs, actions, old_log_prob, adv, returns, clip=clip, vf_coef=vf_coef,
-                 ent_coef=ent_coef)
-    assert np.all(np.isfinite(policy.flat.grad))
-    np.testing.assert_allclose(policy.flat.grad, expected, rtol=1e-4,
+    assert np.array_equal(population.params[0], policy.flat.data)  # the same weights
+    saved = (population.clip, population.vf_coef, population.ent_coef,
+             population.normalize_advantage)
+    population.clip, population.vf_coef, population.ent_coef = clip, vf_coef, ent_coef
+    population.normalize_advantage = False  # the loss above takes these advantages as they are
+    population.grad[:] = np.nan  # the gradient must overwrite every entry
+    try:
+        population._gradient(*(a[None] for a in (population.inputs(obs), actions, old_log_prob,
+                                                  adv, returns)))
+    finally:
+        (population.clip, population.vf_coef, population.ent_coef,
+         population.normalize_advantage) = saved
+    assert np.all(np.isfinite(population.grad))
+    np.testing.assert_allclose(population.grad[0], expected, rtol=1e-4,
                                atol=1e-6 * np.abs(expected).max())
 
 
-def test_adam_step_matches_torch():
+@pytest.mark.parametrize("use_kernels", [True, False], ids=["c", "numpy"])
+def test_adam_step_matches_torch(use_kernels):
+    """The population's Adam step (PPOPopulation._clip_and_step without a gradient-norm clip:
+    the C pass and the NumPy path) equals torch's Adam over 60 steps of gradients from tiny to
+    large, on 1000 parameters, to float32 rounding; the Adam state a population writes into its
+    agent loads into torch's Adam. (The clip is held to SB3's by test_update_matches_sb3.)"""
+    population = population_of_one(n_envs=2, use_kernels=use_kernels)
+    assert (population.kernels is not None) == use_kernels
+    assert (population.lr, population.eps) == (3e-4, 1e-5)
     torch.manual_seed(0)
     start = torch.randn(1000)
-    ours, theirs = nn.Parameter(start.clone()), nn.Parameter(start.clone())
-    opt_ours = torch.optim.Adam([ours], lr=3e-4, eps=1e-5)
+    # the step works on the (K, P) arrays alone: here one agent of 1000 parameters
+    population.params = start.numpy().copy()[None]
+    for name in ("grad", "_adam_buffer", "exp_avg", "exp_avg_sq"):
+        setattr(population, name, np.zeros_like(population.params))
+    population.adam_steps = np.zeros(1)
+    population.max_grad_norm = np.inf  # no clip
+    theirs = nn.Parameter(start.clone())
     opt_theirs = torch.optim.Adam([theirs], lr=3e-4, eps=1e-5)
     for k in range(60):
         grad = torch.randn(1000) * 10.0 ** (k % 6 - 4)  # gradients from tiny to large
-        ours.grad, theirs.grad = grad.clone(), grad.clone()
-        adam_step(opt_ours)
+        population.grad[0] = grad.numpy()
+        theirs.grad = grad.clone()
+        population._clip_and_step()
         opt_theirs.step()
+    ours = torch.from_numpy(population.params[0])
     with torch.no_grad():
         moved = float((theirs - start).abs().max())
         assert moved > 1e-3
         assert float((ours - theirs).abs().max()) <= 1e-5 * moved
-    for key in ("exp_avg", "exp_avg_sq"):  # float32 rounding of sums of terms up to max |.|
-        expected = opt_theirs.state[theirs][key]
-        torch.testing.assert_close(opt_ours.state[ours][key], expected, rtol=1e-5,
+    for key, mine in (("exp_avg", population.exp_avg), ("exp_avg_sq", population.exp_avg_sq)):
+        expected = opt_theirs.state[theirs][key]  # float32 rounding of sums of terms up to max |.|
+        torch.testing.assert_close(torch.from_numpy(mine[0]), expected, rtol=1e-5,
                                    atol=1e-6 * float(expected.abs().max()))
-    assert float(opt_ours.state[ours]["step"]) == 60
-    torch.optim.Adam([ours], lr=3e-4, eps=1e-5).load_state_dict(opt_ours.state_dict())
+    assert population.adam_steps[0] == 60
+    trained = population_of_one(n_envs=2, use_kernels=use_kernels)
+    trained.learn_update()  # 10 epochs of 32 minibatches
+    policy = trained.sync(0).model.policy
+    assert float(policy.optimizer.state[policy.flat.param]["step"]) == 320
+    torch.optim.Adam([policy.flat.param], lr=3e-4, eps=1e-5).load_state_dict(
+        policy.optimizer.state_dict())
 
 
 @pytest.mark.parametrize("settings", [PAPER, ZOO], ids=["paper", "zoo"])
 def test_rollout_matches_sb3_loop(settings):
-    """FastPPO.collect_rollouts fills the buffer as SB3's own loop does (driving the same policy),
+    """The population's rollout of its one agent (PPOPopulation._collect_rollout) fills the
+    buffer as SB3's own loop does (driving the same policy, from the same generator state),
     across an episode end (steps 1000 of 1024), where truncation is bootstrapped; at the Zoo's
     settings through SB3's VecNormalize, whose statistics end equal too."""
     n = settings.n_envs
-    ours, theirs = (make_ppo(SwimmerVecEnv(n, "low", "distance"), UnitActions(), seed=0,
-                             settings=settings) for _ in range(2))
-    for model in (ours, theirs):
-        model._setup_learn(settings.steps_per_update)
+    ours = PPOAgent(make_ppo(SwimmerVecEnv(n, "low", "distance"), UnitActions(), seed=0,
+                             settings=settings), settings)
+    theirs = make_ppo(SwimmerVecEnv(n, "low", "distance"), UnitActions(), seed=0,
+                      settings=settings)
+    theirs._setup_learn(settings.steps_per_update)
     torch.manual_seed(3)
-    assert ours.collect_rollouts(ours.env, ours._init_callback(None), ours.rollout_buffer, 1024)
+    population = PPOPopulation([ours], [(torch.get_rng_state(), np.random.get_state())])
+    a = population._collect_rollout()
     torch.manual_seed(3)
     assert OnPolicyAlgorithm.collect_rollouts(theirs, theirs.env, theirs._init_callback(None),
                                               theirs.rollout_buffer, 1024)
-    assert ours.num_timesteps == theirs.num_timesteps == settings.steps_per_update
-    a, b = ours.rollout_buffer, theirs.rollout_buffer
+    assert population.num_timesteps[0] == theirs.num_timesteps == settings.steps_per_update
+    b = theirs.rollout_buffer
     assert b.episode_starts[1000].all() and not b.episode_starts[999].any()
-    for name in ("observations", "actions", "rewards", "values", "log_probs", "returns",
-                 "advantages"):
-        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-4, atol=1e-5,
+    for name, field in (("observations", "observations"), ("actions", "actions"),
+                        ("rewards", "rewards"), ("values", "values"),
+                        ("log_probs", "log_probs"), ("returns", "returns"),
+                        ("advantages", "advantages")):
+        np.testing.assert_allclose(getattr(a, field), getattr(b, name), rtol=1e-4, atol=1e-5,
                                    err_msg=name)
     np.testing.assert_array_equal(a.episode_starts, b.episode_starts)
-    np.testing.assert_allclose(ours._last_obs, theirs._last_obs, rtol=1e-6)
+    np.testing.assert_allclose(population.last_obs, theirs._last_obs, rtol=1e-6)
     if settings.normalize is not None:  # the same raw data went through both VecNormalizes
-        mine, sb3 = ours.get_vec_normalize_env(), theirs.get_vec_normalize_env()
+        mine, sb3 = population.sync(0).normalizer, theirs.get_vec_normalize_env()
         assert isinstance(sb3, VecNormalize) and sb3.gamma == 0.9999
         for rms in ("obs_rms", "ret_rms"):
             np.testing.assert_allclose(getattr(mine, rms).mean, getattr(sb3, rms).mean, rtol=1e-6)
             np.testing.assert_allclose(getattr(mine, rms).var, getattr(sb3, rms).var, rtol=1e-6)
+
+
+def test_fast_ppo_does_not_train_itself(model):
+    """SB3's own learn on a FastPPO would be a second implementation of PPO: refused."""
+    with pytest.raises(NotImplementedError, match="PPOAgent.learn"):
+        model.learn(2048)
 
 
 @pytest.mark.parametrize("which", ["model", "tuned"])

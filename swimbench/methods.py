@@ -209,7 +209,7 @@ _BUILT_IN = (
            source="Schulman et al. 2017, Table 3 (MuJoCo); SB3's PPO defaults",
            colour="tab:gray"),
     Method("phase-ddpg", "phase-DDPG", 3, "phase-DDPG", agent="swimbench.rl.phase_ddpg:PhaseDDPG",
-           action="own", population="swimbench.rl.phase_ddpg_population:PhaseDDPGPopulation",
+           action="own", population="swimbench.rl.phase_ddpg:PhaseDDPGPopulation",
            n_envs=None, policy_file="policy.pt",
            scratch=True, paper=True,
            hyperparameters="swimbench.rl.phase_ddpg:PhaseDDPGArgs",

@@ -1,6 +1,8 @@
-"""The phase-DDPG population: each agent is the single-agent PhaseDDPG (same data -> same
-weights), K = 1 is today's path, divergence stops one agent only, the policy files are today's,
-and checkpoint/resume continues bit for bit."""
+"""The phase-DDPG population (the one implementation of phase-DDPG's collection and update; a
+lone PhaseDDPG learns as a population of one): each agent's gradient step is DDPG's step of its
+single agent (same data -> same weights), agents of a population equal lone agents, a lone agent's
+learning split into calls equals one call, divergence stops one agent only, the policy files are
+the single agent's, and checkpoint/resume continues bit for bit."""
 
 import dataclasses
 import math
@@ -8,11 +10,11 @@ import math
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from swimbench.evaluation import run_episode
 from swimbench.io import write_json
-from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
-from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
+from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs, PhaseDDPGPopulation
 from swimbench import methods
 from swimbench.rl.runs import CONFIG, METRICS, load_run_policy
 from swimbench.vec_env import SwimmerVecEnv
@@ -56,6 +58,44 @@ def population_weights(pop: PhaseDDPGPopulation) -> dict:
             for name in NETS for j, sets in enumerate(getattr(pop, name))}
 
 
+def ddpg_step(model: PhaseDDPG) -> None:
+    """DDPG's gradient step (Lillicrap et al. 2016, as CleanRL's ddpg_continuous_action.py
+    writes it) on one agent, written here from its definition, one agent at a time, with torch's
+    own modules, F.mse_loss and (fused) Adam: the reference the population's batched step is
+    held to. The minibatch is ``phase_groups`` phase groups from the agent's buffer and stream;
+    every ``policy_frequency``-th step also moves the actor up Q(s, mu(s)) and the targets toward
+    the online networks by tau."""
+    args = model.args
+    k, batch = model.buffer.sample(args.phase_groups, args.batch_size // args.phase_groups,
+                                   model.rng)
+    scale = torch.tensor([1.0, 1.0, 1.0, args.t_scale])
+    x, next_x = batch["obs"] * scale, batch["next_obs"] * scale
+    coeffs, next_coeffs = model._phase[torch.from_numpy(k)].unbind(1)
+    with torch.no_grad():
+        next_q = model.target_critic(next_x, model.target_actor(next_x, next_coeffs),
+                                     next_coeffs)
+        target = batch["reward"] + args.gamma * (1.0 - batch["terminated"]) * next_q
+
+    def step(optimizer, loss, params):
+        for p, g in zip(params, torch.autograd.grad(loss, params)):
+            p.grad = g
+        optimizer.step()
+
+    critic_loss = F.mse_loss(model.critic(x, batch["action"], coeffs), target)
+    step(model.critic_optimizer, critic_loss, list(model.critic.parameters()))
+    model._losses[0] = critic_loss.detach()
+    if model.n_updates % args.policy_frequency == 0:
+        actor_loss = -model.critic(x, model.actor(x, coeffs), coeffs).mean()
+        step(model.actor_optimizer, actor_loss, list(model.actor.parameters()))
+        model._losses[1] = actor_loss.detach()
+        with torch.no_grad():
+            for net, target_net in ((model.actor, model.target_actor),
+                                    (model.critic, model.target_critic)):
+                for p, t in zip(net.parameters(), target_net.parameters()):
+                    t.lerp_(p, args.tau)
+    model.n_updates += 1
+
+
 def assert_close(a: dict, b: dict, **tolerance):
     assert a.keys() == b.keys()
     for key in a:
@@ -70,10 +110,11 @@ def test_each_agent_starts_as_the_single_agent_of_its_seed():
             assert torch.equal(agent_weights(pop, i)[key], value), key
 
 
-def test_updates_equal_the_single_agent_given_the_same_data():
+def test_updates_equal_ddpg_steps_of_each_agent_given_the_same_data():
     # Fill the replay buffers without updating (learning_starts not yet passed), give each single
     # agent its population twin's replay contents, phase table and random stream, then take
-    # gradient steps (critic and actor and targets, several of each) on both sides.
+    # gradient steps (critic and actor and targets, several of each) on both sides: the
+    # population's batched update, and DDPG's step written out per agent (ddpg_step).
     args = dataclasses.replace(SMALL, learning_starts=1200)
     pop = population(args=args)
     pop.learn(1200)
@@ -88,7 +129,7 @@ def test_updates_equal_the_single_agent_given_the_same_data():
     for _ in range(12):
         pop.update()
         for model in singles:
-            model.update()
+            ddpg_step(model)
     for i, model in enumerate(singles):
         expected = single_weights(model)
         assert_close(agent_weights(pop, i), expected, rtol=1e-5, atol=1e-6)
@@ -100,17 +141,45 @@ def test_updates_equal_the_single_agent_given_the_same_data():
         assert all(moved)  # every network, targets included, has been updated
 
 
-def test_population_of_one_is_todays_single_agent():
-    # collection (random, then noisy actor actions), the env, the buffer and the updates together
-    pop, model = population([7]), single(7)
+def test_agents_equal_lone_agents():
+    # collection (random, then noisy actor actions), the env, the buffer and the updates together:
+    # the agents of a population of three and the same seeds learning alone (PhaseDDPG.learn, a
+    # population of one); the batched float32 products may round otherwise with the number of
+    # agents, so to float tolerance
+    pop = population()
     pop.learn(2400)
-    model.learn(2400)
-    assert (pop.num_timesteps.tolist(), pop.n_updates) == ([model.num_timesteps], model.n_updates)
-    assert_close(agent_weights(pop, 0), single_weights(model), rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(pop.buffer.data[0], model.buffer.data, rtol=1e-5, atol=1e-6)
-    obs = model.env.reset()
-    np.testing.assert_allclose(pop.agent_policy(0).predict(obs)[0], model.predict(obs)[0],
-                               rtol=1e-5, atol=1e-6)
+    for i, seed in enumerate(SEEDS):
+        model = single(seed)
+        model.learn(2400)
+        assert (pop.num_timesteps[i], pop.n_updates) == (model.num_timesteps, model.n_updates)
+        assert_close(agent_weights(pop, i), single_weights(model), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(pop.buffer.data[i], model.buffer.data, rtol=1e-5, atol=1e-6)
+        obs = model.env.reset()
+        np.testing.assert_allclose(pop.agent_policy(i).predict(obs)[0], model.predict(obs)[0],
+                                   rtol=1e-5, atol=1e-6)
+
+
+def test_a_lone_agent_learning_in_pieces_is_one_learn_call():
+    # PhaseDDPG.learn builds a population of one from the agent and writes it back: nothing is
+    # lost between calls (weights, targets, Adam, buffer, stream, swimmers, counters), to the bit
+    whole, pieces = single(7), single(7)
+    whole.learn(2400)
+    for steps in (400, 1000, 600, 400):  # the warm-up's end falls inside the first call
+        pieces.learn(steps)
+    assert (pieces.num_timesteps, pieces.n_updates) == (whole.num_timesteps, whole.n_updates)
+    assert_close(single_weights(pieces), single_weights(whole), rtol=0, atol=0)
+    for name in ("actor_optimizer", "critic_optimizer"):
+        a = getattr(pieces, name).state_dict()["state"]
+        b = getattr(whole, name).state_dict()["state"]
+        for i in a:
+            for key in a[i]:
+                assert torch.equal(a[i][key], b[i][key])
+    np.testing.assert_array_equal(pieces.buffer.data, whole.buffer.data)
+    np.testing.assert_array_equal(pieces.env.get_state()["state"], whole.env.get_state()["state"])
+    np.testing.assert_array_equal(pieces._obs, whole._obs)
+    assert pieces.rng.bit_generator.state == whole.rng.bit_generator.state
+    assert pieces.losses == whole.losses
+    assert whole.time_s["update"] > 0
 
 
 def test_learn_counts_steps_per_agent():
@@ -274,3 +343,30 @@ def test_keep_drops_agents_and_the_others_go_on_unchanged():
         assert_close(agent_weights(kept, row), agent_weights(whole, agent), rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(kept.buffer.data[row], whole.buffer.data[agent], rtol=1e-5,
                                    atol=1e-6)
+
+
+def test_perturbed_agents_keep_their_own_disturbances():
+    # domain-randomised agents (each swimmer block drawing from its agent's generator, seeded by
+    # its seed) continue in a population exactly the draws they make alone; dropping one (keep)
+    # and handing one back (sync) leave the others' streams as they were
+    dr = {"start": 0.25, "action_noise": 0.25, "mismatch": 0.25, "shove": 0.25}
+
+    def perturbed(seed):
+        env = SwimmerVecEnv(SMALL.n_envs, "low", "distance", perturbation=dr,
+                            perturbation_seed=seed)
+        return PhaseDDPG(env, SMALL, seed=seed)
+
+    agents = [perturbed(seed) for seed in SEEDS]
+    pop = PhaseDDPGPopulation.from_agents(agents)
+    pop.learn(4000)  # 1000 vector steps: an episode end, a second round of draws
+    pop.keep([2, 0])
+    pop.learn(400)
+    for row, seed in ((0, SEEDS[2]), (1, SEEDS[0])):
+        alone = perturbed(seed)
+        alone.learn(4400)
+        mine, theirs = pop.sync(row).env.get_state(), alone.env.get_state()
+        assert mine["rng"] == theirs["rng"] and mine["steps"] == theirs["steps"]
+        np.testing.assert_array_equal(mine["shove_at"], theirs["shove_at"])
+        np.testing.assert_array_equal(mine["params"], theirs["params"])
+        np.testing.assert_allclose(mine["state"], theirs["state"], rtol=1e-6, atol=1e-9)
+        assert_close(agent_weights(pop, row), single_weights(alone), rtol=1e-5, atol=1e-6)

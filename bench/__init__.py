@@ -20,7 +20,7 @@ Jobs run in worker processes (:mod:`.backends`: spawned local processes, one tor
 pinned one per core, or Ray tasks; :mod:`.jobs` is what a worker does), optimisations first, at
 most ``workers`` at a time, each as soon as the jobs it needs are done (:mod:`.schedule`, which
 also starts compatible learn jobs together as one batched population:
-:func:`swimbench.rl.population_train.train_population`). A job is done when its output file
+:func:`swimbench.rl.train.train_population`). A job is done when its output file
 exists; every output is written atomically, so a rerun after a crash or Ctrl-C skips exactly the
 finished jobs, and a learning run that was cut off resumes from its last checkpoint. The results
 directory's layout is :mod:`.layout`; :mod:`.runner` ties it together behind ``swimbench bench``.

@@ -32,9 +32,8 @@ from swimbench.gaits import FourierGait, GaitPolicy, bfg, load_gait
 from swimbench.io import read_columns, read_json, versions, write_json
 from swimbench.optim import optimise_ceiling, optimise_fourier, write_result
 from swimbench.optim.mpc import MPCController
-from swimbench.rl.population_train import train_population
 from swimbench.rl.runs import CURVE, load_run_policy, run_state
-from swimbench.rl.train import LearnConfig, train
+from swimbench.rl.train import LearnConfig, train, train_population
 from swimbench.tracking import ShapeTracker
 from swimbench.variants import Variant
 

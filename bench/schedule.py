@@ -77,7 +77,7 @@ def take(ready: list[Job], workers: int, population_size: int, sizes: dict) -> J
         sizes[key] = min(population_size, -(-(len(mates) + 1) // share))
     size = sizes[key]
     members = [job, *mates[:size - 1]]
-    if len(members) < 2:  # a population of one is a little slower than the trial alone
+    if len(members) < 2:  # its learn job trains it (as a population of one: the same run)
         return job
     for mate in members[1:]:
         ready.remove(mate)

@@ -57,7 +57,7 @@ def _train(agents: int, steps: int, folder: str) -> dict:
     import torch
     from threadpoolctl import threadpool_info
 
-    from swimbench.rl.population_train import train_population
+    from swimbench.rl.train import train_population
     from swimbench.rl.train import LearnConfig
 
     torch.set_num_threads(1)  # as bench.jobs.execute does before every learning job

@@ -6,7 +6,10 @@ built-in ones are :class:`swimbench.rl.ppo.PPOAgent` (PPO and BGPS, at either se
 :class:`swimbench.rl.offpolicy.OffPolicyAgent` (SAC, TD3) and
 :class:`swimbench.rl.phase_ddpg.PhaseDDPG`; each record names its own. A new learner plugs into
 ``swimbench learn`` and ``swimbench bench`` by being both and registering a record
-(``docs/plugins.md``)."""
+(``docs/plugins.md``). A record that also names a population class (``Method.population``: PPO,
+BGPS, phase-DDPG) is trained by that population, a single trial as a population of one; its
+agents are then what the loop keeps per trial, for their evaluations, checkpoints and files, and
+their ``learn`` builds a population of one too."""
 
 from __future__ import annotations
 

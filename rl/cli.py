@@ -236,7 +236,8 @@ def cmd_learn(args) -> int:
     # imported here: the learners bring torch and SB3, which every ``swimbench --help`` would
     # otherwise pay for
     from swimbench.rl.runs import run_state
-    from swimbench.rl.train import DEFAULT_OUT_DIR, LearnConfig, train
+    from swimbench.rl.train import (DEFAULT_OUT_DIR, Diverged, LearnConfig, check_population,
+                                    train, train_population)
 
     merged = merge_config(args)
     s, sources = merged["settings"], merged["sources"]
@@ -279,7 +280,12 @@ def cmd_learn(args) -> int:
         was = run_state(out)
         if (was == "partial") == bool(args.resume) and was != "finished":  # it will train
             _say_rounding(method, configs[0])
-        m = train(configs[0], out, resume=args.resume, progress=not args.no_progress, **logging)
+        try:
+            m = train(configs[0], out, resume=args.resume, progress=not args.no_progress,
+                      **logging)
+        except Diverged as err:  # stopped, its folder partial at its last checkpoint
+            print(err)
+            return 1
         print(_summary(*label, m, out, was))
         return 0
     names = [c.run_name() for c in configs]
@@ -290,9 +296,9 @@ def cmd_learn(args) -> int:
     outs = [output_dir(parent / name, "--out") for name in names]
     was = [run_state(o) for o in outs]
     size = s["population_size"] or len(configs)
-    # a learner without a population trains alone; domain-randomised trials train in one only
-    # where its population draws each agent's own disturbances (PPO/BGPS); so do trials with
-    # hyperparameters of their own
+    # one trial at a time (for a learner with a population, each a population of one): a learner
+    # without a population; domain-randomised trials, unless its population draws each agent's
+    # own disturbances (PPO/BGPS); trials with hyperparameters of their own
     if size == 1 or method.population is None or (s["perturbation"]
                                                   and not method.perturbed_population) \
             or s["hyperparams"] or (args.resume and "finished" in was):  # (extensions: alone)
@@ -301,12 +307,16 @@ def cmd_learn(args) -> int:
                 raise UsageError(f"{out} holds a partial run; pass --resume to continue it, or "
                                  f"choose another --out")
         _say_rounding(method, configs[0])
-        results = [train(c, o, resume=args.resume and w == "partial",
-                         progress=not args.no_progress, **logging)
-                   for c, o, w in zip(configs, outs, was)]
-    else:
-        from swimbench.rl.population_train import check_population, train_population
 
+        def alone(config, out, state):
+            try:
+                return train(config, out, resume=args.resume and state == "partial",
+                             progress=not args.no_progress, **logging)
+            except Diverged as err:
+                return {"diverged": str(err)}
+
+        results = [alone(c, o, w) for c, o, w in zip(configs, outs, was)]
+    else:
         check_population(configs, outs, resume=args.resume)  # before any work
         _say_rounding(method, configs[0])
         results = []

@@ -1,10 +1,14 @@
-"""The training loop behind ``swimbench learn``: one learner (a learned method of the registry,
-:mod:`swimbench.methods`) on one swimmer and task.
+"""The training loop behind ``swimbench learn`` and ``swimbench bench``: one learner (a learned
+method of the registry, :mod:`swimbench.methods`) on one swimmer and task, one trial or a
+population of trials trained together.
 
 Python API (the benchmark runner calls it from worker processes)::
 
-    from swimbench.rl.train import LearnConfig, train
+    from swimbench.rl.train import LearnConfig, train, train_population
     metrics = train(LearnConfig("bgps", "low", "distance", steps=200_000), "results/learn/demo")
+    configs = [LearnConfig("bgps", "low", "distance", seed=s, action_range=r)
+               for s in range(5) for r in (0.6, 0.3, 0.2, 0.15, 0.1)]
+    results = train_population(configs, [f"results/learn/{c.run_name()}" for c in configs])
 
 The loop is the same for every method. It evaluates the untrained policy (step 0), then, until
 ``steps``: learn up to the next evaluation point, play one deterministic evaluation episode
@@ -13,16 +17,26 @@ environment is deterministic, so one episode is the exact score), append it to t
 checkpoint when due. At the end it saves the policy, the final policy's action sequence and the
 metrics (the folder layout is in :mod:`swimbench.rl.runs`).
 
+A learner whose registry record names a population (PPO and BGPS at either setting,
+phase-DDPG: ``Method.population``) is trained by that population class, which holds the one
+implementation of its update: :func:`train_population` trains many trials as one batched
+computation, and :func:`train` trains a single trial as a population of one, through the same
+loop (as PureJaxRL's ``make_train`` treats a seed), so a trial gives the same curve alone or
+among others. Every other learner (the library learners, plug-ins) is driven through its own
+``Agent.learn`` by :class:`Session`.
+
 Steps are swimmer-steps. PPO learns in whole updates (2048 steps at the paper's settings, 4096 at
 the RL Zoo's), phase-DDPG, SAC and TD3 in vector steps of ``n_envs`` swimmers, so every evaluation
 point (each multiple of ``eval_every``, and ``steps``)
 is rounded up to a whole number of them; the curve's ``steps`` column is the exact count. A
 checkpoint holds the agent (networks, optimiser state, phase-DDPG's replay buffer, the swimmers'
-mid-episode state), the global Python, NumPy and torch RNG states and the curve so far; it is
-committed by an atomic rename of ``checkpoint/latest.json``, so a kill at any moment leaves the
+mid-episode state), the global Python, NumPy and torch RNG states (a population's agent: its own
+generators' states, which are what the globals hold in the trial alone) and the curve so far; it
+is committed by an atomic rename of ``checkpoint/latest.json``, so a kill at any moment leaves the
 previous checkpoint whole. A resumed run repeats the work since its last checkpoint and, on the
-same machine, produces the same curve as an uninterrupted one. ``torch.set_num_threads(1)`` is
-set for the process: the networks are far too small to gain from threads.
+same machine, produces the same curve as an uninterrupted one; a trial folder of a population
+resumes alone or in a population, and vice versa. ``torch.set_num_threads(1)`` is set for the
+process: the networks are far too small to gain from threads.
 """
 
 from __future__ import annotations
@@ -32,6 +46,7 @@ import io
 import os
 import random
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -112,7 +127,8 @@ class LearnConfig:
     hyperparams: dict | None = None
     """overrides of the learner's own settings by their names (its registry record's
     :meth:`~swimbench.methods.Method.settings`, e.g. ``{"learning_rate": 1e-4}``); a trial with
-    any trains alone, not in a population. ``None``: the learner's settings as they are"""
+    any trains alone (in a population of one, for a learner with a population). ``None``: the
+    learner's settings as they are"""
     spec: methods.Method = field(init=False, repr=False, compare=False)
     """the method's registry record"""
     protocol: Variant = field(init=False, repr=False, compare=False)
@@ -267,8 +283,12 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
         ``policy_file``, ``config`` (:meth:`LearnConfig.resolved`), ``seed``, ``versions``.
 
     A finished run folder with the same configuration returns its metrics without training.
+    A learner with a population (``Method.population``) trains as a population of one
+    (:func:`train_population`'s loop); any other through its agent's ``learn``.
     :raises ValueError: ``resume`` without a checkpoint; a partial run without ``resume``; a
         folder holding a run of another configuration.
+    :raises Diverged: a trial of a population's learner whose weights or actions stopped being
+        finite (a population's other trials go on; alone, there is nothing to go on with).
     """
     out = Path(out_dir)
     settings = config.resolved()
@@ -293,9 +313,154 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
         if config.spec.residual:
             config.baseline_gait[0].save(out / BASELINE)
         write_json(out / CONFIG, {**settings, **({"sources": sources} if sources else {})})
+    if config.spec.population_group is not None:  # a population of one
+        (result,) = _PopulationRun([settings], [out], resume=resume, progress=progress,
+                                   tensorboard=tensorboard, keep_final=keep_final).run()
+        if "diverged" in result:
+            raise Diverged(result["diverged"])
+        return result
     session = Session(settings, out, progress, tensorboard=tensorboard)
     session.keep_final = keep_final
     return session.run(resume)
+
+
+class Diverged(RuntimeError):
+    """A trial trained alone whose weights or actions stopped being finite: it was stopped
+    there, its folder left partial at its last checkpoint; the message names it."""
+
+
+def _kind(method: str) -> tuple | None:
+    """Which population trains ``method`` (the registry's ``population_group``: PPO and BGPS
+    together, their tuned versions together, phase-DDPG apart); ``None``: none (each of its
+    trials learns through its own agent)."""
+    return methods.get(method).population_group
+
+
+def _levels(config) -> str:
+    """A trial's perturbation levels, for messages: ``start=0.25 shove=0.1`` or ``none``."""
+    levels = config.resolved().get("perturbation", {})
+    return " ".join(f"{k}={v:g}" for k, v in levels.items() if v) or "none"
+
+
+def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
+    """Raise ``ValueError`` naming the culprit if the trials cannot be trained together by
+    :func:`train_population`; return the run folders as paths. Reads the folders, writes
+    nothing. (A trial refused here trains alone, by :func:`train`: for a learner with a
+    population, as a population of one with its own hyperparameters, width and perturbation.)"""
+    if not configs:
+        raise ValueError("a population needs at least one trial")
+    if len(configs) != len(out_dirs):
+        raise ValueError(f"{len(configs)} trials but {len(out_dirs)} run folders")
+    outs = [Path(o) for o in out_dirs]
+    if len({o.resolve() for o in outs}) != len(outs):
+        raise ValueError("two trials of the population share a run folder")
+    first = configs[0]
+    for c, out in zip(configs, outs):
+        if _kind(c.method) is None:
+            raise ValueError(f"{c.method} trains alone, not in a population (one trial per "
+                             f"process)")
+        if _kind(c.method) != _kind(first.method):
+            raise ValueError(f"a population trains PPO/BGPS, tuned PPO/BGPS or phase-DDPG, one "
+                             f"of them; got {first.method} and {c.method}")
+        if (c.swimmer, c.task) != (first.swimmer, first.task):
+            raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
+                             f"{first.task} and {c.swimmer} {c.task}")
+        settings = c.resolved()
+        if settings.get("variant") != first.resolved().get("variant"):
+            raise ValueError(f"a population trains under one protocol variant; got "
+                             f"{first.resolved().get('variant')} and {settings.get('variant')}")
+        if settings.get("perturbation") != first.resolved().get("perturbation"):
+            raise ValueError(f"a population's trials train under one perturbation; got "
+                             f"{_levels(first)} and {_levels(c)}")
+        if c.hyperparams:
+            raise ValueError(f"{c.run_name()}: a trial with hyperparameters of its own trains "
+                             f"alone (a population shares one set)")
+        if "perturbation" in settings and not c.spec.perturbed_population:
+            raise ValueError(f"{c.run_name()}: a {c.method} trial trained with perturbations "
+                             f"trains alone (only PPO/BGPS populations draw each agent's own "
+                             f"disturbances)")
+        per_agent = c.spec.population_envs
+        if per_agent is not None and settings["n_envs"] != per_agent:
+            raise ValueError(f"a population's {c.method} agents step {per_agent} swimmers each, "
+                             f"not n_envs = {settings['n_envs']}")
+        if settings["n_envs"] != first.resolved()["n_envs"]:
+            raise ValueError(f"a population's agents step as many swimmers each; got n_envs = "
+                             f"{first.resolved()['n_envs']} and {settings['n_envs']}")
+        state = run_state(out)
+        if state != "new":
+            check_same_config(out, settings)
+        if state == "partial" and not resume:
+            raise ValueError(f"{out} holds a partial run; pass --resume to continue it, or "
+                             f"choose another --out")
+    return outs
+
+
+def train_population(configs, out_dirs, resume: bool = False, progress: bool = True,
+                     tensorboard=None, sources: dict | None = None,
+                     keep_final: bool = False) -> list[dict]:
+    """Train (or continue, or read) trials on one swimmer and task together.
+
+    Every trial gets exactly the run folder that :func:`train` writes (config.json,
+    baseline.json, curve.csv, checkpoint/, policy.zip, actions.json, metrics.json; see
+    :mod:`swimbench.rl.runs`), with the same curve: each agent of the population (the registry's
+    ``Method.population``: :class:`~swimbench.rl.population.PPOPopulation`,
+    :class:`~swimbench.rl.phase_ddpg.PhaseDDPGPopulation`) computes what it would alone, and the
+    trial's own :class:`Session` records, checkpoints and finishes it, through the trial's agent
+    into which the population writes the agent's state first. The evaluation episodes due at
+    one step are played together (the population's ``evaluate``, equal to
+    :func:`swimbench.evaluation.run_episode`); a trial's last one, whose actions are saved, is
+    :func:`~swimbench.evaluation.run_episode` itself. Each trial keeps its own evaluation
+    schedule; a checkpoint due for any trial is taken for every trial still running, each
+    committed by its own ``latest.json``. Trials that are finished are read, not retrained;
+    partial trials (with ``resume``) continue from their checkpoints, grouped into populations of
+    equal step counts (their swimmers must share the time t; a kill while a population commits
+    its checkpoints can leave two groups); new trials form one population. A trial whose weights
+    or actions stop being finite is stopped with a message on stderr; the others go on. A
+    population trains under one protocol variant (:mod:`swimbench.variants`) and one
+    perturbation; domain-randomised trials (PPO/BGPS) each keep their own disturbances.
+
+    :param configs: :class:`LearnConfig` objects, all of methods ``ppo`` and
+        ``bgps`` (any mix of seeds, action ranges, baselines, steps and schedules), or all
+        ``ppo-tuned`` and ``bgps-tuned`` (likewise), or all ``phase-ddpg`` (any seeds, steps and
+        schedules), one swimmer and task, and one ``perturbation`` (none, or domain
+        randomisation; PPO/BGPS only): each agent's swimmers draw the disturbances of its
+        single-agent run, from its own seed.
+    :param out_dirs: one run folder per trial.
+    :param resume: continue partial trials from their checkpoints (new trials start afresh).
+    :param progress: show a progress bar (only on a terminal): steps of all trials, aggregate
+        steps/s, time left, trials finished.
+    :return: per trial, in order, its metrics (what :func:`train` returns) or, for a trial
+        stopped by divergence, ``{"diverged": message}``.
+    :raises ValueError: before any training, for trials that cannot share a population, a
+        folder holding another configuration, or a partial trial without ``resume``.
+    """
+    outs = check_population(configs, out_dirs, resume)
+    settings = [c.resolved() for c in configs]
+    states = [run_state(o) for o in outs]
+    torch.set_num_threads(1)
+    results: list[dict | None] = [None] * len(configs)
+    groups: dict[int, list[int]] = {}
+    for i, (config, out, s, state) in enumerate(zip(configs, outs, settings, states)):
+        if state == "finished":
+            results[i] = read_json(out / METRICS)
+            continue
+        if state == "new":
+            out.mkdir(parents=True, exist_ok=True)
+            if config.spec.residual:
+                config.baseline_gait[0].save(out / BASELINE)
+            write_json(out / CONFIG, {**s, **({"sources": sources} if sources else {})})
+            steps = 0
+        else:
+            steps = int(read_json(out / CHECKPOINT_DIR / LATEST)["steps"])
+        groups.setdefault(steps, []).append(i)
+    for steps in sorted(groups):
+        members = groups[steps]
+        done = _PopulationRun([settings[i] for i in members], [outs[i] for i in members],
+                              resume=steps > 0, progress=progress, tensorboard=tensorboard,
+                              keep_final=keep_final).run()
+        for i, result in zip(members, done):
+            results[i] = result
+    return results
 
 
 def _extend(out: Path, settings: dict) -> str:
@@ -350,8 +515,10 @@ def _restore_rng(path: Path) -> None:
 
 
 class Session:
-    """One process's part of a run: from scratch or from the last checkpoint to the end. A
-    population's training loop (:mod:`swimbench.rl.population_train`) drives one per trial."""
+    """One process's part of a run: from scratch or from the last checkpoint to the end. The
+    population loop (:func:`train_population`, and :func:`train` for a population of one) drives
+    one per trial, through its agent file and its records; :meth:`run` drives an agent that
+    learns by itself."""
 
     def __init__(self, settings: dict, out: Path, progress: bool, population_size: int = 1,
                  tensorboard=None):
@@ -555,3 +722,115 @@ class Session:
         if self._writer is not None:
             self._writer.close()
         return metrics
+
+
+class _PopulationRun:
+    """One population (one trial, for :func:`train`): its trials' sessions, from scratch or from
+    checkpoints at one step."""
+
+    def __init__(self, settings: list[dict], outs: list[Path], resume: bool, progress: bool,
+                 tensorboard=None, keep_final: bool = False):
+        self.sessions = [Session(s, out, progress=False, population_size=len(settings),
+                                  tensorboard=tensorboard) for s, out in zip(settings, outs)]
+        for session in self.sessions:
+            session.keep_final = keep_final
+        self.resume, self.progress = resume, progress
+
+    def run(self) -> list[dict]:
+        agents, rngs = [], []
+        for session in self.sessions:  # new: seeds the global RNGs; resumed: restores them
+            agents.append(session.open(self.resume))
+            rngs.append((torch.get_rng_state(), np.random.get_state()))
+        population = self.sessions[0].method.population_class().from_agents(agents, rngs)
+        granularity = population.step_granularity
+        points = []
+        for session, agent in zip(self.sessions, agents):
+            s = session.settings
+            points.append([p for p in evaluation_points(s["steps"], s["eval_every"],
+                                                        granularity)
+                           if p > agent.num_timesteps])
+        new = [row for row, session in enumerate(self.sessions) if not session.record["curve"]]
+        if new:  # the untrained policies: for BGPS, the baselines
+            start = time.perf_counter()
+            episodes = population.evaluate(new)
+            seconds = (time.perf_counter() - start) / len(new)
+            for row, result in zip(new, episodes):
+                self.sessions[row].add_evaluation(0, result, seconds)
+        s0 = self.sessions[0].settings
+        results: list[dict | None] = [None] * len(self.sessions)
+        active = list(range(len(self.sessions)))  # trial of each population row
+        done = [row for row in active if not points[row]]
+        for row in done:  # killed after its final checkpoint, before metrics.json: replay only
+            session, agent = self.sessions[row], population.sync(row)
+            torch_state, numpy_state = population.rng_state(row)
+            results[row] = session._finish(agent, session._episode(agent, record=True),
+                                           rng_bytes(numpy_state, torch_state))
+        if done:
+            active = [row for row in active if points[row]]
+            if not active:
+                return results
+            population.keep(active)
+        alone = len(self.sessions) == 1
+        bar = tqdm(total=sum(points[t][-1] for t in active), unit="step", unit_scale=True,
+                   initial=int(population.num_timesteps.sum()), dynamic_ncols=True,
+                   disable=None if self.progress else True,
+                   desc=(f"{s0['method']} {s0['swimmer']} {s0['task']}" if alone else
+                         f"{len(active)} trials, {s0['swimmer']} {s0['task']}"))
+        with bar:
+            while active:
+                population.learn(granularity)
+                bar.update(granularity * len(active))
+                keep, due = [], False
+                evaluations = self._evaluate_batch(population, active, points)
+                for row, trial in enumerate(active):
+                    session, steps = self.sessions[trial], int(population.num_timesteps[row])
+                    if population.diverged[row]:
+                        results[trial] = {"diverged": (
+                            f"{session.out}: diverged after {steps} steps (weights or actions "
+                            f"not finite); this trial stopped"
+                            + ("" if alone else ", the others go on"))}
+                        tqdm.write(results[trial]["diverged"], file=sys.stderr)
+                        continue
+                    if points[trial][0] == steps:
+                        points[trial].pop(0)
+                        if not points[trial]:  # the last: recorded, then the run's files
+                            agent = population.sync(row)
+                            final = session._evaluate(agent, record=True)
+                            torch_state, numpy_state = population.rng_state(row)
+                            results[trial] = session._finish(
+                                agent, final, rng_bytes(numpy_state, torch_state))
+                            continue
+                        session.add_evaluation(steps, *evaluations[row])
+                        due |= (steps - session.record["checkpoint_steps"]
+                                >= session.settings["checkpoint_every"])
+                    keep.append(row)
+                if due:
+                    for row in keep:
+                        torch_state, numpy_state = population.rng_state(row)
+                        self.sessions[active[row]]._checkpoint(population.sync(row),
+                                                               rng_bytes(numpy_state, torch_state))
+                if len(keep) < len(active):
+                    active = [active[row] for row in keep]
+                    if active:
+                        population.keep(keep)
+                if alone:
+                    last = self.sessions[0].record["curve"][-1]["return"]
+                    bar.set_postfix(eval_return=f"{last:.2f}")
+                else:
+                    bar.set_postfix(finished=f"{sum(r is not None for r in results)}/"
+                                             f"{len(results)}")
+        return results
+
+    @staticmethod
+    def _evaluate_batch(population, active, points) -> dict:
+        """The evaluation episodes due now (except trials' last ones, which run_episode plays
+        and records), played together: {row: (result, seconds per episode)}."""
+        rows = [row for row, trial in enumerate(active)
+                if not population.diverged[row] and len(points[trial]) > 1
+                and points[trial][0] == population.num_timesteps[row]]
+        if not rows:
+            return {}
+        start = time.perf_counter()
+        results = population.evaluate(rows)
+        seconds = (time.perf_counter() - start) / len(rows)
+        return {row: (result, seconds) for row, result in zip(rows, results)}

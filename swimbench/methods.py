@@ -84,8 +84,10 @@ class Method:
     action: str = "unit"
     """how its box action reaches the swimmer (:data:`ACTIONS`)"""
     population: str | None = None
-    """``module:Class`` of the batched population that trains its trials together (``None``:
-    one trial per process); trials of one population class and settings train together"""
+    """``module:Class`` of the batched population that trains its trials together, and a single
+    trial as a population of one (its update's one implementation; ``None``: each trial learns
+    through its agent, one per process); trials of one population class and settings train
+    together"""
     population_envs: int | None = None
     """swimmers per agent in that population (a trial with another ``n_envs`` trains alone)"""
     n_envs: int | None = 1

@@ -23,7 +23,6 @@ RESULTS_FORMAT = {"swimbench.bench.config", "swimbench.bench.layout"}
 #: and the runner bring torch, the report matplotlib and rliable
 DEFERRED = {("swimbench.cli", "swimbench.rl.runs"), ("swimbench.rl.cli", "swimbench.rl.runs"),
             ("swimbench.rl.cli", "swimbench.rl.train"),
-            ("swimbench.rl.cli", "swimbench.rl.population_train"),
             ("swimbench.bench.cli", "swimbench.bench.runner"),
             ("swimbench.reports.cli", "swimbench.reports.report"),
             ("swimbench.scoring", "swimbench.rl.runs"),

@@ -203,7 +203,7 @@ def test_domain_randomised_training_draws_its_disturbances(tmp_path):
     """A learner trained with a perturbation sees disturbed swimmers (so it learns otherwise than
     the nominal run of the same seed), records it, is named for it, and shares a population only
     with trials of the same perturbation (a phase-DDPG one trains alone)."""
-    from swimbench.rl.population_train import train_population
+    from swimbench.rl.train import train_population
     from swimbench.rl.train import LearnConfig, train
 
     kw = dict(steps=2048, eval_every=2048, optimum_dir=str(tmp_path / "none"))

@@ -35,7 +35,7 @@ from swimbench.optim import optimise_fourier
 from swimbench.optim.problem import Settings
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.phase_ddpg import PhaseDDPGArgs
-from swimbench.rl.population_train import check_population
+from swimbench.rl.train import check_population
 from swimbench.rl.ppo import ZOO, make_ppo, policy_kwargs
 from swimbench.rl.train import LearnConfig, train
 from swimbench.variants import Variant
@@ -432,23 +432,23 @@ def test_bench_resumes_a_trial_cut_off_after_its_first_checkpoint(tmp_path):
     run = layout.run_dir(out, "low", "distance", "ppo", 0)
     learn = LearnConfig("ppo", "low", "distance", steps=4096, eval_every=2048,
                         checkpoint_every=2048, optimum_dir=str(out / "optimise"))
-    from swimbench.rl import ppo
+    from swimbench.rl.population import PPOPopulation  # a lone trial: a population of one
 
-    original = ppo.PPOAgent.learn
+    original = PPOPopulation.learn_update
     calls = []
 
-    def learn_then_die(self, steps):
+    def learn_then_die(self):
         if calls:  # the second update, after the checkpoint at 2048 steps
             raise KeyboardInterrupt
-        calls.append(steps)
-        original(self, steps)
+        calls.append(1)
+        original(self)
 
-    ppo.PPOAgent.learn = learn_then_die
+    PPOPopulation.learn_update = learn_then_die
     try:
         with pytest.raises(KeyboardInterrupt):
             train(learn, run, progress=False)
     finally:
-        ppo.PPOAgent.learn = original
+        PPOPopulation.learn_update = original
     assert (run / "checkpoint" / "latest.json").is_file() and not (run / "metrics.json").exists()
     partial = (run / "curve.csv").read_text().splitlines()
     proc = run_bench(config, out, "--workers", "1")

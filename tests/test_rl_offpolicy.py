@@ -104,7 +104,7 @@ def test_resume_equals_uninterrupted(algo, small, tmp_path, monkeypatch):
 
 
 def test_off_policy_learners_train_alone(tmp_path):
-    from swimbench.rl.population_train import check_population
+    from swimbench.rl.train import check_population
 
     configs = [LearnConfig("sac", "low", "distance", steps=100, eval_every=100, seed=s)
                for s in (0, 1)]

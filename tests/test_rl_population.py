@@ -1,6 +1,8 @@
-"""The PPO/BGPS population: each agent is its single-agent trainer (at the paper's settings and
-at the RL Zoo's, with per-agent VecNormalize), a population of one is today's path, run folders,
-resume, divergence of one agent, and ``swimbench learn`` with several values."""
+"""The PPO/BGPS population: each agent of a population computes what it computes alone, as a
+population of one (at the paper's settings and at the RL Zoo's, with per-agent VecNormalize),
+every setting a trial may override is the population's, a trial trained alone gives the run
+folder it gets among others, resume, divergence of one agent (and of a lone trial), and
+``swimbench learn`` with several values."""
 
 import csv
 import json
@@ -13,11 +15,11 @@ from swimbench.cli import main
 from swimbench.gaits import FourierGait
 from swimbench.rl.bgps import residual_actions
 from swimbench.rl.population import BatchedActions, PPOPopulation
-from swimbench.rl.population_train import train_population
 from swimbench.rl.actions import UnitActions
 from swimbench.rl.ppo import PAPER, ZOO, PPOAgent
 from swimbench.rl.runs import load_run_policy, run_state
-from swimbench.rl.train import LearnConfig, train
+from swimbench.rl.train import Diverged, LearnConfig, check_hyperparams, train, train_population
+from swimbench import methods
 from swimbench.evaluation import run_episode
 from swimbench.gaits import bfg
 from swimbench.vec_env import SwimmerVecEnv
@@ -39,9 +41,9 @@ DR = {"start": 0.25, "action_noise": 0.25, "mismatch": 0.25, "shove": 0.25}
 
 def new_agent(seed, action_map, swimmer="low", task="distance", settings=PAPER,
               perturbation=None):
-    """A fresh single-agent trainer (its swimmers' disturbances seeded by its seed, as
-    swimbench.rl.train seeds them) and the global RNG states it leaves, which are the population
-    agent's streams."""
+    """A fresh agent (its swimmers' disturbances seeded by its seed, as swimbench.rl.train seeds
+    them) and the global RNG states it leaves, which are the population agent's streams; its
+    own ``learn`` trains it alone, as a population of one."""
     env = SwimmerVecEnv(settings.n_envs, swimmer, task, perturbation=perturbation,
                         perturbation_seed=seed)
     agent = PPOAgent.create(env, action_map, seed, settings)
@@ -88,9 +90,9 @@ def assert_same_statistics(population, i, normalizer):
     ids=["paper-low", "paper-high", "zoo-low"])
 def test_agents_equal_their_single_agent_trainers(swimmer, task, settings, updates):
     """Three agents (PPO and two BGPS, seeds 3, 4, 5) for a few updates (crossing the 1000-step
-    time limit: truncation bootstrap) equal three separate FastPPO runs: at the paper's settings,
-    and at the Zoo's (4 swimmers each, tanh networks, each agent's own VecNormalize, whose
-    statistics must agree to the bit)."""
+    time limit: truncation bootstrap) equal the three trained alone (each a population of one):
+    at the paper's settings, and at the Zoo's (4 swimmers each, tanh networks, each agent's own
+    VecNormalize, whose statistics must agree to the bit)."""
     maps, seeds = action_maps(), [3, 4, 5]
     made = [new_agent(s, m, swimmer, task, settings) for s, m in zip(seeds, maps)]
     population = PPOPopulation([a for a, _ in made], [r for _, r in made])
@@ -135,7 +137,7 @@ def test_agents_equal_their_single_agent_trainers(swimmer, task, settings, updat
 def test_domain_randomised_agents_equal_their_single_agent_trainers(swimmer, task):
     """Under the track's domain randomisation, three agents (PPO and two BGPS, seeds 3, 4, 5) for
     three updates (two resets, so two episodes of start, mismatch and shove draws, and noise every
-    step) equal three separate FastPPO runs on their own disturbed swimmers: the weights, the Adam
+    step) equal the three trained alone on their own disturbed swimmers: the weights, the Adam
     state, and the swimmers' generators, drawn parameters and shoves, exactly."""
     maps, seeds, updates = action_maps(), [3, 4, 5], 3
     made = [new_agent(s, m, swimmer, task, perturbation=DR) for s, m in zip(seeds, maps)]
@@ -290,24 +292,76 @@ def no_optimum(tmp_path):
     return str(tmp_path / "no-optimum")
 
 
-def test_population_of_one_is_todays_path(tmp_path, no_optimum):
-    """Run folder, curve, metrics, policy and actions of a population of one equal train()'s."""
+def test_a_trial_alone_is_the_trial_in_a_population(tmp_path, no_optimum):
+    """Run folder, curve, metrics, policy and actions of a trial trained alone (train(): a
+    population of one) equal those of the same trial trained among two others, to the bit."""
     config = LearnConfig("bgps", action_range=0.3, seed=2, optimum_dir=no_optimum, **SHORT)
+    others = [LearnConfig("ppo", seed=0, optimum_dir=no_optimum, **SHORT),
+              LearnConfig("bgps", action_range=0.15, seed=5, optimum_dir=no_optimum, **SHORT)]
     single, pop = tmp_path / "single", tmp_path / "pop"
     expected = train(config, single, progress=False)
-    (metrics,) = train_population([config], [pop], progress=False)
+    assert expected["population_size"] == 1
+    metrics, *_ = train_population([config, *others], [pop, tmp_path / "x", tmp_path / "y"],
+                                   progress=False)
+    assert metrics["population_size"] == 3
     assert sorted(p.name for p in pop.iterdir()) == sorted(p.name for p in single.iterdir())
     assert read_curve(pop) == read_curve(single)
     for key in ("final_return", "final_distance_m", "final_penalty", "best_return",
                 "best_return_steps", "bfg_return", "ratio_to_bfg", "steps", "n_evaluations",
-                "policy_file", "config"):
+                "policy_file", "config", "hyperparameters"):
         assert metrics[key] == expected[key], key
     assert json.loads((pop / "actions.json").read_text()) == \
         json.loads((single / "actions.json").read_text())
-    policy, swimmer, task = load_run_policy(pop)
-    assert run_episode(policy, swimmer, task)["return"] == metrics["final_return"]
-    assert main(["evaluate", str(pop)]) == 0
-    assert train_population([config], [pop], progress=False) == [metrics]  # finished: read
+    policy, swimmer, task = load_run_policy(single)
+    assert run_episode(policy, swimmer, task)["return"] == expected["final_return"]
+    assert main(["evaluate", str(single)]) == 0
+    assert train(config, single, progress=False) == expected  # finished: read
+
+
+def test_population_reads_every_setting_a_trial_may_override():
+    """Every hyperparameter a PPO/BGPS trial may override (check_hyperparams' names, at both
+    settings) is the population's: a trial with overrides trains as a population of one that
+    runs them, not the defaults (a new setting the population ignored would fail here)."""
+    taken = {"learning_rate": "lr", "n_epochs": "n_epochs", "batch_size": "batch_size",
+             "gamma": "gamma", "gae_lambda": "gae_lambda", "clip_range": "clip",
+             "ent_coef": "ent_coef", "vf_coef": "vf_coef", "max_grad_norm": "max_grad_norm",
+             "normalize_advantage": "normalize_advantage"}
+    for method, settings in ((methods.PPO, PAPER), (methods.PPO_TUNED, ZOO)):
+        overridable = set(method.settings())
+        for key in overridable:  # each is refused unless overridable
+            check_hyperparams(method, {key: method.settings()[key]})
+        assert overridable == set(taken)
+        for key, attribute in taken.items():
+            default = settings.sb3[key]
+            value = (not default if isinstance(default, bool) else
+                     default + 1 if isinstance(default, int) else default * 0.5)
+            env = SwimmerVecEnv(settings.n_envs, "low", "distance")
+            agent = PPOAgent.start(env, UnitActions(), 0, method, hyperparams={key: value})
+            population = PPOPopulation([agent], [(torch.get_rng_state(), np.random.get_state())])
+            assert getattr(population, attribute) == value, (method.id, key)
+
+
+def test_a_lone_trial_that_diverges_stops_with_its_message(tmp_path, no_optimum, monkeypatch):
+    """NaN weights entering a lone trial's second update stop it (train raises Diverged, which
+    swimbench learn reports with exit code 1); its folder stays partial."""
+    original = PPOPopulation.learn_update
+    calls = {"n": 0}
+
+    def poisoned(self):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            self.params[0, 5] = np.nan
+        original(self)
+
+    monkeypatch.setattr(PPOPopulation, "learn_update", poisoned)
+    config = LearnConfig("ppo", seed=0, optimum_dir=no_optimum, **SHORT)
+    with pytest.raises(Diverged, match="diverged after 4096 steps"):
+        train(config, tmp_path / "run", progress=False)
+    assert run_state(tmp_path / "run") == "partial"
+    calls["n"] = 0
+    args = ["learn", "--method", "ppo", "--steps", "8192", "--eval-every", "2048",
+            "--optimum-dir", no_optimum, "--out", str(tmp_path / "cli"), "--no-progress"]
+    assert main(args) == 1
 
 
 def test_tuned_population_is_each_trial_alone(tmp_path, no_optimum):

@@ -181,7 +181,7 @@ def test_optimum_ratio(tmp_path):
 def test_phase_ddpg_run(tmp_path, monkeypatch):
     """phase-DDPG through the same loop: files, replay, and an interrupted run resumed in
     process lands on the uninterrupted run's curve."""
-    from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
+    from swimbench.rl.phase_ddpg import PhaseDDPGArgs, PhaseDDPGPopulation
 
     config = LearnConfig("phase-ddpg", "low", "distance", steps=2048, eval_every=1024)
     whole = train(config, tmp_path / "whole", progress=False)
@@ -190,18 +190,18 @@ def test_phase_ddpg_run(tmp_path, monkeypatch):
     assert run_episode(policy, "low", "distance")["return"] == whole["final_return"]
     assert whole["hyperparameters"] == asdict(PhaseDDPGArgs())  # the arguments it ran with
 
-    original, calls = PhaseDDPG.learn, []
+    original = PhaseDDPGPopulation.learn  # a lone trial trains as a population of one
 
     def learn_then_die(self, steps):
-        if len(calls) == 1:  # the second learn call, after the checkpoint at 1024 steps
+        if self.num_timesteps[0] >= 1040:  # past the checkpoint at 1040 steps (26 x 40)
             raise KeyboardInterrupt
-        calls.append(steps)
         original(self, steps)
 
-    monkeypatch.setattr(PhaseDDPG, "learn", learn_then_die)
+    monkeypatch.setattr(PhaseDDPGPopulation, "learn", learn_then_die)
     with pytest.raises(KeyboardInterrupt):
         train(config, tmp_path / "cut", progress=False)
-    monkeypatch.setattr(PhaseDDPG, "learn", original)
+    monkeypatch.setattr(PhaseDDPGPopulation, "learn", original)
+    assert read_curve(tmp_path / "cut")[-1]["steps"] == 1040
     assert run_state(tmp_path / "cut") == "partial"
     train(config, tmp_path / "cut", resume=True, progress=False)
 

@@ -23,7 +23,7 @@ from swimbench.optim.ceiling import box_loops
 from swimbench.optim.problem import MARGIN, NORM_SMOOTHING, Problem, Settings, Transcription
 from swimbench.protocol import ALPHA0, BETA, DT, observation_scaling
 from swimbench.reports.results import load_results, load_variants
-from swimbench.rl.population_train import check_population, train_population
+from swimbench.rl.train import check_population, train_population
 from swimbench.rl.ppo import PPOAgent
 from swimbench.rl.runs import action_map, run_variant
 from swimbench.rl.train import LearnConfig, train

@@ -268,3 +268,19 @@ def test_bad_baseline_file_and_resume(capsys, tmp_path):
     assert "no checkpoint to resume from" in one_line_error(
         capsys, ["learn", "--method", "ppo", "--resume", "--out", str(empty)])
     assert "not a finished training run" in one_line_error(capsys, ["evaluate", str(empty)])
+
+
+def test_a_trial_cut_off_after_its_final_checkpoint_finishes_on_resume(tmp_path):
+    """A kept final checkpoint with no metrics.json (a kill between the two): --resume replays
+    the final policy and finishes the run, with the uninterrupted run's metrics and curve."""
+    config = LearnConfig(**{**SHORT, "steps": 4096})
+    run = tmp_path / "run"
+    whole = train(config, run, progress=False, keep_final=True)
+    curve = (run / "curve.csv").read_text()
+    (run / "metrics.json").unlink()
+    assert run_state(run) == "partial"
+    again = train(config, run, resume=True, progress=False, keep_final=True)
+    assert (run / "curve.csv").read_text() == curve
+    for key in ("final_return", "steps", "n_evaluations", "best_return", "config"):
+        assert again[key] == whole[key], key
+    assert run_state(run) == "finished"

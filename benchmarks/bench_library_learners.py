@@ -8,7 +8,7 @@ CPU time:
 * SAC and TD3 (SB3, the RL Zoo's Swimmer settings, :mod:`swimbench.rl.offpolicy`): the random
   warm-up shortened to 500 steps (timed apart: it is 10 000 steps of the real run), then
   ``--steps`` steps with a gradient step each, the rate of the rest of a run;
-* PPO-tuned (FastPPO at the Zoo's settings, 4 x 1024 steps per update, VecNormalize) alone, and
+* PPO-tuned (the Zoo's settings, 4 x 1024 steps per update, VecNormalize) alone, and
   BGPS-tuned r = 0.15 and BGPS (the paper's settings) as populations of ``--population`` agents,
   one update timed after a warm-up update (per-agent steps/s is the aggregate divided by K).
 

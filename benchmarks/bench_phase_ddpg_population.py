@@ -1,4 +1,4 @@
-"""Phase-DDPG population throughput against today's single agent, memory, and (optionally) the
+"""Phase-DDPG population throughput against a single agent, memory, and (optionally) the
 agreement of their learning.
 
 Run: ``.venv/bin/python benchmarks/bench_phase_ddpg_population.py [--sizes 1 5 10 20]
@@ -7,7 +7,8 @@ Run: ``.venv/bin/python benchmarks/bench_phase_ddpg_population.py [--sizes 1 5 1
 [--seeds 5]`` (learning agreement; ``benchmarks/results/phase_ddpg_population_agreement.json``).
 
 Throughput: at the default :class:`PhaseDDPGArgs` (low-Re swimmer, distance task, one torch
-thread), one :class:`PhaseDDPG` and one :class:`PhaseDDPGPopulation` per size K are built in this
+thread), one :class:`PhaseDDPG` (whose ``learn`` builds a population of one from it and writes it
+back, per call) and one :class:`PhaseDDPGPopulation` per size K are built in this
 process and warmed up past ``learning_starts`` and one episode round, as
 ``benchmarks/bench_phase_ddpg.py`` does. Then, ``repeats`` times, each of them learns in turn
 (single, K = 1, K = 5, ...), so every repeat times all of them under the same machine load. Each
@@ -47,8 +48,7 @@ import time
 import torch
 
 from common import record
-from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
-from swimbench.rl.phase_ddpg_population import PhaseDDPGPopulation
+from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs, PhaseDDPGPopulation
 from swimbench.vec_env import SwimmerVecEnv
 
 TARGET_RATIO = 5.0

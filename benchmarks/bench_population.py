@@ -1,4 +1,4 @@
-"""PPO/BGPS population training (issue 10): throughput against today's FastPPO, memory, and
+"""PPO/BGPS population training (issue 10): throughput against a single trial, memory, and
 whether population agents learn as single trials do.
 
 Run: ``.venv/bin/python benchmarks/bench_population.py throughput [--sizes 24 55] [--updates 3]``
@@ -7,20 +7,22 @@ each writes its section of ``benchmarks/results/population.json`` (keeping the o
 
 ``throughput``: BGPS (r = 0.15 on BFG; PPO differs only in the action map) on the low-Re distance
 task, ``torch.set_num_threads(1)``, each measurement in a fresh process pinned to one core
-(``os.sched_setaffinity``): FastPPO, one trial per process, ``agent.learn`` of 4 x ``--updates``
-updates after a warm-up update; a population of K agents (:class:`PPOPopulation`),
-``--updates`` calls of ``learn_update`` after a warm-up one; then the same with two processes at
-once, one per core, as a two-worker grid would run (FastPPO: two trials; population: two
-populations of K). Env-steps/s are aggregate (all agents) and wall clock; rounds alternate
-FastPPO and populations so that the ratios compare like with like on this shared machine, and
+(``os.sched_setaffinity``): a single trial, one per process, ``agent.learn`` of 4 x ``--updates``
+updates after a warm-up update (a population of one: until issue 26 a single trial was FastPPO's
+own rollout and update, the rows recorded before it are labelled ``FastPPO``); a population of K
+agents (:class:`PPOPopulation`), ``--updates`` calls of ``learn_update`` after a warm-up one;
+then the same with two processes at once, one per core, as a two-worker grid would run (two
+single trials; two populations of K). Env-steps/s are aggregate (all agents) and wall clock;
+rounds alternate single trials and populations so that the ratios compare like with like on this
+shared machine, and
 the medians over ``--rounds`` are recorded with the load average; so are env-steps per
-CPU-second of the measuring processes, which other jobs on the machine disturb less. Peak RSS of each population
-process (``ru_maxrss``) is recorded too. Target: population aggregate >= 3.5x FastPPO's, peak RSS
-< 8 GiB for the largest population.
+CPU-second of the measuring processes, which other jobs on the machine disturb less. Peak RSS of
+each population process (``ru_maxrss``) is recorded too. Target: population aggregate >= 3.5x a
+single trial's, peak RSS < 8 GiB for the largest population.
 
 ``learning``: ``--seeds`` seeds of BGPS r = 0.15 on BFG and of PPO, low-Re distance, ``--steps``
 steps each, trained once as single trials (:func:`swimbench.rl.train.train`) and once as one
-population per method (:func:`swimbench.rl.population_train.train_population`), in temporary
+population per method (:func:`swimbench.rl.train.train_population`), in temporary
 folders; records the final returns, their medians and spread, whether the median difference is
 within the seeds' spread (max - min of the single trials), and whether the curves are identical.
 """
@@ -49,7 +51,7 @@ def _bgps_map():
     return residual_actions(bfg(), 0.15)
 
 
-def _fast_ppo(updates: int) -> dict:
+def _single_trial(updates: int) -> dict:
     from swimbench.rl.ppo import STEPS_PER_UPDATE, PPOAgent
     from swimbench.vec_env import SwimmerVecEnv
 
@@ -93,7 +95,7 @@ def _worker(core: int, kind: str, k: int, updates: int, queue) -> None:
 
     os.sched_setaffinity(0, {core})
     torch.set_num_threads(1)
-    result = _fast_ppo(updates) if kind == "fast" else _population(k, updates)
+    result = _single_trial(updates) if kind == "single" else _population(k, updates)
     result["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
     queue.put((core, result))
 
@@ -118,8 +120,8 @@ def throughput(opts) -> dict:
     rows = {}
     for _ in range(opts.rounds):
         for processes in (1, 2):
-            for kind, k in [("fast", 1)] + [("population", k) for k in opts.sizes]:
-                label = f"{'FastPPO' if kind == 'fast' else f'population K={k}'}, " \
+            for kind, k in [("single", 1)] + [("population", k) for k in opts.sizes]:
+                label = f"{'single trial' if kind == 'single' else f'population K={k}'}, " \
                         f"{processes} process{'es' if processes > 1 else ''}"
                 row = rows.setdefault(label, {"kind": kind, "k": k, "processes": processes,
                                               "steps_per_s": [], "steps_per_cpu_s": [],
@@ -138,13 +140,13 @@ def throughput(opts) -> dict:
     ratios, cpu_ratios = {}, {}
     for label, row in rows.items():
         if row["kind"] == "population":
-            fast = rows[f"FastPPO, {label.split(', ')[1]}"]
-            ratios[label] = row["median_steps_per_s"] / fast["median_steps_per_s"]
-            cpu_ratios[label] = row["median_steps_per_cpu_s"] / fast["median_steps_per_cpu_s"]
+            single = rows[f"single trial, {label.split(', ')[1]}"]
+            ratios[label] = row["median_steps_per_s"] / single["median_steps_per_s"]
+            cpu_ratios[label] = row["median_steps_per_cpu_s"] / single["median_steps_per_cpu_s"]
     largest = max(opts.sizes)
     peak = max(max(r["peak_rss_gib"]) for r in rows.values() if r["k"] == largest)
-    print("\nmedian aggregate env-steps/s, wall and per CPU-second (ratios to FastPPO with as "
-          "many processes):")
+    print("\nmedian aggregate env-steps/s, wall and per CPU-second (ratios to a single trial "
+          "with as many processes):")
     for label, row in rows.items():
         ratio = (f"  {ratios[label]:.2f}x {cpu_ratios[label]:.2f}x" if label in ratios else "")
         print(f"  {label:<32}{row['median_steps_per_s']:>10.0f}"
@@ -152,7 +154,8 @@ def throughput(opts) -> dict:
     met = all(r >= RATIO_TARGET for r in ratios.values())
     print(f"target >= {RATIO_TARGET}x: {'met' if met else 'NOT met'} at every size; peak RSS of "
           f"K={largest}: {peak:.2f} GiB (limit {RSS_LIMIT_GIB})")
-    return {"rows": rows, "ratios_to_fast_ppo": ratios, "cpu_ratios_to_fast_ppo": cpu_ratios,
+    return {"rows": rows, "ratios_to_single_trial": ratios,
+            "cpu_ratios_to_single_trial": cpu_ratios,
             "ratio_target": RATIO_TARGET,
             "ratio_target_met": met, "largest_population_peak_rss_gib": peak,
             "rss_limit_gib": RSS_LIMIT_GIB, "updates_per_measurement": opts.updates,
@@ -162,9 +165,8 @@ def throughput(opts) -> dict:
 def learning(opts) -> dict:
     import torch
 
-    from swimbench.rl.population_train import train_population
     from swimbench.rl.runs import CURVE
-    from swimbench.rl.train import LearnConfig, train
+    from swimbench.rl.train import LearnConfig, train, train_population
 
     torch.set_num_threads(1)
     root = tempfile.mkdtemp(prefix="bench-population-")

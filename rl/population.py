@@ -257,7 +257,9 @@ class PPOPopulation:
     :param rng_states: per agent, (torch generator state, NumPy ``RandomState`` state): what the
         global generators would hold in that agent's single-agent run at this point.
     :param use_kernels: do the elementwise passes in C (:mod:`swimbench.rl.population_kernels`)
-        where a compiler is available; ``False``: NumPy only (the same numbers, slower).
+        where a compiler is available, for two agents or more; ``False``, and a population of
+        one: NumPy only (the same numbers; for one agent's small arrays the C calls' fixed cost
+        outweighs what they save).
 
     Observations: ``last_obs`` (nK, 4) is what the networks see (normalised, with the Zoo's
     settings), ``last_raw`` what the swimmers report (the action maps' input).
@@ -337,7 +339,7 @@ class PPOPopulation:
             self.orders.append(rs)
         self.actions = BatchedActions([a.env.action_map for a in self.agents], self.per_agent)
         self.diverged = np.zeros(k, dtype=bool)
-        self.kernels = compiled() if use_kernels else None
+        self.kernels = compiled() if use_kernels and k > 1 else None
         self._views()
 
     def __len__(self) -> int:

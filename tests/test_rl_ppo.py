@@ -40,14 +40,17 @@ class Collected(NamedTuple):
 
 
 def population_of_one(settings=PAPER, n_envs: int = N_ENVS, use_kernels: bool = True,
-                      **overrides) -> PPOPopulation:
+                      agents: int = 1, **overrides) -> PPOPopulation:
     """A fresh agent (seed 0) as a population of one, as a single trial trains, with the global
-    RNG states its creation leaves as the population's streams."""
+    RNG states its creation leaves as the population's streams (``agents``: that many, seeds
+    0, 1, ...)."""
     torch.set_num_threads(1)
-    agent = PPOAgent(make_ppo(SwimmerVecEnv(n_envs, "low", "distance"), UnitActions(), seed=0,
-                              settings=settings, **overrides), settings)
-    return PPOPopulation([agent], [(torch.get_rng_state(), np.random.get_state())],
-                         use_kernels=use_kernels)
+    made, rngs = [], []
+    for seed in range(agents):
+        made.append(PPOAgent(make_ppo(SwimmerVecEnv(n_envs, "low", "distance"), UnitActions(),
+                                      seed=seed, settings=settings, **overrides), settings))
+        rngs.append((torch.get_rng_state(), np.random.get_state()))
+    return PPOPopulation(made, rngs, use_kernels=use_kernels)
 
 
 def collected(settings=PAPER, n_envs: int = N_ENVS, **overrides) -> Collected:
@@ -186,10 +189,12 @@ def test_gradient_matches_autograd(which, request):
 @pytest.mark.parametrize("use_kernels", [True, False], ids=["c", "numpy"])
 def test_adam_step_matches_torch(use_kernels):
     """The population's Adam step (PPOPopulation._clip_and_step without a gradient-norm clip:
-    the C pass and the NumPy path) equals torch's Adam over 60 steps of gradients from tiny to
-    large, on 1000 parameters, to float32 rounding; the Adam state a population writes into its
-    agent loads into torch's Adam. (The clip is held to SB3's by test_update_matches_sb3.)"""
-    population = population_of_one(n_envs=2, use_kernels=use_kernels)
+    the C pass, which populations of two agents or more take, and the NumPy path, which a
+    population of one takes) equals torch's Adam over 60 steps of gradients from tiny to large,
+    on 1000 parameters, to float32 rounding; the Adam state a population writes into its agent
+    loads into torch's Adam. (The clip is held to SB3's by test_update_matches_sb3.)"""
+    agents = 2 if use_kernels else 1
+    population = population_of_one(n_envs=2, agents=agents)
     assert (population.kernels is not None) == use_kernels
     assert (population.lr, population.eps) == (3e-4, 1e-5)
     torch.manual_seed(0)
@@ -218,7 +223,7 @@ def test_adam_step_matches_torch(use_kernels):
         torch.testing.assert_close(torch.from_numpy(mine[0]), expected, rtol=1e-5,
                                    atol=1e-6 * float(expected.abs().max()))
     assert population.adam_steps[0] == 60
-    trained = population_of_one(n_envs=2, use_kernels=use_kernels)
+    trained = population_of_one(n_envs=2, agents=agents)
     trained.learn_update()  # 10 epochs of 32 minibatches
     policy = trained.sync(0).model.policy
     assert float(policy.optimizer.state[policy.flat.param]["step"]) == 320

@@ -734,6 +734,7 @@ class PhaseDDPGPopulation:
         self._losses = torch.full((2, k), math.nan)  # critic, actor
         self.messages: list[str | None] = [None] * k
         self._live = torch.ones(k, dtype=torch.bool)
+        self._healthy = True  # bool(self._live.all()), kept with it: the per-step test is this
         self.time_s = {"act": 0.0, "env": 0.0, "store": 0.0, "update": 0.0}
         self._scale = input_scale(args)
         self._phase = torch.full((env.max_steps, 2, N_SETS), math.nan)  # see PhaseDDPG
@@ -897,6 +898,7 @@ class PhaseDDPGPopulation:
         self.agents = [self.agents[i] for i in idx]
         self.messages = [self.messages[i] for i in idx]
         self._live, self._losses = self._live[select], self._losses[:, select]
+        self._healthy = bool(self._live.all())
         self.k = len(idx)
         self._agents = np.arange(self.k)[:, None]
 
@@ -941,7 +943,7 @@ class PhaseDDPGPopulation:
                 noise = np.stack([rng.normal(0.0, args.exploration_noise, shape)
                                   for rng in self.rngs])
                 action = np.clip(self._act(obs, self._phase[step, 0]) + noise, -1.0, 1.0)
-            if not self._live.all():
+            if not self._healthy:
                 action[~self._live.numpy()] = 0.0
             t1 = time.perf_counter()
             next_obs, reward, done, infos = self.env.step(action.reshape(k * n, -1) * self.v_max)
@@ -1015,7 +1017,7 @@ class PhaseDDPGPopulation:
             self._losses[1] = actor_loss.detach()
             with torch.no_grad():
                 online, targets = self.actor + self.critic, self.target_actor + self.target_critic
-                if self._live.all():
+                if self._healthy:
                     torch._foreach_lerp_(targets, online, args.tau)
                 else:  # a stopped agent's targets stay as they are
                     live = self._live.view(-1, 1, 1, 1)
@@ -1026,7 +1028,10 @@ class PhaseDDPGPopulation:
 
     def _check(self, name: str, loss: torch.Tensor) -> None:
         """Mark the healthy agents whose ``loss`` (K,) is not finite as diverged."""
-        bad = ~torch.isfinite(loss) & self._live
+        finite = torch.isfinite(loss)
+        if self._healthy and bool(finite.all()):
+            return
+        bad = ~finite & self._live
         if not bad.any():
             return
         for i in torch.nonzero(bad).flatten().tolist():
@@ -1034,6 +1039,7 @@ class PhaseDDPGPopulation:
                                 f"{float(loss[i].detach())} at update {self.n_updates} "
                                 f"({self._steps} steps); its training stopped there")
             self._live[i] = False
+        self._healthy = False
         for optimizer in (self.actor_optimizer, self.critic_optimizer):
             for state in optimizer.state.values():  # a stopped agent's Adam moments: zero, so its
                 for key in ("exp_avg", "exp_avg_sq"):  # zero gradient moves nothing
@@ -1043,7 +1049,7 @@ class PhaseDDPGPopulation:
         """One Adam step on the sum of the agents' losses (each agent's gradient is its own),
         with stopped agents' gradients zero."""
         grads = torch.autograd.grad(loss.sum(), params)
-        live = None if self._live.all() else self._live.view(-1, 1, 1, 1)
+        live = None if self._healthy else self._live.view(-1, 1, 1, 1)
         for p, g in zip(params, grads):
             p.grad = g if live is None else torch.where(live, g, 0.0)
         optimizer.step()
@@ -1130,6 +1136,7 @@ class PhaseDDPGPopulation:
         self._losses, self.time_s = data["losses"].clone(), dict(data["time_s"])
         self.messages = list(data["messages"])
         self._live = torch.tensor([m is None for m in self.messages])
+        self._healthy = bool(self._live.all())
         env.set_state({key: v.numpy() if isinstance(v, torch.Tensor) else v
                        for key, v in saved_env["state"].items()})
         self._obs = data["last_obs"].numpy()

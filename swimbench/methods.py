@@ -84,8 +84,10 @@ class Method:
     action: str = "unit"
     """how its box action reaches the swimmer (:data:`ACTIONS`)"""
     population: str | None = None
-    """``module:Class`` of the batched population that trains its trials together (``None``:
-    one trial per process); trials of one population class and settings train together"""
+    """``module:Class`` of the batched population that trains its trials together, and a single
+    trial as a population of one (its update's one implementation; ``None``: each trial learns
+    through its agent, one per process); trials of one population class and settings train
+    together"""
     population_envs: int | None = None
     """swimmers per agent in that population (a trial with another ``n_envs`` trains alone)"""
     n_envs: int | None = 1
@@ -212,7 +214,7 @@ _BUILT_IN = (
            colour="tab:gray"),
     Method("phase-ddpg", "phase-DDPG", 3, "phase-DDPG (its phase period BFG's)",
            agent="swimbench.rl.phase_ddpg:PhaseDDPG", settings_key="bfg-period",
-           action="own", population="swimbench.rl.phase_ddpg_population:PhaseDDPGPopulation",
+           action="own", population="swimbench.rl.phase_ddpg:PhaseDDPGPopulation",
            n_envs=None, policy_file="policy.pt",
            scratch=True, paper=True,
            hyperparameters="swimbench.rl.phase_ddpg:SETTINGS.bfg-period",
@@ -222,7 +224,7 @@ _BUILT_IN = (
     Method("phase-ddpg-free", "phase-DDPG (T = episode)", 3,
            "phase-DDPG, its phase period the episode's length (no period taken from BFG)",
            agent="swimbench.rl.phase_ddpg:PhaseDDPG", settings_key="episode",
-           action="own", population="swimbench.rl.phase_ddpg_population:PhaseDDPGPopulation",
+           action="own", population="swimbench.rl.phase_ddpg:PhaseDDPGPopulation",
            n_envs=None, policy_file="policy.pt", scratch=True,
            hyperparameters="swimbench.rl.phase_ddpg:SETTINGS.episode",
            source="Sharma & Kitani 2018; Lillicrap et al. 2016", colour="darkolivegreen"),

@@ -17,9 +17,12 @@ from swimbench.cli import main
 from swimbench.dynamics import episode_return, rollout
 from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
+from swimbench.io import cpu_model
 from swimbench.model import make_swimmer
 from swimbench.rl.runs import load_run_policy, run_state
 from swimbench.rl.train import LearnConfig, evaluation_points, train
+
+import single_runs
 
 #: The short PPO run shared by several tests: 4 updates, an evaluation after each. Its Fourier
 #: optimum folder is set per session to an empty one, whatever results/ holds.
@@ -178,7 +181,7 @@ def test_optimum_ratio(tmp_path):
 def test_phase_ddpg_run(tmp_path, monkeypatch):
     """phase-DDPG through the same loop: files, replay, and an interrupted run resumed in
     process lands on the uninterrupted run's curve."""
-    from swimbench.rl.phase_ddpg import PhaseDDPG, PhaseDDPGArgs
+    from swimbench.rl.phase_ddpg import PhaseDDPGArgs, PhaseDDPGPopulation
 
     config = LearnConfig("phase-ddpg", "low", "distance", steps=2048, eval_every=1024)
     whole = train(config, tmp_path / "whole", progress=False)
@@ -187,18 +190,18 @@ def test_phase_ddpg_run(tmp_path, monkeypatch):
     assert run_episode(policy, "low", "distance")["return"] == whole["final_return"]
     assert whole["hyperparameters"] == asdict(PhaseDDPGArgs())  # the arguments it ran with
 
-    original, calls = PhaseDDPG.learn, []
+    original = PhaseDDPGPopulation.learn  # a lone trial trains as a population of one
 
     def learn_then_die(self, steps):
-        if len(calls) == 1:  # the second learn call, after the checkpoint at 1024 steps
+        if self.num_timesteps[0] >= 1040:  # past the checkpoint at 1040 steps (26 x 40)
             raise KeyboardInterrupt
-        calls.append(steps)
         original(self, steps)
 
-    monkeypatch.setattr(PhaseDDPG, "learn", learn_then_die)
+    monkeypatch.setattr(PhaseDDPGPopulation, "learn", learn_then_die)
     with pytest.raises(KeyboardInterrupt):
         train(config, tmp_path / "cut", progress=False)
-    monkeypatch.setattr(PhaseDDPG, "learn", original)
+    monkeypatch.setattr(PhaseDDPGPopulation, "learn", original)
+    assert read_curve(tmp_path / "cut")[-1]["steps"] == 1040
     assert run_state(tmp_path / "cut") == "partial"
     train(config, tmp_path / "cut", resume=True, progress=False)
 
@@ -206,6 +209,20 @@ def test_phase_ddpg_run(tmp_path, monkeypatch):
         return [{k: v for k, v in row.items() if k != "wall_time_s"} for row in read_curve(run)]
 
     assert without_times(tmp_path / "cut") == without_times(tmp_path / "whole")
+
+
+@pytest.mark.parametrize("name", list(single_runs.TRIALS))
+def test_single_trials_train_as_recorded(name, tmp_path):
+    """A short single trial (tests/single_runs.py: PPO and BGPS at both settings, other widths,
+    every PPO override, domain randomisation, variants, phase-DDPG) gives the curve, final return
+    and final actions that the code of commit f0821ac gave it, where a lone trial trained through
+    FastPPO's own update or PhaseDDPG's own learn loop, not through a population of one: to the
+    bit, on a CPU of the model that made the record."""
+    record = json.loads(single_runs.RECORD.read_text())
+    if cpu_model() != record["cpu"]:
+        pytest.skip(f"recorded on {record['cpu']}; float sums may round otherwise on "
+                    f"{cpu_model()} (docs/reproducibility.md)")
+    assert single_runs.train_trial(name, tmp_path) == record["trials"][name]
 
 
 def test_evaluation_points():
@@ -251,3 +268,19 @@ def test_bad_baseline_file_and_resume(capsys, tmp_path):
     assert "no checkpoint to resume from" in one_line_error(
         capsys, ["learn", "--method", "ppo", "--resume", "--out", str(empty)])
     assert "not a finished training run" in one_line_error(capsys, ["evaluate", str(empty)])
+
+
+def test_a_trial_cut_off_after_its_final_checkpoint_finishes_on_resume(tmp_path):
+    """A kept final checkpoint with no metrics.json (a kill between the two): --resume replays
+    the final policy and finishes the run, with the uninterrupted run's metrics and curve."""
+    config = LearnConfig(**{**SHORT, "steps": 4096})
+    run = tmp_path / "run"
+    whole = train(config, run, progress=False, keep_final=True)
+    curve = (run / "curve.csv").read_text()
+    (run / "metrics.json").unlink()
+    assert run_state(run) == "partial"
+    again = train(config, run, resume=True, progress=False, keep_final=True)
+    assert (run / "curve.csv").read_text() == curve
+    for key in ("final_return", "steps", "n_evaluations", "best_return", "config"):
+        assert again[key] == whole[key], key
+    assert run_state(run) == "finished"

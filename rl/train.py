@@ -36,7 +36,9 @@ is committed by an atomic rename of ``checkpoint/latest.json``, so a kill at any
 previous checkpoint whole. A resumed run repeats the work since its last checkpoint and, on the
 same machine, produces the same curve as an uninterrupted one; a trial folder of a population
 resumes alone or in a population, and vice versa. ``torch.set_num_threads(1)`` is set for the
-process: the networks are far too small to gain from threads.
+process and the BLAS/OpenMP pools are held to one thread while a trial trains (as in every bench
+worker): the networks are far too small to gain from threads, and another thread count sums in
+another order, so a trial's numbers would depend on the caller's environment.
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from swimbench.checks import is_finite_number, require_int
@@ -308,6 +311,7 @@ def train(config: LearnConfig, out_dir, resume: bool = False, progress: bool = T
                          f"another --out")
 
     torch.set_num_threads(1)
+    threadpool_limits(1)  # the BLAS/OpenMP pools, as a bench worker holds them
     if not resume:
         out.mkdir(parents=True, exist_ok=True)
         if config.spec.residual:
@@ -438,6 +442,7 @@ def train_population(configs, out_dirs, resume: bool = False, progress: bool = T
     settings = [c.resolved() for c in configs]
     states = [run_state(o) for o in outs]
     torch.set_num_threads(1)
+    threadpool_limits(1)  # the BLAS/OpenMP pools, as a bench worker holds them
     results: list[dict | None] = [None] * len(configs)
     groups: dict[int, list[int]] = {}
     for i, (config, out, s, state) in enumerate(zip(configs, outs, settings, states)):

@@ -582,12 +582,7 @@ class PhaseDDPG:
         :raises ValueError: if the file is not a phase-DDPG checkpoint or ``env`` does not match.
         """
         data = _load(path, CHECKPOINT_FORMAT)
-        saved_env = data["env"]
-        found = {"num_envs": env.num_envs, "fluid": env.swimmer.fluid, "task": env.task}
-        for key, value in found.items():
-            if saved_env[key] != value:
-                raise ValueError(f"checkpoint {path} was made with {key}={saved_env[key]!r}, "
-                                 f"the environment has {key}={value!r}")
+        _check_env(path, data["env"], env)
         self = cls(env, PhaseDDPGArgs(**data["args"]), seed=data["seed"])
         for name in ("actor", "critic", "target_actor", "target_critic", "actor_optimizer",
                      "critic_optimizer"):
@@ -599,7 +594,7 @@ class PhaseDDPG:
         self.num_timesteps, self.n_updates = int(data["num_timesteps"]), int(data["n_updates"])
         self._losses, self.time_s = list(data["losses"]), dict(data["time_s"])
         env.set_state({k: v.numpy() if isinstance(v, torch.Tensor) else v
-                       for k, v in saved_env["state"].items()})
+                       for k, v in data["env"]["state"].items()})
         self._obs = data["last_obs"].numpy()
         self._phase = data["phase_table"]
         return self
@@ -1122,12 +1117,7 @@ class PhaseDDPGPopulation:
         :raises ValueError: if the file is not a population checkpoint or ``env`` does not match.
         """
         data = _load(path, POPULATION_CHECKPOINT_FORMAT)
-        saved_env = data["env"]
-        found = {"num_envs": env.num_envs, "fluid": env.swimmer.fluid, "task": env.task}
-        for key, value in found.items():
-            if saved_env[key] != value:
-                raise ValueError(f"checkpoint {path} was made with {key}={saved_env[key]!r}, "
-                                 f"the environment has {key}={value!r}")
+        _check_env(path, data["env"], env)
         self = cls(env, PhaseDDPGArgs(**data["args"]), data["seeds"])
         with torch.no_grad():
             for name in _NETS:
@@ -1146,7 +1136,7 @@ class PhaseDDPGPopulation:
         self._live = torch.tensor([m is None for m in self.messages])
         self._healthy = bool(self._live.all())
         env.set_state({key: v.numpy() if isinstance(v, torch.Tensor) else v
-                       for key, v in saved_env["state"].items()})
+                       for key, v in data["env"]["state"].items()})
         self._obs = data["last_obs"].numpy()
         self._phase = data["phase_table"]
         return self
@@ -1175,3 +1165,13 @@ def _load(path, expected_format: str) -> dict:
     if not isinstance(data, dict) or data.get("format") != expected_format:
         raise ValueError(f"{path} is not a {expected_format} file")
     return data
+
+
+def _check_env(path, saved: dict, env) -> None:
+    """Raise ValueError (naming the file) unless ``env`` has the width, fluid and task the
+    checkpoint ``path`` was saved with (``saved``: its record of them)."""
+    found = {"num_envs": env.num_envs, "fluid": env.swimmer.fluid, "task": env.task}
+    for key, value in found.items():
+        if saved[key] != value:
+            raise ValueError(f"checkpoint {path} was made with {key}={saved[key]!r}, "
+                             f"the environment has {key}={value!r}")

@@ -1125,7 +1125,15 @@ OVERTAKES = ("Overtakes: the 95% bootstrap interval of the IQM difference (paire
 
 def robustness_verdicts(res: Results) -> tuple[str, list[list[str]]] | None:
     """Page 11's content: a summary sentence and, per problem and perturbation, the lines of its
-    verdict (:func:`swimbench.reports.robustness.verdict_lines`); None without the track."""
+    verdict (:func:`swimbench.reports.robustness.verdict_lines`); None without the track.
+    Computed once per results object: the summary page, the verdict page, the verdicts file and
+    the results page all print it, and its bootstrap is the report's slowest step."""
+    if not hasattr(res, "_robustness_verdicts"):
+        res._robustness_verdicts = _robustness_verdicts(res)
+    return res._robustness_verdicts
+
+
+def _robustness_verdicts(res: Results) -> tuple[str, list[list[str]]] | None:
     track = _track(res)
     if track is None:
         return None

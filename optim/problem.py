@@ -65,7 +65,8 @@ from swimbench.gaits import GaitPolicy, bfg
 from swimbench.mechanism import step_expr
 from swimbench.model import make_swimmer
 from swimbench.protocol import (ALPHA_MAX, BETA, DT, EPISODE_STEPS, LINKS, V_MAX, alpha0_for,
-                                check_penalty, check_task, energy_penalty, reward)
+                                check_penalty, check_task, energy_penalty, links_tag,
+                                reward)  # links_tag: re-exported for the optimiser's modules
 from swimbench.variants import Variant
 
 #: Relative margin by which the optimiser's bounds sit inside the environment's limits, so that
@@ -357,12 +358,6 @@ class Problem:
                 "speed_limit": {"steps": int(speed.sum()), "of": int(speed.size),
                                 "per_joint": speed.sum(axis=0).tolist(),
                                 "max_abs_action": float(np.max(np.abs(actions)))}}
-
-
-def links_tag(links: int) -> str:
-    """The suffix that names a result of a ``links``-link swimmer (file names, gait names):
-    empty for the benchmark's three links, so their names are as before; ``-links5`` for five."""
-    return "" if links == LINKS else f"-links{links}"
 
 
 def exact_coarsenings(steps: int, coarse: int) -> list[int]:

@@ -1,6 +1,7 @@
 """Action maps: what an SB3 algorithm's box action u in [-1, 1]^2 means in joint velocities.
 
-The algorithm acts in the box u in [-1, 1]^2 (SB3 samples a Gaussian and clips it to the box before
+The algorithm acts in the box u in [-1, 1]^2 ([-1, 1]^(N-1) for an N-link swimmer: one entry per
+joint, the swimmers' own action width) (SB3 samples a Gaussian and clips it to the box before
 the environment); :class:`PhysicalActions` turns u into joint velocities (rad/s) with an *action
 map*: ``a = v_max u`` for PPO (:class:`UnitActions`), the BGPS residual for BGPS
 (:class:`swimbench.rl.bgps.ResidualActions`). :class:`PhysicalPolicy` plays a trained policy
@@ -33,12 +34,15 @@ class PhysicalActions(VecEnvWrapper):
     """Shows an SB3 algorithm the action box [-1, 1]^2 and sends ``action_map(obs, u)`` (rad/s),
     computed from the observation the action answers, to the wrapped swimmers.
 
-    :param venv: a :class:`swimbench.vec_env.SwimmerVecEnv`.
-    :param action_map: callable (obs (N, 4), u (N, 2)) -> joint velocities (N, 2), rad/s.
+    :param venv: a :class:`swimbench.vec_env.SwimmerVecEnv` (its action width is the box's: 2
+        joints for three links, N - 1 for N).
+    :param action_map: callable (obs (n, 4), u (n, 2)) -> joint velocities (n, 2), rad/s
+        (obs (n, N + 1), u and the velocities (n, N - 1) for N links).
     """
 
     def __init__(self, venv, action_map):
-        super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32))
+        width = venv.action_space.shape
+        super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, shape=width, dtype=np.float32))
         self.action_map = action_map
         self.last_obs: np.ndarray | None = None
 
@@ -81,12 +85,13 @@ class PhysicalPolicy:
         self.normalize = normalize
 
     def unit_action(self, obs) -> np.ndarray:
-        """The deterministic action u in [-1, 1]^2 for raw observations (4,) or (N, 4)."""
+        """The deterministic action u in [-1, 1]^2 for raw observations (4,) or (N, 4) (three
+        links; an N-link swimmer's: u in [-1, 1]^(N-1) for observations (N + 1,))."""
         if self.normalize is not None:
             obs = self.normalize(np.asarray(obs, dtype=float))
         x = np.asarray(obs, dtype=np.float32)
         mean = self.policy.actor.forward(self.policy.inputs(x.reshape(-1, x.shape[-1])))[-1]
-        return np.clip(mean, -1.0, 1.0).reshape(x.shape[:-1] + (2,))
+        return np.clip(mean, -1.0, 1.0).reshape(x.shape[:-1] + mean.shape[-1:])
 
     def __call__(self, obs) -> np.ndarray:
         return self.action_map(obs, self.unit_action(obs))

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from swimbench.gaits import BFG_NAME, FourierGait, GaitPolicy, bfg, check_playable, load_gait
-from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS, V_MAX
+from swimbench.protocol import DT, EPISODE_STEPS, LINKS, V_MAX, alpha0_for
 
 #: The paper's five action ranges r, rad/s (Table 1). 0.15 was its best low-Re distance setting.
 ACTION_RANGES = (0.6, 0.3, 0.2, 0.15, 0.1)
@@ -47,19 +47,22 @@ class ResidualActions:
         return np.clip(self.baseline(obs) + residual, -self.v_max, self.v_max)
 
 
-def load_baseline(spec: str, **limits) -> tuple[FourierGait, str]:
+def load_baseline(spec: str, links: int = LINKS, **limits) -> tuple[FourierGait, str]:
     """The baseline gait named by ``spec``: ``"bfg"`` or a gait JSON file (``swimbench optimise``
     output such as ``fourier-low-distance-h3.json``, or any file :meth:`FourierGait.load` reads),
-    for the three-link swimmer (the learners' swimmer).
+    for the ``links``-link swimmer (three: the benchmark's; for N links ``bfg`` is the serpenoid
+    and a file's gait must have N - 1 joints and start at the N-link protocol's shape).
 
     :param limits: ``alpha_max``, ``v_max`` of a protocol variant (default: the protocol's).
     :return: (gait, name), the name being ``"bfg"`` or the file's stem, for run folder names.
-    :raises ValueError: for a missing file, a file that is not a gait, or a gait the environment
-        would not play as written under the limits (:func:`swimbench.gaits.check_playable`).
+    :raises ValueError: for a missing file, a file that is not a gait, a gait of another joint
+        count, or a gait the environment would not play as written under the limits
+        (:func:`swimbench.gaits.check_playable`).
     """
     if spec == BFG_NAME:
-        return check_playable(bfg(), "the BGPS baseline BFG", **limits), BFG_NAME
-    return load_gait(spec, alpha0=ALPHA0, **limits), Path(spec).stem
+        label = "the BGPS baseline BFG" + ("" if links == LINKS else f" ({links} links)")
+        return check_playable(bfg(links), label, **limits), BFG_NAME
+    return load_gait(spec, alpha0=alpha0_for(links), **limits), Path(spec).stem
 
 
 class TabulatedGait:

@@ -19,7 +19,8 @@ from swimbench.arguments import (MAX_N_ENVS, UsageError, add_problem_arguments,
 from swimbench.io import read_json
 from swimbench.run_folder import CONFIG
 from swimbench.perturbations import Perturbation
-from swimbench.protocol import LEARN_STEPS, MAX_ACTION_RANGE
+from swimbench.gaits import BFG_NAME, FourierGait
+from swimbench.protocol import LEARN_STEPS, LINK_COUNTS, LINKS, MAX_ACTION_RANGE
 
 PERTURBATIONS = tuple(f.name for f in fields(Perturbation))
 
@@ -46,6 +47,14 @@ def add_parser(subparsers) -> None:
                         + "; ".join(f"{m.id}: {m.description}" for m in methods.all_methods()
                                     if m.id in methods.learners()))
     add_problem_arguments(p)
+    p.add_argument("--links", type=integer_in(LINK_COUNTS[0], LINK_COUNTS[-1]), default=None,
+                   metavar="N",
+                   help=f"links of the swimmer, {LINK_COUNTS[0]} to {LINK_COUNTS[-1]}: the "
+                        f"networks see the N - 1 joint angles, theta and t and act on N - 1 "
+                        f"joint velocities; a residual method's baseline is the N-link one "
+                        f"(bfg: the serpenoid; a gait file must have N - 1 joints) (default: "
+                        f"the run folder's own with --resume, else the baseline file's, else "
+                        f"{LINKS})")
     p.add_argument("--steps", type=step_count, default=None,
                    help="swimmer-steps of training, at most 1e9 (default: 2.5e6, the paper's)")
     p.add_argument("--seed", type=seed_int, nargs="+", default=None, metavar="SEED",
@@ -104,7 +113,8 @@ def add_parser(subparsers) -> None:
                    help="read the settings from a TOML file whose keys are this command's long "
                         "options (method, swimmer, task, steps, seed, action_range, baseline, "
                         "eval_every, checkpoint_every, n_envs, population_size, optimum_dir, "
-                        "output, tensorboard, [perturbation], [hyperparams]); a flag given too "
+                        "output, tensorboard, links, [perturbation], [hyperparams]); a flag "
+                        "given too "
                         "wins; config.json records where each setting came from (sources)")
     p.add_argument("-tb", "--tensorboard", "--tensorboard-log", dest="tensorboard", default=None,
                    metavar="DIR",
@@ -116,10 +126,10 @@ def add_parser(subparsers) -> None:
 #: what a learn --config file may hold: the long options, by their names with underscores
 CONFIG_KEYS = ("method", "swimmer", "task", "steps", "seed", "action_range", "baseline",
                "eval_every", "checkpoint_every", "n_envs", "population_size", "optimum_dir",
-               "output", "tensorboard", "perturbation", "protocol", "hyperparams")
+               "output", "tensorboard", "perturbation", "protocol", "hyperparams", "links")
 #: the defaults of the options whose parser default is None (so that a given flag is known)
 DEFAULTS = {"swimmer": "low", "task": "distance", "steps": LEARN_STEPS, "seed": [0],
-            "eval_every": 25_000}
+            "eval_every": 25_000, "links": LINKS}
 
 
 def run_record(args) -> dict:
@@ -136,7 +146,8 @@ def run_record(args) -> dict:
               "eval_every": saved.get("eval_every"),
               "checkpoint_every": saved.get("checkpoint_every"), "n_envs": saved.get("n_envs"),
               "optimum_dir": saved.get("optimum_dir"), "perturbation": saved.get("perturbation"),
-              "protocol": saved.get("variant"), "hyperparams": saved.get("hyperparams")}
+              "protocol": saved.get("variant"), "hyperparams": saved.get("hyperparams"),
+              "links": saved.get("links", LINKS)}
     if saved.get("action_range") is not None:
         record.update(action_range=[saved["action_range"]], baseline=[saved["baseline"]])
     return {k: v for k, v in record.items() if v is not None}
@@ -189,7 +200,37 @@ def merge_config(args) -> dict:
     if settings["method"] is None:
         raise UsageError("the following arguments are required: --method (or method in "
                          "--config)")
+    _links(settings, sources, run, args)
     return {"settings": settings, "sources": sources}
+
+
+def _links(settings: dict, sources: dict, run: dict, args) -> None:
+    """The trials' link count: a flag or a config file may only repeat the one a resumed run
+    folder records (else one line, exit 2); left to the default, it is the baseline files' (their
+    joints + 1; all the same, else one line), else three."""
+    if "links" in run and sources["links"] in ("flag", "config") \
+            and settings["links"] != run["links"]:
+        given = "--links" if sources["links"] == "flag" else f"links in --config {args.config}"
+        raise UsageError(f"{args.out} is for a {run['links']}-link swimmer (its {CONFIG} says "
+                         f"so), not {settings['links']} links ({given}); leave it out, or name "
+                         f"{run['links']}")
+    if sources["links"] != "default":
+        return
+    files = [b for b in settings["baseline"] or [] if b != BFG_NAME and Path(b).is_file()]
+    counts = set()
+    for file in files:
+        try:
+            counts.add(FourierGait.load(file).n_joints + 1)
+        except ValueError:
+            pass  # a bad gait file: LearnConfig names it
+    if len(counts) > 1:
+        raise UsageError(f"--baseline: the gait files are for swimmers of "
+                         f"{' and '.join(map(str, sorted(counts)))} links; one learn trains one "
+                         f"link count (give --links, and baselines of its joints)")
+    if counts:
+        settings["links"], sources["links"] = counts.pop(), "baseline"
+    elif settings["links"] == LINKS:
+        del sources["links"]  # three links by default: config.json's sources read as before
 
 
 def level(text: str) -> tuple[str, float]:
@@ -226,7 +267,8 @@ def _say_rounding(method, config) -> None:
 def _summary(method: str, swimmer: str, task: str, m: dict, out, was: str) -> str:
     optimum = ("" if m["ratio_to_optimal"] is None else
                f", {m['ratio_to_optimal']:.3f} x the Fourier optimum {m['optimal_return']:.2f}")
-    return (f"{'already finished: ' if was == 'finished' else ''}{method} on {swimmer} Re, "
+    body = f", {m['links']} links" if "links" in m else ""
+    return (f"{'already finished: ' if was == 'finished' else ''}{method} on {swimmer} Re{body}, "
             f"{task}: final return {m['final_return']:.2f} (best {m['best_return']:.2f}), "
             f"{m['ratio_to_bfg']:.3f} x BFG {m['bfg_return']:.2f}{optimum}; "
             f"{m['steps']} steps at {m['steps_per_second']:.0f} steps/s; {out}")
@@ -268,7 +310,7 @@ def cmd_learn(args) -> int:
                                        n_envs=s["n_envs"], optimum_dir=s["optimum_dir"],
                                        perturbation=dict(s["perturbation"] or {}),
                                        hyperparams=s["hyperparams"], variant=s["protocol"],
-                                       **extra))
+                                       links=s["links"], **extra))
         except ValueError as err:
             raise UsageError(str(err)) from None
     # the final checkpoint is kept, so that a finished run can be extended (--resume --steps N)

@@ -290,23 +290,28 @@ class Critic(nn.Module):
         return critic_value([layer.sets for layer in self.net.layers], x, action, coeffs)
 
 
-def input_scale(args: PhaseDDPGArgs) -> torch.Tensor:
-    """The factors (4,) that turn an observation into network inputs: t times ``t_scale``."""
-    return torch.tensor([1.0, 1.0, 1.0, args.t_scale])
+def input_scale(args: PhaseDDPGArgs, obs_dim: int = 4) -> torch.Tensor:
+    """The factors (obs_dim,) that turn an observation into network inputs: t (the last entry)
+    times ``t_scale``, the rest as they are (4 for three links: alpha1, alpha2, theta, t; N + 1
+    for N links)."""
+    return torch.tensor([1.0] * (obs_dim - 1) + [args.t_scale])
 
 
 def network_inputs(obs: torch.Tensor, args: PhaseDDPGArgs) -> tuple[torch.Tensor, torch.Tensor]:
-    """Observations (G, m, 4) (alpha1, alpha2, theta, t; float32; the rows of a group share t)
-    -> network inputs (G, m, 4) and the groups' phase coefficients (G, 4)."""
-    return obs * input_scale(args), phase_coefficients(obs[:, 0, 3], args.period)
+    """Observations (G, m, 4) (alpha1, alpha2, theta, t; float32; the rows of a group share t;
+    (G, m, N + 1) for N links) -> network inputs of the same shape and the groups' phase
+    coefficients (G, 4)."""
+    return (obs * input_scale(args, obs.shape[-1]),
+            phase_coefficients(obs[:, 0, -1], args.period))
 
 
 def group_by_phase(obs) -> torch.Tensor:
     """(N, 4) observations -> float32 (G, m, 4) phase groups: one group of N when all rows share t
     (a vector env's swimmers always do), else N groups of one. The phase is computed from the
-    float32 t, as in training, so acting and training see the same numbers."""
+    float32 t (the last column, whatever the link count), as in training, so acting and training
+    see the same numbers."""
     obs = torch.as_tensor(obs, dtype=torch.float32)
-    return obs[None] if bool((obs[:, 3] == obs[0, 3]).all()) else obs[:, None]
+    return obs[None] if bool((obs[:, -1] == obs[0, -1]).all()) else obs[:, None]
 
 
 class PhaseDDPGPolicy:
@@ -319,7 +324,7 @@ class PhaseDDPGPolicy:
     def __init__(self, actor: Actor, v_max, args: PhaseDDPGArgs):
         self.actor, self.args = actor, args
         self.v_max = np.asarray(v_max, dtype=float)
-        self._scale = input_scale(args)
+        self._scale = input_scale(args, actor.net.layers[0].in_features)
 
     def normalised_action(self, obs: np.ndarray, coeffs: torch.Tensor | None = None) -> np.ndarray:
         """(N, 4) observations -> (N, act_dim) actor outputs in [-1, 1], float64.
@@ -336,15 +341,18 @@ class PhaseDDPGPolicy:
         return action.reshape(len(obs), -1).double().numpy()
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        """SB3-style: the actor's action for ``obs`` (4,) or (N, 4), in rad/s, shape (2,) or (N, 2).
+        """SB3-style: the actor's action for ``obs`` (4,) or (N, 4), in rad/s, shape (2,) or (N, 2)
+        (an N-link swimmer's actor: observations of N + 1, actions of N - 1).
 
         DDPG's policy is deterministic; as in SB3's DDPG/TD3, ``deterministic`` is accepted and the
         action never carries exploration noise.
         """
         obs = np.asarray(obs, dtype=float)
-        if obs.ndim not in (1, 2) or obs.shape[-1] != 4 or obs.size == 0:
-            raise ValueError(f"observation must have shape (4,) or (N, 4), got {obs.shape}")
-        action = self.normalised_action(obs.reshape(-1, 4)) * self.v_max
+        width = self.actor.net.layers[0].in_features
+        if obs.ndim not in (1, 2) or obs.shape[-1] != width or obs.size == 0:
+            raise ValueError(f"observation must have shape ({width},) or (N, {width}), got "
+                             f"{obs.shape}")
+        action = self.normalised_action(obs.reshape(-1, width)) * self.v_max
         return (action[0] if obs.ndim == 1 else action), None
 
     def __call__(self, obs) -> np.ndarray:
@@ -739,7 +747,7 @@ class PhaseDDPGPopulation:
         self._live = torch.ones(k, dtype=torch.bool)
         self._healthy = True  # bool(self._live.all()), kept with it: the per-step test is this
         self.time_s = {"act": 0.0, "env": 0.0, "store": 0.0, "update": 0.0}
-        self._scale = input_scale(args)
+        self._scale = input_scale(args, obs_dim)
         self._phase = torch.full((env.max_steps, 2, N_SETS), math.nan)  # see PhaseDDPG
         self._agents = np.arange(k)[:, None]
         self._obs = env.reset()
@@ -933,12 +941,12 @@ class PhaseDDPGPopulation:
         shape = (n, self.act_dim)
         for _ in range(-(-int(steps) // n)):
             t0 = time.perf_counter()
-            step = int(round(self._obs[0, 3] / self.env.dt))
+            step = int(round(self._obs[0, -1] / self.env.dt))  # t, the last column
             first_visit = self.buffer.writes[step] == 0
             if first_visit:
-                if not (self._obs[:, 3] == self._obs[0, 3]).all():
+                if not (self._obs[:, -1] == self._obs[0, -1]).all():
                     raise ValueError("phase-DDPG needs the swimmers of the vector env in step")
-                self._phase[step, 0] = self._coefficients(self._obs[0, 3])
+                self._phase[step, 0] = self._coefficients(self._obs[0, -1])
             obs = self._obs.reshape(k, n, -1)
             if self._steps < args.learning_starts:
                 action = np.stack([rng.uniform(-1.0, 1.0, shape) for rng in self.rngs])
@@ -958,7 +966,7 @@ class PhaseDDPGPopulation:
                     real_next[j] = infos[j]["terminal_observation"]
                     terminated[j] = not infos[j].get("TimeLimit.truncated", False)
             if first_visit:
-                self._phase[step, 1] = self._coefficients(real_next[0, 3])
+                self._phase[step, 1] = self._coefficients(real_next[0, -1])
             self.buffer.add(step, obs=obs, action=action, reward=reward.reshape(k, n),
                             next_obs=real_next.reshape(k, n, -1),
                             terminated=terminated.reshape(k, n))

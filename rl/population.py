@@ -212,7 +212,11 @@ class BatchedActions:
         if any(len(m.baseline.table) != steps for m in bgps):
             self.tabulated = False
             return
-        self.table = np.zeros((len(self.maps), steps, 2))
+        joints = bgps[0].baseline.table.shape[1] if bgps else 0
+        if any(m.baseline.table.shape[1] != joints for m in bgps):
+            self.tabulated = False
+            return
+        self.table = np.zeros((len(self.maps), steps, joints))
         scale, self.dt = [], bgps[0].baseline.policy.dt if bgps else 1.0
         self.high = np.full((len(self.maps), 1, 1), np.inf)
         for i, m in enumerate(self.maps):
@@ -229,7 +233,7 @@ class BatchedActions:
 
     def __call__(self, obs: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Joint velocities (K * per_agent, 2), rad/s, for observations (K * per_agent, 4) and
-        box actions u (K * per_agent, 2)."""
+        box actions u (K * per_agent, 2) (N links: N - 1 joints, N + 1 observations)."""
         k_agents = len(self.maps)
         base = None
         if self.tabulated and not self.table.shape[1]:
@@ -240,8 +244,9 @@ class BatchedActions:
             if 0 <= step < self.table.shape[1] and np.all(t == t[0]):
                 base = self.table[:, step][:, None, :]
         if base is not None:
-            u = np.clip(u.reshape(k_agents, self.per_agent, 2), -1.0, 1.0)
-            return np.clip(base + self.scale * u, -self.high, self.high).reshape(-1, 2)
+            joints = u.shape[-1]
+            u = np.clip(u.reshape(k_agents, self.per_agent, joints), -1.0, 1.0)
+            return np.clip(base + self.scale * u, -self.high, self.high).reshape(-1, joints)
         rows = np.arange(len(obs)).reshape(k_agents, self.per_agent)
         return np.concatenate([m(obs[r], u[r]) for m, r in zip(self.maps, rows)])
 
@@ -484,15 +489,16 @@ class PPOPopulation:
             self.last_raw = self.env.reset()
             self.last_obs = self._reset_normalizers(self.last_raw)
             self.last_starts = np.ones(n, dtype=bool)
-        obs_buf = np.zeros((t_steps, n, 4))
-        act_buf = np.zeros((t_steps, n, 2), np.float32)
+        obs_dim, joints = self.env.observation_space.shape[0], self.env.action_space.shape[0]
+        obs_buf = np.zeros((t_steps, n, obs_dim))
+        act_buf = np.zeros((t_steps, n, joints), np.float32)
         rew_buf, start_buf, val_buf, logp_buf = (np.zeros((t_steps, n), np.float32)
                                                  for _ in range(4))
         both = self.actor.beside(self.critic)
         std = np.exp(self.log_std)[:, None, :]
         obs, raw, starts = self.last_obs, self.last_raw, self.last_starts
         dones = starts
-        noise = np.zeros((k, per, 2), np.float32)
+        noise = np.zeros((k, per, joints), np.float32)
         noise_rows = list(torch.from_numpy(noise))
         for step in range(t_steps):
             out = both.forward(self.inputs(obs).reshape(k, per, -1))[-1]
@@ -501,7 +507,7 @@ class PPOPopulation:
                 row.normal_(generator=g)
             actions = mean + std * noise
             log_prob, _ = _gaussian_log_prob(actions, mean, self.log_std)
-            actions, values, log_prob = (actions.reshape(n, 2), values.reshape(n),
+            actions, values, log_prob = (actions.reshape(n, joints), values.reshape(n),
                                          log_prob.reshape(n))
             box = np.clip(actions, -1.0, 1.0).astype(np.float32)
             bad = ~np.isfinite(box).reshape(k, -1).all(axis=1)

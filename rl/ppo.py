@@ -106,7 +106,8 @@ def policy_kwargs(env, observation: str = "raw", base: dict = POLICY_KWARGS) -> 
                          f"{', '.join(OBSERVATIONS)}")
     if observation == "raw":
         return base
-    offset, gain = observation_scaling(env.dynamics.alpha_max, env.max_steps * env.dt)
+    offset, gain = observation_scaling(env.dynamics.alpha_max, env.max_steps * env.dt,
+                                       env.swimmer.n_joints)
     return {**base, "features_extractor_class": ScaledInputs,
             "features_extractor_kwargs": {"offset": offset.tolist(), "gain": gain.tolist()}}
 

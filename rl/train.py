@@ -63,7 +63,8 @@ from swimbench.evaluation import run_episode
 from swimbench.gaits import BFG_NAME, FourierGait, GaitPolicy, bfg
 from swimbench.io import atomic_write_bytes, atomic_write_text, read_json, versions, write_json
 from swimbench.perturbations import Perturbation
-from swimbench.protocol import DT, LEARN_STEPS, check_swimmer, check_task
+from swimbench.protocol import (DT, LEARN_STEPS, LINKS, check_links, check_swimmer, check_task,
+                                links_tag)
 from swimbench import methods
 from swimbench.rl.agent import Agent
 from swimbench.rl.bgps import DEFAULT_ACTION_RANGE, load_baseline
@@ -74,7 +75,8 @@ from swimbench.vec_env import SwimmerVecEnv
 
 DEFAULT_OUT_DIR = Path("results/learn")
 #: Where ``swimbench optimise`` writes its gaits; the Fourier optimum of a problem is the file
-#: ``fourier-{swimmer}-{task}-h3.json`` there.
+#: ``fourier-{swimmer}-{task}-h3.json`` there (``fourier-{swimmer}-{task}-links{N}-h3.json`` for
+#: an N-link swimmer: :func:`optimum_name`).
 DEFAULT_OPTIMUM_DIR = Path("results/optimise")
 OPTIMUM_HARMONICS = 3
 #: ``last_mean_return`` in metrics.json: the mean over the last this many evaluations (the final
@@ -127,6 +129,10 @@ class LearnConfig:
     """a protocol variant: the fields of :class:`swimbench.variants.Variant` that differ from
     the default (e.g. ``{"alpha_max": 0.8}``); training, every evaluation, the BFG and optimum
     references and the saved policy all run under it. ``None``: the default protocol"""
+    links: int = LINKS
+    """links of the swimmer, 3 to 6 (:data:`swimbench.protocol.LINK_COUNTS`): observations of
+    N + 1 numbers (the N - 1 joint angles, theta, t), actions of N - 1 joint velocities; a
+    residual method's baseline is the N-link one (``bfg``: the serpenoid)"""
     hyperparams: dict | None = None
     """overrides of the learner's own settings by their names (its registry record's
     :meth:`~swimbench.methods.Method.settings`, e.g. ``{"learning_rate": 1e-4}``); a trial with
@@ -148,6 +154,7 @@ class LearnConfig:
         spec = methods.get(self.method)
         check_swimmer(self.swimmer)
         check_task(self.task)
+        check_links(self.links)
         steps = require_int("steps", self.steps)
         every = require_int("eval_every", self.eval_every)
         if steps < every:
@@ -180,7 +187,7 @@ class LearnConfig:
             if not is_finite_number(r) or r <= 0:
                 raise ValueError(f"action range must be a positive number of rad/s, got {r!r}")
             # raises ValueError for a missing or bad gait file, or one beyond the limits
-            gait = load_baseline(self.baseline, **variant.limits())
+            gait = load_baseline(self.baseline, self.links, **variant.limits())
         disturbance = Perturbation.make(self.perturbation)  # raises ValueError for a bad level
         check_hyperparams(spec, self.hyperparams)
         for name, value in (("spec", spec), ("protocol", variant), ("disturbance", disturbance),
@@ -206,12 +213,15 @@ class LearnConfig:
             **({"perturbation": asdict(self.disturbance)} if self.disturbance.active else {}),
             **({"variant": self.protocol.to_dict()} if not self.protocol.is_default else {}),
             **({"hyperparams": dict(self.hyperparams)} if self.hyperparams else {}),
+            # only for N != 3, so that three-link records (and their folders) are as before
+            **({"links": int(self.links)} if self.links != LINKS else {}),
         }
 
     def run_name(self) -> str:
-        """``{method}-{swimmer}-{task}[-r{range}-{baseline name}][-dr][-{variant tag}]-s{seed}``
-        (the tag of a protocol variant: :meth:`swimbench.variants.Variant.tag`)."""
-        name = f"{self.method}-{self.swimmer}-{self.task}"
+        """``{method}-{swimmer}-{task}[-links{N}][-r{range}-{baseline name}][-dr][-{variant
+        tag}]-s{seed}`` (``-links{N}`` for N != 3: :func:`swimbench.protocol.links_tag`; the tag of
+        a protocol variant: :meth:`swimbench.variants.Variant.tag`)."""
+        name = f"{self.method}-{self.swimmer}-{self.task}{links_tag(self.links)}"
         if self.spec.residual:
             name += f"-r{self.action_range:g}-{self.baseline_gait[1]}"
         if self.disturbance.active:
@@ -369,6 +379,9 @@ def check_population(configs, out_dirs, resume: bool = False) -> list[Path]:
         if (c.swimmer, c.task) != (first.swimmer, first.task):
             raise ValueError(f"a population trains one swimmer and task; got {first.swimmer} "
                              f"{first.task} and {c.swimmer} {c.task}")
+        if c.links != first.links:
+            raise ValueError(f"a population trains one swimmer of one link count; got "
+                             f"{first.links} and {c.links} links")
         settings = c.resolved()
         if settings.get("variant") != first.resolved().get("variant"):
             raise ValueError(f"a population trains under one protocol variant; got "
@@ -483,12 +496,28 @@ def _extend(out: Path, settings: dict) -> str:
     return "partial"
 
 
+def run_links(config: dict) -> int:
+    """The link count of a run's resolved configuration (its ``links``; absent: three)."""
+    return int(config.get("links", LINKS))
+
+
+def optimum_name(swimmer: str, task: str, links: int = LINKS) -> str:
+    """The file name of a problem's 3-harmonic Fourier optimum, as ``swimbench optimise`` writes
+    it: ``fourier-{swimmer}-{task}[-links{N}]-h3.json``."""
+    return f"fourier-{swimmer}-{task}{links_tag(links)}-h{OPTIMUM_HARMONICS}.json"
+
+
 def check_same_config(out: Path, settings: dict) -> None:
     """Refuse (ValueError) a run folder whose config.json differs from ``settings`` in any of
-    their keys (the population's training loop checks its trials with it too)."""
+    their keys, or in its link count (recorded only for N != 3, so compared as
+    :func:`run_links`) (the population's training loop checks its trials with it too)."""
     if not (out / CONFIG).is_file():
         raise ValueError(f"{out} has a checkpoint or metrics but no {CONFIG}; not a run folder")
     saved = read_json(out / CONFIG)
+    if run_links(saved) != run_links(settings):
+        raise ValueError(f"{out} holds a run of a {run_links(saved)}-link swimmer, not "
+                         f"{run_links(settings)} links; leave out --links, or name "
+                         f"{run_links(saved)}, or choose another --out")
     for key, value in settings.items():
         if saved.get(key) != value:
             raise ValueError(f"{out} holds a run with {key} = {saved.get(key)!r}, not {value!r}; "
@@ -537,6 +566,8 @@ class Session:
         self.population_size = population_size
         #: the protocol variant every episode of the run is played under
         self.variant = run_variant(settings)
+        #: the swimmer's link count (:func:`run_links`)
+        self.links = run_links(settings)
         #: the method's registry record
         self.method = methods.get(settings["method"])
 
@@ -545,12 +576,14 @@ class Session:
     def _env(self):
         s = self.settings
         return SwimmerVecEnv(s["n_envs"], task=s["task"], perturbation=s.get("perturbation"),
-                             perturbation_seed=s["seed"], **self.variant.env_kwargs(s["swimmer"]))
+                             perturbation_seed=s["seed"],
+                             **self.variant.env_kwargs(s["swimmer"], self.links))
 
     def _episode(self, policy, record: bool = False) -> dict:
-        """One deterministic episode of ``policy`` on the run's problem, under its variant."""
+        """One deterministic episode of ``policy`` on the run's problem (its swimmer of
+        :attr:`links` links), under its variant."""
         return run_episode(policy, task=self.settings["task"], record=record,
-                           **self.variant.env_kwargs(self.settings["swimmer"]))
+                           **self.variant.env_kwargs(self.settings["swimmer"], self.links))
 
     def _new_agent(self) -> Agent:
         s = self.settings
@@ -689,10 +722,10 @@ class Session:
             "distance_m": final["distance_m"], "penalty": final["penalty"],
             "swimmer": s["swimmer"], "task": s["task"], "dt": DT, "steps": int(agent.num_timesteps),
             "units": "joint velocities (rad/s) as applied by the environment, one row per step",
-            **({"variant": self.variant.to_dict()} if not self.variant.is_default else {})})
-        bfg_return = self._episode(GaitPolicy(bfg()))["return"]
-        name = f"fourier-{s['swimmer']}-{s['task']}-h{OPTIMUM_HARMONICS}.json"
-        optimum = Path(s["optimum_dir"]) / name
+            **({"variant": self.variant.to_dict()} if not self.variant.is_default else {}),
+            **({"links": self.links} if self.links != LINKS else {})})
+        bfg_return = self._episode(GaitPolicy(bfg(self.links)))["return"]
+        optimum = Path(s["optimum_dir"]) / optimum_name(s["swimmer"], s["task"], self.links)
         optimal_return = None
         if optimum.is_file():
             optimal_return = self._episode(GaitPolicy(FourierGait.load(optimum)))["return"]
@@ -701,6 +734,7 @@ class Session:
         wall = self._elapsed()
         metrics = {
             "method": s["method"], "swimmer": s["swimmer"], "task": s["task"], "seed": s["seed"],
+            **({"links": self.links} if self.links != LINKS else {}),
             "steps": int(agent.num_timesteps),
             "final_return": final["return"], "final_distance_m": final["distance_m"],
             "final_penalty": final["penalty"],

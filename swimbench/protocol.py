@@ -53,6 +53,13 @@ LINKS = 3  #: links of the benchmark's swimmer (the paper's); a swimmer paramete
 LINK_COUNTS = range(3, 7)  #: the link counts the command line and the configs take, 3 to 6
 
 
+def links_tag(links: int) -> str:
+    """The suffix that names a result of a ``links``-link swimmer (file names, gait names, run
+    folders, bench cells): empty for the benchmark's three links, so their names are as before;
+    ``-links5`` for five."""
+    return "" if links == LINKS else f"-links{links}"
+
+
 def alpha0_for(links: int = LINKS) -> tuple[float, ...]:
     """The protocol's initial shape of a ``links``-link swimmer, rad: the baseline gait's shape at
     t = 0, alpha0_j = BFG_AMPLITUDE cos((j - 1) BFG_LAG) for its ``links`` - 1 joints, so every

@@ -1,7 +1,7 @@
 """Experiment configs: the TOML files in ``configs/`` that say which trials ``swimbench bench``
 runs.
 
-A config names the grid (swimmers x tasks x methods x seeds) and the budgets. Every key is
+A config names the grid (swimmers x tasks x links x methods x seeds) and the budgets. Every key is
 checked: an unknown key, an unknown method or a bad value raises :class:`ConfigError` with one line
 naming the file and the key, which the CLI prints as ``swimbench: error: ...`` (exit code 2).
 
@@ -18,6 +18,8 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     tasks = ["distance", "energy"]
     seeds = 5                             # seeds 0..4, or an explicit list [0, 3, 7]
     methods = ["bfg", "optimal", "ppo", "phase-ddpg", "bgps", "bgps-optimal"]
+    links = 3                             # optional: the swimmers' link count, 3 to 6, or a list
+                                          # [3, 4, 5] (default: 3, the benchmark's)
 
     [optimise]
     harmonics = 3                         # N of the Optimal-N gait (a method and a BGPS baseline)
@@ -64,6 +66,14 @@ PPO/BGPS learner) and must leave BFG playable (BFG is every verdict's reference 
 baseline): otherwise the config is refused before any work, naming the variant and the limit BFG
 would cross.
 
+With ``links`` naming counts other than three, the whole grid (optima, ceiling, gaits, learners)
+is run again for each N on an N-link swimmer (:mod:`swimbench.bench.plan`), in its own sub-tree
+``links{N}/`` of the results (:func:`swimbench.bench.layout.links_dir`), laid out as the top level;
+the three-link grid is the top level itself, as in every config without the key. ``bfg`` is the
+N-link serpenoid, ``optimal`` the Fourier-N optimum in every joint, a BGPS baseline the N-link one.
+The robustness track, the sensitivity study and plug-in controllers are three-link only: a config
+that combines them with another link count is refused (one line).
+
 Methods: any id of the registry (:mod:`swimbench.methods`, plug-ins included): ``bfg`` (the
 paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning), ``ppo`` and
 ``phase-ddpg`` (from scratch), ``bgps`` (residual on BFG, one trial per action range) and
@@ -107,7 +117,8 @@ from swimbench import methods as registry
 from swimbench.checks import is_finite_number, is_int
 from swimbench.gaits import MAX_HARMONICS
 from swimbench.perturbations import LEVELS, Perturbation
-from swimbench.protocol import EPISODE_STEPS, LEARN_STEPS, MAX_ACTION_RANGE, SWIMMERS, TASKS
+from swimbench.protocol import (EPISODE_STEPS, LEARN_STEPS, LINK_COUNTS, LINKS, MAX_ACTION_RANGE,
+                                SWIMMERS, TASKS)
 from swimbench.variants import NAME, Variant
 
 
@@ -225,6 +236,21 @@ class BenchConfig:
     source: str = "<config>"
     sensitivity: SensitivitySettings | None = None
     variant: Variant | None = None
+    links: tuple[int, ...] = (LINKS,)
+    """the swimmers' link counts, each a grid of its own (three: the top level of the results)"""
+
+    def for_links(self, links: int) -> "BenchConfig":
+        """The grid of one link count: this config with ``links`` alone."""
+        if links not in self.links:
+            raise ValueError(f"{self.source}: links = {links} is not in links {list(self.links)}")
+        return replace(self, links=(links,))
+
+    @property
+    def link_count(self) -> int:
+        """The link count of a one-count grid (:meth:`for_links`)."""
+        if len(self.links) != 1:
+            raise ValueError(f"{self.source}: a grid of links {list(self.links)}, not one count")
+        return self.links[0]
 
     @property
     def variants(self) -> dict[str, Variant]:
@@ -284,7 +310,8 @@ class BenchConfig:
                     "budgets": dict(self.learn.budgets) or None}.items() if v is not None},
                 # only when set, so that the bench.json of a grid without it is unchanged
                 **({"robustness": self.robustness.to_dict()} if self.robustness else {}),
-                **({"sensitivity": self.sensitivity.to_dict()} if self.sensitivity else {})}
+                **({"sensitivity": self.sensitivity.to_dict()} if self.sensitivity else {}),
+                **({"links": list(self.links)} if self.links != (LINKS,) else {})}
 
 
 #: What a config file must say (a file is complete by itself, or through ``extends``); the
@@ -358,7 +385,7 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
     """Validate a parsed config (the TOML's tables as dicts). Raises :class:`ConfigError`."""
     check = _Checker(source)
     check.keys(data, "", ("name", "swimmers", "tasks", "seeds", "methods", "optimise", "learn",
-                          "robustness", "sensitivity"))
+                          "robustness", "sensitivity", "links"))
     opt = check.table(data, "optimise")
     check.keys(opt, "optimise.", ("harmonics", "sweep", "starts", "refine", "ceiling",
                                   "ceiling_from_policies"))
@@ -412,11 +439,32 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         swimmers=tuple(check.choices(data, "swimmers", SWIMMERS, default=SWIMMERS)),
         tasks=tuple(check.choices(data, "tasks", TASKS, default=TASKS)),
         seeds=seeds, methods=tuple(methods), optimise=optimise, learn=settings,
-        robustness=robustness, source=source)
+        robustness=robustness, source=source, links=_links(check, data, methods))
+    if config.links != (LINKS,) and ("robustness" in data or "sensitivity" in data):
+        section = "robustness" if "robustness" in data else "sensitivity"
+        check.fail("links", f"the [{section}] section is for three links only; run other link "
+                            f"counts in a config of their own")
     if "sensitivity" not in data:
         return config
     return replace(config, sensitivity=_sensitivity(check, check.table(data, "sensitivity"),
                                                     config))
+
+
+def _links(check: "_Checker", data: dict, methods: list[str]) -> tuple[int, ...]:
+    """``links``: one count or a list of distinct counts of :data:`LINK_COUNTS`, ascending; a
+    plug-in controller (whose factory takes no link count) only with three."""
+    value = data.get("links", LINKS)
+    low, high = LINK_COUNTS[0], LINK_COUNTS[-1]
+    counts = check.integers(data, "links", None, low, high) if isinstance(value, list) else [value]
+    if not all(is_int(n) and low <= n <= high for n in counts):
+        check.fail("links", f"must be a link count from {low} to {high} or a list of them, got "
+                            f"{value!r}")
+    counts = tuple(sorted(int(n) for n in counts))
+    for method in methods:
+        if counts != (LINKS,) and registry.get(method).controller is not None:
+            check.fail("links", f"{method} is a plug-in controller, whose factory takes no link "
+                                f"count: it plays three links only")
+    return counts
 
 
 def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods: list[str],

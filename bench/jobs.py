@@ -3,7 +3,8 @@ learner, or play a method's held-out robustness episodes. Each function writes i
 file atomically and returns a short summary.
 
 A job of a protocol variant runs in its variant's sub-tree as if it were the top-level results
-directory (:meth:`swimbench.bench.plan.Job.local`), under ``params["protocol"]``."""
+directory (:meth:`swimbench.bench.plan.Job.local`), under ``params["protocol"]``; so does a job of
+an N-link grid (``links{N}/``), on the N-link swimmer (:attr:`swimbench.bench.plan.Job.links`)."""
 
 from __future__ import annotations
 
@@ -101,10 +102,11 @@ def learn_config(job: Job, out):
     method = registry.get(p["method"])
     baseline = registry.BFG.id
     if method.on_optimal:
-        baseline = str(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]))
+        baseline = str(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"],
+                                           job.links))
     kwargs = dict(method=method.trains_as, swimmer=job.swimmer, task=job.task, steps=p["steps"],
                   seed=p["seed"], baseline=baseline, eval_every=p["eval_every"],
-                  optimum_dir=str(Path(out) / "optimise"))
+                  optimum_dir=str(Path(out) / "optimise"), links=job.links)
     if p["action_range"] is not None:
         kwargs["action_range"] = p["action_range"]
     for key in ("checkpoint_every", "n_envs"):
@@ -130,10 +132,11 @@ def _fourier(job: Job, out: Path) -> dict:
     p = job.params
     warm = None
     if p["warm_from"] is not None:
-        warm = FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, p["warm_from"]))
+        warm = FourierGait.load(layout.fourier_path(out, job.swimmer, job.task, p["warm_from"],
+                                                    job.links))
     result = optimise_fourier(swimmer=job.swimmer, task=job.task, harmonics=p["harmonics"],
                               starts=p["starts"], seed=0, warm_start=warm,
-                              variant=p.get("protocol"), refine=p["refine"])
+                              variant=p.get("protocol"), refine=p["refine"], links=job.links)
     _write_optimum(result, job, out)
     return {"return": result["return"]}
 
@@ -141,13 +144,13 @@ def _fourier(job: Job, out: Path) -> dict:
 def _fourier_records(job: Job, out: Path) -> list[dict]:
     """The problem's Fourier-N result records: the ceiling's warm starts (each gives its best
     local optima to solve from, and its lesser ones to screen)."""
-    return [read_json(layout.fourier_path(out, job.swimmer, job.task, n))
+    return [read_json(layout.fourier_path(out, job.swimmer, job.task, n, job.links))
             for n in job.params["harmonics"]]
 
 
 def _ceiling(job: Job, out: Path) -> dict:
     result = optimise_ceiling(job.swimmer, job.task, warm_starts=_fourier_records(job, out),
-                              variant=job.params.get("protocol"))
+                              variant=job.params.get("protocol"), links=job.links)
     _write_optimum(result, job, out)
     return {"return": result["return"]}
 
@@ -171,14 +174,15 @@ def _evaluate(job: Job, out: Path) -> dict:
         about = {"controller": method.controller}
     else:
         if method.id == registry.BFG.id:
-            variant.check_bfg()
-            gait = bfg()
+            variant.check_bfg(job.links)
+            gait = bfg(job.links)
         else:
-            gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"]),
-                             **variant.limits())
+            gait = load_gait(layout.fourier_path(out, job.swimmer, job.task, p["harmonics"],
+                                                 job.links), **variant.limits())
         policy, about = GaitPolicy(gait), {"gait": gait.to_dict()}
-    result = run_episode(policy, task=job.task, **variant.env_kwargs(job.swimmer))
+    result = run_episode(policy, task=job.task, **variant.env_kwargs(job.swimmer, job.links))
     write_json(job.output(out), {"method": p["method"], "swimmer": job.swimmer, "task": job.task,
+                                 **({"links": job.links} if "links" in p else {}),
                                  **about, **result,
                                  **({"variant": variant.to_dict()}
                                     if not variant.is_default else {}),
@@ -217,7 +221,7 @@ def _ceiling_check(job: Job, out: Path) -> dict:
     """Set the ceiling against the best finished policy of its problem; re-solve if beaten. A
     variant's check also compares the default protocol's trials of the learners it leaves to the
     default (``default_methods``), which are scored against its ceiling."""
-    ceiling = read_json(layout.ceiling_path(out, job.swimmer, job.task))
+    ceiling = read_json(layout.ceiling_path(out, job.swimmer, job.task, job.links))
     best, best_dir = None, None
     tag = f"{job.swimmer}-{job.task}"
     runs = sorted((out / "runs" / tag).glob("*/seed*"))
@@ -240,7 +244,7 @@ def _ceiling_check(job: Job, out: Path) -> dict:
         warm = [*_fourier_records(job, out), np.asarray(ceiling["actions"]),
                 np.asarray(best["actions"])]
         result = optimise_ceiling(job.swimmer, job.task, warm_starts=warm,
-                                  variant=job.params.get("protocol"))
+                                  variant=job.params.get("protocol"), links=job.links)
         if result["return"] > ceiling["return"]:
             _write_optimum(result, replace(job, kind="ceiling"), out)
         check.update(refined=True, refined_return=result["return"])

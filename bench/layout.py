@@ -17,6 +17,12 @@ Layout (every file is written atomically, so a file that exists is complete)::
       variants/{name}/optimise/ ... runs/ ...      with [sensitivity] in the config: the key cells
                                                   under protocol variant {name}, laid out as the
                                                   top level (its own optima, BFG, runs)
+      links{N}/optimise/fourier-{swimmer}-{task}-links{N}-h{K}.json ... runs/ ...
+                                                  with links = N (N != 3) in the config: the grid
+                                                  on N-link swimmers, laid out as the top level;
+                                                  its optimiser files carry -links{N} as
+                                                  swimbench optimise names them, so each file
+                                                  says its link count wherever it is copied
 
 A method id is a registry id (:mod:`swimbench.methods`), with ``:R`` for a ranged one: ``bfg``,
 ``optimal``, ``ppo``, ``phase-ddpg``, ``bgps:R`` (BGPS on BFG with action range R),
@@ -36,6 +42,7 @@ from pathlib import Path
 
 from swimbench import methods as registry
 from swimbench.bench.config import BenchConfig
+from swimbench.protocol import LINKS, links_tag
 
 BENCH_FILE = "bench.json"
 #: folder suffix of a learner trained with domain randomisation (the robustness track)
@@ -87,16 +94,18 @@ def action_range(method_id: str) -> float | None:
     return float(r) if r else None
 
 
-def fourier_path(out, swimmer: str, task: str, harmonics: int) -> Path:
-    return Path(out) / "optimise" / f"fourier-{swimmer}-{task}-h{harmonics}.json"
+def fourier_path(out, swimmer: str, task: str, harmonics: int, links: int = LINKS) -> Path:
+    """The Fourier-``harmonics`` optimum, named as ``swimbench optimise`` names it
+    (``-links{N}`` for N != 3)."""
+    return Path(out) / "optimise" / f"fourier-{swimmer}-{task}{links_tag(links)}-h{harmonics}.json"
 
 
-def ceiling_path(out, swimmer: str, task: str) -> Path:
-    return Path(out) / "optimise" / f"ceiling-{swimmer}-{task}.json"
+def ceiling_path(out, swimmer: str, task: str, links: int = LINKS) -> Path:
+    return Path(out) / "optimise" / f"ceiling-{swimmer}-{task}{links_tag(links)}.json"
 
 
-def ceiling_check_path(out, swimmer: str, task: str) -> Path:
-    return Path(out) / "optimise" / f"ceiling-{swimmer}-{task}.checked.json"
+def ceiling_check_path(out, swimmer: str, task: str, links: int = LINKS) -> Path:
+    return Path(out) / "optimise" / f"ceiling-{swimmer}-{task}{links_tag(links)}.checked.json"
 
 
 def evaluation_path(out, method: str, swimmer: str, task: str) -> Path:
@@ -127,6 +136,12 @@ def variant_dir(out, name: str) -> Path:
     """The sub-tree of protocol variant ``name``: a results directory of the same layout (without
     bench.json, which stays at the top)."""
     return Path(out) / "variants" / name
+
+
+def links_dir(out, links: int) -> Path:
+    """The sub-tree of the ``links``-link grid: ``out`` itself for three links, else
+    ``out/links{N}``, a results directory of the same layout (without bench.json)."""
+    return Path(out) if links == LINKS else Path(out) / f"links{links}"
 
 
 def variant_top(root) -> Path:

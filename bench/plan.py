@@ -13,7 +13,13 @@ trials, the others are the default's): the same jobs with `` [NAME]`` after thei
 dependencies', but for those on a job left out, which are on the default protocol's),
 ``params["variant"]`` (the name: their results go under ``variants/NAME/``, :meth:`Job.root`) and
 ``params["protocol"]`` (the :class:`swimbench.variants.Variant` they run under). A population
-holds one protocol variant and one perturbation (:func:`shares_population`)."""
+holds one protocol variant and one perturbation (:func:`shares_population`).
+
+With ``links`` in the config, the grid is planned once per link count: three links as above (the
+same keys and params as a config without the key), every other count N with its problem tag
+``{swimmer}-{task}-links{N}`` in the keys (``learn low-distance-links4 ppo seed0``), and
+``params["links"]`` = N (every job's swimmer) and ``params["links_dir"]`` (``links{N}``: its
+results go under that sub-tree, :meth:`Job.root`). A population holds one link count."""
 
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ from swimbench import methods as registry
 from swimbench.bench import layout
 from swimbench.bench.config import BenchConfig
 from swimbench.io import read_json
+from swimbench.protocol import LINKS, links_tag
 
 PRIORITY = {"fourier": 0, "ceiling": 1, "evaluate": 2, "learn": 3, "ceiling-check": 4,
             "robustness": 5}
@@ -40,15 +47,24 @@ class Job:
     params: dict = field(default_factory=dict)
     deps: tuple[str, ...] = ()
 
+    @property
+    def links(self) -> int:
+        """The link count of the job's swimmer (``params["links"]``; absent: three)."""
+        return self.params.get("links", LINKS)
+
     def root(self, out) -> Path:
-        """The results directory this job writes into: ``out``, or its variant's sub-tree."""
-        name = self.params.get("variant")
+        """The results directory this job writes into: ``out``, or its variant's or its link
+        count's sub-tree."""
+        name, tree = self.params.get("variant"), self.params.get("links_dir")
+        if tree is not None:
+            return Path(out) / tree
         return Path(out) if name is None else layout.variant_dir(out, name)
 
     def local(self) -> "Job":
-        """This job as seen from :meth:`root`: the same job without ``params["variant"]`` (its
-        members too), so that its paths under ``root`` are those of the top-level layout."""
-        p = {k: v for k, v in self.params.items() if k != "variant"}
+        """This job as seen from :meth:`root`: the same job without ``params["variant"]`` and
+        ``params["links_dir"]`` (its members too), so that its paths under ``root`` are those of
+        the top-level layout (``params["links"]`` stays: the runners read it)."""
+        p = {k: v for k, v in self.params.items() if k not in ("variant", "links_dir")}
         if self.kind == "population":
             p["members"] = [m.local() for m in p["members"]]
         return Job(self.key, self.kind, self.swimmer, self.task, p, self.deps)
@@ -58,11 +74,11 @@ class Job:
         out = self.root(out)
         p = self.params
         if self.kind == "fourier":
-            return layout.fourier_path(out, self.swimmer, self.task, p["harmonics"])
+            return layout.fourier_path(out, self.swimmer, self.task, p["harmonics"], self.links)
         if self.kind == "ceiling":
-            return layout.ceiling_path(out, self.swimmer, self.task)
+            return layout.ceiling_path(out, self.swimmer, self.task, self.links)
         if self.kind == "ceiling-check":
-            return layout.ceiling_check_path(out, self.swimmer, self.task)
+            return layout.ceiling_check_path(out, self.swimmer, self.task, self.links)
         if self.kind == "evaluate":
             return layout.evaluation_path(out, p["method"], self.swimmer, self.task)
         if self.kind == "robustness":
@@ -83,7 +99,8 @@ class Job:
 
 def shares_population(job: Job) -> tuple | None:
     """The key under which learn jobs may train together in one population (one population
-    class and settings, problem, budget, swimmers per agent, perturbation and protocol variant:
+    class and settings, problem, budget, swimmers per agent, perturbation, protocol variant and
+    link count:
     the registry's ``population_group`` and ``population_envs``; PPO/BGPS agents step two
     swimmers each, the tuned ones four), or None for a job that trains alone (a learner without
     a population, and domain-randomised trials of a learner whose population does not draw each
@@ -100,16 +117,18 @@ def shares_population(job: Job) -> tuple | None:
         return None
     return (kind, job.swimmer, job.task, p["steps"], p["eval_every"], p["checkpoint_every"],
             p["n_envs"], None if perturbation is None else tuple(sorted(perturbation.items())),
-            p.get("variant"))
+            p.get("variant"), job.links)
 
 
 def population(members: list[Job]) -> Job:
     """One job that trains ``members`` (learn jobs with one :func:`shares_population` key) as one
     batched population; it is done when every member is."""
     first = members[0]
-    protocol = {k: first.params[k] for k in ("variant", "protocol") if k in first.params}
-    return Job(f"population {first.swimmer}-{first.task} of {len(members)} "
-               f"({first.key.split(' ', 2)[2]}, ...)", "population", first.swimmer, first.task,
+    protocol = {k: first.params[k] for k in ("variant", "protocol", "links", "links_dir")
+                if k in first.params}
+    tag = f"{first.swimmer}-{first.task}{links_tag(first.links)}"
+    return Job(f"population {tag} of {len(members)} ({first.key.split(' ', 2)[2]}, ...)",
+               "population", first.swimmer, first.task,
                {"members": list(members), "steps": sum(m.params["steps"] for m in members),
                 **protocol},
                deps=tuple(sorted({d for m in members for d in m.deps})))
@@ -140,8 +159,10 @@ def _under(job: Job, name: str, variant, kept: set[str]) -> Job:
 def plan(config: BenchConfig) -> list[Job]:
     """Every job of a config, optimisations first (see the module docstring); then, kind by
     kind, those of its protocol variants."""
-    jobs = _grid(config)
-    for name, variant in config.variants.items():  # the jobs it changes
+    jobs = []
+    for links in config.links:  # three links: the top level, as without the key
+        jobs += _grid(config.for_links(links))
+    for name, variant in config.variants.items():  # the jobs it changes (three links only)
         grid = [job for job in _grid(config.for_variant(name)) if _acts_on(variant, job)]
         kept = {job.key for job in grid}
         jobs += [_under(job, name, variant, kept) for job in grid]
@@ -149,11 +170,15 @@ def plan(config: BenchConfig) -> list[Job]:
 
 
 def _grid(config: BenchConfig) -> list[Job]:
-    """The jobs of one grid (one protocol), in an order the sort of :func:`plan` keeps."""
+    """The jobs of one grid (one protocol, one link count), in an order the sort of :func:`plan`
+    keeps."""
     jobs: list[Job] = []
     opt, learn = config.optimise, config.learn
+    count = config.link_count
+    links = {} if count == LINKS else {"links": count,
+                                       "links_dir": layout.links_dir("", count).name}
     for swimmer, task in config.problems:
-        tag = f"{swimmer}-{task}"
+        tag = f"{swimmer}-{task}{links_tag(count)}"
         fourier_keys = {}
         previous = None
         for n in config.harmonics_needed:
@@ -199,6 +224,9 @@ def _grid(config: BenchConfig) -> list[Job]:
         if config.robustness is not None:
             jobs += _robustness_jobs(config, swimmer, task, optimal_dep,
                                      {j.key: j for j in jobs if j.kind == "learn"})
+    if links:  # every job of an N-link grid: its swimmer's count and its sub-tree
+        jobs = [Job(j.key, j.kind, j.swimmer, j.task, {**j.params, **links}, j.deps)
+                for j in jobs]
     return jobs
 
 

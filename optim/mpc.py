@@ -2,7 +2,9 @@
 
 At every environment step (dt = 0.04 s) the controller observes (alpha_1, alpha_2, theta, t),
 solves one nonlinear programme over the next H steps and applies the first action of its plan.
-The programme is the environment's own, on the NOMINAL swimmer (``make_swimmer(fluid)``):
+The programme is the environment's own, on the NOMINAL swimmer (``make_swimmer(fluid)``; for an
+N-link swimmer, ``links=N``: its N - 1 joint angles and velocities in place of two, the
+observation (alpha_1 .. alpha_{N-1}, theta, t), the serpenoid as default reference):
 
 * variables: the actions a_0 .. a_{H-1} (rad/s), the shapes alpha_1 .. alpha_H (rad) and the
   headings theta_1 .. theta_H (rad), tied by alpha_{k+1} = alpha_k + dt a_k and
@@ -85,8 +87,8 @@ from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.model import make_swimmer
 from swimbench.optim.problem import IPOPT_OPTIONS, MARGIN, SOLVED, step_functions
-from swimbench.protocol import (ALPHA_MAX, BETA, DT, EPISODE_STEPS, V_MAX, check_swimmer,
-                                check_task)
+from swimbench.protocol import (ALPHA_MAX, BETA, DT, EPISODE_STEPS, LINKS, V_MAX, check_links,
+                                check_swimmer, check_task)
 
 #: Default horizon, steps (see the module docstring and ``benchmarks/results/mpc.json``).
 HORIZON = 10
@@ -101,25 +103,32 @@ IDLE_WEIGHT = 1e-6
 IPOPT_MPC = {"max_iter": 30, "tol": 1e-6, "mu_init": 1e-3, "warm_start_init_point": "yes",
              "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6}
 
-#: parameters before the mask: theta0, alpha0 (2), alpha_ref (2), theta_ref, dP (2), on, weight
-_N_FIXED = 10
+def _n_fixed(joints: int) -> int:
+    """Parameters before the mask: theta0, alpha0 (joints), alpha_ref (joints), theta_ref,
+    dP (2), on, weight; 10 for three links."""
+    return 6 + 2 * joints
 
 
-def _build_nlp(fluid: str, task: str, horizon: int):
+def _build_nlp(fluid: str, task: str, horizon: int, links: int = LINKS):
     """The NLP of one horizon (MX over a ``map`` of the per-step SX function, so the generated C
-    holds one copy of each step derivative, not H) and the model's prediction Function."""
-    stage = step_functions(make_swimmer(fluid), DT, compiled=False)["stage"]  # z -> (world dx, dtheta)
+    holds one copy of each step derivative, not H) and the model's prediction Function, for the
+    ``links``-link swimmer (J = links - 1 joints: x holds the actions (J H), the shapes (J H) and
+    the headings (H))."""
+    swimmer = make_swimmer(fluid, n_links=links)
+    stage = step_functions(swimmer, DT, compiled=False)["stage"]  # z -> (world dx, dtheta)
     scale = distance_scale(fluid)
     beta = BETA if task == "energy" else 0.0
-    H = horizon
-    x = ca.MX.sym("x", 5 * H)
-    p = ca.MX.sym("p", _N_FIXED + H)
-    actions = ca.reshape(x[:2 * H], 2, H)
-    shapes = ca.reshape(x[2 * H:4 * H], 2, H)                     # alpha_1 .. alpha_H
-    headings = x[4 * H:5 * H].T                                    # theta_1 .. theta_H
-    theta0, alpha0, alpha_ref = p[0], p[1:3], p[3:5]
-    theta_ref, d_ref, on, alpha_weight = p[5], p[6:8], p[8], p[9]
-    mask = p[_N_FIXED:].T
+    H, J = horizon, links - 1
+    fixed = _n_fixed(J)
+    x = ca.MX.sym("x", (2 * J + 1) * H)
+    p = ca.MX.sym("p", fixed + H)
+    actions = ca.reshape(x[:J * H], J, H)
+    shapes = ca.reshape(x[J * H:2 * J * H], J, H)                 # alpha_1 .. alpha_H
+    headings = x[2 * J * H:(2 * J + 1) * H].T                      # theta_1 .. theta_H
+    theta0, alpha0, alpha_ref = p[0], p[1:1 + J], p[1 + J:1 + 2 * J]
+    theta_ref, d_ref, on, alpha_weight = p[1 + 2 * J], p[2 + 2 * J:4 + 2 * J], p[4 + 2 * J], \
+        p[5 + 2 * J]
+    mask = p[fixed:].T
     theta_all = ca.horzcat(theta0, headings)
     alpha_all = ca.horzcat(alpha0, shapes)
     z = ca.vertcat(theta_all[:, :-1], alpha_all[:, :-1], actions)
@@ -135,7 +144,7 @@ def _build_nlp(fluid: str, task: str, horizon: int):
     nlp = {"x": x, "p": p, "f": -(reward + on * terminal), "g": g}
 
     # the model's prediction of a plan: forward rollout of the actions alone (single shooting)
-    plan = ca.MX.sym("plan", 2, H)
+    plan = ca.MX.sym("plan", J, H)
     alpha, theta, rewards, path = alpha0, theta0, [], []
     for k in range(H):
         d = stage(ca.vertcat(theta, alpha, plan[:, k]))
@@ -147,11 +156,12 @@ def _build_nlp(fluid: str, task: str, horizon: int):
 
 
 @functools.lru_cache(maxsize=None)
-def _solver(fluid: str, task: str, horizon: int, ipopt_items: tuple):
+def _solver(fluid: str, task: str, horizon: int, ipopt_items: tuple, links: int = LINKS):
     """(IPOPT solver, model Function), from compiled C when a compiler is available."""
-    nlp, model = _build_nlp(fluid, task, horizon)
+    nlp, model = _build_nlp(fluid, task, horizon, links)
     opts = {"print_time": False, "ipopt": {**IPOPT_OPTIONS, **dict(ipopt_items)}}
-    tag = hashlib.sha256(repr((fluid, task, horizon, ipopt_items)).encode()).hexdigest()[:10]
+    key = (fluid, task, horizon, ipopt_items) + (() if links == LINKS else (links,))
+    tag = hashlib.sha256(repr(key).encode()).hexdigest()[:10]
     solver = ca.nlpsol(f"mpc{tag}", "ipopt", nlp, opts)
     with tempfile.TemporaryDirectory() as tmp:
         cwd = os.getcwd()
@@ -164,7 +174,8 @@ def _solver(fluid: str, task: str, horizon: int, ipopt_items: tuple):
     gen = ca.CodeGenerator(f"mpc{tag}_model.c", {"with_header": False})
     gen.add(model)
     def announce():  # the first solver of a (swimmer, task, horizon) takes a while to compile
-        print(f"swimbench: compiling the MPC solver for {fluid} Re {task}, horizon {horizon} "
+        body = "" if links == LINKS else f" ({links} links)"
+        print(f"swimbench: compiling the MPC solver for {fluid} Re{body} {task}, horizon {horizon} "
               f"(once: it is cached in {kernels.cache_dir()}); this takes a few seconds ...",
               file=sys.stderr, flush=True)
 
@@ -178,7 +189,8 @@ def _solver(fluid: str, task: str, horizon: int, ipopt_items: tuple):
 
 
 class MPCController:
-    """Receding-horizon control on the nominal model, as a policy: obs (4,) -> action (2,) rad/s.
+    """Receding-horizon control on the nominal model, as a policy: obs (4,) -> action (2,) rad/s
+    (an N-link swimmer's: obs (N + 1,) -> action (N - 1,)).
 
     :param swimmer: ``"low"`` or ``"high"`` (the nominal model the plans use).
     :param task: ``"distance"`` or ``"energy"``.
@@ -188,8 +200,10 @@ class MPCController:
     :param terminal: include the terminal term (``False``: the horizon's reward alone).
     :param steps: episode length the plans see (steps past it earn nothing), default 1000.
     :param ipopt: extra IPOPT options.
+    :param links: the swimmer's link count, 3 to 6 (three: the benchmark's); the default
+        reference is then its serpenoid, and a reference gait must have ``links`` - 1 joints.
 
-    After each call, :attr:`last` holds the plan: ``actions`` (H, 2), ``predicted`` (the model's
+    After each call, :attr:`last` holds the plan: ``actions`` (H, J), ``predicted`` (the model's
     reward of each planned step, H), ``status``, ``iterations``, ``wall_s``, ``cpu_s``.
     :attr:`times` collects (wall, cpu) seconds of every solve since :meth:`reset`, and
     :attr:`iterations` IPOPT's iteration counts.
@@ -197,8 +211,10 @@ class MPCController:
 
     def __init__(self, swimmer: str = "low", task: str = "distance", horizon: int = HORIZON,
                  gait: FourierGait | None = None, *, alpha_weight: float = ALPHA_WEIGHT,
-                 terminal: bool = True, steps: int = EPISODE_STEPS, ipopt: dict | None = None):
+                 terminal: bool = True, steps: int = EPISODE_STEPS, ipopt: dict | None = None,
+                 links: int = LINKS):
         self.swimmer, self.task = check_swimmer(swimmer), check_task(task)
+        self.links = check_links(links)
         if not is_int(horizon) or not 1 <= horizon <= MAX_HORIZON:
             raise ValueError(f"horizon must be an integer from 1 to {MAX_HORIZON}, got {horizon!r}")
         if not (isinstance(alpha_weight, (int, float)) and math.isfinite(alpha_weight)
@@ -207,20 +223,25 @@ class MPCController:
         if not is_int(steps) or steps < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
         self.horizon, self.steps = int(horizon), int(steps)
-        self.gait = gait if gait is not None else bfg()
+        self.gait = gait if gait is not None else bfg(self.links)
+        if self.gait.n_joints != self.links - 1:
+            raise ValueError(f"the reference gait {self.gait.name} has {self.gait.n_joints} "
+                             f"joints; the {self.links}-link swimmer has {self.links - 1}")
         self.terminal = bool(terminal)
         options = {**IPOPT_MPC, **(ipopt or {})}
         self.solver, self.model = _solver(swimmer, task, self.horizon,
-                                          tuple(sorted(options.items())))
+                                          tuple(sorted(options.items())), self.links)
         self.alpha_weight = float(alpha_weight)
         self.scale = distance_scale(swimmer)
-        H, T = self.horizon, self.steps
+        H, T, J = self.horizon, self.steps, self.links - 1
+        self.joints, self._fixed = J, _n_fixed(J)
         policy = GaitPolicy(self.gait, DT)
-        self._gait_actions = policy.actions(T + H)                     # (T + H, 2)
-        self._gait_alpha = self.gait(np.arange(T + H + 1) * DT)         # (T + H + 1, 2)
-        run = rollout(make_swimmer(swimmer), self._gait_actions[:T], alpha0=self._gait_alpha[0])
+        self._gait_actions = policy.actions(T + H)                     # (T + H, J)
+        self._gait_alpha = self.gait(np.arange(T + H + 1) * DT)         # (T + H + 1, J)
+        run = rollout(make_swimmer(swimmer, n_links=self.links), self._gait_actions[:T],
+                      alpha0=self._gait_alpha[0])
         self._gait_pose = run["states"][:, :3]                           # (T + 1, 3) x, y, theta
-        ub = np.r_[np.full(2 * H, V_MAX * (1 - MARGIN)), np.full(2 * H, ALPHA_MAX * (1 - MARGIN)),
+        ub = np.r_[np.full(J * H, V_MAX * (1 - MARGIN)), np.full(J * H, ALPHA_MAX * (1 - MARGIN)),
                    np.full(H, np.inf)]
         self._lbx, self._ubx = -ub, ub
         self.reset()
@@ -235,24 +256,25 @@ class MPCController:
         self.last: dict = {}
 
     def parameters(self, obs) -> np.ndarray:
-        """The NLP's parameter vector at observation ``obs`` = (alpha_1, alpha_2, theta, t)."""
-        H, T = self.horizon, self.steps
-        k = int(round(float(obs[3]) / DT))
+        """The NLP's parameter vector at observation ``obs`` = (alpha_1, alpha_2, theta, t)
+        ((alpha_1 .. alpha_J, theta, t) for J joints)."""
+        H, T, J = self.horizon, self.steps, self.joints
+        k = int(round(float(obs[-1]) / DT))
         end = k + H
-        p = np.zeros(_N_FIXED + H)
-        p[0], p[1:3] = obs[2], obs[:2]
+        p = np.zeros(self._fixed + H)
+        p[0], p[1:1 + J] = obs[J], obs[:J]
         if self.terminal and end < T:
             x_g, y_g, theta_g = self._gait_pose[end]
-            p[3:5] = self._gait_alpha[end]
-            p[5] = theta_g
-            p[6:8] = self._gait_pose[T, :2] - (x_g, y_g)
-            p[8] = 1.0
-        p[9] = self.alpha_weight
-        p[_N_FIXED:] = np.arange(k, end) < T
+            p[1 + J:1 + 2 * J] = self._gait_alpha[end]
+            p[1 + 2 * J] = theta_g
+            p[2 + 2 * J:4 + 2 * J] = self._gait_pose[T, :2] - (x_g, y_g)
+            p[4 + 2 * J] = 1.0
+        p[5 + 2 * J] = self.alpha_weight
+        p[self._fixed:] = np.arange(k, end) < T
         return p
 
     def _project(self, alpha0, actions) -> np.ndarray:
-        """``actions`` (H, 2) clipped step by step as the environment would apply them."""
+        """``actions`` (H, J) clipped step by step as the environment would apply them."""
         out = np.empty_like(actions)
         alpha = np.asarray(alpha0, dtype=float).copy()
         lim, vlim = ALPHA_MAX * (1 - MARGIN), V_MAX * (1 - MARGIN)
@@ -265,24 +287,24 @@ class MPCController:
 
     def initial_guess(self, obs, p) -> np.ndarray:
         """The warm start: the shifted previous plan (or the gait's actions), then its rollout."""
-        H = self.horizon
-        k = int(round(float(obs[3]) / DT))
+        H, J = self.horizon, self.joints
+        k = int(round(float(obs[-1]) / DT))
         if self._previous is not None and self._k == k - 1:
             tail = self._gait_actions[min(k + H - 1, len(self._gait_actions) - 1)]
             actions = np.vstack([self._previous[1:], tail])
         else:
             actions = self._gait_actions[k:k + H]
             if len(actions) < H:
-                actions = np.vstack([actions, np.zeros((H - len(actions), 2))])
-        actions = self._project(obs[:2], actions)
+                actions = np.vstack([actions, np.zeros((H - len(actions), J))])
+        actions = self._project(obs[:J], actions)
         _, path = self.model(p, actions.T)
         path = np.asarray(path)
-        return np.r_[actions.ravel(), path[:2].T.ravel(), path[2]]
+        return np.r_[actions.ravel(), path[:J].T.ravel(), path[J]]
 
     def plan(self, obs) -> dict:
         """Solve the horizon problem at ``obs``; returns :attr:`last` (see the class docstring)."""
         obs = np.asarray(obs, dtype=float)
-        H = self.horizon
+        H, J = self.horizon, self.joints
         p = self.parameters(obs)
         x0 = self.initial_guess(obs, p)
         wall, cpu = time.perf_counter(), time.process_time()
@@ -290,14 +312,14 @@ class MPCController:
         wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
         stats = self.solver.stats()
         x = np.asarray(sol["x"]).ravel()
-        actions = self._project(obs[:2], x[:2 * H].reshape(H, 2))
+        actions = self._project(obs[:J], x[:J * H].reshape(H, J))
         rewards, _ = self.model(p, actions.T)
         status = stats.get("return_status", "unknown")
         self.capped += status == "Maximum_Iterations_Exceeded"
         self.times.append((wall, cpu))
         self.iterations.append(int(stats.get("iter_count", 0)))
-        self._previous, self._k = actions, int(round(obs[3] / DT))
-        self.last = {"actions": actions, "predicted": np.asarray(rewards).ravel() * p[_N_FIXED:],
+        self._previous, self._k = actions, int(round(obs[-1] / DT))
+        self.last = {"actions": actions, "predicted": np.asarray(rewards).ravel() * p[self._fixed:],
                      "status": status, "success": status in SOLVED,
                      "iterations": int(stats.get("iter_count", 0)), "wall_s": wall, "cpu_s": cpu}
         return self.last
@@ -320,12 +342,14 @@ class MPCController:
 
 def mpc_episode(swimmer="low", task: str = "distance", horizon: int = HORIZON,
                 gait: FourierGait | None = None, steps: int | None = None,
-                **env_kwargs) -> dict:
+                links: int | None = None, **env_kwargs) -> dict:
     """Play one episode (or its first ``steps`` steps) of the MPC controller in the environment.
 
     :param swimmer: ``"low"`` or ``"high"``, or a :class:`swimbench.model.Swimmer` for the
         environment (a mismatched model): the controller always plans on the nominal swimmer of
-        its fluid.
+        its fluid, with the environment swimmer's link count.
+    :param links: for a fluid name, the swimmer's link count (default three); a Swimmer object
+        carries its own, which ``links`` may only repeat.
     :param steps: play only the first ``steps`` steps of the 1000-step episode (the plans still
         see the whole episode).
     :param env_kwargs: passed to ``gym.make`` (e.g. perturbations); the controller only observes
@@ -335,7 +359,14 @@ def mpc_episode(swimmer="low", task: str = "distance", horizon: int = HORIZON,
         solve) and :meth:`MPCController.timing`'s summary.
     """
     fluid = swimmer if isinstance(swimmer, str) else swimmer.fluid
-    controller = MPCController(fluid, task, horizon, gait)
+    if not isinstance(swimmer, str):
+        if links is not None and links != swimmer.n_links:
+            raise ValueError(f"the swimmer has {swimmer.n_links} links, not links = {links}")
+        links = swimmer.n_links
+    links = LINKS if links is None else check_links(links)
+    controller = MPCController(fluid, task, horizon, gait, links=links)
+    if isinstance(swimmer, str) and links != LINKS:
+        swimmer = make_swimmer(fluid, n_links=links)
     if steps is not None:
         if not is_int(steps) or steps < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")

@@ -25,7 +25,9 @@ from swimbench.reports.claims import FIGURE4_RANGE
 from swimbench.reports.stats import REPS
 from swimbench.reports.verdicts import FAILS, HOLDS
 from swimbench.io import atomic_write_text
-from swimbench.reports.table import NOT_RUN, Cell, fmt, fmt_pm
+from swimbench.protocol import LINKS
+from swimbench.reports.results import load_links
+from swimbench.reports.table import NOT_RUN, Cell, build_table, fmt, fmt_pm
 
 if TYPE_CHECKING:
     from swimbench.reports.results import Results
@@ -187,7 +189,48 @@ def results_page(res: Results, cells: list[Cell], verdicts: list[Verdict],
                  robustness_markdown(robustness)]
     if sensitivity is not None:
         text += [sensitivity_markdown(sensitivity)]
+    if res.config.links != (LINKS,):
+        text += [links_markdown(load_links(res))]
     return "\n".join(text).rstrip("\n") + "\n"
+
+
+def _wall_time(record: dict | None, key: str) -> float | None:
+    """An optimiser's wall time, s, from its result record: the whole search with its build
+    (``elapsed_s``) when recorded, else its solves' (``wall_time_s``)."""
+    ipopt = (record or {}).get("ipopt") or {}
+    value = ipopt.get(key, ipopt.get("wall_time_s"))
+    return None if value is None else float(value)
+
+
+def links_markdown(per_links: dict[int, "Results"]) -> str:
+    """The link counts side by side (a config with ``links``): per problem a row per N with each
+    method's mean return as % of that N's own ceiling, the ceiling's return and the optimiser's
+    wall time (the Fourier-N search of the Optimal-N gait and the ceiling, s)."""
+    first = next(iter(per_links.values()))
+    harmonics = first.config.optimise.harmonics
+    methods = first.methods
+    head = (["links"] + [first.label(m) for m in methods]
+            + ["ceiling", f"Fourier-{harmonics} search (s)", "ceiling solve (s)"])
+    out = ["## N-link swimmers", "",
+           "Each method's mean return as % of the ceiling of its own link count (the free-form "
+           "optimum of that N-link swimmer), with the ceiling's return and the optimiser's wall "
+           f"time: the global Fourier-{harmonics} search with its build, and the ceiling's "
+           "solves. BFG is the serpenoid for N > 3 (docs/links.md); *not run*: no finished file.",
+           ""]
+    for swimmer, task in first.config.problems:
+        rows = []
+        for n, res in sorted(per_links.items()):
+            by = _cells(build_table(res))
+            fourier = res.fourier.get((swimmer, task, harmonics))
+            search, ceiling = _wall_time(fourier, "elapsed_s"), _wall_time(
+                res.ceiling.get((swimmer, task)), "wall_time_s")
+            rows.append([str(n)] + [pct_of_ceiling(by.get((swimmer, task, m))) or NOT_RUN
+                                    for m in methods]
+                        + [fmt(res.ceiling_return(swimmer, task)),
+                           NOT_RUN if search is None else f"{search:.0f}",
+                           NOT_RUN if ceiling is None else f"{ceiling:.0f}"])
+        out += [f"### {FLUIDS.get(swimmer, swimmer)}: {task}", "", _md_table(head, rows), ""]
+    return "\n".join(out)
 
 
 def optimisation_markdown(res: Results) -> str:

@@ -14,8 +14,8 @@ import numpy as np
 from swimbench import methods as registry
 from swimbench.bench.config import BenchConfig, from_dict
 from swimbench.bench.layout import (BENCH_FILE, ceiling_path, evaluation_path, fourier_path,
-                                    bench_running, is_learned, method_ids, method_label, run_dir,
-                                    variant_dir)
+                                    bench_running, is_learned, links_dir, method_ids,
+                                    method_label, run_dir, variant_dir)
 from swimbench.io import read_columns, read_json
 
 #: the count behind ``last_mean_return`` (as the training loop records it)
@@ -126,6 +126,17 @@ def load_results(out) -> Results:
     return _read_grid(out, config, bench, running=bench_running(out))
 
 
+def load_links(res: Results) -> dict[int, Results]:
+    """The grid of every link count of a results directory read by :func:`load_results`, by N:
+    three links from the top level (``res`` itself, when its config names three), every other N
+    from its sub-tree ``links{N}/`` (:func:`swimbench.bench.layout.links_dir`); ``{3: res}`` for a
+    config without ``links``."""
+    return {n: res if n == 3 and res.config.links == (3,) else
+            _read_grid(links_dir(res.out, n), res.config.for_links(n), res.bench, res.running,
+                       links=n)
+            for n in res.config.links}
+
+
 def load_variants(res: Results) -> tuple[Results, dict[str, Results]]:
     """The ``[sensitivity]`` key cells of a results directory read by :func:`load_results`:
     under the default protocol (from the top level, read as the key-cell grid) and under each
@@ -139,10 +150,10 @@ def load_variants(res: Results) -> tuple[Results, dict[str, Results]]:
 
 
 def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
-               top: Path | None = None) -> Results:
-    """Every finished file of one grid under ``out``; with ``top``, the problems that
-    ``config.variant`` does not act on, and the trials of learners it does not act on, are read
-    from ``top``."""
+               top: Path | None = None, links: int = 3) -> Results:
+    """Every finished file of one grid under ``out`` (of a ``links``-link swimmer: its optimiser
+    files are named so); with ``top``, the problems that ``config.variant`` does not act on, and
+    the trials of learners it does not act on, are read from ``top``."""
     res = Results(out=out, config=config, bench=bench, running=running)
 
     def root(swimmer, task, method=None):
@@ -156,8 +167,9 @@ def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
             res.evaluations[(method, swimmer, task)] = _read(
                 evaluation_path(problem, method, swimmer, task))
         for n in config.harmonics_needed:
-            res.fourier[(swimmer, task, n)] = _read(fourier_path(problem, swimmer, task, n))
-        res.ceiling[(swimmer, task)] = _read(ceiling_path(problem, swimmer, task))
+            res.fourier[(swimmer, task, n)] = _read(fourier_path(problem, swimmer, task, n,
+                                                                 links))
+        res.ceiling[(swimmer, task)] = _read(ceiling_path(problem, swimmer, task, links))
         for method_id in res.methods:
             if is_learned(method_id):
                 trials = root(swimmer, task, method_id)

@@ -209,7 +209,8 @@ def test_the_bench_checks_n_envs_as_the_learners_do():
             else:
                 accepted = True
             assert accepted == (divides is None or divides % n_envs == 0), (method, n_envs)
-            if accepted and method != "bgps-optimal":  # (its baseline file is made by the bench)
+            # (the baseline file of a residual on the Optimal-N gait is made by the bench)
+            if accepted and not registry.get(method).on_optimal:
                 job = next(j for j in plan(bench) if j.kind == "learn")
                 assert learn_config(job, "out").resolved()["n_envs"] == n_envs
 

@@ -36,7 +36,7 @@ from swimbench.maps import TEX, plot_connection, plot_curvature
 from swimbench.model import make_swimmer
 from swimbench.optim import cli as optim_cli
 from swimbench.optim import mpc_cli
-from swimbench.protocol import LINKS, SWIMMERS
+from swimbench.protocol import BFG_LAG, LINK_COUNTS, LINKS, SWIMMERS
 from swimbench.reports import cli as reports_cli
 from swimbench.rl import cli as rl_cli
 from swimbench.scoring import DEFAULT_RESULTS, format_score, problem_of, resolve, score
@@ -85,14 +85,37 @@ def cmd_evaluate(args) -> int:
 
 def cmd_gait(args) -> int:
     out = output_file(args.output, "-o", (".json",))
-    gait = FourierGait.from_phases(args.amplitude, args.phase, args.omega,
-                                   name=args.name or out.stem)
-    check_playable(gait, f"the gait (amplitudes {args.amplitude}, phases {args.phase})")
+    amplitude, phase = _gait_joints(args)
+    gait = FourierGait.from_phases(amplitude, phase, args.omega, name=args.name or out.stem)
+    check_playable(gait, f"the gait (amplitudes {amplitude}, phases {phase})")
     gait.save(out)
     alpha0 = gait(0.0)
-    print(f"wrote {out}: alpha(0) = ({alpha0[0]:.6g}, {alpha0[1]:.6g}) rad, c0 = "
-          f"({gait.c0[0]:.6g}, {gait.c0[1]:.6g}) rad, period {2 * math.pi / gait.omega:.4g} s")
+    body = "" if gait.n_joints == LINKS - 1 else f" ({gait.n_joints + 1} links)"
+    print(f"wrote {out}{body}: alpha(0) = ({', '.join(f'{a:.6g}' for a in alpha0)}) rad, c0 = "
+          f"({', '.join(f'{c:.6g}' for c in gait.c0)}) rad, period "
+          f"{2 * math.pi / gait.omega:.4g} s")
     return 0
+
+
+def _gait_joints(args) -> tuple[list[float], list[float]]:
+    """``gait``'s amplitudes and phases, one per joint: the joints are ``--links`` - 1, else as
+    many as the amplitudes; with ``--links`` one amplitude (or phase) serves every joint; the
+    phases default to the serpenoid's, (j - 1) rad (BFG's 0 1 for three links)."""
+    amplitude, phase = list(args.amplitude), args.phase
+    joints = len(amplitude) if args.links is None else args.links - 1
+    if args.links is None and joints < LINKS - 1:
+        raise UsageError(f"--amplitude: one amplitude per joint ({LINKS - 1} for the "
+                         f"{LINKS}-link swimmer), or one for every joint with --links N")
+    if len(amplitude) == 1:
+        amplitude = amplitude * joints
+    phase = [BFG_LAG * j for j in range(joints)] if phase is None else list(phase)
+    if len(phase) == 1 and joints > 1 and args.links is not None:
+        phase = phase * joints
+    for flag, values in (("--amplitude", amplitude), ("--phase", phase)):
+        if len(values) != joints:
+            raise UsageError(f"{flag}: {len(values)} value(s) for the {joints + 1}-link "
+                             f"swimmer's {joints} joints; give one per joint")
+    return amplitude, phase
 
 
 def cmd_score(args) -> int:
@@ -110,35 +133,52 @@ def cmd_score(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    import matplotlib  # pyplot: see the module docstring
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = output_file(args.output, "-o", (".png", ".pdf", ".svg"))
     if (args.kind == "curves") != bool(args.runs):
         raise UsageError("plot curves takes one or more run folders (RUN ...); the maps take "
                          "none" if args.kind == "curves" else
                          f"plot {args.kind} takes no run folders; plot curves does")
-    swimmer = make_swimmer(args.swimmer)
+    links = LINKS if args.links is None else args.links
+    if args.kind == "curves" and (args.links is not None or args.joints is not None):
+        raise UsageError("--links and --joints are for the maps (curvature, connection); plot "
+                         "curves draws the run folders' own swimmers")
+    pair = _slice(links, args.joints)
+    import matplotlib  # pyplot: see the module docstring; after the checks of the input
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    swimmer = make_swimmer(args.swimmer, n_links=links)
     if args.kind == "curves":
         groups = read_runs(args.runs)  # bad folders first, before any drawing
         fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
         draw_curves(ax, groups)
     elif args.kind == "curvature":
         fig, ax = plt.subplots(figsize=(6.4, 5.4), constrained_layout=True)
+        loop = ("BFG", "C2") if links == LINKS else ("serpenoid (projected)", "C2")
         image = plot_curvature(ax, swimmer, component=args.component,
-                               loops=[(bfg(), "BFG", "C2")], alpha_max=args.alpha_max)
+                               loops=[(bfg(links), *loop)], alpha_max=args.alpha_max, pair=pair)
         fig.colorbar(image, ax=ax, label=f"$dA_{{{TEX[args.component]}}}$")
     else:
         fig, axes = plt.subplots(1, 3, figsize=(15, 5), constrained_layout=True)
-        plot_connection(axes, swimmer, alpha_max=args.alpha_max)
+        plot_connection(axes, swimmer, alpha_max=args.alpha_max, pair=pair)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.part{out.suffix}")
     fig.savefig(tmp, dpi=args.dpi, bbox_inches="tight", pad_inches=0.1)  # nothing clipped
     tmp.replace(out)
     print(f"wrote {out}")
     return 0
+
+
+def _slice(links: int, joints) -> tuple[int, int] | None:
+    """The 2-D slice a map of a ``links``-link swimmer shows: ``None`` (the whole shape space) for
+    three links and joints 1 2, else the 0-based pair of ``--joints J K`` (1-based, default 1 2),
+    checked against the swimmer's joints."""
+    j, k = joints or (1, 2)
+    if j == k or not (1 <= j <= links - 1 and 1 <= k <= links - 1):
+        raise UsageError(f"--joints {j} {k}: name two different joints of the {links}-link "
+                         f"swimmer, 1 to {links - 1}")
+    return None if (links, j, k) == (LINKS, 1, 2) else (j - 1, k - 1)
 
 
 def _panel_label(target: str) -> str:
@@ -211,6 +251,15 @@ def build_parser() -> argparse.ArgumentParser:
                          "are one line, the mean over seeds with a lowest-to-highest band")
     pl.add_argument("--swimmer", choices=SWIMMERS, default="low",
                     help="fluid: low or high Reynolds number (default: low)")
+    pl.add_argument("--links", type=integer_in(LINK_COUNTS[0], LINK_COUNTS[-1]), default=None,
+                    metavar="N",
+                    help=f"the maps: links of the swimmer, {LINK_COUNTS[0]} to {LINK_COUNTS[-1]} "
+                         f"(default: {LINKS}); for N > 3 a map is one 2-D slice of the "
+                         f"(N - 1)-D shape space (--joints), the other joints held at 0 rad, and "
+                         f"the serpenoid's loop is its projection onto it")
+    pl.add_argument("--joints", type=integer_in(1, LINK_COUNTS[-1] - 1), nargs=2, default=None,
+                    metavar=("J", "K"),
+                    help="the maps: the slice's two joints, 1-based, J horizontal (default: 1 2)")
     pl.add_argument("--component", choices=("x", "y", "theta"), default="x",
                     help="curvature component (default: x)")
     pl.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=1.0,
@@ -247,10 +296,19 @@ def build_parser() -> argparse.ArgumentParser:
                     "as a gait JSON file, with c0 chosen so that alpha(0) is the protocol's "
                     "start; refused if the environment would not play it as written (joint and "
                     "speed limits). docs/gaits.md describes the format for more harmonics.")
-    ga.add_argument("--amplitude", type=number_in(0, MAX_ALPHA, closed_low=True), nargs=2,
-                    required=True, metavar=("A1", "A2"), help="amplitudes, rad")
-    ga.add_argument("--phase", type=number_in(-100, 100), nargs=2, default=[0.0, 1.0],
-                    metavar=("PHI1", "PHI2"), help="phases, rad (default: 0 1, BFG's)")
+    ga.add_argument("--amplitude", type=number_in(0, MAX_ALPHA, closed_low=True), nargs="+",
+                    required=True, metavar="A",
+                    help="amplitudes, rad, one per joint (A1 A2 for three links; with --links "
+                         "one value serves every joint)")
+    ga.add_argument("--phase", type=number_in(-100, 100), nargs="+", default=None,
+                    metavar="PHI",
+                    help="phases, rad, one per joint (default: the serpenoid's 0 1 2 ..., "
+                         "BFG's 0 1 for three links)")
+    ga.add_argument("--links", type=integer_in(LINK_COUNTS[0], LINK_COUNTS[-1]), default=None,
+                    metavar="N",
+                    help=f"links of the swimmer the gait is for, {LINK_COUNTS[0]} to "
+                         f"{LINK_COUNTS[-1]}: N - 1 joints, starting at its protocol start "
+                         f"(default: one joint per amplitude)")
     ga.add_argument("--omega", type=number_in(0, 100), default=1.0,
                     help="frequency, rad/s (default: 1, BFG's)")
     ga.add_argument("--name", default=None, help="the gait's name (default: the file's stem)")
@@ -306,6 +364,7 @@ EXAMPLES = {
                  "swimbench evaluate results/optimise/fourier-low-distance-h3.json",
                  "swimbench evaluate results/learn/ppo-low-distance-s0 --json result.json"],
     "plot": ["swimbench plot curvature --swimmer low -o curvature.png",
+             "swimbench plot curvature --links 5 --joints 2 3 -o curvature5.png",
              "swimbench plot connection --swimmer high -o connection.pdf",
              "swimbench plot curves results/learn/ppo-low-distance-s0 "
              "results/learn/ppo-low-distance-s1 -o curves.png"],
@@ -322,7 +381,8 @@ EXAMPLES = {
     "bench": ["swimbench bench configs/quick.toml", "swimbench bench configs/paper.toml --dry-run",
               "swimbench bench configs/paper.toml -o results/paper --workers 2"],
     "report": ["swimbench report results/quick -o results/report.pdf"],
-    "gait": ["swimbench gait --amplitude 0.6 0.6 --phase 0 1 -o bfg.json"],
+    "gait": ["swimbench gait --amplitude 0.6 0.6 --phase 0 1 -o bfg.json",
+             "swimbench gait --links 5 --amplitude 0.6 -o serpenoid5.json"],
     "score": ["swimbench score bfg", "swimbench score results/learn/ppo-low-distance-s0",
               "swimbench score published/paper/optimise/fourier-low-energy-h3.json",
               "swimbench score policy.zip --method ppo --json score.json"],

@@ -43,13 +43,31 @@ def shape_grid(limit: float = np.pi, resolution: int = 101):
     return np.meshgrid(values, values)
 
 
-def tabulate_connection(swimmer, a1, a2) -> np.ndarray:
-    """A on a grid: array of shape a1.shape + (3, 2)."""
-    points = np.stack([a1.ravel(), a2.ravel()], axis=1)
-    return swimmer.connection(points).reshape(a1.shape + (3, 2))
+def _slice_points(swimmer, a1, a2, pair) -> np.ndarray:
+    """Shapes (M, n_joints) of a grid in the 2-D slice of joints ``pair`` = (j, k) (0-based):
+    alpha_j = a1, alpha_k = a2, every other joint held at 0 rad (straight)."""
+    j, k = pair
+    points = np.zeros((a1.size, swimmer.n_joints))
+    points[:, j], points[:, k] = a1.ravel(), a2.ravel()
+    return points
 
 
-def tabulate_curvature(swimmer, a1, a2) -> np.ndarray:
-    """dA on a grid: array of shape a1.shape + (3,)."""
-    points = np.stack([a1.ravel(), a2.ravel()], axis=1)
-    return swimmer.curvature(points).reshape(a1.shape + (3,))
+def tabulate_connection(swimmer, a1, a2, pair=None) -> np.ndarray:
+    """A on a grid: array of shape a1.shape + (3, 2). With ``pair`` = (j, k) (an N-link
+    swimmer's 2-D slice, :func:`_slice_points`): the columns of joints j and k."""
+    if pair is None:
+        points = np.stack([a1.ravel(), a2.ravel()], axis=1)
+        return swimmer.connection(points).reshape(a1.shape + (3, 2))
+    conn = swimmer.connection(_slice_points(swimmer, a1, a2, pair))[..., list(pair)]
+    return conn.reshape(a1.shape + (3, 2))
+
+
+def tabulate_curvature(swimmer, a1, a2, pair=None) -> np.ndarray:
+    """dA on a grid: array of shape a1.shape + (3,). With ``pair`` = (j, k): the curvature of
+    an N-link swimmer's 2-D slice of joints j and k, the others held at 0
+    (:meth:`swimbench.model.Swimmer.curvature`)."""
+    if pair is None:
+        points = np.stack([a1.ravel(), a2.ravel()], axis=1)
+        return swimmer.curvature(points).reshape(a1.shape + (3,))
+    points = _slice_points(swimmer, a1, a2, pair)
+    return swimmer.curvature(points, tuple(pair)).reshape(a1.shape + (3,))

@@ -84,7 +84,7 @@ def resolve(target: str, method: str | None = None, baseline: str | None = None,
             config.get("links", LINKS), links, str(path))
     if path.suffix == ".zip":
         return (*_zip(path, method, baseline, action_range, given), given,
-                links_of(LINKS, links, str(path), "the learners' policies are three-link"))
+                links_of(LINKS, links, str(path), "a policy zip is scored on three links"))
     if path.exists():
         data = read_user_json(path)
         # the protocol a result file records (None: a gait alone, which plays under any)
@@ -167,6 +167,12 @@ def _zip(path: Path, method, baseline, action_range, variant: Variant):
         policy = spec.agent_class().replay(path, action_map, spec)
     except (OSError, KeyError, RuntimeError, ValueError) as err:
         raise ScoreError(f"{path}: not a {method} policy ({type(err).__name__})") from None
+    space = getattr(getattr(policy, "policy", None), "observation_space", None)
+    width = getattr(space, "shape", (LINKS + 1,))[0]
+    if width != LINKS + 1:  # (its observations: the N - 1 joint angles, theta, t)
+        raise ScoreError(f"{path}: a policy of a {width - 1}-link swimmer (observations of "
+                         f"{width}); a policy zip is scored on three links: score its run "
+                         f"folder, which records its link count")
     return policy, str(path), None
 
 

@@ -34,7 +34,9 @@ One function per part, in page order, over a few shared drawing helpers: the fil
 bottom like the PDF, which is why it runs past the project's usual length. The PDF is written to
 a temporary file and renamed into place; the table goes beside it as ``{stem}-table1.json`` and
 ``{stem}-table1.csv`` (and, with ``[sensitivity]``, everything of its pages as
-``{stem}-sensitivity.json``). Nothing is invented for a missing trial: it is printed "not run".
+``{stem}-sensitivity.json``; with link counts other than three in the config, their section of
+the results page as ``{stem}-links.md``: the PDF's pages are the three-link grid's). Nothing is
+invented for a missing trial: it is printed "not run".
 """
 
 from __future__ import annotations
@@ -60,16 +62,16 @@ from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
-from swimbench.io import read_json, write_json
+from swimbench.io import atomic_write_text, read_json, write_json
 from swimbench.maps import draw_limit_box, plot_curvature
 from swimbench.model import make_swimmer
-from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS
+from swimbench.protocol import ALPHA_MAX, DT, LEARN_STEPS, LINKS
 from swimbench.reports import markdown as pages
 from swimbench.reports import sensitivity, stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.fairfight import judge_fair_fight
 from swimbench.reports.pagecheck import MIN_POINTS, LayoutWarning, measured, page_problems
-from swimbench.reports.results import Results, load_results
+from swimbench.reports.results import Results, load_links, load_results
 from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_track, overtaking,
                                           summary, verdict_lines)
 from swimbench.reports.robustness import label as robustness_label
@@ -1637,6 +1639,10 @@ def sensitivity_path(output: Path) -> Path:
     return output.with_name(f"{output.stem}-sensitivity.json")
 
 
+def links_path(output: Path) -> Path:
+    return output.with_name(f"{output.stem}-links.md")
+
+
 def write_report(results_dir, output, convergence=None, markdown=None, headline=None,
                  headline_image=None, reference=None) -> list[Path]:
     """Build the PDF (and beside it the table as JSON and CSV, the verdicts as Markdown and, with
@@ -1694,8 +1700,12 @@ def _write_pdf(res: Results, cells: list[Cell], output: Path) -> list[Path]:
                    f"Verdicts on the paper's claims: {res.config.name}, "
                    f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}",
                    robustness=robustness_verdicts(res))
+    written = [output, json_path, csv_path, md]
+    if res.config.links != (LINKS,):  # the link counts side by side, as on the results page
+        atomic_write_text(links_path(output), pages.links_markdown(load_links(res)))
+        written.append(links_path(output))
     study = sensitivity.summary(res, _protocols(res), res.reference)
     if study is None:
-        return [output, json_path, csv_path, md]
+        return written
     write_json(sensitivity_path(output), study)
-    return [output, json_path, csv_path, md, sensitivity_path(output)]
+    return written + [sensitivity_path(output)]

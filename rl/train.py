@@ -516,8 +516,8 @@ def check_same_config(out: Path, settings: dict) -> None:
     saved = read_json(out / CONFIG)
     if run_links(saved) != run_links(settings):
         raise ValueError(f"{out} holds a run of a {run_links(saved)}-link swimmer, not "
-                         f"{run_links(settings)} links; leave out --links, or name "
-                         f"{run_links(saved)}, or choose another --out")
+                         f"{run_links(settings)} links; train {run_links(saved)} links there, or "
+                         f"choose another --out")
     for key, value in settings.items():
         if saved.get(key) != value:
             raise ValueError(f"{out} holds a run with {key} = {saved.get(key)!r}, not {value!r}; "

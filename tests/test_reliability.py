@@ -218,8 +218,14 @@ CASES = {
                                        "--action-range"),
     "learn: baseline beyond the joint limit": (
         ["learn", "--method", "bgps", "--baseline", "big-gait.json"], "joint limit"),
+    # three joints are a four-link swimmer's (its count when --links is left out), and this gait
+    # does not start at its alpha0
     "learn: baseline with three joints": (
-        ["learn", "--method", "bgps", "--baseline", "three-joint.json"], "3 joints"),
+        ["learn", "--method", "bgps", "--baseline", "three-joint.json"],
+        "every episode of the 4-link swimmer starts at"),
+    "learn: baseline with three joints on three links": (
+        ["learn", "--method", "bgps", "--baseline", "three-joint.json", "--links", "3"],
+        "3 joints"),
     "learn: --out is a file": (["learn", "--method", "ppo", "--out", "afile"], "afile"),
     "learn: negative seed": (["learn", "--method", "ppo", "--seed", "-3"], "--seed"),
     "learn: too many swimmers": (["learn", "--method", "ppo", "--n-envs", "100000"], "--n-envs"),

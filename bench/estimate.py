@@ -13,6 +13,7 @@ the jobs keep ``min(workers, cpus)`` cores busy.
 from __future__ import annotations
 
 import math
+import re
 import statistics
 import time
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from swimbench.bench.backends import default_workers
 from swimbench.bench.plan import Job, shares_population
 from swimbench.bench.schedule import run_simple
 from swimbench.io import read_json, write_json
+from swimbench.protocol import links_tag
 
 #: Used only until this results directory has finished optimisations to time; the printed
 #: estimate says so. The CPU seconds of benchmarks/results/optim.json (the multi-resolution
@@ -64,10 +66,12 @@ class Estimate:
 
 def _learner_kind(job: Job, population_size: int = 1) -> str:
     """The speed class of a learn job: the learner it trains as (the registry's ``trains_as``:
-    ``bgps`` for BGPS on either baseline, else its method), with ``-population`` for a job that
-    trains in a population (its speed is its share of the population's). A domain-randomised
-    trial is of its learner's class: its disturbances' own cost is not priced."""
-    kind = registry.get(job.params["method"]).trains_as
+    ``bgps`` for BGPS on either baseline, else its method), with ``-links{N}`` for an N-link
+    swimmer (N != 3: its physics and networks cost more per step, so it is timed apart) and
+    ``-population`` for a job that trains in a population (its speed is its share of the
+    population's). A domain-randomised trial is of its learner's class: its disturbances' own
+    cost is not priced."""
+    kind = registry.get(job.params["method"]).trains_as + links_tag(job.links)
     together = population_size > 1 and shares_population(job) is not None
     return f"{kind}-population" if together else kind
 
@@ -113,7 +117,8 @@ def _warm_up(kind: str) -> int:
     """Steps before a learner's speed is representative: those it acts at random (no gradient
     steps) for, its ``learning_starts`` (the registry's :meth:`~swimbench.methods.Method.warm_up`:
     phase-DDPG, SAC and TD3)."""
-    return registry.get(kind.removesuffix("-population")).warm_up()
+    learner = kind.removesuffix("-population")
+    return registry.get(re.sub(r"-links\d+$", "", learner)).warm_up()
 
 
 def _is_short(kind: str, job: Job) -> bool:

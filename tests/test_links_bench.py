@@ -168,3 +168,15 @@ def test_gait_writes_an_n_link_gait_and_counts_its_joints(tmp_path, capsys):
     assert main(["gait", "--links", "4", "--amplitude", "0.6", "0.5", "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--amplitude: 2 value(s)" in err[0] and "3 joints" in err[0]
+
+
+def test_the_estimate_times_each_link_count_apart():
+    """A learner's speed class carries its link count (three as before), and its warm-up is its
+    learner's."""
+    from swimbench.bench.estimate import _learner_kind, _warm_up
+
+    both = from_dict({**GRID, "methods": ["ppo", "phase-ddpg"], "links": [3, 5]})
+    kinds = {(j.links, _learner_kind(j, 32)) for j in plan(both) if j.kind == "learn"}
+    assert kinds == {(3, "ppo-population"), (3, "phase-ddpg-population"),
+                     (5, "ppo-links5-population"), (5, "phase-ddpg-links5-population")}
+    assert _warm_up("phase-ddpg-links5-population") == _warm_up("phase-ddpg-population") > 0

@@ -10,7 +10,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from swimbench.arguments import (MAX_ALPHA, MAX_ITER, MAX_STARTS, MAX_V, UsageError,
-                                 add_links_argument, add_problem_arguments, integer_in,
+                                 add_links_argument, add_problem_arguments,
+                                 add_protocol_argument, integer_in,
                                  job_count, number_in, output_dir, seed_int)
 from swimbench.gaits import MAX_HARMONICS
 from swimbench.gaits import FourierGait
@@ -18,6 +19,7 @@ from swimbench.io import read_json
 from swimbench.optim import ceiling, fourier, load_warm_start, result_path, write_result
 from swimbench.optim.problem import OptimisationError, Problem, Settings
 from swimbench.protocol import ALPHA_MAX, LINKS, V_MAX
+from swimbench.variants import Variant
 
 
 def add_parser(subparsers) -> None:
@@ -42,10 +44,13 @@ def add_parser(subparsers) -> None:
                         "study in the README)")
     add_problem_arguments(p, many=True)
     add_links_argument(p)
-    p.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=ALPHA_MAX, metavar="RAD",
-                   help=f"joint limit, rad; must exceed |alpha0| = 0.6 (default: {ALPHA_MAX:g})")
-    p.add_argument("--v-max", type=number_in(0, MAX_V), default=V_MAX, metavar="RAD_S",
-                   help=f"joint speed limit, rad/s (default: {V_MAX:g})")
+    p.add_argument("--alpha-max", type=number_in(0, MAX_ALPHA), default=None, metavar="RAD",
+                   help=f"joint limit, rad; must exceed |alpha0| = 0.6 (default: {ALPHA_MAX:g}; "
+                        f"the same as --protocol alpha_max=RAD)")
+    p.add_argument("--v-max", type=number_in(0, MAX_V), default=None, metavar="RAD_S",
+                   help=f"joint speed limit, rad/s (default: {V_MAX:g}; the same as --protocol "
+                        f"v_max=RAD_S)")
+    add_protocol_argument(p)
     p.add_argument("--ceiling", action="store_true",
                    help="solve the free-form ceiling, warm-started from the Fourier results in "
                         "--out (computed first with --harmonics if there are none)")
@@ -153,10 +158,43 @@ def _problem_name(problem) -> str:
     return f"{problem.swimmer_name} Re, {problem.task}{links}"
 
 
+def settings_of(args) -> Settings:
+    """The optimiser's settings from ``--alpha-max``, ``--v-max``, ``--protocol`` and ``--links``
+    (a limit given twice, or a setting the optimiser has no use for, is a UsageError)."""
+    protocol = dict(args.protocol or {})
+    for key, flag in (("alpha_max", "--alpha-max"), ("v_max", "--v-max")):
+        if getattr(args, key) is not None:
+            if key in protocol:
+                raise UsageError(f"{flag} and --protocol {key}=... both given: give it once")
+            protocol[key] = getattr(args, key)
+    if "observation" in protocol:
+        raise UsageError("--protocol observation=...: what the learners' networks see; the "
+                         "optimiser has no use for it")
+    return Settings.of(Variant.make(protocol), args.links)  # ValueError -> exit 2
+
+
+def _refuse_other_settings(out: Path, swimmers, tasks, settings: Settings, kinds) -> None:
+    """A UsageError if ``out`` holds a result of these problems made under other settings: it
+    would be overwritten by, or (for the ceiling's warm starts) mistaken for, this run's."""
+    for swimmer in swimmers:
+        for task in tasks:
+            for kind, harmonics in kinds:
+                path = result_path(out, {"kind": kind, "swimmer": swimmer, "task": task,
+                                         "links": settings.links, "harmonics": harmonics})
+                try:
+                    recorded = read_json(path).get("settings")
+                except (OSError, ValueError, AttributeError):
+                    continue  # no result there, or not one of ours: nothing it records
+                if recorded is not None and recorded != settings.to_dict():
+                    raise UsageError(f"{path} was made under other settings ({recorded}); give "
+                                     f"another --out, or remove it")
+
+
 def cmd_optimise(args) -> int:
-    # ValueError -> exit 2
-    settings = Settings(alpha_max=args.alpha_max, v_max=args.v_max, links=args.links)
+    settings = settings_of(args)
     output_dir(args.out, "--out")
+    kinds = [("fourier", n) for n in args.harmonics] + ([("ceiling", 0)] if args.ceiling else [])
+    _refuse_other_settings(Path(args.out), args.swimmer, args.task, settings, kinds)
     extra = None
     if args.warm_start is not None:
         extra = load_warm_start(args.warm_start, settings.steps, settings.n_joints)

@@ -16,16 +16,17 @@ import numpy as np
 from swimbench.drawing import link_segments
 from swimbench.dynamics import rollout
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
-from swimbench.model import make_swimmer
 from swimbench.maps import plot_curvature
 from swimbench.protocol import LINKS
+from swimbench.variants import Variant
 
 
 def _trajectory(result: dict):
     """(swimmer, label, gait or None, states (T + 1, 3 + n_joints)) of a result, replayed in the
     protocol (a record without ``links`` is a three-link swimmer's)."""
     s = result["settings"]
-    swimmer = make_swimmer(result["swimmer"], n_links=result.get("links", LINKS))
+    # the swimmer its settings record (a link density, a low-Re geometry), not the nominal one
+    swimmer = Variant.of_record(result).swimmer(result["swimmer"], result.get("links", LINKS))
     if result["kind"] == "fourier":
         gait = FourierGait.from_dict(result["gait"])
         actions = GaitPolicy(gait, s["dt"]).actions(s["steps"])

@@ -328,7 +328,7 @@ def mpc_episode(swimmer="low", task: str = "distance", horizon: int = HORIZON,
         its fluid.
     :param steps: play only the first ``steps`` steps of the 1000-step episode (the plans still
         see the whole episode).
-    :param env_kwargs: passed to ``gym.make`` (e.g. perturbations); the controller only observes
+    :param env_kwargs: passed to the environment (e.g. perturbations); the controller only observes
         and acts.
     :return: ``return``, ``distance_m``, ``penalty``, ``steps``, ``horizon``, ``gait`` (the
         reference's name), ``solve_s`` and ``solve_cpu_s`` (wall and CPU seconds of every step's

@@ -66,7 +66,7 @@ from swimbench.mechanism import step_expr
 from swimbench.model import make_swimmer
 from swimbench.protocol import (ALPHA_MAX, BETA, DT, EPISODE_STEPS, LINKS, V_MAX, alpha0_for,
                                 check_penalty, check_task, energy_penalty, reward)
-from swimbench.variants import Variant
+from swimbench.variants import SWIMMER_FIELDS, Variant
 
 #: Relative margin by which the optimiser's bounds sit inside the environment's limits, so that
 #: IPOPT's final constraint tolerance can never make a saved solution touch a clip: a limit of
@@ -124,6 +124,8 @@ class Settings:
         ``links``-link swimmer, :func:`swimbench.protocol.alpha0_for`).
     :param link_density: high-Re link density, kg/m^2 (``None``: massless links; see
         :func:`swimbench.model.make_swimmer`).
+    :param link_length: low-Re link length, m (``None``: the paper's 0.3 m).
+    :param drag_ratio: low-Re lateral-to-longitudinal drag ratio (``None``: the paper's 2).
     :param penalty: the energy penalty's form, ``"squared"`` (beta ||a||^2) or ``"norm"``.
     :param links: the swimmer's link count N (N - 1 joints), a swimmer parameter as the link
         density is.
@@ -136,6 +138,8 @@ class Settings:
     beta: float = BETA
     alpha0: tuple[float, ...] | None = None
     link_density: float | None = None
+    link_length: float | None = None
+    drag_ratio: float | None = None
     penalty: str = "squared"
     links: int = LINKS
 
@@ -145,8 +149,8 @@ class Settings:
         default protocol) for a ``links``-link swimmer. Its observation setting concerns the
         learners only."""
         v = Variant.make(variant)
-        return cls(alpha_max=v.alpha_max, v_max=v.v_max, link_density=v.link_density,
-                   penalty=v.penalty, links=links)
+        return cls(alpha_max=v.alpha_max, v_max=v.v_max, penalty=v.penalty, links=links,
+                   **{k: getattr(v, k) for k in SWIMMER_FIELDS})
 
     def __post_init__(self):
         for name in ("alpha_max", "v_max", "dt"):
@@ -158,8 +162,8 @@ class Settings:
         if not is_int(self.steps) or self.steps < 2:
             raise ValueError(f"steps must be an integer >= 2, got {self.steps!r}")
         check_penalty(self.penalty)
-        if self.link_density is not None:
-            Variant(link_density=self.link_density)  # a positive number, or a ValueError
+        # positive numbers, or a ValueError naming the field
+        Variant(**{k: getattr(self, k) for k in SWIMMER_FIELDS})
         if not is_int(self.links) or self.links < 2:
             raise ValueError(f"links must be an integer >= 2, got {self.links!r}")
         alpha0 = alpha0_for(self.links) if self.alpha0 is None else self.alpha0
@@ -186,12 +190,16 @@ class Settings:
     def n_joints(self) -> int:
         return self.links - 1
 
+    def swimmer(self, fluid: str):
+        """The swimmer of ``fluid`` these settings describe (:meth:`Variant.swimmer`)."""
+        return Variant(**{k: getattr(self, k) for k in SWIMMER_FIELDS}).swimmer(fluid, self.links)
+
     def to_dict(self) -> dict:
-        """As recorded in the result files; ``link_density``, ``penalty`` and ``links`` only when
-        they are not the default protocol's (so the files of the default protocol read as
+        """As recorded in the result files; the swimmer's fields, ``penalty`` and ``links`` only
+        when they are not the default protocol's (so the files of the default protocol read as
         before; every result record also names its ``links`` at the top)."""
         data = {**asdict(self), "alpha0": list(self.alpha0), "margin": MARGIN}
-        for key in ("link_density", "penalty", "links"):
+        for key in (*SWIMMER_FIELDS, "penalty", "links"):
             if data[key] == getattr(Settings, key):
                 del data[key]
         return data
@@ -205,13 +213,12 @@ def _tag(swimmer, dt: float) -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def _step_functions(params: tuple, n_links: int, fluid: str, dt: float,
-                    compiled: bool, link_density: float | None = None) -> dict[str, ca.Function]:
-    # only for its connection; the parameters are checked below
-    swimmer = make_swimmer(fluid, n_links=n_links, link_density=link_density)
-    if tuple(swimmer.params.tolist()) != params or swimmer.n_links != n_links:
-        raise ValueError("the optimiser supports the swimmers of make_swimmer(fluid, "
-                         "n_links=..., link_density=...) only")
+def _step_functions(params: tuple, dt: float, compiled: bool,
+                    built: tuple) -> dict[str, ca.Function]:
+    # only for its connection, rebuilt from the keywords that built it; checked below
+    swimmer = make_swimmer(**dict(built))
+    if tuple(swimmer.params.tolist()) != params:
+        raise ValueError("the optimiser supports the swimmers of make_swimmer(...) only")
     tag = _tag(swimmer, dt)
     nj = swimmer.n_joints
     alpha, action = ca.SX.sym("alpha", nj), ca.SX.sym("action", nj)
@@ -256,8 +263,9 @@ def step_functions(swimmer, dt: float = DT, compiled: bool = True) -> dict[str, 
       (2 x 5) and weighted Hessian ``stage_hess(z, w)`` = Hessian of w . stage(z) (5 x 5); for N
       links z has 2N - 1 numbers and the blocks are that wide.
     """
-    return _step_functions(tuple(swimmer.params.tolist()), swimmer.n_links, swimmer.fluid,
-                           float(dt), bool(compiled), swimmer.settings.get("link_density"))
+    built = dict(swimmer.settings, n_links=swimmer.n_links, fluid=swimmer.fluid)
+    return _step_functions(tuple(swimmer.params.tolist()), float(dt), bool(compiled),
+                           tuple(sorted(built.items())))
 
 
 # -- the problem ---------------------------------------------------------------------------------
@@ -276,8 +284,7 @@ class Problem:
         self.swimmer_name = swimmer
         self.task = check_task(task)
         self.settings = settings or Settings()
-        self.swimmer = make_swimmer(swimmer, n_links=self.settings.links,
-                                    link_density=self.settings.link_density)
+        self.swimmer = self.settings.swimmer(swimmer)
         self.scale = distance_scale(swimmer)
         #: the penalty weight inside the objective: beta for the energy task, 0 for distance
         self.beta = self.settings.beta if task == "energy" else 0.0

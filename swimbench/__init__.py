@@ -12,6 +12,7 @@ import gymnasium as gym
 
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
 from swimbench.model import Swimmer, make_swimmer
+from swimbench.protocol import EPISODE_STEPS
 
 try:
     __version__ = metadata.version("swimbench")
@@ -19,9 +20,11 @@ except metadata.PackageNotFoundError:  # running from a source tree without inst
     __version__ = "0+unknown"
 
 if "swimbench/Swimmer-v0" not in gym.registry:
+    # the protocol's episode length lives in the spec, as Gymnasium users expect; the environment
+    # made from it has no limit of its own, so that max_episode_steps=N is honoured
     gym.register(id="swimbench/Swimmer-v0", entry_point="swimbench.env:SwimmerEnv",
                  vector_entry_point="swimbench.vector:SwimmerVectorEnv",
-                 max_episode_steps=None)
+                 max_episode_steps=EPISODE_STEPS, kwargs={"max_steps": None})
 
 __all__ = ["FourierGait", "GaitPolicy", "Swimmer", "bfg", "make_swimmer", "score"]
 

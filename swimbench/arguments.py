@@ -67,9 +67,11 @@ def add_protocol_argument(parser: argparse.ArgumentParser) -> None:
                         metavar="KEY=VALUE",
                         action=_DictAction,
                         help="a protocol variant: alpha_max (joint limit, rad), v_max (speed "
-                             "limit, rad/s), link_density (high-Re links, kg/m^2), observation "
-                             "(raw|normalised), penalty (squared|norm), e.g. alpha_max=0.8 "
-                             "(default: the paper's protocol, or the one the target records)")
+                             "limit, rad/s), link_density (high-Re links, kg/m^2), link_length "
+                             "(low-Re links, m), drag_ratio (low-Re lateral/longitudinal drag), "
+                             "observation (raw|normalised), penalty (squared|norm), e.g. "
+                             "alpha_max=0.8 drag_ratio=3 (default: the paper's protocol, or the "
+                             "one the target records)")
 
 
 class _DictAction(argparse.Action):

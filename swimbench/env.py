@@ -94,14 +94,21 @@ class SwimmerEnv(gym.Env):
 
     ## Episode Truncation
 
-    Truncated after 1000 steps (40 s); the episode never terminates.
+    Truncated after 1000 steps (40 s), the protocol's episode; the episode never terminates.
+    ``gym.make`` sets the length through the spec (``max_episode_steps``, registered as 1000):
+    made that way the environment has no limit of its own and Gymnasium's ``TimeLimit`` ends the
+    episode, so ``gym.make(..., max_episode_steps=2000)`` runs 2000 steps. Built directly,
+    ``SwimmerEnv(max_steps=N)`` truncates itself after N steps (``max_steps=None``: never; the
+    registration passes ``None``).
 
     ## Arguments
 
     * ``swimmer``: ``"low"`` or ``"high"`` (three links), or a :class:`swimbench.model.Swimmer`
       (any link count: ``make_swimmer("low", n_links=5)``).
     * ``task``: ``"distance"`` or ``"energy"``.
-    * ``dt`` (0.04 s), ``max_steps`` (1000), ``alpha_max`` (1.0 rad), ``v_max`` (1.2 rad/s),
+    * ``dt`` (0.04 s), ``max_steps`` (1000; ``None``: no limit of its own, as ``gym.make``
+      builds it; refused through ``gym.make``, whose ``max_episode_steps`` sets the length),
+      ``alpha_max`` (1.0 rad), ``v_max`` (1.2 rad/s),
       ``beta`` (0.1), ``penalty`` (``"squared"``: beta ||a||^2, or ``"norm"``: beta ||a||),
       ``alpha0`` (``None``: the protocol's start, (0.6, 0.6 cos 1) rad for three links, one angle
       per joint). A :class:`swimbench.variants.Variant` states the
@@ -134,8 +141,10 @@ class SwimmerEnv(gym.Env):
       the networks are far too small to gain from threads, and stock SB3 PPO runs many times
       slower at torch's default thread count on a small machine. ``swimbench learn`` and the
       bench do this themselves.
-    * Episodes are truncated by the environment itself after ``max_steps`` (the protocol's
-      1000); ``gym.make(..., max_episode_steps=N)`` cannot lengthen them (pass ``max_steps=N``).
+    * ``gym.make(..., max_episode_steps=N)`` sets the episode length, as for any Gymnasium
+      environment (``spec.max_episode_steps`` is the protocol's 1000). Made without a limit of
+      its own, the observation's t has no upper bound, and a perturbation's shoves fall in the
+      middle half of the protocol's 1000-step episode (as in the robustness track).
     * ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` gives N swimmers stepped
       together by one kernel call (:class:`swimbench.vector.SwimmerVectorEnv`); ``"sync"`` and
       ``"async"`` wrap this class as usual.
@@ -149,7 +158,7 @@ class SwimmerEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
     def __init__(self, swimmer: str | Swimmer = "low", task: str = "distance", *, dt: float = DT,
-                 max_steps: int = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
+                 max_steps: int | None = EPISODE_STEPS, alpha_max: float = ALPHA_MAX,
                  v_max: float = V_MAX, beta: float = BETA, penalty: str = "squared",
                  alpha0=None, perturbation: Perturbation | dict | None = None,
                  render_mode: str | None = None):
@@ -158,24 +167,46 @@ class SwimmerEnv(gym.Env):
         self.task = protocol.check_task(task)
         self.swimmer = swimmer if isinstance(swimmer, Swimmer) else make_swimmer(swimmer)
         nj = self.swimmer.n_joints
-        self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps, alpha_max=alpha_max,
-                                              v_max=v_max, beta=beta, alpha0=alpha0, n_joints=nj)
+        own_limit = max_steps is not None
+        self.alpha0 = protocol.check_settings(dt=dt, max_steps=max_steps if own_limit else 1,
+                                              alpha_max=alpha_max, v_max=v_max, beta=beta,
+                                              alpha0=alpha0, n_joints=nj)
         self.penalty = protocol.check_penalty(penalty)
         self.perturbation = Perturbation.make(perturbation)
         self.dynamics = Dynamics(self.swimmer, 1, dt=dt, alpha_max=alpha_max, v_max=v_max,
                                  per_swimmer=bool(self.perturbation.mismatch))
         self.dynamics.reset(self.alpha0)
-        self._disturber = (Disturber(self.perturbation, self.dynamics, self.alpha0, max_steps)
+        self._disturber = (Disturber(self.perturbation, self.dynamics, self.alpha0,
+                                     max_steps if own_limit else EPISODE_STEPS)
                            if self.perturbation.active else None)
-        self.dt, self.max_steps, self.beta = float(dt), int(max_steps), float(beta)
+        self.dt, self.beta = float(dt), float(beta)
+        self.max_steps = int(max_steps) if own_limit else None
         self.scale = distance_scale(self.swimmer.fluid)
         self.render_mode = render_mode
         self.action_space = protocol.action_space(v_max, nj)
-        self.observation_space = protocol.observation_space(alpha_max, self.max_steps * self.dt,
-                                                            nj)
+        self.observation_space = protocol.observation_space(
+            alpha_max, self.max_steps * self.dt if own_limit else np.inf, nj)
         self._steps = 0
         self._distance = 0.0
         self._path: list[tuple[float, float]] = []
+
+    @property
+    def spec(self):
+        """The Gymnasium spec ``gym.make`` made this environment from (``None`` if built
+        directly)."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec) -> None:
+        # gym.make sets the spec after building the environment; an explicit max_steps there
+        # would end episodes before a longer max_episode_steps, without a word
+        if spec is not None and (spec.kwargs or {}).get("max_steps") is not None:
+            raise ValueError(f"max_steps={spec.kwargs['max_steps']!r} given to gym.make: there the "
+                             f"episode length is max_episode_steps=N (max_steps is SwimmerEnv's "
+                             f"own keyword)")
+        self._spec = spec
+
+    _spec = None
 
     @property
     def elapsed_steps(self) -> int:
@@ -210,7 +241,8 @@ class SwimmerEnv(gym.Env):
             self._path.append((float(self.dynamics.state[0, 0]), float(self.dynamics.state[0, 1])))
         info = {"displacement_m": dx, "distance_m": self._distance, "energy_penalty": penalty,
                 "applied_action": applied}
-        return self._obs(), reward, False, self._steps >= self.max_steps, info
+        truncated = self.max_steps is not None and self._steps >= self.max_steps
+        return self._obs(), reward, False, truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array":

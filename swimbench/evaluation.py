@@ -6,16 +6,17 @@ a deterministic policy; there is nothing to average.
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 
-import swimbench  # noqa: F401  (registers the environment)
+from swimbench.env import SwimmerEnv
 from swimbench.protocol import DT
 
 
 def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool = False,
                 seed: int = 0, **env_kwargs) -> dict:
-    """Play ``policy`` for one episode of ``gym.make("swimbench/Swimmer-v0", ...)``.
+    """Play ``policy`` for one episode of :class:`swimbench.env.SwimmerEnv` (the environment
+    ``gym.make("swimbench/Swimmer-v0", ...)`` builds, here built directly so that
+    ``env_kwargs`` may hold its own ``max_steps``).
 
     :param policy: callable observation (4,) -> action (2,) in rad/s, or an object with an SB3-style
         ``predict(obs, deterministic=True)``.
@@ -29,13 +30,13 @@ def run_episode(policy, swimmer="low", task: str = "distance", *, record: bool =
     :return: dict with ``return``, ``distance_m`` (world x travelled, m), ``penalty``
         (beta sum ||a||^2, both tasks), ``steps`` and, with ``record``, the arrays.
     """
-    env = gym.make("swimbench/Swimmer-v0", swimmer=swimmer, task=task, **env_kwargs)
+    env = SwimmerEnv(swimmer, task, **env_kwargs)
     act = policy if not hasattr(policy, "predict") else (
         lambda o: policy.predict(o, deterministic=True)[0])
     if hasattr(policy, "reset"):
         policy.reset()
     obs, _ = env.reset(seed=seed)
-    core = env.unwrapped
+    core = env
     total = penalty = 0.0
     observations, applied, poses = [obs], [], [core.dynamics.state[0, :3].copy()]
     truncated = terminated = False

@@ -14,6 +14,10 @@ field              default       meaning
                                  density rho_b, kg/m^2, adds body mass and inertia
                                  (:func:`swimbench.model.make_swimmer`); 1.0, the fluid's
                                  density, is neutrally buoyant. No effect at low Re
+``link_length``    ``None``      low-Re links: their length l, m (``None``: 0.3 m, the paper's).
+                                 No effect at high Re, whose links are the ellipses'
+``drag_ratio``     ``None``      low-Re links: lateral-to-longitudinal drag ratio r (``None``: 2,
+                                 slender rods). No effect at high Re
 ``observation``    ``"raw"``     what the PPO/BGPS networks see (:func:`takes_scaled_inputs`): the
                                  observation as it is, or ``"normalised"`` into [-1, 1]
                                  (:func:`swimbench.protocol.observation_scaling`). The
@@ -41,6 +45,11 @@ from swimbench import methods
 from swimbench.model import Swimmer, make_swimmer
 from swimbench.protocol import ALPHA0, ALPHA_MAX, LINKS, OBSERVATIONS, V_MAX, check_penalty
 
+#: The fields that shape the swimmer (keywords of :func:`swimbench.model.make_swimmer`), and of
+#: them the low-Re geometry.
+SWIMMER_FIELDS = ("link_density", "link_length", "drag_ratio")
+LOW_RE_FIELDS = ("link_length", "drag_ratio")
+
 #: A variant name is a folder name: letters, digits, ``.``, ``_`` and ``-``.
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
@@ -66,6 +75,10 @@ class Variant:
     """joint speed limit, rad/s"""
     link_density: float | None = None
     """high-Re link density rho_b, kg/m^2 (planar); ``None``: massless links"""
+    link_length: float | None = None
+    """low-Re link length l, m; ``None``: the paper's 0.3 m"""
+    drag_ratio: float | None = None
+    """low-Re lateral-to-longitudinal drag ratio r; ``None``: the paper's 2"""
     observation: str = "raw"
     """``raw`` or ``normalised``: what the PPO/BGPS networks see"""
     penalty: str = "squared"
@@ -88,6 +101,13 @@ class Variant:
                 raise ValueError(f"link_density must be a positive number of kg/m^2 (or absent "
                                  f"for massless links), got {self.link_density!r}")
             object.__setattr__(self, "link_density", float(self.link_density))
+        for name, unit in (("link_length", " of m"), ("drag_ratio", "")):
+            value = getattr(self, name)
+            if value is not None:
+                if not is_finite_number(value) or value <= 0:
+                    raise ValueError(f"{name} must be a positive number{unit} (or absent for the "
+                                     f"paper's), got {value!r}")
+                object.__setattr__(self, name, float(value))
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"unknown observation {self.observation!r}; choose one of "
                              f"{', '.join(OBSERVATIONS)}")
@@ -120,7 +140,8 @@ class Variant:
         s = record.get("settings")
         if isinstance(s, dict) and "alpha_max" in s:
             return cls(alpha_max=s["alpha_max"], v_max=s["v_max"],
-                       link_density=s.get("link_density"), penalty=s.get("penalty", "squared"))
+                       penalty=s.get("penalty", "squared"),
+                       **{k: s.get(k) for k in SWIMMER_FIELDS})
         return cls()
 
     @property
@@ -128,7 +149,10 @@ class Variant:
         return self == Variant()
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """Every field, but the low-Re geometry (``link_length``, ``drag_ratio``) only when set:
+        the files of the variants written before it read as before."""
+        return {k: v for k, v in asdict(self).items()
+                if not (k in LOW_RE_FIELDS and v is None)}
 
     def changes(self) -> dict:
         """The fields that differ from the default protocol."""
@@ -143,7 +167,8 @@ class Variant:
         :func:`takes_scaled_inputs` only, the other fields everywhere. A problem or trial it does
         not act on is the default protocol's, to the last bit."""
         learner = None if method is None else method.split(":")[0]
-        acts = {"link_density": fluid == "high", "penalty": task == "energy",
+        acts = {"link_density": fluid == "high", "link_length": fluid == "low",
+                "drag_ratio": fluid == "low", "penalty": task == "energy",
                 "observation": learner is None or takes_scaled_inputs(learner)}
         return any(acts.get(k, True) for k in self.changes())
 
@@ -171,6 +196,8 @@ class Variant:
                  "v_max": lambda v: f"speed limit {v:g} rad/s",
                  "link_density": lambda v: ("massless high-Re links" if v is None else
                                             f"high-Re links of density {v:g} kg/m^2"),
+                 "link_length": lambda v: f"low-Re links {v:g} m long",
+                 "drag_ratio": lambda v: f"low-Re drag ratio {v:g}",
                  "observation": lambda v: f"{v} observations",
                  "penalty": lambda v: "penalty beta ||a||" if v == "norm" else
                  "penalty beta ||a||^2"}
@@ -178,17 +205,23 @@ class Variant:
 
     def tag(self) -> str:
         """A short file-name tag of the changes, e.g. ``a0.8-pnorm`` (empty for the default)."""
-        short = {"alpha_max": "a", "v_max": "v", "link_density": "rho", "observation": "obs",
-                 "penalty": "p"}
+        short = {"alpha_max": "a", "v_max": "v", "link_density": "rho", "link_length": "l",
+                 "drag_ratio": "r", "observation": "obs", "penalty": "p"}
         return "-".join(f"{short[k]}{v if isinstance(v, str) else f'{v:g}'}"
                         for k, v in self.changes().items())
 
     # -- what must agree ---------------------------------------------------------------------
 
+    def swimmer_kwargs(self, fluid: str) -> dict:
+        """The keywords of :func:`swimbench.model.make_swimmer` this variant sets for ``fluid``
+        (the link density at high Re, the link length and drag ratio at low Re)."""
+        names = ("link_density",) if fluid == "high" else LOW_RE_FIELDS
+        return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
+
     def swimmer(self, fluid: str, links: int = LINKS) -> Swimmer:
         """The ``links``-link swimmer of ``fluid`` under this variant (the link density acts at
-        high Re only)."""
-        return make_swimmer(fluid, n_links=links, link_density=self.link_density)
+        high Re only, the link length and drag ratio at low Re only)."""
+        return make_swimmer(fluid, n_links=links, **self.swimmer_kwargs(fluid))
 
     def env_kwargs(self, fluid: str, links: int = LINKS) -> dict:
         """The arguments of :class:`swimbench.env.SwimmerEnv` and

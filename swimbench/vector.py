@@ -23,13 +23,28 @@ class SwimmerVectorEnv(gym.vector.VectorEnv):
     """N swimmers as a Gymnasium ``VectorEnv``; the keywords are :class:`SwimmerVecEnv`'s.
 
     :param num_envs: number of swimmers N.
+    :param max_episode_steps: the episode length, which ``gym.make_vec`` passes from the spec
+        (the protocol's 1000) or from its own keyword; the same as ``max_steps``, which only a
+        direct construction may give (both given and different: ``ValueError``).
     :param kwargs: ``swimmer``, ``task``, ``max_steps``, ``alpha_max``, ... as for
-        :class:`swimbench.env.SwimmerEnv`.
+        :class:`swimbench.env.SwimmerEnv` (``max_steps=None``: ``max_episode_steps``).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 1, **kwargs):
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, **kwargs):
+        max_steps = kwargs.pop("max_steps", None)
+        if max_steps is not None and max_episode_steps is not None \
+                and max_steps != max_episode_steps:
+            raise ValueError(f"max_steps={max_steps!r} and max_episode_steps={max_episode_steps!r} "
+                             f"disagree: through gym.make_vec the episode length is "
+                             f"max_episode_steps=N")
+        if max_episode_steps is not None and max_episode_steps == -1:
+            raise ValueError("max_episode_steps=-1 (no limit): the batched swimmers need a finite "
+                             "episode, they truncate together")
+        steps = max_steps if max_steps is not None else max_episode_steps
+        if steps is not None:
+            kwargs["max_steps"] = steps
         self.batch = SwimmerVecEnv(num_envs, **kwargs)
         self.num_envs = self.batch.num_envs
         self.single_observation_space = self.batch.observation_space

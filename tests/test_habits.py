@@ -234,6 +234,68 @@ def test_gym_make_vec_gives_the_batched_swimmers_as_a_gymnasium_vector_env():
     assert total == pytest.approx([run_episode(policy, "low", "energy")["return"]] * 3, rel=1e-12)
 
 
+@pytest.mark.parametrize("make,steps", [
+    (dict(), 1000),  # the spec's: the protocol's episode
+    (dict(max_episode_steps=1500), 1500),  # longer than the protocol's, as Gymnasium promises
+    (dict(max_episode_steps=7), 7)])
+def test_gym_make_takes_the_episode_length_from_the_spec(make, steps):
+    import gymnasium as gym
+
+    assert gym.spec("swimbench/Swimmer-v0").max_episode_steps == 1000
+    env = gym.make("swimbench/Swimmer-v0", disable_env_checker=True, **make)
+    obs, _ = env.reset(seed=0)
+    taken, truncated = 0, False
+    while not truncated:
+        obs, _, terminated, truncated, _ = env.step(np.zeros(2))
+        taken += 1
+        assert not terminated and taken <= steps
+    assert taken == steps and obs[3] == pytest.approx(steps * 0.04)
+    assert env.spec.max_episode_steps == steps
+
+
+@pytest.mark.parametrize("make,culprit", [
+    (lambda gym: gym.make("swimbench/Swimmer-v0", max_steps=2000), "max_steps=2000"),
+    (lambda gym: gym.make_vec("swimbench/Swimmer-v0", num_envs=2, max_steps=1500,
+                              vectorization_mode="vector_entry_point"), "max_steps=1500"),
+    (lambda gym: gym.make_vec("swimbench/Swimmer-v0", num_envs=2, max_episode_steps=-1,
+                              vectorization_mode="vector_entry_point"), "max_episode_steps=-1")])
+def test_an_episode_length_gymnasium_would_not_honour_is_refused(make, culprit):
+    """max_steps through gym.make would end episodes before a longer max_episode_steps: refused,
+    naming it; the batched swimmers cannot run without a limit."""
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match=re.escape(culprit)):
+        make(gym)
+
+
+def test_gym_make_vec_takes_the_episode_length_from_its_keyword():
+    import gymnasium as gym
+
+    env = gym.make_vec("swimbench/Swimmer-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                       max_episode_steps=5)
+    env.reset(seed=0)
+    truncated = [env.step(np.zeros((2, 2)))[3].all() for _ in range(5)]
+    assert truncated == [False] * 4 + [True]
+
+
+def test_the_swimmer_of_a_protocol_flag_is_the_one_played(capsys):
+    """--protocol link_length=... drag_ratio=... builds the low-Re swimmer they name (and no
+    other: they leave the high-Re swimmer as it is), and the result says so."""
+    from swimbench.model import make_swimmer
+
+    assert main(["evaluate", "bfg", "--protocol", "link_length=0.4", "drag_ratio=3"]) == 0
+    out = capsys.readouterr().out
+    expected = run_episode(GaitPolicy(bfg()), make_swimmer("low", link_length=0.4,
+                                                           drag_ratio=3.0))["return"]
+    assert f"return {expected:.4f}" in out and "low-Re links 0.4 m long" in out
+    assert expected != pytest.approx(run_episode(GaitPolicy(bfg()), "low")["return"])
+    from swimbench.variants import Variant
+
+    v = Variant.make({"link_length": 0.4, "drag_ratio": 3})
+    assert v.swimmer("high") == make_swimmer("high") and not v.acts_on("high", "distance")
+    assert "link_length" not in Variant().to_dict()  # earlier variants' files read as before
+
+
 def test_the_connection_map_names_theta_as_a_letter():
     """The connection map's titles are mathtext: -A_theta as the Greek letter, not the word."""
     import matplotlib

@@ -258,8 +258,8 @@ def test_load_warm_start_formats(tmp_path):
     (["--harmonics", "-2"], "must be an integer from 1 to 10"),
     (["--harmonics", "2.5"], "is not an integer"),
     (["--starts", "0"], "must be an integer from 1 to 1,024"),
-    (["--alpha-max", "0.5"], "initial shape is infeasible"),
-    (["--alpha-max", "0.6"], "initial shape is infeasible"),
+    (["--alpha-max", "0.5"], "alpha_max must exceed |alpha0| = 0.6 rad"),
+    (["--alpha-max", "0.6"], "alpha_max must exceed |alpha0| = 0.6 rad"),
     (["--warm-start", "no-such-file.json"], "no such file"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message, capsys, tmp_path):

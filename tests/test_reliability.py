@@ -106,6 +106,11 @@ def inputs(tmp_path, monkeypatch):
     (p / "high-energy-result.json").write_text(json.dumps(
         {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))
     (p / "afile").write_text("a file, not a folder\n")
+    # an optimiser's result made under other settings, where a run would write its own
+    (p / "opt").mkdir()
+    (p / "opt" / "fourier-low-distance-h1.json").write_text(json.dumps(
+        {"kind": "fourier", "swimmer": "low", "task": "distance", "harmonics": 1,
+         "settings": {"alpha_max": 0.9}, "gait": bfg().to_dict()}))
     (p / "adir").mkdir()
     (p / "adir.png").mkdir()
     (p / "empty.toml").write_text("")
@@ -312,6 +317,16 @@ CASES = {
         "was made under the default protocol"),
     "evaluate: an unknown protocol setting": (["evaluate", "bfg", "--protocol", "alpha=0.8"],
                                               "unknown protocol setting 'alpha'"),
+    "evaluate: a drag ratio below zero": (["evaluate", "bfg", "--protocol", "drag_ratio=-1"],
+                                          "drag_ratio must be a positive number"),
+    "optimise: a joint limit given twice": (
+        ["optimise", "--alpha-max", "0.9", "--protocol", "alpha_max=0.8"],
+        "--alpha-max and --protocol alpha_max=... both given"),
+    "optimise: a setting of the learners only": (
+        ["optimise", "--protocol", "observation=normalised"], "the optimiser has no use for it"),
+    "optimise: a result of other settings where it would write": (
+        ["optimise", "--harmonics", "1", "--swimmer", "low", "--task", "distance", "-o", "opt"],
+        "fourier-low-distance-h1.json was made under other settings"),
     "learn: extending a run that kept no checkpoint": (
         ["learn", "--method", "ppo", "--resume", "--steps", "8192", "-o", "finished-run"],
         "kept no final checkpoint"),

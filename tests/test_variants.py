@@ -166,6 +166,34 @@ def test_neutrally_buoyant_links_change_high_re_motion_and_not_low_re():
     assert buoyant.acts_on("high", "distance", "ppo-tuned")
 
 
+def test_a_low_re_geometry_moves_env_vec_env_and_optimiser_alike_and_not_high_re():
+    """link_length and drag_ratio build make_swimmer's low-Re swimmer in the environment, the
+    vector environment and the optimiser, are recorded in the optimiser's settings and read back
+    from them, and leave the high-Re swimmer alone."""
+    geometry = Variant(link_length=0.45, drag_ratio=3.0)
+    actions = GaitPolicy(bfg()).actions(1000)
+    swimmer = make_swimmer("low", link_length=0.45, drag_ratio=3.0)
+    assert geometry.swimmer("low") == swimmer and geometry.swimmer("high") == make_swimmer("high")
+    metres = rollout(swimmer, actions)["dx"].sum()
+    assert abs(metres - rollout(make_swimmer("low"), actions)["dx"].sum()) > 0.05 * abs(metres)
+    episode = run_episode(GaitPolicy(bfg()), task="distance", **geometry.env_kwargs("low"))
+    settings = Settings.of(geometry)
+    replay = Problem("low", "distance", settings, compiled=False).evaluate(actions)
+    vec = SwimmerVecEnv(2, task="distance", **geometry.env_kwargs("low"))
+    obs, total = vec.reset(), np.zeros(2)
+    for k in range(1000):
+        obs, reward, _, _ = vec.step(GaitPolicy(bfg())(obs))
+        total += reward
+    assert episode["distance_m"] == pytest.approx(metres, rel=1e-12)
+    assert replay["return"] == pytest.approx(episode["return"], rel=1e-12)
+    assert total == pytest.approx([episode["return"]] * 2, rel=1e-12)
+    record = {"settings": settings.to_dict()}
+    assert record["settings"]["drag_ratio"] == 3.0 and Variant.of_record(record) == geometry
+    assert "drag_ratio" not in Settings().to_dict()  # the default's files read as before
+    assert geometry.acts_on("low", "energy") and not geometry.acts_on("high", "distance")
+    assert geometry.tag() == "l0.45-r3"
+
+
 def test_normalised_observations_act_on_the_paper_learners_trials_only(tmp_path):
     """A variant of normalised observations changes the trials of the paper's PPO and BGPS, not
     those of the learners with their own inputs; so the sensitivity study reads the tuned PPO's

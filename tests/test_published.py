@@ -191,7 +191,9 @@ def test_step_zero_evaluations_are_todays_code(results):
             recorded = read_columns(run / "curve.csv")["return"][0]
             family = methods.get(method_id).id + ("-dr" if dr else "")
             seen[family] = today == recorded
-            trained_by[family] = (config.get("versions") or {}).get("source")
+            # the code a trial was trained by is recorded with its metrics
+            trained_by[family] = (read_json(run / "metrics.json").get("versions")
+                                  or {}).get("source")
     drifted = {f for f, same in seen.items() if not same}
     assert drifted == set(KNOWN_DRIFT), (
         f"trials whose step-0 evaluation differs from today's code: "

@@ -39,6 +39,12 @@ Schema (``configs/paper.toml`` is the paper's grid)::
                                           # of `steps` (a grid too costly for the machine at the
                                           # common budget runs at the one its settings were
                                           # tuned for; the table's column says so)
+    cell_seeds = { "low-distance ppo" = 10 }  # optional: cells with more seeds than `seeds`
+                                          # ("PROBLEM METHOD-ID" = their seed count)
+
+    [seeding]                             # optional: more seeds where a verdict is undecided
+    max_seeds = 10                        # a cell's seeds at most, the grid's included (<= 10)
+    step = 5                              # seeds added to such a cell per round
 
     [sensitivity]                         # optional: the key cells again under protocol variants
     methods = ["bfg", "optimal", "ppo", "bgps"]   # optional: which of `methods` (default: all)
@@ -71,6 +77,17 @@ paper's gait, no learning), ``optimal`` (the Fourier-N optimum, no learning), ``
 RL Baselines3 Zoo's Swimmer settings (``configs/fairfight.toml`` adds them to the paper's grid, in
 the same results directory). A ranged method (the registry's ``ranged``) has one trial and column
 per action range.
+
+**Seeds per cell.** A cell (one problem, one learning method id) runs the grid's ``seeds``; one
+named in ``learn.cell_seeds`` runs more: the grid's seeds, then the smallest seeds not among them,
+up to its count (5 seeds ``0..4`` and a count of 8: ``0..7``). The ``[seeding]`` rule adds seeds
+the same way, to the cells whose verdicts are undecided, and writes them into the results
+directory (:data:`swimbench.bench.layout.SEEDS_FILE`), not into the config: every bench on that
+directory plans them (:meth:`BenchConfig.with_added_seeds`), and the report reads them.
+The rule itself is :mod:`swimbench.seeding` (it judges the verdicts, which this layer does not
+read). The robustness track and the sensitivity study's protocol variants keep the grid's seeds
+(their comparisons are seed for seed). ``[seeding]`` decides what a bench adds, not what a
+finished trial is, so a directory made without it takes a config with it.
 
 The robustness track is an optional section (``configs/robustness.toml``; every key required when
 the section is there)::
@@ -118,6 +135,11 @@ PERTURBATIONS = tuple(f.name for f in fields(Perturbation))
 CONTROLLERS = (registry.BFG.id, registry.OPTIMAL.id, "tracking", "mpc")
 #: the robustness controllers that play or track the Optimal-N gait
 OPTIMAL_CONTROLLERS = CONTROLLERS[1:]
+#: the ``[seeding]`` rule's cap: no cell gets more seeds than this from it (issue 28: "up to 10
+#: per cell"; a bound on the compute and on how far the rule's adaptive looks can go)
+MAX_CELL_SEEDS = 10
+#: the largest seed count of one cell, as of the grid's ``seeds``
+MAX_SEEDS = 1000
 #: the largest MPC horizon, swimbench.optim.mpc.MAX_HORIZON (written out: this module imports the
 #: core only; a test holds the two equal)
 MAX_MPC_HORIZON = 200
@@ -146,6 +168,8 @@ class LearnSettings:
     n_envs: int | None = None
     population_size: int = 32
     budgets: tuple[tuple[str, int], ...] = ()
+    #: ("PROBLEM METHOD-ID", seed count) of the cells with more seeds than the grid's
+    cell_seeds: tuple[tuple[str, int], ...] = ()
 
     def steps_for(self, method: str) -> int:
         """Steps per trial of a method (its entry of ``budgets``, else ``steps``)."""
@@ -209,6 +233,34 @@ class SensitivitySettings:
 
 
 @dataclass(frozen=True)
+class SeedingSettings:
+    """``[seeding]``: after a bench, every cell read by an undecided verdict gets ``step`` more
+    seeds, up to ``max_seeds`` (:data:`MAX_CELL_SEEDS` at most), and the bench runs again, until
+    a round adds nothing (:mod:`swimbench.seeding`)."""
+
+    max_seeds: int = MAX_CELL_SEEDS
+    step: int = 5
+
+    def to_dict(self) -> dict:
+        return {"max_seeds": self.max_seeds, "step": self.step}
+
+
+def cell_key(swimmer: str, task: str, method_id: str) -> str:
+    """A cell's name in ``learn.cell_seeds`` and the seeds file: ``"low-distance bgps:0.15"``."""
+    return f"{swimmer}-{task} {method_id}"
+
+
+def extend_seeds(seeds: tuple[int, ...], count: int) -> tuple[int, ...]:
+    """``seeds``, then the smallest non-negative seeds not among them, ``count`` in all."""
+    out, k = list(seeds[:count]), 0
+    while len(out) < count:
+        if k not in seeds:
+            out.append(k)
+        k += 1
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class BenchConfig:
     """A validated experiment config. ``source`` is the file it came from (for messages).
     ``variant`` is the protocol its grid runs under (``None``: the default; set only on the
@@ -225,6 +277,40 @@ class BenchConfig:
     source: str = "<config>"
     sensitivity: SensitivitySettings | None = None
     variant: Variant | None = None
+    seeding: SeedingSettings | None = None
+    #: ("PROBLEM METHOD-ID", seed count) that the ``[seeding]`` rule added in the results
+    #: directory (its seeds file; set by :meth:`with_added_seeds`, never in ``to_dict``)
+    added_seeds: tuple[tuple[str, int], ...] = ()
+
+    def seeds_of(self, swimmer: str, task: str, method_id: str) -> tuple[int, ...]:
+        """The seeds of one learning cell: the grid's, or more (``learn.cell_seeds`` and the
+        seeds the rule added, the larger count; :func:`extend_seeds`)."""
+        key = cell_key(swimmer, task, method_id)
+        count = max(len(self.seeds), dict(self.learn.cell_seeds).get(key, 0),
+                    dict(self.added_seeds).get(key, 0))
+        return extend_seeds(self.seeds, count)
+
+    def learn_cells(self) -> list[str]:
+        """The names (:func:`cell_key`) of every learning cell of the grid."""
+        columns = [registry.get(m).column(r) for m in self.methods if registry.get(m).learned
+                   for r in (self.learn.action_ranges if registry.get(m).ranged else (None,))]
+        return [cell_key(s, t, m) for s, t in self.problems for m in columns]
+
+    def with_added_seeds(self, added: dict, source: str) -> "BenchConfig":
+        """This grid with the seed counts ``added`` ({"PROBLEM METHOD-ID": count}, the seeds
+        file ``source``) on top. Raises :class:`ConfigError` for a cell that is not a learning
+        cell of the grid or a count that is not more than its seeds."""
+        if not isinstance(added, dict):
+            raise ConfigError(f"{source}: cells must be a table of cell = seed count")
+        cells = set(self.learn_cells())
+        for key, count in added.items():
+            if key not in cells:
+                raise ConfigError(f"{source}: {key!r} is not a learning cell of the grid "
+                                  f"(\"PROBLEM METHOD-ID\", e.g. \"low-distance ppo\")")
+            if not is_int(count) or not len(self.seeds) < count <= MAX_SEEDS:
+                raise ConfigError(f"{source}: {key}: the seed count must be an integer from "
+                                  f"{len(self.seeds) + 1} to {MAX_SEEDS}, got {count!r}")
+        return replace(self, added_seeds=tuple(sorted(added.items())))
 
     @property
     def variants(self) -> dict[str, Variant]:
@@ -239,7 +325,9 @@ class BenchConfig:
         if sens is None:
             raise ValueError(f"{self.source}: no [sensitivity] section")
         return replace(self, methods=sens.methods, sensitivity=None, robustness=None,
-                       learn=replace(self.learn, action_ranges=sens.action_ranges),
+                       seeding=None, added_seeds=(),  # protocols compared on the grid's seeds
+                       learn=replace(self.learn, action_ranges=sens.action_ranges,
+                                     cell_seeds=()),
                        optimise=replace(self.optimise, sweep=(), ceiling=sens.ceiling))
 
     def for_variant(self, name: str) -> "BenchConfig":
@@ -281,10 +369,13 @@ class BenchConfig:
                     "action_ranges": list(self.learn.action_ranges),
                     "n_envs": self.learn.n_envs,
                     "population_size": self.learn.population_size,
-                    "budgets": dict(self.learn.budgets) or None}.items() if v is not None},
+                    "budgets": dict(self.learn.budgets) or None,
+                    "cell_seeds": dict(self.learn.cell_seeds) or None}.items()
+                    if v is not None},
                 # only when set, so that the bench.json of a grid without it is unchanged
                 **({"robustness": self.robustness.to_dict()} if self.robustness else {}),
-                **({"sensitivity": self.sensitivity.to_dict()} if self.sensitivity else {})}
+                **({"sensitivity": self.sensitivity.to_dict()} if self.sensitivity else {}),
+                **({"seeding": self.seeding.to_dict()} if self.seeding else {})}
 
 
 #: What a config file must say (a file is complete by itself, or through ``extends``); the
@@ -358,13 +449,13 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
     """Validate a parsed config (the TOML's tables as dicts). Raises :class:`ConfigError`."""
     check = _Checker(source)
     check.keys(data, "", ("name", "swimmers", "tasks", "seeds", "methods", "optimise", "learn",
-                          "robustness", "sensitivity"))
+                          "robustness", "sensitivity", "seeding"))
     opt = check.table(data, "optimise")
     check.keys(opt, "optimise.", ("harmonics", "sweep", "starts", "refine", "ceiling",
                                   "ceiling_from_policies"))
     learn = check.table(data, "learn")
     check.keys(learn, "learn.", ("steps", "eval_every", "checkpoint_every", "action_ranges",
-                                 "n_envs", "population_size", "budgets"))
+                                 "n_envs", "population_size", "budgets", "cell_seeds"))
     d_opt, d_learn = OptimiseSettings(), LearnSettings()
 
     known = registry.ids()
@@ -413,10 +504,29 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
         tasks=tuple(check.choices(data, "tasks", TASKS, default=TASKS)),
         seeds=seeds, methods=tuple(methods), optimise=optimise, learn=settings,
         robustness=robustness, source=source)
+    config = replace(config, learn=replace(settings, cell_seeds=check.cell_seeds(
+        learn, "learn.cell_seeds", config)))
+    if "seeding" in data:
+        config = replace(config, seeding=_seeding(check, check.table(data, "seeding"), config))
     if "sensitivity" not in data:
         return config
     return replace(config, sensitivity=_sensitivity(check, check.table(data, "sensitivity"),
                                                     config))
+
+
+def _seeding(check: "_Checker", table: dict, config: BenchConfig) -> SeedingSettings:
+    """The ``[seeding]`` rule, checked against the grid: it can add a seed to a cell."""
+    check.keys(table, "seeding.", tuple(f.name for f in fields(SeedingSettings)))
+    d, n = SeedingSettings(), len(config.seeds)
+    if n >= MAX_CELL_SEEDS:
+        check.fail("seeding", f"the grid already runs {n} seeds per cell, the rule's cap "
+                              f"({MAX_CELL_SEEDS}): it could add none")
+    if not any(registry.get(m).learned for m in config.methods):
+        check.fail("seeding", "the grid has no learning method: there are no seeds to add")
+    most = check.integer(table, "seeding.max_seeds", d.max_seeds, n + 1, MAX_CELL_SEEDS)
+    return SeedingSettings(max_seeds=most,
+                           step=check.integer(table, "seeding.step", min(d.step, most - n), 1,
+                                              most - n))
 
 
 def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods: list[str],
@@ -617,6 +727,16 @@ class _Checker:
                                              f"({eval_every}) to {10**10}, got {steps!r}")
             out.append((method, steps))
         return tuple(out)
+
+    def cell_seeds(self, data: dict, key: str, config: BenchConfig) -> tuple:
+        """``{"PROBLEM METHOD-ID" = count}`` for learning cells of the grid, each count more
+        than the grid's seeds, in the file's order."""
+        table = data.get("cell_seeds", {})
+        if not isinstance(table, dict):
+            self.fail(key, f"must be a table of \"PROBLEM METHOD-ID\" = seed count, got "
+                           f"{table!r}")
+        config.with_added_seeds(table, f"{self.source}: {key}")  # raises ConfigError
+        return tuple(table.items())
 
     def ranges(self, data: dict, key: str, default) -> tuple[float, ...]:
         values = self._list(data, key, default)

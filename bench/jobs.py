@@ -233,6 +233,7 @@ def _ceiling_check(job: Job, out: Path) -> dict:
             if best is None or record["return"] > best["return"]:
                 best, best_dir = record, run
     check = {"swimmer": job.swimmer, "task": job.task, "methods": job.params["methods"],
+             **({"cell_seeds": job.params["cell_seeds"]} if "cell_seeds" in job.params else {}),
              "ceiling_return": ceiling["return"],
              "best_policy": None if best_dir is None else os.path.relpath(best_dir, out),
              "best_policy_return": None if best is None else best["return"], "refined": False}

@@ -4,6 +4,8 @@ Layout (every file is written atomically, so a file that exists is complete)::
 
     RESULTS/
       bench.json                       the config as run, machine, versions, one entry per session
+      seeds.json                       the cells the [seeding] rule gave more seeds, and why
+                                       (swimbench.seeding); every bench here plans them
       calibration.json                 learner speeds timed for the estimate
       optimise/fourier-{swimmer}-{task}-h{N}.json   Fourier-N optima (swimbench.optim)
       optimise/ceiling-{swimmer}-{task}.json        the free-form ceiling (swimbench.optim)
@@ -36,8 +38,12 @@ from pathlib import Path
 
 from swimbench import methods as registry
 from swimbench.bench.config import BenchConfig
+from swimbench.io import read_json
 
 BENCH_FILE = "bench.json"
+#: the seeds the ``[seeding]`` rule added: {"cells": {"PROBLEM METHOD-ID": seed count}, "rounds":
+#: [what each round judged undecided and added]} (:func:`with_added_seeds`)
+SEEDS_FILE = "seeds.json"
 #: folder suffix of a learner trained with domain randomisation (the robustness track)
 DR_SUFFIX = "-dr"
 CALIBRATION_FILE = "calibration.json"
@@ -59,6 +65,19 @@ def bench_running(out) -> bool:
             return True
         fcntl.flock(fh, fcntl.LOCK_UN)
     return False
+
+
+def with_added_seeds(config: BenchConfig, out) -> BenchConfig:
+    """``config`` with the seeds its results directory's :data:`SEEDS_FILE` adds (itself
+    without one). Raises ValueError naming the file if it is damaged or names a cell the grid
+    does not have."""
+    path = Path(out) / SEEDS_FILE
+    if not path.exists():
+        return config
+    record = read_json(path)
+    if not isinstance(record, dict) or "cells" not in record:
+        raise ValueError(f"{path}: not a seeds file (no 'cells')")
+    return config.with_added_seeds(record["cells"], str(path))
 
 
 def method_ids(config: BenchConfig) -> list[str]:

@@ -13,7 +13,11 @@ trials, the others are the default's): the same jobs with `` [NAME]`` after thei
 dependencies', but for those on a job left out, which are on the default protocol's),
 ``params["variant"]`` (the name: their results go under ``variants/NAME/``, :meth:`Job.root`) and
 ``params["protocol"]`` (the :class:`swimbench.variants.Variant` they run under). A population
-holds one protocol variant and one perturbation (:func:`shares_population`)."""
+holds one protocol variant and one perturbation (:func:`shares_population`).
+
+A learning cell runs the seeds :meth:`swimbench.bench.config.BenchConfig.seeds_of` gives it (the
+grid's, or more for a cell of ``learn.cell_seeds`` or of the results directory's seeds file, which
+the runner merges in first); the robustness track and the variants keep the grid's seeds."""
 
 from __future__ import annotations
 
@@ -75,9 +79,12 @@ class Job:
         if self.kind == "population":
             return all(m.done(out) for m in self.params["members"])
         if self.kind == "ceiling-check" and self.output(out).exists():
-            # done for the methods it compared; a config that adds methods checks again
-            checked = read_json(self.output(out)).get("methods", [])
-            return set(self.params["methods"]) <= set(checked)
+            # done for the methods it compared, with the seed counts of the cells that have more
+            # than the grid's; added methods or added seeds check again
+            record = read_json(self.output(out))
+            seeds = record.get("cell_seeds", {})
+            return set(self.params["methods"]) <= set(record.get("methods", [])) and all(
+                seeds.get(m, 0) >= n for m, n in self.params.get("cell_seeds", {}).items())
         return self.output(out).exists()
 
 
@@ -180,7 +187,7 @@ def _grid(config: BenchConfig) -> list[Job]:
             if not layout.is_learned(method_id):
                 continue
             method = registry.get(method_id).id
-            for seed in config.seeds:
+            for seed in config.seeds_of(swimmer, task, method_id):
                 key = f"learn {tag} {method_id} seed{seed}"
                 learn_keys.append(key)
                 jobs.append(Job(key, "learn", swimmer, task, {
@@ -191,10 +198,12 @@ def _grid(config: BenchConfig) -> list[Job]:
                     "n_envs": learn.n_envs},
                     deps=optimal_dep if registry.get(method).on_optimal else ()))
         if opt.ceiling and opt.ceiling_from_policies and learn_keys:
+            learned = [m for m in layout.method_ids(config) if layout.is_learned(m)]
+            more = {m: n for m in learned  # the cells with more seeds: checked again for them
+                    if (n := len(config.seeds_of(swimmer, task, m))) > len(config.seeds)}
             jobs.append(Job(f"ceiling-check {tag}", "ceiling-check", swimmer, task,
-                            {"harmonics": list(fourier_keys),
-                             "methods": [m for m in layout.method_ids(config)
-                                         if layout.is_learned(m)]},
+                            {"harmonics": list(fourier_keys), "methods": learned,
+                             **({"cell_seeds": more} if more else {})},
                             deps=(f"ceiling {tag}", *learn_keys)))
         if config.robustness is not None:
             jobs += _robustness_jobs(config, swimmer, task, optimal_dep,

@@ -9,7 +9,9 @@ is recorded under ``extensions``; the finished trials are kept and only the new 
 already all there runs its own jobs only (as the paper's config does on an extended directory). The
 same holds for the robustness track: a directory made without a ``[robustness]`` section takes one
 once (``configs/robustness.toml`` adds the track to the paper's grid), and a config without the
-section runs its own jobs there. Any other difference is refused.
+section runs its own jobs there. Any other difference is refused, but for the ``[seeding]`` rule,
+which may come and go: the seeds it added (the directory's seeds file) are planned by every bench
+on the directory, with the rule or without it.
 """
 
 from __future__ import annotations
@@ -58,9 +60,10 @@ def _first_difference(a, b, prefix: str = "") -> str | None:
 
 def _what(config: dict) -> dict:
     """A config's dict without the settings that change how trials run but not their results
-    (the population size: a population's agents compute exactly their single runs)."""
+    (the population size: a population's agents compute exactly their single runs) and without
+    the ``[seeding]`` rule (what a bench may add, recorded in the seeds file it writes)."""
     learn = {k: v for k, v in config.get("learn", {}).items() if k != "population_size"}
-    return {**config, "learn": learn}
+    return {**{k: v for k, v in config.items() if k != "seeding"}, "learn": learn}
 
 
 def _without_methods(config: dict) -> dict:
@@ -189,6 +192,7 @@ def _dry_run(config: BenchConfig, out: Path, workers, backend: str, address) -> 
     temporary folder."""
     if out.exists():
         open_results(config, out, extend=False, write=False)  # refuses a different config
+    config = layout.with_added_seeds(config, out)
     jobs = plan(config)
     check_finished(jobs, out)
     print(f"{config.name} ({config.source}) -> {out} (dry run: nothing is written there)")
@@ -219,6 +223,7 @@ def run_bench(config: BenchConfig, out, *, workers: int | None = None, backend: 
     out.mkdir(parents=True, exist_ok=True)
     with ResultsLock(out):
         bench = open_results(config, out)
+        config = layout.with_added_seeds(config, out)  # the seeds the [seeding] rule added
         jobs = plan(config)
         check_finished(jobs, out)
         print(f"{config.name} ({config.source}) -> {out}")

@@ -1,7 +1,9 @@
 """Reading a results directory of ``swimbench bench`` back (its layout:
 :mod:`swimbench.bench.layout`).
 
-Only finished trials are ever counted; a trial with no finished file is "not run".
+Only finished trials are ever counted; a trial with no finished file is "not run". A cell's
+trials are those of its seeds (:meth:`~swimbench.bench.config.BenchConfig.seeds_of`: the grid's,
+or more where ``learn.cell_seeds`` or the directory's seeds file gives it more).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from swimbench import methods as registry
 from swimbench.bench.config import BenchConfig, from_dict
 from swimbench.bench.layout import (BENCH_FILE, ceiling_path, evaluation_path, fourier_path,
                                     bench_running, is_learned, method_ids, method_label, run_dir,
-                                    variant_dir)
+                                    variant_dir, with_added_seeds)
 from swimbench.io import read_columns, read_json
 
 #: the count behind ``last_mean_return`` (as the training loop records it)
@@ -122,7 +124,7 @@ def load_results(out) -> Results:
     bench = _read(out / BENCH_FILE)
     if bench is None:
         raise ValueError(f"{out}: not a results directory of swimbench bench (no {BENCH_FILE})")
-    config = from_dict(bench["config"], source=str(out / BENCH_FILE))
+    config = with_added_seeds(from_dict(bench["config"], source=str(out / BENCH_FILE)), out)
     return _read_grid(out, config, bench, running=bench_running(out))
 
 
@@ -163,6 +165,6 @@ def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
                 trials = root(swimmer, task, method_id)
                 res.trials[(swimmer, task, method_id)] = [
                     Trial(seed, p, _read(p / "metrics.json"))
-                    for seed in config.seeds
+                    for seed in config.seeds_of(swimmer, task, method_id)
                     for p in [run_dir(trials, swimmer, task, method_id, seed)]]
     return res

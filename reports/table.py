@@ -34,7 +34,7 @@ class Cell:
     method: str           # method id, e.g. "bgps:0.15"
     label: str            # column heading, e.g. "BGPS (0.15)"
     values: list          # finished returns
-    planned: int          # trials the config asks for (seeds; 1 for a gait)
+    planned: int          # trials the config asks for (the cell's seeds; 1 for a gait)
     mean: float | None
     ci95: float | None    # half-width of the 95 % interval; None for one value or a gait
     last_values: list     # the same trials scored by the mean of their last 10 evaluations
@@ -83,7 +83,8 @@ def build_table(res: Results) -> list[Cell]:
             last_mean, last_ci = _mean_ci(last)
             cells.append(Cell(
                 swimmer=swimmer, task=task, method=method, label=res.label(method),
-                values=values, planned=len(res.config.seeds) if is_learned(method) else 1,
+                values=values, planned=len(res.config.seeds_of(swimmer, task, method))
+                if is_learned(method) else 1,
                 mean=mean, ci95=ci, last_values=last, last_mean=last_mean, last_ci95=last_ci,
                 paper=paper_value(swimmer, task, method), ceiling=ceiling,
                 pct_ceiling=None if mean is None or not ceiling else 100 * mean / ceiling,

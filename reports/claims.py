@@ -48,7 +48,7 @@ from swimbench.protocol import ALPHA0, DT, EPISODE_STEPS
 from swimbench.reports.results import Results
 from swimbench.reports.table import Cell, fmt
 from swimbench.reports.verdicts import (SMALL, Check, Draws, Verdict, best_of, conclude, holm_note,
-                                        mean, non_positive_bfg, unjudgeable)
+                                        mean, non_positive_bfg, read, unjudgeable)
 
 WINDOW = 10  #: evaluations at the end of a curve that show whether it converged
 STEADY = 0.05  #: a converged run's last evaluations vary by at most this fraction of their mean
@@ -100,7 +100,8 @@ def best_among(cells: list[Cell], problems, everyone: bool, draws: Draws | None 
         rival = max(others, key=lambda c: c.mean)
         checks.append(Check(f"{s}-{t}", f"{s} Re {t}: {best.label} {fmt(best.mean)}"
                             f"{holm_note(small)} vs best other {rival.label} {fmt(rival.mean)}: "
-                            f"{'best' if holds[0] else 'not best'}", holds))
+                            f"{'best' if holds[0] else 'not best'}", holds,
+                            read(*small, *others)))
     scope = "every method here, with Optimal-N and BGPS-opt" if everyone else "the paper's methods"
     return conclude(f"BGPS with a small range is the best among {scope}", checks, missing,
                     key=key)
@@ -115,6 +116,12 @@ def _last_window(curve) -> np.ndarray | None:
 def _finished(res: Results, s: str, t: str, method: str) -> list:
     """The cell's finished trials, in the order of its values (:meth:`Results.scores`)."""
     return [tr for tr in res.trials.get((s, t, method), []) if tr.finished]
+
+
+def _cells_read(res: Results, s: str, t: str, methods: list[str]) -> tuple:
+    """(swimmer, task, method) of those of ``methods`` with finished trials on (s, t): the cells
+    :func:`_per_trial` resamples."""
+    return tuple((s, t, m) for m in methods if _finished(res, s, t, m))
 
 
 def _per_trial(res: Results, draws: Draws, s: str, t: str, methods: list[str], measure):
@@ -166,7 +173,7 @@ def convergence(res: Results, problems, action_ranges, draws: Draws | None = Non
                 f"{fmt(med[1][0])}; converged {share[0][0]:.0%} vs {share[1][0]:.0%}: "
                 f"{'as claimed' if holds[0] else 'not as claimed'}")
         if (s, t) == FIGURE_PROBLEM:
-            checks.append(Check(f"{s}-{t}", line, holds))
+            checks.append(Check(f"{s}-{t}", line, holds, _cells_read(res, s, t, small + large)))
         else:
             notes.append(f"(not part of the claim) {line}")
     if FIGURE_PROBLEM not in problems:
@@ -230,7 +237,8 @@ def speed(res: Results, problems, action_ranges, rivals=("PPO", "phase-DDPG"),
             f"{s}-{t}",
             f"{s} Re {t}: median steps to close {GAP_SHARE:.0%} of the gap to the ceiling: "
             f"{_steps(medians, 0)}: {'faster' if holds[0] else 'not faster'} (the earlier reading,"
-            f" steps to {AHEAD:g} x BFG: {_steps(earlier)})", holds))
+            f" steps to {AHEAD:g} x BFG: {_steps(earlier)})", holds,
+            _cells_read(res, s, t, [m for _, ms in groups for m in ms])))
     claim = claim or (f"Small-range BGPS closes {GAP_SHARE:.0%} of its gap to the ceiling in "
                       "fewer steps than " + " and ".join(rivals))
     return conclude(claim, checks, missing, unjudged, key=key)
@@ -306,7 +314,8 @@ def figure4(res: Results, cells: list[Cell], draws: Draws | None = None,
              f"trials): explained share median {np.median(spread):.1%}, from {min(spread):.1%} "
              f"to {max(spread):.1%}; {np.mean(np.array(spread) >= SIMILAR):.0%} of them "
              "similar"] if spread else []
-    return conclude(claim, [Check(f"{s}-{t}", line, holds)], [], key=key, notes=notes)
+    return conclude(claim, [Check(f"{s}-{t}", line, holds, ((s, t, method),))], [], key=key,
+                    notes=notes)
 
 
 def _wrap(angle: float) -> float:

@@ -30,7 +30,7 @@ import numpy as np
 from swimbench import methods as registry
 from swimbench.reports.table import Cell, fmt, fmt_pm
 from swimbench.reports.verdicts import (SMALL, Check, Draws, Verdict, best_of, conclude, high,
-                                        holm_note, mean, poor, unjudgeable)
+                                        holm_note, mean, poor, read, unjudgeable)
 
 
 
@@ -82,7 +82,8 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges,
         rival = max((run[s, t, m] for m in scratch), key=lambda c: c.mean)
         checks.append(Check(f"{s}-{t}", f"{s} Re {t}: {best.label} {fmt_pm(best)}"
                             f"{holm_note(small)} vs best from scratch {rival.label} "
-                            f"{fmt_pm(rival)}: {'above' if holds[0] else 'not above'}", holds))
+                            f"{fmt_pm(rival)}: {'above' if holds[0] else 'not above'}", holds,
+                            read(*small, *(run[s, t, m] for m in scratch))))
     verdicts.append(conclude(claim, checks, missing, key="11") if scratch else
                     unjudgeable(claim, "no from-scratch library learner in the config", "11"))
 
@@ -104,7 +105,7 @@ def judge_fair_fight(cells: list[Cell], problems, methods, action_ranges,
         checks.append(Check(f"{s}-{t}", f"{s} Re {t}: {best.label} {fmt_pm(best)}"
                             f"{holm_note(small)} vs {rival.label} {fmt_pm(rival)}: "
                             f"{'above, no overlap' if holds[0] else 'intervals overlap or below'}",
-                            holds))
+                            holds, read(*small, rival)))
     verdicts.append(conclude(claim, checks, missing, key="12") if judged else
                     unjudgeable(claim, "needs both ppo-tuned and bgps-tuned in the config", "12"))
     return verdicts

@@ -69,6 +69,8 @@ class Verdict:
     probability: float | None = None
     #: (holds, fails, undecided) counts of the problems judged
     readings: tuple[int, int, int] | None = None
+    #: the checks it was concluded from, one per problem judged (what the seeding rule reads)
+    checks: list["Check"] = field(default_factory=list)
 
 
 class Draws:
@@ -151,14 +153,23 @@ def reading(probability: float) -> str:
     return "holds" if probability >= HOLDS else "fails" if probability <= FAILS else "undecided"
 
 
+def read(*cells: Cell) -> tuple[tuple[str, str, str], ...]:
+    """(swimmer, task, method id) of the learning cells among ``cells``: those whose seeds a
+    check resamples (a gait is one deterministic value)."""
+    return tuple(dict.fromkeys((c.swimmer, c.task, c.method) for c in cells
+                               if registry.is_learned(c.method)))
+
+
 @dataclass
 class Check:
-    """One claim on one problem: its evidence line and whether it holds in each row of the
-    resamples (row 0: the observed seeds)."""
+    """One claim on one problem: its evidence line, whether it holds in each row of the
+    resamples (row 0: the observed seeds), and the learning cells whose seeds it resampled
+    ((swimmer, task, method id); :func:`read`), to which more seeds would speak."""
 
     problem: str                       # "low-distance"
     line: str
     draws: np.ndarray                  # (rows,) bool
+    cells: tuple[tuple[str, str, str], ...] = ()
 
     @property
     def observed(self) -> bool:
@@ -209,7 +220,7 @@ def conclude(claim: str, checks: list[Check], missing: list[str], unjudged: list
     else:
         status = "reproduced"
     return Verdict(claim, status, lines, (count[0], len(checks)), key,
-                   {c.problem: c.probability for c in checks}, probability, count)
+                   {c.problem: c.probability for c in checks}, probability, count, list(checks))
 
 
 def unjudgeable(claim: str, reason: str, key: str = "") -> Verdict:
@@ -247,7 +258,8 @@ def poor(cells: dict, draws: Draws, problems, methods: list[str], names: str, ke
         word = "at most half" if len(run) == 1 else f"{'all' if len(run) > 2 else 'both'} at " \
                                                     "most half"
         checks.append(Check(_problem(s, t), f"{s} Re {t}: {parts} vs BFG {fmt(bfg.mean)}: "
-                            f"{word if holds[0] else 'not ' + word}{seeds_note(*run)}", holds))
+                            f"{word if holds[0] else 'not ' + word}{seeds_note(*run)}", holds,
+                            read(*run)))
     return conclude(claim, checks, missing, unjudged, key)
 
 
@@ -277,7 +289,8 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0,
         checks.append(Check(_problem(s, t),
                             f"{s} Re {t}: best small range {best.label} {fmt_pm(best)}"
                             f"{holm_note(run)} vs BFG {fmt(bfg.mean)}: "
-                            f"{'above' if holds[0] else 'not above'}{seeds_note(best)}", holds))
+                            f"{'above' if holds[0] else 'not above'}{seeds_note(best)}", holds,
+                            read(*run)))
     verdicts.append(conclude(claim, checks, missing, key="1") if small else
                     unjudgeable(claim, "no action range <= 0.2 in the config", "1"))
 
@@ -310,7 +323,8 @@ def judge(cells: list[Cell], problems, action_ranges, seed: int = 0,
                             f"{s} Re {t}: mean at r<=0.2 {fmt(a[0].mean())} vs r>=0.3 "
                             f"{fmt(b[0].mean())}; difference {fmt(a[0].mean() - b[0].mean())}, "
                             f"95% Welch interval's lower end {fmt(float(lows[0]))}: "
-                            f"{'helps' if holds[0] else 'not shown'}", holds))
+                            f"{'helps' if holds[0] else 'not shown'}", holds,
+                            read(*groups[0], *groups[1])))
     verdicts.append(conclude(claim, checks, missing, key="3") if small and large else
                     unjudgeable(claim, "needs action ranges both <= 0.2 and >= 0.3 in the config",
                                 "3"))

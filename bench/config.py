@@ -298,7 +298,7 @@ class BenchConfig:
 
     def with_added_seeds(self, added: dict, source: str) -> "BenchConfig":
         """This grid with the seed counts ``added`` ({"PROBLEM METHOD-ID": count}, the seeds
-        file ``source``) on top. Raises :class:`ConfigError` for a cell that is not a learning
+        file ``source``) on top (a cell keeps the larger of its counts). Raises :class:`ConfigError` for a cell that is not a learning
         cell of the grid or a count that is not more than its seeds."""
         if not isinstance(added, dict):
             raise ConfigError(f"{source}: cells must be a table of cell = seed count")
@@ -310,7 +310,10 @@ class BenchConfig:
             if not is_int(count) or not len(self.seeds) < count <= MAX_SEEDS:
                 raise ConfigError(f"{source}: {key}: the seed count must be an integer from "
                                   f"{len(self.seeds) + 1} to {MAX_SEEDS}, got {count!r}")
-        return replace(self, added_seeds=tuple(sorted(added.items())))
+        merged = dict(self.added_seeds)
+        for key, count in added.items():
+            merged[key] = max(merged.get(key, 0), count)
+        return replace(self, added_seeds=tuple(sorted(merged.items())))
 
     @property
     def variants(self) -> dict[str, Variant]:

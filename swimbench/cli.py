@@ -109,6 +109,15 @@ def cmd_score(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    """``swimbench bench``, with the config's ``[seeding]`` rule (:mod:`swimbench.seeding`)."""
+    # imported here: the rule judges the report's verdicts and runs the bench (torch, scipy,
+    # matplotlib), which every ``swimbench --help`` would otherwise pay for
+    from swimbench.seeding import cmd_bench as bench_with_rule
+
+    return bench_with_rule(args)
+
+
 def cmd_plot(args) -> int:
     import matplotlib  # pyplot: see the module docstring
 
@@ -290,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     optim_cli.add_parser(sub)
     mpc_cli.add_parser(sub)
     rl_cli.add_parser(sub)
-    bench_cli.add_parser(sub)
+    bench_cli.add_parser(sub, func=cmd_bench)
     reports_cli.add_parser(sub)
     for name, command in sub.choices.items():  # every --help ends with examples that run
         if name in EXAMPLES and not command.epilog:

@@ -28,9 +28,11 @@ DEFERRED = {("swimbench.cli", "swimbench.rl.runs"), ("swimbench.rl.cli", "swimbe
             ("swimbench.reports.cli", "swimbench.reports.markdown"),
             ("swimbench.scoring", "swimbench.rl.runs"),
             ("swimbench.scoring", "swimbench.rl.actions"),
-            ("swimbench.scoring", "swimbench.rl.bgps"), ("swimbench", "swimbench.scoring")}
-#: the modules above every layer: the command line and ``swimbench score``
-TOP = ("swimbench.cli", "swimbench.scoring")
+            ("swimbench.scoring", "swimbench.rl.bgps"), ("swimbench", "swimbench.scoring"),
+            ("swimbench.cli", "swimbench.seeding")}
+#: the modules above every layer: the command line, ``swimbench score`` and the seeding rule
+#: (which judges the report's verdicts and runs the bench)
+TOP = ("swimbench.cli", "swimbench.scoring", "swimbench.seeding")
 
 
 @functools.lru_cache(maxsize=None)

@@ -45,6 +45,8 @@ Schema (``configs/paper.toml`` is the paper's grid)::
     [seeding]                             # optional: more seeds where a verdict is undecided
     max_seeds = 10                        # a cell's seeds at most, the grid's included (<= 10)
     step = 5                              # seeds added to such a cell per round
+    methods = ["ppo", "bgps"]             # optional: the learners whose cells it may extend
+                                          # (default: every learning method of `methods`)
 
     [sensitivity]                         # optional: the key cells again under protocol variants
     methods = ["bfg", "optimal", "ppo", "bgps"]   # optional: which of `methods` (default: all)
@@ -234,15 +236,17 @@ class SensitivitySettings:
 
 @dataclass(frozen=True)
 class SeedingSettings:
-    """``[seeding]``: after a bench, every cell read by an undecided verdict gets ``step`` more
-    seeds, up to ``max_seeds`` (:data:`MAX_CELL_SEEDS` at most), and the bench runs again, until
-    a round adds nothing (:mod:`swimbench.seeding`)."""
+    """``[seeding]``: after a bench, every cell of ``methods`` read by an undecided verdict gets
+    ``step`` more seeds, up to ``max_seeds`` (:data:`MAX_CELL_SEEDS` at most), and the bench runs
+    again, until a round adds nothing (:mod:`swimbench.seeding`)."""
 
     max_seeds: int = MAX_CELL_SEEDS
     step: int = 5
+    #: the learning methods (registry ids) whose cells it may extend; default: the config's
+    methods: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
-        return {"max_seeds": self.max_seeds, "step": self.step}
+        return {"max_seeds": self.max_seeds, "step": self.step, "methods": list(self.methods)}
 
 
 def cell_key(swimmer: str, task: str, method_id: str) -> str:
@@ -527,9 +531,12 @@ def _seeding(check: "_Checker", table: dict, config: BenchConfig) -> SeedingSett
     if not any(registry.get(m).learned for m in config.methods):
         check.fail("seeding", "the grid has no learning method: there are no seeds to add")
     most = check.integer(table, "seeding.max_seeds", d.max_seeds, n + 1, MAX_CELL_SEEDS)
+    learners = tuple(m for m in config.methods if registry.get(m).learned)
     return SeedingSettings(max_seeds=most,
                            step=check.integer(table, "seeding.step", min(d.step, most - n), 1,
-                                              most - n))
+                                              most - n),
+                           methods=tuple(check.choices(table, "seeding.methods", learners,
+                                                       learners)))
 
 
 def _robustness(check: "_Checker", table: dict, seeds: tuple[int, ...], methods: list[str],

@@ -20,7 +20,7 @@ import numpy as np
 
 from swimbench import methods as registry
 
-from swimbench.bench.layout import is_learned
+from swimbench.bench.layout import SEEDS_FILE, is_learned
 from swimbench.reports.claims import FIGURE4_RANGE
 from swimbench.reports.stats import REPS
 from swimbench.reports.verdicts import FAILS, HOLDS
@@ -92,11 +92,33 @@ def pct_of_ceiling(c: Cell | None) -> str:
     return "" if c is None or c.pct_ceiling is None else f"{c.pct_ceiling:.0f} %"
 
 
-def _cell(c: Cell | None) -> str:
+def _cell(c: Cell | None, grid_seeds: int) -> str:
+    """A cell's mean ± half-width; how many of its trials have finished when not all, and its
+    count when it has more seeds than the grid's ``grid_seeds``."""
     if c is None or c.mean is None:
         return NOT_RUN
-    n = "" if c.status == "complete" else f" ({len(c.values)} of {c.planned})"
-    return fmt_pm(c) + n
+    if c.status != "complete":
+        return fmt_pm(c) + f" ({len(c.values)} of {c.planned})"
+    return fmt_pm(c) + (f" (n = {c.planned})" if c.planned > grid_seeds else "")
+
+
+def more_seeds_count(res: Results) -> str:
+    """`` (up to 10 in 3 cells)`` for a grid with cells of more seeds than its own ("" without)."""
+    more = res.more_seeds()
+    return f" (up to {max(more.values())} in {len(more)} cells)" if more else ""
+
+
+def more_seeds_line(res: Results) -> str:
+    """What the cells with more seeds than the grid's are ("" when there are none)."""
+    more = res.more_seeds()
+    if not more:
+        return ""
+    return f" {len(more)} cell(s) have more seeds (n in the table): {MORE_SEEDS_WHY}."
+
+
+#: why a cell has more seeds than its grid
+MORE_SEEDS_WHY = (f"where a verdict was undecided, the seeding rule added seeds ({SEEDS_FILE}), "
+                  f"or the config's learn.cell_seeds asks for them")
 
 
 def grid_line(res: Results) -> str:
@@ -108,7 +130,7 @@ def grid_line(res: Results) -> str:
                       if is_learned(m) and learn.steps_for(m) != learn.steps)
     return (f"`{res.config.name}`: {len(res.config.seeds)} seeds per learned cell, "
             f"{learn.steps:,} steps per trial{budgets}; {len(res.config.problems)} problems, "
-            f"{len(res.methods)} methods.")
+            f"{len(res.methods)} methods.{more_seeds_line(res)}")
 
 
 def table_markdown(res: Results, cells: list[Cell]) -> str:
@@ -120,7 +142,7 @@ def table_markdown(res: Results, cells: list[Cell]) -> str:
         rows = []
         for m in res.methods:
             c = by.get((swimmer, task, m))
-            rows.append([res.label(m), _cell(c),
+            rows.append([res.label(m), _cell(c, len(res.config.seeds)),
                          "" if c is None or c.paper is None else fmt(c.paper), pct_of_ceiling(c),
                          times_bfg(c)])
         rows.append(["ceiling", fmt(res.ceiling_return(swimmer, task)), "", "100 %", ""])

@@ -375,7 +375,8 @@ def _table_page(res: Results, cells: list[Cell], swimmer: str):
     fluid = pages.FLUIDS.get(swimmer, swimmer)
     fig.text(0.03, 0.95, f"Table 1, {fluid}: return of the learned policy after training",
              fontsize=13, weight="bold")
-    _paragraph(fig, 0.03, 0.925, f"{res.config.name}: {len(res.config.seeds)} seed(s), "
+    _paragraph(fig, 0.03, 0.925, f"{res.config.name}: {len(res.config.seeds)} seed(s)"
+               f"{pages.more_seeds_count(res)}, "
                f"{res.config.learn.steps:,} steps per trial. Each learned cell: the mean over "
                "seeds of each trial's final deterministic episode, ± the half-width of its 95 % "
                "Student-t interval. Bold: the best mean of the task.", right=0.97, fontsize=8,
@@ -427,6 +428,9 @@ def _table_page(res: Results, cells: list[Cell], swimmer: str):
              "not in the paper). 'not run': no finished trial in the results directory. The "
              "table is also written as JSON and CSV beside this PDF, with the mean of each "
              "run's last 10 evaluations, the other way to score a run."]
+    if res.more_seeds():
+        notes.append(f"'seeds' above {len(res.config.seeds)}: a cell with more seeds than the "
+                     f"grid's, {pages.MORE_SEEDS_WHY}.")
     if fair:
         notes.append(f"{', '.join(fair)}: library learners (Stable-Baselines3, sb3-contrib) at "
                      "the RL Baselines3 Zoo's settings for Gymnasium's Swimmer, on the same "
@@ -951,7 +955,8 @@ def _draw_verdicts(fig, verdicts, first: int, top: float, bottom: float) -> floa
 
 def _verdicts_header(fig, res: Results, title: str) -> None:
     fig.text(0.05, 0.93, title, fontsize=14, weight="bold")
-    fig.text(0.05, 0.9, f"{res.config.name}: {len(res.config.seeds)} seed(s) per cell, "
+    fig.text(0.05, 0.9, f"{res.config.name}: {len(res.config.seeds)} seed(s) per cell"
+                        f"{pages.more_seeds_count(res)}, "
                         f"{res.config.learn.steps:,} steps per trial (the paper: one trial, "
                         "2,500,000 steps). A claim is reproduced when it holds in every "
                         "problem.", fontsize=8.5, color="0.25")
@@ -1692,7 +1697,9 @@ def _write_pdf(res: Results, cells: list[Cell], output: Path) -> list[Path]:
     partial = " (PARTIAL: a bench was still running)" if res.running else ""
     pages.write_verdicts(all_verdicts(res, cells), md,
                    f"Verdicts on the paper's claims: {res.config.name}, "
-                   f"{len(res.config.seeds)} seed(s) x {res.config.learn.steps:,} steps{partial}",
+                   f"{len(res.config.seeds)} seed(s){pages.more_seeds_count(res)} x "
+                   f"{res.config.learn.steps:,} "
+                   f"steps{partial}",
                    robustness=robustness_verdicts(res))
     study = sensitivity.summary(res, _protocols(res), res.reference)
     if study is None:

@@ -107,6 +107,12 @@ class Results:
             raise ValueError(f"unknown score {score!r}; use 'final' or 'last'")
         return np.array([v for v in (t.last_mean_return() for t in trials) if v is not None])
 
+    def more_seeds(self) -> dict[tuple[str, str, str], int]:
+        """(swimmer, task, method id) -> seed count of the learning cells planned with more seeds
+        than the grid's (``learn.cell_seeds``, or the seeding rule's seeds file)."""
+        grid = len(self.config.seeds)
+        return {key: len(trials) for key, trials in self.trials.items() if len(trials) > grid}
+
     def ceiling_return(self, swimmer: str, task: str) -> float | None:
         record = self.ceiling.get((swimmer, task))
         return None if record is None else float(record["return"])

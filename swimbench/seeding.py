@@ -6,7 +6,7 @@ problem with the probability that it holds when the seeds are resampled,
 :mod:`swimbench.reports.verdicts`). Every check that reads *undecided* (a probability strictly
 between :data:`~swimbench.reports.verdicts.FAILS` and :data:`~swimbench.reports.verdicts.HOLDS`)
 names the learning cells whose seeds it resampled (:attr:`~swimbench.reports.verdicts.Check.cells`);
-each of those cells gets ``step`` more seeds, up to ``max_seeds``
+each of those cells of the rule's ``methods`` gets ``step`` more seeds, up to ``max_seeds``
 (:class:`swimbench.bench.config.SeedingSettings`, at most
 :data:`~swimbench.bench.config.MAX_CELL_SEEDS`). The new counts are written into the results
 directory's seeds file (:data:`swimbench.bench.layout.SEEDS_FILE`) with the round that added them
@@ -15,7 +15,9 @@ every bench on the directory plans the seeds the file names, so a fresh clone re
 trials. Rounds go on until one adds nothing (no check undecided, or every cell it reads at
 ``max_seeds``); the counts only grow and are capped, so the rule ends.
 
-A round is judged only on a finished grid (a trial that failed stops the bench first). The file
+A round is judged only once the config's own trials have all finished (a trial that failed stops
+the bench first; the cells of methods another config added to the directory are read as they
+stand, as the report reads them). The file
 is written atomically, after the judging: an interrupted bench leaves either the previous round's
 file or the new one, and the same command resumes (the added trials first, then the next round).
 
@@ -30,6 +32,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swimbench import methods as registry
 from swimbench.bench import cli as bench_cli
 from swimbench.bench.config import BenchConfig, cell_key
 from swimbench.bench.layout import BENCH_FILE, SEEDS_FILE
@@ -77,14 +80,17 @@ def undecided_checks(res) -> list[dict]:
 
 def next_round(config: BenchConfig, out) -> Round:
     """What the rule of ``config`` (its ``seeding``) adds to the results directory ``out`` now;
-    nothing is written. With unfinished trials nothing is judged (``unfinished`` says how many)."""
+    nothing is written. With unfinished trials of the config's methods nothing is judged
+    (``unfinished`` says how many); the cells of other methods in the directory (an extension
+    still running) are read as they stand, as the report reads them."""
     rule = config.seeding
     if rule is None:
         raise ValueError(f"{config.source}: no [seeding] section: the rule has nothing to do")
     res = load_results(out)  # the grid as recorded, with the seeds file's cells
     grid = res.config
     counts = {key: n for key, n in grid.added_seeds}
-    unfinished = sum(not t.finished for trials in res.trials.values() for t in trials)
+    unfinished = sum(not t.finished for (_, _, method_id), trials in res.trials.items()
+                     if registry.get(method_id).id in config.methods for t in trials)
     if unfinished:
         return Round(counts=counts, unfinished=unfinished)
     found = undecided_checks(res)
@@ -93,6 +99,8 @@ def next_round(config: BenchConfig, out) -> Round:
         for key in check["cells"]:
             swimmer_task, method_id = key.split(" ", 1)
             swimmer, task = swimmer_task.split("-", 1)
+            if registry.get(method_id).id not in rule.methods:
+                continue  # a learner the rule leaves alone (e.g. one too slow to run again)
             have = grid.seeds_of(swimmer, task, method_id)
             want = min(len(have) + rule.step, rule.max_seeds)
             if key not in added and want > len(have):

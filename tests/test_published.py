@@ -10,12 +10,14 @@ while it runs (committed as trials finish, the report rebuilt with every commit 
 
 from __future__ import annotations
 
+import json
 import random
 from pathlib import Path
 
 import pytest
 
-from swimbench.bench.config import load_config
+from swimbench.bench.config import MAX_CELL_SEEDS, load_config
+from swimbench.bench.layout import SEEDS_FILE, with_added_seeds
 from swimbench.bench.plan import plan
 from swimbench.evaluation import ActionReplay, run_episode
 from swimbench.reports import markdown as pages
@@ -81,12 +83,31 @@ def test_the_folder_is_the_paper_config_at_full_budget(results):
 
 
 def test_every_job_of_the_paper_config_is_finished(results):
-    config = load_config(CONFIG)
+    # with the seeds the [seeding] rule added to the folder (its seeds.json), as a bench plans
+    config = with_added_seeds(load_config(CONFIG), PUBLISHED)
     unfinished = [job.key for job in plan(config) if not job.done(PUBLISHED)]
     assert not unfinished, f"{len(unfinished)} jobs unfinished, e.g. {unfinished[:3]}"
     paper = [(key, t) for key, t in _finished_trials(results)
              if key[2].split(":")[0] in config.methods]
     assert len(paper) == sum(1 for job in plan(config) if job.kind == "learn")
+
+
+def test_added_seeds_are_the_rules_and_published_like_the_others(results):
+    """The cells of the folder's seeds file (if the [seeding] rule has run on it) are within its
+    cap, each round added seeds to cells that an undecided check read, and their trials live
+    in the same run folders as the grid's."""
+    path = PUBLISHED / SEEDS_FILE
+    if not path.exists():
+        assert not results.more_seeds()
+        return
+    record = json.loads(path.read_text())
+    assert all(len(results.config.seeds) < n <= MAX_CELL_SEEDS
+               for n in record["cells"].values())
+    for step in record["rounds"]:
+        read = {cell for check in step["undecided"] for cell in check["cells"]}
+        assert set(step["added"]) <= read, step
+    assert {f"{s}-{t} {m}": n for (s, t, m), n in results.more_seeds().items()} == \
+        record["cells"]
 
 
 def test_the_committed_table_and_verdicts_are_the_ones_the_report_computes(results, judged,

@@ -144,6 +144,13 @@ def inputs(tmp_path, monkeypatch):
     run.mkdir(parents=True)
     (run / "metrics.json").write_text("{not json")
     (p / "notresults").mkdir()
+    # the seeding rule's settings, and a results directory whose seeds file names no cell of it
+    write_config(p / "seeding-cap.toml", **TINY, seeding={"max_seeds": 11})
+    write_config(p / "seeding-step.toml", **TINY, seeding={"step": 0})
+    write_config(p / "cell-seeds-gait.toml", **{**TINY, "methods": ["bfg", "ppo"], "learn": {
+        **TINY["learn"], "cell_seeds": {"low-distance bfg": 3}}})
+    open_results(load_config(p / "tiny.toml"), p / "badseeds")
+    (p / "badseeds" / layout.SEEDS_FILE).write_text('{"cells": {"low-distance sac": 4}}')
     return p
 
 
@@ -266,6 +273,14 @@ CASES = {
     "evaluate: run folder with a bad variant": (["evaluate", "bad-variant-run"], "v_max"),
     "bench: extending a results folder with other budgets": (
         ["bench", "tiny-longer.toml", "--out", "tinyresults", "--dry-run"], "learn.steps"),
+    "bench: [seeding] above the cap of 10": (["bench", "seeding-cap.toml", "--dry-run"],
+                                            "seeding.max_seeds: must be an integer from 2 to 10"),
+    "bench: [seeding] step of 0": (["bench", "seeding-step.toml", "--dry-run"], "seeding.step"),
+    "bench: learn.cell_seeds naming a gait": (["bench", "cell-seeds-gait.toml", "--dry-run"],
+                                              "'low-distance bfg' is not a learning cell"),
+    "bench: a seeds file naming a cell the grid has not": (
+        ["bench", "tiny.toml", "--out", "badseeds", "--dry-run"],
+        "seeds.json: 'low-distance sac' is not a learning cell"),
     "report: missing folder": (["report", "missing-dir"], "missing-dir"),
     "report: not a results folder": (["report", "notresults"], "bench.json"),
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),

@@ -13,6 +13,7 @@ from swimbench.bench.config import ConfigError, from_dict
 from swimbench.bench.plan import plan
 from swimbench.cli import main
 from swimbench.io import write_json
+from swimbench.reports import markdown as pages
 from swimbench.reports.results import load_results
 from swimbench.reports.table import build_table
 from swimbench.reports.verdicts import judge
@@ -48,7 +49,8 @@ def far_below(seed: int) -> float:
 class FakeBench:
     """``run_bench``'s signature; writes bench.json, BFG's evaluations and every unfinished
     learning trial the plan has (the seeds file's included), with ``returns[task](seed)`` as
-    its final return. Refuses to run more than ``limit`` times (a rule that never stops)."""
+    its final return (``returns[task, method_id]`` where given). Refuses to run more than
+    ``limit`` times (a rule that never stops)."""
 
     def __init__(self, returns: dict, limit: int = 8):
         self.returns, self.limit, self.calls = returns, limit, []
@@ -63,7 +65,9 @@ class FakeBench:
             write_json(layout.evaluation_path(out, "bfg", "low", task), {"return": value})
         for job in plan(layout.with_added_seeds(config, out)):
             if job.kind == "learn" and not job.done(out):
-                value = self.returns[job.task](job.params["seed"])
+                score = self.returns.get((job.task, job.params["method_id"]),
+                                         self.returns.get(job.task))
+                value = score(job.params["seed"])
                 write_json(job.output(out), {"final_return": value, "last_mean_return": value,
                                              "steps": job.params["steps"]})
         return 0
@@ -96,6 +100,9 @@ def test_the_rule_adds_seeds_to_exactly_the_undecided_cells_up_to_the_cap(tmp_pa
     cells = {(c.task, c.method): c for c in build_table(res)}
     assert (len(cells["distance", "ppo"].values), cells["distance", "ppo"].planned) == (10, 10)
     assert (len(cells["energy", "ppo"].values), cells["energy", "ppo"].planned) == (5, 5)
+    table = pages.table_markdown(res, list(cells.values())).split("### ")
+    assert "(n = 10)" in table[1] and "(n = " not in table[2]  # distance, then energy
+    assert "1 cell(s) have more seeds" in pages.grid_line(res)
     # a config without the rule plans the same trials from the folder (a fresh clone)
     plain = from_dict({k: v for k, v in _grid().items() if k != "seeding"})
     assert all(j.done(tmp_path) for j in plan(layout.with_added_seeds(plain, tmp_path)))
@@ -115,6 +122,16 @@ def test_nothing_undecided_adds_nothing_and_writes_no_file(tmp_path):
     bench = FakeBench({"distance": far_below, "energy": far_below})
     assert seeding.run(from_dict(_grid()), tmp_path, bench=bench) == 0
     assert len(bench.calls) == 1 and not (tmp_path / layout.SEEDS_FILE).exists()
+
+
+def test_the_rule_extends_only_the_cells_of_its_methods(tmp_path):
+    config = from_dict(_grid(methods=["bfg", "ppo", "phase-ddpg"],
+                             seeding={"methods": ["phase-ddpg"]}))
+    bench = FakeBench({"distance": undecided_forever, "energy": far_below,
+                       ("distance", "phase-ddpg"): far_below})
+    assert seeding.run(config, tmp_path, bench=bench) == 0  # PPO's undecided cell left alone
+    assert len(bench.calls) == 1 and not (tmp_path / layout.SEEDS_FILE).exists()
+    assert from_dict(_grid()).seeding.methods == ("ppo",)  # by default, the config's learners
 
 
 def test_a_dry_run_shows_what_would_be_added_and_writes_nothing(tmp_path, capsys):
@@ -196,6 +213,8 @@ def test_each_check_names_the_learning_cells_it_resampled(tmp_path):
     ({"seeding": {"max_seeds": 11}}, "seeding.max_seeds: must be an integer from 6 to 10"),
     ({"seeding": {"step": 0}}, "seeding.step"),
     ({"seeding": {"undecided": True}}, "unknown key 'seeding.undecided'"),
+    ({"seeding": {"methods": ["sac"]}}, "seeding.methods: unknown entry 'sac'"),
+    ({"seeding": {"methods": ["bfg"]}}, "seeding.methods: unknown entry 'bfg'"),
     ({"seeding": True}, "seeding: must be a table"),
     ({"seeds": 10, "seeding": {}}, "seeding: the grid already runs 10 seeds"),
     ({"methods": ["bfg"], "seeding": {}}, "seeding: the grid has no learning method"),

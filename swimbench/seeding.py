@@ -36,7 +36,7 @@ from swimbench import methods as registry
 from swimbench.bench import cli as bench_cli
 from swimbench.bench.config import BenchConfig, cell_key
 from swimbench.bench.layout import BENCH_FILE, SEEDS_FILE
-from swimbench.bench.runner import run_bench
+from swimbench.bench.runner import open_results, run_bench
 from swimbench.io import read_json, write_json
 from swimbench.reports.report import all_verdicts
 from swimbench.reports.results import load_results
@@ -114,9 +114,9 @@ def write_round(config: BenchConfig, out, step: Round) -> Path:
     """Record a round that added seeds in ``out``'s seeds file (atomically): the new counts, and
     the round (when, the config file, the rule, what was undecided, what was added)."""
     path = Path(out) / SEEDS_FILE
-    record = read_json(path) if path.exists() else {"about": ABOUT, "rounds": []}
-    record["cells"] = dict(sorted(step.counts.items()))
-    record["rounds"].append({"when": time.strftime("%Y-%m-%d %H:%M:%S"),
+    rounds = read_json(path)["rounds"] if path.exists() else []
+    record = {"about": ABOUT, "cells": dict(sorted(step.counts.items())), "rounds": rounds}
+    rounds.append({"when": time.strftime("%Y-%m-%d %H:%M:%S"),
                              "config_file": config.source, "rule": config.seeding.to_dict(),
                              "undecided": step.undecided, "added": step.added})
     return write_json(path, record)
@@ -131,7 +131,8 @@ def describe(step: Round) -> list[str]:
              f"undecided; reads {', '.join(c['cells'])}" for c in step.undecided]
     if not step.added:
         return lines + ["seeding: nothing to add (no verdict undecided, or every cell an "
-                        "undecided one reads is at max_seeds)"]
+                        "undecided one reads is at max_seeds or of a learner the rule leaves "
+                        "alone)"]
     return lines + [f"seeding: adds seeds {', '.join(map(str, seeds))} to {key} "
                     f"({step.counts[key]} in all)" for key, seeds in step.added.items()]
 
@@ -146,6 +147,7 @@ def run(config: BenchConfig, out, *, bench=run_bench, **options) -> int:
     out = Path(out)
     if options.get("dry_run"):
         if config.seeding is not None and (out / BENCH_FILE).exists():
+            open_results(config, out, extend=False, write=False)  # refuses a different config
             step = next_round(config, out)
             print("\n".join(describe(step)), flush=True)
             config = config.with_added_seeds(step.counts, f"{out / SEEDS_FILE} (dry run)") \

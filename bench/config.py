@@ -140,7 +140,7 @@ OPTIMAL_CONTROLLERS = CONTROLLERS[1:]
 #: the ``[seeding]`` rule's cap: no cell gets more seeds than this from it (issue 28: "up to 10
 #: per cell"; a bound on the compute and on how far the rule's adaptive looks can go)
 MAX_CELL_SEEDS = 10
-#: the largest seed count of one cell, as of the grid's ``seeds``
+#: the largest seed count of the grid (``seeds``) and of one cell (``learn.cell_seeds``)
 MAX_SEEDS = 1000
 #: the largest MPC horizon, swimbench.optim.mpc.MAX_HORIZON (written out: this module imports the
 #: core only; a test holds the two equal)
@@ -302,8 +302,9 @@ class BenchConfig:
 
     def with_added_seeds(self, added: dict, source: str) -> "BenchConfig":
         """This grid with the seed counts ``added`` ({"PROBLEM METHOD-ID": count}, the seeds
-        file ``source``) on top (a cell keeps the larger of its counts). Raises :class:`ConfigError` for a cell that is not a learning
-        cell of the grid or a count that is not more than its seeds."""
+        file ``source``) on top (a cell keeps the larger of its counts). Raises
+        :class:`ConfigError` for a cell that is not a learning cell of the grid or a count that
+        is not more than its seeds."""
         if not isinstance(added, dict):
             raise ConfigError(f"{source}: cells must be a table of cell = seed count")
         cells = set(self.learn_cells())
@@ -495,9 +496,9 @@ def from_dict(data: dict, source: str = "<config>") -> BenchConfig:
                                        f"(1 = one swimmer only), got {settings.n_envs}")
     seeds = data.get("seeds", 5)
     if is_int(seeds):
-        if not 1 <= seeds <= 1000:
-            raise ConfigError(f"{source}: seeds must be a count from 1 to 1000 or a list of "
-                              f"seeds, got {seeds!r}")
+        if not 1 <= seeds <= MAX_SEEDS:
+            raise ConfigError(f"{source}: seeds must be a count from 1 to {MAX_SEEDS} or a list "
+                              f"of seeds, got {seeds!r}")
         seeds = tuple(range(seeds))
     else:
         seeds = tuple(check.integers(data, "seeds", None, 0, 2**31 - 1))

@@ -117,8 +117,9 @@ def more_seeds_line(res: Results) -> str:
 
 
 #: why a cell has more seeds than its grid
-MORE_SEEDS_WHY = (f"where a verdict was undecided, the seeding rule added seeds ({SEEDS_FILE}), "
-                  f"or the config's learn.cell_seeds asks for them")
+MORE_SEEDS_WHY = (f"where a verdict was undecided, the seeding rule added seeds ({SEEDS_FILE}; "
+                  "chosen adaptively, which the verdicts' probabilities do not correct for), or "
+                  "the config's learn.cell_seeds asks for them")
 
 
 def grid_line(res: Results) -> str:

@@ -20,7 +20,9 @@ bootstrap resamples of them (each cell's seeds drawn with replacement, independe
 other cell, the choice of the best cell made again in each resample: :class:`Draws`). The share
 of resamples in which the check holds is its probability; a problem's reading is *holds* at
 :data:`HOLDS` or more, *fails* at :data:`FAILS` or less, *undecided* between. A gait, one
-deterministic value, is the same in every resample.
+deterministic value, is the same in every resample. Each check names the learning cells it
+resampled (:attr:`Check.cells`): a config's ``[seeding]`` rule gives those of an undecided check
+more seeds (:mod:`swimbench.seeding`).
 
 **Multiplicity.** A check on "the best of m cells" (the best small range) uses that cell's interval
 at confidence 1 - 0.05 / m: Holm's first step, which is all an existence claim ("some small range

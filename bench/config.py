@@ -254,6 +254,14 @@ def cell_key(swimmer: str, task: str, method_id: str) -> str:
     return f"{swimmer}-{task} {method_id}"
 
 
+def parse_cell_key(key: str) -> tuple[str, str, str]:
+    """(swimmer, task, method id) of a cell's name (:func:`cell_key`; swimmer names hold no
+    dash)."""
+    problem, _, method_id = key.partition(" ")
+    swimmer, _, task = problem.partition("-")
+    return swimmer, task, method_id
+
+
 def extend_seeds(seeds: tuple[int, ...], count: int) -> tuple[int, ...]:
     """``seeds``, then the smallest non-negative seeds not among them, ``count`` in all."""
     out, k = list(seeds[:count]), 0

@@ -34,7 +34,7 @@ from pathlib import Path
 
 from swimbench import methods as registry
 from swimbench.bench import cli as bench_cli
-from swimbench.bench.config import BenchConfig, cell_key
+from swimbench.bench.config import BenchConfig, cell_key, parse_cell_key
 from swimbench.bench.layout import BENCH_FILE, SEEDS_FILE
 from swimbench.bench.runner import open_results, run_bench
 from swimbench.io import read_json, write_json
@@ -58,7 +58,8 @@ class Round:
     :param added: cell name (:func:`~swimbench.bench.config.cell_key`) -> the seeds added to it
     :param counts: cell name -> its seed count after the round, for every cell with more seeds
         than the grid's (the seeds file's ``cells``)
-    :param unfinished: trials of the grid not finished (then nothing is judged or added)
+    :param unfinished: trials of the config's methods not finished (then nothing is judged or
+        added)
     """
 
     undecided: list[dict] = field(default_factory=list)
@@ -97,8 +98,7 @@ def next_round(config: BenchConfig, out) -> Round:
     added = {}
     for check in found:
         for key in check["cells"]:
-            swimmer_task, method_id = key.split(" ", 1)
-            swimmer, task = swimmer_task.split("-", 1)
+            swimmer, task, method_id = parse_cell_key(key)
             if registry.get(method_id).id not in rule.methods:
                 continue  # a learner the rule leaves alone (e.g. one too slow to run again)
             have = grid.seeds_of(swimmer, task, method_id)
@@ -116,17 +116,17 @@ def write_round(config: BenchConfig, out, step: Round) -> Path:
     path = Path(out) / SEEDS_FILE
     rounds = read_json(path)["rounds"] if path.exists() else []
     record = {"about": ABOUT, "cells": dict(sorted(step.counts.items())), "rounds": rounds}
-    rounds.append({"when": time.strftime("%Y-%m-%d %H:%M:%S"),
-                             "config_file": config.source, "rule": config.seeding.to_dict(),
-                             "undecided": step.undecided, "added": step.added})
+    rounds.append({"when": time.strftime("%Y-%m-%d %H:%M:%S"), "config_file": config.source,
+                   "rule": config.seeding.to_dict(), "undecided": step.undecided,
+                   "added": step.added})
     return write_json(path, record)
 
 
 def describe(step: Round) -> list[str]:
     """A round as printed: what was undecided, and what it adds."""
     if step.unfinished:
-        return [f"seeding: {step.unfinished} trial(s) of the grid unfinished; the rule judges "
-                f"the verdicts once every trial has finished"]
+        return [f"seeding: {step.unfinished} trial(s) of the config's methods unfinished; the "
+                f"rule judges the verdicts once they have all finished"]
     lines = [f"seeding: claim {c['claim']}, {c['problem']}: P(holds) = {c['probability']:.2f}, "
              f"undecided; reads {', '.join(c['cells'])}" for c in step.undecided]
     if not step.added:

@@ -9,7 +9,7 @@ import pytest
 
 from swimbench import seeding
 from swimbench.bench import layout
-from swimbench.bench.config import ConfigError, from_dict
+from swimbench.bench.config import ConfigError, cell_key, from_dict, parse_cell_key
 from swimbench.bench.plan import plan
 from swimbench.cli import main
 from swimbench.io import write_json
@@ -171,6 +171,8 @@ def test_cell_seeds_extend_the_grids_seeds_in_the_plan_and_the_ceiling_check():
     assert len(checks["energy"].deps) == 1 + 6
     assert config.to_dict()["learn"]["cell_seeds"] == {"low-energy ppo": 6}
     assert from_dict(config.to_dict()).learn.cell_seeds == config.learn.cell_seeds
+    assert cell_key("high", "energy", "bgps:0.15") == "high-energy bgps:0.15"
+    assert parse_cell_key("high-energy bgps:0.15") == ("high", "energy", "bgps:0.15")
 
 
 def test_a_ceiling_check_runs_again_when_its_cells_get_more_seeds(tmp_path):

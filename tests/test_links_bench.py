@@ -74,8 +74,9 @@ def test_bad_link_counts_are_refused_naming_the_key(links, culprit):
         from_dict({**GRID, "links": links}, source="grid.toml")
 
 
-def test_the_robustness_track_and_the_sensitivity_study_are_three_link_only():
-    """quick.toml has both sections: with another link count it is refused, naming the key."""
+def test_the_robustness_track_the_sensitivity_study_and_the_seeding_rule_are_three_link_only():
+    """quick.toml has the first two sections: with another link count it is refused, naming the
+    key; so is the seeding rule, and cells given more seeds."""
     data = tomllib.loads((CONFIGS / "quick.toml").read_text())
     with pytest.raises(ConfigError, match=r"links: the \[robustness\] section is for three"):
         from_dict({**data, "links": [3, 4]}, source="x.toml")
@@ -83,6 +84,11 @@ def test_the_robustness_track_and_the_sensitivity_study_are_three_link_only():
     with pytest.raises(ConfigError, match=r"links: the \[sensitivity\] section is for three"):
         from_dict({**data, "links": 4}, source="x.toml")
     assert load_config(CONFIGS / "quick.toml").links == (3,)
+    with pytest.raises(ConfigError, match=r"links: the \[seeding\] section is for three"):
+        from_dict({**GRID, "seeding": {"max_seeds": 4}, "links": [3, 4]}, source="x.toml")
+    with pytest.raises(ConfigError, match="links: learn.cell_seeds names three-link cells"):
+        from_dict({**GRID, "learn": {**GRID["learn"], "cell_seeds": {"low-distance ppo": 3}},
+                   "links": 4}, source="x.toml")
 
 
 def test_the_links_config_validates_and_plans_every_count():

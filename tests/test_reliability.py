@@ -106,6 +106,11 @@ def inputs(tmp_path, monkeypatch):
     (p / "high-energy-result.json").write_text(json.dumps(
         {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))
     (p / "afile").write_text("a file, not a folder\n")
+    # an optimiser's result made under other settings, where a run would write its own
+    (p / "opt").mkdir()
+    (p / "opt" / "fourier-low-distance-h1.json").write_text(json.dumps(
+        {"kind": "fourier", "swimmer": "low", "task": "distance", "harmonics": 1,
+         "settings": {"alpha_max": 0.9}, "gait": bfg().to_dict()}))
     (p / "adir").mkdir()
     (p / "adir.png").mkdir()
     (p / "empty.toml").write_text("")
@@ -144,6 +149,13 @@ def inputs(tmp_path, monkeypatch):
     run.mkdir(parents=True)
     (run / "metrics.json").write_text("{not json")
     (p / "notresults").mkdir()
+    # the seeding rule's settings, and a results directory whose seeds file names no cell of it
+    write_config(p / "seeding-cap.toml", **TINY, seeding={"max_seeds": 11})
+    write_config(p / "seeding-step.toml", **TINY, seeding={"step": 0})
+    write_config(p / "cell-seeds-gait.toml", **{**TINY, "methods": ["bfg", "ppo"], "learn": {
+        **TINY["learn"], "cell_seeds": {"low-distance bfg": 3}}})
+    open_results(load_config(p / "tiny.toml"), p / "badseeds")
+    (p / "badseeds" / layout.SEEDS_FILE).write_text('{"cells": {"low-distance sac": 4}}')
     return p
 
 
@@ -272,6 +284,14 @@ CASES = {
     "evaluate: run folder with a bad variant": (["evaluate", "bad-variant-run"], "v_max"),
     "bench: extending a results folder with other budgets": (
         ["bench", "tiny-longer.toml", "--out", "tinyresults", "--dry-run"], "learn.steps"),
+    "bench: [seeding] above the cap of 10": (["bench", "seeding-cap.toml", "--dry-run"],
+                                            "seeding.max_seeds: must be an integer from 2 to 10"),
+    "bench: [seeding] step of 0": (["bench", "seeding-step.toml", "--dry-run"], "seeding.step"),
+    "bench: learn.cell_seeds naming a gait": (["bench", "cell-seeds-gait.toml", "--dry-run"],
+                                              "'low-distance bfg' is not a learning cell"),
+    "bench: a seeds file naming a cell the grid has not": (
+        ["bench", "tiny.toml", "--out", "badseeds", "--dry-run"],
+        "seeds.json: 'low-distance sac' is not a learning cell"),
     "report: missing folder": (["report", "missing-dir"], "missing-dir"),
     "report: not a results folder": (["report", "notresults"], "bench.json"),
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),
@@ -318,6 +338,16 @@ CASES = {
         "was made under the default protocol"),
     "evaluate: an unknown protocol setting": (["evaluate", "bfg", "--protocol", "alpha=0.8"],
                                               "unknown protocol setting 'alpha'"),
+    "evaluate: a drag ratio below zero": (["evaluate", "bfg", "--protocol", "drag_ratio=-1"],
+                                          "drag_ratio must be a positive number"),
+    "optimise: a joint limit given twice": (
+        ["optimise", "--alpha-max", "0.9", "--protocol", "alpha_max=0.8"],
+        "--alpha-max and --protocol alpha_max=... both given"),
+    "optimise: a setting of the learners only": (
+        ["optimise", "--protocol", "observation=normalised"], "the optimiser has no use for it"),
+    "optimise: a result of other settings where it would write": (
+        ["optimise", "--harmonics", "1", "--swimmer", "low", "--task", "distance", "-o", "opt"],
+        "fourier-low-distance-h1.json was made under other settings"),
     "learn: extending a run that kept no checkpoint": (
         ["learn", "--method", "ppo", "--resume", "--steps", "8192", "-o", "finished-run"],
         "kept no final checkpoint"),

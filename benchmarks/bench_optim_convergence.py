@@ -1,12 +1,14 @@
 """Convergence of the reference optima: the best return against the number of starts and the seed.
 
 Run: ``.venv/bin/python benchmarks/bench_optim_convergence.py [--jobs J] [--seeds S]
-[--starts 8 16 32 64 128] [--max-starts-all-seeds K]``; it is resumable: every finished cell is a
+[--starts 8 16 32 64 128] [--links L]``; it is resumable: every finished cell is a
 file in ``benchmarks/results/optim_convergence/`` and is skipped when the study is run again, and
 the solves themselves are kept in ``.cache/`` there (not committed) so an interrupted
 problem-and-seed resumes without solving its starts again. The summary,
 ``benchmarks/results/optim_convergence.json``, is rewritten after every cell from the cells
-present, so it always reflects what has finished.
+present, so it always reflects what has finished. With ``--links L`` (L other than 3) the study is
+of the L-link swimmer and its cells and summary are ``optim_convergence_links{L}/`` and
+``optim_convergence_links{L}.json`` (issue 29: do the defaults still converge at L links?).
 
 Cells:
 
@@ -21,7 +23,8 @@ Cells:
 The summary gives, per problem: the best per (K, seed), the relative change when K doubles (per
 seed, and its largest over seeds), the relative spread over seeds at each K ((max - min) / max),
 and the smallest K from which on (at every K measured with 2K beside it, over the seeds run)
-both stay within ``TOLERANCE`` (0.2 %).
+both stay within ``TOLERANCE`` (0.2 %). Each cell records its wall seconds and the CPU seconds of
+this process and its finished children (``cpu_s``) with the load average.
 """
 
 from __future__ import annotations
@@ -35,10 +38,25 @@ from pathlib import Path
 from common import RESULTS
 from swimbench.io import read_json, versions, write_json
 
+from swimbench.protocol import LINKS
+
 PROBLEMS = [(s, t) for s in ("low", "high") for t in ("distance", "energy")]
-CELLS = RESULTS / "optim_convergence"
-SUMMARY = RESULTS / "optim_convergence.json"
 TOLERANCE = 2e-3
+
+
+def study_paths(links: int) -> tuple[Path, Path]:
+    """(the folder of cells, the summary) of the study of a ``links``-link swimmer."""
+    name = "optim_convergence" + ("" if links == LINKS else f"_links{links}")
+    return RESULTS / name, RESULTS / f"{name}.json"
+
+
+CELLS, SUMMARY = study_paths(LINKS)
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and its finished children (forked start solvers), s."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def cell_path(kind: str, swimmer: str, task: str, seed: int, starts: int) -> Path:
@@ -64,35 +82,40 @@ class Memo(dict):
         os.replace(tmp, self.path)
 
 
-def run_fourier(swimmer, task, seed, starts, jobs, memo) -> dict:
+def run_fourier(swimmer, task, seed, starts, jobs, memo, links=LINKS) -> dict:
     from swimbench.optim.fourier import optimise
-    from swimbench.optim.problem import Problem
+    from swimbench.optim.problem import Problem, Settings
 
-    load, began = os.getloadavg()[0], time.perf_counter()
-    result = optimise(Problem(swimmer, task), 3, starts=starts, seed=seed, jobs=jobs, memo=memo)
+    load, began, cpu = os.getloadavg()[0], time.perf_counter(), cpu_seconds()
+    result = optimise(Problem(swimmer, task, Settings(links=links)), 3, starts=starts, seed=seed,
+                      jobs=jobs, memo=memo)
     st = result["starts"]
-    return {"kind": "fourier", "swimmer": swimmer, "task": task, "seed": seed, "starts": starts,
+    return {"kind": "fourier", "swimmer": swimmer, "task": task, "links": links, "seed": seed,
+            "starts": starts,
             "return": result["return"], "gait": result["gait"],
             "reached_best": st["reached_best"], "solves": st["count"], "copies": st["copies"],
             "sweeps": st["sweeps"], "polishes": st["polishes"],
             "best_label": st["best_label"], "replay_error": result["replay_error"],
-            "seconds_with_memo": time.perf_counter() - began, "load_average": load}
+            "seconds_with_memo": time.perf_counter() - began,
+            "cpu_s_with_memo": cpu_seconds() - cpu, "load_average": load}
 
 
-def run_ceiling(swimmer, task, seed, starts, jobs, memo) -> dict:
+def run_ceiling(swimmer, task, seed, starts, jobs, memo, links=LINKS) -> dict:
     from swimbench.optim import optimise_ceiling, optimise_fourier
 
     fourier = read_json(cell_path("fourier", swimmer, task, seed, starts))
-    record = optimise_fourier(swimmer, task, 3, starts, seed, memo=memo)  # from the memo
+    record = optimise_fourier(swimmer, task, 3, starts, seed, links=links,
+                              memo=memo)  # from the memo
     if record["return"] != fourier["return"]:
         raise RuntimeError(f"the memo gave {record['return']}, the cell {fourier['return']}")
-    load, began = os.getloadavg()[0], time.perf_counter()
-    result = optimise_ceiling(swimmer, task, [record], jobs=jobs)
-    return {"kind": "ceiling", "swimmer": swimmer, "task": task, "seed": seed, "starts": starts,
+    load, began, cpu = os.getloadavg()[0], time.perf_counter(), cpu_seconds()
+    result = optimise_ceiling(swimmer, task, [record], links=links, jobs=jobs)
+    return {"kind": "ceiling", "swimmer": swimmer, "task": task, "links": links, "seed": seed,
+            "starts": starts,
             "return": result["return"], "fourier_return": fourier["return"],
             "warm_start": result["warm_start"]["label"], "reached_best": result["reached_best"],
             "polished": result["polished"], "seconds": time.perf_counter() - began,
-            "load_average": load}
+            "cpu_s": cpu_seconds() - cpu, "load_average": load}
 
 
 def summarise(command: str) -> dict:
@@ -145,7 +168,7 @@ def summarise(command: str) -> dict:
     commands = read_json(SUMMARY).get("commands", []) if SUMMARY.is_file() else []
     commands = [c for c in commands if c != command] + [command]  # every run that made cells
     return write_json(SUMMARY, {
-        "benchmark": "optim_convergence", "command": command, "commands": commands,
+        "benchmark": SUMMARY.stem, "command": command, "commands": commands,
         "tolerance": TOLERANCE,
         "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
         "cells_finished": len(cells), "problems": problems, "versions": versions(),
@@ -163,13 +186,22 @@ def main() -> None:
     parser.add_argument("--ceiling-seeds", type=int, default=None,
                         help="ceiling cells only for the first this many seeds (default: all)")
     parser.add_argument("--problems", nargs="*", default=None, metavar="SWIMMER:TASK")
+    parser.add_argument("--pin", type=int, default=None, metavar="CPU",
+                        help="run on this one core only (os.sched_setaffinity)")
+    parser.add_argument("--links", type=int, default=LINKS,
+                        help="the swimmer's link count (default: the benchmark's three)")
     args = parser.parse_args()
+    global CELLS, SUMMARY
+    CELLS, SUMMARY = study_paths(args.links)
+    if args.pin is not None:  # one core, as the issue's "on one core" target is stated
+        os.sched_setaffinity(0, {args.pin})
     command = "python benchmarks/bench_optim_convergence.py " + " ".join(
         [f"--jobs {args.jobs}", f"--seeds {args.seeds}",
          "--starts " + " ".join(map(str, args.starts))]
         + (["--ceiling-starts " + " ".join(map(str, args.ceiling_starts))]
            if args.ceiling_starts is not None else [])
-        + ([f"--ceiling-seeds {args.ceiling_seeds}"] if args.ceiling_seeds is not None else []))
+        + ([f"--ceiling-seeds {args.ceiling_seeds}"] if args.ceiling_seeds is not None else [])
+        + ([f"--links {args.links}"] if args.links != LINKS else []))
     problems = PROBLEMS if not args.problems else [tuple(p.split(":")) for p in args.problems]
     ceiling_starts = args.starts if args.ceiling_starts is None else args.ceiling_starts
     CELLS.mkdir(parents=True, exist_ok=True)
@@ -179,7 +211,7 @@ def main() -> None:
                 path = cell_path("fourier", swimmer, task, seed, starts)
                 if not path.is_file():
                     memo = Memo(CELLS / ".cache" / f"{swimmer}-{task}-s{seed}.pickle")
-                    cell = run_fourier(swimmer, task, seed, starts, args.jobs, memo)
+                    cell = run_fourier(swimmer, task, seed, starts, args.jobs, memo, args.links)
                     memo.save()
                     write_json(path, {**cell, "versions": versions()})
                     summarise(command)
@@ -192,7 +224,7 @@ def main() -> None:
                 path = cell_path("ceiling", swimmer, task, seed, starts)
                 if not path.is_file():
                     memo = Memo(CELLS / ".cache" / f"{swimmer}-{task}-s{seed}.pickle")
-                    cell = run_ceiling(swimmer, task, seed, starts, args.jobs, memo)
+                    cell = run_ceiling(swimmer, task, seed, starts, args.jobs, memo, args.links)
                     write_json(path, {**cell, "versions": versions()})
                     summarise(command)
                     print(f"ceiling {swimmer:4s} {task:8s} seed {seed} K {starts:3d}: "

@@ -210,7 +210,7 @@ def merged_record(name: str, command: str, head: dict, rows: dict):
         kept = {k: v for k, v in old.get("results", {}).items()
                 if isinstance(v, dict) and "cpu_s" in v and k not in rows
                 and old["results"].get("starts") == head["starts"]}
-        commands = [c for c in old.get("commands", [old.get("command")]) if c]
+        commands = [c for c in old.get("results", {}).get("commands", [old.get("command")]) if c]
         if kept:
             head = {**head, "commands": list(dict.fromkeys(commands + [command]))}
         return record(name, command, {**head, **kept, **rows})

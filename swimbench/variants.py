@@ -96,17 +96,14 @@ class Variant:
                              f"starts there), got {self.alpha_max!r}")
         if self.alpha_max > math.pi:
             raise ValueError(f"alpha_max must be at most pi rad, got {self.alpha_max!r}")
-        if self.link_density is not None:
-            if not is_finite_number(self.link_density) or self.link_density <= 0:
-                raise ValueError(f"link_density must be a positive number of kg/m^2 (or absent "
-                                 f"for massless links), got {self.link_density!r}")
-            object.__setattr__(self, "link_density", float(self.link_density))
-        for name, unit in (("link_length", " of m"), ("drag_ratio", "")):
+        for name, unit, absent in (("link_density", " of kg/m^2", "massless links"),
+                                   ("link_length", " of m", "the paper's"),
+                                   ("drag_ratio", "", "the paper's")):
             value = getattr(self, name)
             if value is not None:
                 if not is_finite_number(value) or value <= 0:
-                    raise ValueError(f"{name} must be a positive number{unit} (or absent for the "
-                                     f"paper's), got {value!r}")
+                    raise ValueError(f"{name} must be a positive number{unit} (or absent for "
+                                     f"{absent}), got {value!r}")
                 object.__setattr__(self, name, float(value))
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"unknown observation {self.observation!r}; choose one of "

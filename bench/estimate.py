@@ -132,8 +132,11 @@ def _calibration_job(kind: str, base: Job, population: int = 1) -> Job:
     """Time ``CALIBRATION_STEPS`` steps after the learner's warm-up, in a scratch folder (or the
     whole of a short trial, as configured); a population kind as ``population`` copies of the
     trial with seeds 0, 1, ... trained together."""
+    # a residual method on the Optimal-N gait is timed as its learner on BFG (``trains_as``): the
+    # estimate runs before the grid's optima exist, and the baseline gait does not set the speed
     params = {**base.params, "learner": kind, "checkpoint_every": None, "seed": 0,
-              "population": population}
+              "population": population,
+              "method": registry.get(base.params["method"]).trains_as}
     if base.params["steps"] > _warm_up(kind) + CALIBRATION_STEPS:
         warm_up = _warm_up(kind)
         params.update(steps=warm_up + CALIBRATION_STEPS,
@@ -227,7 +230,8 @@ def estimate(jobs: list[Job], out: Path, backend, *, calibrate: bool = True, kee
             return min(population_size, max(len(g) for g in groups.values()
                                             if any(kind_of(j) == kind for j in g)))
 
-        cal_jobs = [template[k] if _is_short(k, template[k]) and keep else
+        cal_jobs = [template[k] if _is_short(k, template[k]) and keep
+                    and not registry.get(template[k].params["method"]).on_optimal else
                     _calibration_job(k, template[k], size(k)) for k in missing]
         what = ", ".join(f"{j.key}" if j.kind == "learn" else
                          f"{j.params['learner']} ({j.params['steps']:,} steps"

@@ -598,3 +598,27 @@ def test_every_shipped_config_loads_and_plans():
     for path in sorted(CONFIGS.glob("*.toml")):
         config = load_config(path)
         assert plan(config), path.name
+
+
+def test_a_grid_whose_only_residual_learner_is_on_the_optimal_gait_is_estimated(tmp_path):
+    """The estimate runs before any optimum exists: a residual method on the Optimal-N gait is
+    timed as its learner on BFG, so a dry run of a grid with BGPS-opt and no BGPS on BFG times it
+    instead of failing on the missing Fourier file."""
+    from benchutil import run_bench, write_config
+
+    from swimbench.bench.estimate import CALIBRATION_STEPS, _calibration_job
+    from swimbench.bench.jobs import learn_config
+
+    config = write_config(tmp_path / "opt.toml", methods=["bgps-optimal"], swimmers=["low"],
+                          tasks=["distance"], seeds=1,
+                          optimise=dict(harmonics=1, sweep=[1], starts=1, ceiling=False,
+                                        ceiling_from_policies=False),
+                          learn=dict(steps=4 * CALIBRATION_STEPS, eval_every=CALIBRATION_STEPS,
+                                     population_size=1, action_ranges=[0.3]))
+    (job,) = [j for j in plan(load_config(config)) if j.kind == "learn"]
+    timed = _calibration_job("bgps", job)
+    assert learn_config(timed, tmp_path).baseline == "bfg"
+    proc = run_bench(config, tmp_path / "results", "--dry-run", "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "bgps:" in proc.stdout and "calibration run" in proc.stdout
+    assert not (tmp_path / "results").exists()

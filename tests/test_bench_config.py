@@ -606,15 +606,15 @@ def test_a_grid_whose_only_residual_learner_is_on_the_optimal_gait_is_estimated(
     instead of failing on the missing Fourier file."""
     from benchutil import run_bench, write_config
 
-    from swimbench.bench.estimate import CALIBRATION_STEPS, _calibration_job
+    from swimbench.bench.estimate import _calibration_job
     from swimbench.bench.jobs import learn_config
 
     config = write_config(tmp_path / "opt.toml", methods=["bgps-optimal"], swimmers=["low"],
                           tasks=["distance"], seeds=1,
                           optimise=dict(harmonics=1, sweep=[1], starts=1, ceiling=False,
                                         ceiling_from_policies=False),
-                          learn=dict(steps=4 * CALIBRATION_STEPS, eval_every=CALIBRATION_STEPS,
-                                     population_size=1, action_ranges=[0.3]))
+                          learn=dict(steps=2048, eval_every=2048, population_size=1,
+                                     action_ranges=[0.3]))
     (job,) = [j for j in plan(load_config(config)) if j.kind == "learn"]
     timed = _calibration_job("bgps", job)
     assert learn_config(timed, tmp_path).baseline == "bfg"

@@ -28,8 +28,10 @@ demo: $(BIN)/swimbench
 	    --convergence benchmarks/results/optim_convergence.json
 	@echo "report: $(OUT)/report.pdf (optimal gaits: $(OUT)/optimise/)"
 
+# one test process per core (pytest-xdist); --dist loadfile keeps a file's tests in one process, so
+# a module fixture (the quick grid's bench run) runs once
 test: $(VENV)/.test-extras
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # the docs site (mkdocs-material) into site/
 docs: $(VENV)/.test-extras

@@ -736,6 +736,30 @@ def _draw_optimisation_notes(fig, res: Results) -> None:
         fig.text(0.06, y - 0.018, "\n".join(lines), fontsize=6.5, family="monospace", va="top")
 
 
+def _label_point(ax, x: float, y: float, text: str, fontsize: float = 6,
+                 gap: float = 6) -> None:
+    """Write ``text`` centred ``gap`` points above the data point (x, y), or as far below it
+    where a horizontal line already drawn on ``ax`` (the reference lines) runs through the band
+    above: a label is not overprinted by a reference line. Call it once the axes' limits are
+    final."""
+    to_pixels = ax.figure.dpi / 72
+    y_pixel = ax.transData.transform((x, y))[1]
+    height = 1.3 * fontsize  # the text's line, in points
+
+    def crossed(low: float, high: float) -> bool:  # bounds in points from the point
+        for line in ax.get_lines():  # axhline: x from 0 to 1 in axes units, y constant
+            xs, ys = list(line.get_xdata()), list(line.get_ydata())
+            if xs == [0, 1] and len(ys) == 2 and ys[0] == ys[1]:
+                at = (ax.transData.transform((x, ys[0]))[1] - y_pixel) / to_pixels
+                if low - 1 <= at <= high + 1:
+                    return True
+        return False
+
+    above = not crossed(gap, gap + height) or crossed(-gap - height, -gap)
+    ax.annotate(text, (x, y), textcoords="offset points", xytext=(0, gap if above else -gap),
+                ha="center", va="baseline" if above else "top", fontsize=fontsize)
+
+
 def page_optimisation(res: Results, cells: list[Cell]):
     cfg = res.config
     fig = _figure()
@@ -754,10 +778,6 @@ def page_optimisation(res: Results, cells: list[Cell]):
                 starts = (r.get("starts") or {}).get("returns") or []
                 ax.scatter([n] * len(starts), starts, s=8, color="0.6", zorder=2,
                            label="each solve" if n == ns[0] else None)
-                if ceiling:
-                    ax.annotate(f"{100 * r['return'] / ceiling:.0f}%", (n, r["return"]),
-                                textcoords="offset points", xytext=(0, 6), ha="center",
-                                fontsize=6)
         absent = [n for n, r in found if r is None]
         if not harmonics:
             ax.text(0.5, 0.5, "no Fourier optimum in this config", transform=ax.transAxes,
@@ -771,6 +791,9 @@ def page_optimisation(res: Results, cells: list[Cell]):
         _reference_lines(ax, res, swimmer, task)
         ax.set_xticks(list(harmonics) or [1])
         ax.set_xlim(min(harmonics or [1]) - 0.5, max(harmonics or [1]) + 0.5)
+        if ceiling:
+            for n, r in solved:
+                _label_point(ax, n, r["return"], f"{100 * r['return'] / ceiling:.0f}%")
         ax.set_title(_problem_title(swimmer, task), fontsize=8)
         ax.set_xlabel("harmonics N", fontsize=7)
         ax.tick_params(labelsize=6)

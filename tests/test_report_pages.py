@@ -144,3 +144,30 @@ def test_the_appendix_has_every_method_settings_in_full(fair_fight):
             shown = f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}"
             assert "".join(shown.split()) in text, (method, shown)
     assert "learning_rate=0.0006" in text  # PPO-tuned's, the Zoo's
+
+
+def test_a_point_label_moves_below_a_reference_line_that_would_cross_it():
+    """The optimisation page's % labels: above their point, unless a reference line (axhline)
+    runs through the band above, then below; the page check finds nothing either way, and the
+    same label left above would be crossed."""
+    from swimbench.reports.report import _label_point
+
+    def panel(line_at):
+        fig = Figure(figsize=(3, 3))
+        ax = fig.add_axes([0.2, 0.2, 0.7, 0.7])
+        ax.plot([1, 2], [94.0, 95.0], "o-", label="optimum")
+        ax.axhline(line_at, ls="-.", label="Optimal-3")
+        ax.set_ylim(60, 120)
+        return fig, ax
+
+    fig, ax = panel(96.5)  # about 4 points above the first point: through a label set above
+    _label_point(ax, 1, 94.0, "81%")
+    (label,) = ax.texts
+    assert label.xyann[1] < 0 and page_problems(fig) == []
+    ax.annotate("81%", (1, 94.0), textcoords="offset points", xytext=(0, 6), ha="center",
+                fontsize=6)
+    assert page_problems(fig) == ["a line (Optimal-3) is drawn through '81%'"]
+    fig, ax = panel(110.0)  # clear of the band above: the label stays there
+    _label_point(ax, 1, 94.0, "81%")
+    (label,) = ax.texts
+    assert label.xyann[1] > 0 and page_problems(fig) == []

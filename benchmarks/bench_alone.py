@@ -87,7 +87,9 @@ def main() -> None:
     for trial in opts.trials:
         if not (opts.results / trial / "metrics.json").is_file():
             parser.error(f"{opts.results / trial}: not a finished trial (no metrics.json)")
-    rows = {"load_average_before": os.getloadavg()[0], "trials": []}
+    # where the results folder really is (a run folder may name it through a link)
+    rows = {"results": str(opts.results), "results_resolved": str(opts.results.resolve()),
+            "load_average_before": os.getloadavg()[0], "trials": []}
     for trial in opts.trials:
         rows["trials"].append(retrain(opts.results, trial, opts.cpu))
         print(json.dumps(rows["trials"][-1]), flush=True)

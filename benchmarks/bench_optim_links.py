@@ -194,7 +194,7 @@ def main() -> None:
               f"wall {row['ceiling']['wall_s']:6.1f} s)  total cpu {row['cpu_s']:6.1f} s, "
               f"wall {row['wall_s']:6.1f} s, load {row['load_average']['during_median']}",
               flush=True)
-        row["when"] = time.strftime("%Y-%m-%d %H:%M:%S")
+        row.update(when=time.strftime("%Y-%m-%d %H:%M:%S"), command=command)
         # written after every problem, so an interrupted run keeps the finished ones
         path = merged_record(f"optim_links{args.links}", command, head, rows)
     print(f"wrote {path}")
@@ -202,7 +202,8 @@ def main() -> None:
 
 def merged_record(name: str, command: str, head: dict, rows: dict):
     """``record(name, ...)`` of ``head`` and ``rows`` with the problem rows of the record already
-    there (other invocations') kept when they are of the same ``starts``; its commands listed."""
+    there (other invocations') kept when they are of the same ``starts``; the commands listed are
+    those of the rows it holds (each row records its own)."""
     with open(RESULTS / f".{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         path = RESULTS / f"{name}.json"
@@ -210,10 +211,11 @@ def merged_record(name: str, command: str, head: dict, rows: dict):
         kept = {k: v for k, v in old.get("results", {}).items()
                 if isinstance(v, dict) and "cpu_s" in v and k not in rows
                 and old["results"].get("starts") == head["starts"]}
-        commands = [c for c in old.get("results", {}).get("commands", [old.get("command")]) if c]
-        if kept:
-            head = {**head, "commands": list(dict.fromkeys(commands + [command]))}
-        return record(name, command, {**head, **kept, **rows})
+        merged = {**kept, **rows}
+        commands = [r["command"] for r in merged.values() if "command" in r]
+        if len(set(commands)) > 1:
+            head = {**head, "commands": list(dict.fromkeys(commands))}
+        return record(name, command, {**head, **merged})
 
 
 if __name__ == "__main__":

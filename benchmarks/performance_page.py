@@ -5,6 +5,8 @@
 One section per record in ``benchmarks/results/*.json``: what it measured, the command that wrote
 it, when, the machine and its load at the time, and its figures as a table of (key, value). The
 page is generated, never edited: ``tests/test_docs.py`` regenerates it and fails on a difference.
+It also writes the generated blocks of hand-written docs pages that quote a record (``BLOCKS``:
+the N-link optimiser's speed and convergence in ``docs/links.md``), so their prose quotes none.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
-PAGE = Path(__file__).parents[1] / "docs" / "results" / "performance.md"
+DOCS = Path(__file__).parents[1] / "docs"
+PAGE = DOCS / "results" / "performance.md"
 #: records longer than this show their first rows and say how many more the file holds
 MAX_ROWS = 60
 #: a list of numbers longer than this is summarised (count, median, range) instead of listed
@@ -97,6 +100,104 @@ def page(results: Path = RESULTS) -> str:
     return "\n".join(head) + "\n" + "\n".join(section(p) for p in records)
 
 
+def _problem(key: str) -> str:
+    swimmer, task = key.split()
+    return f"{swimmer}-Re {task}"
+
+
+def _rel(x: float) -> str:
+    return "0" if x == 0 else f"{x:.1e}"
+
+
+def _yes(flag) -> str:
+    return "yes" if flag else "no"
+
+
+def links_speed(results: Path = RESULTS, links: int = 5) -> str:
+    """The ``optim_links{links}`` record as a table: per problem the Fourier-3 search's and the
+    ceiling's CPU seconds, their sum, the wall seconds and the load during the run, and whether
+    the target holds on CPU and on wall time."""
+    name = f"optim_links{links}"
+    path = results / f"{name}.json"
+    if not path.is_file():
+        return f"*No record `benchmarks/results/{path.name}` yet.*"
+    record = json.loads(path.read_text())
+    res = record["results"]
+    rows = [k for k in sorted(res) if isinstance(res[k], dict) and "cpu_s" in res[k]]
+    text = [f"*From [{name}](results/performance.md#{name}), written {record['when']}; target: "
+            f"{res['target']}.*", "",
+            "| problem | search CPU s | ceiling CPU s | CPU s | wall s | load (median) "
+            "| met on CPU | met on wall |", "|---|--:|--:|--:|--:|--:|:-:|:-:|"]
+    for k in rows:
+        r = res[k]
+        text.append(f"| {_problem(k)} | {r['fourier']['cpu_s']:.0f} | {r['ceiling']['cpu_s']:.0f}"
+                    f" | {r['cpu_s']:.0f} | {r['wall_s']:.0f} | "
+                    f"{r['load_average']['during_median']:.1f} | {_yes(r['met_on_cpu'])} | "
+                    f"{_yes(r['met_on_wall'])} |")
+    return "\n".join(text)
+
+
+def links_convergence(results: Path = RESULTS, links: int = 5) -> str:
+    """The ``optim_convergence_links{links}`` summary as a table: per optimum the seeds measured
+    at each number of starts K, the largest relative change when K doubles, the relative spread
+    over seeds, and the study's status (the K it puts convergence at, or what is missing)."""
+    name = f"optim_convergence_links{links}"
+    path = results / f"{name}.json"
+    if not path.is_file():
+        return f"*No record `benchmarks/results/{path.name}` yet.*"
+    record = json.loads(path.read_text())
+    text = [f"*From [{name}](results/performance.md#{name}), written {record['when']}, "
+            f"{record['cells_finished']} cells; tolerance {record['tolerance']:.1%}.*", "",
+            "| optimum | seeds per K | largest change, K to 2K | spread over seeds per K | "
+            "status |", "|---|---|--:|---|---|"]
+    for key, p in record["problems"].items():
+        kind, rest = key.split(" ", 1)
+        kind = {"fourier": "Fourier-3"}.get(kind, kind)
+        seeds = ", ".join(f"K = {k}: {n}" for k, n in p["seeds"].items())
+        change = max(p["doubling_change_max"].values(), default=None)
+        spread = ", ".join(f"K = {k}: {_rel(v)}" for k, v in p["seed_spread"].items()) or "–"
+        text.append(f"| {kind} {_problem(rest)} | {seeds} | "
+                    f"{'–' if change is None else _rel(change)} | {spread} | {p['status']} |")
+    return "\n".join(text)
+
+
+def links_profile(results: Path = RESULTS, links: int = 5) -> str:
+    """The ``optim_links{links}_profile`` record as a table: per link count the NLP's size on the
+    search's grid, the CPU milliseconds per IPOPT iteration, the shares of the Lagrangian's
+    Hessian and of IPOPT's own work in it, and the compiled per-step Hessian's size."""
+    name = f"optim_links{links}_profile"
+    path = results / f"{name}.json"
+    if not path.is_file():
+        return f"*No record `benchmarks/results/{path.name}` yet.*"
+    record = json.loads(path.read_text())
+    text = [f"*From [{name}](results/performance.md#{name}), written {record['when']}.*", "",
+            "| links | variables | rows | CPU ms per iteration | Hessian share | IPOPT's own share "
+            "| per-step Hessian (CasADi instructions) |", "|--:|--:|--:|--:|--:|--:|--:|"]
+    for key, r in record["results"].items():
+        ms = r["cpu_ms_per_iteration"]
+        text.append(f"| {key.split()[0]} | {r['variables']:,} | {r['rows']:,} | {ms:.1f} | "
+                    f"{r['hessian_share']:.0%} | {r['ipopt_rest_cpu_ms_per_iteration'] / ms:.0%} "
+                    f"| {r['instructions_per_step']['stage_hess']:,} |")
+    return "\n".join(text)
+
+
+#: generated blocks in hand-written docs pages: (page under docs/, block name, its text)
+BLOCKS = (("links.md", "links_speed", links_speed),
+          ("links.md", "links_profile", links_profile),
+          ("links.md", "links_convergence", links_convergence))
+
+
+def docs_pages(results: Path = RESULTS, docs: Path = DOCS) -> dict[Path, str]:
+    """Every page of ``BLOCKS`` with its blocks regenerated from ``results``."""
+    from swimbench.reports.markdown import replace_block
+
+    pages: dict[Path, str] = {}
+    for name, block, make in BLOCKS:
+        path = docs / name
+        pages[path] = replace_block(pages.get(path) or path.read_text(), block, make(results))
+    return pages
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=PAGE, help="the page to write")
@@ -104,6 +205,9 @@ def main(argv=None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(page())
     print(f"wrote {args.out}")
+    for path, text in docs_pages().items():
+        path.write_text(text)
+        print(f"wrote {path}")
     return 0
 
 

@@ -42,6 +42,21 @@ def test_the_performance_page_is_generated_from_the_benchmark_records():
     page = _performance_page()
     assert page.page() == (ROOT / "docs" / "results" / "performance.md").read_text(), \
         "docs/results/performance.md is stale: run make pages"
+    for path, text in page.docs_pages().items():  # the records' tables in hand-written pages
+        assert text == path.read_text(), f"{path.relative_to(ROOT)} is stale: run make pages"
+
+
+def test_a_docs_block_follows_its_record(tmp_path):
+    """The generated tables of hand-written pages are read from the records: a record with
+    another figure gives another table."""
+    page = _performance_page()
+    record = json.loads((ROOT / "benchmarks/results/optim_links5.json").read_text())
+    problem = next(k for k, v in record["results"].items() if isinstance(v, dict) and "cpu_s" in v)
+    before = page.links_speed(ROOT / "benchmarks/results")
+    record["results"][problem]["wall_s"] += 1000
+    (tmp_path / "optim_links5.json").write_text(json.dumps(record))
+    after = page.links_speed(tmp_path)
+    assert after != before and f"{record['results'][problem]['wall_s']:.0f}" in after
 
 
 #: hand-written pages whose figures are a history of past measurements, not current results

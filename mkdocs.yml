@@ -5,6 +5,9 @@ site_description: Trajectory optimisation against reinforcement learning on arti
 docs_dir: docs
 site_dir: site
 strict: true
+# a link to a missing heading is a warning, so --strict fails on it too
+validation:
+  anchors: warn
 theme:
   name: material
   features:

@@ -23,7 +23,7 @@ from swimbench import methods as registry
 from swimbench.bench.layout import SEEDS_FILE, is_learned
 from swimbench.reports.claims import FIGURE4_RANGE
 from swimbench.reports.stats import REPS
-from swimbench.reports.verdicts import FAILS, HOLDS
+from swimbench.reports.verdicts import FAILS, HOLDS, reading
 from swimbench.io import atomic_write_text
 from swimbench.protocol import LINKS
 from swimbench.reports.results import load_links
@@ -154,9 +154,10 @@ def table_markdown(res: Results, cells: list[Cell]) -> str:
     return "\n".join(out)
 
 
-def _md_table(head: list[str], rows: list[list[str]]) -> str:
+def _md_table(head: list[str], rows: list[list[str]], align: str = "--:") -> str:
+    """A Markdown table, its first column left-aligned and the others by ``align``."""
     lines = ["| " + " | ".join(head) + " |",
-             "|" + "|".join(["---"] + ["--:"] * (len(head) - 1)) + "|"]
+             "|" + "|".join(["---"] + [align] * (len(head) - 1)) + "|"]
     lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
     return "\n".join(lines)
 
@@ -168,6 +169,22 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
         text += [f"**{v.key}. {v.claim}**: *{v.status}*", ""]
         text += [f"- {line}" for line in v.lines] + [""]
     return "\n".join(text)
+
+
+def verdicts_glance(verdicts: list[Verdict], problems) -> str:
+    """The verdicts as one table: a row per claim, its reading and P(holds) in every problem it
+    is judged on ("–" where it is not judged there), and the claim's status, followed by its
+    readings on anything else than a problem (claim 9 compares the fluids per task)."""
+    keys = [f"{s}-{t}" for s, t in problems]
+
+    def read(k, v):
+        return f"{reading(v.problems[k])} ({v.problems[k]:.2f})"
+
+    body = [[f"{v.key}. {v.claim}"] + [read(k, v) if k in v.problems else "–" for k in keys]
+            + [f"*{v.status}*" + "".join(f"; {k}: {read(k, v)}" for k in v.problems
+                                         if k not in keys)] for v in verdicts]
+    return _md_table(["claim"] + [f"{s}-Re {t}" for s, t in problems] + ["verdict"], body,
+                     align=":-:")
 
 
 def robustness_markdown(robustness: tuple[str, list[list[str]]] | None) -> str:
@@ -205,7 +222,8 @@ def results_page(res: Results, cells: list[Cell], verdicts: list[Verdict],
              f"*holds* at P >= {HOLDS:g}, *fails* at P <= {FAILS:g}, *undecided* between; the claim is *reproduced* when "
              "it holds in every problem, *not reproduced* when it fails in one. A claim about the "
              "best of several cells uses a Holm-corrected interval for that cell.", "",
-             verdicts_markdown(verdicts)]
+             "### At a glance", "", verdicts_glance(verdicts, res.config.problems), "",
+             "### Each claim with its evidence", "", verdicts_markdown(verdicts)]
     text += [optimisation_markdown(res)]
     if robustness is not None:
         text += ["## Robustness: where closed loop overtakes open loop", "",

@@ -212,6 +212,22 @@ def test_a_verdict_reads_each_problem_by_its_probability_and_counts_them():
     assert json.loads(json.dumps(numpy.problems)) == {"a": 1.0, "b": 1.0}
 
 
+def test_the_glance_table_reads_every_claim_in_every_problem():
+    """One row per claim, a column per problem with its reading and P(holds), "–" where the
+    claim is not judged, and its other readings (per task) after its status."""
+    from swimbench.reports.markdown import verdicts_glance
+
+    one = conclude("one", [_check("low-distance", True, 1.0), _check("high-energy", True, 0.5)],
+                   [], key="1")
+    nine = conclude("nine", [_check("distance", True, 0.05)], [], key="9")
+    rows = verdicts_glance([one, nine], [("low", "distance"), ("low", "energy"),
+                                         ("high", "energy")]).splitlines()
+    assert rows[0] == "| claim | low-Re distance | low-Re energy | high-Re energy | verdict |"
+    assert rows[1] == "|---|:-:|:-:|:-:|:-:|"
+    assert rows[2] == "| 1. one | holds (1.00) | – | undecided (0.50) | *undecided* |"
+    assert rows[3] == "| 9. nine | – | – | – | *not reproduced*; distance: fails (0.05) |"
+
+
 def test_draws_resample_each_cells_seeds_the_same_way_for_every_claim():
     cell = Cell("low", "distance", "ppo", "PPO", [1.0, 2.0, 3.0], 3, 2.0, None, [], None, None,
                 None, None, None, None)

@@ -235,7 +235,7 @@ def results_page(res: Results, cells: list[Cell], verdicts: list[Verdict],
     return "\n".join(text).rstrip("\n") + "\n"
 
 
-def _wall_time(record: dict | None, key: str) -> float | None:
+def optimiser_wall_time(record: dict | None, key: str) -> float | None:
     """An optimiser's wall time, s, from its result record: the whole search with its build
     (``elapsed_s``) when recorded, else its solves' (``wall_time_s``)."""
     ipopt = (record or {}).get("ipopt") or {}
@@ -263,7 +263,7 @@ def links_markdown(per_links: dict[int, "Results"]) -> str:
         for n, res in sorted(per_links.items()):
             by = _cells(build_table(res))
             fourier = res.fourier.get((swimmer, task, harmonics))
-            search, ceiling = _wall_time(fourier, "elapsed_s"), _wall_time(
+            search, ceiling = optimiser_wall_time(fourier, "elapsed_s"), optimiser_wall_time(
                 res.ceiling.get((swimmer, task)), "wall_time_s")
             rows.append([str(n)] + [pct_of_ceiling(by.get((swimmer, task, m))) or NOT_RUN
                                     for m in methods]

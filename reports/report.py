@@ -35,7 +35,7 @@ bottom like the PDF, which is why it runs past the project's usual length. The P
 a temporary file and renamed into place; the table goes beside it as ``{stem}-table1.json`` and
 ``{stem}-table1.csv`` (and, with ``[sensitivity]``, everything of its pages as
 ``{stem}-sensitivity.json``; with link counts other than three in the config, their section of
-the results page as ``{stem}-links.md``: the PDF's pages are the three-link grid's). Nothing is
+the results page as ``{stem}-links.md``, and the PDF gets a page of them). Nothing is
 invented for a missing trial: it is printed "not run".
 """
 
@@ -1366,6 +1366,67 @@ def page_flips(res: Results, cells: list[Cell]):
 FLOW_WIDTH = 84  #: characters of 7.5 pt monospace that fit in one of an appendix page's columns
 
 
+def page_links(res: Results, cells: list[Cell]):
+    """N-link swimmers (a config with ``links``; None without): per problem, each method's mean
+    return as % of its own link count's ceiling against N (with the 95 % interval over seeds),
+    and below it the optimiser's wall time against N (the Fourier search with its build, the
+    ceiling's solves): does learning's gap to the optimum widen as the shape space grows, and
+    what does the optimum cost."""
+    if res.config.links == (LINKS,):
+        return None
+    per = load_links(res)
+    counts = sorted(per)
+    tables = {n: {(c.swimmer, c.task, c.method): c for c in build_table(grid)}
+              for n, grid in per.items()}
+    harmonics = res.config.optimise.harmonics
+    problems = res.config.problems
+    fig = _figure()
+    axes = fig.subplots(2, len(problems), squeeze=False,
+                        gridspec_kw={"height_ratios": [1.6, 1]})
+    for j, (swimmer, task) in enumerate(problems):
+        ax, ax_time = axes[0, j], axes[1, j]
+        for m in res.methods:
+            points = [(n, c.pct_ceiling, 0.0 if c.ci95 is None else 100 * c.ci95 / c.ceiling)
+                      for n in counts if (c := tables[n].get((swimmer, task, m))) is not None
+                      and c.pct_ceiling is not None]
+            if points:
+                x, y, err = zip(*points)
+                ax.errorbar(x, y, yerr=err, marker="o", ms=3, lw=1.2, capsize=2,
+                            color=registry.get(m).colour, label=res.label(m))
+        ax.axhline(100, **REF_STYLE["ceiling"], label="ceiling")
+        ax.set_title(_problem_title(swimmer, task), fontsize=8)
+        ax.set_ylim(bottom=0)
+        for label, key, record, marker in (
+                (f"Fourier-{harmonics} search", "elapsed_s",
+                 lambda g: g.fourier.get((swimmer, task, harmonics)), "s"),
+                ("ceiling solves", "wall_time_s", lambda g: g.ceiling.get((swimmer, task)), "^")):
+            points = [(n, t) for n in counts
+                      if (t := pages.optimiser_wall_time(record(per[n]), key)) is not None]
+            if points:
+                ax_time.plot(*zip(*points), marker=marker, ms=3, lw=1.2, color="0.3" if
+                             marker == "s" else "k", ls="-" if marker == "s" else ":",
+                             label=label)
+        ax_time.set_ylim(bottom=0)
+        for a in (ax, ax_time):
+            a.set_xticks(counts)
+            a.set_xlim(counts[0] - 0.3, counts[-1] + 0.3)
+            a.tick_params(labelsize=6.5)
+        ax_time.set_xlabel("links N", fontsize=7)
+        if j == 0:
+            ax.set_ylabel("mean return, % of the ceiling", fontsize=7)
+            ax_time.set_ylabel("optimiser wall time, s", fontsize=7)
+        if j == len(problems) - 1:
+            ax.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.02, 0.5))
+            ax_time.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    fig.suptitle("N-link swimmers: each method as % of the ceiling of its own link count (95 % "
+                 "interval over seeds), and the optimiser's wall time", fontsize=10)
+    fig.text(0.06, 0.015, "BFG is the serpenoid for N > 3; the wall times are of the machine and "
+             "load the grid ran on (the optimiser's speed is measured in benchmarks/).",
+             fontsize=6.5, color="0.3")
+    fig.subplots_adjust(left=0.06, right=0.85, top=0.9, bottom=0.1, hspace=0.3, wspace=0.3)
+    return fig
+
+
 def _compute_time(res: Results) -> dict:
     learn = [t.metrics.get("wall_time_s") or 0.0 for ts in res.trials.values() for t in ts
              if t.finished]
@@ -1615,14 +1676,15 @@ def page_appendix(res: Results, cells: list[Cell]):
 
 PAGES = (page_summary, page_curvature, page_table, page_curves, page_trajectories,
          page_optimisation, page_aggregate, page_verdicts, page_claims, page_fair_fight,
-         page_robustness, page_robustness_verdicts, page_sensitivity, page_flips, page_appendix)
+         page_robustness, page_robustness_verdicts, page_sensitivity, page_flips, page_links,
+         page_appendix)
 #: what the first page's contents line calls each page's part of the report
 SECTIONS = {page_curvature: "figure 2", page_table: "Table 1", page_curves: "figure 3",
             page_trajectories: "figure 4", page_optimisation: "the optima",
             page_aggregate: "rliable statistics", page_verdicts: "verdicts with evidence",
             page_claims: "verdicts with evidence", page_fair_fight: "verdicts with evidence",
             page_robustness: "robustness", page_robustness_verdicts: "robustness",
-            page_sensitivity: "sensitivity", page_flips: "sensitivity",
+            page_sensitivity: "sensitivity", page_flips: "sensitivity", page_links: "N links",
             page_appendix: "appendix: protocol, experiment, every method's settings"}
 
 

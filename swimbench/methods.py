@@ -255,7 +255,7 @@ _BUILT_IN = (
            "BGPS-tuned on the Optimal-N gait (SB3 PPO, RL Zoo settings)", learner="bgps-tuned",
            ranged=True, residual=True, baseline=OPTIMAL_ID, action="residual",
            population=_PPO_POPULATION, population_envs=4, n_envs=4, n_envs_divides=4096,
-           library=True, colour="tab:olive"),
+           library=True, colour="slateblue"),
     Method("sac", "SAC", 8, "SAC (SB3, RL Zoo settings)",
            agent="swimbench.rl.offpolicy:OffPolicyAgent", settings_key="SAC", n_envs_divides=1,
            scratch=True, library=True,

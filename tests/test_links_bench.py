@@ -18,8 +18,9 @@ from swimbench.gaits import FourierGait, bfg
 from swimbench.geometry import shape_grid, tabulate_connection, tabulate_curvature
 from swimbench.model import make_swimmer
 from swimbench.reports.markdown import links_markdown
-from swimbench.reports.report import write_report
+from swimbench.reports.report import page_links, write_report
 from swimbench.reports.results import load_links, load_results
+from swimbench.reports.table import build_table
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 GRID = {"name": "grid", "swimmers": ["low"], "tasks": ["distance", "energy"], "seeds": 2,
@@ -106,6 +107,16 @@ def test_the_links_config_validates_and_plans_every_count():
         assert sum(j.kind == "learn" for j in mine) == 4 * 3 * 3
 
 
+def _three_link_folder(tmp_path) -> Path:
+    """A results folder of a config without ``links``: BFG alone."""
+    out = tmp_path / "three"
+    config = from_dict({**GRID, "tasks": ["distance"], "methods": ["bfg"], "seeds": 1})
+    (out / "evaluations").mkdir(parents=True)
+    (out / "evaluations/bfg-low-distance.json").write_text(json.dumps({"return": 100.0}))
+    (out / "bench.json").write_text(json.dumps({"config": config.to_dict()}))
+    return out
+
+
 def test_the_report_shows_each_count_as_percent_of_its_own_ceiling(tmp_path):
     """A results folder of links [3, 4]: the report reads each count's sub-tree, and its
     Markdown section gives every method's return as % of its own count's ceiling and the
@@ -136,6 +147,18 @@ def test_the_report_shows_each_count_as_percent_of_its_own_ceiling(tmp_path):
     md = tmp_path / "results.md"
     write_report(out, None, markdown=md)
     assert "## N-link swimmers" in md.read_text() and text in md.read_text()
+    # the PDF's page: % of each count's ceiling against N, the optimiser's wall time below
+    res = load_results(out)
+    fig = page_links(res, build_table(res))
+    top, bottom = fig.axes[0], fig.axes[1]
+    curves = {c.get_label(): c.lines[0].get_xydata().tolist() for c in top.containers}
+    assert curves == {"BFG": [[3, 25], [4, 25]], "Optimal-3": [[3, 75]], "PPO": [[4, 10]]}
+    assert [line.get_ydata()[0] for line in top.get_lines() if line.get_label() == "ceiling"] \
+        == [100]
+    times = {line.get_label(): line.get_xydata().tolist() for line in bottom.get_lines()}
+    assert times == {"Fourier-3 search": [[3, 7]], "ceiling solves": [[3, 12], [4, 30]]}
+    three = load_results(_three_link_folder(tmp_path))
+    assert page_links(three, build_table(three)) is None
 
 
 def test_maps_of_an_n_link_swimmer_are_its_2d_slices(tmp_path, capsys):

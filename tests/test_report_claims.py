@@ -226,6 +226,12 @@ def test_the_glance_table_reads_every_claim_in_every_problem():
     assert rows[1] == "|---|:-:|:-:|:-:|:-:|"
     assert rows[2] == "| 1. one | holds (1.00) | – | undecided (0.50) | *undecided* |"
     assert rows[3] == "| 9. nine | – | – | – | *not reproduced*; distance: fails (0.05) |"
+    # a claim judged in no problem has no row: one line names it
+    none = conclude("none", [], ["low-distance ppo"], key="2b")
+    text = verdicts_glance([one, none, nine], [("low", "distance")])
+    assert "| 2b. none" not in text and len(text.splitlines()) == 6
+    assert text.splitlines()[-1].endswith("claim 2b.")
+    assert verdicts_glance([none], [("low", "distance")]).startswith("No claim can be judged")
 
 
 def test_draws_resample_each_cells_seeds_the_same_way_for_every_claim():

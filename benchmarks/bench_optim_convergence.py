@@ -150,9 +150,13 @@ def summarise(command: str) -> dict:
                         <= TOLERANCE) and seeds_spread.get(k, 0.0) <= TOLERANCE
 
             converged = next((k for k in measured if all(within(j) for j in ks if j >= k)), None)
-            status = ("not measured (needs K and 2K over several seeds)" if not measured else
-                      f"K = {converged}" if converged is not None else
-                      f"not within 0.2 % up to K = {ks[-1]}")
+            agree = [k for k in ks if k in seeds_spread and seeds_spread[k] <= TOLERANCE]
+            status = (f"K = {converged}" if converged is not None else
+                      f"not within 0.2 % up to K = {ks[-1]}" if measured else
+                      # K never doubled (the ceilings are solved from one K): the seeds alone
+                      f"K not doubled; {len(best[agree[0]])} seeds agree at K = {agree[0]}"
+                      if agree and not doubling else
+                      "not measured (needs K and 2K over several seeds)")
             problems[f"{kind} {swimmer} {task}"] = {
                 "best": {str(k): {str(s): v for s, v in sorted(best[k].items())} for k in ks},
                 "max_over_all": max(max(v.values()) for v in best.values()),

@@ -34,9 +34,14 @@ def link_segments(swimmer, state) -> np.ndarray:
     return np.stack([centres - half, centres + half], axis=1)
 
 
-def draw_swimmer(swimmer, state, path, size: int = 400) -> np.ndarray:
-    """An RGB frame (size, size, 3) of the links (link 1, which carries the body frame, in red;
-    the others in blue) and the path of link 1's centre (grey)."""
+def _others(n_links: int) -> str:
+    """The legend's name of links 2 to n_links."""
+    return "links 2, 3" if n_links == 3 else f"links 2-{n_links}"
+
+
+def swimmer_figure(swimmer, state, path, size: int = 400):
+    """The frame of :func:`draw_swimmer` as a matplotlib Figure (with its Agg canvas), before it
+    is rasterised."""
     # imported here: matplotlib takes about 0.7 s, which every environment (and so every
     # ``swimbench`` command) would otherwise pay for a frame it rarely draws
     import matplotlib
@@ -46,14 +51,15 @@ def draw_swimmer(swimmer, state, path, size: int = 400) -> np.ndarray:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(4, 4), dpi=size / 4)
-    canvas = FigureCanvasAgg(fig)
+    FigureCanvasAgg(fig)
     ax = fig.add_axes([0.17, 0.14, 0.78, 0.78])
     segments = link_segments(swimmer, state)
     if len(path) > 1:
         ax.plot(path[:, 0], path[:, 1], color="0.6", lw=1)
     for k, seg in enumerate(segments):
         ax.plot(seg[:, 0], seg[:, 1], lw=3, color="C0" if k else "C3", solid_capstyle="round",
-                label=None if k > 1 else ("link 1 (body frame)" if k == 0 else "links 2, 3"))
+                label=None if k > 1 else ("link 1 (body frame)" if k == 0
+                                          else _others(len(segments))))
     span = 2.2 * swimmer.link_length * swimmer.n_links / 2
     cx, cy = state[0], state[1]
     ax.set_xlim(cx - span, cx + span)
@@ -63,5 +69,12 @@ def draw_swimmer(swimmer, state, path, size: int = 400) -> np.ndarray:
     ax.set_ylabel("y (m)")
     ax.tick_params(labelsize=7)
     ax.legend(loc="upper right", fontsize=7)
-    canvas.draw()
-    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+    return fig
+
+
+def draw_swimmer(swimmer, state, path, size: int = 400) -> np.ndarray:
+    """An RGB frame (size, size, 3) of the links (link 1, which carries the body frame, in red;
+    the others in blue, named in a legend) and the path of link 1's centre (grey)."""
+    fig = swimmer_figure(swimmer, state, path, size)
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()

@@ -95,6 +95,18 @@ def test_render_draws_an_image():
     assert frame.std() > 0
 
 
+@pytest.mark.parametrize("n_links, others", [(3, "links 2, 3"), (5, "links 2-5")])
+def test_the_frame_draws_every_link_and_names_them(n_links, others):
+    from swimbench.drawing import swimmer_figure
+    from swimbench.model import make_swimmer
+
+    swimmer = make_swimmer("low", n_links=n_links)
+    state = np.r_[0.0, 0.0, 0.0, np.full(n_links - 1, 0.3)]
+    ax = swimmer_figure(swimmer, state, np.zeros((1, 2))).axes[0]
+    assert len(ax.get_lines()) == n_links  # one segment per link (no path of one point)
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["link 1 (body frame)", others]
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_action_is_refused_and_nothing_moves(bad):
     env = SwimmerEnv("low")

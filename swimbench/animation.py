@@ -68,8 +68,8 @@ def animate(episodes: list[dict], swimmer: str, task: str, path, *, every: int =
         plane.tick_params(labelsize=6)
         plane.set_xlabel("x (m)", fontsize=6)
         trail, = plane.plot([], [], color=colour, lw=0.8, alpha=0.6)
-        links = [plane.plot([], [], color=colour, lw=2.5, solid_capstyle="round")[0]
-                 for _ in range(model.n_links)]
+        segments = [plane.plot([], [], color=colour, lw=2.5, solid_capstyle="round")[0]
+                    for _ in range(model.n_links)]
         box = fig.add_subplot(grid[1, i])
         box.plot([-ALPHA_MAX, ALPHA_MAX, ALPHA_MAX, -ALPHA_MAX, -ALPHA_MAX],
                  [-ALPHA_MAX, -ALPHA_MAX, ALPHA_MAX, ALPHA_MAX, -ALPHA_MAX], color="0.4", lw=0.8)
@@ -81,7 +81,7 @@ def animate(episodes: list[dict], swimmer: str, task: str, path, *, every: int =
         box.tick_params(labelsize=6)
         shape_trail, = box.plot([], [], color=colour, lw=0.8)
         point, = box.plot([], [], "o", color=colour, ms=4)
-        artists.append((ep, trail, links, shape_trail, point))
+        artists.append((ep, trail, segments, shape_trail, point))
     title = fig.suptitle("", fontsize=9)
     path = Path(path)
     tmp = path.with_name(f".{path.name}.part.gif")
@@ -89,11 +89,11 @@ def animate(episodes: list[dict], swimmer: str, task: str, path, *, every: int =
     try:
         with writer.saving(fig, str(tmp), dpi):
             for k in steps:
-                for ep, trail, links, shape_trail, point in artists:
+                for ep, trail, segments, shape_trail, point in artists:
                     k_ep = min(k, len(ep["poses"]) - 1)
                     state = np.r_[ep["poses"][k_ep], ep["shapes"][k_ep]]
                     trail.set_data(ep["poses"][:k_ep + 1, 0], ep["poses"][:k_ep + 1, 1])
-                    for line, seg in zip(links, link_segments(model, state)):
+                    for line, seg in zip(segments, link_segments(model, state)):
                         line.set_data(seg[:, 0], seg[:, 1])
                     shape_trail.set_data(ep["shapes"][:k_ep + 1, 0], ep["shapes"][:k_ep + 1, 1])
                     point.set_data([ep["shapes"][k_ep, 0]], [ep["shapes"][k_ep, 1]])

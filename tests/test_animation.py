@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from swimbench.cli import main
@@ -22,6 +23,25 @@ def test_animate_writes_one_frame_per_stride_and_replays_actions(tmp_path, capsy
     with Image.open(out) as gif:
         assert gif.n_frames == 11  # steps 0, 100, ..., 1000
     assert sorted(p.name for p in tmp_path.iterdir()) == ["actions.json", "swim.gif"]
+
+
+@pytest.mark.parametrize("links, body", [(3, "low Re"), (4, "low Re, 4 links")])
+def test_every_frame_is_titled_with_the_swimmer_and_its_time(tmp_path, monkeypatch, links, body):
+    from matplotlib.animation import PillowWriter
+
+    from swimbench import animation
+
+    titles, grab = [], PillowWriter.grab_frame
+
+    def grab_titled(self, **kwargs):
+        titles.append(self.fig._suptitle.get_text())
+        grab(self, **kwargs)
+
+    monkeypatch.setattr(PillowWriter, "grab_frame", grab_titled)
+    episodes = animation.record([("BFG", GaitPolicy(bfg(links)))], "low", "distance", links)
+    animation.animate(episodes, "low", "distance", tmp_path / "swim.gif", every=500, dpi=20,
+                      links=links)
+    assert titles == [f"{body}, distance task: t = {t:4.1f} s" for t in (0.0, 20.0, 40.0)]
 
 
 def test_animate_refuses_bad_actions_and_a_non_gif(tmp_path, capsys):

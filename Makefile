@@ -43,7 +43,8 @@ docs: $(VENV)/.test-extras
 pages: $(BIN)/swimbench
 	$(BIN)/swimbench report published/paper --no-pdf --markdown docs/results/paper.md \
 	    --convergence benchmarks/results/optim_convergence.json \
-	    --headline README.md --headline-image docs/images/headline.png
+	    --headline README.md --headline-image docs/images/headline.png \
+	    --animation docs/command-line.md --animation-image docs/images/swim-low-distance.gif
 	$(BIN)/swimbench report published/sensitivity --no-pdf --markdown docs/results/sensitivity.md \
 	    --reference published/paper
 	$(BIN)/python benchmarks/performance_page.py

@@ -21,8 +21,9 @@ def cmd_report(args) -> int:
         raise ValueError(f"{results}: no such results directory")
     output = None if args.no_pdf else output_file(args.output or results / "report.pdf", "-o",
                                                    (".pdf",))
-    if args.no_pdf and args.markdown is None and args.headline is None:
-        raise ValueError("--no-pdf: nothing left to write; give --markdown or --headline too")
+    if args.no_pdf and args.markdown is None and args.headline is None and args.animation is None:
+        raise ValueError("--no-pdf: nothing left to write; give --markdown, --headline or "
+                         "--animation too")
     if args.no_pdf and args.output is not None:
         raise ValueError(f"-o {args.output} and --no-pdf: choose one")
     if args.convergence is not None and not Path(args.convergence).is_file():
@@ -40,6 +41,18 @@ def cmd_report(args) -> int:
                             "--headline-image", (".png",))
     elif args.headline_image is not None:
         raise ValueError(f"--headline-image {args.headline_image}: needs --headline")
+    animation = animation_image = None
+    if args.animation is not None:
+        animation = Path(args.animation)
+        if args.animation_image is None:
+            raise ValueError("--animation: give --animation-image GIF, where the GIF goes")
+        animation_image = output_file(args.animation_image, "--animation-image", (".gif",))
+        if not animation.is_file():
+            raise ValueError(f"--animation {animation}: no such file (the block is replaced "
+                             f"inside an existing Markdown file)")
+        check_block(animation, "animation")
+    elif args.animation_image is not None:
+        raise ValueError(f"--animation-image {args.animation_image}: needs --animation")
     if args.reference is not None and not Path(args.reference, "bench.json").is_file():
         raise ValueError(f"--reference {args.reference}: not a results directory of swimbench "
                          "bench (no bench.json)")
@@ -47,7 +60,8 @@ def cmd_report(args) -> int:
         warnings.simplefilter("always", LayoutWarning)
         written = write_report(results, output, convergence=args.convergence,
                                markdown=markdown, headline=headline, headline_image=image,
-                               reference=args.reference)
+                               reference=args.reference, animation=animation,
+                               animation_image=animation_image)
     for warning in caught:
         if issubclass(warning.category, LayoutWarning):
             print(f"swimbench: warning: {warning.message}", file=sys.stderr)
@@ -91,6 +105,13 @@ def add_parser(subparsers) -> None:
     report.add_argument("--headline-image", metavar="PNG", default=None,
                         help="where the headline's figure goes (default: headline.png beside "
                              "--headline's file)")
+    report.add_argument("--animation", metavar="MD", default=None,
+                        help="also replace the generated animation block inside this Markdown "
+                             "file with the swimbench animate command of BFG, the optimal gait, "
+                             "the best BGPS trial and the ceiling (low-Re distance), and run it")
+    report.add_argument("--animation-image", metavar="GIF", default=None,
+                        help="where --animation's GIF goes")
     report.add_argument("--no-pdf", action="store_true",
-                        help="write only --markdown/--headline (no PDF, no table files)")
+                        help="write only --markdown/--headline/--animation (no PDF, no table "
+                             "files)")
     report.set_defaults(func=cmd_report)

@@ -532,6 +532,81 @@ def write_headline(res: Results, cells, verdicts, path, image) -> list[Path]:
     return [path, image]
 
 
+#: the problem the docs' animation plays: that of the paper's figures 3 and 4
+ANIMATION_PROBLEM = ("low", "distance")
+#: the animation's frame stride and resolution (100 frames of the 1000-step episode)
+ANIMATION_EVERY, ANIMATION_DPI = 10, 60
+
+
+def animation_argv(res: Results, image) -> list[str] | None:
+    """The ``swimbench animate`` arguments of the docs' animation, from the folder: BFG, the
+    Optimal-N gait, the best BGPS trial (:func:`swimbench.reports.report.best_policy`, by final
+    return over every range) and the ceiling on :data:`ANIMATION_PROBLEM`, written to ``image``;
+    None if one of them is missing."""
+    from swimbench.bench.layout import ceiling_path, fourier_path
+    from swimbench.reports.report import best_policy
+
+    swimmer, task = ANIMATION_PROBLEM
+    n = res.config.optimise.harmonics
+    best = best_policy(res, swimmer, task)
+    gait, ceiling = fourier_path(res.out, swimmer, task, n), ceiling_path(res.out, swimmer, task)
+    if best is None or not gait.is_file() or not ceiling.is_file():
+        return None
+    method, trial = best
+    return (["animate", "bfg", gait.as_posix(), trial.path.as_posix(), ceiling.as_posix(),
+             "--swimmer", swimmer, "--task", task, "--every", str(ANIMATION_EVERY),
+             "--dpi", str(ANIMATION_DPI), "--labels", res.label(registry.BFG.id),
+             res.label(registry.OPTIMAL.id),
+             f"best BGPS (r={registry.split(method)[1]:g}, seed {trial.seed})",
+             "ceiling (free-form)", "-o", Path(image).as_posix()])
+
+
+def _shell(argv: list[str]) -> str:
+    """``swimbench ARGV`` (an animate command) as a shell command: the first target on the
+    command's line, a line per other target, then the options, ``--labels`` and ``-o`` each on a
+    line of their own."""
+    import shlex
+
+    words = [shlex.quote(a) for a in argv]
+    cuts = [2, *range(3, argv.index("--swimmer")), argv.index("--swimmer"),
+            argv.index("--labels"), argv.index("-o"), len(argv)]
+    lines = ["swimbench " + " ".join(words[:cuts[0]])]
+    lines += ["    " + " ".join(words[a:b]) for a, b in zip(cuts, cuts[1:])]
+    return " \\\n".join(lines)
+
+
+def animation_block(res: Results, path, image) -> tuple[str, list[str]]:
+    """The ``animation`` block of the Markdown file ``path`` (the command of
+    :func:`animation_argv` and the GIF it writes to ``image``, linked relative to ``path``'s
+    folder) and that command's arguments. Raises ValueError if the folder lacks a target."""
+    path, image = Path(path), Path(image)
+    argv = animation_argv(res, image)
+    if argv is None:
+        raise ValueError(f"{res.out}: the animation needs the Optimal-"
+                         f"{res.config.optimise.harmonics} gait, a finished BGPS trial and the "
+                         f"ceiling of {' '.join(ANIMATION_PROBLEM)}")
+    swimmer, task = ANIMATION_PROBLEM
+    labels = argv[argv.index("--labels") + 1:argv.index("-o")]
+    link = Path(_relative(image, path.parent)).as_posix()
+    block = ["```sh", _shell(argv), "```", "",
+             f"![{', '.join(labels)} swimming ({swimmer} Re, {task})]({link})"]
+    return "\n".join(block), argv
+
+
+def write_animation(res: Results, path, image) -> list[Path]:
+    """Replace the ``animation`` block of the Markdown file ``path`` (:func:`animation_block`)
+    and run its command, which writes the GIF ``image``."""
+    from swimbench.cli import main
+
+    block, argv = animation_block(res, path, image)
+    new = replace_block(Path(path).read_text(), "animation", block)
+    Path(image).parent.mkdir(parents=True, exist_ok=True)
+    if main(argv) != 0:
+        raise ValueError(f"swimbench {' '.join(argv)} failed")
+    atomic_write_text(path, new)
+    return [Path(path), Path(image)]
+
+
 def _relative(target: Path, start: Path) -> str:
     return os.path.relpath(target.resolve(), start.resolve())
 

@@ -1734,7 +1734,8 @@ def links_path(output: Path) -> Path:
 
 
 def write_report(results_dir, output, convergence=None, markdown=None, headline=None,
-                 headline_image=None, reference=None) -> list[Path]:
+                 headline_image=None, reference=None, animation=None,
+                 animation_image=None) -> list[Path]:
     """Build the PDF (and beside it the table as JSON and CSV, the verdicts as Markdown and, with
     ``[sensitivity]``, the sensitivity pages' content as JSON). ``convergence``: the record of
     the reference optima's convergence study, shown on the optimisation page (``None``: not
@@ -1743,7 +1744,9 @@ def write_report(results_dir, output, convergence=None, markdown=None, headline=
     ``output=None``: no PDF and none of the files beside it. ``markdown``: also write
     the results page there (:func:`swimbench.reports.markdown.results_page`); ``headline``:
     also replace the headline block of that Markdown file, its figure going to
-    ``headline_image``. Returns the paths written."""
+    ``headline_image``; ``animation``: also replace the animation block of that Markdown file
+    (:func:`swimbench.reports.markdown.write_animation`), the GIF going to ``animation_image``.
+    Returns the paths written."""
     matplotlib.use("Agg")
 
     res = load_results(results_dir)
@@ -1761,6 +1764,8 @@ def write_report(results_dir, output, convergence=None, markdown=None, headline=
                                                 study, markdown))
         if headline is not None:
             written += pages.write_headline(res, cells, verdicts, headline, headline_image)
+    if animation is not None:
+        written += pages.write_animation(res, animation, animation_image)
     return written
 
 

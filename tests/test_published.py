@@ -37,6 +37,8 @@ PAGE = ROOT / "docs" / "results" / "paper.md"
 CONVERGENCE = ROOT / "benchmarks" / "results" / "optim_convergence.json"
 README = ROOT / "README.md"
 HEADLINE_IMAGE = ROOT / "docs" / "images" / "headline.png"
+ANIMATION_PAGE = ROOT / "docs" / "command-line.md"
+ANIMATION = ROOT / "docs" / "images" / "swim-low-distance.gif"
 #: cells replayed per run of the test, drawn afresh each time (the draw is in the failure message)
 REPLAYED = 3
 
@@ -140,6 +142,24 @@ def test_the_results_page_and_the_readme_headline_are_generated_from_the_folder(
         "the README's headline block is stale: run make pages"
     assert image.read_bytes() == HEADLINE_IMAGE.read_bytes(), \
         "docs/images/headline.png is stale: run make pages"
+
+
+def test_the_animation_and_its_command_are_generated_from_the_folder(tmp_path, monkeypatch):
+    """The docs' animation block is the ``swimbench animate`` command ``make pages`` writes from
+    the folder (its best BGPS trial), and that command writes the committed GIF byte for byte."""
+    from swimbench.cli import main
+
+    monkeypatch.chdir(ROOT)  # the command names the folder as make pages does, from the root
+    res = load_results(PUBLISHED.relative_to(ROOT))
+    page = ANIMATION_PAGE.read_text()
+    block, argv = pages.animation_block(res, ANIMATION_PAGE.relative_to(ROOT),
+                                        ANIMATION.relative_to(ROOT))
+    assert pages.replace_block(page, "animation", block) == page, \
+        "docs/command-line.md's animation is stale: run make pages"
+    argv[argv.index("-o") + 1] = str(tmp_path / "swim.gif")
+    assert main(argv) == 0
+    assert (tmp_path / "swim.gif").read_bytes() == ANIMATION.read_bytes(), \
+        f"{ANIMATION.relative_to(ROOT)} is stale: run make pages"
 
 
 def test_random_cells_replay_to_their_recorded_returns(results):

@@ -106,6 +106,7 @@ def inputs(tmp_path, monkeypatch):
     (p / "high-energy-result.json").write_text(json.dumps(
         {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))
     (p / "afile").write_text("a file, not a folder\n")
+    (p / "page.md").write_text("# a page without a generated block\n")
     # an optimiser's result made under other settings, where a run would write its own
     (p / "opt").mkdir()
     (p / "opt" / "fourier-low-distance-h1.json").write_text(json.dumps(
@@ -297,6 +298,17 @@ CASES = {
     "report: output not a PDF": (["report", "damaged", "-o", "x.png"], "ending in .pdf"),
     "report: -o under a file": (["report", "damaged", "-o", "afile/r.pdf"], "afile"),
     "report: damaged result file": (["report", "damaged", "-o", "r.pdf"], "metrics.json"),
+    "report: --animation-image without --animation": (
+        ["report", "damaged", "--no-pdf", "--markdown", "r.md", "--animation-image", "x.gif"],
+        "--animation-image x.gif: needs --animation"),
+    "report: --animation without its image": (
+        ["report", "damaged", "--no-pdf", "--animation", "page.md"], "give --animation-image"),
+    "report: --animation into a page without its block": (
+        ["report", "damaged", "--no-pdf", "--animation", "page.md", "--animation-image", "x.gif"],
+        "page.md: no generated block 'animation'"),
+    "report: --animation-image not a GIF": (
+        ["report", "damaged", "--no-pdf", "--animation", "page.md", "--animation-image", "x.png"],
+        "ending in .gif"),
     "animate: output not a GIF": (["animate", "bfg", "-o", "swim.mp4"], "ending in .gif"),
     "animate: labels do not match the targets": (
         ["animate", "bfg", "bfg", "--labels", "one", "-o", "x.gif"], "--labels: 1 label(s) for 2"),

@@ -14,6 +14,7 @@ import numpy as np
 
 from swimbench import methods
 from swimbench.io import read_columns, read_json
+from swimbench.protocol import LINKS
 from swimbench.run_folder import CONFIG, CURVE
 
 
@@ -37,7 +38,8 @@ def read_runs(folders) -> dict[str, list[dict]]:
 
 
 def label(config: dict) -> str:
-    """``PPO, low Re distance``, ``BGPS (0.15) on bfg, low Re distance``, ..."""
+    """``PPO, low Re distance``, ``BGPS (0.15) on bfg, low Re distance``, ``PPO-tuned, low Re, 5 links,
+    distance`` (a count other than three named, as ``learn`` prints it), ..."""
     method = methods.get(config["method"])
     name = method.display()
     if config.get("action_range") is not None:
@@ -48,7 +50,9 @@ def label(config: dict) -> str:
         extras.append("domain randomisation")
     if config.get("hyperparams"):
         extras += [f"{k}={v}" for k, v in sorted(config["hyperparams"].items())]
-    return f"{name}, {config['swimmer']} Re {config['task']}" + (
+    links = config.get("links", LINKS)
+    body = "" if links == LINKS else f", {links} links,"
+    return f"{name}, {config['swimmer']} Re{body} {config['task']}" + (
         f" [{', '.join(extras)}]" if extras else "")
 
 

@@ -360,7 +360,9 @@ def format_score(result: dict) -> str:
     """The text ``swimbench score`` prints: one line per problem (and per robustness setting)."""
     lines = []
     for r in result["problems"]:
-        line = f"{result['target']} on {r['swimmer']} Re {r['task']}: return {r['return']:.2f}"
+        body = "" if result.get("links", LINKS) == LINKS else f", {result['links']} links,"
+        line = (f"{result['target']} on {r['swimmer']} Re{body} {r['task']}: "
+                f"return {r['return']:.2f}")
         if "rank" in r:
             parts = [f"{r['x_bfg']:.3f} x BFG" if r["x_bfg"] is not None else "BFG n/a",
                      f"{r['pct_optimal']:.1f} % of {r['optimal_label']}"

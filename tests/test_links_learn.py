@@ -17,6 +17,7 @@ import pytest
 
 from swimbench import methods
 from swimbench.cli import main
+from swimbench.curves import label
 from swimbench.dynamics import Dynamics, distance_scale
 from swimbench.evaluation import run_episode
 from swimbench.gaits import FourierGait, GaitPolicy, bfg
@@ -85,6 +86,11 @@ def test_learn_on_four_links_records_the_count_and_replays_with_it(tmp_path, cap
     assert main(["evaluate", str(run), "--json"]) == 0
     played = json.loads(capsys.readouterr().out)
     assert played["links"] == 4 and played["return"] == metrics["final_return"]
+    # score and a curves plot's legend say the count as learn does
+    assert main(["score", str(run), "--no-references"]) == 0
+    assert f"{run} on low Re, 4 links, distance: return" in capsys.readouterr().out
+    assert label(config) == "BGPS (0.15) on bfg, low Re, 4 links, distance"
+    assert label({**config, "links": 3}) == "BGPS (0.15) on bfg, low Re distance"
     assert main(["evaluate", str(run), "--links", "3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{run} is for a 4-link swimmer" in err[0]

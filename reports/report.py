@@ -1395,7 +1395,7 @@ def page_links(res: Results, cells: list[Cell]):
                             color=registry.get(m).colour, label=res.label(m))
         ax.axhline(100, **REF_STYLE["ceiling"], label="ceiling")
         ax.set_title(_problem_title(swimmer, task), fontsize=8)
-        ax.set_ylim(bottom=0)
+        ax.set_ylim(0, max(105.0, ax.get_ylim()[1]))  # the ceiling's line clear of the frame
         for label, key, record, marker in (
                 (f"Fourier-{harmonics} search", "elapsed_s",
                  lambda g: g.fourier.get((swimmer, task, harmonics)), "s"),

@@ -150,7 +150,8 @@ def summarise(command: str) -> dict:
                         <= TOLERANCE) and seeds_spread.get(k, 0.0) <= TOLERANCE
 
             converged = next((k for k in measured if all(within(j) for j in ks if j >= k)), None)
-            agree = [k for k in ks if k in seeds_spread and seeds_spread[k] <= TOLERANCE]
+            agree = [k for k in ks if k in seeds_spread] if all(
+                v <= TOLERANCE for v in seeds_spread.values()) else []
             status = (f"K = {converged}" if converged is not None else
                       f"not within 0.2 % up to K = {ks[-1]}" if measured else
                       # K never doubled (the ceilings are solved from one K): the seeds alone

@@ -181,6 +181,8 @@ def links_profile(results: Path = RESULTS, links: int = 5) -> str:
     return "\n".join(text)
 
 
+#: what the blocks' markers name as their writer
+BY = "make pages (benchmarks/performance_page.py)"
 #: generated blocks in hand-written docs pages: (page under docs/, block name, its text)
 BLOCKS = (("links.md", "links_speed", links_speed),
           ("links.md", "links_profile", links_profile),
@@ -194,7 +196,8 @@ def docs_pages(results: Path = RESULTS, docs: Path = DOCS) -> dict[Path, str]:
     pages: dict[Path, str] = {}
     for name, block, make in BLOCKS:
         path = docs / name
-        pages[path] = replace_block(pages.get(path) or path.read_text(), block, make(results))
+        pages[path] = replace_block(pages.get(path) or path.read_text(), block, make(results),
+                                    by=BY)
     return pages
 
 

@@ -13,8 +13,9 @@ from swimbench.bench.layout import bench_running
 def cmd_report(args) -> int:
     # imported here: matplotlib and the report's modules take about a second, which every
     # ``swimbench --help`` would otherwise pay
-    from swimbench.reports.markdown import check_block
+    from swimbench.reports.markdown import animation_argv, check_block
     from swimbench.reports.report import LayoutWarning, write_report
+    from swimbench.reports.results import load_results
 
     results = Path(args.results)
     if not results.is_dir():
@@ -51,6 +52,9 @@ def cmd_report(args) -> int:
             raise ValueError(f"--animation {animation}: no such file (the block is replaced "
                              f"inside an existing Markdown file)")
         check_block(animation, "animation")
+        if animation_argv(load_results(results), animation_image) is None:
+            raise ValueError(f"--animation: {results} lacks one of its targets (the low-Re "
+                             f"distance optimal gait, a finished BGPS trial, the ceiling)")
     elif args.animation_image is not None:
         raise ValueError(f"--animation-image {args.animation_image}: needs --animation")
     if args.reference is not None and not Path(args.reference, "bench.json").is_file():

@@ -1395,7 +1395,8 @@ def page_links(res: Results, cells: list[Cell]):
                             color=registry.get(m).colour, label=res.label(m))
         ax.axhline(100, **REF_STYLE["ceiling"], label="ceiling")
         ax.set_title(_problem_title(swimmer, task), fontsize=8)
-        ax.set_ylim(0, max(105.0, ax.get_ylim()[1]))  # the ceiling's line clear of the frame
+        low, high = ax.get_ylim()  # from 0 (or below, for a mean below it), the ceiling clear
+        ax.set_ylim(min(0.0, low), max(105.0, high))
         for label, key, record, marker in (
                 (f"Fourier-{harmonics} search", "elapsed_s",
                  lambda g: g.fourier.get((swimmer, task, harmonics)), "s"),
@@ -1415,9 +1416,14 @@ def page_links(res: Results, cells: list[Cell]):
         if j == 0:
             ax.set_ylabel("mean return, % of the ceiling", fontsize=7)
             ax_time.set_ylabel("optimiser wall time, s", fontsize=7)
-        if j == len(problems) - 1:
-            ax.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.02, 0.5))
-            ax_time.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    for row in axes:  # every series of the row named once, whichever panels it is in
+        named = {}
+        for a in row:
+            for handle, label in zip(*a.get_legend_handles_labels()):
+                named.setdefault(label, handle)
+        if named:
+            row[-1].legend(list(named.values()), list(named), fontsize=6.5, loc="center left",
+                           bbox_to_anchor=(1.02, 0.5))
     fig.suptitle("N-link swimmers: each method as % of the ceiling of its own link count (95 % "
                  "interval over seeds), and the optimiser's wall time", fontsize=10)
     fig.text(0.06, 0.015, "BFG is the serpenoid for N > 3; the wall times are of the machine and "

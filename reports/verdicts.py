@@ -155,6 +155,15 @@ def reading(probability: float) -> str:
     return "holds" if probability >= HOLDS else "fails" if probability <= FAILS else "undecided"
 
 
+def fmt_probability(probability: float) -> str:
+    """``probability`` to two decimals, an undecided one kept strictly between :data:`FAILS` and
+    :data:`HOLDS` (0.895 prints 0.89, not 0.90), so the figure never reads against its word."""
+    shown = round(probability, 2)
+    if reading(probability) == "undecided":
+        shown = min(max(shown, FAILS + 0.01), HOLDS - 0.01)
+    return f"{shown:.2f}"
+
+
 def read(*cells: Cell) -> tuple[tuple[str, str, str], ...]:
     """(swimmer, task, method id) of the learning cells among ``cells``: those whose seeds a
     check resamples (a gait is one deterministic value)."""
@@ -201,7 +210,8 @@ def conclude(claim: str, checks: list[Check], missing: list[str], unjudged: list
     """The claim's verdict from its checks (module docstring): each check's line gets its
     probability and reading; ``notes`` (lines that do not count) follow; then the missing and
     the unjudged problems, and the counts."""
-    lines = [f"{c.line}; P(holds) = {c.probability:.2f}: {c.reading}" for c in checks]
+    lines = [f"{c.line}; P(holds) = {fmt_probability(c.probability)}: {c.reading}"
+             for c in checks]
     lines += list(notes)
     if missing:
         lines.append(f"not run: {', '.join(sorted(set(missing)))}")

@@ -38,8 +38,8 @@ def read_runs(folders) -> dict[str, list[dict]]:
 
 
 def label(config: dict) -> str:
-    """``PPO, low Re distance``, ``BGPS (0.15) on bfg, low Re distance``, ``PPO-tuned, low Re, 5 links,
-    distance`` (a count other than three named, as ``learn`` prints it), ..."""
+    """``PPO, low Re distance``, ``BGPS (0.15) on bfg, low Re distance``, ``PPO-tuned, low Re,
+    5 links, distance`` (a count other than three named, as ``learn`` prints it), ..."""
     method = methods.get(config["method"])
     name = method.display()
     if config.get("action_range") is not None:

@@ -146,7 +146,9 @@ def test_the_report_shows_each_count_as_percent_of_its_own_ceiling(tmp_path):
     assert "| 4 | 25 % | not run | 10 % | 800.00 | not run | 30 |" in text
     md = tmp_path / "results.md"
     write_report(out, None, markdown=md)
-    assert "## N-link swimmers" in md.read_text() and text in md.read_text()
+    page = md.read_text()
+    # the question of the grid first, then the three-link table under its own heading
+    assert page.index(text) < page.index("## Table 1 (three links)\n\nReturns are")
     # the PDF's page: % of each count's ceiling against N, the optimiser's wall time below
     res = load_results(out)
     fig = page_links(res, build_table(res))

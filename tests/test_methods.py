@@ -164,9 +164,8 @@ def test_a_learner_may_train_at_a_budget_of_its_own(tmp_path):
     open_results(base, tmp_path)  # a subset without the budget runs its own jobs
 
 
-def test_the_curves_of_one_figure_row_have_distinct_colours():
-    """Figure 3 draws every learner from scratch in one panel beside the BFG and Optimal-N
-    reference lines: no two of them share a colour."""
-    scratch = [m.colour for m in methods.all_methods() if m.scratch]
-    references = [methods.BFG.colour, methods.OPTIMAL.colour]
-    assert len(set(scratch + references)) == len(scratch) + len(references)
+def test_every_method_has_a_colour_of_its_own():
+    """Figures draw methods side by side (figure 3's learners from scratch beside BFG and
+    Optimal-N, the N-link page's every method, the headline's every row): no two share one."""
+    colours = [m.colour for m in methods.all_methods()]
+    assert None not in colours and len(set(colours)) == len(colours)

@@ -30,6 +30,7 @@ from swimbench.env import SwimmerEnv
 from swimbench.gaits import FourierGait, bfg, check_playable
 from swimbench.model import make_swimmer
 from swimbench.protocol import ALPHA0
+from swimbench.reports.markdown import markers
 from swimbench.reports.results import load_results
 from swimbench.optim import optimise_fourier
 from swimbench.optim.problem import Settings
@@ -107,6 +108,8 @@ def inputs(tmp_path, monkeypatch):
         {"swimmer": "high", "task": "energy", "gait": bfg().to_dict()}))
     (p / "afile").write_text("a file, not a folder\n")
     (p / "page.md").write_text("# a page without a generated block\n")
+    start, end = markers("animation")
+    (p / "anim.md").write_text(f"# a page with the block\n{start}\n{end}\n")
     # an optimiser's result made under other settings, where a run would write its own
     (p / "opt").mkdir()
     (p / "opt" / "fourier-low-distance-h1.json").write_text(json.dumps(
@@ -306,6 +309,9 @@ CASES = {
     "report: --animation into a page without its block": (
         ["report", "damaged", "--no-pdf", "--animation", "page.md", "--animation-image", "x.gif"],
         "page.md: no generated block 'animation'"),
+    "report: --animation on a folder without its targets": (
+        ["report", "tinyresults", "--no-pdf", "--animation", "anim.md", "--animation-image",
+         "x.gif"], "--animation: tinyresults lacks one of its targets"),
     "report: --animation-image not a GIF": (
         ["report", "damaged", "--no-pdf", "--animation", "page.md", "--animation-image", "x.png"],
         "ending in .gif"),

@@ -212,6 +212,15 @@ def test_a_verdict_reads_each_problem_by_its_probability_and_counts_them():
     assert json.loads(json.dumps(numpy.problems)) == {"a": 1.0, "b": 1.0}
 
 
+def test_a_probability_is_printed_on_the_side_of_its_reading():
+    from swimbench.reports.verdicts import fmt_probability
+
+    assert [fmt_probability(p) for p in (0.895, 0.1005, 0.9, 0.1, 0.5, 0.999, 0.004)] == \
+        ["0.89", "0.11", "0.90", "0.10", "0.50", "1.00", "0.00"]
+    line = conclude("c", [_check("a", True, 1790 / 2000)], []).lines[0]
+    assert line.endswith("P(holds) = 0.89: undecided")
+
+
 def test_the_glance_table_reads_every_claim_in_every_problem():
     """One row per claim, a column per problem with its reading and P(holds), "–" where the
     claim is not judged, and its other readings (per task) after its status."""

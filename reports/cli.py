@@ -14,8 +14,7 @@ def cmd_report(args) -> int:
     # imported here: matplotlib and the report's modules take about a second, which every
     # ``swimbench --help`` would otherwise pay
     from swimbench.reports.markdown import animation_argv, check_block
-    from swimbench.reports.report import LayoutWarning, write_report
-    from swimbench.reports.results import load_results
+    from swimbench.reports.report import LayoutWarning, load_results, write_report
 
     results = Path(args.results)
     if not results.is_dir():

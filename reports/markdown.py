@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import os
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,13 +23,13 @@ import numpy as np
 
 from swimbench import methods as registry
 
-from swimbench.bench.layout import SEEDS_FILE, is_learned
+from swimbench.bench.layout import SEEDS_FILE, ceiling_path, fourier_path, is_learned
 from swimbench.reports.claims import FIGURE4_RANGE
 from swimbench.reports.stats import REPS
 from swimbench.reports.verdicts import FAILS, HOLDS, fmt_probability, reading
 from swimbench.io import atomic_write_text
 from swimbench.protocol import LINKS
-from swimbench.reports.results import load_links
+from swimbench.reports.results import best_policy, load_links
 from swimbench.reports.table import NOT_RUN, Cell, build_table, fmt, fmt_pm
 
 if TYPE_CHECKING:
@@ -542,12 +545,9 @@ ANIMATION_EVERY, ANIMATION_DPI = 10, 60
 
 def animation_argv(res: Results, image) -> list[str] | None:
     """The ``swimbench animate`` arguments of the docs' animation, from the folder: BFG, the
-    Optimal-N gait, the best BGPS trial (:func:`swimbench.reports.report.best_policy`, by final
+    Optimal-N gait, the best BGPS trial (:func:`swimbench.reports.results.best_policy`, by final
     return over every range) and the ceiling on :data:`ANIMATION_PROBLEM`, written to ``image``;
     None if one of them is missing."""
-    from swimbench.bench.layout import ceiling_path, fourier_path
-    from swimbench.reports.report import best_policy
-
     swimmer, task = ANIMATION_PROBLEM
     n = res.config.optimise.harmonics
     best = best_policy(res, swimmer, task)
@@ -568,8 +568,6 @@ def _shell(argv: list[str]) -> str:
     """``swimbench ARGV`` (an animate command) as a shell command: the first target on the
     command's line, a line per other target, then the options, ``--labels`` and ``-o`` each on a
     line of their own."""
-    import shlex
-
     words = [shlex.quote(a) for a in argv]
     cuts = [2, *range(3, argv.index("--swimmer")), argv.index("--swimmer"),
             argv.index("--labels"), argv.index("-o"), len(argv)]
@@ -598,14 +596,14 @@ def animation_block(res: Results, path, image) -> tuple[str, list[str]]:
 
 def write_animation(res: Results, path, image) -> list[Path]:
     """Replace the ``animation`` block of the Markdown file ``path`` (:func:`animation_block`)
-    and run its command, which writes the GIF ``image``."""
-    from swimbench.cli import main
-
+    and run its command as the block shows it (``python -m swimbench ARGV``, a process of its
+    own: playing a policy is the command line's work, not the report's), which writes the GIF
+    ``image``."""
     block, argv = animation_block(res, path, image)
     new = replace_block(Path(path).read_text(), "animation", block)
     Path(image).parent.mkdir(parents=True, exist_ok=True)
-    if main(argv) != 0:  # animate has said why, in its one line
-        raise SystemExit(2)
+    if subprocess.run([sys.executable, "-m", "swimbench", *argv]).returncode != 0:
+        raise SystemExit(2)  # animate has said why, in its one line
     atomic_write_text(path, new)
     return [Path(path), Path(image)]
 

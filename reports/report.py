@@ -71,7 +71,7 @@ from swimbench.reports import sensitivity, stats
 from swimbench.reports.claims import judge_further
 from swimbench.reports.fairfight import judge_fair_fight
 from swimbench.reports.pagecheck import MIN_POINTS, LayoutWarning, measured, page_problems
-from swimbench.reports.results import Results, load_links, load_results
+from swimbench.reports.results import Results, best_policy, load_links, load_results
 from swimbench.reports.robustness import (OPEN_LOOP, TIE, exercise_only, load_track, overtaking,
                                           summary, verdict_lines)
 from swimbench.reports.robustness import label as robustness_label
@@ -527,19 +527,6 @@ def page_curves(res: Results, cells: list[Cell]):
 
 
 # ------------------------------------------------------------------------ figure 4: gaits and paths
-
-def best_policy(res: Results, swimmer: str, task: str, family: str = registry.BGPS.id):
-    """The finished trial of a ranged method (``bgps``: BGPS on BFG, any range; ``bgps-optimal``)
-    with the highest final return, as (method id, trial), or None."""
-    best = None
-    for method in res.methods:
-        if method.split(":")[0] == family:
-            for t in res.trials.get((swimmer, task, method), []):
-                if t.finished and (best is None or t.metrics["final_return"] >
-                                   best[1].metrics["final_return"]):
-                    best = (method, t)
-    return best
-
 
 def page_trajectories(res: Results, cells: list[Cell]):
     cfg = res.config

@@ -186,3 +186,16 @@ def _read_grid(out: Path, config: BenchConfig, bench: dict, running: bool,
                     for seed in config.seeds_of(swimmer, task, method_id)
                     for p in [run_dir(trials, swimmer, task, method_id, seed)]]
     return res
+
+
+def best_policy(res: Results, swimmer: str, task: str, family: str = registry.BGPS.id):
+    """The finished trial of a ranged method (``bgps``: BGPS on BFG, any range; ``bgps-optimal``)
+    with the highest final return, as (method id, trial), or None."""
+    best = None
+    for method in res.methods:
+        if method.split(":")[0] == family:
+            for t in res.trials.get((swimmer, task, method), []):
+                if t.finished and (best is None or t.metrics["final_return"] >
+                                   best[1].metrics["final_return"]):
+                    best = (method, t)
+    return best

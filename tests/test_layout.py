@@ -30,9 +30,9 @@ DEFERRED = {("swimbench.cli", "swimbench.rl.runs"), ("swimbench.rl.cli", "swimbe
             ("swimbench.scoring", "swimbench.rl.actions"),
             ("swimbench.scoring", "swimbench.rl.bgps"), ("swimbench", "swimbench.scoring"),
             ("swimbench.cli", "swimbench.seeding")}
-#: the modules above every layer: the command line, ``swimbench score`` and the seeding rule
-#: (which judges the report's verdicts and runs the bench)
-TOP = ("swimbench.cli", "swimbench.scoring", "swimbench.seeding")
+#: the modules above every layer: the command line (and ``python -m swimbench``), ``swimbench
+#: score`` and the seeding rule (which judges the report's verdicts and runs the bench)
+TOP = ("swimbench.cli", "swimbench.__main__", "swimbench.scoring", "swimbench.seeding")
 
 
 @functools.lru_cache(maxsize=None)
@@ -86,6 +86,8 @@ def allowed(source: str, target: str) -> bool:
     if dst in (src, "core") and target != "swimbench.cli":
         return True
     if source == "swimbench" and target == "swimbench.scoring":  # the package's lazy score()
+        return True
+    if source == "swimbench.__main__" and target == "swimbench.cli":  # python -m swimbench
         return True
     if "results-format" in ALLOWED[src] and target in RESULTS_FORMAT:
         return True

@@ -18,6 +18,19 @@ def test_editable_install_imports_the_namespaced_subpackages():
         assert Path(module.__file__).parent == ROOT / folder
 
 
+def test_python_dash_m_swimbench_is_the_command_line():
+    """``python -m swimbench`` runs the ``swimbench`` command (the report runs its animation so),
+    with its exit codes."""
+    import swimbench
+
+    done = subprocess.run([sys.executable, "-m", "swimbench", "--version"], capture_output=True,
+                          text=True)
+    assert done.returncode == 0 and done.stdout.strip() == f"swimbench {swimbench.__version__}"
+    bad = subprocess.run([sys.executable, "-m", "swimbench", "evaluate", "no-such-gait"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.startswith("swimbench: error: no-such-gait")
+
+
 def test_wheel_holds_the_subpackages_under_swimbench(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
                            "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True)
